@@ -1,0 +1,360 @@
+"""The coupled plant: the two-link arm of :mod:`ehagym.physics.arm` driven by two EHAs.
+
+State ``x = [q1, q2, q1', q2', p_a1, p_b1, x_v1, p_a2, p_b2, x_v2]`` with units
+``[rad, rad, rad/s, rad/s, Pa, Pa, m, Pa, Pa, m]``, batch axis first (shape ``(..., 10)``);
+input ``u`` (..., 2) valve voltages [V]; ``f_tip`` (..., 2) world-frame force [N] on the payload
+(``x``, ``y``; ``y`` up). Index 0 is the upper arm (shoulder), 1 the forearm (elbow).
+
+Each actuator is the single EHA of :mod:`ehagym.physics.eha` (eq. (2), (3), (5) and the force of
+eq. (4)) whose piston is tied to a joint by its triangle mount: ``y_i = L_i(q_i) - L_i(q_mid)``,
+``y_i' = L_i'(q_i) q_i'``. The cylinder force ``F_i = p_ai A_a - p_bi A_b - b y_i' + F_stop``
+(eq. (4) without ``K y`` and ``F_L``: the arm has no spring, and the load is the arm itself)
+drives the joint with ``tau_i = F_i L_i'(q_i)``; the rigid-body equation
+``M q'' + C q' + g = tau + J^T f_tip`` gives ``q''``. Each actuator's ``EHAParams.m`` is read as
+its piston-and-rod mass, which enters ``M`` and ``C`` (see :mod:`ehagym.physics.arm`);
+``EHAParams.K`` must be 0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from pydantic import ConfigDict, Field, model_validator
+from pydantic.dataclasses import dataclass
+
+from ehagym.physics import arm as _arm
+from ehagym.physics import eha as _eha
+from ehagym.physics.arm import ArmParams
+from ehagym.physics.params import PAPER_CONFIG, EHAParams, load_yaml, params_from_dict
+
+__all__ = [
+    "N_STATE",
+    "M_ROD",
+    "ArmPlantParams",
+    "cylinder_kinematics",
+    "cylinder_forces",
+    "derivative",
+    "equilibrium_state",
+    "load_arm_plant_params",
+    "required_forces",
+    "state_from_cylinder",
+]
+
+N_STATE = 10
+#: Default moving mass of each cylinder's piston and rod [kg] (assumption: 16/10 mm x 80 mm
+#: cylinder, steel rod of about 0.13 m with piston and rod eye: about 0.15 kg).
+M_ROD = 0.15
+
+Array = NDArray[np.float64]
+
+_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
+
+
+def _default_actuator() -> EHAParams:
+    return EHAParams(m=M_ROD, K=0.0)
+
+
+@dataclass(config=_CFG)
+class ArmPlantParams:
+    """Parameters of the coupled plant: the arm (with its payload) and one EHA per joint (SI).
+
+    Attributes
+    ----------
+    arm : ArmParams
+        Links, masses, payload and mounts.
+    upper : EHAParams
+        Upper-arm (shoulder) actuator; ``m`` is its piston-and-rod mass [kg] (default 0.15 kg),
+        ``K`` must be 0 [N/m]. Other fields: Table I.
+    fore : EHAParams
+        Forearm (elbow) actuator, same conventions.
+    """
+
+    arm: ArmParams = Field(default_factory=ArmParams)
+    upper: EHAParams = Field(default_factory=_default_actuator)
+    fore: EHAParams = Field(default_factory=_default_actuator)
+
+    @model_validator(mode="after")
+    def _check(self) -> ArmPlantParams:
+        for name in ("upper", "fore"):
+            if getattr(self, name).K != 0.0:
+                raise ValueError(
+                    f"{name}.K = {getattr(self, name).K} N/m: the arm has no load spring; "
+                    "use ArmPlantParams.from_eha() or set K=0"
+                )
+        return self
+
+    @property
+    def actuators(self) -> tuple[EHAParams, EHAParams]:
+        """``(upper, fore)``, in joint order."""
+        return (self.upper, self.fore)
+
+    @property
+    def m_rod(self) -> tuple[float, float]:
+        """Pistons' and rods' moving masses ``(m_upper, m_fore)`` [kg]."""
+        return (self.upper.m, self.fore.m)
+
+    @property
+    def m_payload(self) -> float:
+        """Payload mass [kg]."""
+        return self.arm.m_payload
+
+    @classmethod
+    def from_eha(cls, eha: EHAParams, arm: ArmParams | None = None, m_rod: float = M_ROD) -> ArmPlantParams:
+        """Plant whose two actuators are ``eha`` with ``m = m_rod`` [kg] and ``K = 0``."""
+        act = dataclasses.replace(eha, m=m_rod, K=0.0)
+        return cls(arm=arm if arm is not None else ArmParams(), upper=act, fore=act)
+
+    def replace(self, **changes: Any) -> ArmPlantParams:
+        """Copy with fields replaced (``arm=``, ``upper=``, ``fore=``)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_payload(self, m_payload: float) -> ArmPlantParams:
+        """Copy with the payload mass [kg] replaced."""
+        return self.replace(arm=dataclasses.replace(self.arm, m_payload=float(m_payload)))
+
+    def with_theta(
+        self, theta_upper: tuple[float, float, float, float], theta_fore: tuple[float, float, float, float]
+    ) -> ArmPlantParams:
+        """Copy with each actuator's ``(b, beta_e, beta_e C_tl, beta_e K_q)`` replaced."""
+        return self.replace(upper=self.upper.with_theta(theta_upper), fore=self.fore.with_theta(theta_fore))
+
+    def with_supply(self, p_s: float) -> ArmPlantParams:
+        """Copy with both actuators' supply pressure [Pa] replaced."""
+        return self.replace(
+            upper=dataclasses.replace(self.upper, p_s=float(p_s)),
+            fore=dataclasses.replace(self.fore, p_s=float(p_s)),
+        )
+
+
+def load_arm_plant_params(path: str | Path = PAPER_CONFIG) -> ArmPlantParams:
+    """Load the coupled plant from a YAML config (default ``configs/paper.yaml``).
+
+    The actuators are the ``eha:`` section (Table I) with ``m`` replaced by ``arm.m_rod`` (or
+    :data:`M_ROD`) and ``K = 0``; the ``arm:`` section builds :class:`ArmParams` (its optional
+    key ``m_rod`` [kg] is the piston-and-rod mass). A missing file or section gives the defaults.
+    """
+    path = Path(path)
+    data = load_yaml(path) if path.exists() else {}
+    eha = params_from_dict(EHAParams, data.get("eha"), where=f"{path}:eha")
+    arm_data = dict(data.get("arm") or {})
+    m_rod = float(arm_data.pop("m_rod", M_ROD))
+    arm_p = _arm.arm_params_from_dict(arm_data, where=f"{path}:arm")
+    return ArmPlantParams.from_eha(eha, arm=arm_p, m_rod=m_rod)
+
+
+# ---- kinematics ------------------------------------------------------------------------------
+def cylinder_kinematics(x: ArrayLike, params: ArmPlantParams) -> tuple[Array, Array]:
+    """Cylinder positions from mid-stroke ``y`` [m] and velocities ``y'`` [m/s], each (..., 2)."""
+    x = np.asarray(x, dtype=float)
+    ys, yds = [], []
+    for i, mount in enumerate(params.arm.mounts):
+        q, qd = x[..., i], x[..., 2 + i]
+        ys.append(_arm.mount_length(q, mount) - mount.L_mid)
+        yds.append(_arm.mount_lever(q, mount) * qd)
+    return np.stack(ys, axis=-1), np.stack(yds, axis=-1)
+
+
+def state_from_cylinder(
+    y: ArrayLike,
+    yd: ArrayLike,
+    p_a: ArrayLike,
+    p_b: ArrayLike,
+    x_v: ArrayLike,
+    params: ArmPlantParams,
+) -> Array:
+    """Build the state (..., 10) from cylinder-space quantities, each (..., 2).
+
+    Parameters
+    ----------
+    y, yd : array_like, shape (..., 2)
+        Cylinder positions from mid-stroke [m] and velocities [m/s].
+    p_a, p_b : array_like, shape (..., 2)
+        Chamber pressures, gauge [Pa].
+    x_v : array_like, shape (..., 2)
+        Spool positions [m].
+    params : ArmPlantParams
+        Plant parameters.
+    """
+    y, yd, p_a, p_b, x_v = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (y, yd, p_a, p_b, x_v)))
+    out = np.empty(y.shape[:-1] + (N_STATE,))
+    for i, mount in enumerate(params.arm.mounts):
+        q, qd, _ = _arm.joint_from_cylinder(y[..., i], yd[..., i], 0.0, mount)
+        out[..., i] = q
+        out[..., 2 + i] = qd
+        out[..., 4 + 3 * i] = p_a[..., i]
+        out[..., 5 + 3 * i] = p_b[..., i]
+        out[..., 6 + 3 * i] = x_v[..., i]
+    return out
+
+
+def cylinder_forces(x: ArrayLike, params: ArmPlantParams) -> Array:
+    """Force of each cylinder on its rod end [N], (..., 2): ``p_a A_a - p_b A_b - b y' + F_stop``."""
+    x = np.asarray(x, dtype=float)
+    y, yd = cylinder_kinematics(x, params)
+    out = np.empty(y.shape)
+    for i, act in enumerate(params.actuators):
+        p_a, p_b = x[..., 4 + 3 * i], x[..., 5 + 3 * i]
+        out[..., i] = (_eha.cylinder_force(p_a, p_b, yd[..., i], act)
+                       + _eha.end_stop_force(y[..., i], yd[..., i], act))
+    return out
+
+
+# ---- right-hand side -------------------------------------------------------------------------
+def derivative(x: ArrayLike, u: ArrayLike, f_tip: ArrayLike, params: ArmPlantParams) -> Array:
+    """Right-hand side of the coupled plant.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 10)
+        State ``[q1, q2, q1', q2', p_a1, p_b1, x_v1, p_a2, p_b2, x_v2]``
+        in ``[rad, rad, rad/s, rad/s, Pa, Pa, m, Pa, Pa, m]``.
+    u : array_like, shape (..., 2)
+        Valve voltages [V] (clipped to ``+-u_max``).
+    f_tip : array_like, shape (..., 2)
+        World-frame force on the payload [N].
+    params : ArmPlantParams
+        Plant parameters.
+
+    Returns
+    -------
+    ndarray, shape (..., 10)
+        ``dx/dt``.
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    f_tip = np.asarray(f_tip, dtype=float)
+    out = np.empty(np.broadcast_shapes(x.shape, u.shape[:-1] + (N_STATE,), f_tip.shape[:-1] + (N_STATE,)))
+    q, qd = x[..., 0:2], x[..., 2:4]
+    tau = _arm.tip_torque(q, f_tip, params.arm)
+    for i, (mount, act) in enumerate(zip(params.arm.mounts, params.actuators, strict=True)):
+        qi = x[..., i]
+        lev = _arm.mount_lever(qi, mount)
+        y = _arm.mount_length(qi, mount) - mount.L_mid
+        yd = lev * x[..., 2 + i]
+        p_a, p_b, x_v = x[..., 4 + 3 * i], x[..., 5 + 3 * i], x[..., 6 + 3 * i]
+        force = _eha.cylinder_force(p_a, p_b, yd, act) + _eha.end_stop_force(y, yd, act)  # eq. (4)
+        tau[..., i] += force * lev
+        dp_a, dp_b = _eha.pressure_rates(y, yd, p_a, p_b, x_v, act)  # eq. (2)-(3)
+        out[..., 4 + 3 * i] = dp_a
+        out[..., 5 + 3 * i] = dp_b
+        out[..., 6 + 3 * i] = _eha.spool_rate(x_v, u[..., i], act)  # eq. (5)
+    out[..., 0:2] = qd
+    out[..., 2:4] = _arm.forward_dynamics(q, qd, tau, params.arm, params.m_rod)
+    return out
+
+
+# ---- equilibrium -----------------------------------------------------------------------------
+def required_forces(
+    y: ArrayLike, yd: ArrayLike, ydd: ArrayLike, params: ArmPlantParams, f_tip: ArrayLike = (0.0, 0.0)
+) -> Array:
+    """Cylinder forces [N], (..., 2), that move the arm along ``(y, y', y'')`` (each (..., 2)).
+
+    Inverse dynamics: ``F_i = (M q'' + C q' + g - J^T f_tip)_i / L_i'``, the force the rod must
+    deliver to the link (hydraulic force minus viscous friction).
+    """
+    y, yd, ydd = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (y, yd, ydd)))
+    q = np.empty(y.shape)
+    qd = np.empty(y.shape)
+    qdd = np.empty(y.shape)
+    lev = np.empty(y.shape)
+    for i, mount in enumerate(params.arm.mounts):
+        q[..., i], qd[..., i], qdd[..., i] = _arm.joint_from_cylinder(
+            y[..., i], yd[..., i], ydd[..., i], mount
+        )
+        lev[..., i] = _arm.mount_lever(q[..., i], mount)
+    tau = _arm.inverse_dynamics(q, qd, qdd, params.arm, params.m_rod) - _arm.tip_torque(q, f_tip, params.arm)
+    return tau / lev
+
+
+def _flow_balanced_pressures(
+    force: Array, yd: Array, act: EHAParams, n_iter: int = 40
+) -> tuple[Array, Array, Array]:
+    """Pressures and spool opening at which both chambers are steady while moving at ``yd``.
+
+    Solves ``p_a A_a - p_b A_b = force`` with ``Q_a = A_a y' + Q_leak`` and
+    ``Q_b = A_b y' + Q_leak`` from one spool opening (eq. (2)-(3) with ``dp/dt = 0``), by bisection
+    on ``p_a`` starting from the static solution of :func:`eha.equilibrium_pressures`; where no
+    such state exists inside ``[p_r, p_s]`` the static pressures are kept and ``x_v`` balances
+    the cap side only.
+    """
+    p_a0, p_b0 = _eha.equilibrium_pressures(force, act)
+
+    def parts(p_a: Array) -> tuple[Array, Array, Array]:
+        p_b = (act.A_a * p_a - force) / act.A_b
+        leak = act.C_tl * (p_a - p_b)
+        dem_a = act.A_a * yd + leak
+        dem_b = act.A_b * yd + leak
+        return p_b, dem_a, dem_b
+
+    def spool(p_a: Array, dem_a: Array) -> Array:
+        drop = np.where(dem_a >= 0.0, act.p_s - p_a, p_a - act.p_r)
+        return dem_a / (act.K_q * _eha.regularized_sqrt(drop, act.dp_cr))
+
+    def resid(p_a: Array) -> Array:
+        p_b, dem_a, dem_b = parts(p_a)
+        q_b = _eha.valve_flows(spool(p_a, dem_a), p_a, p_b, act)[1]
+        return q_b - dem_b
+
+    lo = np.maximum((force + act.A_b * act.p_r) / act.A_a, act.p_r) + 1.0
+    hi = np.minimum((force + act.A_b * act.p_s) / act.A_a, act.p_s) - 1.0
+    ok = lo < hi
+    lo = np.where(ok, lo, p_a0)
+    hi = np.where(ok, hi, p_a0)
+    r_lo, r_hi = resid(lo), resid(hi)
+    ok &= np.sign(r_lo) * np.sign(r_hi) < 0.0
+    for _ in range(n_iter):
+        mid = 0.5 * (lo + hi)
+        r_mid = resid(mid)
+        left = np.sign(r_mid) == np.sign(r_lo)
+        lo = np.where(left, mid, lo)
+        r_lo = np.where(left, r_mid, r_lo)
+        hi = np.where(left, hi, mid)
+    p_a = np.where(ok, 0.5 * (lo + hi), p_a0)
+    p_b, dem_a, _ = parts(p_a)
+    p_b = np.where(ok, p_b, p_b0)
+    return p_a, p_b, spool(p_a, dem_a)
+
+
+def equilibrium_state(
+    y: ArrayLike,
+    params: ArmPlantParams,
+    yd: ArrayLike = 0.0,
+    ydd: ArrayLike = 0.0,
+    f_tip: ArrayLike = (0.0, 0.0),
+) -> Array:
+    """State (..., 10) on a cylinder-space motion with the pressures that motion needs.
+
+    Parameters
+    ----------
+    y, yd, ydd : array_like, broadcastable to (..., 2)
+        Cylinder positions from mid-stroke [m], velocities [m/s] and accelerations [m/s^2].
+    params : ArmPlantParams
+        Plant parameters.
+    f_tip : array_like, shape (..., 2)
+        World-frame force on the payload [N].
+
+    Returns
+    -------
+    ndarray, shape (..., 10)
+        Joint angles and rates from the mounts; chamber pressures whose hydraulic force
+        ``p_a A_a - p_b A_b`` equals the inverse-dynamics force plus ``b y'``; the spool opening
+        at which both chambers' flows balance (so ``dp/dt = 0``; at rest this is the static
+        leakage balance of :func:`ehagym.physics.eha.equilibrium_state`). The returned state's
+        joint accelerations equal the requested ``y''`` mapped to joint space.
+    """
+    y, yd, ydd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in (y, yd, ydd)))
+    if y.shape[-1] != 2:
+        y, yd, ydd = (np.broadcast_to(a[..., None], a.shape + (2,)) for a in (y, yd, ydd))
+    force = required_forces(y, yd, ydd, params, f_tip)
+    p_a = np.empty(y.shape)
+    p_b = np.empty(y.shape)
+    x_v = np.empty(y.shape)
+    for i, act in enumerate(params.actuators):
+        hyd = force[..., i] + act.b * yd[..., i]
+        p_a[..., i], p_b[..., i], x_v[..., i] = _flow_balanced_pressures(hyd, yd[..., i], act)
+    return state_from_cylinder(y, yd, p_a, p_b, x_v, params)
+
