@@ -1,0 +1,346 @@
+"""Controller interface, per-actuator wrapping, config loading and the controller registry.
+
+Every analytic controller is written for **one** actuator (:class:`ActuatorController`): it gets
+the measured signals of its actuator as plain floats in SI and returns a valve voltage [V].
+:class:`MultiActuatorController` wraps one instance per actuator behind the SB3 ``PolicyPredictor``
+shape (:class:`Controller`), decodes the flat observation of :mod:`ehagym.envs.layout` and returns
+the normalized action ``u / u_max`` in ``[-1, 1]``.
+
+Controllers read only measurements (positions, velocities, chamber pressures, spool position,
+the reference and its derivatives) and the *nominal* actuator parameters; never the true plant.
+
+>>> from ehagym.physics.params import EHAParams
+>>> ctrl = build_controller("pi", [EHAParams()], dt=1e-3)
+>>> import numpy as np
+>>> from ehagym.envs import layout
+>>> obs = np.zeros(layout.N_FIELDS); obs[layout.index("y_d")] = 1e-3 / 0.02
+>>> action, _ = ctrl.predict(obs)
+>>> round(float(action[0]) * 10.0, 6)  # u = k_p * 1 mm = 0.1 V (+ k_i * 1 mm * dt)
+0.100015
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import importlib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import ConfigDict
+
+from ehagym.envs import layout
+from ehagym.physics.params import EHAParams, ParameterError, load_yaml, params_from_dict
+
+__all__ = [
+    "CONFIG_DIR",
+    "CONTROLLERS",
+    "CONFIG_CFG",
+    "ActuatorController",
+    "Controller",
+    "Meas",
+    "MultiActuatorController",
+    "build_controller",
+    "controller_names",
+    "load_config",
+    "make_controller",
+]
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs" / "controllers"
+
+#: pydantic config of every controller-config dataclass: unknown keys and bad types are errors.
+CONFIG_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
+
+# Indices of the per-actuator measurement list (the fields of ehagym.envs.layout, in SI).
+Y, YDOT, P_A, P_B, X_V, Y_D, YD1, YD2, YD3, YD4, E, U_PREV = range(layout.N_FIELDS)
+Meas = list[float]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The SB3 ``PolicyPredictor`` shape (no SB3 or torch import)."""
+
+    def predict(
+        self,
+        observation: NDArray,
+        state: Any = None,
+        episode_start: NDArray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray, Any]:
+        """Return ``(action, state)`` for ``observation``."""
+        ...
+
+    def reset(self) -> None:
+        """Forget all internal state (start of an episode)."""
+        ...
+
+
+class ActuatorController:
+    """Base class of a single-actuator analytic controller.
+
+    Parameters
+    ----------
+    params : EHAParams
+        Nominal parameters of this actuator (what the controller believes; never the truth).
+    dt : float
+        Control period [s] (the env's ``dt``); the input is held over it.
+    config : object
+        The controller's validated config dataclass.
+    k_c1 : float or None
+        Position-error barrier [m] configured by the env (None: use the config's).
+    x3bar_bounds : tuple of float or None
+        Load-pressure bounds ``(lo, hi)`` [Pa] configured by the env (None: Remark 4 of ``params``).
+    log_signals : bool
+        Record the internal signals every step (see :meth:`log`).
+    """
+
+    #: names of the internal signals recorded each step
+    signals: tuple[str, ...] = ()
+
+    def __init__(
+        self,
+        params: EHAParams,
+        dt: float,
+        config: Any,
+        k_c1: float | None = None,
+        x3bar_bounds: tuple[float, float] | None = None,
+        log_signals: bool = True,
+    ) -> None:
+        if not dt > 0.0:
+            raise ValueError(f"control period dt must be > 0 s, got {dt}")
+        self.params = params
+        self.dt = float(dt)
+        self.config = config
+        self.k_c1_env = None if k_c1 is None else float(k_c1)
+        self.x3bar_bounds = (
+            tuple(float(b) for b in x3bar_bounds) if x3bar_bounds is not None else params.x3bar_bounds
+        )
+        self.log_signals = log_signals
+        self._log: dict[str, list[float]] = {s: [] for s in self.signals}
+        self.reset()
+
+    def reset(self) -> None:
+        """Reset the internal state and clear the log."""
+        self._log = {s: [] for s in self.signals}
+        self._first = True
+
+    def compute(self, m: Meas) -> float:
+        """Valve voltage [V] for the measured signals ``m`` (SI floats, layout order)."""
+        raise NotImplementedError
+
+    def _record(self, values: dict[str, float]) -> None:
+        if self.log_signals:
+            for k, v in values.items():
+                self._log[k].append(v)
+
+    def log(self) -> dict[str, NDArray[np.float64]]:
+        """Per-step internal signals recorded since the last reset, ``{name: (T,) array}``."""
+        return {k: np.asarray(v, dtype=float) for k, v in self._log.items()}
+
+
+class MultiActuatorController:
+    """One :class:`ActuatorController` per actuator behind the :class:`Controller` protocol.
+
+    ``predict`` accepts one flat observation ``(n_actuators * N_FIELDS,)`` or a batch
+    ``(n_envs, n_actuators * N_FIELDS)``; each env of a batch gets its own controller copies
+    (created on first use), and ``episode_start[i]`` resets env ``i``'s controllers.
+    The action is ``u / u_max`` clipped to ``[-1, 1]``, float32, of the observation's batch shape.
+    """
+
+    def __init__(self, actuators: Sequence[ActuatorController], name: str = "") -> None:
+        self.name = name
+        self._proto = [copy.deepcopy(a) for a in actuators]
+        self.n_actuators = len(actuators)
+        self._sets: list[list[ActuatorController]] = [list(actuators)]
+        self._u_max = [a.params.u_max for a in actuators]
+        self._scale = layout.SCALE.tolist()
+
+    @property
+    def actuators(self) -> list[ActuatorController]:
+        """The controllers of the first (or only) env."""
+        return self._sets[0]
+
+    def reset(self) -> None:
+        """Reset every controller of every env."""
+        for s in self._sets:
+            for a in s:
+                a.reset()
+
+    def _controllers(self, i: int) -> list[ActuatorController]:
+        while len(self._sets) <= i:
+            s = [copy.deepcopy(a) for a in self._proto]
+            for a in s:
+                a.reset()
+            self._sets.append(s)
+        return self._sets[i]
+
+    def predict(
+        self,
+        observation: NDArray,
+        state: Any = None,
+        episode_start: NDArray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """Return ``(action, state)``; ``state`` is passed through (the controllers keep their own)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        nf = layout.N_FIELDS
+        width = self.n_actuators * nf
+        if obs.shape[-1] != width or obs.ndim > 2:
+            raise ValueError(
+                f"observation of shape {obs.shape} does not fit {self.n_actuators} actuator(s) "
+                f"x {nf} fields (expected (..., {width}) with at most one batch axis)"
+            )
+        rows = obs.reshape(-1, width).tolist()
+        starts = None if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(-1)
+        sc = self._scale
+        out = np.empty((len(rows), self.n_actuators), dtype=np.float32)
+        for i, row in enumerate(rows):
+            ctrls = self._controllers(i)
+            if starts is not None and starts[i]:
+                for c in ctrls:
+                    c.reset()
+            for j, c in enumerate(ctrls):
+                base = j * nf
+                m = [row[base + k] * sc[k] for k in range(nf)]
+                u = c.compute(m) / self._u_max[j]
+                out[i, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+        return (out.reshape(self.n_actuators) if obs.ndim == 1 else out), state
+
+    def log(self) -> dict[str, NDArray[np.float64]]:
+        """Return the internal signals of the first env, ``{name: (T, n_actuators) array}``."""
+        logs = [a.log() for a in self.actuators]
+        keys = logs[0].keys()
+        n = min((len(v) for lg in logs for v in lg.values()), default=0)
+        return {k: np.stack([lg[k][:n] for lg in logs], axis=-1) for k in keys}
+
+
+# ---- configs ------------------------------------------------------------------------------------
+def load_config(cls: type, config: str | Path | dict[str, Any] | None, default_file: str | None) -> list[Any]:
+    """Validate a controller config into one ``cls`` instance per actuator.
+
+    The config is the default YAML ``default_file`` (in ``configs/controllers/``), updated by
+    ``config`` (a mapping, or a path to a YAML file). The optional key ``per_actuator`` holds a
+    list of mappings overriding fields for actuator 0, 1, ...; it is resolved by
+    :func:`build_controller`. Unknown keys, wrong types and out-of-range values raise
+    :class:`~ehagym.physics.params.ParameterError` naming the key and the allowed range.
+    """
+    data: dict[str, Any] = {}
+    where = cls.__name__
+    if default_file is not None:
+        data.update(load_yaml(CONFIG_DIR / default_file))
+        where = default_file
+    if isinstance(config, str | Path):
+        data.update(load_yaml(config))
+        where = str(config)
+    elif isinstance(config, dict):
+        data.update(copy.deepcopy(config))
+    elif config is not None:
+        raise ParameterError(f"config must be a mapping, a YAML path or None, got {type(config).__name__}")
+    per = data.pop("per_actuator", None) or []
+    data.pop("controller", None)
+    if not isinstance(per, list) or not all(isinstance(d, dict) for d in per):
+        raise ParameterError(f"{where}: per_actuator must be a list of mappings")
+    base = params_from_dict(cls, data, where=where)
+    out = [base]
+    for i, over in enumerate(per):
+        merged = {**dataclasses.asdict(base), **over}
+        out.append(params_from_dict(cls, merged, where=f"{where}: per_actuator[{i}]"))
+    return out
+
+
+# ---- registry -----------------------------------------------------------------------------------
+_REGISTRY: dict[str, tuple[str, str, str, str]] = {
+    # name: (module, controller class, config class, default config file)
+    "pi": ("agents.pi", "PIController", "PIConfig", "pi.yaml"),
+    "qlf_dob": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_tuned.yaml"),
+    "qlf_dob_paper": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_paper.yaml"),
+    "qlf_dob_matched": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_matched.yaml"),
+    "blf_dsc": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_tuned.yaml"),
+    "blf_dsc_paper": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_paper.yaml"),
+}
+
+
+def _lookup(name: str) -> tuple[type, type, str]:
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown controller {name!r}; valid names are {list(CONTROLLERS)}")
+    mod, ctrl, cfg, default_file = _REGISTRY[name]
+    module = importlib.import_module(mod)
+    return getattr(module, ctrl), getattr(module, cfg), default_file
+
+
+#: names accepted by :func:`make_controller`
+CONTROLLERS = tuple(_REGISTRY)
+
+
+def controller_names() -> tuple[str, ...]:
+    """Return the valid controller names."""
+    return CONTROLLERS
+
+
+def build_controller(
+    name: str,
+    params: Sequence[EHAParams],
+    dt: float,
+    config: str | Path | dict[str, Any] | None = None,
+    k_c1: float | Sequence[float] | None = None,
+    x3bar_bounds: Sequence[float] | Sequence[Sequence[float]] | None = None,
+    log_signals: bool = True,
+) -> MultiActuatorController:
+    """Build controller ``name`` for actuators with nominal ``params`` without an env.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`CONTROLLERS`.
+    params : sequence of EHAParams
+        Nominal parameters, one per actuator.
+    dt : float
+        Control period [s].
+    config : mapping, path or None
+        Overrides of the default config of ``name`` (see :func:`load_config`).
+    k_c1 : float or sequence or None
+        Position-error barrier [m], scalar or per actuator (None: the config's).
+    x3bar_bounds : (lo, hi) or sequence of (lo, hi) or None
+        Load-pressure bounds [Pa] (None: Remark 4 of each actuator).
+    log_signals : bool
+        Record internal signals.
+    """
+    cls, cfg_cls, default_file = _lookup(name)
+    cfgs = load_config(cfg_cls, config, default_file)
+    n = len(params)
+    kc = [None] * n if k_c1 is None else list(np.broadcast_to(np.asarray(k_c1, dtype=float), (n,)))
+    if x3bar_bounds is None:
+        xb: list[Any] = [None] * n
+    else:
+        arr = np.asarray(x3bar_bounds, dtype=float)
+        xb = [tuple(r) for r in np.broadcast_to(arr, (n, 2))]
+    acts = [
+        cls(p, dt, cfgs[i + 1] if i + 1 < len(cfgs) else cfgs[0], k_c1=kc[i],
+            x3bar_bounds=xb[i], log_signals=log_signals)
+        for i, p in enumerate(params)
+    ]
+    return MultiActuatorController(acts, name=name)
+
+
+def make_controller(
+    name: str, env: Any, config: str | Path | dict[str, Any] | None = None, log_signals: bool = True
+) -> MultiActuatorController:
+    """Build controller ``name`` for ``env`` (one instance per actuator).
+
+    Reads ``env.unwrapped.dt`` (control period), ``n_actuators``, ``nominal_actuator_params``,
+    ``k_c1`` and ``x3bar_bounds``; nothing about the true (randomized) plant.
+    """
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; valid names are {list(CONTROLLERS)}")
+    u = env.unwrapped
+    params = list(u.nominal_actuator_params)
+    if len(params) != int(u.n_actuators):
+        raise ValueError(f"env has n_actuators={u.n_actuators} but {len(params)} nominal parameter sets")
+    return build_controller(
+        name, params, float(u.dt), config,
+        k_c1=getattr(u, "k_c1", None), x3bar_bounds=getattr(u, "x3bar_bounds", None),
+        log_signals=log_signals,
+    )
