@@ -1,0 +1,317 @@
+r"""The ``ehagym`` command line: ``evaluate``, ``reproduce``, and hooks for ``train`` and ``bench``.
+
+Examples
+--------
+Randomized benchmark (100 episodes, all controllers, summary table and box plots)::
+
+    ehagym evaluate --env ehagym/HydraulicArm-v0 \\
+        --controllers pi,qlf_dob,qlf_dob_matched,blf_dsc,blf_dsc_paper \\
+        --episodes 100 --seed 0 --out results/benchmark --workers 8
+
+The paper's experiment in simulation (Table II, Figs. 5-10)::
+
+    ehagym reproduce --out results/reproduce
+
+Overrides of any configuration value, ``--set key=value`` (repeatable):
+
+* ``env.<kwarg>=value`` -- an env keyword argument (dotted deeper keys build nested mappings);
+* ``<controller>.<key>=value`` -- a key of that controller's config;
+* ``eval.transient=value`` / ``eval.t_end=value`` -- the metric window [s].
+
+Values are parsed as int, float, then YAML (``true``, ``[1, 2]``, ``null``), else kept as text.
+
+Adding a subcommand
+-------------------
+A subcommand is a module exposing ``add_arguments(parser)`` and ``run(args) -> int``; add its
+module path to :data:`LAZY_SUBCOMMANDS`. The module is imported only when that subcommand is
+used, so ``ehagym --help`` never imports torch or SB3 (``train`` lives in ``agents.residual``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = ["LAZY_SUBCOMMANDS", "apply_overrides", "build_parser", "main", "parse_value"]
+
+#: name -> (module, one-line help). The module provides ``add_arguments(parser)`` and ``run(args)``.
+LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "train": ("agents.residual.train", "train a residual RL policy (needs ehagym[rl])"),
+    "bench": ("ehagym.bench", "speed benchmarks of the simulators"),
+}
+
+
+class CLIError(ValueError):
+    """A user error on the command line (reported without a traceback, exit status 2)."""
+
+
+def parse_value(text: str) -> Any:
+    """Parse an override value: int, float, then YAML, else the text itself.
+
+    Examples
+    --------
+    >>> [parse_value(s) for s in ("3", "1e-3", "true", "[1, 2]", "ideal")]
+    [3, 0.001, True, [1, 2], 'ideal']
+    """
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def _set_nested(d: dict[str, Any], keys: Sequence[str], value: Any) -> None:
+    for k in keys[:-1]:
+        nxt = d.setdefault(k, {})
+        if not isinstance(nxt, dict):
+            raise CLIError(f"cannot set {'.'.join(keys)}: {k!r} is already a value ({nxt!r})")
+        d = nxt
+    d[keys[-1]] = value
+
+
+def apply_overrides(
+    items: Sequence[str], controllers: Sequence[str]
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]], dict[str, Any]]:
+    """Split ``key=value`` overrides into env kwargs, controller configs and evaluation options.
+
+    Parameters
+    ----------
+    items : sequence of str
+        ``section.key=value`` strings.
+    controllers : sequence of str
+        Labels of the evaluated controllers (valid sections besides ``env`` and ``eval``).
+
+    Returns
+    -------
+    (dict, dict, dict)
+        ``env_kwargs``, ``{controller: config}``, ``{"transient": ..., "t_end": ...}``.
+
+    Raises
+    ------
+    CLIError
+        On a malformed item or an unknown section or ``eval`` key (the valid ones are listed).
+    """
+    env: dict[str, Any] = {}
+    ctrl: dict[str, dict[str, Any]] = {}
+    ev: dict[str, Any] = {}
+    sections = ["env", "eval", *controllers]
+    for item in items:
+        if "=" not in item:
+            raise CLIError(f"--set expects key=value, got {item!r}")
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        if len(parts) < 2 or not all(parts):
+            raise CLIError(f"--set key {key!r} must be section.key with section one of {sections}")
+        section, rest = parts[0], parts[1:]
+        value = parse_value(text)
+        if section == "env":
+            _set_nested(env, rest, value)
+        elif section == "eval":
+            if rest[0] not in ("transient", "t_end") or len(rest) != 1:
+                raise CLIError(f"unknown eval option {'.'.join(rest)!r}; valid eval options are "
+                               "['transient', 't_end']")
+            ev[rest[0]] = value
+        elif section in controllers:
+            _set_nested(ctrl.setdefault(section, {}), rest, value)
+        else:
+            raise CLIError(f"unknown --set section {section!r} in {item!r}; valid sections are {sections}")
+    return env, ctrl, ev
+
+
+# ---- evaluate -----------------------------------------------------------------------------------
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per CPU; 1 runs in this process)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="run episodes on local processes or on Ray (default: local)")
+    p.add_argument("--ray-address", default=None,
+                   help="address of a running Ray cluster (default: start a local Ray instance)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value: env.<kwarg>, <controller>.<key>, eval.transient "
+                        "(repeatable)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_evaluate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env", required=True,
+                   help="environment id, e.g. ehagym/EHA-v0 or ehagym/HydraulicArm-v0")
+    p.add_argument("--controllers", required=True,
+                   help="comma-separated controllers: names (pi, qlf_dob, qlf_dob_matched, blf_dsc, "
+                        "blf_dsc_paper) and/or SB3 model zips ([algo:]path.zip)")
+    p.add_argument("--episodes", type=int, default=10, help="number of randomized episodes (default 10)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="first seed; episodes use seed, seed+1, ... (default 0)")
+    p.add_argument("--out", required=True, help="output folder (JSON, CSV, Markdown, box plots)")
+    p.add_argument("--resume", action="store_true",
+                   help="reuse the finished episodes in --out and compute only the rest")
+    p.add_argument("--metrics", default=None,
+                   help="comma-separated metrics for the Markdown table and box plots (default: all)")
+    p.add_argument("--transient", type=float, default=None,
+                   help="initial transient excluded from the metrics [s] (default 0.5)")
+    p.add_argument("--no-plots", action="store_true", help="skip the box plots")
+    _add_common(p)
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, check_metric_names
+    from ehagym.evaluation.runner import evaluate, resolve_controllers
+
+    specs = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if args.episodes < 1:
+        raise CLIError("--episodes must be >= 1")
+    metrics = check_metric_names([m.strip() for m in args.metrics.split(",")]) if args.metrics else None
+    labels = [e.label for e in resolve_controllers(specs)]
+    env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, labels)
+    transient = ev.get("transient", args.transient if args.transient is not None else DEFAULT_TRANSIENT)
+    result = evaluate(
+        specs,
+        args.env,
+        range(args.seed, args.seed + args.episodes),
+        env_kwargs=env_kwargs,
+        controller_configs=ctrl_cfg,
+        transient=float(transient),
+        t_end=ev.get("t_end"),
+        workers=args.workers,
+        backend=args.backend,
+        ray_address=args.ray_address,
+        out=args.out,
+        resume=args.resume,
+        progress=not args.no_progress,
+    )
+    files = result.save(args.out, metrics)
+    if not args.no_plots:
+        from ehagym.evaluation.plots import BOX_METRICS, boxplots
+
+        box = [m for m in (metrics or BOX_METRICS) if m != "feasibility_margin"]
+        files["boxplots"] = boxplots(result, Path(args.out) / "boxplots.png", box)
+    print(result.to_markdown(metrics))
+    print(f"episodes: {result.n_computed} computed, {result.n_reused} reused")
+    for name, path in files.items():
+        print(f"wrote {name}: {path}")
+    return 0
+
+
+# ---- reproduce ----------------------------------------------------------------------------------
+
+
+def _add_reproduce(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="results/reproduce", help="output folder (default results/reproduce)")
+    p.add_argument("--settings", default="ideal,encoder8bit",
+                   help="comma-separated sensor settings (default ideal,encoder8bit)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _add_common(p)
+
+
+def _run_reproduce(args: argparse.Namespace) -> int:
+    from ehagym.evaluation import reproduce as rep
+
+    settings = [s.strip() for s in args.settings.split(",") if s.strip()]
+    env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, list(rep.CONTROLLERS))
+    out = rep.reproduce(
+        args.out,
+        settings=settings,
+        workers=args.workers,
+        backend=args.backend,
+        ray_address=args.ray_address,
+        env_overrides=env_kwargs,
+        controller_configs=ctrl_cfg,
+        transient=ev.get("transient"),
+        figures=not args.no_figures,
+        progress=not args.no_progress,
+    )
+    print(Path(out["markdown"]).read_text(encoding="utf-8"))
+    for name, path in out.items():
+        if name != "table":
+            print(f"wrote {name}: {path}")
+    return 0
+
+
+# ---- parser -------------------------------------------------------------------------------------
+
+BUILTIN_SUBCOMMANDS = {
+    "evaluate": (_add_evaluate, _run_evaluate, "evaluate controllers on randomized episodes"),
+    "reproduce": (_add_reproduce, _run_reproduce,
+                  "reproduce the paper's Table II and Figs. 5-10 in simulation"),
+}
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """Build the argument parser; the module of a lazy subcommand is imported only if it is used.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments about to be parsed (used to decide which lazy subcommand to import).
+    """
+    parser = argparse.ArgumentParser(
+        prog="ehagym",
+        description="Gymnasium environments and a controller-evaluation harness for electrohydraulic "
+                    "actuators.",
+    )
+    from ehagym import __version__
+
+    parser.add_argument("--version", action="version", version=f"ehagym {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, (add, run, help_) in BUILTIN_SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        add(p)
+        p.set_defaults(_run=run)
+    chosen = next((a for a in (argv or []) if not a.startswith("-")), None)
+    for name, (module, help_) in LAZY_SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        if chosen == name:
+            try:
+                mod = importlib.import_module(module)
+            except ImportError as err:
+                p.set_defaults(_run=_unavailable(name, module, err))
+                p.add_argument("rest", nargs=argparse.REMAINDER)
+                continue
+            mod.add_arguments(p)
+            p.set_defaults(_run=mod.run)
+        else:
+            p.add_argument("rest", nargs=argparse.REMAINDER)
+    return parser
+
+
+def _unavailable(name: str, module: str, err: Exception) -> Any:
+    def run(args: argparse.Namespace) -> int:
+        raise CLIError(f"'ehagym {name}' is not available: cannot import {module} ({err})")
+
+    return run
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ehagym`` console script.
+
+    Returns
+    -------
+    int
+        Exit status: 0 on success, 2 on a user error (a message on stderr, no traceback).
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except (ValueError, ImportError, FileNotFoundError) as err:
+        # user errors: unknown controller / env / metric / key, missing optional dependency
+        print(f"ehagym {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
+

@@ -1,0 +1,508 @@
+"""Per-episode, per-actuator performance metrics and their aggregation over seeds.
+
+Window
+------
+Every metric is computed over the *evaluation window* ``transient <= t <= t_end`` of an episode,
+where ``t = (k + 1) dt`` is the time at the end of control step ``k`` (the instant at which the
+``step`` info is sampled). The initial ``transient`` (default :data:`DEFAULT_TRANSIENT` = 0.5 s,
+as in the paper's simulations and ``/work/shared/paper/NOTES.md``) is excluded so that the start-up
+of a controller from rest (integrators filling, observers converging) does not dominate the
+steady tracking indices. ``t_end = None`` means the end of the episode.
+
+The indices of the paper (Sec. IV) are computed on the **true** tracking error ``e = y - y_d``
+(``info["e"]``), not on the measured one, so that sensor quantization in the ``encoder8bit``
+setting shows up as the tracking degradation it causes and not as measurement noise.
+
+Metrics per actuator (SI units; :data:`METRICS` lists them with units and worst-case direction):
+
+``e_max``        ``max |e|`` [m]
+``mu_e``         mean of the signed error ``sum e / n`` [m]
+``sigma_e``      sample standard deviation of ``e`` (``n - 1`` in the denominator) [m]
+``rmse``         ``sqrt(mean e^2)`` [m]
+``x3bar_max``    maximum of the load pressure ``x3bar = p_a - v p_b`` [Pa]
+``x3bar_min``    minimum of ``x3bar`` [Pa]
+``x3bar_prime_min``  minimum of the paper's ``x3bar' = p_b - p_a / v = -x3bar / v`` [Pa]; so
+                 ``x3bar_prime_min = -x3bar_max / v`` exactly, as in Table II
+``z1_violation_fraction``     share of window samples with ``|z_1| >= k_c1``
+                 (``info["constraints"]["z1"] > 0``)
+``x3bar_violation_fraction``  share of window samples with ``x3bar`` outside the configured
+                 load-pressure bounds (``constraints["x3bar_upper"] > 0`` or ``["x3bar_lower"] > 0``)
+``u_rms``        control effort, RMS of the applied valve voltage [V]
+``u_total_variation``  ``sum |u_k - u_{k-1}|`` over the window, divided by the window length
+                 [V/s]: the chatter rate (independent of episode length)
+
+Per episode: ``feasibility_margin``, the minimum over the whole episode of
+``info["feasibility_margin"]`` (a property of the drawn plant, load and reference, not of the
+controller; negative means no controller can track it within the actuator's limits).
+
+Aggregation
+-----------
+:func:`summarize` gives, for each metric, mean, sample std, median, the worst case (the direction in
+:data:`METRICS`) and a 95 % percentile-bootstrap confidence interval of the mean from a seeded
+generator (so it is reproducible). Infeasible episodes are aggregated separately and never mixed
+into the feasible statistics; failed episodes carry no metrics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "DEFAULT_TRANSIENT",
+    "METRICS",
+    "ActuatorMetrics",
+    "EpisodeTrace",
+    "MetricSpec",
+    "MetricSummary",
+    "actuator_metrics",
+    "bootstrap_ci",
+    "check_metric_names",
+    "summarize_values",
+    "window_mask",
+]
+
+#: Default initial transient excluded from the metrics [s].
+DEFAULT_TRANSIENT = 0.5
+
+Worst = Literal["max", "min", "absmax"]
+
+
+@dataclass(frozen=True, slots=True)
+class MetricSpec:
+    """Description of one metric.
+
+    Attributes
+    ----------
+    unit : str
+        SI unit of the stored value.
+    description : str
+        One-line meaning.
+    worst : {"max", "min", "absmax"}
+        Which direction is worse: largest value, smallest value, or largest magnitude (the worst
+        case keeps its sign).
+    display_unit : str
+        Unit used in tables (mm, bar, ...).
+    display_scale : float
+        Factor from the SI value to the display unit.
+    """
+
+    unit: str
+    description: str
+    worst: Worst
+    display_unit: str
+    display_scale: float
+
+
+#: Per-actuator metrics (name -> spec), in table order.
+METRICS: dict[str, MetricSpec] = {
+    "e_max": MetricSpec("m", "maximum absolute tracking error", "max", "mm", 1e3),
+    "mu_e": MetricSpec("m", "mean signed tracking error", "absmax", "mm", 1e3),
+    "sigma_e": MetricSpec("m", "standard deviation of the tracking error", "max", "mm", 1e3),
+    "rmse": MetricSpec("m", "RMS tracking error", "max", "mm", 1e3),
+    "x3bar_max": MetricSpec("Pa", "maximum load pressure p_a - v p_b", "max", "bar", 1e-5),
+    "x3bar_min": MetricSpec("Pa", "minimum load pressure p_a - v p_b", "min", "bar", 1e-5),
+    "x3bar_prime_min": MetricSpec("Pa", "minimum of p_b - p_a / v", "min", "bar", 1e-5),
+    "z1_violation_fraction": MetricSpec("-", "share of time with |z_1| >= k_c1", "max", "-", 1.0),
+    "x3bar_violation_fraction": MetricSpec(
+        "-", "share of time with the load pressure outside its bounds", "max", "-", 1.0
+    ),
+    "u_rms": MetricSpec("V", "RMS valve voltage (control effort)", "max", "V", 1.0),
+    "u_total_variation": MetricSpec("V/s", "total variation of u per second (chatter)", "max", "V/s", 1.0),
+}
+
+#: Per-episode metric (not per actuator).
+EPISODE_METRICS: dict[str, MetricSpec] = {
+    "feasibility_margin": MetricSpec(
+        "-", "episode feasibility margin (< 0: infeasible for any controller)", "min", "-", 1.0
+    ),
+}
+
+
+def check_metric_names(names: Sequence[str]) -> list[str]:
+    """Validate metric names, raising a :class:`ValueError` that lists the valid ones.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Requested metrics.
+
+    Returns
+    -------
+    list of str
+        The names, in the given order.
+    """
+    valid = list(METRICS) + list(EPISODE_METRICS)
+    bad = [n for n in names if n not in valid]
+    if bad:
+        raise ValueError(f"unknown metric(s) {bad}; valid metrics are {valid}")
+    return list(names)
+
+
+@dataclass(slots=True)
+class EpisodeTrace:
+    """Signals recorded from one episode, one row per control step.
+
+    Attributes
+    ----------
+    dt : float
+        Control period [s].
+    e : ndarray, shape (n, n_act)
+        True tracking error ``y - y_d`` [m].
+    x3bar : ndarray, shape (n, n_act)
+        Load pressure ``p_a - v p_b`` [Pa].
+    u : ndarray, shape (n, n_act)
+        Applied valve voltage [V].
+    v : ndarray, shape (n_act,)
+        Area ratio ``A_b / A_a`` of each actuator [-].
+    z1 : ndarray, shape (n, n_act) or None
+        Signed position-barrier constraint (``> 0``: violated).
+    x3bar_upper, x3bar_lower : ndarray, shape (n, n_act) or None
+        Signed load-pressure constraints (``> 0``: violated).
+    feasibility_margin : ndarray, shape (n, ...) or None
+        Per-step feasibility margin from the env info.
+    y, y_d : ndarray, shape (n, n_act) or None
+        True position and reference [m] (for plots).
+    """
+
+    dt: float
+    e: NDArray[np.float64]
+    x3bar: NDArray[np.float64]
+    u: NDArray[np.float64]
+    v: NDArray[np.float64]
+    z1: NDArray[np.float64] | None = None
+    x3bar_upper: NDArray[np.float64] | None = None
+    x3bar_lower: NDArray[np.float64] | None = None
+    feasibility_margin: NDArray[np.float64] | None = None
+    y: NDArray[np.float64] | None = None
+    y_d: NDArray[np.float64] | None = None
+
+    @property
+    def n_steps(self) -> int:
+        """Number of recorded control steps."""
+        return int(self.e.shape[0])
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Time at the end of each step, ``(k + 1) dt`` [s]."""
+        return (np.arange(self.n_steps) + 1.0) * self.dt
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorMetrics:
+    """Metrics of one actuator over one episode's window (SI units; see :data:`METRICS`)."""
+
+    e_max: float
+    mu_e: float
+    sigma_e: float
+    rmse: float
+    x3bar_max: float
+    x3bar_min: float
+    x3bar_prime_min: float
+    z1_violation_fraction: float
+    x3bar_violation_fraction: float
+    u_rms: float
+    u_total_variation: float
+
+    def as_dict(self) -> dict[str, float]:
+        """Plain ``{metric: value}`` mapping."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+def window_mask(n_steps: int, dt: float, transient: float, t_end: float | None = None) -> NDArray[np.bool_]:
+    """Boolean mask of the steps inside the evaluation window ``transient <= t <= t_end``.
+
+    Parameters
+    ----------
+    n_steps : int
+        Number of control steps.
+    dt : float
+        Control period [s].
+    transient : float
+        Initial transient excluded [s].
+    t_end : float or None
+        End of the window [s]; ``None`` for the end of the episode.
+
+    Raises
+    ------
+    ValueError
+        If fewer than two samples fall inside the window.
+    """
+    t = (np.arange(n_steps) + 1.0) * dt
+    # a boundary on a sample instant is inclusive despite rounding of (k + 1) * dt
+    tol = 1e-6 * dt
+    mask = t >= transient - tol
+    if t_end is not None:
+        mask &= t <= t_end + tol
+    if int(mask.sum()) < 2:
+        raise ValueError(
+            f"evaluation window [{transient}, {t_end if t_end is not None else 'end'}] s holds "
+            f"{int(mask.sum())} sample(s) of an episode of {n_steps} steps x {dt} s; "
+            "shorten the transient or lengthen the episode"
+        )
+    return mask
+
+
+def _violation_fraction(*signals: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """Share of samples (per column) where any of the signed constraint signals is > 0."""
+    present = [s for s in signals if s is not None]
+    if not present:
+        return np.full(1, np.nan)
+    viol = np.zeros(present[0].shape, dtype=bool)
+    for s in present:
+        viol |= s > 0.0
+    return viol.mean(axis=0)
+
+
+def actuator_metrics(
+    trace: EpisodeTrace, transient: float = DEFAULT_TRANSIENT, t_end: float | None = None
+) -> list[ActuatorMetrics]:
+    """Compute the per-actuator metrics of one episode over its evaluation window.
+
+    Parameters
+    ----------
+    trace : EpisodeTrace
+        Recorded signals.
+    transient : float
+        Initial transient excluded [s].
+    t_end : float or None
+        End of the window [s].
+
+    Returns
+    -------
+    list of ActuatorMetrics
+        One entry per actuator.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> e = np.array([[0.0], [1e-3], [-1e-3], [2e-3]])
+    >>> tr = EpisodeTrace(dt=0.1, e=e, x3bar=np.zeros((4, 1)), u=np.zeros((4, 1)), v=np.array([0.5]))
+    >>> m = actuator_metrics(tr, transient=0.2)[0]
+    >>> round(m.e_max, 6), round(m.mu_e, 6)
+    (0.002, 0.000667)
+    """
+    mask = window_mask(trace.n_steps, trace.dt, transient, t_end)
+    e = np.asarray(trace.e, dtype=float)[mask]
+    x3 = np.asarray(trace.x3bar, dtype=float)[mask]
+    u = np.asarray(trace.u, dtype=float)[mask]
+    v = np.asarray(trace.v, dtype=float)
+    n_act = e.shape[1]
+
+    def _w(a: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+        return None if a is None else np.asarray(a, dtype=float)[mask]
+
+    z1_frac = _violation_fraction(_w(trace.z1))
+    x3_frac = _violation_fraction(_w(trace.x3bar_upper), _w(trace.x3bar_lower))
+    duration = e.shape[0] * trace.dt
+    mu = e.mean(axis=0)
+    sigma = e.std(axis=0, ddof=1)
+    x3_max = x3.max(axis=0)
+    out = []
+    for i in range(n_act):
+        out.append(
+            ActuatorMetrics(
+                e_max=float(np.abs(e[:, i]).max()),
+                mu_e=float(mu[i]),
+                sigma_e=float(sigma[i]),
+                rmse=float(np.sqrt(np.mean(e[:, i] ** 2))),
+                x3bar_max=float(x3_max[i]),
+                x3bar_min=float(x3[:, i].min()),
+                x3bar_prime_min=float(-x3_max[i] / v[i]),
+                z1_violation_fraction=float(z1_frac[i] if z1_frac.size == n_act else np.nan),
+                x3bar_violation_fraction=float(x3_frac[i] if x3_frac.size == n_act else np.nan),
+                u_rms=float(np.sqrt(np.mean(u[:, i] ** 2))),
+                u_total_variation=float(np.abs(np.diff(u[:, i])).sum() / duration),
+            )
+        )
+    return out
+
+
+def episode_feasibility_margin(trace: EpisodeTrace) -> float | None:
+    """Minimum of the per-step feasibility margin over the whole episode (``None`` if not reported)."""
+    if trace.feasibility_margin is None:
+        return None
+    fm = np.asarray(trace.feasibility_margin, dtype=float)
+    if fm.size == 0:
+        return None
+    return float(np.min(fm))
+
+
+# ---- aggregation --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class MetricSummary:
+    """Statistics of one metric over a set of episodes.
+
+    Attributes
+    ----------
+    n : int
+        Number of episodes with a finite value.
+    mean, std, median : float
+        Sample mean, sample standard deviation (``n - 1``; 0 for ``n = 1``) and median.
+    worst : float
+        Worst case in the metric's direction (:attr:`MetricSpec.worst`).
+    ci_low, ci_high : float
+        95 % percentile-bootstrap confidence interval of the mean.
+    """
+
+    n: int
+    mean: float
+    std: float
+    median: float
+    worst: float
+    ci_low: float
+    ci_high: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        """Plain mapping of the statistics."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+def bootstrap_ci(
+    values: NDArray[np.float64], *, seed: int = 0, n_resamples: int = 2000, level: float = 0.95
+) -> tuple[float, float]:
+    """Percentile-bootstrap confidence interval of the mean, from a seeded generator.
+
+    Parameters
+    ----------
+    values : ndarray, shape (n,)
+        Sample.
+    seed : int
+        Seed of :func:`numpy.random.default_rng` (the interval is reproducible).
+    n_resamples : int
+        Number of bootstrap resamples.
+    level : float
+        Confidence level.
+
+    Returns
+    -------
+    (float, float)
+        Lower and upper bounds; both equal the value for a single sample.
+    """
+    x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        return (float("nan"), float("nan"))
+    if x.size == 1:
+        return (float(x[0]), float(x[0]))
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, x.size, size=(n_resamples, x.size))
+    means = x[idx].mean(axis=1)
+    alpha = (1.0 - level) / 2.0
+    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
+    return (float(lo), float(hi))
+
+
+def summarize_values(values: Sequence[float], worst: Worst, *, seed: int = 0) -> MetricSummary:
+    """Aggregate the per-episode values of one metric (non-finite values are dropped).
+
+    Parameters
+    ----------
+    values : sequence of float
+        One value per episode.
+    worst : {"max", "min", "absmax"}
+        Direction of the worst case.
+    seed : int
+        Seed of the bootstrap.
+
+    Returns
+    -------
+    MetricSummary
+        The statistics (NaN everywhere and ``n = 0`` for an empty sample).
+
+    Examples
+    --------
+    >>> s = summarize_values([1.0, 2.0, 3.0, 10.0], "max")
+    >>> s.mean, s.median, s.worst
+    (4.0, 2.5, 10.0)
+    """
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        nan = float("nan")
+        return MetricSummary(0, nan, nan, nan, nan, nan, nan)
+    if worst == "max":
+        w = float(x.max())
+    elif worst == "min":
+        w = float(x.min())
+    else:
+        w = float(x[np.argmax(np.abs(x))])
+    lo, hi = bootstrap_ci(x, seed=seed)
+    return MetricSummary(
+        n=int(x.size),
+        mean=float(x.mean()),
+        std=float(x.std(ddof=1)) if x.size > 1 else 0.0,
+        median=float(np.median(x)),
+        worst=w,
+        ci_low=lo,
+        ci_high=hi,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class GroupSummary:
+    """Aggregated metrics of a group of episodes (the feasible or the infeasible ones).
+
+    Attributes
+    ----------
+    n_episodes : int
+        Episodes in the group (successful ones only).
+    actuators : list of dict
+        Per actuator, ``{metric: MetricSummary}``.
+    episode : dict
+        ``{metric: MetricSummary}`` of the per-episode metrics.
+    """
+
+    n_episodes: int
+    actuators: list[dict[str, MetricSummary]] = field(default_factory=list)
+    episode: dict[str, MetricSummary] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready mapping."""
+        return {
+            "n_episodes": self.n_episodes,
+            "actuators": [{k: s.as_dict() for k, s in a.items()} for a in self.actuators],
+            "episode": {k: s.as_dict() for k, s in self.episode.items()},
+        }
+
+
+def summarize_group(
+    per_actuator: Sequence[Sequence[Mapping[str, float]]],
+    feasibility: Sequence[float | None],
+    n_actuators: int,
+    *,
+    seed: int = 0,
+) -> GroupSummary:
+    """Aggregate per-episode metrics over episodes.
+
+    Parameters
+    ----------
+    per_actuator : sequence over episodes of sequence over actuators of ``{metric: value}``
+        The successful episodes' metrics.
+    feasibility : sequence of float or None
+        Feasibility margin of each of those episodes.
+    n_actuators : int
+        Number of actuators.
+    seed : int
+        Bootstrap seed.
+    """
+    acts: list[dict[str, MetricSummary]] = []
+    for i in range(n_actuators):
+        acts.append(
+            {
+                name: summarize_values([ep[i][name] for ep in per_actuator], spec.worst, seed=seed)
+                for name, spec in METRICS.items()
+            }
+        )
+    ep = {
+        "feasibility_margin": summarize_values(
+            [f for f in feasibility if f is not None], EPISODE_METRICS["feasibility_margin"].worst, seed=seed
+        )
+    }
+    return GroupSummary(n_episodes=len(per_actuator), actuators=acts, episode=ep)

@@ -1,0 +1,145 @@
+"""Tests of the ``ehagym`` command line: help, outputs, overrides, bad input, resume after SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import standin  # noqa: F401  (registers standin:ToyEHA-v0)
+
+from ehagym.cli import apply_overrides, main
+
+TOY = "standin:ToyEHA-v0"
+TESTS_DIR = str(Path(__file__).resolve().parent)
+FAST = ["--set", "env.episode_length=0.3", "--set", "eval.transient=0.05", "--workers", "1", "--no-progress"]
+
+
+def test_help(capsys):
+    for argv in (["--help"], ["evaluate", "--help"], ["reproduce", "--help"]):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "evaluate" in out and "reproduce" in out and "--controllers" in out and "--resume" in out
+
+
+def test_evaluate_writes_outputs(tmp_path, capsys):
+    out = tmp_path / "ev"
+    rc = main(["evaluate", "--env", TOY, "--controllers", "pi", "--episodes", "3", "--out", str(out), *FAST])
+    assert rc == 0
+    for name in ("summary.json", "summary.csv", "episodes.csv", "summary.md", "boxplots.png", "run.json"):
+        assert (out / name).stat().st_size > 0, name
+    data = json.loads((out / "summary.json").read_text())
+    assert data["seeds"] == [0, 1, 2] and data["env_kwargs"] == {"episode_length": 0.3}
+    assert "episodes: 3 computed, 0 reused" in capsys.readouterr().out
+
+
+def _e_max(out: Path) -> float:
+    data = json.loads((out / "summary.json").read_text())
+    return data["summaries"]["pi"]["feasible"]["actuators"][0]["e_max"]["mean"]
+
+
+def test_set_overrides_change_the_result(tmp_path):
+    args = ["evaluate", "--env", TOY, "--controllers", "pi", "--episodes", "2", "--no-plots", *FAST]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b"), "--set", "pi.k_p=400"]) == 0
+    assert main([*args, "--out", str(tmp_path / "c"), "--set", "env.gain_spread=0.0"]) == 0
+    assert main([*args, "--out", str(tmp_path / "d"), "--set", "eval.transient=0.2"]) == 0
+    a = _e_max(tmp_path / "a")
+    assert _e_max(tmp_path / "b") < a
+    assert _e_max(tmp_path / "c") != a
+    assert _e_max(tmp_path / "d") != a
+    cfg = json.loads((tmp_path / "b" / "summary.json").read_text())["controller_configs"]
+    assert cfg == {"pi": {"k_p": 400}}
+
+
+def test_apply_overrides_parsing():
+    env, ctrl, ev = apply_overrides(
+        ["env.sensors=encoder8bit", "env.randomization.payload=2.5", "qlf_dob.k1=1e3", "eval.t_end=2"],
+        ["qlf_dob"])
+    assert env == {"sensors": "encoder8bit", "randomization": {"payload": 2.5}}
+    assert ctrl == {"qlf_dob": {"k1": 1000.0}} and ev == {"t_end": 2}
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--controllers", "pi,nope"], "valid controllers are"),
+        (["--env", "ehagym/Nope-v0"], "valid ids are"),
+        (["--metrics", "e_max,nope"], "valid metrics are"),
+        (["--set", "env.nope=1"], "valid options are"),
+        (["--set", "pi.nope=1"], "valid keys are"),
+        (["--set", "nope.k=1"], "valid sections are"),
+        (["--set", "eval.nope=1"], "valid eval options"),
+        (["--set", "novalue"], "key=value"),
+    ],
+)
+def test_bad_input_is_a_clear_error(tmp_path, capsys, extra, message):
+    argv = ["evaluate", "--env", TOY, "--controllers", "pi", "--episodes", "1", "--out", str(tmp_path), *FAST]
+    for flag in ("--controllers", "--env"):
+        if flag in extra:
+            i = argv.index(flag)
+            del argv[i:i + 2]
+    rc = main(argv + extra)
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert message in err and "Traceback" not in err
+
+
+def test_lazy_subcommand_hook(capsys):
+    # "bench" is wired through LAZY_SUBCOMMANDS; a missing module is a clear error, not a crash
+    from ehagym import cli
+
+    cli.LAZY_SUBCOMMANDS["selftest-missing"] = ("ehagym._no_such_module", "placeholder")
+    try:
+        assert main(["selftest-missing"]) == 2
+        assert "not available" in capsys.readouterr().err
+    finally:
+        del cli.LAZY_SUBCOMMANDS["selftest-missing"]
+
+
+def _spawn(out: Path, *extra: str) -> subprocess.Popen:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([TESTS_DIR, env.get("PYTHONPATH", "")])
+    cmd = [sys.executable, "-m", "ehagym.cli", "evaluate", "--env", TOY, "--controllers", "pi",
+           "--episodes", "12", "--out", str(out), "--no-plots", "--no-progress", "--workers", "1",
+           "--set", "env.episode_length=0.3", "--set", "env.step_delay=0.004", "--set", "eval.transient=0.05",
+           *extra]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def test_resume_after_sigkill(tmp_path):
+    out = tmp_path / "killed"
+    ep_dir = out / "episodes" / "pi"
+    proc = _spawn(out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if ep_dir.exists() and len(list(ep_dir.glob("seed_*.json"))) >= 3:
+            break
+        if proc.poll() is not None:
+            pytest.fail(f"run ended before it could be killed: {proc.communicate()}")
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    assert proc.returncode == -signal.SIGKILL
+    finished = sorted(ep_dir.glob("seed_*.json"))
+    assert 3 <= len(finished) < 12, "killed mid-run"
+    for f in finished:
+        json.loads(f.read_text())  # every file written is complete (atomic replace)
+    stamps = {f.name: f.stat().st_mtime_ns for f in finished}
+
+    proc = _spawn(out, "--resume")
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    n_done = len(finished)
+    assert f"episodes: {12 - n_done} computed, {n_done} reused" in stdout
+    assert {f.name: f.stat().st_mtime_ns for f in finished} == stamps, "finished episodes not recomputed"
+    data = json.loads((out / "summary.json").read_text())
+    assert len(data["episodes"]) == 12 and data["n_reused"] == n_done
