@@ -21,13 +21,19 @@ class ToyEHAEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, n_actuators: int = 1, episode_length: float = 0.5, dt: float = 0.01,
-                 gain_spread: float = 0.3, infeasible_above: float = 10.0, step_delay: float = 0.0):
+                 gain_spread: float = 0.3, infeasible_above: float = 10.0, step_delay: float = 0.0,
+                 sensors: str = "ideal", randomize: bool = True, payload: float = 1.0):
         self.n_actuators = int(n_actuators)
         self.episode_length = float(episode_length)
         self.dt = float(dt)
         self.gain_spread = float(gain_spread)
         self.infeasible_above = float(infeasible_above)
         self.step_delay = float(step_delay)  # wall-clock sleep per step [s] (to test killing a run)
+        if sensors not in ("ideal", "encoder8bit"):
+            raise ValueError(f"unknown sensors preset {sensors!r}")
+        self.sensors = sensors  # "encoder8bit": measured y quantized to 1 mm
+        self.randomize = bool(randomize)
+        self.payload = float(payload)
         self.nominal_actuator_params = tuple(EHAParams() for _ in range(self.n_actuators))
         self.k_c1 = 1e-3
         self.x3bar_bounds = (-20e5, 35e5)
@@ -39,6 +45,9 @@ class ToyEHAEnv(gym.Env):
     def _draw(self):
         r = self.np_random
         n = self.n_actuators
+        if not self.randomize:
+            return {"gain": [0.05] * n, "dist": [0.002 * self.payload] * n, "phase": [0.0] * n,
+                    "difficulty": 0.0}
         return {
             "gain": (0.05 * (1.0 + self.gain_spread * r.uniform(-1, 1, n))).tolist(),
             "dist": (0.01 * r.normal(size=n)).tolist(),
@@ -67,8 +76,9 @@ class ToyEHAEnv(gym.Env):
         t = self._k * self.dt
         yd, yd1 = self._ref(t)
         z = np.zeros(self.n_actuators)
-        vals = {"y": self._y, "ydot": z, "p_a": z + 1e6, "p_b": z + 1e6, "x_v": z, "y_d": yd, "yd_1": yd1,
-                "yd_2": z, "yd_3": z, "yd_4": z, "e": self._y - yd, "u_prev": self._u}
+        y = np.round(self._y / 1e-3) * 1e-3 if self.sensors == "encoder8bit" else self._y
+        vals = {"y": y, "ydot": z, "p_a": z + 1e6, "p_b": z + 1e6, "x_v": z, "y_d": yd, "yd_1": yd1,
+                "yd_2": z, "yd_3": z, "yd_4": z, "e": y - yd, "u_prev": self._u}
         o = layout.encode(vals, self.n_actuators)
         high = layout.obs_high(self.n_actuators)
         return np.clip(o, -high, high).astype(np.float32)

@@ -268,3 +268,29 @@ def test_results_written_and_resume_recomputes_only_missing(tmp_path):
     assert EpisodeResult.from_dict(data["episodes"][0]) == res.episodes[0]
     assert files["episodes_csv"].read_text().count("\n") == 7
     assert "| pi |" in files["markdown"].read_text()
+
+
+# ---- reproduce: file shapes (stand-in env; the real arm is checked in test_reproduce_arm) ---------
+
+
+def test_reproduce_writes_table2_shape(tmp_path):
+    from ehagym.evaluation import reproduce as R
+
+    out = R.reproduce(tmp_path, controllers=["pi"], env_id=TOY, workers=1, transient=0.05,
+                      base_env_kwargs={"n_actuators": 2, "episode_length": 0.3, "randomize": False})
+    doc = json.loads((tmp_path / "table2.json").read_text())
+    assert set(doc["setting"]) == {"ideal", "encoder8bit"}
+    for setting in ("ideal", "encoder8bit"):
+        arms = doc["setting"][setting]["pi"]
+        assert set(arms) == {"upper", "fore"}
+        for arm in arms.values():
+            assert set(arm) == set(R.TABLE2_KEYS)
+            assert arm["x3bar_prime_min_bar"] < 0 < arm["e_max_mm"]
+    # the sensor setting reaches the env: quantized measurements change the result
+    assert doc["setting"]["ideal"]["pi"]["upper"] != doc["setting"]["encoder8bit"]["pi"]["upper"]
+    md = (tmp_path / "table2.md").read_text()
+    assert "paper PI" in md and "| upper | e_max_mm |" in md and "3.690" in md
+    assert (tmp_path / "figures" / "ideal" / "fig5_tracking_errors.png").stat().st_size > 0
+    assert out["table2"] == tmp_path / "table2.json"
+    with pytest.raises(ValueError, match="valid settings"):
+        R.reproduce(tmp_path, settings=["bench9"], env_id=TOY)

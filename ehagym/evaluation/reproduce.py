@@ -1,0 +1,327 @@
+"""The paper's experiment (Sec. IV) in simulation: Table II and Figs. 5-10.
+
+Setup: ``ehagym/HydraulicArm-v0`` with the nominal plant (no parameter randomization), the paper's
+references ``y_1d = 29 sin(1.4 pi t) mm`` (upper arm) and ``y_2d = 29 sin(2 pi t) mm`` (forearm),
+a 1 kg payload disc on the forearm tip and no extra tip load, each controller of
+:data:`CONTROLLERS` run once per sensor setting:
+
+``ideal``
+    Measured signals equal the true ones.
+``encoder8bit``
+    The bench's 8-bit relative joint encoders (1.4 deg per count) and a filtered-difference
+    velocity (``ehagym.scenario.sensors.PRESETS["encoder8bit"]``).
+
+The indices are computed on the true tracking error over ``t >= TRANSIENT`` (see
+:mod:`ehagym.evaluation.metrics`). Outputs in ``DIR``: ``table2.json``
+(``{"setting": {setting: {controller: {arm: {index: value}}}}}``), ``table2.md`` (beside the
+paper's Table II), ``summary_<setting>.json`` (full results) and PNG figures
+``figures/<setting>/fig5_tracking_errors.png`` ... ``fig10_parameter_estimates.png`` drawn from
+the env info and the controllers' ``log()``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ehagym.evaluation.metrics import METRICS
+from ehagym.evaluation.runner import EvaluationResult, atomic_write_text, evaluate
+
+__all__ = [
+    "ARMS",
+    "CONTROLLERS",
+    "ENV_ID",
+    "PAPER_TABLE2",
+    "SETTINGS",
+    "TABLE2_KEYS",
+    "draw_figures",
+    "markdown",
+    "reproduce",
+    "table2",
+]
+
+ENV_ID = "ehagym/HydraulicArm-v0"
+#: Controllers of the reproduction (``blf_dsc`` is the tuned proposed controller).
+CONTROLLERS = ("pi", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper")
+ARMS = ("upper", "fore")
+#: Episode length [s] (about 7 periods of the 0.7 Hz upper-arm reference) and metric transient [s].
+EPISODE_LENGTH = 10.0
+TRANSIENT = 0.5
+SEED = 0
+
+#: Env kwargs common to both settings: nominal plant, paper references, 1 kg payload.
+BASE_ENV_KWARGS: dict[str, Any] = {
+    "randomize": False,
+    "payload": 1.0,
+    "episode_length": EPISODE_LENGTH,
+}
+#: The two sensor settings (env kwargs on top of :data:`BASE_ENV_KWARGS`).
+SETTINGS: dict[str, dict[str, Any]] = {
+    "ideal": {"sensors": "ideal"},
+    "encoder8bit": {"sensors": "encoder8bit"},
+}
+
+#: ``table2.json`` index -> (metric of :mod:`metrics`, display factor).
+TABLE2_KEYS: dict[str, tuple[str, float]] = {
+    "e_max_mm": ("e_max", 1e3),
+    "mu_e_mm": ("mu_e", 1e3),
+    "sigma_e_mm": ("sigma_e", 1e3),
+    "x3bar_max_bar": ("x3bar_max", 1e-5),
+    "x3bar_min_bar": ("x3bar_min", 1e-5),
+    "x3bar_prime_min_bar": ("x3bar_prime_min", 1e-5),
+    "rmse_mm": ("rmse", 1e3),
+    "z1_violation_fraction": ("z1_violation_fraction", 1.0),
+}
+
+#: Table II of the paper (bench experiment): column -> arm -> index. Only a comparison column.
+PAPER_TABLE2: dict[str, dict[str, dict[str, float]]] = {
+    "PI": {
+        "upper": {"e_max_mm": 3.69, "mu_e_mm": 0.06, "sigma_e_mm": 1.21, "x3bar_max_bar": 41.92,
+                  "x3bar_prime_min_bar": -67.40},
+        "fore": {"e_max_mm": 3.41, "mu_e_mm": 0.02, "sigma_e_mm": 1.49, "x3bar_max_bar": 27.37,
+                 "x3bar_prime_min_bar": -44.02},
+    },
+    "QLFDOB": {
+        "upper": {"e_max_mm": 2.17, "mu_e_mm": 0.14, "sigma_e_mm": 1.29, "x3bar_max_bar": 28.16,
+                  "x3bar_prime_min_bar": -45.28},
+        "fore": {"e_max_mm": 2.86, "mu_e_mm": 0.11, "sigma_e_mm": 1.53, "x3bar_max_bar": 20.62,
+                 "x3bar_prime_min_bar": -33.16},
+    },
+    "Proposed": {
+        "upper": {"e_max_mm": 0.94, "mu_e_mm": 0.16, "sigma_e_mm": 0.47, "x3bar_max_bar": 23.28,
+                  "x3bar_prime_min_bar": -37.44},
+        "fore": {"e_max_mm": 1.17, "mu_e_mm": 0.16, "sigma_e_mm": 0.59, "x3bar_max_bar": 18.10,
+                 "x3bar_prime_min_bar": -29.10},
+    },
+}
+#: Which paper column each simulated controller is compared with.
+PAPER_COLUMN = {"pi": "PI", "qlf_dob": "QLFDOB", "qlf_dob_matched": "QLFDOB", "blf_dsc": "Proposed",
+                "blf_dsc_paper": "Proposed"}
+
+
+def table2(result: EvaluationResult) -> dict[str, dict[str, dict[str, float | None]]]:
+    """Table II indices of one setting: ``{controller: {arm: {index: value}}}`` in mm / bar.
+
+    A failed episode gives ``None`` for every index and its reason under ``"failed"``.
+    """
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for label in result.controllers:
+        ep = result.episode(label, result.seeds[0])
+        arms: dict[str, dict[str, Any]] = {}
+        for i, arm in enumerate(ARMS):
+            if ep.status != "ok":
+                arms[arm] = {k: None for k in TABLE2_KEYS} | {"failed": ep.reason}
+                continue
+            m = ep.actuators[i].as_dict()
+            arms[arm] = {k: _finite(m[name] * scale) for k, (name, scale) in TABLE2_KEYS.items()}
+        out[label] = arms
+    return out
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _fmt(x: Any) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.3f}" if abs(x) < 100 else f"{x:.1f}"
+    return str(x)
+
+
+def markdown(tables: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:
+    """Markdown tables of the simulated indices beside the paper's Table II (experiment)."""
+    lines = [
+        "# Table II in simulation",
+        "",
+        f"`{meta['env_id']}`, nominal plant, paper sines, {meta['payload']} kg payload, "
+        f"{meta['episode_length']} s episode, indices on the true error over t >= {meta['transient']} s. "
+        "The last three columns are the paper's bench experiment (Table II) for comparison: "
+        "PI ~ `pi`, QLFDOB ~ `qlf_dob`/`qlf_dob_matched`, Proposed ~ `blf_dsc`/`blf_dsc_paper`. "
+        "The paper gives no x3bar_min, RMS or violation share (`-`).",
+        "",
+    ]
+    for setting, tab in tables.items():
+        ctrls = list(tab)
+        head = ["arm", "index", *ctrls, "paper PI", "paper QLFDOB", "paper Proposed"]
+        lines += [f"## Setting `{setting}`", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for arm in ARMS:
+            for key in TABLE2_KEYS:
+                row = [arm, key] + [_fmt(tab[c][arm].get(key)) for c in ctrls]
+                row += [_fmt(PAPER_TABLE2[col][arm].get(key)) for col in ("PI", "QLFDOB", "Proposed")]
+                lines.append("| " + " | ".join(row) + " |")
+        failed = [(c, tab[c][a]["failed"]) for c in ctrls for a in ARMS[:1] if "failed" in tab[c][a]]
+        if failed:
+            lines.append("")
+            lines += [f"- `{c}` failed: {r}" for c, r in failed]
+        lines.append("")
+    return "\n".join(lines)
+
+
+# ---- figures ------------------------------------------------------------------------------------
+
+
+def _log_keys(log: Mapping[str, Any], pattern: str) -> list[str]:
+    rx = re.compile(pattern)
+    return sorted((k for k in log if rx.fullmatch(k)), key=lambda k: [int(t) if t.isdigit() else t
+                                                                     for t in re.split(r"(\d+)", k)])
+
+
+def draw_figures(result: EvaluationResult, folder: Path) -> dict[str, Path]:
+    """Figures like the paper's Figs. 5-10 for one setting (from the traces and controller logs)."""
+    from ehagym.evaluation.plots import time_series
+
+    folder.mkdir(parents=True, exist_ok=True)
+    seed = result.seeds[0]
+    tr = {c: result.traces[(c, seed)] for c in result.controllers if (c, seed) in result.traces}
+    arm_names = ["upper arm (y_1)", "forearm (y_2)"]
+    files: dict[str, Path] = {}
+    series = {c: (t.t, t.e) for c, (t, _) in tr.items()}
+    files["fig5"] = time_series(series, folder / "fig5_tracking_errors.png", ylabel="e [mm]", scale=1e3,
+                                title="Fig. 5: position tracking errors (true)", panel_names=arm_names)
+    series = {c: (t.t, t.x3bar) for c, (t, _) in tr.items()}
+    any_tr = next(iter(tr.values()))[0] if tr else None
+    bands = None
+    if any_tr is not None and any_tr.x3bar_upper is not None:
+        hi = any_tr.x3bar - any_tr.x3bar_upper  # the bounds themselves
+        lo = any_tr.x3bar + any_tr.x3bar_lower
+        bands = [(float(lo[0, i]) * 1e-5, float(hi[0, i]) * 1e-5) for i in range(hi.shape[1])]
+    files["fig6"] = time_series(series, folder / "fig6_load_pressures.png", ylabel="x3bar [bar]", scale=1e-5,
+                                title="Fig. 6: load pressures p_a - v p_b (dashed: bounds)",
+                                panel_names=arm_names, bands=bands)
+
+    def log_figure(ctrls: Sequence[str], pattern: str, name: str, title: str, ylabel: str,
+                   per_key_panels: bool = False) -> None:
+        for c in ctrls:
+            if c not in tr:
+                continue
+            t, log = tr[c]
+            keys = _log_keys(log, pattern)
+            if not keys:
+                continue
+            tt = (np.arange(np.asarray(log[keys[0]]).shape[0]) + 1.0) * t.dt
+            if per_key_panels:  # one panel per key, one line per arm
+                data = {arm: (tt, np.stack([np.asarray(log[k], dtype=float).reshape(len(tt), -1)[:, i]
+                                            for k in keys], axis=1))
+                        for i, arm in enumerate(("upper", "fore"))}
+                panels = keys
+            else:  # one panel per arm, one line per key
+                data = {k: (tt, np.asarray(log[k], dtype=float).reshape(len(tt), -1)) for k in keys}
+                panels = arm_names
+            files[name] = time_series(data, folder / f"{name}_{c}.png", ylabel=ylabel,
+                                      title=f"{title} ({c})", panel_names=panels)
+
+    log_figure(("blf_dsc", "blf_dsc_paper"), r"S_?\d", "fig7_surface_errors",
+               "Fig. 7: dynamic-surface errors S_i", "S_i [SI]")
+    log_figure(("qlf_dob", "qlf_dob_matched"), r"(d_?alpha_?\d(_dot)?|alpha_?\d_?dot)", "fig8_alpha_dot",
+               "Fig. 8: virtual-control derivatives", "alpha_i dot [SI]")
+    log_figure(("blf_dsc", "blf_dsc_paper", "qlf_dob"), r"d_?hat", "fig9_disturbance",
+               "Fig. 9: disturbance estimates", "d_hat [m/s^2]")
+    log_figure(("blf_dsc", "blf_dsc_paper"), r"theta_?hat_?\d", "fig10_parameter_estimates",
+               "Fig. 10: parameter estimates", "theta_hat_i [SI]", per_key_panels=True)
+    return files
+
+
+# ---- driver -------------------------------------------------------------------------------------
+
+
+def reproduce(
+    out: str | os.PathLike[str] = "results/reproduce",
+    *,
+    settings: Sequence[str] = ("ideal", "encoder8bit"),
+    controllers: Sequence[str] = CONTROLLERS,
+    env_id: str = ENV_ID,
+    base_env_kwargs: Mapping[str, Any] | None = None,
+    workers: int | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
+    env_overrides: Mapping[str, Any] | None = None,
+    controller_configs: Mapping[str, Mapping[str, Any]] | None = None,
+    transient: float | None = None,
+    figures: bool = True,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Run the reproduction and write its files to ``out``.
+
+    Parameters
+    ----------
+    out : path
+        Output folder.
+    settings : sequence of str
+        Sensor settings, keys of :data:`SETTINGS`.
+    controllers : sequence of str
+        Controllers to run (default :data:`CONTROLLERS`).
+    env_id : str
+        Environment (default :data:`ENV_ID`).
+    base_env_kwargs : mapping, optional
+        Env kwargs common to the settings (default :data:`BASE_ENV_KWARGS`).
+    workers : int or None
+        Local worker processes (``None``: one per CPU).
+    backend : {"local", "ray"}
+        Where the episodes run.
+    ray_address : str or None
+        Address of a Ray cluster.
+    env_overrides : mapping, optional
+        Env kwargs on top of the setting's (``--set env.key=value``).
+    controller_configs : mapping, optional
+        ``{controller: config}`` overrides.
+    transient : float or None
+        Metric transient [s] (default :data:`TRANSIENT`).
+    figures : bool
+        Draw the PNG figures.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        ``{"table2": Path, "markdown": Path, "table": dict, ...figure paths}``.
+
+    Raises
+    ------
+    ValueError
+        On an unknown setting (the valid ones are listed).
+    """
+    bad = [s for s in settings if s not in SETTINGS]
+    if bad:
+        raise ValueError(f"unknown setting(s) {bad}; valid settings are {list(SETTINGS)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    transient = TRANSIENT if transient is None else float(transient)
+    t0 = time.perf_counter()
+    tables: dict[str, Any] = {}
+    files: dict[str, Any] = {}
+    env_kwargs_all: dict[str, Any] = {}
+    for setting in settings:
+        base = BASE_ENV_KWARGS if base_env_kwargs is None else base_env_kwargs
+        env_kwargs = {**base, **SETTINGS[setting], **dict(env_overrides or {})}
+        env_kwargs_all[setting] = env_kwargs
+        res = evaluate(list(controllers), env_id, [SEED], env_kwargs=env_kwargs,
+                       controller_configs=controller_configs, transient=transient, workers=workers,
+                       backend=backend, ray_address=ray_address, record=True, progress=progress)
+        tables[setting] = table2(res)
+        atomic_write_text(out / f"summary_{setting}.json", json.dumps(res.to_dict(), indent=1))
+        if figures:
+            for k, p in draw_figures(res, out / "figures" / setting).items():
+                files[f"{setting}_{k}"] = p
+    wall = time.perf_counter() - t0
+    meta = {"env_id": env_id, "payload": env_kwargs_all[settings[0]].get("payload"),
+            "episode_length": env_kwargs_all[settings[0]].get("episode_length"), "transient": transient}
+    doc = {
+        "setting": tables,
+        "meta": {**meta, "seed": SEED, "env_kwargs": env_kwargs_all, "wall_time_s": wall,
+                 "units": {k: METRICS[m].display_unit for k, (m, _) in TABLE2_KEYS.items()},
+                 "paper_table2": PAPER_TABLE2},
+    }
+    atomic_write_text(out / "table2.json", json.dumps(doc, indent=1, allow_nan=False))
+    atomic_write_text(out / "table2.md", markdown(tables, meta))
+    return {"table2": out / "table2.json", "markdown": out / "table2.md", "table": doc, **files}
+
