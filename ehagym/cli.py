@@ -276,6 +276,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
             try:
                 mod = importlib.import_module(module)
             except ImportError as err:
+                p.description = f"{help_} -- not available: cannot import {module} ({err})"
                 p.set_defaults(_run=_unavailable(name, module, err))
                 p.add_argument("rest", nargs=argparse.REMAINDER)
                 continue
