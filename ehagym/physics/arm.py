@@ -73,6 +73,7 @@ __all__ = [
     "joint_from_cylinder",
     "mass_matrix",
     "mount_curvature",
+    "mount_terms",
     "mount_length",
     "mount_lever",
     "tip_jacobian",
@@ -250,6 +251,16 @@ def arm_params_from_dict(data: dict[str, Any] | None, *, where: str = "arm") -> 
 
 
 # ---- triangle mount --------------------------------------------------------------------------
+def mount_terms(q: ArrayLike, m: TriangleMount) -> tuple[Array, Array, Array]:
+    """``L(q)`` [m], ``dL/dq`` [m/rad] and ``d^2L/dq^2`` [m/rad^2] of a mount in one pass."""
+    phi = np.asarray(q, dtype=float) + m.offset
+    ab = m.a * m.b
+    s, c = np.sin(phi), np.cos(phi)
+    ell = np.sqrt(m.a * m.a + m.b * m.b + 2.0 * ab * s)
+    lev = ab * c / ell
+    return ell, lev, -(ab * s + lev * lev) / ell
+
+
 def mount_length(q: ArrayLike, m: TriangleMount) -> Array:
     """Cylinder pivot-to-pivot length ``L(q)`` [m] for joint angle ``q`` [rad]."""
     phi = np.asarray(q, dtype=float) + m.offset
@@ -258,16 +269,12 @@ def mount_length(q: ArrayLike, m: TriangleMount) -> Array:
 
 def mount_lever(q: ArrayLike, m: TriangleMount) -> Array:
     """Moment arm ``dL/dq = a b cos(phi) / L`` [m/rad]."""
-    phi = np.asarray(q, dtype=float) + m.offset
-    return m.a * m.b * np.cos(phi) / mount_length(q, m)
+    return mount_terms(q, m)[1]
 
 
 def mount_curvature(q: ArrayLike, m: TriangleMount) -> Array:
     """Second derivative ``d^2L/dq^2 = -(a b sin(phi) + L'^2) / L`` [m/rad^2]."""
-    phi = np.asarray(q, dtype=float) + m.offset
-    ell = mount_length(q, m)
-    lev = m.a * m.b * np.cos(phi) / ell
-    return -(m.a * m.b * np.sin(phi) + lev * lev) / ell
+    return mount_terms(q, m)[2]
 
 
 def cylinder_from_joint(
@@ -289,9 +296,8 @@ def cylinder_from_joint(
         ``y = L - L_mid``, ``y' = L' q'``, ``y'' = L' q'' + L'' q'^2``.
     """
     qd = np.asarray(qd, dtype=float)
-    lev = mount_lever(q, m)
-    y = mount_length(q, m) - m.L_mid
-    return y, lev * qd, lev * np.asarray(qdd, dtype=float) + mount_curvature(q, m) * qd * qd
+    ell, lev, curv = mount_terms(q, m)
+    return ell - m.L_mid, lev * qd, lev * np.asarray(qdd, dtype=float) + curv * qd * qd
 
 
 def joint_from_cylinder(
@@ -321,9 +327,9 @@ def joint_from_cylinder(
     if np.any(np.abs(s) > 1.0):
         raise ValueError(f"cylinder length outside the mount's reach [{m.a - m.b}, {m.a + m.b}] m")
     q = np.arcsin(s) - m.offset
-    lev = mount_lever(q, m)
+    _, lev, curv = mount_terms(q, m)
     qd = np.asarray(yd, dtype=float) / lev
-    qdd = (np.asarray(ydd, dtype=float) - mount_curvature(q, m) * qd * qd) / lev
+    qdd = (np.asarray(ydd, dtype=float) - curv * qd * qd) / lev
     return q, qd, qdd
 
 
@@ -378,13 +384,34 @@ def bias_forces(q: ArrayLike, qd: ArrayLike, p: ArmParams, m_rod: ArrayLike = (0
 def forward_dynamics(
     q: ArrayLike, qd: ArrayLike, tau: ArrayLike, p: ArmParams, m_rod: ArrayLike = (0.0, 0.0)
 ) -> Array:
-    """Joint accelerations ``q'' = M^-1 (tau - C q' - g)`` [rad/s^2], shape ``(..., 2)``."""
-    m = mass_matrix(q, p, m_rod)
-    rhs = np.asarray(tau, dtype=float) - bias_forces(q, qd, p, m_rod)
-    det = m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
-    out = np.empty(rhs.shape)
-    out[..., 0] = (m[..., 1, 1] * rhs[..., 0] - m[..., 0, 1] * rhs[..., 1]) / det
-    out[..., 1] = (m[..., 0, 0] * rhs[..., 1] - m[..., 1, 0] * rhs[..., 0]) / det
+    """Joint accelerations ``q'' = M^-1 (tau - C q' - g)`` [rad/s^2], shape ``(..., 2)``.
+
+    Same terms as :func:`mass_matrix` and :func:`bias_forces`, computed in one pass (this is the
+    inner loop of the coupled plant) and solved with the explicit 2x2 inverse.
+    """
+    q = np.asarray(q, dtype=float)
+    qd = np.asarray(qd, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    mr1, mr2 = _rod(m_rod)
+    q1, q2 = q[..., 0], q[..., 1]
+    w1, w2 = qd[..., 0], qd[..., 1]
+    _, lev1, curv1 = mount_terms(q1, p.shoulder)
+    _, lev2, curv2 = mount_terms(q2, p.elbow)
+    k = p.l1 * p.s2
+    c2, s2 = np.cos(q2), np.sin(q2)
+    c12 = np.cos(q1 + q2)
+    j2 = p.J2
+    m11 = p.J1 + j2 + (p.m2 + p.m_payload) * p.l1**2 + 2.0 * k * c2 + mr1 * lev1 * lev1
+    m12 = j2 + k * c2
+    m22 = j2 + mr2 * lev2 * lev2
+    g2 = p.gravity * p.s2 * c12
+    r1 = tau[..., 0] - (p.gravity * p.s1 * np.cos(q1) + g2 - k * s2 * (2.0 * w1 * w2 + w2 * w2)
+                        + mr1 * lev1 * curv1 * w1 * w1)
+    r2 = tau[..., 1] - (g2 + k * s2 * w1 * w1 + mr2 * lev2 * curv2 * w2 * w2)
+    det = m11 * m22 - m12 * m12
+    out = np.empty(np.broadcast_shapes(q.shape, tau.shape))
+    out[..., 0] = (m22 * r1 - m12 * r2) / det
+    out[..., 1] = (m11 * r2 - m12 * r1) / det
     return out
 
 

@@ -152,9 +152,9 @@ def cylinder_kinematics(x: ArrayLike, params: ArmPlantParams) -> tuple[Array, Ar
     x = np.asarray(x, dtype=float)
     ys, yds = [], []
     for i, mount in enumerate(params.arm.mounts):
-        q, qd = x[..., i], x[..., 2 + i]
-        ys.append(_arm.mount_length(q, mount) - mount.L_mid)
-        yds.append(_arm.mount_lever(q, mount) * qd)
+        ell, lev, _ = _arm.mount_terms(x[..., i], mount)
+        ys.append(ell - mount.L_mid)
+        yds.append(lev * x[..., 2 + i])
     return np.stack(ys, axis=-1), np.stack(yds, axis=-1)
 
 
@@ -231,9 +231,8 @@ def derivative(x: ArrayLike, u: ArrayLike, f_tip: ArrayLike, params: ArmPlantPar
     q, qd = x[..., 0:2], x[..., 2:4]
     tau = _arm.tip_torque(q, f_tip, params.arm)
     for i, (mount, act) in enumerate(zip(params.arm.mounts, params.actuators, strict=True)):
-        qi = x[..., i]
-        lev = _arm.mount_lever(qi, mount)
-        y = _arm.mount_length(qi, mount) - mount.L_mid
+        ell, lev, _ = _arm.mount_terms(x[..., i], mount)
+        y = ell - mount.L_mid
         yd = lev * x[..., 2 + i]
         p_a, p_b, x_v = x[..., 4 + 3 * i], x[..., 5 + 3 * i], x[..., 6 + 3 * i]
         force = _eha.cylinder_force(p_a, p_b, yd, act) + _eha.end_stop_force(y, yd, act)  # eq. (4)

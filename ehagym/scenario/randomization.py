@@ -1,0 +1,303 @@
+"""Seeded randomization of the arm plant: uncertain parameters, payload, supply, tip loads.
+
+:func:`draw` takes a :class:`numpy.random.Generator` and returns a plain dict (floats, strings and
+lists of floats only: picklable, JSON-able) describing one plant and its tip-load disturbance,
+with the feasibility margin of :mod:`ehagym.scenario.feasibility` for the paper's references.
+:func:`plant_from_draw` rebuilds the :class:`~ehagym.physics.coupled.ArmPlantParams` and
+:func:`tip_force` evaluates the disturbance at any time, both deterministic from the dict alone,
+so ``env.reset(options={"episode": ...})`` can replay a draw exactly.
+
+Drawn per actuator (independently): the paper's four uncertain parameters
+``theta = (b, beta_e, beta_e C_tl, beta_e C_d w sqrt(2/rho))``, uniform inside ranges that lie
+within the paper's bounds (section IV). Drawn once: the payload mass, the supply pressure and a
+tip load of one of the kinds ``none``, ``constant``, ``step``, ``sinusoid``, ``smooth_random``.
+The default ranges (:class:`RandomizationConfig`) keep at least 95 % of the draws feasible; the
+measured share is in ``docs/arm.md``. The viscous friction ``b`` sets the binding limit (the
+forearm's rod side), which is why its default range stops short of the paper's 3000 N s/m;
+:meth:`RandomizationConfig.paper_bounds` gives the paper's full ranges (a larger share infeasible).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from pydantic import ConfigDict, Field, model_validator
+from pydantic.dataclasses import dataclass
+
+from ehagym.physics.coupled import ArmPlantParams, load_arm_plant_params
+from ehagym.physics.params import PAPER_CONFIG, ParameterError, load_yaml, params_from_dict
+from ehagym.scenario.feasibility import PAPER_PERIOD, Reference, feasibility_report, paper_reference
+
+__all__ = [
+    "LOAD_KINDS",
+    "PAPER_THETA_BOUNDS",
+    "RandomizationConfig",
+    "draw",
+    "draw_many",
+    "load_randomization_config",
+    "nominal_draw",
+    "plant_from_draw",
+    "tip_force",
+]
+
+Array = NDArray[np.float64]
+Range = tuple[float, float]
+
+#: The paper's bounds of ``(b, beta_e, beta_e C_tl, beta_e K_q)`` (section IV), SI.
+PAPER_THETA_BOUNDS: dict[str, Range] = {
+    "b": (1500.0, 3000.0),
+    "beta_e": (2e8, 3e8),
+    "beta_e_C_tl": (5e-3, 6e-3),
+    "beta_e_K_q": (1e5, 2e5),
+}
+#: Tip-load kinds, in the order of :attr:`RandomizationConfig.load_weights`.
+LOAD_KINDS = ("none", "constant", "step", "sinusoid", "smooth_random")
+#: Number of sine components of a ``smooth_random`` load.
+N_SMOOTH = 4
+
+_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
+
+
+def _range(default: Range, doc: str) -> Any:
+    return Field(default=default, description=doc)
+
+
+@dataclass(config=_CFG)
+class RandomizationConfig:
+    """Ranges of the randomized quantities (uniform draws), SI.
+
+    Attributes
+    ----------
+    b : (float, float)
+        Viscous damping range [N s/m] (default 1500-2500; paper bounds 1500-3000).
+    beta_e : (float, float)
+        Bulk modulus range [Pa] (paper: 2e8-3e8).
+    beta_e_C_tl : (float, float)
+        Range of ``beta_e C_tl`` [m^3/s] (paper: 5e-3 to 6e-3).
+    beta_e_K_q : (float, float)
+        Range of ``beta_e C_d w sqrt(2/rho)`` [m^2 Pa/(s sqrt(Pa))] (paper: 1e5 to 2e5).
+    m_payload : (float, float)
+        Payload mass range [kg] (default 0.5-1.5 around the paper's 1 kg).
+    p_s : (float, float)
+        Supply pressure range, gauge [Pa] (default 38-42 bar around Table I's 40 bar).
+    load_weights : (float, float, float, float, float)
+        Relative probabilities of the tip-load kinds :data:`LOAD_KINDS` [-].
+    load_amplitude : float
+        Largest tip-load magnitude per axis [N] (default 5 N, about half the payload's weight).
+    load_frequency : (float, float)
+        Frequency range of ``sinusoid`` and ``smooth_random`` loads [Hz].
+    horizon : float
+        Episode length over which step times are drawn and feasibility is checked [s]
+        (default 10 s, the common period of the paper's references).
+    """
+
+    b: Annotated[Range, _range((1500.0, 2500.0), "viscous damping [N s/m]")] = (1500.0, 2500.0)
+    beta_e: Annotated[Range, _range((2e8, 3e8), "bulk modulus [Pa]")] = (2e8, 3e8)
+    beta_e_C_tl: Annotated[Range, _range((5e-3, 6e-3), "beta_e C_tl [m^3/s]")] = (5e-3, 6e-3)
+    beta_e_K_q: Annotated[Range, _range((1e5, 2e5), "beta_e K_q [SI]")] = (1e5, 2e5)
+    m_payload: Annotated[Range, _range((0.5, 1.5), "payload mass [kg]")] = (0.5, 1.5)
+    p_s: Annotated[Range, _range((38e5, 42e5), "supply pressure [Pa]")] = (38e5, 42e5)
+    load_weights: tuple[float, float, float, float, float] = (0.2, 0.2, 0.2, 0.2, 0.2)
+    load_amplitude: Annotated[float, Field(default=5.0, ge=0.0, le=1e3, description="[N]")] = 5.0
+    load_frequency: Annotated[Range, _range((0.1, 2.0), "load frequency [Hz]")] = (0.1, 2.0)
+    horizon: Annotated[float, Field(default=PAPER_PERIOD, gt=0.0, le=1e4, description="[s]")] = PAPER_PERIOD
+
+    @model_validator(mode="after")
+    def _check(self) -> RandomizationConfig:
+        for name in ("b", "beta_e", "beta_e_C_tl", "beta_e_K_q", "m_payload", "p_s", "load_frequency"):
+            lo, hi = getattr(self, name)
+            if not lo <= hi:
+                raise ValueError(f"{name}: need low <= high (got {lo}, {hi})")
+        for name, (plo, phi) in PAPER_THETA_BOUNDS.items():
+            lo, hi = getattr(self, name)
+            if lo < plo or hi > phi:
+                raise ValueError(f"{name}: range ({lo}, {hi}) leaves the paper's bounds ({plo}, {phi})")
+        if self.m_payload[0] < 0.0 or self.p_s[0] <= 0.0 or self.load_frequency[0] <= 0.0:
+            raise ValueError("m_payload must be >= 0, p_s and load_frequency > 0")
+        w = self.load_weights
+        if min(w) < 0.0 or sum(w) <= 0.0:
+            raise ValueError(f"load_weights must be >= 0 with a positive sum (got {w})")
+        return self
+
+    @classmethod
+    def paper_bounds(cls, **changes: Any) -> RandomizationConfig:
+        """Use the paper's full theta bounds (``b`` up to 3000 N s/m), other ranges as the default."""
+        return cls(**{**PAPER_THETA_BOUNDS, **changes})
+
+
+def load_randomization_config(path: str | Path = PAPER_CONFIG) -> RandomizationConfig:
+    """Load :class:`RandomizationConfig` from the ``randomization:`` section of a YAML config.
+
+    Pressures may be given in bar with the key ``p_s_bar``. A missing file or section gives the
+    defaults.
+
+    Raises
+    ------
+    ParameterError
+        On an unknown key, wrong type or out-of-range value.
+    """
+    path = Path(path)
+    data = dict((load_yaml(path) if path.exists() else {}).get("randomization") or {})
+    if "p_s_bar" in data:
+        if "p_s" in data:
+            raise ParameterError(f"{path}:randomization: give p_s or p_s_bar, not both")
+        data["p_s"] = tuple(1e5 * float(v) for v in data.pop("p_s_bar"))
+    return params_from_dict(RandomizationConfig, data, where=f"{path}:randomization")
+
+
+# ---- tip loads -------------------------------------------------------------------------------
+def _draw_load(rng: np.random.Generator, cfg: RandomizationConfig) -> dict[str, Any]:
+    w = np.asarray(cfg.load_weights, dtype=float)
+    kind = LOAD_KINDS[int(rng.choice(len(LOAD_KINDS), p=w / w.sum()))]
+    amp = cfg.load_amplitude
+    f_lo, f_hi = cfg.load_frequency
+    if kind == "none":
+        return {"kind": "none"}
+    if kind == "constant":
+        return {"kind": "constant", "fx": float(rng.uniform(-amp, amp)), "fy": float(rng.uniform(-amp, amp))}
+    if kind == "step":
+        return {"kind": "step", "fx": float(rng.uniform(-amp, amp)), "fy": float(rng.uniform(-amp, amp)),
+                "t_step": float(rng.uniform(0.0, cfg.horizon))}
+    if kind == "sinusoid":
+        return {"kind": "sinusoid", "fx": float(rng.uniform(-amp, amp)), "fy": float(rng.uniform(-amp, amp)),
+                "frequency": float(rng.uniform(f_lo, f_hi)), "phase": float(rng.uniform(0.0, 2.0 * math.pi))}
+    # smooth_random: a sum of N_SMOOTH sines per axis, amplitudes scaled so |f| <= amp per axis
+    spec: dict[str, Any] = {"kind": "smooth_random"}
+    for ax in ("x", "y"):
+        a = rng.uniform(0.0, 1.0, N_SMOOTH)
+        a *= rng.uniform(0.0, amp) / a.sum()
+        spec[f"amp_{ax}"] = [float(v) for v in a]
+        spec[f"freq_{ax}"] = [float(v) for v in rng.uniform(f_lo, f_hi, N_SMOOTH)]
+        spec[f"phase_{ax}"] = [float(v) for v in rng.uniform(0.0, 2.0 * math.pi, N_SMOOTH)]
+    return spec
+
+
+def tip_force(spec: dict[str, Any], t: ArrayLike) -> Array:
+    """World-frame tip force [N] of a load ``spec`` at times ``t`` [s], shape ``t.shape + (2,)``.
+
+    Parameters
+    ----------
+    spec : dict
+        A load description from :func:`draw` (``draw(...)["load"]``) with ``kind`` one of
+        :data:`LOAD_KINDS`: ``none``; ``constant`` (``fx``, ``fy`` [N]); ``step`` (``fx``, ``fy``
+        [N] from ``t_step`` [s] on); ``sinusoid`` (``(fx, fy) sin(2 pi frequency t + phase)``);
+        ``smooth_random`` (per axis ``sum_k amp_k sin(2 pi freq_k t + phase_k)``).
+    t : array_like
+        Times [s].
+    """
+    t = np.asarray(t, dtype=float)
+    kind = spec.get("kind")
+    out = np.zeros(t.shape + (2,))
+    if kind == "none":
+        return out
+    if kind == "constant":
+        out[...] = (spec["fx"], spec["fy"])
+        return out
+    if kind == "step":
+        on = (t >= spec["t_step"])[..., None]
+        return np.where(on, np.array([spec["fx"], spec["fy"]]), 0.0)
+    if kind == "sinusoid":
+        s = np.sin(2.0 * math.pi * spec["frequency"] * t + spec["phase"])[..., None]
+        return s * np.array([spec["fx"], spec["fy"]])
+    if kind == "smooth_random":
+        for i, ax in enumerate(("x", "y")):
+            a = np.asarray(spec[f"amp_{ax}"], dtype=float)
+            f = np.asarray(spec[f"freq_{ax}"], dtype=float)
+            ph = np.asarray(spec[f"phase_{ax}"], dtype=float)
+            out[..., i] = (a * np.sin(2.0 * math.pi * f * t[..., None] + ph)).sum(axis=-1)
+        return out
+    raise ValueError(f"unknown tip-load kind {kind!r}; expected one of {LOAD_KINDS}")
+
+
+# ---- plants ----------------------------------------------------------------------------------
+_THETA_KEYS = ("b", "beta_e", "beta_e_C_tl", "beta_e_K_q")
+
+
+def plant_from_draw(d: dict[str, Any], base: ArmPlantParams | None = None) -> ArmPlantParams:
+    """Build the plant of a draw: ``base`` (default :func:`load_arm_plant_params`) with its values."""
+    base = base if base is not None else load_arm_plant_params()
+    theta_u = tuple(float(d["upper"][k]) for k in _THETA_KEYS)
+    theta_f = tuple(float(d["fore"][k]) for k in _THETA_KEYS)
+    plant = base.with_supply(float(d["p_s"])).with_payload(float(d["m_payload"]))
+    return plant.with_theta(theta_u, theta_f)  # type: ignore[arg-type]
+
+
+def _with_margin(
+    d: dict[str, Any], base: ArmPlantParams | None, horizon: float, reference: Reference
+) -> dict[str, Any]:
+    plant = plant_from_draw(d, base)
+    rep = feasibility_report(plant, reference, lambda t: tip_force(d["load"], t), t_end=horizon)
+    d["feasibility_margin"] = rep.margin
+    d["feasibility_margins"] = [float(v) for v in rep.margins]
+    d["feasible"] = bool(rep.margin > 0.0)
+    return d
+
+
+def nominal_draw(
+    base: ArmPlantParams | None = None,
+    horizon: float = PAPER_PERIOD,
+    reference: Reference = paper_reference,
+) -> dict[str, Any]:
+    """Describe the nominal plant (``base``'s values, no tip load) in :func:`draw`'s format."""
+    base = base if base is not None else load_arm_plant_params()
+    d: dict[str, Any] = {
+        "upper": dict(zip(_THETA_KEYS, (float(v) for v in base.upper.theta), strict=True)),
+        "fore": dict(zip(_THETA_KEYS, (float(v) for v in base.fore.theta), strict=True)),
+        "m_payload": float(base.m_payload),
+        "p_s": float(base.upper.p_s),
+        "load": {"kind": "none"},
+    }
+    return _with_margin(d, base, horizon, reference)
+
+
+def draw(
+    rng: np.random.Generator,
+    config: RandomizationConfig | None = None,
+    base: ArmPlantParams | None = None,
+    reference: Reference = paper_reference,
+) -> dict[str, Any]:
+    """Draw one randomized plant and tip load.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of every random number (a fixed draw order: upper theta, fore theta, payload,
+        supply, load).
+    config : RandomizationConfig, optional
+        Ranges (default :class:`RandomizationConfig`).
+    base : ArmPlantParams, optional
+        Nominal plant the draw modifies (default :func:`load_arm_plant_params`).
+    reference : callable
+        Reference for the feasibility margin (default the paper's sines).
+
+    Returns
+    -------
+    dict
+        ``upper``/``fore``: ``{"b", "beta_e", "beta_e_C_tl", "beta_e_K_q"}`` (SI floats);
+        ``m_payload`` [kg]; ``p_s`` [Pa]; ``load``: a :func:`tip_force` spec;
+        ``feasibility_margin`` [Pa] (> 0 feasible), ``feasibility_margins`` (per actuator, Pa),
+        ``feasible`` (bool).
+    """
+    cfg = config if config is not None else RandomizationConfig()
+    d: dict[str, Any] = {}
+    for joint in ("upper", "fore"):
+        d[joint] = {k: float(rng.uniform(*getattr(cfg, k))) for k in _THETA_KEYS}
+    d["m_payload"] = float(rng.uniform(*cfg.m_payload))
+    d["p_s"] = float(rng.uniform(*cfg.p_s))
+    d["load"] = _draw_load(rng, cfg)
+    return _with_margin(d, base, cfg.horizon, reference)
+
+
+def draw_many(
+    rng: np.random.Generator,
+    n: int,
+    config: RandomizationConfig | None = None,
+    base: ArmPlantParams | None = None,
+) -> list[dict[str, Any]]:
+    """``n`` successive :func:`draw` results from ``rng``."""
+    base = base if base is not None else load_arm_plant_params()
+    return [draw(rng, config, base) for _ in range(n)]
