@@ -1,0 +1,519 @@
+"""Batched simulation core shared by the single and the vectorized environments.
+
+:class:`BatchSim` holds ``N`` episodes of one plant (the single env is ``N = 1``) and does
+everything per batch with arrays: one physics call (:class:`ehagym.envs._stepper.Stepper`) per
+control period, sensors, observation, constraint values, reward and termination. The plant-specific
+parts (episode drawing, initial state, outputs) live in a :class:`PlantModel` (``eha_env`` and
+``arm_env``). Keeping one implementation is what makes the vector env match ``N`` single envs
+step for step.
+
+Per-env randomness: each env owns a :class:`numpy.random.Generator` (the single env's
+``self.np_random``); everything an episode draws comes from it, in a fixed order (plant, load,
+reference, sensor seed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ehagym.envs import layout
+from ehagym.envs._stepper import BACKENDS, Stepper, default_n_sub
+from ehagym.physics.params import EHAParams
+from ehagym.scenario import references as refs_mod
+from ehagym.scenario import sensors as sensors_mod
+
+__all__ = ["BatchSim", "EnvConfig", "Episode", "PlantModel", "RewardWeights", "START_MODES"]
+
+Array = NDArray[np.float64]
+
+#: Accepted values of ``start`` (the initial state).
+START_MODES = ("reference", "rest")
+#: Keys accepted by ``reset(options=...)``.
+RESET_OPTION_KEYS = ("episode", "start")
+#: Control steps of the reference / load look-up tables refilled at a time per env.
+_BLOCK = 256
+#: Version of the episode record layout.
+EPISODE_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms (see the env docstrings).
+
+    Attributes
+    ----------
+    tracking : float
+        Weight of the tracking term ``-mean_i min(|e_i| / error_scale, 1)`` [-].
+    error_scale : float
+        Tracking error at which the tracking term saturates [m] (default 10 mm).
+    action : float
+        Weight of the action term ``-mean_i a_i^2`` [-].
+    smoothness : float
+        Weight of the smoothness term ``-mean_i ((a_i - a_prev_i) / 2)^2`` [-].
+    constraint : float
+        Weight of the constraint term ``-(share of violated constraints)`` [-].
+    """
+
+    tracking: float = 1.0
+    error_scale: float = 0.01
+    action: float = 0.05
+    smoothness: float = 0.05
+    constraint: float = 0.1
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"reward_weights.{f.name} must be a finite number >= 0, got {v!r}")
+        if self.error_scale <= 0.0:
+            raise ValueError(f"reward_weights.error_scale must be > 0 m, got {self.error_scale!r}")
+
+    @property
+    def step_bound(self) -> float:
+        """Largest magnitude of the per-step reward without the termination term [-]."""
+        return self.tracking + self.action + self.smoothness + self.constraint
+
+
+def reward_weights(spec: None | dict[str, Any] | RewardWeights) -> RewardWeights:
+    """Build :class:`RewardWeights` from ``None`` (defaults), a dict or an instance (unknown keys raise)."""
+    if spec is None:
+        return RewardWeights()
+    if isinstance(spec, RewardWeights):
+        return spec
+    if not isinstance(spec, dict):
+        raise ValueError(f"reward_weights must be a dict or RewardWeights, got {type(spec).__name__}")
+    names = [f.name for f in dataclasses.fields(RewardWeights)]
+    unknown = sorted(set(spec) - set(names))
+    if unknown:
+        raise ValueError(f"reward_weights: unknown key(s) {unknown}; valid keys are {names}")
+    return RewardWeights(**spec)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Settings common to both environments (the constructor arguments; see the env docstrings)."""
+
+    control_period: float = 1e-3
+    episode_length: float = 10.0
+    substep: float | None = None
+    backend: str = "auto"
+    start: str = "reference"
+    k_c1: float = 1e-3
+    x3bar_margin: float = 1e5
+    end_stop_tolerance: float = 1e-4
+    impact_speed: float = 0.05
+    cavitation_pressure: float = -0.5e5
+    randomize: bool = False
+    sensors: sensors_mod.SensorConfig = dataclasses.field(default_factory=sensors_mod.SensorConfig)
+    reward: RewardWeights = dataclasses.field(default_factory=RewardWeights)
+
+    def __post_init__(self) -> None:
+        def pos(name: str) -> None:
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+
+        for name in ("control_period", "episode_length", "k_c1", "end_stop_tolerance", "impact_speed"):
+            pos(name)
+        if self.substep is not None:
+            pos("substep")
+        if not (math.isfinite(self.x3bar_margin) and self.x3bar_margin >= 0.0):
+            raise ValueError(f"x3bar_margin must be finite and >= 0 Pa, got {self.x3bar_margin!r}")
+        if not math.isfinite(self.cavitation_pressure):
+            raise ValueError(f"cavitation_pressure must be finite, got {self.cavitation_pressure!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.start not in START_MODES:
+            raise ValueError(f"start must be one of {START_MODES}, got {self.start!r}")
+        if self.episode_length < self.control_period:
+            raise ValueError(
+                f"episode_length ({self.episode_length} s) must be at least one control period "
+                f"({self.control_period} s)"
+            )
+
+    @property
+    def max_steps(self) -> int:
+        """Control steps per episode (``round(episode_length / control_period)``)."""
+        return max(1, int(round(self.episode_length / self.control_period)))
+
+    @property
+    def n_sub(self) -> int:
+        """RK4 sub-steps per control period."""
+        return default_n_sub(self.control_period, self.substep)
+
+
+@dataclasses.dataclass
+class Episode:
+    """A concrete episode: everything drawn at reset, plus its plain-dict record.
+
+    Attributes
+    ----------
+    record : dict
+        The plain, picklable description returned as ``info["episode"]``.
+    params : Any
+        The true plant parameters (``EHAParams`` or ``ArmPlantParams``).
+    actuators : tuple of EHAParams
+        The true parameters of each actuator (area ratio, stroke, voltage limit...).
+    references : tuple of Reference
+        One concrete reference per actuator.
+    load : Any
+        The concrete load spec (``evaluate(t)`` gives ``(n_load,) + t.shape`` [N]).
+    sensor_seed : int
+        Seed of the episode's sensor-noise generator.
+    feasibility_margin : float
+        Smallest distance of the needed load pressure to the Remark-4 bounds [Pa] (> 0 feasible).
+    """
+
+    record: dict[str, Any]
+    params: Any
+    actuators: tuple[EHAParams, ...]
+    references: tuple[refs_mod.Reference, ...]
+    load: Any
+    sensor_seed: int
+    feasibility_margin: float
+
+
+class PlantModel:
+    """Plant-specific parts of an environment (implemented in ``eha_env`` and ``arm_env``)."""
+
+    name: str = ""
+    plant: str = ""  # "eha" or "arm" (the Stepper's plant)
+    n_actuators: int = 1
+    n_state: int = 5
+    n_load: int = 1
+
+    @property
+    def nominal_actuator_params(self) -> tuple[EHAParams, ...]:
+        """Nominal Table I actuator models as the paper's controller sees them."""
+        raise NotImplementedError
+
+    @property
+    def mounts(self) -> tuple[Any, ...]:
+        """Joint mount of each actuator (for the encoder model)."""
+        raise NotImplementedError
+
+    def draw_episode(self, rng: np.random.Generator, cfg: EnvConfig) -> Episode:
+        """Draw an episode from ``rng`` (plant, load, reference, sensor seed, in this order)."""
+        raise NotImplementedError
+
+    def episode_from_record(self, record: dict[str, Any], cfg: EnvConfig) -> Episode:
+        """Rebuild the episode of a record produced by :meth:`draw_episode` (bad keys raise)."""
+        raise NotImplementedError
+
+    def initial_state(self, ep: Episode, ref0: Array, load0: Array, start: str) -> Array:
+        """Return the initial true state ``(n_state,)`` from the reference at ``t = 0`` ``(5, n_act)``."""
+        raise NotImplementedError
+
+    def outputs(self, x: Array) -> dict[str, Array]:
+        """Return ``y, ydot, p_a, p_b, x_v`` each ``(N, n_act)`` and ``q`` (joint angles or ``None``)."""
+        raise NotImplementedError
+
+
+def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
+    """Validate ``reset(options=...)``; unknown keys or bad values raise :class:`ValueError` naming them."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
+    unknown = sorted(set(options) - set(RESET_OPTION_KEYS))
+    if unknown:
+        raise ValueError(f"reset options: unknown key(s) {unknown}; valid keys are {list(RESET_OPTION_KEYS)}")
+    out = dict(options)
+    if "start" in out and out["start"] not in START_MODES:
+        raise ValueError(f"reset options['start'] must be one of {START_MODES}, got {out['start']!r}")
+    if "episode" in out and out["episode"] is not None and not isinstance(out["episode"], dict):
+        raise ValueError(
+            "reset options['episode'] must be a dict (an info['episode'] record), got "
+            f"{type(out['episode']).__name__}"
+        )
+    return out
+
+
+def check_record_keys(record: dict[str, Any], required: Sequence[str], optional: Sequence[str] = ()) -> None:
+    """Raise :class:`ValueError` naming missing or unknown keys of an episode record."""
+    if not isinstance(record, dict):
+        raise ValueError(f"options['episode'] must be a dict, got {type(record).__name__}")
+    missing = [k for k in required if k not in record]
+    unknown = sorted(set(record) - set(required) - set(optional))
+    if missing:
+        raise ValueError(f"options['episode']: missing key(s) {missing}")
+    if unknown:
+        raise ValueError(
+            f"options['episode']: unknown key(s) {unknown}; valid keys are {list(required) + list(optional)}"
+        )
+
+
+class BatchSim:
+    """``N`` episodes of one plant, advanced together (see the module docstring).
+
+    Parameters
+    ----------
+    model : PlantModel
+        The plant.
+    n_envs : int
+        Batch size.
+    cfg : EnvConfig
+        Settings.
+    """
+
+    def __init__(self, model: PlantModel, n_envs: int, cfg: EnvConfig) -> None:
+        if int(n_envs) != n_envs or n_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {n_envs!r}")
+        self.model = model
+        self.cfg = cfg
+        self.N = n = int(n_envs)
+        na = model.n_actuators
+        self.dt = cfg.control_period
+        self.max_steps = cfg.max_steps
+        self.stepper = Stepper(model.plant, self.dt, cfg.n_sub, cfg.backend)
+        self.sensors = sensors_mod.SensorBank(cfg.sensors, n, na, self.dt, model.mounts)
+        nominal = model.nominal_actuator_params
+        self.u_max = np.array([p.u_max for p in nominal])
+        lo = np.array([p.x3bar_bounds[0] for p in nominal]) + cfg.x3bar_margin
+        hi = np.array([p.x3bar_bounds[1] for p in nominal]) - cfg.x3bar_margin
+        if np.any(lo >= hi):
+            raise ValueError(f"x3bar_margin = {cfg.x3bar_margin} Pa leaves no room inside Remark 4's bounds")
+        self.x3bar_lo, self.x3bar_hi = lo, hi
+        self.high = layout.HIGH
+        self.scale = layout.SCALE
+        # per-env state
+        self.x = np.zeros((n, model.n_state))
+        self.k = np.zeros(n, dtype=np.int64)
+        self.a_prev = np.zeros((n, na))
+        self.episodes: list[Episode | None] = [None] * n
+        self.v = np.ones((n, na))  # true area ratio per env/actuator
+        self.half_stroke = np.ones((n, na))
+        self._ref = np.zeros((n, _BLOCK, 5, na))
+        self._ref_k0 = np.full(n, -(10**12), dtype=np.int64)
+        self._load = np.zeros((n, _BLOCK, model.n_load))
+        self._load_k0 = np.full(n, -(10**12), dtype=np.int64)
+        self._load0 = np.zeros((n, model.n_load))
+        self._dirty: set[int] = set()
+        self._synced = False
+
+    # ---- tables ------------------------------------------------------------------------------
+    def _refill(self, envs: Array, kind: str) -> None:
+        na = self.model.n_actuators
+        for i in envs:
+            i = int(i)
+            ep = self.episodes[i]
+            assert ep is not None
+            k0 = int(self.k[i])
+            steps = np.arange(k0, k0 + _BLOCK, dtype=float)
+            if kind == "ref":
+                t = steps * self.dt
+                for j in range(na):
+                    self._ref[i, :, :, j] = ep.references[j].evaluate(t).T
+                self._ref_k0[i] = k0
+            else:
+                t = (steps + 0.5) * self.dt  # the load is sampled at mid-period and held
+                self._load[i] = (
+                    np.asarray(ep.load.evaluate(t), dtype=float).reshape(self.model.n_load, _BLOCK).T
+                )
+                self._load_k0[i] = k0
+
+    def reference(self, envs: Array) -> Array:
+        """Return the reference ``(n, 5, n_act)`` of ``envs`` at their current step."""
+        off = self.k[envs] - self._ref_k0[envs]
+        bad = (off < 0) | (off >= _BLOCK)
+        if bad.any():
+            self._refill(envs[bad], "ref")
+            off = self.k[envs] - self._ref_k0[envs]
+        return self._ref[envs, off]
+
+    def load(self, envs: Array) -> Array:
+        """External load ``(n, n_load)`` [N] held over the coming control period of ``envs``."""
+        off = self.k[envs] - self._load_k0[envs]
+        bad = (off < 0) | (off >= _BLOCK)
+        if bad.any():
+            self._refill(envs[bad], "load")
+            off = self.k[envs] - self._load_k0[envs]
+        return self._load[envs, off]
+
+    # ---- reset -------------------------------------------------------------------------------
+    def reset_env(self, i: int, rng: np.random.Generator, options: dict[str, Any]) -> Episode:
+        """Start a new episode of env ``i``: drawn from ``rng`` or replayed from ``options['episode']``."""
+        cfg = self.cfg
+        record = options.get("episode")
+        start = options.get("start", cfg.start if record is None else record.get("start", cfg.start))
+        if start not in START_MODES:
+            raise ValueError(f"options['episode']['start'] must be one of {START_MODES}, got {start!r}")
+        if record is not None:
+            ep = self.model.episode_from_record(record, cfg)
+        else:
+            ep = self.model.draw_episode(rng, cfg)
+        ep.record["start"] = start
+        self.episodes[i] = ep
+        self._dirty.add(i)
+        self.k[i] = 0
+        self._ref_k0[i] = -(10**12)
+        self._load_k0[i] = -(10**12)
+        ref0 = self.reference(np.array([i]))[0]
+        load0 = np.asarray(ep.load.evaluate(np.zeros(1)), dtype=float).reshape(self.model.n_load)
+        x0 = self.model.initial_state(ep, ref0, load0, start)
+        if x0.shape != (self.model.n_state,) or not np.isfinite(x0).all():
+            raise RuntimeError(
+                f"initial state of {self.model.name} is not a finite ({self.model.n_state},) array"
+            )
+        self.x[i] = x0
+        self.v[i] = [a.v for a in ep.actuators]
+        self.half_stroke[i] = [0.5 * a.stroke for a in ep.actuators]
+        out = self.model.outputs(x0[None])
+        k_sv = np.array([a.K_sv for a in ep.actuators])
+        self.a_prev[i] = np.clip(out["x_v"][0] / (k_sv * self.u_max), -1.0, 1.0)
+        self._load0[i] = load0
+        q = None if out["q"] is None else out["q"][0]
+        self.sensors.reset(i, ep.sensor_seed, out["y"][0], out["ydot"][0], q)
+        return ep
+
+    def _sync_params(self) -> None:
+        """Hand the per-env true parameters of newly reset envs to the stepper (one refresh)."""
+        if not self._dirty:
+            return
+        if any(ep is None for ep in self.episodes):
+            raise RuntimeError("call reset() before step()")
+        if self._synced:
+            self.stepper.update_params({i: self.episodes[i].params for i in self._dirty})
+        else:
+            self.stepper.set_params([ep.params for ep in self.episodes])
+            self._synced = True
+        self._dirty.clear()
+
+    # ---- observation and info ----------------------------------------------------------------
+    def _observe(self, envs: Array, advance: bool) -> tuple[Array, dict[str, Any], dict[str, Array]]:
+        """Observation ``(n, n_obs)`` float32, the info arrays and the true outputs of ``envs``."""
+        x = self.x[envs]
+        out = self.model.outputs(x)
+        ref = self.reference(envs)  # (n, 5, na)
+        meas = self.sensors.measure(out["y"], out["ydot"], out["p_a"], out["p_b"], out["q"], envs, advance)
+        y_d = ref[:, 0]
+        cols = (
+            meas["y"],
+            meas["ydot"],
+            meas["p_a"],
+            meas["p_b"],
+            out["x_v"],
+            y_d,
+            ref[:, 1],
+            ref[:, 2],
+            ref[:, 3],
+            ref[:, 4],
+            meas["y"] - y_d,
+            self.a_prev[envs],
+        )
+        raw = np.stack(cols, axis=-1) / self.scale  # (n, na, N_FIELDS)
+        clipped = np.clip(raw, -self.high, self.high)
+        n_clip = np.count_nonzero(clipped != raw, axis=(1, 2))
+        obs = clipped.reshape(len(envs), -1).astype(np.float32)
+        e = out["y"] - y_d
+        x3bar = out["p_a"] - self.v[envs] * out["p_b"]
+        info: dict[str, Any] = {
+            "t": self.k[envs] * self.dt,
+            "true_state": x.copy(),
+            "y": out["y"],
+            "ydot": out["ydot"],
+            "y_d": y_d.copy(),
+            "reference": np.ascontiguousarray(ref.copy()),
+            "e": e,
+            "x3bar": x3bar,
+            "measured": meas,
+            "constraints": {
+                "z1": np.abs(e) - self.cfg.k_c1,
+                "x3bar_upper": x3bar - self.x3bar_hi,
+                "x3bar_lower": self.x3bar_lo - x3bar,
+            },
+            "feasibility_margin": np.array([self.episodes[int(i)].feasibility_margin for i in envs]),
+            "n_clipped_obs": n_clip,
+        }
+        return obs, info, out
+
+    def observe_reset(self, envs: Array) -> tuple[Array, dict[str, Any]]:
+        """Observation and info right after :meth:`reset_env` of ``envs``."""
+        obs, info, _ = self._observe(envs, advance=False)
+        info["u"] = self.a_prev[envs] * self.u_max
+        info["load_force"] = self._load0[envs].copy()
+        return obs, info
+
+    # ---- step --------------------------------------------------------------------------------
+    def step(self, actions: Array) -> tuple[Array, Array, Array, Array, dict[str, Any]]:
+        """Advance every env by one control period with normalized actions ``(N, n_act)`` (finite).
+
+        Out-of-range actions are clipped to ``[-1, 1]``. Returns ``obs (N, n_obs) float32,
+        reward (N,), terminated (N,), truncated (N,), info`` (a dict of batched arrays).
+        """
+        self._sync_params()
+        cfg = self.cfg
+        envs = np.arange(self.N)
+        a = np.clip(actions, -1.0, 1.0)
+        u = a * self.u_max
+        load = self.load(envs)
+        x_old = self.x
+        x_new = self.stepper.step(x_old, u, load)
+        bad = ~np.isfinite(x_new).all(axis=1)
+        if bad.any():  # keep the last finite state; the episode ends
+            x_new = np.where(bad[:, None], x_old, x_new)
+        self.x = x_new
+        self.k += 1
+        a_prev = self.a_prev
+        self.a_prev = a
+        obs, info, out = self._observe(envs, advance=True)
+        # termination: end-stop impact, cavitation, non-finite state
+        pen = np.abs(out["y"]) - self.half_stroke
+        into = np.sign(out["y"]) * out["ydot"]
+        stop = ((pen > cfg.end_stop_tolerance) | ((pen > 0.0) & (into > cfg.impact_speed))).any(axis=1)
+        cav = (np.minimum(out["p_a"], out["p_b"]) < cfg.cavitation_pressure).any(axis=1)
+        terminated = bad | stop | cav
+        truncated = self.k >= self.max_steps
+        reason = np.where(bad, "non_finite", np.where(stop, "end_stop", np.where(cav, "cavitation", "")))
+        # reward (each term bounded by its weight, except the termination term)
+        w = cfg.reward
+        c = info["constraints"]
+        n_viol = (c["z1"] > 0.0).astype(float) + (c["x3bar_upper"] > 0.0) + (c["x3bar_lower"] > 0.0)
+        r_track = -w.tracking * np.minimum(np.abs(info["e"]) / w.error_scale, 1.0).mean(axis=1)
+        r_action = -w.action * (a * a).mean(axis=1)
+        da = 0.5 * (a - a_prev)
+        r_smooth = -w.smoothness * (da * da).mean(axis=1)
+        r_constraint = -w.constraint * n_viol.mean(axis=1) / 3.0
+        remaining = np.maximum(self.max_steps - self.k, 0)
+        r_term = np.where(terminated, -w.step_bound * remaining, 0.0)
+        reward = r_track + r_action + r_smooth + r_constraint + r_term
+        info["u"] = u
+        info["load_force"] = load.copy()
+        info["reward_terms"] = {
+            "tracking": r_track,
+            "action": r_action,
+            "smoothness": r_smooth,
+            "constraint": r_constraint,
+            "termination": r_term,
+        }
+        info["termination_reason"] = reason
+        return obs, reward, terminated, truncated, info
+
+
+def unbatch(info: dict[str, Any], i: int = 0) -> dict[str, Any]:
+    """Row ``i`` of a batched info dict (nested dicts too); scalars become Python scalars."""
+    out: dict[str, Any] = {}
+    for k, v in info.items():
+        if isinstance(v, dict):
+            out[k] = unbatch(v, i)
+        else:
+            row = v[i]
+            if isinstance(row, np.ndarray):
+                out[k] = row
+            elif isinstance(row, np.bool_):
+                out[k] = bool(row)
+            elif isinstance(row, np.integer):
+                out[k] = int(row)
+            elif isinstance(row, np.floating):
+                out[k] = float(row)
+            elif isinstance(row, np.str_):
+                out[k] = str(row)
+            else:
+                out[k] = row
+    return out

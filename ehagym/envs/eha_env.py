@@ -1,0 +1,430 @@
+"""``ehagym/EHA-v0``: one single-rod electrohydraulic actuator, eq. (6), driving a mass-spring load."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ehagym.envs._base import HydraulicEnv
+from ehagym.envs._core import (
+    EPISODE_VERSION,
+    EnvConfig,
+    Episode,
+    PlantModel,
+    check_record_keys,
+    reward_weights,
+)
+from ehagym.physics import coupled as _coupled
+from ehagym.physics import eha as _eha
+from ehagym.physics.params import EHAParams, ParameterError, params_from_dict
+from ehagym.scenario import loads as loads_mod
+from ehagym.scenario import references as refs_mod
+from ehagym.scenario import sensors as sensors_mod
+
+__all__ = ["EHAEnv", "EHAModel", "THETA_BOUNDS", "resolve_references"]
+
+Array = NDArray[np.float64]
+
+#: The paper's bounds of the four uncertain parameters ``(b, beta_e, beta_e C_tl, beta_e C_d w sqrt(2/rho))``
+#: in ``[N s/m, Pa, m^3/s, m^2/s]`` (section IV); ``randomize=True`` draws each uniformly inside.
+THETA_BOUNDS: tuple[tuple[float, float], ...] = ((1500.0, 3000.0), (2e8, 3e8), (5e-3, 6e-3), (1e5, 2e5))
+
+
+def resolve_references(spec: Any, n_actuators: int, half_window: float) -> tuple[refs_mod.Reference, ...]:
+    """Resolve an env's ``reference`` argument into one reference (or distribution) per actuator.
+
+    ``None`` -> the paper's sines; a preset name (:data:`ehagym.scenario.references.PRESETS`);
+    a :class:`~ehagym.scenario.references.Reference` or its dict (used for every actuator); or a
+    sequence of ``n_actuators`` of those.
+    """
+    if spec is None:
+        spec = "paper"
+    if isinstance(spec, str):
+        return refs_mod.preset(spec, n_actuators, half_window)
+    if isinstance(spec, refs_mod.Reference | dict):
+        return (refs_mod.reference_from_dict(spec),) * n_actuators
+    if isinstance(spec, Sequence):
+        if len(spec) != n_actuators:
+            raise ValueError(f"reference: need one per actuator ({n_actuators}), got {len(spec)}")
+        return tuple(refs_mod.reference_from_dict(s) for s in spec)
+    raise ValueError(
+        f"reference must be None, a preset name {list(refs_mod.PRESETS)}, a Reference, a dict or a sequence "
+        f"of them, got {type(spec).__name__}"
+    )
+
+
+def _eha_params(spec: EHAParams | dict[str, Any] | None) -> EHAParams:
+    if spec is None:
+        return EHAParams()
+    if isinstance(spec, EHAParams):
+        return spec
+    if isinstance(spec, dict):
+        return params_from_dict(EHAParams, spec, where="params")
+    raise ValueError(f"params must be None, an EHAParams or a dict, got {type(spec).__name__}")
+
+
+class EHAModel(PlantModel):
+    """The single EHA of eq. (6) with its spring ``K`` and the external load ``F_L(t)``."""
+
+    name = "EHA-v0"
+    plant = "eha"
+    n_actuators = 1
+    n_state = 5
+    n_load = 1
+
+    def __init__(
+        self,
+        nominal: EHAParams,
+        references: tuple[refs_mod.Reference, ...],
+        load: loads_mod.Load,
+        randomize: bool,
+    ) -> None:
+        if load.dim != 1:
+            raise ValueError("EHA-v0: the load must be a scalar force spec")
+        self.nominal = nominal
+        self.references = references
+        self.load_spec = load
+        self.randomize = bool(randomize)
+
+    @property
+    def nominal_actuator_params(self) -> tuple[EHAParams, ...]:  # noqa: D102
+        return (self.nominal,)
+
+    @property
+    def mounts(self) -> tuple[Any, ...]:  # noqa: D102
+        return (sensors_mod.EHA_ENCODER_MOUNT,)
+
+    def draw_episode(self, rng: np.random.Generator, cfg: EnvConfig) -> Episode:  # noqa: D102
+        params = self.nominal
+        if self.randomize:
+            theta = tuple(float(rng.uniform(lo, hi)) for lo, hi in THETA_BOUNDS)
+            params = self.nominal.with_theta(theta)
+        load = self.load_spec.sample(rng)
+        references = tuple(r.sample(rng) for r in self.references)
+        sensor_seed = int(rng.integers(0, 2**63 - 1))
+        return self._episode(params, load, references, sensor_seed, cfg)
+
+    def _episode(
+        self,
+        params: EHAParams,
+        load: loads_mod.Load,
+        references: tuple[refs_mod.Reference, ...],
+        sensor_seed: int,
+        cfg: EnvConfig,
+    ) -> Episode:
+        margin = loads_mod.eha_feasibility_margin(references[0], load, params, t_end=cfg.episode_length)
+        record = {
+            "version": EPISODE_VERSION,
+            "env": self.name,
+            "plant": dataclasses.asdict(params),
+            "load": load.to_dict(),
+            "reference": [r.to_dict() for r in references],
+            "sensor_seed": sensor_seed,
+            "feasibility_margin": margin,
+        }
+        return Episode(
+            record=record,
+            params=params,
+            actuators=(params,),
+            references=references,
+            load=load,
+            sensor_seed=sensor_seed,
+            feasibility_margin=margin,
+        )
+
+    def episode_from_record(self, record: dict[str, Any], cfg: EnvConfig) -> Episode:  # noqa: D102
+        check_record_keys(
+            record,
+            ("plant", "load", "reference", "sensor_seed"),
+            ("version", "env", "feasibility_margin", "start"),
+        )
+        if record.get("env", self.name) != self.name:
+            raise ValueError(f"options['episode']['env'] is {record['env']!r}, this env is {self.name!r}")
+        try:
+            params = params_from_dict(EHAParams, record["plant"], where="options['episode']['plant']")
+        except ParameterError as err:
+            raise ValueError(str(err)) from None
+        try:
+            load = loads_mod.load_from_dict(record["load"])
+        except ValueError as err:
+            raise ValueError(f"options['episode']['load']: {err}") from None
+        if load.dim != 1:
+            raise ValueError("options['episode']['load'] must be a scalar load")
+        refs = record["reference"]
+        if not isinstance(refs, list | tuple) or len(refs) != 1:
+            raise ValueError("options['episode']['reference'] must be a list of one reference dict")
+        try:
+            references = tuple(refs_mod.reference_from_dict(r) for r in refs)
+        except ValueError as err:
+            raise ValueError(f"options['episode']['reference']: {err}") from None
+        seed = record["sensor_seed"]
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"options['episode']['sensor_seed'] must be an int >= 0, got {seed!r}")
+        return self._episode(params, load, references, int(seed), cfg)
+
+    def initial_state(self, ep: Episode, ref0: Array, load0: Array, start: str) -> Array:  # noqa: D102
+        p: EHAParams = ep.params
+        y0, yd0, ydd0 = (float(v) for v in ref0[:3, 0])
+        f_l = float(load0[0])
+        if start == "rest":
+            return _eha.equilibrium_state(y0, p.K * y0 + f_l, p).reshape(5)
+        hyd = p.m * ydd0 + p.b * yd0 + p.K * y0 + f_l
+        p_a, p_b, x_v = _coupled._flow_balanced_pressures(np.array(hyd), np.array(yd0), p)
+        return np.array([y0, yd0, float(p_a), float(p_b), float(x_v)])
+
+    def outputs(self, x: Array) -> dict[str, Array]:  # noqa: D102
+        return {
+            "y": x[:, 0:1],
+            "ydot": x[:, 1:2],
+            "p_a": x[:, 2:3],
+            "p_b": x[:, 3:4],
+            "x_v": x[:, 4:5],
+            "q": None,
+        }
+
+
+def _build(
+    *,
+    reference: Any,
+    load: Any,
+    randomize: bool,
+    sensors: Any,
+    params: Any,
+    control_period: float,
+    episode_length: float,
+    substep: float | None,
+    backend: str,
+    start: str,
+    k_c1: float,
+    x3bar_margin: float,
+    reward_weights_: Any,
+    end_stop_tolerance: float,
+    impact_speed: float,
+    cavitation_pressure: float,
+) -> tuple[EHAModel, EnvConfig]:
+    nominal = _eha_params(params)
+    refs = resolve_references(reference, 1, 0.5 * nominal.L_max)
+    if load is None:
+        load_spec: loads_mod.Load = loads_mod.RandomLoad() if randomize else loads_mod.DEFAULT_EHA_LOAD
+    else:
+        load_spec = loads_mod.load_from_dict(load)
+    cfg = EnvConfig(
+        control_period=control_period,
+        episode_length=episode_length,
+        substep=substep,
+        backend=backend,
+        start=start,
+        k_c1=k_c1,
+        x3bar_margin=x3bar_margin,
+        end_stop_tolerance=end_stop_tolerance,
+        impact_speed=impact_speed,
+        cavitation_pressure=cavitation_pressure,
+        randomize=bool(randomize),
+        sensors=sensors_mod.sensor_config(sensors),
+        reward=reward_weights(reward_weights_),
+    )
+    return EHAModel(nominal, refs, load_spec, randomize), cfg
+
+
+class EHAEnv(HydraulicEnv):
+    r"""Position tracking with one single-rod electrohydraulic actuator (EHA), eq. (6) of the paper.
+
+    ## Description
+
+    A servo valve (first-order spool dynamics, eq. (5)) meters oil from a supply at ``p_s = 40 bar``
+    into the two chambers of a single-rod cylinder (orifice flow (2), chamber continuity (3) with
+    leakage); the piston drives the paper's mass-spring load (eq. (4): ``m = 3.511 kg``,
+    ``K = 1000 N/m``, viscous damping ``b``) against an external load force ``F_L(t)`` (default
+    ``300 + 100 sin(2 pi t) N``). The task is to make the cylinder position ``y`` follow a reference
+    ``y_d(t)`` inside the usable stroke window ``+-L_max / 2 = +-29 mm`` (default: the paper's
+    ``y_d = 29 sin(1.4 pi t) mm``). The plant is :func:`ehagym.physics.eha.derivative` (Table I
+    parameters, ``docs/physics.md``), advanced by RK4 sub-steps of at most
+    :data:`ehagym.physics.integrate.DEFAULT_SUBSTEP` = 20 us with the valve command and the load
+    held over each control period (the load sampled at mid-period).
+
+    ## Action Space
+
+    ``Box(-1, 1, (1,), float32)``: the normalized valve command; the valve voltage is
+    ``u = 10 V * a``. Values outside ``[-1, 1]`` are **clipped**; a NaN, an infinity or a wrong
+    shape raises :class:`ValueError` before anything reaches the physics.
+
+    | Num | Action                 | Min | Max | Type (Unit)            |
+    |-----|------------------------|-----|-----|------------------------|
+    | 0   | valve command ``u/u_max`` | -1  | 1   | normalized voltage (-) |
+
+    ## Observation Space
+
+    ``Box(-high, high, (12,), float32)`` laid out by :mod:`ehagym.envs.layout` (decode with
+    ``layout.decode(obs, 1)``): each SI value divided by its scale, then clipped to the bound
+    (clipped entries are counted in ``info["n_clipped_obs"]``). Nominal tracking stays within
+    +-3. "Measured" entries pass through the sensor models (ideal by default).
+
+    | Num | Observation                                   | Scale   | Min  | Max | Type (Unit)          |
+    |-----|-----------------------------------------------|---------|------|-----|----------------------|
+    | 0   | cylinder position ``y`` (measured), 0 = mid   | 0.02    | -2.5 | 2.5 | position (m)         |
+    | 1   | cylinder velocity ``y'`` (measured)           | 0.1     | -20  | 20  | velocity (m/s)       |
+    | 2   | cap-side pressure ``p_a`` (measured, gauge)   | 2e6     | -10  | 10  | pressure (Pa)        |
+    | 3   | rod-side pressure ``p_b`` (measured, gauge)   | 2e6     | -10  | 10  | pressure (Pa)        |
+    | 4   | spool position ``x_v``                        | 7.9e-3  | -1.5 | 1.5 | position (m)         |
+    | 5   | reference ``y_d``                             | 0.02    | -2.5 | 2.5 | position (m)         |
+    | 6   | reference velocity ``y_d'``                   | 0.1     | -20  | 20  | velocity (m/s)       |
+    | 7   | reference acceleration ``y_d''``              | 1       | -50  | 50  | acceleration (m/s^2) |
+    | 8   | reference jerk ``y_d'''``                     | 10      | -50  | 50  | jerk (m/s^3)         |
+    | 9   | reference snap ``y_d''''``                    | 100     | -50  | 50  | snap (m/s^4)         |
+    | 10  | tracking error ``y - y_d`` (measured)         | 1e-3    | -100 | 100 | position (m)         |
+    | 11  | previous applied action                       | 1       | -1   | 1   | normalized (-)       |
+
+    ``info`` (every step, SI; all per actuator arrays of shape ``(1,)`` unless noted):
+    ``t`` (s), ``true_state`` ``[y, y', p_a, p_b, x_v]`` (5,), ``y``, ``ydot``, ``y_d``,
+    ``reference`` (5, 1) ``[y_d .. y_d'''']``, ``e = y - y_d`` (true error), ``x3bar = p_a - v p_b``
+    (Pa), ``measured`` (dict ``y, ydot, p_a, p_b``), ``u`` (applied voltage, V), ``load_force``
+    (``F_L`` held over the last period, N, shape (1,)), ``constraints`` (dict of signed arrays, > 0
+    means violated: ``z1 = |e| - k_c1``, ``x3bar_upper = x3bar - x3bar_bounds[1]``,
+    ``x3bar_lower = x3bar_bounds[0] - x3bar``), ``feasibility_margin`` (Pa; smallest distance of the
+    load pressure the reference needs, ``(m y_d'' + b y_d' + K y_d + F_L) / A_a``, to the true plant's
+    Remark-4 bounds; < 0: no controller can follow), ``reward_terms`` (dict), ``n_clipped_obs``,
+    ``termination_reason`` (``""``, ``"end_stop"``, ``"cavitation"``, ``"non_finite"``). Using
+    ``true_state`` in a controller is cheating and must be declared so.
+
+    ## Rewards
+
+    With the normalized action ``a``, its previous value ``a'`` and the true error ``e``:
+
+    $$ r = -w_e \min(|e| / e_s, 1) - w_a a^2 - w_s ((a - a') / 2)^2 - w_c n_{viol} / 3 + r_{term} $$
+
+    (means over the actuators), ``e_s = 10 mm``, weights ``w_e = 1``, ``w_a = 0.05``,
+    ``w_s = 0.05``, ``w_c = 0.1`` (argument ``reward_weights``), ``n_viol`` the number of violated
+    constraints (``z1``, ``x3bar_upper``, ``x3bar_lower``). Each term but the last is bounded by its
+    weight, so a step costs at most ``w_e + w_a + w_s + w_c``; on termination
+    ``r_term = -(w_e + w_a + w_s + w_c) * (steps left until the time limit)``: ending an episode
+    early never pays better than the worst possible remainder. The terms are in
+    ``info["reward_terms"]`` (``tracking``, ``action``, ``smoothness``, ``constraint``,
+    ``termination``) and sum to the reward.
+
+    ## Starting State
+
+    ``start="reference"`` (default): on the reference at ``t = 0`` (``y = y_d(0)``,
+    ``y' = y_d'(0)``) with the chamber pressures that produce the force the motion and the load
+    need (``p_a A_a - p_b A_b = m y_d'' + b y_d' + K y_d + F_L``) and the spool opening at which
+    both chambers' flows balance (``dp/dt = 0``), so a state-constrained controller starts inside
+    its bounds (``z_1 = 0``). ``start="rest"``: at ``y_d(0)`` at rest, with the static pressures and
+    the standing (leakage) spool opening. The previous action starts at the command that holds the
+    initial spool position. The state is fixed by the episode's draws (plant, load, reference).
+
+    ## Episode End
+
+    ### Termination
+    A physical failure: an end-stop impact (the piston beyond an end stop at ``+-40 mm`` by more
+    than ``end_stop_tolerance`` = 0.1 mm, or touching it at more than ``impact_speed`` = 0.05 m/s),
+    cavitation (a chamber pressure below ``cavitation_pressure`` = -0.5 bar gauge), or a non-finite
+    state (the state is then held at its last finite value, so the observation stays finite).
+
+    ### Truncation
+    The time limit ``episode_length`` (default 10 s = 10,000 steps at 1 ms; registered as
+    ``max_episode_steps=10000``; when changing ``control_period`` or ``episode_length`` through
+    ``gym.make`` pass ``max_episode_steps`` to match, the env truncates by itself as well).
+
+    ## Arguments
+
+    | Parameter             | Type            | Default       | Description (unit)                  |
+    |-----------------------|-----------------|---------------|-------------------------------------|
+    | `reference`           | str, spec, list | `"paper"`     | reference preset or spec (1)        |
+    | `load`                | Load, dict      | None          | `F_L(t)` spec (2)                   |
+    | `randomize`           | bool            | False         | randomized plant and load (3)       |
+    | `sensors`             | str, dict       | None (ideal)  | sensor models (4)                   |
+    | `params`              | EHAParams, dict | Table I       | nominal plant                       |
+    | `control_period`      | float           | 1e-3          | control period (s)                  |
+    | `episode_length`      | float           | 10.0          | episode length (s)                  |
+    | `substep`             | float or None   | None (20 us)  | largest RK4 sub-step (s)            |
+    | `backend`             | str             | `"auto"`      | `auto`, `numpy` or `numba`          |
+    | `start`               | str             | `"reference"` | `reference` or `rest`               |
+    | `k_c1`                | float           | 1e-3          | position-error barrier (m)          |
+    | `x3bar_margin`        | float           | 1e5           | margin inside Remark 4 (Pa)         |
+    | `reward_weights`      | dict or None    | None          | reward weights (5)                  |
+    | `end_stop_tolerance`  | float           | 1e-4          | end-stop penetration that ends (m)  |
+    | `impact_speed`        | float           | 0.05          | end-stop impact speed that ends (m/s) |
+    | `cavitation_pressure` | float           | -5e4          | chamber pressure that ends (Pa)     |
+    | `render_mode`         | str or None     | None          | `rgb_array` or `human`              |
+
+    (1) A name of :data:`ehagym.scenario.references.PRESETS` (`paper`, `sine`, `steps`, `chirp`,
+    `multisine`, `random`, `random_steps`), a :class:`~ehagym.scenario.references.Reference`, its
+    dict, or a one-element list. (2) A :class:`~ehagym.scenario.loads.Load` or its dict; None:
+    ``300 + 100 sin(2 pi t)`` N, or :class:`~ehagym.scenario.loads.RandomLoad` if ``randomize``.
+    (3) Draws ``b, beta_e, beta_e C_tl, beta_e K_q`` uniformly within the paper's bounds
+    (:data:`THETA_BOUNDS`). (4) ``"ideal"``, ``"encoder8bit"``, ``"bench"`` or the fields of
+    :class:`~ehagym.scenario.sensors.SensorConfig`. (5) ``tracking``, ``error_scale`` (m),
+    ``action``, ``smoothness``, ``constraint``.
+
+    ``reset(seed=...)`` draws the plant, load, reference and sensor seed from ``self.np_random``
+    and returns them in ``info["episode"]`` (a plain, picklable dict); ``reset(options={"episode":
+    record})`` replays that episode exactly, ``reset(options={"start": "rest"})`` overrides the
+    starting state; other keys raise :class:`ValueError`.
+
+    ``env.unwrapped`` exposes ``dt`` (s), ``n_actuators`` (1), ``nominal_actuator_params``
+    (``(EHAParams(),)``: Table I, the model the paper's controller uses; never the randomized truth),
+    ``k_c1`` (m) and ``x3bar_bounds`` (Pa).
+
+    ## Vectorized environment
+
+    ``gym.make_vec("ehagym/EHA-v0", num_envs=N, vectorization_mode="vector_entry_point")`` gives
+    :class:`ehagym.envs.vector.EHAVectorEnv`: one physics call per batch, next-step autoreset.
+
+    ## Version History
+
+    * v0: initial version.
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> import ehagym
+    >>> env = gym.make("ehagym/EHA-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, obs.dtype
+    ((12,), dtype('float32'))
+    >>> round(float(info["y_d"][0]), 6), round(float(info["e"][0]), 6)
+    (0.0, 0.0)
+    """
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        reference: Any = "paper",
+        load: Any = None,
+        randomize: bool = False,
+        sensors: Any = None,
+        params: EHAParams | dict[str, Any] | None = None,
+        control_period: float = 1e-3,
+        episode_length: float = 10.0,
+        substep: float | None = None,
+        backend: str = "auto",
+        start: str = "reference",
+        k_c1: float = 1e-3,
+        x3bar_margin: float = 1e5,
+        reward_weights: dict[str, float] | None = None,
+        end_stop_tolerance: float = 1e-4,
+        impact_speed: float = 0.05,
+        cavitation_pressure: float = -0.5e5,
+    ) -> None:
+        model, cfg = _build(
+            reference=reference,
+            load=load,
+            randomize=randomize,
+            sensors=sensors,
+            params=params,
+            control_period=control_period,
+            episode_length=episode_length,
+            substep=substep,
+            backend=backend,
+            start=start,
+            k_c1=k_c1,
+            x3bar_margin=x3bar_margin,
+            reward_weights_=reward_weights,
+            end_stop_tolerance=end_stop_tolerance,
+            impact_speed=impact_speed,
+            cavitation_pressure=cavitation_pressure,
+        )
+        super().__init__(model, cfg, render_mode)

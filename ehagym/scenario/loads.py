@@ -1,0 +1,351 @@
+"""External loads as picklable time functions: the single EHA's ``F_L(t)`` and the arm's tip force.
+
+A scalar load spec's :meth:`Load.evaluate` returns the force [N] at times ``t`` (shape
+``t.shape``). :class:`VectorLoad` stacks scalar specs into a vector-valued force (the arm's
+world-frame tip force ``(f_x, f_y)``, shape ``(2,) + t.shape``). Specs are frozen dataclasses;
+``to_dict`` / :func:`load_from_dict` round-trip them through plain dicts (unknown types or keys raise
+:class:`ValueError` naming them). Random specs (:class:`RandomLoad`) are distributions whose
+``sample(rng)`` returns a concrete spec; concrete specs return themselves.
+
+Sign conventions
+----------------
+* Single EHA: ``F_L`` opposes extension, as in eq. (4): ``m y'' = p_a A_a - p_b A_b - K y - b y' - F_L``.
+  The default is the paper-like ``F_L = 300 + 100 sin(2 pi t)`` N (:data:`DEFAULT_EHA_LOAD`).
+* Arm: the tip force is applied to the payload in the world frame (``y`` up), see
+  :mod:`ehagym.physics.coupled`.
+
+The module also gives the single EHA's inverse dynamics, :func:`eha_load_pressure` and
+:func:`eha_feasibility_margin`: the load pressure ``x3bar = p_a - v p_b`` a reference needs and
+its smallest distance to the Remark-4 bounds (the arm's counterpart is
+:mod:`ehagym.scenario.feasibility`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ehagym.physics.params import EHAParams
+
+__all__ = [
+    "DEFAULT_EHA_LOAD",
+    "ConstantLoad",
+    "Load",
+    "RandomLoad",
+    "SineLoad",
+    "StepLoad",
+    "SumLoad",
+    "VectorLoad",
+    "eha_feasibility_margin",
+    "eha_load_pressure",
+    "load_from_dict",
+]
+
+Array = NDArray[np.float64]
+_REGISTRY: dict[str, type[Load]] = {}
+
+
+@dataclasses.dataclass(frozen=True)
+class Load:
+    """Base class of the load specs (see the module docstring)."""
+
+    kind: ClassVar[str] = ""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.kind:
+            _REGISTRY[cls.kind] = cls
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{type(self).__name__}.{f.name} must be finite, got {v!r}")
+        self._validate()
+
+    def _validate(self) -> None:
+        """Check the fields (subclasses)."""
+
+    @property
+    def dim(self) -> int:
+        """Number of force components (1 for scalar loads)."""
+        return 1
+
+    def evaluate(self, t: ArrayLike) -> Array:
+        """Force at times ``t`` [s]: shape ``t.shape`` [N] (``(dim,) + t.shape`` for vector loads)."""
+        raise NotImplementedError
+
+    def sample(self, rng: np.random.Generator) -> Load:
+        """Return a concrete load for one episode (``self`` unless the spec is random)."""
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-dict form ``{"type": kind, field: value, ...}``."""
+        out: dict[str, Any] = {"type": self.kind}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                v = [x.to_dict() if isinstance(x, Load) else x for x in v]
+            out[f.name] = v
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class ConstantLoad(Load):
+    """Constant force.
+
+    Attributes
+    ----------
+    value : float
+        Force [N].
+    """
+
+    kind: ClassVar[str] = "constant"
+    value: float = 0.0
+
+    def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
+        return np.full(np.shape(t), float(self.value))
+
+
+@dataclasses.dataclass(frozen=True)
+class SineLoad(Load):
+    """Sinusoidal force ``offset + amplitude sin(2 pi frequency t + phase)``.
+
+    Attributes
+    ----------
+    offset : float
+        Mean force [N] (default 300 N).
+    amplitude : float
+        Amplitude [N] (default 100 N).
+    frequency : float
+        Frequency [Hz] (default 1 Hz).
+    phase : float
+        Phase at ``t = 0`` [rad].
+    """
+
+    kind: ClassVar[str] = "sine"
+    offset: float = 300.0
+    amplitude: float = 100.0
+    frequency: float = 1.0
+    phase: float = 0.0
+
+    def _validate(self) -> None:
+        if self.frequency < 0.0:
+            raise ValueError(f"SineLoad.frequency must be >= 0 Hz, got {self.frequency}")
+
+    def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
+        t = np.asarray(t, dtype=float)
+        return self.offset + self.amplitude * np.sin(2.0 * math.pi * self.frequency * t + self.phase)
+
+
+@dataclasses.dataclass(frozen=True)
+class StepLoad(Load):
+    """Force stepping from ``before`` to ``after`` at ``time``, blended over ``rise_time`` (minimum jerk).
+
+    Attributes
+    ----------
+    time : float
+        Start of the step [s].
+    before, after : float
+        Force before and after the step [N].
+    rise_time : float
+        Blend duration [s] (``10 s^3 - 15 s^4 + 6 s^5``); 0 gives a hard step.
+    """
+
+    kind: ClassVar[str] = "step"
+    time: float = 5.0
+    before: float = 0.0
+    after: float = 100.0
+    rise_time: float = 0.01
+
+    def _validate(self) -> None:
+        if self.rise_time < 0.0:
+            raise ValueError(f"StepLoad.rise_time must be >= 0 s, got {self.rise_time}")
+
+    def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
+        t = np.asarray(t, dtype=float)
+        if self.rise_time == 0.0:
+            blend = (t >= self.time).astype(float)
+        else:
+            s = np.clip((t - self.time) / self.rise_time, 0.0, 1.0)
+            blend = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+        return self.before + (self.after - self.before) * blend
+
+
+@dataclasses.dataclass(frozen=True)
+class SumLoad(Load):
+    """Sum of scalar loads.
+
+    Attributes
+    ----------
+    terms : tuple of Load
+        The scalar loads added together.
+    """
+
+    kind: ClassVar[str] = "sum"
+    terms: tuple[Load, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "terms", tuple(load_from_dict(x) for x in self.terms))
+        super().__post_init__()
+
+    def _validate(self) -> None:
+        if any(x.dim != 1 for x in self.terms):
+            raise ValueError("SumLoad terms must be scalar loads")
+
+    def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
+        out = np.zeros(np.shape(t))
+        for x in self.terms:
+            out = out + x.evaluate(t)
+        return out
+
+    def sample(self, rng: np.random.Generator) -> SumLoad:  # noqa: D102
+        return SumLoad(terms=tuple(x.sample(rng) for x in self.terms))
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomLoad(Load):
+    """Distribution of single-EHA loads ``offset + amplitude sin(2 pi f t + phase)``, drawn per episode.
+
+    Each quantity is uniform in its range; the phase is uniform in ``[0, 2 pi)``.
+
+    Attributes
+    ----------
+    offset : tuple of float
+        Range of the mean force [N] (default 200..400 N).
+    amplitude : tuple of float
+        Range of the amplitude [N] (default 50..150 N).
+    frequency : tuple of float
+        Range of the frequency [Hz] (default 0.5..2 Hz).
+    """
+
+    kind: ClassVar[str] = "random_sine"
+    offset: tuple[float, float] = (200.0, 400.0)
+    amplitude: tuple[float, float] = (50.0, 150.0)
+    frequency: tuple[float, float] = (0.5, 2.0)
+
+    def _validate(self) -> None:
+        for name in ("offset", "amplitude", "frequency"):
+            lo, hi = (float(v) for v in getattr(self, name))
+            if not lo <= hi:
+                raise ValueError(f"RandomLoad.{name} must be a (low, high) range, got {(lo, hi)}")
+        if self.frequency[0] < 0.0:
+            raise ValueError("RandomLoad.frequency must be >= 0 Hz")
+
+    def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
+        raise TypeError("RandomLoad is a distribution: call sample(rng) to get a load")
+
+    def sample(self, rng: np.random.Generator) -> SineLoad:  # noqa: D102
+        return SineLoad(
+            offset=float(rng.uniform(*self.offset)),
+            amplitude=float(rng.uniform(*self.amplitude)),
+            frequency=float(rng.uniform(*self.frequency)),
+            phase=float(rng.uniform(0.0, 2.0 * math.pi)),
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class VectorLoad(Load):
+    """Vector-valued force whose components are scalar loads (the arm's tip force ``(f_x, f_y)``).
+
+    Attributes
+    ----------
+    components : tuple of Load
+        One scalar load per component [N].
+    """
+
+    kind: ClassVar[str] = "vector"
+    components: tuple[Load, ...] = (ConstantLoad(), ConstantLoad())
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "components", tuple(load_from_dict(x) for x in self.components))
+        super().__post_init__()
+
+    def _validate(self) -> None:
+        if not self.components or any(c.dim != 1 for c in self.components):
+            raise ValueError("VectorLoad needs at least one scalar component")
+
+    @property
+    def dim(self) -> int:  # noqa: D102
+        return len(self.components)
+
+    def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
+        return np.stack([c.evaluate(t) for c in self.components])
+
+    def sample(self, rng: np.random.Generator) -> VectorLoad:  # noqa: D102
+        return VectorLoad(components=tuple(c.sample(rng) for c in self.components))
+
+
+#: The single EHA's default external load ``F_L = 300 + 100 sin(2 pi t)`` N.
+DEFAULT_EHA_LOAD = SineLoad(offset=300.0, amplitude=100.0, frequency=1.0, phase=0.0)
+
+
+def load_from_dict(data: dict[str, Any] | Load) -> Load:
+    """Rebuild a load from :meth:`Load.to_dict` output (loads pass through).
+
+    Raises
+    ------
+    ValueError
+        If the ``"type"`` is unknown or a key is not a field of that type.
+    """
+    if isinstance(data, Load):
+        return data
+    if not isinstance(data, dict):
+        raise ValueError(f"a load must be a dict with a 'type' key or a Load, got {type(data).__name__}")
+    d = dict(data)
+    kind = d.pop("type", None)
+    if kind not in _REGISTRY:
+        raise ValueError(f"load 'type' must be one of {sorted(_REGISTRY)}, got {kind!r}")
+    cls = _REGISTRY[kind]
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(d) - set(names))
+    if unknown:
+        raise ValueError(f"load of type {kind!r}: unknown key(s) {unknown}; valid keys are {names}")
+    for k, v in list(d.items()):
+        if isinstance(v, list):
+            d[k] = tuple(v)
+    try:
+        return cls(**d)
+    except TypeError as err:
+        raise ValueError(f"load of type {kind!r}: {err}") from None
+
+
+# ---- single-EHA inverse dynamics ---------------------------------------------------------------
+def eha_load_pressure(t: ArrayLike, reference: Any, load: Load, params: EHAParams) -> Array:
+    """Load pressure ``x3bar = p_a - v p_b`` [Pa] the single EHA needs to follow ``reference``.
+
+    From eq. (4) with the piston on the reference: ``A_a x3bar = m y_d'' + b y_d' + K y_d + F_L``.
+
+    Parameters
+    ----------
+    t : array_like
+        Times [s].
+    reference : Reference
+        A concrete reference (``evaluate(t) -> (5,) + t.shape``).
+    load : Load
+        The scalar external load ``F_L`` [N].
+    params : EHAParams
+        The (true) plant.
+    """
+    t = np.asarray(t, dtype=float)
+    r = reference.evaluate(t)
+    force = params.m * r[2] + params.b * r[1] + params.K * r[0] + load.evaluate(t)
+    return force / params.A_a
+
+
+def eha_feasibility_margin(
+    reference: Any, load: Load, params: EHAParams, t_end: float = 10.0, dt: float = 2e-3
+) -> float:
+    """Smallest distance [Pa] of the needed load pressure to the Remark-4 bounds over ``[0, t_end]``.
+
+    Positive: the reference is reachable with chamber pressures inside ``[p_r, p_s]``; negative: no
+    controller can follow it. Sampled every ``dt`` [s].
+    """
+    t = np.arange(0.0, t_end + 0.5 * dt, dt)
+    x3 = eha_load_pressure(t, reference, load, params)
+    lo, hi = params.x3bar_bounds
+    return float(min(hi - x3.max(), x3.min() - lo))

@@ -1,0 +1,396 @@
+"""The Gymnasium environments: API conformance, episode definition, seeding, replay, errors."""
+
+from __future__ import annotations
+
+import copy
+import doctest
+import json
+import pickle
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import ehagym
+from ehagym.envs import layout
+from ehagym.physics import eha
+from ehagym.physics.params import EHAParams
+
+ROOT = Path(__file__).resolve().parents[1]
+IDS = [i for i in ehagym.ENV_IDS if i in gym.registry]
+
+
+def _fast() -> bool:
+    return gym.make("ehagym/EHA-v0").unwrapped.backend == "numba"
+
+
+def _steps(n_fast: int, n_slow: int) -> int:
+    """Rollout lengths: long with the compiled path, short on the (slow) numpy reference path."""
+    return n_fast if _fast() else n_slow
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_gymnasium_check_env_no_warnings(env_id: str) -> None:
+    env = gym.make(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_sb3_check_env_no_warnings(env_id: str) -> None:
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = gym.make(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(env)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_registration(env_id: str) -> None:
+    spec = gym.spec(env_id)
+    assert spec.max_episode_steps == 10_000
+    assert spec.vector_entry_point is not None
+    env = gym.make(env_id)
+    u = env.unwrapped
+    assert u.dt == 1e-3 and u.max_steps == 10_000
+    n = u.n_actuators
+    assert env.action_space == gym.spaces.Box(-1, 1, (n,), np.float32)
+    assert env.observation_space.shape == (n * layout.N_FIELDS,)
+    assert np.all(np.isfinite(env.observation_space.high))
+    assert u.k_c1 == 1e-3
+    lo, hi = u.x3bar_bounds
+    for p in u.nominal_actuator_params:
+        assert isinstance(p, EHAParams)
+        assert p.x3bar_bounds[0] + 1e5 == pytest.approx(lo) and p.x3bar_bounds[1] - 1e5 == pytest.approx(hi)
+
+
+def _rollout(env: gym.Env, seed: int, n: int, action_seed: int = 0, scale: float = 0.05) -> list:
+    out = []
+    obs, info = env.reset(seed=seed)
+    out.append((obs, info["true_state"]))
+    rng = np.random.default_rng(action_seed)
+    for _ in range(n):
+        a = rng.uniform(-scale, scale, env.action_space.shape).astype(np.float32)
+        obs, r, te, tr, info = env.step(a)
+        out.append((obs, r, te, tr, info["true_state"], info["measured"]["p_a"]))
+        if te or tr:
+            break
+    return out
+
+
+def _same(a: list, b: list) -> bool:
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b, strict=True):
+        for u, v in zip(x, y, strict=True):
+            if not np.array_equal(np.asarray(u), np.asarray(v)):
+                return False
+    return True
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_same_seed_same_trajectory_bit_for_bit(env_id: str) -> None:
+    kw = dict(randomize=True, sensors="bench", reference="random")
+    n = _steps(300, 20)
+    a = _rollout(gym.make(env_id, **kw), seed=7, n=n)
+    b = _rollout(gym.make(env_id, **kw), seed=7, n=n)
+    c = _rollout(gym.make(env_id, **kw), seed=8, n=n)
+    assert _same(a, b)
+    assert not _same(a, c)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_episode_record_replays_exactly(env_id: str) -> None:
+    kw = dict(randomize=True, sensors="bench", reference="random")
+    env = gym.make(env_id, **kw)
+    _, info = env.reset(seed=11)
+    record = info["episode"]
+    # a plain record: picklable and JSON-serializable
+    assert pickle.loads(pickle.dumps(record)) == record
+    assert json.loads(json.dumps(record)) == record
+    n = _steps(200, 15)
+    a = _rollout(env, seed=11, n=n)
+    other = gym.make(env_id, **kw)
+    other.reset(seed=999)  # a different generator state: the record alone must fix the episode
+    obs, info2 = other.reset(options={"episode": copy.deepcopy(record)})
+    assert info2["episode"] == record
+    b = [(obs, info2["true_state"])]
+    rng = np.random.default_rng(0)
+    for _ in range(len(a) - 1):
+        act = rng.uniform(-0.05, 0.05, other.action_space.shape).astype(np.float32)
+        o, r, te, tr, inf = other.step(act)
+        b.append((o, r, te, tr, inf["true_state"], inf["measured"]["p_a"]))
+    assert _same(a, b)
+
+
+def test_randomize_draws_plants_within_the_paper_bounds() -> None:
+    from ehagym.envs.eha_env import THETA_BOUNDS
+
+    env = gym.make("ehagym/EHA-v0", randomize=True)
+    thetas = []
+    for s in range(20):
+        _, info = env.reset(seed=s)
+        p = EHAParams(**info["episode"]["plant"])
+        thetas.append(p.theta)
+        assert env.unwrapped.nominal_actuator_params == (EHAParams(),)  # never the truth
+    thetas = np.array(thetas)
+    for j, (lo, hi) in enumerate(THETA_BOUNDS):
+        assert np.all(thetas[:, j] >= lo * (1 - 1e-9)) and np.all(thetas[:, j] <= hi * (1 + 1e-9))
+        assert thetas[:, j].std() > 0.1 * (hi - lo)
+    nominal = gym.make("ehagym/EHA-v0")
+    _, info = nominal.reset(seed=0)
+    assert EHAParams(**info["episode"]["plant"]) == EHAParams()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_bad_actions_raise_before_physics(env_id: str) -> None:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    n = env.unwrapped.n_actuators
+    state = env.unwrapped.state
+    for bad in (
+        np.full(n, np.nan, np.float32),
+        np.full(n, np.inf, np.float32),
+        np.zeros(n + 1, np.float32),
+        np.zeros((1, n), np.float32),
+        "left",
+    ):
+        with pytest.raises(ValueError, match="action"):
+            env.unwrapped.step(bad)
+    assert np.array_equal(env.unwrapped.state, state)  # nothing reached the physics
+    assert env.unwrapped.t == 0.0
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_out_of_range_actions_are_clipped(env_id: str) -> None:
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    n = env.n_actuators
+    _, _, _, _, info = env.step(np.full(n, 3.0, np.float32))
+    np.testing.assert_array_equal(info["u"], np.full(n, 10.0))
+    obs, _, _, _, info = env.step(np.full(n, -7.0, np.float32))
+    np.testing.assert_array_equal(info["u"], np.full(n, -10.0))
+    assert layout.decode(obs, n)["u_prev"] == pytest.approx(-np.ones(n))
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_bad_options_raise_naming_the_key(env_id: str) -> None:
+    env = gym.make(env_id)
+    _, info = env.reset(seed=0)
+    rec = info["episode"]
+    with pytest.raises(ValueError, match="frobnicate"):
+        env.reset(options={"frobnicate": 1})
+    with pytest.raises(ValueError, match="start"):
+        env.reset(options={"start": "sideways"})
+    bad = copy.deepcopy(rec)
+    del bad["sensor_seed"]
+    with pytest.raises(ValueError, match="sensor_seed"):
+        env.reset(options={"episode": bad})
+    bad = copy.deepcopy(rec)
+    bad["colour"] = "red"
+    with pytest.raises(ValueError, match="colour"):
+        env.reset(options={"episode": bad})
+    bad = copy.deepcopy(rec)
+    bad["reference"][0]["type"] = "square"
+    with pytest.raises(ValueError, match="reference"):
+        env.reset(options={"episode": bad})
+    with pytest.raises(ValueError, match="episode"):
+        env.reset(options={"episode": "yesterday"})
+
+
+def test_bad_plant_key_in_record_raises() -> None:
+    env = gym.make("ehagym/EHA-v0")
+    _, info = env.reset(seed=0)
+    bad = copy.deepcopy(info["episode"])
+    bad["plant"]["mass"] = 3.0
+    with pytest.raises(ValueError, match="mass"):
+        env.reset(options={"episode": bad})
+    bad = copy.deepcopy(info["episode"])
+    bad["plant"]["b"] = -1.0
+    with pytest.raises(ValueError, match="b"):
+        env.reset(options={"episode": bad})
+
+
+def test_bad_constructor_arguments_raise() -> None:
+    with pytest.raises(ValueError, match="backend"):
+        gym.make("ehagym/EHA-v0", backend="fortran")
+    with pytest.raises(ValueError, match="preset"):
+        gym.make("ehagym/EHA-v0", reference="triangle")
+    with pytest.raises(ValueError, match="sensors"):
+        gym.make("ehagym/EHA-v0", sensors={"gps": True})
+    with pytest.raises(ValueError, match="control_period"):
+        gym.make("ehagym/EHA-v0", control_period=-1e-3)
+    with pytest.raises(ValueError, match="reward_weights"):
+        gym.make("ehagym/EHA-v0", reward_weights={"speed": 1.0})
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_reward_is_the_sum_of_its_terms(env_id: str) -> None:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(_steps(100, 10)):
+        _, r, te, tr, info = env.step(rng.uniform(-0.3, 0.3, env.action_space.shape).astype(np.float32))
+        terms = info["reward_terms"]
+        assert set(terms) == {"tracking", "action", "smoothness", "constraint", "termination"}
+        assert r == sum(terms.values())
+        assert all(v <= 0.0 for v in terms.values())
+        if te or tr:
+            break
+
+
+def test_termination_penalty_sized_against_episode_length() -> None:
+    env = gym.make("ehagym/EHA-v0", episode_length=1.0)
+    env.reset(seed=0)
+    w = env.unwrapped.config.reward
+    k = 0
+    while k < 1000:
+        k += 1
+        _, r, te, tr, info = env.step(np.array([1.0], np.float32))  # full valve: the piston hits the stop
+        if te:
+            break
+    assert te and not tr
+    assert info["termination_reason"] in ("end_stop", "cavitation")
+    remaining = env.unwrapped.max_steps - k
+    assert info["reward_terms"]["termination"] == pytest.approx(-w.step_bound * remaining)
+    # the whole episode never pays better than staying alive at the worst per-step reward
+    assert r <= -w.step_bound * remaining
+
+
+def test_initial_state_on_the_reference() -> None:
+    env = gym.make("ehagym/EHA-v0")
+    obs, info = env.reset(seed=0)
+    assert info["e"][0] == 0.0 and info["y_d"][0] == 0.0
+    assert info["ydot"][0] == pytest.approx(0.029 * 1.4 * np.pi)
+    c = info["constraints"]
+    assert c["z1"][0] < 0 and c["x3bar_upper"][0] < 0 and c["x3bar_lower"][0] < 0
+    p = env.unwrapped.nominal_actuator_params[0]
+    x = info["true_state"]
+    # the force the motion and the load need: m y'' + b y' + K y + F_L at t = 0 (y'' = 0 here)
+    force = x[2] * p.A_a - x[3] * p.A_b
+    assert force == pytest.approx(p.b * x[1] + 300.0, rel=1e-9)
+    # the flows balance: the chamber pressures start steady (the volume change aside)
+    d = eha.derivative(x, x[4] / p.K_sv, 300.0, p)
+    assert abs(d[2]) < 1e3 and abs(d[3]) < 1e3  # Pa/s, against ~1e7 Pa/s of a tracking transient
+    assert np.all(np.abs(obs) <= 3.0)
+    _, info = env.reset(seed=0, options={"start": "rest"})
+    assert info["ydot"][0] == 0.0 and info["episode"]["start"] == "rest"
+    rest = gym.make("ehagym/EHA-v0", start="rest")
+    _, info2 = rest.reset(seed=0)
+    np.testing.assert_array_equal(info["true_state"], info2["true_state"])
+
+
+def test_truncated_by_the_time_limit() -> None:
+    env = gym.make("ehagym/EHA-v0", episode_length=0.01)
+    env.reset(seed=0)
+    for k in range(1, 11):
+        _, _, te, tr, info = env.step(np.zeros(1, np.float32))
+        assert not te
+        assert tr == (k == 10)
+    assert info["t"] == pytest.approx(0.01)
+
+
+def test_info_contract() -> None:
+    env = gym.make("ehagym/EHA-v0")
+    _, info0 = env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(1, np.float32))
+    for key in (
+        "true_state",
+        "y",
+        "y_d",
+        "e",
+        "x3bar",
+        "u",
+        "load_force",
+        "constraints",
+        "feasibility_margin",
+        "reward_terms",
+        "n_clipped_obs",
+        "measured",
+        "reference",
+        "termination_reason",
+        "t",
+    ):
+        assert key in info, key
+    for key in ("true_state", "y", "y_d", "e", "x3bar", "constraints", "feasibility_margin", "episode"):
+        assert key in info0, key
+    assert set(info["constraints"]) == {"z1", "x3bar_upper", "x3bar_lower"}
+    assert info["load_force"][0] == pytest.approx(300.0 + 100.0 * np.sin(2 * np.pi * 0.5e-3))
+    assert info["reference"].shape == (5, 1)
+    assert isinstance(info["n_clipped_obs"], int) and isinstance(info["feasibility_margin"], float)
+    x3 = info["true_state"][2] - info["true_state"][3] * 1.25 / 2.01
+    assert info["x3bar"][0] == pytest.approx(x3)
+    assert info["constraints"]["z1"][0] == pytest.approx(abs(info["e"][0]) - 1e-3)
+
+
+def _pi_action(obs: np.ndarray, n: int, integ: np.ndarray, dt: float) -> np.ndarray:
+    d = layout.decode(obs, n)
+    err = -d["e"]
+    integ += err * dt
+    return np.clip((100.0 * err + 15.0 * integ) / 10.0, -1, 1).astype(np.float32)
+
+
+def test_nominal_tracking_observation_within_3_without_clipping() -> None:
+    env = gym.make("ehagym/EHA-v0")
+    obs, _ = env.reset(seed=0)
+    integ = np.zeros(1)
+    peak = np.abs(obs).max()
+    for _ in range(_steps(2000, 100)):
+        obs, _, te, tr, info = env.step(_pi_action(obs, 1, integ, 1e-3))
+        assert not te
+        assert info["n_clipped_obs"] == 0
+        peak = max(peak, np.abs(obs).max())
+    assert peak <= 3.0
+
+
+def test_clipped_observation_entries_are_counted() -> None:
+    # a 300 bar supply drives the cap-side pressure beyond the observation bound of 200 bar
+    env = gym.make("ehagym/EHA-v0", params={"p_s": 3e7}, episode_length=1.0)
+    env.reset(seed=0)
+    counted = []
+    for _ in range(100):
+        obs, _, te, _, info = env.step(np.array([1.0], np.float32))
+        assert env.observation_space.contains(obs)
+        raw = info["measured"]["p_a"][0] / layout.SCALE[layout.index("p_a")]
+        counted.append(info["n_clipped_obs"])
+        assert (info["n_clipped_obs"] > 0) == (abs(raw) > layout.HIGH[layout.index("p_a")]) or abs(raw) > 10
+        if te:
+            break
+    assert max(counted) > 0 and min(counted) == 0
+
+
+def test_random_action_rollout_10s_stays_finite() -> None:
+    """10 s of uniformly random actions (terminating and resetting as needed): every observation finite."""
+    n_steps = _steps(10_000, 200)
+    envs = gym.make_vec("ehagym/EHA-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    obs, _ = envs.reset(seed=0)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(n_steps):
+        obs, r, te, tr, _ = envs.step(rng.uniform(-1, 1, (4, 1)).astype(np.float32))
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(r))
+        assert envs.observation_space.contains(obs)
+        ends += int(te.sum())
+    assert ends > 0
+
+
+def test_pickle_env_roundtrip() -> None:
+    env = gym.make("ehagym/EHA-v0").unwrapped
+    env.reset(seed=3)
+    clone = pickle.loads(pickle.dumps(env))
+    a = env.step(np.array([0.1], np.float32))
+    b = clone.step(np.array([0.1], np.float32))
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[1] == b[1]
+
+
+def test_quickstart_doctest() -> None:
+    path = ROOT / "docs" / "quickstart.md"
+    result = doctest.testfile(str(path), module_relative=False, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0
