@@ -13,6 +13,18 @@ drives the joint with ``tau_i = F_i L_i'(q_i)``; the rigid-body equation
 ``M q'' + C q' + g = tau + J^T f_tip`` gives ``q''``. Each actuator's ``EHAParams.m`` is read as
 its piston-and-rod mass, which enters ``M`` and ``C`` (see :mod:`ehagym.physics.arm`);
 ``EHAParams.K`` must be 0.
+
+Examples
+--------
+>>> import numpy as np
+>>> from ehagym.physics.coupled import ArmPlantParams, cylinder_kinematics, derivative, equilibrium_state
+>>> p = ArmPlantParams()
+>>> x = equilibrium_state(np.array([0.01, -0.01]), p)        # holding still at y = (10, -10) mm
+>>> y, yd = cylinder_kinematics(x, p)
+>>> [round(float(v), 6) for v in y]
+[0.01, -0.01]
+>>> bool(np.all(np.abs(derivative(x, np.zeros(2), np.zeros(2), p)[2:4]) < 1e-9))
+True
 """
 
 from __future__ import annotations
