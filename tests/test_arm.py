@@ -295,3 +295,15 @@ def test_rk4_hold_agrees_with_radau_pi_1s():
     err_y, err_p, _ = _radau_agreement(1.0, kp=200.0, ki=15.0)
     assert err_y < 1e-6
     assert err_p < 0.1 * BAR
+
+
+def test_feasibility_accepts_scenario_references_and_reports_per_step_margin():
+    from ehagym.scenario.feasibility import report_at
+    from ehagym.scenario.references import paper_references
+
+    t = np.linspace(0.0, 10.0, 2001)
+    a = report_at(t, P)
+    b = report_at(t, P, paper_references())
+    np.testing.assert_allclose(b.x3bar, a.x3bar, rtol=1e-9, atol=1e-3)
+    assert a.margin_t.shape == t.shape and a.margin_t.min() == pytest.approx(a.margin)
+    assert np.all(a.margin_t >= a.margin)

@@ -18,7 +18,8 @@ and the whole reference [Pa]; a negative margin means no controller can follow t
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -29,14 +30,20 @@ __all__ = [
     "PAPER_AMPLITUDE",
     "PAPER_FREQUENCIES",
     "FeasibilityReport",
+    "ReferenceLike",
+    "as_reference",
     "feasibility_margin",
     "feasibility_report",
     "load_pressure",
     "paper_reference",
+    "report_at",
 ]
 
 Array = NDArray[np.float64]
 Reference = Callable[[Array], tuple[Array, Array, Array]]
+#: A reference: ``reference(t) -> (y, y', y'')`` (each ``t.shape + (2,)``), or a pair of objects
+#: with ``evaluate(t) -> [y, y', y'', ...]`` of shape ``(k,) + t.shape`` (``ehagym.scenario.references``).
+ReferenceLike = Reference | Sequence[Any]
 TipLoad = Callable[[Array], Array] | ArrayLike | None
 
 #: Amplitude of the paper's cylinder references ``y_1d``, ``y_2d`` [m] (29 mm).
@@ -75,6 +82,21 @@ def paper_reference(
     return amp * s, amp * w * c, -amp * w * w * s
 
 
+def as_reference(reference: ReferenceLike) -> Reference:
+    """Turn a :data:`ReferenceLike` into ``reference(t) -> (y, y', y'')``, each ``t.shape + (2,)``."""
+    if callable(reference):
+        return reference
+    refs = tuple(reference)
+    if len(refs) != 2 or not all(hasattr(r, "evaluate") for r in refs):
+        raise TypeError("reference must be callable or a pair of objects with evaluate(t)")
+
+    def ref(t: Array) -> tuple[Array, Array, Array]:
+        d = [np.asarray(r.evaluate(t), dtype=float) for r in refs]
+        return tuple(np.stack([di[k] for di in d], axis=-1) for k in range(3))  # type: ignore[return-value]
+
+    return ref
+
+
 def _tip(f_tip: TipLoad, t: Array) -> Array:
     if f_tip is None:
         return np.zeros(t.shape + (2,))
@@ -86,7 +108,7 @@ def _tip(f_tip: TipLoad, t: Array) -> Array:
 def load_pressure(
     t: ArrayLike,
     params: ArmPlantParams,
-    reference: Reference = paper_reference,
+    reference: ReferenceLike = paper_reference,
     f_tip: TipLoad = None,
 ) -> Array:
     """Load pressure ``x3bar = p_a - v p_b`` [Pa] each actuator needs to follow ``reference``.
@@ -97,8 +119,9 @@ def load_pressure(
         Times [s].
     params : ArmPlantParams
         The plant (its true parameters).
-    reference : callable
-        ``reference(t) -> (y, y', y'')``, each ``t.shape + (2,)`` [m, m/s, m/s^2].
+    reference : callable or pair
+        ``reference(t) -> (y, y', y'')``, each ``t.shape + (2,)`` [m, m/s, m/s^2], or a pair of
+        ``ehagym.scenario.references`` objects (see :func:`as_reference`).
     f_tip : callable, array_like or None
         Tip force [N] (world frame): ``f_tip(t) -> t.shape + (2,)``, a constant ``(2,)``, or none.
 
@@ -108,7 +131,7 @@ def load_pressure(
         ``x3bar`` of the upper arm and the forearm [Pa].
     """
     t = np.asarray(t, dtype=float)
-    y, yd, ydd = reference(t)
+    y, yd, ydd = as_reference(reference)(t)
     force = required_forces(y, yd, ydd, params, _tip(f_tip, t))
     out = np.empty(force.shape)
     for i, act in enumerate(params.actuators):
@@ -151,6 +174,11 @@ class FeasibilityReport:
         return np.minimum(self.upper - self.peak, self.trough - self.lower)
 
     @property
+    def margin_t(self) -> Array:
+        """Margin at each time, the smaller over both actuators and both bounds [Pa], shape (T,)."""
+        return np.minimum(self.upper - self.x3bar, self.x3bar - self.lower).min(axis=-1)
+
+    @property
     def margin(self) -> float:
         """Feasibility margin of the plant [Pa]: the smaller actuator margin (> 0 feasible)."""
         return float(self.margins.min())
@@ -172,7 +200,7 @@ class FeasibilityReport:
 
 def feasibility_report(
     params: ArmPlantParams,
-    reference: Reference = paper_reference,
+    reference: ReferenceLike = paper_reference,
     f_tip: TipLoad = None,
     t_end: float = PAPER_PERIOD,
     dt: float = 2e-3,
@@ -182,7 +210,14 @@ def feasibility_report(
     The default horizon is the common period of the paper's two references (10 s), so every
     phase combination of the two joints is covered.
     """
-    t = np.arange(0.0, t_end + 0.5 * dt, dt)
+    return report_at(np.arange(0.0, t_end + 0.5 * dt, dt), params, reference, f_tip)
+
+
+def report_at(
+    t: ArrayLike, params: ArmPlantParams, reference: ReferenceLike = paper_reference, f_tip: TipLoad = None
+) -> FeasibilityReport:
+    """Compute the :class:`FeasibilityReport` at given times ``t`` [s] (for example a control grid)."""
+    t = np.asarray(t, dtype=float)
     x3 = load_pressure(t, params, reference, f_tip)
     lower = np.array([a.x3bar_bounds[0] for a in params.actuators])
     upper = np.array([a.x3bar_bounds[1] for a in params.actuators])
@@ -191,7 +226,7 @@ def feasibility_report(
 
 def feasibility_margin(
     params: ArmPlantParams,
-    reference: Reference = paper_reference,
+    reference: ReferenceLike = paper_reference,
     f_tip: TipLoad = None,
     t_end: float = PAPER_PERIOD,
     dt: float = 2e-3,

@@ -30,7 +30,7 @@ from pydantic.dataclasses import dataclass
 
 from ehagym.physics.coupled import ArmPlantParams, load_arm_plant_params
 from ehagym.physics.params import PAPER_CONFIG, ParameterError, load_yaml, params_from_dict
-from ehagym.scenario.feasibility import PAPER_PERIOD, Reference, feasibility_report, paper_reference
+from ehagym.scenario.feasibility import PAPER_PERIOD, ReferenceLike, feasibility_report, paper_reference
 
 __all__ = [
     "LOAD_KINDS",
@@ -227,7 +227,7 @@ def plant_from_draw(d: dict[str, Any], base: ArmPlantParams | None = None) -> Ar
 
 
 def _with_margin(
-    d: dict[str, Any], base: ArmPlantParams | None, horizon: float, reference: Reference
+    d: dict[str, Any], base: ArmPlantParams | None, horizon: float, reference: ReferenceLike
 ) -> dict[str, Any]:
     plant = plant_from_draw(d, base)
     rep = feasibility_report(plant, reference, lambda t: tip_force(d["load"], t), t_end=horizon)
@@ -240,7 +240,7 @@ def _with_margin(
 def nominal_draw(
     base: ArmPlantParams | None = None,
     horizon: float = PAPER_PERIOD,
-    reference: Reference = paper_reference,
+    reference: ReferenceLike = paper_reference,
 ) -> dict[str, Any]:
     """Describe the nominal plant (``base``'s values, no tip load) in :func:`draw`'s format."""
     base = base if base is not None else load_arm_plant_params()
@@ -258,7 +258,7 @@ def draw(
     rng: np.random.Generator,
     config: RandomizationConfig | None = None,
     base: ArmPlantParams | None = None,
-    reference: Reference = paper_reference,
+    reference: ReferenceLike = paper_reference,
 ) -> dict[str, Any]:
     """Draw one randomized plant and tip load.
 
@@ -271,8 +271,9 @@ def draw(
         Ranges (default :class:`RandomizationConfig`).
     base : ArmPlantParams, optional
         Nominal plant the draw modifies (default :func:`load_arm_plant_params`).
-    reference : callable
-        Reference for the feasibility margin (default the paper's sines).
+    reference : callable or pair
+        Reference for the feasibility margin (default the paper's sines; see
+        :func:`ehagym.scenario.feasibility.as_reference`).
 
     Returns
     -------
