@@ -94,7 +94,8 @@ def test_eha_step_single_and_batch_match_rk4_hold() -> None:
     u = rng.uniform(-10.0, 10.0, n)
     f = rng.uniform(-500.0, 500.0, n)
     P = fast.pack_batch(plants, n)
-    batch = fast.eha_step_batch(x, u, f, P, DT, 7)
+    batch = fast.eha_step_batch(x, u, f, P, DT, 7, parallel=True)
+    np.testing.assert_array_equal(batch, fast.eha_step_batch(x, u, f, P, DT, 7, parallel=False))
     for i in range(0, n, 8):
         ref = integrate.rk4_hold(eha.derivative, x[i], DT, 7, u[i], f[i], plants[i])
         single = fast.eha_step(x[i], u[i], f[i], P[i], DT, 7)
@@ -136,3 +137,130 @@ def test_eha_trajectory_matches_numpy_over_5s() -> None:
     assert np.all(np.isfinite(x_nb)) and y_peak > 0.02  # every env really tracked the sine
     assert err_y < 1e-6, err_y
     assert err_p < 0.1e5, err_p
+
+
+# ---- error-controlled RODAS4 against Radau ------------------------------------------------------
+def _radau_closed_loop(plant: EHAParams, x0: np.ndarray, control, load, n_steps: int):
+    """Radau (rtol 1e-10) closed loop at 1 kHz with zero-order hold; returns states, inputs, loads."""
+    from scipy.integrate import solve_ivp
+
+    atol = np.array([1e-12, 1e-10, 1e-3, 1e-3, 1e-13])
+    P = fast.pack(plant)
+    P2 = P[None, :]
+    x = x0.copy()
+    xs, us, fs = [x], [], []
+    state: dict = {}
+    for k in range(n_steps):
+        u = float(np.clip(control(k, x, state), -10.0, 10.0))
+        f = float(load(k))
+        ua, fa = np.array([u]), np.array([f])
+        # the compiled right-hand side equals eha.derivative to rounding (tested above); it only
+        # makes the reference affordable. Radau's accuracy is set by rtol/atol, not by the Jacobian.
+        sol = solve_ivp(lambda _t, z, ua=ua, fa=fa: fast.eha_rhs(z[None, :], ua, fa, P2)[0], (0.0, DT), x,
+                        method="Radau", rtol=1e-10, atol=atol,
+                        jac=lambda _t, z, u=u: fast.eha_jac(z, u, 0.0, P))
+        x = sol.y[:, -1]
+        xs.append(x)
+        us.append(u)
+        fs.append(f)
+    return np.array(xs), np.array(us), np.array(fs)
+
+
+def _replay(x0: np.ndarray, us: np.ndarray, fs: np.ndarray, P: np.ndarray, **kw) -> np.ndarray:
+    x = x0.copy()
+    xs = [x]
+    for u, f in zip(us, fs, strict=True):
+        x = fast.eha_step(x, u, f, P, DT, kw.get("n_sub", 1), kw.get("tol", fast.DEFAULT_TOL))
+        xs.append(x)
+    return np.array(xs)
+
+
+def _stress_case(p: EHAParams, k_p: float = 3000.0, n_steps: int = 500):
+    """20 mm step out and back under a high-gain P controller (the valve saturates)."""
+    def control(k: int, x: np.ndarray, _s: dict) -> float:
+        return k_p * ((0.02 if k < n_steps // 2 else 0.0) - x[0])
+    return _radau_closed_loop(p, eha.equilibrium_state(0.0, 0.0, p), control, lambda k: 0.0, n_steps)
+
+
+def _sine_case(p: EHAParams, n_steps: int):
+    """Paper's sine 29 sin(1.4 pi t) mm under PI (100, 15), load 300 + 100 sin(2 pi t) N."""
+    def control(k: int, x: np.ndarray, s: dict) -> float:
+        e = 0.029 * np.sin(1.4 * np.pi * k * DT) - x[0]
+        s["i"] = s.get("i", 0.0) + e * DT
+        return 100.0 * e + 15.0 * (s["i"] - e * DT)
+    x0 = eha.equilibrium_state(0.0, 300.0, p)
+    x0[1] = 0.029 * 1.4 * np.pi
+    return _radau_closed_loop(p, x0, control, lambda k: 300.0 + 100.0 * np.sin(2.0 * np.pi * k * DT), n_steps)
+
+
+@needs_numba
+def test_eha_jacobian_matches_finite_differences() -> None:
+    rng = np.random.default_rng(4)
+    plants = _random_eha_params(rng, 4)
+    x = _random_eha_states(rng, 200)
+    for i in range(x.shape[0]):
+        p = plants[i % 4]
+        u = rng.uniform(-12.0, 12.0)
+        jac = fast.eha_jac(x[i], u, 0.0, fast.pack(p))
+        num = np.empty((5, 5))
+        for j, d in enumerate((1e-6, 1e-4, 1.0, 1.0, 1e-9)):
+            xp, xm = x[i].copy(), x[i].copy()
+            xp[j] += d
+            xm[j] -= d
+            num[:, j] = (eha.derivative(xp, u, 0.0, p) - eha.derivative(xm, u, 0.0, p)) / (2.0 * d)
+        row_scale = np.abs(num).max(axis=1, keepdims=True) + 1e-30
+        assert np.all(np.abs(jac - num) <= 1e-5 * row_scale), (i, x[i], u)
+
+
+@needs_numba
+def test_rodas4_stress_case_within_bound_of_radau() -> None:
+    p = EHAParams()
+    xr, us, fs = _stress_case(p)
+    # the case really drives both chambers to within 0.5 bar of p_s and of p_r
+    assert p.p_s - xr[:, 2:4].max() < 0.5e5 and xr[:, 2:4].min() - p.p_r < 0.5e5
+    assert abs(xr[249, 0] - 0.02) < 1e-3 and abs(xr[-1, 0]) < 2e-3
+    got = _replay(xr[0], us, fs, fast.pack(p))
+    assert np.abs(got[:, 0] - xr[:, 0]).max() < 1e-6
+    assert np.abs(got[:, 2:4] - xr[:, 2:4]).max() < 0.1e5
+    # ... which fixed-step RK4 at the old default sub-step (2e-5 s) does not meet
+    rk4 = _replay(xr[0], us, fs, fast.pack(p), n_sub=50, tol=0.0)
+    assert np.abs(rk4[:, 0] - xr[:, 0]).max() > 1e-6
+
+
+def _check_sine(plants: tuple[EHAParams, ...], n_steps: int) -> None:
+    for plant in plants:
+        xr, us, fs = _sine_case(plant, n_steps)
+        got = _replay(xr[0], us, fs, fast.pack(plant))
+        assert np.abs(got[:, 0] - xr[:, 0]).max() < 1e-6
+        assert np.abs(got[:, 2:4] - xr[:, 2:4]).max() < 0.1e5
+        assert np.abs(xr[:, 0]).max() > 0.025
+
+
+@needs_numba
+def test_rodas4_paper_sine_within_bound_of_radau() -> None:
+    _check_sine((EHAParams(),), 1500)
+
+
+@needs_numba
+@pytest.mark.slow
+def test_rodas4_paper_sine_5s_two_plants() -> None:
+    # nominal, and the stiffest corner of the paper's parameter bounds
+    _check_sine((EHAParams(), EHAParams().with_theta((3000.0, 3e8, 6e-3, 2e5))), 5000)
+
+
+@needs_numba
+def test_rodas4_batch_equals_single() -> None:
+    rng = np.random.default_rng(5)
+    n = 32
+    plants = _random_eha_params(rng, n)
+    x = _random_eha_states(rng, n)
+    x[:, 0] *= 0.8
+    u = rng.uniform(-10.0, 10.0, n)
+    f = rng.uniform(-500.0, 500.0, n)
+    P = fast.pack_batch(plants, n)
+    tol = fast.DEFAULT_TOL
+    batch = fast.eha_step_batch(x, u, f, P, DT, 1, tol, parallel=True)
+    np.testing.assert_array_equal(batch, fast.eha_step_batch(x, u, f, P, DT, 1, tol, parallel=False))
+    for i in range(n):
+        np.testing.assert_array_equal(batch[i], fast.eha_step(x[i], u[i], f[i], P[i], DT, 1, tol))
+    assert np.all(np.isfinite(batch))

@@ -249,10 +249,344 @@ def eha_rhs(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArray[np.f
     return out
 
 
+# ---- analytic Jacobian of one actuator's hydraulics ----------------------------------------------
+@_njit()
+def _rsqrt_d(dp: float, dp_cr: float) -> float:
+    """Return the derivative of :func:`_rsqrt` with respect to ``dp`` [1/sqrt(Pa)]."""
+    s = dp * dp + dp_cr * dp_cr
+    return (1.0 - 0.5 * dp * dp / s) / math.sqrt(math.sqrt(s))
+
+
+@_njit()
+def _hyd_jac(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float,
+             P: NDArray[np.float64], o: int) -> tuple[float, float, float, float, float, float, float,
+                                                      float, float, float, float, float, float]:
+    """Partial derivatives of :func:`_hyd` (the mechanical force and the three hydraulic rates).
+
+    Returns ``(dF/dy, dF/dydot, dpa/dy, dpa/dydot, dpa/dpa, dpa/dpb, dpa/dxv, dpb/dy, dpb/dydot,
+    dpb/dpa, dpb/dpb, dpb/dxv, dxv/dxv)`` where ``F = f_cyl + f_stop`` (``dF/dp_a = A_a`` and
+    ``dF/dp_b = -A_b`` are not returned). At a kink (spool at zero, a stop's contact edge) one
+    side's derivative is used: the Jacobian only steers the linearly implicit stages.
+    """
+    x_vmax = P[o + I_XVMAX]
+    p_s = P[o + I_PS]
+    p_r = P[o + I_PR]
+    dp_cr = P[o + I_DPCR]
+    a_a = P[o + I_AA]
+    a_b = P[o + I_AB]
+    k_stop = P[o + I_KSTOP]
+    c_stop = P[o + I_CSTOP]
+    half = P[o + I_HALF]
+    df_dy = 0.0
+    df_dyd = -P[o + I_B]
+    over = y - half
+    if over > 0.0 and -k_stop * over - c_stop * ydot < 0.0:
+        df_dy -= k_stop
+        df_dyd -= c_stop
+    under = y + half
+    if under < 0.0 and -k_stop * under - c_stop * ydot > 0.0:
+        df_dy -= k_stop
+        df_dyd -= c_stop
+    kq = P[o + I_KQ]
+    inside = -x_vmax < x_v < x_vmax
+    xc = min(max(x_v, -x_vmax), x_vmax)
+    if xc >= 0.0:
+        q_a = kq * (xc * _rsqrt(p_s - p_a, dp_cr))
+        q_b = kq * (xc * _rsqrt(p_b - p_r, dp_cr))
+        dqa_dpa = -kq * xc * _rsqrt_d(p_s - p_a, dp_cr)
+        dqb_dpb = kq * xc * _rsqrt_d(p_b - p_r, dp_cr)
+        dqa_dxv = kq * _rsqrt(p_s - p_a, dp_cr) if inside else 0.0
+        dqb_dxv = kq * _rsqrt(p_b - p_r, dp_cr) if inside else 0.0
+    else:
+        q_a = kq * (xc * _rsqrt(p_a - p_r, dp_cr))
+        q_b = kq * (xc * _rsqrt(p_s - p_b, dp_cr))
+        dqa_dpa = kq * xc * _rsqrt_d(p_a - p_r, dp_cr)
+        dqb_dpb = -kq * xc * _rsqrt_d(p_s - p_b, dp_cr)
+        dqa_dxv = kq * _rsqrt(p_a - p_r, dp_cr) if inside else 0.0
+        dqb_dxv = kq * _rsqrt(p_s - p_b, dp_cr) if inside else 0.0
+    v_a = P[o + I_V0A] + a_a * y
+    v_b = P[o + I_V0B] - a_b * y
+    beta = P[o + I_BETA]
+    p_vap = P[o + I_PVAP]
+    span = P[o + I_PCAV] - p_vap
+    fa = (p_a - p_vap) / span
+    fb = (p_b - p_vap) / span
+    dba = beta / span if BETA_FLOOR < fa < 1.0 else 0.0
+    dbb = beta / span if BETA_FLOOR < fb < 1.0 else 0.0
+    ka = beta * min(max(fa, BETA_FLOOR), 1.0) / v_a
+    kb = beta * min(max(fb, BETA_FLOOR), 1.0) / v_b
+    ctl = P[o + I_CTL]
+    q_leak = ctl * (p_a - p_b)
+    r_a = q_a - a_a * ydot - q_leak
+    r_b = a_b * ydot + q_leak - q_b
+    umax = P[o + I_UMAX]
+    uc = min(max(u, -umax), umax)
+    rate = (P[o + I_KSV] * uc - x_v) / P[o + I_TSV]
+    dxv = 0.0 if (x_v >= x_vmax and rate > 0.0) or (x_v <= -x_vmax and rate < 0.0) else -1.0 / P[o + I_TSV]
+    return (df_dy, df_dyd,
+            -ka * a_a / v_a * r_a, -ka * a_a, ka * (dqa_dpa - ctl) + dba / v_a * r_a, ka * ctl, ka * dqa_dxv,
+            kb * a_b / v_b * r_b, kb * a_b, kb * ctl, kb * (-ctl - dqb_dpb) + dbb / v_b * r_b, -kb * dqb_dxv,
+            dxv)
+
+
+@_njit()
+def _eha_jac(x: NDArray[np.float64], u: float, P: NDArray[np.float64], J: NDArray[np.float64]) -> None:
+    """Analytic Jacobian ``d(dx/dt)/dx`` of the single EHA at ``x``, written into ``J (5, 5)``."""
+    (df_dy, df_dyd, a_y, a_yd, a_pa, a_pb, a_xv,
+     b_y, b_yd, b_pa, b_pb, b_xv, dxv) = _hyd_jac(x[0], x[1], x[2], x[3], x[4], u, P, 0)
+    m = P[I_M]
+    J[:, :] = 0.0
+    J[0, 1] = 1.0
+    J[1, 0] = (df_dy - P[I_K]) / m
+    J[1, 1] = df_dyd / m
+    J[1, 2] = P[I_AA] / m
+    J[1, 3] = -P[I_AB] / m
+    J[2, 0], J[2, 1], J[2, 2], J[2, 3], J[2, 4] = a_y, a_yd, a_pa, a_pb, a_xv
+    J[3, 0], J[3, 1], J[3, 2], J[3, 3], J[3, 4] = b_y, b_yd, b_pa, b_pb, b_xv
+    J[4, 4] = dxv
+
+
+@_njit()
+def eha_jac(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Analytic Jacobian ``d(dx/dt)/dx`` of the single EHA, shape ``(5, 5)`` (``f_load`` is additive)."""
+    J = np.empty((5, 5))
+    _eha_jac(x, u, P, J)
+    return J
+
+
+# ---- linearly implicit stepping: RODAS4 with error control ---------------------------------------
+# RODAS4 (Hairer & Wanner, Solving ODEs II, sec. IV.7: order 4, embedded order 3, L-stable, stiffly
+# accurate), in the form  G = I / (h gamma) - J;  Y_i = y + sum_j a_ij K_j;
+# G K_i = f(Y_i) + sum_j c_ij / h K_j;  y+ = y + sum_j m_j K_j;  local error estimate = K_6.
+_R_GAMMA = 0.25
+_R_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1.544, 0.0, 0.0, 0.0, 0.0],
+    [0.9466785280815826, 0.2557011698983284, 0.0, 0.0, 0.0],
+    [3.314825187068521, 2.896124015972201, 0.9986419139977817, 0.0, 0.0],
+    [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.687886036105895, 0.0],
+    [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.687886036105895, 1.0],
+])
+_R_C = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [-5.6688, 0.0, 0.0, 0.0, 0.0],
+    [-2.430093356833875, -0.2063599157091915, 0.0, 0.0, 0.0],
+    [-0.1073529058151375, -9.594562251023355, -20.47028614809616, 0.0, 0.0],
+    [7.496443313967647, -10.24680431464352, -33.99990352819905, 11.7089089320616, 0.0],
+    [8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136, -6.058818238834054],
+])
+_R_M = np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.687886036105895, 1.0, 1.0])
+_R_STAGES = 6
+#: Error-controller limits: step growth/shrink factors and the smallest step as a fraction of dt.
+_FAC_MAX, _FAC_MIN, _SAFETY, _H_MIN_FRAC = 5.0, 0.2, 0.9, 1e-7
+#: Default tolerance of the error-controlled stepping (local error <= tol * the per-state scales).
+DEFAULT_TOL = 0.1
+#: Per-state error scales of the single EHA [m, m/s, Pa, Pa, m]: the 1 um / 0.1 bar bound and
+#: matching ones for velocity and spool.
+EHA_ERR_SCALE = np.array([1e-6, 1e-4, 1e4, 1e4, 1e-6])
+
+
+@_njit()
+def _lu(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
+    """In-place LU factorization with partial pivoting of a small dense matrix."""
+    n = G.shape[0]
+    for k in range(n):
+        p = k
+        big = abs(G[k, k])
+        for i in range(k + 1, n):
+            if abs(G[i, k]) > big:
+                big = abs(G[i, k])
+                p = i
+        piv[k] = p
+        if p != k:
+            for j in range(n):
+                t = G[k, j]
+                G[k, j] = G[p, j]
+                G[p, j] = t
+        inv = 1.0 / G[k, k]
+        for i in range(k + 1, n):
+            G[i, k] *= inv
+            g = G[i, k]
+            if g != 0.0:
+                for j in range(k + 1, n):
+                    G[i, j] -= g * G[k, j]
+
+
+@_njit()
+def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], b: NDArray[np.float64]) -> None:
+    """Solve ``G z = b`` in place with the factors of :func:`_lu`."""
+    n = G.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            t = b[k]
+            b[k] = b[p]
+            b[p] = t
+    for i in range(1, n):
+        acc = b[i]
+        for j in range(i):
+            acc -= G[i, j] * b[j]
+        b[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= G[i, j] * b[j]
+        b[i] = acc / G[i, i]
+
+
+@_njit()
+def _ros_form(G: NDArray[np.float64], J: NDArray[np.float64], h: float, piv: NDArray[np.int64]) -> None:
+    """``G = I / (h gamma) - J``, factorized in place."""
+    n = J.shape[0]
+    d = 1.0 / (h * _R_GAMMA)
+    for i in range(n):
+        for j in range(n):
+            G[i, j] = -J[i, j]
+        G[i, i] += d
+    _lu(G, piv)
+
+
+@_njit()
+def _ros_stage_point(y: NDArray[np.float64], K: NDArray[np.float64], s: int,
+                     out: NDArray[np.float64]) -> None:
+    """Stage point ``Y_s = y + sum_{j<s} a_sj K_j``."""
+    for i in range(y.shape[0]):
+        acc = y[i]
+        for j in range(s):
+            acc += _R_A[s, j] * K[j, i]
+        out[i] = acc
+
+
+@_njit()
+def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, h: float,
+                     G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
+    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)``."""
+    inv_h = 1.0 / h
+    for i in range(fs.shape[0]):
+        acc = fs[i]
+        for j in range(s):
+            acc += _R_C[s, j] * inv_h * K[j, i]
+        K[s, i] = acc
+    _lu_solve(G, piv, K[s])
+
+
+@_njit()
+def _ros_finish(y: NDArray[np.float64], K: NDArray[np.float64], scale: NDArray[np.float64],
+                tol: float) -> float:
+    """Scaled local error ``max_i |K_6,i| / (tol scale_i)``; NaN counts as a failed step."""
+    e = 0.0
+    last = _R_STAGES - 1
+    for i in range(y.shape[0]):
+        r = abs(K[last, i]) / (tol * scale[i])
+        if not r <= e:  # also catches NaN
+            e = r if r == r else 1e300
+    return e
+
+
+@_njit()
+def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64]) -> None:
+    """``y += sum_j m_j K_j``."""
+    for i in range(y.shape[0]):
+        acc = y[i]
+        for j in range(_R_STAGES):
+            acc += _R_M[j] * K[j, i]
+        y[i] = acc
+
+
+@_njit()
+def _ros_factor(e: float, accepted: bool) -> float:
+    """Step-size factor from the scaled error ``e`` (order-4 controller, limited)."""
+    if e <= 0.0:
+        return _FAC_MAX
+    fac = _SAFETY * e ** -0.25
+    if accepted:
+        return min(_FAC_MAX, fac)
+    return max(_FAC_MIN, min(fac, 0.9))
+
+
+@_njit()
+def _eha_fvec(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64],
+              out: NDArray[np.float64]) -> None:
+    """Vector form of :func:`_eha_f`."""
+    out[0], out[1], out[2], out[3], out[4] = _eha_f(x[0], x[1], x[2], x[3], x[4], u, f_load, P)
+
+
+@_njit()
+def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64], dt: float,
+             n_sub: int, tol: float, out: NDArray[np.float64]) -> int:
+    """One control period with error-controlled RODAS4 steps (first trial step ``dt / n_sub``).
+
+    Writes the final state into ``out (5,)`` and returns the number of attempted steps.
+    """
+    n = 5
+    y = out
+    for i in range(n):
+        y[i] = x[i]
+    K = np.empty((_R_STAGES, n))
+    J = np.empty((n, n))
+    G = np.empty((n, n))
+    piv = np.empty(n, np.int64)
+    f0 = np.empty(n)
+    ys = np.empty(n)
+    fs = np.empty(n)
+    t = 0.0
+    h = dt / n_sub
+    h_min = _H_MIN_FRAC * dt
+    tries = 0
+    fresh = True
+    while dt - t > h_min:
+        if fresh:
+            _eha_fvec(y, u, f_load, P, f0)
+            _eha_jac(y, u, P, J)
+            fresh = False
+        if t + h >= dt - h_min or t + 1.05 * h > dt:
+            h = dt - t
+        _ros_form(G, J, h, piv)
+        for s in range(_R_STAGES):
+            if s == 0:
+                for i in range(n):
+                    fs[i] = f0[i]
+            else:
+                _ros_stage_point(y, K, s, ys)
+                _eha_fvec(ys, u, f_load, P, fs)
+            _ros_stage_solve(fs, K, s, h, G, piv)
+        e = _ros_finish(y, K, EHA_ERR_SCALE, tol)
+        tries += 1
+        if e <= 1.0 or h <= h_min:
+            _ros_accept(y, K)
+            t += h
+            fresh = True
+            h *= _ros_factor(e, True)
+        else:
+            h *= _ros_factor(e, False)
+    return tries
+
+
+# ---- public single-EHA stepping kernels ---------------------------------------------------------
+#: Batches smaller than this run on one thread: launching a parallel region costs several us (and
+#: far more on an oversubscribed machine), more than a few envs' physics.
+PARALLEL_MIN = 64
+
+
+@_njit()
+def _eha_one(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64], dt: float,
+             n_sub: int, tol: float, out: NDArray[np.float64]) -> None:
+    """One control period of one actuator, RK4 (``tol == 0``) or RODAS4 (``tol > 0``)."""
+    if tol > 0.0:
+        _eha_ros(x, u, f_load, P, dt, n_sub, tol, out)
+    else:
+        _eha_hold(x, u, f_load, P, dt, n_sub, out)
+
+
 @_njit()
 def eha_step(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64], dt: float,
-             n_sub: int) -> NDArray[np.float64]:
-    """Advance one actuator by one control period ``dt`` [s] (``n_sub`` RK4 sub-steps, inputs held).
+             n_sub: int, tol: float = 0.0) -> NDArray[np.float64]:
+    """Advance one actuator by one control period ``dt`` [s], inputs held.
+
+    With ``tol == 0`` (default): ``n_sub`` RK4 sub-steps, exactly as
+    :func:`ehagym.physics.integrate.rk4_hold`. With ``tol > 0``: error-controlled RODAS4 steps
+    (linearly implicit, analytic Jacobian) whose local error stays below ``tol`` times
+    :data:`EHA_ERR_SCALE`; the first trial step is ``dt / n_sub``.
 
     Parameters
     ----------
@@ -267,7 +601,9 @@ def eha_step(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
     dt : float
         Control period [s].
     n_sub : int
-        Number of RK4 sub-steps.
+        Number of RK4 sub-steps (with ``tol > 0``: of the first trial step).
+    tol : float
+        0 for fixed-step RK4; > 0 for error-controlled RODAS4 (validated: :data:`DEFAULT_TOL`).
 
     Returns
     -------
@@ -275,19 +611,51 @@ def eha_step(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
         The state after ``dt``.
     """
     out = np.empty(5)
-    _eha_hold(x, u, f_load, P, dt, n_sub, out)
+    _eha_one(x, u, f_load, P, dt, n_sub, tol, out)
+    return out
+
+
+@_njit()
+def _eha_batch_serial(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArray[np.float64],
+                      P: NDArray[np.float64], dt: float, n_sub: int, tol: float) -> NDArray[np.float64]:
+    out = np.empty((x.shape[0], 5))
+    for i in range(x.shape[0]):
+        _eha_one(x[i], u[i], f_load[i], P[i], dt, n_sub, tol, out[i])
     return out
 
 
 @_njit(parallel=True)
-def eha_step_batch(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArray[np.float64],
-                   P: NDArray[np.float64], dt: float, n_sub: int) -> NDArray[np.float64]:
-    """Advance a batch of actuators by one control period (``prange`` over envs).
-
-    ``x (N, 5)``, ``u (N,)``, ``f_load (N,)``, ``P (N, N_PARAMS)``; returns the new ``(N, 5)``.
-    """
-    n = x.shape[0]
-    out = np.empty((n, 5))
-    for i in prange(n):
-        _eha_hold(x[i], u[i], f_load[i], P[i], dt, n_sub, out[i])
+def _eha_batch_parallel(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArray[np.float64],
+                        P: NDArray[np.float64], dt: float, n_sub: int, tol: float) -> NDArray[np.float64]:
+    out = np.empty((x.shape[0], 5))
+    for i in prange(x.shape[0]):
+        _eha_one(x[i], u[i], f_load[i], P[i], dt, n_sub, tol, out[i])
     return out
+
+
+def eha_step_batch(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArray[np.float64],
+                   P: NDArray[np.float64], dt: float, n_sub: int, tol: float = 0.0,
+                   parallel: bool | None = None) -> NDArray[np.float64]:
+    """Advance a batch of actuators by one control period.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 5)
+        States (C-contiguous float64).
+    u, f_load : ndarray, shape (N,)
+        Valve voltages [V] and load forces [N], held.
+    P : ndarray, shape (N, N_PARAMS)
+        Packed parameters, one row per env (:func:`pack_batch`).
+    dt, n_sub, tol
+        As in :func:`eha_step`.
+    parallel : bool, optional
+        Spread the envs over numba's threads (``prange``); default: when ``N >= PARALLEL_MIN``.
+
+    Returns
+    -------
+    ndarray, shape (N, 5)
+    """
+    if parallel is None:
+        parallel = x.shape[0] >= PARALLEL_MIN
+    kernel = _eha_batch_parallel if parallel else _eha_batch_serial
+    return kernel(x, u, f_load, P, float(dt), int(n_sub), float(tol))
