@@ -18,12 +18,16 @@ from gymnasium.envs.registration import registry as _registry
 __version__ = "0.1.0"
 
 #: Registered environment ids.
-ENV_IDS = ("ehagym/EHA-v0",)
+ENV_IDS = ("ehagym/EHA-v0", "ehagym/HydraulicArm-v0")
 
 
 def _register_envs() -> None:
     specs = {
         "ehagym/EHA-v0": ("ehagym.envs.eha_env:EHAEnv", "ehagym.envs.vector:EHAVectorEnv"),
+        "ehagym/HydraulicArm-v0": (
+            "ehagym.envs.arm_env:HydraulicArmEnv",
+            "ehagym.envs.vector:HydraulicArmVectorEnv",
+        ),
     }
     for env_id, (entry, vector_entry) in specs.items():
         if env_id in _registry:

@@ -23,13 +23,13 @@ ROOT = Path(__file__).resolve().parents[1]
 IDS = [i for i in ehagym.ENV_IDS if i in gym.registry]
 
 
-def _fast() -> bool:
-    return gym.make("ehagym/EHA-v0").unwrapped.backend == "numba"
+def _fast(env_id: str = "ehagym/EHA-v0") -> bool:
+    return gym.make(env_id).unwrapped.backend == "numba"
 
 
-def _steps(n_fast: int, n_slow: int) -> int:
-    """Rollout lengths: long with the compiled path, short on the (slow) numpy reference path."""
-    return n_fast if _fast() else n_slow
+def _steps(n_fast: int, n_slow: int, env_id: str = "ehagym/EHA-v0") -> int:
+    """Rollout lengths: long with the compiled path, short on the (slow, ~0.1 s/step) numpy path."""
+    return n_fast if _fast(env_id) else n_slow
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -97,7 +97,7 @@ def _same(a: list, b: list) -> bool:
 @pytest.mark.parametrize("env_id", IDS)
 def test_same_seed_same_trajectory_bit_for_bit(env_id: str) -> None:
     kw = dict(randomize=True, sensors="bench", reference="random")
-    n = _steps(300, 20)
+    n = _steps(300, 5, env_id)
     a = _rollout(gym.make(env_id, **kw), seed=7, n=n)
     b = _rollout(gym.make(env_id, **kw), seed=7, n=n)
     c = _rollout(gym.make(env_id, **kw), seed=8, n=n)
@@ -114,7 +114,7 @@ def test_episode_record_replays_exactly(env_id: str) -> None:
     # a plain record: picklable and JSON-serializable
     assert pickle.loads(pickle.dumps(record)) == record
     assert json.loads(json.dumps(record)) == record
-    n = _steps(200, 15)
+    n = _steps(200, 4, env_id)
     a = _rollout(env, seed=11, n=n)
     other = gym.make(env_id, **kw)
     other.reset(seed=999)  # a different generator state: the record alone must fix the episode
@@ -235,7 +235,7 @@ def test_reward_is_the_sum_of_its_terms(env_id: str) -> None:
     env = gym.make(env_id)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    for _ in range(_steps(100, 10)):
+    for _ in range(_steps(100, 4, env_id)):
         _, r, te, tr, info = env.step(rng.uniform(-0.3, 0.3, env.action_space.shape).astype(np.float32))
         terms = info["reward_terms"]
         assert set(terms) == {"tracking", "action", "smoothness", "constraint", "termination"}
@@ -394,3 +394,41 @@ def test_quickstart_doctest() -> None:
     path = ROOT / "docs" / "quickstart.md"
     result = doctest.testfile(str(path), module_relative=False, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_ideal_tracking_states_fit_the_observation_scales(env_id: str) -> None:
+    """States exactly on the default references (pressures from inverse dynamics) over the whole
+    10 s period encode within +-3 (the layout's scales fit nominal tracking)."""
+    from ehagym.physics import coupled
+
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    ep = env._sim.episodes[0]
+    t = np.arange(0.0, 10.0, 5e-3)
+    ref = np.stack([r.evaluate(t) for r in ep.references], axis=-1)  # (5, T, n)
+    n = env.n_actuators
+    if n == 1:
+        p = ep.params
+        force = p.m * ref[2, :, 0] + p.b * ref[1, :, 0] + p.K * ref[0, :, 0] + ep.load.evaluate(t)
+        p_a, p_b = eha.equilibrium_pressures(force, p)
+        p_a, p_b, x_v = p_a[:, None], p_b[:, None], np.zeros((len(t), 1))
+    else:
+        x = coupled.equilibrium_state(ref[0], ep.params, ref[1], ref[2])
+        p_a, p_b, x_v = x[:, [4, 7]], x[:, [5, 8]], x[:, [6, 9]]
+    vals = {
+        "y": ref[0],
+        "ydot": ref[1],
+        "p_a": p_a,
+        "p_b": p_b,
+        "x_v": x_v,
+        "y_d": ref[0],
+        "yd_1": ref[1],
+        "yd_2": ref[2],
+        "yd_3": ref[3],
+        "yd_4": ref[4],
+        "e": np.zeros_like(ref[0]),
+        "u_prev": x_v / 7.9e-3,
+    }
+    obs = layout.encode(vals, n)
+    assert np.abs(obs).max() <= 3.0

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ehagym.physics.arm import TriangleMount
+from ehagym.physics.arm import TriangleMount, mount_length
 
 __all__ = ["PRESETS", "SensorBank", "SensorConfig", "sensor_config", "EHA_ENCODER_MOUNT"]
 
@@ -147,13 +147,11 @@ def sensor_config(spec: None | str | dict[str, Any] | SensorConfig) -> SensorCon
 
 
 def _mount_y(q: Array, mount: TriangleMount) -> Array:
-    phi = q + mount.offset
-    return (
-        np.sqrt(mount.a * mount.a + mount.b * mount.b + 2.0 * mount.a * mount.b * np.sin(phi)) - mount.L_mid
-    )
+    return mount_length(q, mount) - mount.L_mid
 
 
 def _mount_q(y: Array, mount: TriangleMount) -> Array:
+    # inverse of the mount map on its working branch, clipped to the reach (end-stop penetration)
     ell = mount.L_mid + y
     s = np.clip((ell * ell - mount.a * mount.a - mount.b * mount.b) / (2.0 * mount.a * mount.b), -1.0, 1.0)
     return np.arcsin(s) - mount.offset
