@@ -146,7 +146,8 @@ def test_resume_after_sigkill(tmp_path):
 
 
 def test_import_does_not_pull_torch_or_sb3():
-    code = ("import sys, ehagym.cli, ehagym.evaluation, ehagym.evaluation.reproduce, ehagym.evaluation.plots; "
+    code = ("import sys, ehagym.cli, ehagym.evaluation, ehagym.evaluation.reproduce, "
+            "ehagym.evaluation.plots; "
             "print(sorted(m for m in ('torch', 'stable_baselines3', 'ray') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

@@ -37,7 +37,7 @@ def _trace():
 
 
 def test_metrics_hand_computed():
-    a0, a1 = M.actuator_metrics(_trace(), transient=0.25)
+    a0, a1 = M.actuator_metrics(_trace(), transient=0.15)
     w0 = np.array([1.0, -1.0, 3.0, 1.0]) * 1e-3
     assert a0.e_max == pytest.approx(3e-3)
     assert a0.mu_e == pytest.approx(1e-3)
@@ -75,7 +75,7 @@ def test_window_errors_and_t_end():
     tr = _trace()
     with pytest.raises(ValueError, match="window"):
         M.actuator_metrics(tr, transient=0.55)
-    a0 = M.actuator_metrics(tr, transient=0.25, t_end=0.4)[0]
+    a0 = M.actuator_metrics(tr, transient=0.15, t_end=0.4)[0]
     assert a0.e_max == pytest.approx(1e-3)
     assert a0.mu_e == pytest.approx(0.0)
 
@@ -218,17 +218,54 @@ def test_identical_with_two_workers(reference_run):
     assert res2.n_actuators == 2 and len(res2.episodes[0].actuators) == 2
 
 
-def test_identical_on_ray(reference_run):
+EHA = "ehagym/EHA-v0"
+EHA_KW = {"episode_length": 0.3, "randomize": True}
+
+
+def _real_controllers():
+    import importlib
+
+    from agents.base import _REGISTRY
+
+    ok = []
+    for name in ("pi", "blf_dsc"):
+        try:
+            importlib.import_module(_REGISTRY[name][0])
+        except ImportError:
+            continue
+        ok.append(name)
+    return ok
+
+
+@pytest.fixture(scope="module")
+def eha_reference():
+    return evaluate(_real_controllers(), EHA, [0, 1], env_kwargs=EHA_KW, transient=0.1, workers=1)
+
+
+def test_real_env_identical_with_two_workers(eha_reference):
+    res = evaluate(_real_controllers(), EHA, [0, 1], env_kwargs=EHA_KW, transient=0.1, workers=2)
+    assert res.episodes == eha_reference.episodes
+    assert all(e.status == "ok" for e in res.episodes), [e.reason for e in res.episodes]
+    # same seed, different controllers -> same plant draw (same feasibility margin)
+    for s in (0, 1):
+        assert len({res.episode(c, s).feasibility_margin for c in res.controllers}) == 1
+
+
+def test_identical_on_ray(reference_run, eha_reference):
+    """One local Ray instance for both checks (Ray starts slowly)."""
     ray = pytest.importorskip("ray")
     env = {"PYTHONPATH": os.pathsep.join([TESTS_DIR, os.environ.get("PYTHONPATH", "")])}
     try:
         res = evaluate({"p": PController(2), "pi": "pi"}, TOY, range(5),
                        env_kwargs={"episode_length": 0.4, "n_actuators": 2}, transient=0.05,
                        backend="ray", ray_init_kwargs={"num_cpus": 2, "runtime_env": {"env_vars": env}})
+        real = evaluate(_real_controllers(), EHA, [0, 1], env_kwargs=EHA_KW, transient=0.1, backend="ray")
     finally:
         ray.shutdown()
     assert res.episodes == reference_run.episodes
     assert _comparable(res) == _comparable(reference_run)
+    assert real.episodes == eha_reference.episodes
+    assert _comparable(real) == _comparable(eha_reference)
 
 
 # ---- files and resume -----------------------------------------------------------------------------

@@ -31,8 +31,9 @@ Metrics per actuator (SI units; :data:`METRICS` lists them with units and worst-
 ``u_total_variation``  ``sum |u_k - u_{k-1}|`` over the window, divided by the window length
                  [V/s]: the chatter rate (independent of episode length)
 
-Per episode: ``feasibility_margin``, the minimum over the whole episode of
-``info["feasibility_margin"]`` (a property of the drawn plant, load and reference, not of the
+Per episode: ``feasibility_margin`` [Pa], the minimum over the whole episode of
+``info["feasibility_margin"]``: the smallest distance of the load pressure the reference needs to
+the plant's Remark-4 bounds (a property of the drawn plant, load and reference, not of the
 controller; negative means no controller can track it within the actuator's limits).
 
 Aggregation
@@ -119,7 +120,7 @@ METRICS: dict[str, MetricSpec] = {
 #: Per-episode metric (not per actuator).
 EPISODE_METRICS: dict[str, MetricSpec] = {
     "feasibility_margin": MetricSpec(
-        "-", "episode feasibility margin (< 0: infeasible for any controller)", "min", "-", 1.0
+        "Pa", "episode feasibility margin (< 0: infeasible for any controller)", "min", "bar", 1e-5
     ),
 }
 

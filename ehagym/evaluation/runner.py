@@ -784,9 +784,10 @@ class EvaluationResult:
             "successful episodes; infeasible and failed episodes are counted apart.",
             "",
         ]
+        show_fm = "feasibility_margin" in names
         head = ["controller", "ok", "failed", "infeasible"] + [
             f"{n} ({METRICS[n].display_unit})" for n in act_names
-        ]
+        ] + (["feasibility_margin (bar)"] if show_fm else [])
         for i in range(self.n_actuators):
             lines.append(f"### Actuator {i}")
             lines.append("")
@@ -798,6 +799,9 @@ class EvaluationResult:
                 for n in act_names:
                     st = s.feasible.actuators[i][n] if s.feasible.actuators else None
                     cells.append(_fmt_stat(st, METRICS[n].display_scale))
+                if show_fm:
+                    spec = EPISODE_METRICS["feasibility_margin"]
+                    cells.append(_fmt_stat(s.feasible.episode.get("feasibility_margin"), spec.display_scale))
                 lines.append("| " + " | ".join(cells) + " |")
             lines.append("")
         failures = [(lab, sd, r) for lab, s in self.summaries.items() for sd, r in s.failures]
