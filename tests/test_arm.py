@@ -224,6 +224,17 @@ def test_params_validation_and_pickle():
     assert arm.elbow.q_mid == pytest.approx(math.radians(-45.0))
     with pytest.raises(ValueError, match="b < a"):
         A.TriangleMount(a=0.04, b=0.045)
+    # the elbow at phi_mid = 0 puts the +40 mm end stop on the mount's dead point: refused
+    dead = dataclasses.replace(ARM, elbow=dataclasses.replace(ARM.elbow, phi_mid=0.0))
+    with pytest.raises(ValueError, match="reach"):
+        C.ArmPlantParams(arm=dead)
+
+
+@pytest.mark.parametrize("i", [0, 1], ids=["shoulder", "elbow"])
+def test_whole_stroke_inside_the_mount_reach(i):
+    mount, act = ARM.mounts[i], P.actuators[i]
+    q, _, _ = A.joint_from_cylinder(np.array([-0.5, 0.5]) * act.stroke, 0.0, 0.0, mount)
+    assert np.all(A.mount_lever(q, mount) > 0.25 * mount.lever_mid)  # end stops can push the joint
 
 
 # ---- feasibility -----------------------------------------------------------------------------
@@ -238,8 +249,8 @@ def test_nominal_feasibility_table():
     assert np.ptp(rep.x3bar[:, 0]) > np.ptp(rep.x3bar[:, 1])
     assert rep.margin > 3 * BAR and rep.feasible
     # the documented table (docs/arm.md), to 0.05 bar
-    np.testing.assert_allclose(rep.trough / BAR, [-11.26, -18.48], atol=0.05)
-    np.testing.assert_allclose(rep.peak / BAR, [33.78, 22.93], atol=0.05)
+    np.testing.assert_allclose(rep.trough / BAR, [-8.93, -18.71], atol=0.05)
+    np.testing.assert_allclose(rep.peak / BAR, [33.57, 22.67], atol=0.05)
 
 
 def test_friction_is_part_of_the_load():

@@ -169,8 +169,10 @@ class ArmParams:
         Upper-arm cylinder mount (paper's ``a_1 = 0.322 m``, ``b_1 = 0.045 m``); ``q_mid`` is
         the upper arm's angle at mid-stroke (assumption: -15 deg, drooping).
     elbow : TriangleMount
-        Forearm cylinder mount (base pivot on the upper arm; assumption in ``docs/arm.md``);
-        ``q_mid`` is the elbow angle at mid-stroke.
+        Forearm cylinder mount (base pivot on the upper arm; assumption: ``a = 0.20 m``,
+        ``b = 0.045 m``, ``phi_mid = -6 deg`` so that the full 80 mm stroke stays clear of the
+        mount's dead points); ``q_mid`` is the elbow angle at mid-stroke (assumption: -45 deg,
+        the forearm at -60 deg absolute).
     """
 
     l1: Annotated[float, _f(0.25, 0.0, 10.0, "upper arm length [m]")] = 0.25
@@ -188,7 +190,7 @@ class ArmParams:
         default_factory=lambda: TriangleMount(a=0.322, b=0.045, phi_mid=0.0, q_mid=-15.0 * _DEG)
     )
     elbow: TriangleMount = Field(
-        default_factory=lambda: TriangleMount(a=0.20, b=0.045, phi_mid=0.0, q_mid=-45.0 * _DEG)
+        default_factory=lambda: TriangleMount(a=0.20, b=0.045, phi_mid=-6.0 * _DEG, q_mid=-45.0 * _DEG)
     )
 
     # ---- derived quantities (never stored) -------------------------------------------------

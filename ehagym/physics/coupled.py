@@ -97,6 +97,13 @@ class ArmPlantParams:
                     f"{name}.K = {getattr(self, name).K} N/m: the arm has no load spring; "
                     "use ArmPlantParams.from_eha() or set K=0"
                 )
+        for mount, act, name in zip(self.arm.mounts, self.actuators, ("shoulder", "elbow"), strict=True):
+            lo, hi = mount.L_mid - 0.5 * act.stroke, mount.L_mid + 0.5 * act.stroke
+            if not (mount.a - mount.b < lo and hi < mount.a + mount.b):
+                raise ValueError(
+                    f"{name} mount: the stroke's ends L = {lo:.4f}..{hi:.4f} m must lie inside the "
+                    f"mount's reach ({mount.a - mount.b:.4f}, {mount.a + mount.b:.4f}) m"
+                )
         return self
 
     @property
