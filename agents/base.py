@@ -136,9 +136,14 @@ class ActuatorController:
             for k, v in values.items():
                 self._log[k].append(v)
 
+    def _units(self) -> dict[str, float]:
+        """Factors from the controller's units to SI of the logged signals (default: all 1)."""
+        return {}
+
     def log(self) -> dict[str, NDArray[np.float64]]:
-        """Per-step internal signals recorded since the last reset, ``{name: (T,) array}``."""
-        return {k: np.asarray(v, dtype=float) for k, v in self._log.items()}
+        """Per-step internal signals recorded since the last reset, SI, ``{name: (T,) array}``."""
+        f = self._units()
+        return {k: np.asarray(v, dtype=float) * f.get(k, 1.0) for k, v in self._log.items()}
 
 
 class MultiActuatorController:
@@ -255,6 +260,7 @@ def load_config(cls: type, config: str | Path | dict[str, Any] | None, default_f
 _REGISTRY: dict[str, tuple[str, str, str, str]] = {
     # name: (module, controller class, config class, default config file)
     "pi": ("agents.pi", "PIController", "PIConfig", "pi.yaml"),
+    "pi_tuned": ("agents.pi", "PIController", "PIConfig", "pi_tuned.yaml"),
     "qlf_dob": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_tuned.yaml"),
     "qlf_dob_paper": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_paper.yaml"),
     "qlf_dob_matched": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_matched.yaml"),

@@ -1,0 +1,281 @@
+"""The paper's state-constrained controller (BLF-DSC), section III, eqs. (7)-(17).
+
+Per control period, in this order (all signals in the controller's units, :mod:`agents.blocks`):
+
+1. measurements -> ``x1..x5``, ``x3bar = x3 - v x4``; the disturbance observer (8)-(9) gives
+   ``d_hat``;
+2. ``z1 = x1 - y_d`` (11); ``beta_1`` (17); dynamic surface 1 (14) gives ``alpha_1``, ``S_1``,
+   ``alpha_1_dot = -S_1 / tau_1``;
+3. ``z2 = x2 - alpha_1``; ``beta_2`` (17); surface 2; ``alpha_2`` bounded (Remark 6);
+4. ``z3 = x3bar - alpha_2``; the barrier ``(-k_a, k_b)`` of ``z3`` (12); ``beta_3`` (17); surface 3;
+5. ``z4 = x4bar - alpha_3``; ``u`` (17);
+6. the projected adaptive laws (15)-(16) advance ``theta_hat``.
+
+With Lyapunov weights ``W1, W3, W4`` on the ``z1``, ``z3`` and ``z4`` terms of (18) and the
+barrier normalization ``n`` (``n1 = k_c1^2``, ``n3 = k^2`` when ``normalize_barriers``, else 1),
+``phi_1 = (k_c1^2 - z1^2) / n1``, ``mu_1 = 1 / phi_1``, ``phi_3 = (k^2 - z3^2) / n3``,
+``mu_3 = 1 / phi_3``, the law is (17) with its coupling terms weighted as the weighted (18)
+requires::
+
+    beta_1 = -k1 phi_1 z1 + yd_dot - sigma1 phi_1 / (2 z1)
+    beta_2 = -(k2 z2 + W1 mu_1 z1 + f21 + th1 f22 + d_hat - alpha_1_dot
+               - (sigma2 + sigma3) / (2 z2) - K_d |f22| sigma4 / (2 z2)) / g2
+    beta_3 = -(phi_3 g2 z2 / W3 + th2 f31 + th3 f32 - alpha_2_dot + k3 phi_3 z3
+               - phi_3 sigma5 / (2 z3)) / (th4 g3)
+    u      = -(k4 z4 + (W3 / W4) mu_3 th4 g3 z3 + f4 - alpha_3_dot) / g4
+    th1' = Proj(z2 f22 / k_th1),  th_i' = Proj(W3 mu_3 r_i z3 / k_thi), r = (f31, f32, g3 x4bar)
+
+``W1 = W3 = W4 = 1`` and ``normalize_barriers = False`` is (17) as printed; ``1 / z`` is
+replaced by the bounded :func:`agents.blocks.reg_inv`. Every deviation is in
+``docs/controllers.md``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field
+from pydantic.dataclasses import dataclass
+
+from agents.base import CONFIG_CFG, P_A, P_B, X_V, Y_D, YD1, YDOT, ActuatorController, Meas, Y
+from agents.blocks import (
+    DisturbanceObserver,
+    DynamicSurface,
+    ProjectedEstimator,
+    StrictFeedback,
+    blf_asym,
+    blf_sym,
+    reg_inv,
+)
+
+__all__ = ["BLFDSCConfig", "BLFDSCController"]
+
+Pos = Annotated[float, Field(gt=0.0, le=1e20)]
+NonNeg = Annotated[float, Field(ge=0.0, le=1e12)]
+Big = Annotated[float, Field(gt=0.0, le=1e30)]
+Theta = tuple[float, float, float, float]
+
+
+@dataclass(config=CONFIG_CFG)
+class BLFDSCConfig:
+    """Configuration of :class:`BLFDSCController` (see ``configs/controllers/blf_dsc_*.yaml``).
+
+    Attributes
+    ----------
+    length_unit, pressure_unit : str
+        Controller unit system (``m``/``mm``; ``Pa``/``bar``/``MPa``).
+    k1, k2, k3, k4 : float
+        Control gains of (17), in the controller's units.
+    W1, W3, W4 : float
+        Lyapunov weights of the ``z1``, ``z3``, ``z4`` terms of (18) (paper: 1).
+    normalize_barriers : bool
+        Scale the BLFs by ``k^2`` (``V = k^2/2 ln(k^2/(k^2-z^2))``, which tends to ``z^2/2``), so
+        gains mean the same for any barrier width (paper: False).
+    k_c1 : float or None
+        Position-error barrier [m]; None takes the env's ``k_c1``.
+    barrier_z3 : str
+        ``"paper"``: constant ``k_a1 = (v+1) p_s - p_r``, ``k_b1 = p_s - (v+1) p_r`` of (12).
+        ``"bounds"``: ``k_a = alpha_2 - lo``, ``k_b = hi - alpha_2`` with ``(lo, hi)`` the load-
+        pressure bounds, so that ``-k_a < z3 < k_b`` is ``lo < x3bar < hi``.
+    alpha2_bound : str
+        Remark 6: ``"paper"`` keeps ``alpha_2`` in ``(p_r, p_s)`` as printed; ``"bounds"`` keeps it
+        ``alpha2_margin`` inside the load-pressure bounds; ``"none"``.
+    alpha2_margin : float
+        Fraction of the bound range kept between ``alpha_2`` and each bound.
+    barrier_floor : float
+        Smallest ``(k^2 - z^2) / k^2`` used in the barrier terms (a sampled state past a barrier).
+    K_d : float
+        Observer gain [1/s] of (8).
+    do_init : str
+        ``"zero"``: ``xi(0) = x_2(0)``, so ``d_hat(0) = 0``; ``"rest"``: ``d_hat(0)`` balances the
+        measured load pressure of an actuator at rest.
+    adapt : bool
+        Run the adaptive laws (15); False keeps ``theta_hat = theta0``.
+    k_theta : tuple of 4 floats
+        Adaptation gains ``k_theta_i`` of (15) (units: see docs/controllers.md).
+    theta0, theta_min, theta_max : tuple of 4 floats
+        Initial estimates and projection bounds, SI (paper values).
+    sigma : tuple of 5 floats
+        ``sigma_1..sigma_5`` of (17); 0 drops a term.
+    sigma_eps : tuple of 3 floats
+        Regularization of ``1/(2 z_i)`` for ``z1, z2, z3`` [L, L/s, P].
+    tau : tuple of 3 floats
+        Dynamic-surface time constants [s] of (14).
+    dsc_discretization : str
+        ``"foh"`` or ``"zoh"`` (see :class:`agents.blocks.DynamicSurface`).
+    tanh_k : float
+        Smoothed-sign slope of Remark 3 [1/m].
+    f32_printed : bool
+        Use ``f32`` with ``(h1 + h2)`` as printed.
+    sqrt_floor : float
+        Smallest pressure drop under the square roots of ``g3`` [Pa].
+    """
+
+    length_unit: Literal["m", "mm"] = "mm"
+    pressure_unit: Literal["Pa", "bar", "MPa"] = "MPa"
+    k1: Pos = 5000.0
+    k2: Pos = 500.0
+    k3: Pos = 10.0
+    k4: Pos = 1.0
+    W1: Pos = 1.0
+    W3: Pos = 1.0
+    W4: Pos = 1.0
+    normalize_barriers: bool = False
+    k_c1: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
+    barrier_z3: Literal["paper", "bounds"] = "paper"
+    alpha2_bound: Literal["paper", "bounds", "none"] = "paper"
+    alpha2_margin: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.02
+    barrier_floor: Annotated[float, Field(gt=0.0, lt=1.0)] = 1e-3
+    K_d: NonNeg = 100.0
+    do_init: Literal["zero", "rest"] = "zero"
+    adapt: bool = True
+    k_theta: tuple[Big, Big, Big, Big] = (1e3, 3e9, 200.0, 1e6)
+    theta0: Theta = (2000.0, 2.3e8, 5.2e-3, 1.5e5)
+    theta_min: Theta = (1500.0, 2e8, 5e-3, 1e5)
+    theta_max: Theta = (3000.0, 3e8, 6e-3, 2e5)
+    sigma: tuple[NonNeg, NonNeg, NonNeg, NonNeg, NonNeg] = (1e-3, 1e-2, 1e-2, 5e-3, 1e9)
+    sigma_eps: tuple[Pos, Pos, Pos] = (1e-3, 1e-2, 1e-3)
+    tau: tuple[Pos, Pos, Pos] = (1e-3, 1e-3, 1e-3)
+    dsc_discretization: Literal["foh", "zoh"] = "foh"
+    tanh_k: Pos = 1000.0
+    f32_printed: bool = False
+    sqrt_floor: Annotated[float, Field(gt=0.0, le=1e6)] = 1e4
+
+    def __post_init__(self) -> None:
+        for i in range(4):
+            lo, hi, t0 = self.theta_min[i], self.theta_max[i], self.theta0[i]
+            if not (0.0 < lo <= t0 <= hi):
+                raise ValueError(
+                    f"theta0[{i}]={t0} must lie in [theta_min[{i}], theta_max[{i}]] = [{lo}, {hi}], lo > 0"
+                )
+
+
+class BLFDSCController(ActuatorController):
+    """BLF-DSC controller of one actuator (see the module docstring)."""
+
+    signals = (
+        "z1", "z2", "z3", "z4", "beta1", "beta2", "beta3", "alpha1", "alpha2", "alpha3",
+        "S1", "S2", "S3", "d_hat", "theta_hat1", "theta_hat2", "theta_hat3", "theta_hat4",
+        "k_a", "k_b", "u",
+    )
+
+    def _units(self) -> dict[str, float]:
+        """Factors from controller units to SI of each logged signal."""
+        L, P = 1.0 / self.sf.LS, 1.0 / self.sf.PS
+        return {"z1": L, "z2": L, "z3": P, "z4": L, "beta1": L, "beta2": P, "beta3": L,
+                "alpha1": L, "alpha2": P, "alpha3": L, "S1": L, "S2": P, "S3": L, "d_hat": L,
+                "k_a": P, "k_b": P}
+
+    def __init__(self, params, dt, config, k_c1=None, x3bar_bounds=None, log_signals=True) -> None:  # noqa: D107
+        c: BLFDSCConfig = config
+        self.sf = StrictFeedback(params, c.length_unit, c.pressure_unit, c.tanh_k, c.f32_printed,
+                                 c.sqrt_floor)
+        self.do = DisturbanceObserver(c.K_d, dt, c.do_init == "rest")
+        self.est = [ProjectedEstimator(c.theta0[i], c.theta_min[i], c.theta_max[i], dt) for i in range(4)]
+        self.dsc = [DynamicSurface(c.tau[i], dt, c.dsc_discretization) for i in range(3)]
+        super().__init__(params, dt, config, k_c1, x3bar_bounds, log_signals)
+        sf, PS = self.sf, self.sf.PS
+        kc = c.k_c1 if c.k_c1 is not None else (self.k_c1_env if self.k_c1_env is not None else 1e-3)
+        self.kc1 = kc * sf.LS
+        v, ps, pr = params.v, params.p_s, params.p_r
+        self.ka1 = ((v + 1.0) * ps - pr) * PS  # eq. (12)
+        self.kb1 = (ps - (v + 1.0) * pr) * PS
+        self.lo, self.hi = self.x3bar_bounds[0] * PS, self.x3bar_bounds[1] * PS
+        m = c.alpha2_margin * (self.hi - self.lo)
+        if c.alpha2_bound == "paper":
+            self.a2_lo, self.a2_hi = pr * PS, ps * PS  # Remark 6 as printed
+        elif c.alpha2_bound == "bounds":
+            self.a2_lo, self.a2_hi = self.lo + m, self.hi - m
+        else:
+            self.a2_lo, self.a2_hi = -float("inf"), float("inf")
+        if c.barrier_z3 == "bounds" and c.alpha2_bound != "bounds":
+            raise ValueError("barrier_z3='bounds' needs alpha2_bound='bounds' (the barriers must stay > 0)")
+
+    def reset(self) -> None:
+        """Reset observer, estimates, dynamic surfaces and log."""
+        super().reset()
+        self.do.reset()
+        for e in self.est:
+            e.reset()
+        for f in self.dsc:
+            f.reset()
+
+    def compute(self, m: Meas) -> float:
+        """Valve voltage [V] for the measurements ``m`` (SI)."""
+        c, sf = self.config, self.sf
+        LS, PS = sf.LS, sf.PS
+        x1, x2 = m[Y] * LS, m[YDOT] * LS
+        x3, x4, x5 = m[P_A] * PS, m[P_B] * PS, m[X_V] * LS
+        yd, yd1 = m[Y_D] * LS, m[YD1] * LS
+        x3bar = x3 - sf.v * x4
+        th1, th2, th3, th4 = (e.theta for e in self.est)
+        g2 = sf.g2
+        f21, f22 = sf.f21(x1), sf.f22(x2)
+        s1, s2, s3, s4, s5 = c.sigma
+        eps1, eps2, eps3 = c.sigma_eps
+
+        d_hat = self.do.update(x2, f21 + th1 * f22 + g2 * x3bar)  # eqs. (8)-(9)
+
+        # step 1: position error and the symmetric BLF, eqs. (11), (17)
+        z1 = x1 - yd
+        n1 = self.kc1 * self.kc1 if c.normalize_barriers else 1.0
+        phi1 = blf_sym(z1, self.kc1, c.barrier_floor) / n1
+        beta1 = -c.k1 * phi1 * z1 + yd1
+        if s1:
+            beta1 -= 0.5 * s1 * phi1 * reg_inv(z1, eps1)
+        alpha1, S1, a1dot = self.dsc[0].update(beta1)  # eq. (14)
+
+        # step 2: velocity error, eq. (17) beta_2
+        z2 = x2 - alpha1
+        r2 = c.k2 * z2 + c.W1 * z1 / phi1 + f21 + th1 * f22 + d_hat - a1dot
+        if s2 or s3 or s4:
+            r2 -= 0.5 * (s2 + s3 + c.K_d * abs(f22) * s4) * reg_inv(z2, eps2)
+        beta2 = -r2 / g2
+        beta2 = min(max(beta2, self.a2_lo), self.a2_hi)  # Remark 6
+        alpha2, S2, a2dot = self.dsc[1].update(beta2)
+        alpha2 = self.dsc[1].clamp(self.a2_lo, self.a2_hi)
+        S2 = alpha2 - beta2
+        a2dot = -S2 / c.tau[1]
+
+        # step 3: load-pressure error and the asymmetric BLF, eq. (12)
+        z3 = x3bar - alpha2
+        if c.barrier_z3 == "paper":
+            k_a, k_b = self.ka1, self.kb1
+        else:
+            k_a, k_b = alpha2 - self.lo, self.hi - alpha2
+        d3, kk = blf_asym(z3, k_a, k_b, c.barrier_floor)
+        phi3 = d3 / kk if c.normalize_barriers else d3
+        mu3 = 1.0 / phi3
+        g3 = sf.g3(x1, x3, x4, x5)
+        f31, f32 = sf.f31(x1, x2), sf.f32(x1, x3, x4)
+        r3 = phi3 * g2 * z2 / c.W3 + th2 * f31 + th3 * f32 - a2dot + c.k3 * phi3 * z3
+        if s5:
+            r3 -= 0.5 * phi3 * s5 * reg_inv(z3, eps3)
+        beta3 = -r3 / (th4 * g3)
+        alpha3, S3, a3dot = self.dsc[2].update(beta3)
+
+        # step 4: spool error and the control law, eq. (17)
+        z4 = x5 - alpha3
+        f4 = -sf.inv_Tsv * x5
+        u = -(c.k4 * z4 + (c.W3 / c.W4) * mu3 * th4 * g3 * z3 + f4 - a3dot) / sf.g4
+        u_max = self.params.u_max
+        u = min(max(u, -u_max), u_max)
+
+        # adaptive laws (15) with the projection (16), advanced for the next period
+        if c.adapt:
+            w = c.W3 * mu3 * z3
+            kt = c.k_theta
+            self.est[0].update(z2 * f22 / kt[0])
+            self.est[1].update(w * f31 / kt[1])
+            self.est[2].update(w * f32 / kt[2])
+            self.est[3].update(w * g3 * x5 / kt[3])
+
+        if self.log_signals:
+            self._record({
+                "z1": z1, "z2": z2, "z3": z3, "z4": z4, "beta1": beta1, "beta2": beta2,
+                "beta3": beta3, "alpha1": alpha1, "alpha2": alpha2, "alpha3": alpha3,
+                "S1": S1, "S2": S2, "S3": S3, "d_hat": d_hat, "theta_hat1": th1,
+                "theta_hat2": th2, "theta_hat3": th3, "theta_hat4": th4, "k_a": k_a, "k_b": k_b,
+                "u": u,
+            })
+        return u

@@ -1,0 +1,32 @@
+# BLF-DSC, the working tuning at the env's 1 kHz control rate (docs/controllers.md).
+# Controller units: mm, MPa, s, V. Gains from the frozen tuning protocol
+# (benchmarks/tune_controllers.py, results in benchmarks/results/tuning_blf_dsc.json).
+length_unit: mm
+pressure_unit: MPa
+k1: 300
+k2: 1380.53
+k3: 668.65
+k4: 303.726
+W1: 1022.52
+W3: 5.75768e+06
+W4: 4.43983e+09
+normalize_barriers: true     # V = k^2/2 ln(k^2/(k^2-z^2)) (-> z^2/2 inside the barrier)
+k_c1: null                   # the env's k_c1
+barrier_z3: bounds           # -k_a < z3 < k_b  <=>  x3bar inside the env's load-pressure bounds
+alpha2_bound: bounds         # Remark 6: alpha_2 kept alpha2_margin inside those bounds
+alpha2_margin: 0.02
+barrier_floor: 1.0e-3
+K_d: 412.357
+do_init: rest
+adapt: true
+k_theta: [0.24672, 9.43067e-09, 1.17216e+14, 0.23513]   # k_theta_i = W_i E[r_i^2] T_a / k_i, T_a = 0.5 s (docs/controllers.md)
+theta0: [2000.0, 2.3e+8, 5.2e-3, 1.5e+5]
+theta_min: [1500.0, 2.0e+8, 5.0e-3, 1.0e+5]
+theta_max: [3000.0, 3.0e+8, 6.0e-3, 2.0e+5]
+sigma: [0.0, 0.0, 0.0, 0.0, 0.0]
+sigma_eps: [1.0e-3, 1.0e-2, 1.0e-3]
+tau: [0.0005, 0.0005, 0.0005]
+dsc_discretization: foh
+tanh_k: 1.0e+5
+f32_printed: false
+sqrt_floor: 1.0e+4
