@@ -110,7 +110,9 @@ class EHAParams:
     A_b: Annotated[float, _f(1.25e-4, 0.0, 1.0, "rod-side area [m^2]")] = 1.25e-4
     V_t: Annotated[float, _f(3.417e-5, 0.0, 1.0, "total chamber volume [m^3]")] = 3.417e-5
     beta_e: Annotated[float, _f(2.2e8, 1e6, 3e9, "bulk modulus [Pa]")] = 2.2e8
-    C_tl: Annotated[float, _f(2.5e-11, 0.0, 1e-8, "leakage coefficient [m^3/(s Pa)]", open_lo=False)] = 2.5e-11
+    C_tl: Annotated[
+        float, _f(2.5e-11, 0.0, 1e-8, "leakage coefficient [m^3/(s Pa)]", open_lo=False)
+    ] = 2.5e-11
     C_d: Annotated[float, _f(0.62, 0.0, 1.0, "discharge coefficient [-]")] = 0.62
     w: Annotated[float, _f(0.024, 0.0, 1.0, "area gradient [m]")] = 0.024
     rho: Annotated[float, _f(800.0, 100.0, 2000.0, "oil density [kg/m^3]")] = 800.0
