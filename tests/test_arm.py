@@ -318,3 +318,20 @@ def test_feasibility_accepts_scenario_references_and_reports_per_step_margin():
     np.testing.assert_allclose(b.x3bar, a.x3bar, rtol=1e-9, atol=1e-3)
     assert a.margin_t.shape == t.shape and a.margin_t.min() == pytest.approx(a.margin)
     assert np.all(a.margin_t >= a.margin)
+
+
+def test_load_arm_plant_params_from_yaml(tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(
+        "eha:\n  m: 3.511\n  K: 1000.0\n  b: 2500.0\n"
+        "arm:\n  m_rod: 0.2\n  l2: 0.3\n  elbow: {a: 0.2, b: 0.045, phi_mid_deg: -6.0, q_mid_deg: -40.0}\n"
+    )
+    plant = C.load_arm_plant_params(cfg)
+    assert plant.upper.b == 2500.0 and plant.fore.b == 2500.0
+    assert plant.m_rod == (0.2, 0.2) and plant.upper.K == 0.0
+    assert plant.arm.l2 == 0.3 and plant.arm.elbow.q_mid == pytest.approx(math.radians(-40.0))
+    assert plant.arm.shoulder == ARM.shoulder
+    cfg.write_text("arm:\n  elbow: {a: 0.2, bb: 0.045}\n")
+    with pytest.raises(ParameterError, match="unknown key"):
+        C.load_arm_plant_params(cfg)
+    assert C.load_arm_plant_params(tmp_path / "none.yaml") == P
