@@ -432,3 +432,44 @@ def test_ideal_tracking_states_fit_the_observation_scales(env_id: str) -> None:
     }
     obs = layout.encode(vals, n)
     assert np.abs(obs).max() <= 3.0
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_rgb_array_render_and_gif(env_id: str, tmp_path: Path) -> None:
+    from ehagym.envs import render
+
+    env = gym.make(env_id, render_mode="rgb_array")
+    env.reset(seed=0)
+    frames = [env.render()]
+    obs, *_ = env.step(np.full(env.action_space.shape, 0.5, np.float32))
+    for _ in range(3):
+        env.step(np.full(env.action_space.shape, 0.5, np.float32))
+    frames.append(env.render())
+    for f in frames:
+        assert f.shape == (400, 600, 3) and f.dtype == np.uint8
+        assert len(np.unique(f.reshape(-1, 3), axis=0)) > 10  # something is drawn
+    assert not np.array_equal(frames[0], frames[1])  # the piston moved, the pressures changed
+    # the chamber colours follow the pressure
+    assert render.pressure_colour(0.0)[2] > render.pressure_colour(0.0)[0]
+    assert render.pressure_colour(40e5)[0] > render.pressure_colour(40e5)[2]
+    path = render.save_video(frames, tmp_path / "episode.gif", fps=10)
+    import imageio.v3 as iio
+
+    back = iio.imread(path, index=None)
+    assert back.shape[0] == 2 and back.shape[1:3] == (400, 600)
+    with pytest.raises(ValueError, match="gif"):
+        render.save_video(frames, tmp_path / "episode.avi")
+    env.close()
+    env.close()  # twice is fine
+
+
+def test_render_without_mode_warns_and_human_needs_a_display(monkeypatch: pytest.MonkeyPatch) -> None:
+    env = gym.make("ehagym/EHA-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.render() is None
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    human = gym.make("ehagym/EHA-v0", render_mode="human").unwrapped
+    with pytest.raises(RuntimeError, match="display"):
+        human.reset(seed=0)
