@@ -37,7 +37,7 @@ def _trace():
 
 
 def test_metrics_hand_computed():
-    a0, a1 = M.actuator_metrics(_trace(), transient=0.15)
+    a0, a1 = M.actuator_metrics(_trace(), transient=0.25)
     w0 = np.array([1.0, -1.0, 3.0, 1.0]) * 1e-3
     assert a0.e_max == pytest.approx(3e-3)
     assert a0.mu_e == pytest.approx(1e-3)
@@ -75,7 +75,7 @@ def test_window_errors_and_t_end():
     tr = _trace()
     with pytest.raises(ValueError, match="window"):
         M.actuator_metrics(tr, transient=0.55)
-    a0 = M.actuator_metrics(tr, transient=0.15, t_end=0.4)[0]
+    a0 = M.actuator_metrics(tr, transient=0.25, t_end=0.4)[0]
     assert a0.e_max == pytest.approx(1e-3)
     assert a0.mu_e == pytest.approx(0.0)
 
@@ -331,3 +331,28 @@ def test_reproduce_writes_table2_shape(tmp_path):
     assert out["table2"] == tmp_path / "table2.json"
     with pytest.raises(ValueError, match="valid settings"):
         R.reproduce(tmp_path, settings=["bench9"], env_id=TOY)
+
+
+def test_reproduce_arm_table2_shape_and_figures(tmp_path):
+    """The real HydraulicArm-v0 with every controller, on a short episode (full run: make reproduce)."""
+    from ehagym.evaluation import reproduce as R
+
+    out = R.reproduce(tmp_path, workers=1, transient=0.1, env_overrides={"episode_length": 0.6})
+    doc = json.loads(out["table2"].read_text())
+    assert list(doc["setting"]) == ["ideal", "encoder8bit"]
+    for tab in doc["setting"].values():
+        assert list(tab) == list(R.CONTROLLERS)
+        for arms in tab.values():
+            assert list(arms) == ["upper", "fore"]
+            for arm in arms.values():
+                assert set(R.TABLE2_KEYS) <= set(arm)
+                if "failed" not in arm:
+                    assert arm["e_max_mm"] >= abs(arm["mu_e_mm"])
+                    assert arm["x3bar_prime_min_bar"] == pytest.approx(-arm["x3bar_max_bar"] / (1.25 / 2.01))
+    assert "failed" not in doc["setting"]["ideal"]["pi"]["upper"]
+    assert doc["meta"]["payload"] == 1.0
+    figs = {p.name for p in (tmp_path / "figures" / "ideal").glob("*.png")}
+    for name in ("fig5_tracking_errors.png", "fig6_load_pressures.png", "fig7_surface_errors_blf_dsc.png",
+                 "fig8_alpha_dot_qlf_dob.png", "fig9_disturbance.png",
+                 "fig10_parameter_estimates_blf_dsc.png"):
+        assert name in figs

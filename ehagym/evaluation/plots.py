@@ -74,6 +74,10 @@ def boxplots(
                         if e.controller == label and e.status == "ok" and e.feasible]
                 data.append([v for v in vals if np.isfinite(v)] or [np.nan])
             ax.boxplot(data, showfliers=True)
+            flat = np.array([v for d in data for v in d if np.isfinite(v)])
+            # spread over orders of magnitude (a diverging controller beside good ones): log axis
+            if flat.size and flat.min() > 0 and flat.max() / flat.min() > 50:
+                ax.set_yscale("log")
             ax.set_xticks(range(1, len(result.controllers) + 1), result.controllers, rotation=30,
                           fontsize=7)
             ax.set_ylabel(f"{m} [{spec.display_unit}]", fontsize=7)

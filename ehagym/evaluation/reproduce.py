@@ -56,10 +56,12 @@ EPISODE_LENGTH = 10.0
 TRANSIENT = 0.5
 SEED = 0
 
-#: Env kwargs common to both settings: nominal plant, paper references, 1 kg payload.
+#: Env kwargs common to both settings: nominal plant (``configs/paper.yaml``, whose arm carries the
+#: paper's 1 kg payload disc), the paper's references, no tip load.
 BASE_ENV_KWARGS: dict[str, Any] = {
     "randomize": False,
-    "payload": 1.0,
+    "reference": "paper",
+    "tip_load": None,
     "episode_length": EPISODE_LENGTH,
 }
 #: The two sensor settings (env kwargs on top of :data:`BASE_ENV_KWARGS`).
@@ -198,39 +200,61 @@ def draw_figures(result: EvaluationResult, folder: Path) -> dict[str, Path]:
                                 title="Fig. 6: load pressures p_a - v p_b (dashed: bounds)",
                                 panel_names=arm_names, bands=bands)
 
-    def log_figure(ctrls: Sequence[str], pattern: str, name: str, title: str, ylabel: str,
-                   per_key_panels: bool = False) -> None:
+    def keyed(ctrls: Sequence[str], pattern: str) -> list[tuple[str, list[str]]]:
+        out = []
         for c in ctrls:
-            if c not in tr:
-                continue
-            t, log = tr[c]
-            keys = _log_keys(log, pattern)
-            if not keys:
-                continue
-            tt = (np.arange(np.asarray(log[keys[0]]).shape[0]) + 1.0) * t.dt
-            if per_key_panels:  # one panel per key, one line per arm
-                data = {arm: (tt, np.stack([np.asarray(log[k], dtype=float).reshape(len(tt), -1)[:, i]
-                                            for k in keys], axis=1))
-                        for i, arm in enumerate(("upper", "fore"))}
-                panels = keys
-            else:  # one panel per arm, one line per key
-                data = {k: (tt, np.asarray(log[k], dtype=float).reshape(len(tt), -1)) for k in keys}
-                panels = arm_names
-            files[name] = time_series(data, folder / f"{name}_{c}.png", ylabel=ylabel,
-                                      title=f"{title} ({c})", panel_names=panels)
+            if c in tr:
+                keys = _log_keys(tr[c][1], pattern)
+                if keys:
+                    out.append((c, keys))
+        return out
 
-    log_figure(("blf_dsc", "blf_dsc_paper"), r"S_?\d", "fig7_surface_errors",
-               "Fig. 7: dynamic-surface errors S_i", "S_i [SI]")
-    log_figure(("qlf_dob", "qlf_dob_matched"), r"(d_?alpha_?\d(_dot)?|alpha_?\d_?dot)", "fig8_alpha_dot",
-               "Fig. 8: virtual-control derivatives", "alpha_i dot [SI]")
-    log_figure(("blf_dsc", "blf_dsc_paper", "qlf_dob"), r"d_?hat", "fig9_disturbance",
-               "Fig. 9: disturbance estimates", "d_hat [m/s^2]")
-    log_figure(("blf_dsc", "blf_dsc_paper"), r"theta_?hat_?\d", "fig10_parameter_estimates",
-               "Fig. 10: parameter estimates", "theta_hat_i [SI]", per_key_panels=True)
+    def log_t(c: str, key: str) -> np.ndarray:
+        n = np.asarray(tr[c][1][key]).shape[0]
+        return (np.arange(n) + 1.0) * tr[c][0].dt
+
+    def per_signal(ctrls: Sequence[str], pattern: str, name: str, title: str, ylabel: str) -> None:
+        """One figure per controller: a panel per signal (they differ in unit), a line per arm."""
+        for c, keys in keyed(ctrls, pattern):
+            log = tr[c][1]
+            tt = log_t(c, keys[0])
+            data = {arm: (tt, np.stack([np.asarray(log[k], dtype=float).reshape(len(tt), -1)[:, i]
+                                        for k in keys], axis=1))
+                    for i, arm in enumerate(("upper arm", "forearm"))}
+            files[f"{name}_{c}"] = time_series(data, folder / f"{name}_{c}.png", ylabel=ylabel,
+                                               title=f"{title} ({c})", panel_names=keys)
+
+    per_signal(("blf_dsc", "blf_dsc_paper"), r"S_?\d", "fig7_surface_errors",
+               "Fig. 7: dynamic-surface (filter) errors S_i", "S_i [SI]")
+    per_signal(("qlf_dob", "qlf_dob_matched"), r"(d_?alpha_?\d(_dot)?|alpha_?\d_?dot)", "fig8_alpha_dot",
+               "Fig. 8: virtual-control derivatives of QLF-DOB", "alpha_i dot [SI]")
+    # Fig. 9: one panel per arm, one line per controller that estimates the disturbance
+    found = keyed(("blf_dsc", "blf_dsc_paper", "qlf_dob", "qlf_dob_matched"), r"d_?hat")
+    if found:
+        data = {c: (log_t(c, keys[0]), np.asarray(tr[c][1][keys[0]], dtype=float)) for c, keys in found}
+        files["fig9_disturbance"] = time_series(data, folder / "fig9_disturbance.png", ylabel="d_hat [m/s^2]",
+                                                title="Fig. 9: disturbance estimates", panel_names=arm_names)
+    per_signal(("blf_dsc", "blf_dsc_paper"), r"theta_?hat_?\d", "fig10_parameter_estimates",
+               "Fig. 10: parameter estimates (b, beta_e, beta_e C_tl, beta_e C_d w sqrt(2/rho))",
+               "theta_hat_i [SI]")
     return files
 
 
 # ---- driver -------------------------------------------------------------------------------------
+
+
+def _episode_record(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """Return the ``info["episode"]`` record of seed :data:`SEED` (what the run used: plant, payload)."""
+    from ehagym.evaluation.runner import make_env
+
+    env = make_env(env_id, env_kwargs)
+    try:
+        _, info = env.reset(seed=SEED)
+    finally:
+        env.close()
+    rec = info.get("episode", {})
+    return dict(rec) if isinstance(rec, Mapping) else {}
+
 
 
 def reproduce(
@@ -313,7 +337,8 @@ def reproduce(
             for k, p in draw_figures(res, out / "figures" / setting).items():
                 files[f"{setting}_{k}"] = p
     wall = time.perf_counter() - t0
-    meta = {"env_id": env_id, "payload": env_kwargs_all[settings[0]].get("payload"),
+    meta = {"env_id": env_id, "payload": _episode_record(env_id, env_kwargs_all[settings[0]]).get(
+                "plant", {}).get("m_payload"),
             "episode_length": env_kwargs_all[settings[0]].get("episode_length"), "transient": transient}
     doc = {
         "setting": tables,

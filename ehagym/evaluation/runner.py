@@ -361,6 +361,8 @@ class EpisodeResult:
         Control steps run.
     terminated : bool
         The env terminated the episode early (a physical limit), rather than truncating it.
+    termination_reason : str or None
+        The env's ``info["termination_reason"]`` when terminated (``"end_stop"``, ...).
     feasibility_margin : float or None
         The episode's feasibility margin (min over the episode; ``None`` if not reported).
     feasible : bool
@@ -380,6 +382,7 @@ class EpisodeResult:
     feasibility_margin: float | None
     feasible: bool
     actuators: tuple[ActuatorMetrics, ...] = ()
+    termination_reason: str | None = None
     wall_time_s: float = field(default=0.0, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
@@ -406,6 +409,7 @@ class EpisodeResult:
             feasibility_margin=d["feasibility_margin"],
             feasible=bool(d["feasible"]),
             actuators=acts,
+            termination_reason=d.get("termination_reason"),
             wall_time_s=float(d.get("wall_time_s", 0.0)),
         )
 
@@ -526,6 +530,7 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
         state = None
         episode_start = np.ones((1,), dtype=bool)
         terminated = False
+        term_reason: str | None = None
         for k in range(task.max_steps):
             try:
                 action, state = ctrl.predict(
@@ -545,6 +550,8 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
                 return failed(f"non-finite plant signal at step {k} (the plant diverged)", k + 1)
             if term or trunc:
                 terminated = bool(term)
+                if terminated:
+                    term_reason = str(info.get("termination_reason") or "terminated")
                 break
         trace = EpisodeTrace(
             dt=dt,
@@ -563,6 +570,9 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
         try:
             acts = tuple(actuator_metrics(trace, task.transient, task.t_end))
         except ValueError as err:
+            if terminated:
+                return failed(f"the plant terminated ({term_reason}) at t = {len(infos) * dt:.3f} s, "
+                              f"before the metric window t >= {task.transient} s", len(infos), fm)
             return failed(f"no metrics: {err}", len(infos), fm)
         bad = [f"{name}[{i}]" for i, a in enumerate(acts) for name in ("e_max", "x3bar_max")
                if not math.isfinite(getattr(a, name))]
@@ -570,7 +580,7 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
             return failed(f"non-finite metrics {bad}", len(infos), fm)
         res = EpisodeResult(
             label, seed, "ok", None, len(infos), terminated, fm, fm is None or fm >= 0.0, acts,
-            wall_time_s=time.perf_counter() - t0,
+            termination_reason=term_reason, wall_time_s=time.perf_counter() - t0,
         )
         log = None
         if task.record:
@@ -1057,7 +1067,7 @@ def evaluate(
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(tasks), desc="episodes", unit="ep")
+        bar = tqdm(total=len(tasks), desc="episodes", unit="ep", disable=None)
     try:
         for outcome in stream:
             r = outcome.result
