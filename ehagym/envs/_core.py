@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ehagym.envs import layout
-from ehagym.envs._stepper import BACKENDS, Stepper, default_n_sub
+from ehagym.envs._stepper import BACKENDS, INTEGRATORS, Stepper, default_n_sub
 from ehagym.physics.params import EHAParams
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
@@ -103,6 +103,7 @@ class EnvConfig:
     episode_length: float = 10.0
     substep: float | None = None
     backend: str = "auto"
+    integrator: str = "adaptive"
     start: str = "reference"
     k_c1: float = 1e-3
     x3bar_margin: float = 1e5
@@ -129,6 +130,8 @@ class EnvConfig:
             raise ValueError(f"cavitation_pressure must be finite, got {self.cavitation_pressure!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         if self.start not in START_MODES:
             raise ValueError(f"start must be one of {START_MODES}, got {self.start!r}")
         if self.episode_length < self.control_period:
@@ -271,7 +274,7 @@ class BatchSim:
         na = model.n_actuators
         self.dt = cfg.control_period
         self.max_steps = cfg.max_steps
-        self.stepper = Stepper(model.plant, self.dt, cfg.n_sub, cfg.backend)
+        self.stepper = Stepper(model.plant, self.dt, cfg.n_sub, cfg.backend, cfg.integrator)
         self.sensors = sensors_mod.SensorBank(cfg.sensors, n, na, self.dt, model.mounts)
         nominal = model.nominal_actuator_params
         self.u_max = np.array([p.u_max for p in nominal])
@@ -294,6 +297,8 @@ class BatchSim:
         self._load = np.zeros((n, _BLOCK, model.n_load))
         self._load_k0 = np.full(n, -(10**12), dtype=np.int64)
         self._load0 = np.zeros((n, model.n_load))
+        self._y_prev = np.zeros((n, na))
+        self._ydot_prev = np.zeros((n, na))
         self._dirty: set[int] = set()
         self._synced = False
 
@@ -351,6 +356,7 @@ class BatchSim:
         ep.record["start"] = start
         self.episodes[i] = ep
         self._dirty.add(i)
+        self.stepper.reset_envs([i])
         self.k[i] = 0
         self._ref_k0[i] = -(10**12)
         self._load_k0[i] = -(10**12)
@@ -368,6 +374,8 @@ class BatchSim:
         k_sv = np.array([a.K_sv for a in ep.actuators])
         self.a_prev[i] = np.clip(out["x_v"][0] / (k_sv * self.u_max), -1.0, 1.0)
         self._load0[i] = load0
+        self._y_prev[i] = out["y"][0]
+        self._ydot_prev[i] = out["ydot"][0]
         q = None if out["q"] is None else out["q"][0]
         self.sensors.reset(i, ep.sensor_seed, out["y"][0], out["ydot"][0], q)
         return ep
@@ -464,9 +472,19 @@ class BatchSim:
         self.a_prev = a
         obs, info, out = self._observe(envs, advance=True)
         # termination: end-stop impact, cavitation, non-finite state
+        # (an impact lasts about a millisecond: besides the penetration and the speed at the sample,
+        # the speed towards the stop just before the contact began counts)
         pen = np.abs(out["y"]) - self.half_stroke
         into = np.sign(out["y"]) * out["ydot"]
-        stop = ((pen > cfg.end_stop_tolerance) | ((pen > 0.0) & (into > cfg.impact_speed))).any(axis=1)
+        into_prev = np.sign(out["y"]) * self._ydot_prev
+        entered = (pen > 0.0) & (np.abs(self._y_prev) <= self.half_stroke)
+        stop = (
+            (pen > cfg.end_stop_tolerance)
+            | ((pen > 0.0) & (into > cfg.impact_speed))
+            | (entered & (into_prev > cfg.impact_speed))
+        ).any(axis=1)
+        self._y_prev = out["y"].copy()
+        self._ydot_prev = out["ydot"].copy()
         cav = (np.minimum(out["p_a"], out["p_b"]) < cfg.cavitation_pressure).any(axis=1)
         terminated = bad | stop | cav
         truncated = self.k >= self.max_steps

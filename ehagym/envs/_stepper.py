@@ -5,14 +5,19 @@ Both environments (single and vectorized) call :meth:`Stepper.step` with a batch
 ``load (N, n_load)`` [N]. Two backends compute the same equations:
 
 ``"numpy"``
-    The reference path: :func:`ehagym.physics.integrate.rk4_hold` over
-    :func:`ehagym.physics.eha.derivative` (single EHA) or :func:`ehagym.physics.coupled.derivative`
-    (arm), ``n_sub`` RK4 sub-steps with the inputs held. Per-env plant parameters of a batch are
-    *stacked*: every parameter (and derived quantity) that differs between envs becomes an array
-    of shape ``(N,)`` that broadcasts against ``x[..., i]``, so one call serves the whole batch
-    with the very same physics functions.
+    The reference path over :func:`ehagym.physics.eha.derivative` (single EHA) or
+    :func:`ehagym.physics.coupled.derivative` (arm), inputs held over the period, with the
+    ``integrator``: ``"adaptive"`` (default) :func:`ehagym.physics.integrate.dopri_hold`
+    (error-controlled Dormand-Prince 5(4), per-env step sizes carried from one period to the next,
+    tolerances :data:`ATOL` and ``integrate.DEFAULT_RTOL``; validated against Radau on the stress
+    case) or ``"rk4"`` :func:`ehagym.physics.integrate.rk4_hold` (``n_sub`` fixed sub-steps of at
+    most ``DEFAULT_SUBSTEP``; accurate only in smooth, unsaturated tracking). Per-env plant
+    parameters of a batch are *stacked*: every parameter (and derived quantity) that differs
+    between envs becomes an array of shape ``(N,)`` that broadcasts against ``x[..., i]``, so one
+    call serves the whole batch with the very same physics functions.
 ``"numba"``
-    The compiled mirror :mod:`ehagym.physics.fast` (optional extra ``fast``); raises
+    The compiled mirror :mod:`ehagym.physics.fast` (optional extra ``fast``): ``"adaptive"`` is its
+    error-controlled RODAS4 at ``fast.DEFAULT_TOL``, ``"rk4"`` the same fixed RK4 as numpy. Raises
     :class:`ImportError` when it is unavailable or lacks the kernel for this plant.
 ``"auto"`` (default)
     ``"numba"`` when available for this plant, else ``"numpy"``.
@@ -34,7 +39,18 @@ from numpy.typing import NDArray
 
 from ehagym.physics import integrate
 
-__all__ = ["BACKENDS", "Stepper", "stack_params"]
+__all__ = ["ATOL", "BACKENDS", "INTEGRATORS", "Stepper", "stack_params"]
+
+#: Accepted values of the environments' ``integrator`` argument.
+INTEGRATORS = ("adaptive", "rk4")
+#: Absolute tolerances of the adaptive numpy integrator per state component. Single EHA
+#: ``[y, y', p_a, p_b, x_v]``: ``[1e-9 m, 1e-7 m/s, 10 Pa, 10 Pa, 1e-9 m]`` (the validated values
+#: of ``integrate.dopri_hold``); arm: the same pressures and spools, the joint angle and rate
+#: tolerances ``2e-8 rad`` and ``2e-6 rad/s`` (1e-9 m and 1e-7 m/s through the ~45 mm moment arm).
+ATOL = {
+    "eha": np.array([1e-9, 1e-7, 10.0, 10.0, 1e-9]),
+    "arm": np.array([2e-8, 2e-8, 2e-6, 2e-6, 10.0, 10.0, 1e-9, 10.0, 10.0, 1e-9]),
+}
 
 # numba's OpenMP threading layer spins its workers by default ("active" waiting): on a loaded
 # machine (more busy threads than cores) every parallel batch call then costs a scheduler time
@@ -97,11 +113,19 @@ class Stepper:
         RK4 sub-steps per control period.
     backend : {"auto", "numpy", "numba"}
         Physics path.
+    integrator : {"adaptive", "rk4"}
+        Error-controlled (default) or fixed-step RK4 sub-stepping.
     """
 
-    def __init__(self, plant: Plant, dt: float, n_sub: int, backend: str = "auto") -> None:
+    def __init__(
+        self, plant: Plant, dt: float, n_sub: int, backend: str = "auto", integrator: str = "adaptive"
+    ) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+        self.integrator = integrator
+        self._h: Array = np.zeros(0)
         if plant not in ("eha", "arm"):
             raise ValueError(f"plant must be 'eha' or 'arm', got {plant!r}")
         self.plant = plant
@@ -141,6 +165,8 @@ class Stepper:
             if self.plant == "eha"
             else ("arm_step", "arm_step_batch", "pack_arm")
         )
+        if self.integrator == "adaptive":
+            needed = needed + ("DEFAULT_TOL",)
         missing = [n for n in needed if not hasattr(fast, n)]
         if missing:
             if strict:
@@ -154,7 +180,14 @@ class Stepper:
     def set_params(self, params: Sequence[Any]) -> None:
         """Set the per-env plant parameters (``EHAParams`` or ``ArmPlantParams``), one per env."""
         self._params = list(params)
+        if len(self._h) != len(self._params):
+            self._h = np.full(len(self._params), self.dt / self.n_sub)
         self._refresh()
+
+    def reset_envs(self, envs: Sequence[int]) -> None:
+        """Forget the carried step size of envs that start a new episode."""
+        if len(self._h):
+            self._h[list(envs)] = self.dt / self.n_sub
 
     def update_params(self, changed: dict[int, Any]) -> None:
         """Replace the parameters of some envs (``{env index: params}``; an autoreset drew new plants)."""
@@ -200,29 +233,34 @@ class Stepper:
             if self.plant == "eha":
                 from ehagym.physics import eha
 
-                return integrate.rk4_hold(
-                    eha.derivative, x, self.dt, self.n_sub, u[:, 0], load[:, 0], self._stacked
-                )
-            from ehagym.physics import coupled
+                f, args = eha.derivative, (u[:, 0], load[:, 0], self._stacked)
+            else:
+                from ehagym.physics import coupled
 
-            return integrate.rk4_hold(coupled.derivative, x, self.dt, self.n_sub, u, load, self._stacked)
+                f, args = coupled.derivative, (u, load, self._stacked)
+            if self.integrator == "rk4":
+                return integrate.rk4_hold(f, x, self.dt, self.n_sub, *args)
+            x_new, h_next, _ = integrate.dopri_hold(f, x, self.dt, self._h, ATOL[self.plant], *args)
+            self._h = np.where(np.isfinite(h_next) & (h_next > 0.0), h_next, self.dt / self.n_sub)
+            return x_new
 
     def _step_fast(self, x: Array, u: Array, load: Array) -> Array:
         f = self._fast
         P = self._packed
         assert P is not None
+        tol = float(f.DEFAULT_TOL) if self.integrator == "adaptive" else 0.0
+        dt, n_sub = self.dt, self.n_sub
         x = np.ascontiguousarray(x, dtype=float)
         if self.plant == "eha":
             if x.shape[0] == 1:
-                return f.eha_step(x[0], float(u[0, 0]), float(load[0, 0]), P[0], self.dt, self.n_sub)[None]
-            return f.eha_step_batch(
-                x, np.ascontiguousarray(u[:, 0]), np.ascontiguousarray(load[:, 0]), P, self.dt, self.n_sub
-            )
+                return f.eha_step(x[0], float(u[0, 0]), float(load[0, 0]), P[0], dt, n_sub, tol)[None]
+            u1 = np.ascontiguousarray(u[:, 0])
+            return f.eha_step_batch(x, u1, np.ascontiguousarray(load[:, 0]), P, dt, n_sub, tol)
         u = np.ascontiguousarray(u, dtype=float)
         load = np.ascontiguousarray(load, dtype=float)
         if x.shape[0] == 1:
-            return f.arm_step(x[0], u[0], load[0], P[0], self.dt, self.n_sub)[None]
-        return f.arm_step_batch(x, u, load, P, self.dt, self.n_sub)
+            return f.arm_step(x[0], u[0], load[0], P[0], dt, n_sub, tol)[None]
+        return f.arm_step_batch(x, u, load, P, dt, n_sub, tol)
 
 
 def default_n_sub(dt: float, substep: float | None = None) -> int:

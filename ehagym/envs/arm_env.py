@@ -280,6 +280,7 @@ def _build(
     episode_length: float,
     substep: float | None,
     backend: str,
+    integrator: str,
     start: str,
     k_c1: float,
     x3bar_margin: float,
@@ -297,6 +298,7 @@ def _build(
         episode_length=episode_length,
         substep=substep,
         backend=backend,
+        integrator=integrator,
         start=start,
         k_c1=k_c1,
         x3bar_margin=x3bar_margin,
@@ -325,9 +327,9 @@ class HydraulicArmEnv(HydraulicEnv):
     rigid-body dynamics load the cylinders (gravity on the cap side, reflected inertia, coupling).
     The task is the paper's: each cylinder position follows its reference inside
     ``+-L_max / 2 = +-29 mm`` (default ``y_1d = 29 sin(1.4 pi t) mm``, ``y_2d = 29 sin(2 pi t) mm``
-    around mid-stroke). The plant is :func:`ehagym.physics.coupled.derivative`, advanced by RK4
-    sub-steps of at most :data:`ehagym.physics.integrate.DEFAULT_SUBSTEP` = 20 us with the valve
-    commands and the tip force held over each control period (the force sampled at mid-period).
+    around mid-stroke). The plant is :func:`ehagym.physics.coupled.derivative`, stepped as in
+    ``EHA-v0`` (``integrator``, ``backend``) with the valve commands and the tip force held over
+    each control period (the force sampled at mid-period).
     Index 0 is the upper arm (shoulder), 1 the forearm (elbow).
 
     ## Action Space
@@ -389,8 +391,8 @@ class HydraulicArmEnv(HydraulicEnv):
 
     ### Termination
     As ``EHA-v0``: an end-stop impact on either cylinder (beyond ``+-40 mm`` by more than
-    ``end_stop_tolerance``, or touching it faster than ``impact_speed``), cavitation (a chamber below
-    ``cavitation_pressure``) or a non-finite state.
+    ``end_stop_tolerance``, or reaching or touching it faster than ``impact_speed``), cavitation
+    (a chamber below ``cavitation_pressure``) or a non-finite state.
 
     ### Truncation
     ``episode_length`` (default 10 s, the common period of the paper's references;
@@ -399,9 +401,9 @@ class HydraulicArmEnv(HydraulicEnv):
     ## Arguments
 
     As ``EHA-v0`` (``reference``, ``sensors``, ``control_period``, ``episode_length``, ``substep``,
-    ``backend``, ``start``, ``k_c1``, ``x3bar_margin``, ``reward_weights``, ``end_stop_tolerance``,
-    ``impact_speed``, ``cavitation_pressure``, ``render_mode``; a single reference is used for both
-    actuators, a list of two gives one each), and:
+    ``backend``, ``integrator``, ``start``, ``k_c1``, ``x3bar_margin``, ``reward_weights``,
+    ``end_stop_tolerance``, ``impact_speed``, ``cavitation_pressure``, ``render_mode``; a single
+    reference is used for both actuators, a list of two gives one each), and:
 
     | Parameter       | Type                     | Default | Description                                     |
     |-----------------|--------------------------|---------|-------------------------------------------------|
@@ -458,6 +460,7 @@ class HydraulicArmEnv(HydraulicEnv):
         episode_length: float = 10.0,
         substep: float | None = None,
         backend: str = "auto",
+        integrator: str = "adaptive",
         start: str = "reference",
         k_c1: float = 1e-3,
         x3bar_margin: float = 1e5,
@@ -477,6 +480,7 @@ class HydraulicArmEnv(HydraulicEnv):
             episode_length=episode_length,
             substep=substep,
             backend=backend,
+            integrator=integrator,
             start=start,
             k_c1=k_c1,
             x3bar_margin=x3bar_margin,

@@ -198,6 +198,7 @@ def _build(
     episode_length: float,
     substep: float | None,
     backend: str,
+    integrator: str,
     start: str,
     k_c1: float,
     x3bar_margin: float,
@@ -217,6 +218,7 @@ def _build(
         episode_length=episode_length,
         substep=substep,
         backend=backend,
+        integrator=integrator,
         start=start,
         k_c1=k_c1,
         x3bar_margin=x3bar_margin,
@@ -242,9 +244,13 @@ class EHAEnv(HydraulicEnv):
     ``300 + 100 sin(2 pi t) N``). The task is to make the cylinder position ``y`` follow a reference
     ``y_d(t)`` inside the usable stroke window ``+-L_max / 2 = +-29 mm`` (default: the paper's
     ``y_d = 29 sin(1.4 pi t) mm``). The plant is :func:`ehagym.physics.eha.derivative` (Table I
-    parameters, ``docs/physics.md``), advanced by RK4 sub-steps of at most
-    :data:`ehagym.physics.integrate.DEFAULT_SUBSTEP` = 20 us with the valve command and the load
-    held over each control period (the load sampled at mid-period).
+    parameters, ``docs/physics.md``), with the valve command and the load held over each control
+    period (the load sampled at mid-period) and advanced by error-controlled sub-steps
+    (``integrator="adaptive"``: Dormand-Prince 5(4) :func:`ehagym.physics.integrate.dopri_hold` on
+    the numpy path, RODAS4 on the compiled path, both within 1 um / 0.1 bar of Radau) or by fixed
+    RK4 sub-steps of at most ``substep`` (``integrator="rk4"``, default
+    :data:`ehagym.physics.integrate.DEFAULT_SUBSTEP` = 20 us; accurate in smooth tracking only).
+    ``backend="auto"`` uses the numba kernels of :mod:`ehagym.physics.fast` when available.
 
     ## Action Space
 
@@ -319,7 +325,8 @@ class EHAEnv(HydraulicEnv):
 
     ### Termination
     A physical failure: an end-stop impact (the piston beyond an end stop at ``+-40 mm`` by more
-    than ``end_stop_tolerance`` = 0.1 mm, or touching it at more than ``impact_speed`` = 0.05 m/s),
+    than ``end_stop_tolerance`` = 0.1 mm, or reaching or touching it at more than ``impact_speed`` =
+    0.05 m/s, judged from the speed at the last sample before the contact),
     cavitation (a chamber pressure below ``cavitation_pressure`` = -0.5 bar gauge), or a non-finite
     state (the state is then held at its last finite value, so the observation stays finite).
 
@@ -340,6 +347,7 @@ class EHAEnv(HydraulicEnv):
     | `control_period`      | float           | 1e-3          | control period (s)                  |
     | `episode_length`      | float           | 10.0          | episode length (s)                  |
     | `substep`             | float or None   | None (20 us)  | largest RK4 sub-step (s)            |
+    | `integrator`          | str             | `"adaptive"`  | `adaptive` or `rk4`                 |
     | `backend`             | str             | `"auto"`      | `auto`, `numpy` or `numba`          |
     | `start`               | str             | `"reference"` | `reference` or `rest`               |
     | `k_c1`                | float           | 1e-3          | position-error barrier (m)          |
@@ -401,6 +409,7 @@ class EHAEnv(HydraulicEnv):
         episode_length: float = 10.0,
         substep: float | None = None,
         backend: str = "auto",
+        integrator: str = "adaptive",
         start: str = "reference",
         k_c1: float = 1e-3,
         x3bar_margin: float = 1e5,
@@ -419,6 +428,7 @@ class EHAEnv(HydraulicEnv):
             episode_length=episode_length,
             substep=substep,
             backend=backend,
+            integrator=integrator,
             start=start,
             k_c1=k_c1,
             x3bar_margin=x3bar_margin,
