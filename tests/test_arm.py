@@ -335,3 +335,22 @@ def test_load_arm_plant_params_from_yaml(tmp_path):
     with pytest.raises(ParameterError, match="unknown key"):
         C.load_arm_plant_params(cfg)
     assert C.load_arm_plant_params(tmp_path / "none.yaml") == P
+
+
+def test_documented_config_sections_equal_the_defaults(tmp_path):
+    """docs/arm.md's arm:/randomization: YAML block loads to the dataclass defaults (no drift)."""
+    from pathlib import Path
+
+    from ehagym.scenario.randomization import RandomizationConfig, load_randomization_config
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "arm.md").read_text()
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(doc.split("```yaml\n")[-1].split("```")[0])
+    plant = C.load_arm_plant_params(cfg)
+    for name in ("l1", "l2", "m1", "m2", "com1", "com2", "gyr1", "gyr2", "m_payload", "r_payload", "gravity"):
+        assert getattr(plant.arm, name) == pytest.approx(getattr(ARM, name), rel=1e-6), name
+    for got, want in zip(plant.arm.mounts, ARM.mounts, strict=True):
+        for name in ("a", "b", "phi_mid", "q_mid"):
+            assert getattr(got, name) == pytest.approx(getattr(want, name), abs=1e-12), name
+    assert plant.m_rod == P.m_rod
+    assert load_randomization_config(cfg) == RandomizationConfig()
