@@ -356,3 +356,22 @@ def test_reproduce_arm_table2_shape_and_figures(tmp_path):
                  "fig8_alpha_dot_qlf_dob.png", "fig9_disturbance.png",
                  "fig10_parameter_estimates_blf_dsc.png"):
         assert name in figs
+
+
+def test_sb3_model_zip_is_evaluated(tmp_path):
+    sb3 = pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+
+    env = gym.make(TOY, episode_length=0.2)
+    model = sb3.PPO("MlpPolicy", env, n_steps=16, batch_size=16, policy_kwargs={"net_arch": [8]}, seed=0,
+                    device="cpu")
+    path = tmp_path / "ppo_toy.zip"
+    model.save(path)
+    res = evaluate([str(path), "pi"], TOY, [0, 1], env_kwargs={"episode_length": 0.2}, transient=0.05,
+                   workers=1)
+    assert res.controllers == ["ppo_toy", "pi"]
+    assert all(e.status == "ok" for e in res.episodes), [e.reason for e in res.episodes]
+    # the algorithm is read from the zip; naming it explicitly gives the same result
+    named = evaluate({"ppo_toy": f"ppo:{path}"}, TOY, [0, 1], env_kwargs={"episode_length": 0.2},
+                     transient=0.05, workers=1)
+    assert named.episodes == res.episodes[:2]

@@ -291,10 +291,24 @@ def resolve_controllers(
     return out
 
 
+def _guess_sb3_algo(data: Mapping[str, Any]) -> str | None:
+    """Guess the SB3 algorithm of a saved model from its ``data`` (policy module, hyperparameters)."""
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    for name in ("SAC", "TD3"):  # DDPG models use TD3's policy and load as TD3
+        if f".{name.lower()}." in f".{module}.":
+            return name
+    if "clip_range" in data:
+        return "PPO"
+    if "normalize_advantage" in data or "use_rms_prop" in data:
+        return "A2C"
+    return None
+
+
 def load_sb3_model(spec: str) -> Any:
     """Load a stable-baselines3 model from ``[algo:]path.zip`` (SB3 imported only here).
 
-    The algorithm is read from the zip's ``data`` (the policy class's module) unless named.
+    The algorithm is read from the zip's ``data`` (the policy class's module, PPO's ``clip_range``)
+    unless named.
 
     Raises
     ------
@@ -317,13 +331,10 @@ def load_sb3_model(spec: str) -> Any:
     if algo is None:
         with zipfile.ZipFile(path) as zf:
             data = json.loads(zf.read("data").decode())
-        module = str(data.get("policy_class", {}).get("__module__", ""))
-        for name in SB3_ALGOS:
-            if f".{name.lower()}." in f".{module}.":
-                algo = name
-                break
+        algo = _guess_sb3_algo(data)
         if algo is None:
-            raise ValueError(f"{path}: cannot tell the SB3 algorithm from {module!r}; use 'algo:{path}'")
+            raise ValueError(f"{path}: cannot tell the SB3 algorithm from the saved data; use 'algo:{path}' "
+                             f"with algo one of {[a.lower() for a in SB3_ALGOS]}")
     return getattr(sb3, algo.upper()).load(path, device="cpu")
 
 
