@@ -37,6 +37,12 @@ arm:                       # two-link arm (docs/arm.md); actuators = eha with m 
   m1: 3.511                # kg, upper arm with what it carries (Table I m_1f)
   m2: 1.739                # kg, forearm (Table I m_2f)
   m_payload: 1.0           # kg, disc at the forearm tip (paper)
+  r_payload: 0.05          # m, payload disc radius, inertia m r^2 / 2 (assumption)
+  com1: 0.5                # -, CoM at mid-length (uniform bar, assumption)
+  com2: 0.5
+  gyr1: 0.08333333333333333  # -, I_com / (m l^2) = 1/12 (uniform bar, assumption)
+  gyr2: 0.08333333333333333
+  gravity: 9.81            # m/s^2
   m_rod: 0.15              # kg, piston + rod of each cylinder (assumption)
   shoulder:                # paper: a_1 = 0.322 m, b_1 = 0.045 m
     a: 0.322
@@ -48,3 +54,16 @@ arm:                       # two-link arm (docs/arm.md); actuators = eha with m 
     b: 0.045
     phi_mid_deg: -6.0
     q_mid_deg: -45.0
+
+randomization:             # seeded plant draws (ehagym.scenario.randomization, docs/arm.md); uniform
+  b: [1500.0, 2500.0]             # N s/m, per actuator (paper bounds 1500-3000; above ~2660 the
+                                  # forearm cannot follow the paper's reference at all)
+  beta_e: [2.0e8, 3.0e8]          # Pa, per actuator (paper bounds)
+  beta_e_C_tl: [5.0e-3, 6.0e-3]   # m^3/s, per actuator (paper bounds)
+  beta_e_K_q: [1.0e5, 2.0e5]      # beta_e C_d w sqrt(2/rho), per actuator (paper bounds)
+  m_payload: [0.5, 1.5]           # kg
+  p_s_bar: [38.0, 42.0]           # bar, supply (both actuators)
+  load_weights: [0.2, 0.2, 0.2, 0.2, 0.2]   # tip load: none, constant, step, sinusoid, smooth_random
+  load_amplitude: 5.0             # N, per world axis
+  load_frequency: [0.1, 2.0]      # Hz, sinusoid / smooth random
+  horizon: 10.0                   # s, step times and feasibility check (references' common period)

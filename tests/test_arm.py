@@ -354,3 +354,14 @@ def test_documented_config_sections_equal_the_defaults(tmp_path):
             assert getattr(got, name) == pytest.approx(getattr(want, name), abs=1e-12), name
     assert plant.m_rod == P.m_rod
     assert load_randomization_config(cfg) == RandomizationConfig()
+
+
+def test_paper_config_is_the_documented_plant():
+    """configs/paper.yaml (eha: + arm:) builds the plant whose feasibility table docs/arm.md shows."""
+    from ehagym.physics.params import PAPER_CONFIG
+    from ehagym.scenario.randomization import RandomizationConfig, load_randomization_config
+
+    if not PAPER_CONFIG.exists():  # pragma: no cover - the file is part of the repository
+        pytest.skip("configs/paper.yaml missing")
+    assert C.load_arm_plant_params(PAPER_CONFIG) == P
+    assert load_randomization_config(PAPER_CONFIG) == RandomizationConfig()
