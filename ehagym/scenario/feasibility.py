@@ -135,7 +135,7 @@ def load_pressure(
     force = required_forces(y, yd, ydd, params, _tip(f_tip, t))
     out = np.empty(force.shape)
     for i, act in enumerate(params.actuators):
-        out[..., i] = (force[..., i] + act.b * yd[..., i]) / act.A_a
+        out[..., i] = (force[..., i] + act.b * yd[..., i]) / act.A_a  # eq. (4): A_a x3bar = F + b y'
     return out
 
 
@@ -219,7 +219,7 @@ def report_at(
     """Compute the :class:`FeasibilityReport` at given times ``t`` [s] (for example a control grid)."""
     t = np.asarray(t, dtype=float)
     x3 = load_pressure(t, params, reference, f_tip)
-    lower = np.array([a.x3bar_bounds[0] for a in params.actuators])
+    lower = np.array([a.x3bar_bounds[0] for a in params.actuators])  # Remark 4
     upper = np.array([a.x3bar_bounds[1] for a in params.actuators])
     return FeasibilityReport(t=t, x3bar=x3, lower=lower, upper=upper)
 
