@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,57 +141,18 @@ def test_eha_trajectory_matches_numpy_over_5s() -> None:
 
 
 # ---- error-controlled RODAS4 against Radau ------------------------------------------------------
-def _radau_closed_loop(plant: EHAParams, x0: np.ndarray, control, load, n_steps: int):
-    """Radau (rtol 1e-10) closed loop at 1 kHz with zero-order hold; returns states, inputs, loads."""
-    from scipy.integrate import solve_ivp
-
-    atol = np.array([1e-12, 1e-10, 1e-3, 1e-3, 1e-13])
-    P = fast.pack(plant)
-    P2 = P[None, :]
-    x = x0.copy()
-    xs, us, fs = [x], [], []
-    state: dict = {}
-    for k in range(n_steps):
-        u = float(np.clip(control(k, x, state), -10.0, 10.0))
-        f = float(load(k))
-        ua, fa = np.array([u]), np.array([f])
-        # the compiled right-hand side equals eha.derivative to rounding (tested above); it only
-        # makes the reference affordable. Radau's accuracy is set by rtol/atol, not by the Jacobian.
-        sol = solve_ivp(lambda _t, z, ua=ua, fa=fa: fast.eha_rhs(z[None, :], ua, fa, P2)[0], (0.0, DT), x,
-                        method="Radau", rtol=1e-10, atol=atol,
-                        jac=lambda _t, z, u=u: fast.eha_jac(z, u, 0.0, P))
-        x = sol.y[:, -1]
-        xs.append(x)
-        us.append(u)
-        fs.append(f)
-    return np.array(xs), np.array(us), np.array(fs)
+# The reference cases are those of benchmarks/accuracy.py (one source for the tested and the reported
+# numbers): a Radau closed loop (rtol 1e-10) gives states and held inputs that the scheme replays.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import accuracy  # noqa: E402
 
 
-def _replay(x0: np.ndarray, us: np.ndarray, fs: np.ndarray, P: np.ndarray, **kw) -> np.ndarray:
-    x = x0.copy()
-    xs = [x]
-    for u, f in zip(us, fs, strict=True):
-        x = fast.eha_step(x, u, f, P, DT, kw.get("n_sub", 1), kw.get("tol", fast.DEFAULT_TOL))
-        xs.append(x)
-    return np.array(xs)
-
-
-def _stress_case(p: EHAParams, k_p: float = 3000.0, n_steps: int = 500):
-    """20 mm step out and back under a high-gain P controller (the valve saturates)."""
-    def control(k: int, x: np.ndarray, _s: dict) -> float:
-        return k_p * ((0.02 if k < n_steps // 2 else 0.0) - x[0])
-    return _radau_closed_loop(p, eha.equilibrium_state(0.0, 0.0, p), control, lambda k: 0.0, n_steps)
-
-
-def _sine_case(p: EHAParams, n_steps: int):
-    """Paper's sine 29 sin(1.4 pi t) mm under PI (100, 15), load 300 + 100 sin(2 pi t) N."""
-    def control(k: int, x: np.ndarray, s: dict) -> float:
-        e = 0.029 * np.sin(1.4 * np.pi * k * DT) - x[0]
-        s["i"] = s.get("i", 0.0) + e * DT
-        return 100.0 * e + 15.0 * (s["i"] - e * DT)
-    x0 = eha.equilibrium_state(0.0, 300.0, p)
-    x0[1] = 0.029 * 1.4 * np.pi
-    return _radau_closed_loop(p, x0, control, lambda k: 300.0 + 100.0 * np.sin(2.0 * np.pi * k * DT), n_steps)
+def _check_within_bound(plant, ref, tol: float = fast.DEFAULT_TOL) -> tuple[float, float]:
+    R, U, F = ref
+    X, _ = accuracy.replay(plant, R[0], U, F, 1, tol)
+    ey, ep = accuracy.errors(plant, X, R)
+    assert ey < 1e-6 and ep < 0.1e5, (ey, ep)
+    return ey, ep
 
 
 @needs_numba
@@ -213,39 +175,31 @@ def test_eha_jacobian_matches_finite_differences() -> None:
 
 
 @needs_numba
-def test_rodas4_stress_case_within_bound_of_radau() -> None:
+def test_rodas4_eha_stress_case_within_bound_of_radau() -> None:
     p = EHAParams()
-    xr, us, fs = _stress_case(p)
-    # the case really drives both chambers to within 0.5 bar of p_s and of p_r
-    assert p.p_s - xr[:, 2:4].max() < 0.5e5 and xr[:, 2:4].min() - p.p_r < 0.5e5
-    assert abs(xr[249, 0] - 0.02) < 1e-3 and abs(xr[-1, 0]) < 2e-3
-    got = _replay(xr[0], us, fs, fast.pack(p))
-    assert np.abs(got[:, 0] - xr[:, 0]).max() < 1e-6
-    assert np.abs(got[:, 2:4] - xr[:, 2:4]).max() < 0.1e5
-    # ... which fixed-step RK4 at the old default sub-step (2e-5 s) does not meet
-    rk4 = _replay(xr[0], us, fs, fast.pack(p), n_sub=50, tol=0.0)
-    assert np.abs(rk4[:, 0] - xr[:, 0]).max() > 1e-6
-
-
-def _check_sine(plants: tuple[EHAParams, ...], n_steps: int) -> None:
-    for plant in plants:
-        xr, us, fs = _sine_case(plant, n_steps)
-        got = _replay(xr[0], us, fs, fast.pack(plant))
-        assert np.abs(got[:, 0] - xr[:, 0]).max() < 1e-6
-        assert np.abs(got[:, 2:4] - xr[:, 2:4]).max() < 0.1e5
-        assert np.abs(xr[:, 0]).max() > 0.025
+    plant, (R, U, F) = accuracy.eha_stress(p)
+    # the case really drives both chambers to within 0.5 bar of p_s and of p_r, and reaches its targets
+    assert p.p_s - R[:, 2:4].max() < 0.5e5 and R[:, 2:4].min() - p.p_r < 0.5e5
+    assert abs(R[249, 0] - 0.02) < 1e-3 and abs(R[-1, 0]) < 2e-3
+    _check_within_bound(plant, (R, U, F))
+    # ... where fixed-step RK4 at the old default sub-step (2e-5 s) is far outside the bound
+    X, _ = accuracy.replay(plant, R[0], U, F, 50, 0.0)
+    assert accuracy.errors(plant, X, R)[0] > 1e-5
 
 
 @needs_numba
-def test_rodas4_paper_sine_within_bound_of_radau() -> None:
-    _check_sine((EHAParams(),), 1500)
+def test_rodas4_eha_paper_sine_within_bound_of_radau() -> None:
+    plant, ref = accuracy.eha_sine(EHAParams(), 1500)
+    assert np.abs(ref[0][:, 0]).max() > 0.025
+    _check_within_bound(plant, ref)
 
 
 @needs_numba
 @pytest.mark.slow
-def test_rodas4_paper_sine_5s_two_plants() -> None:
+def test_rodas4_eha_paper_sine_5s_two_plants() -> None:
     # nominal, and the stiffest corner of the paper's parameter bounds
-    _check_sine((EHAParams(), EHAParams().with_theta((3000.0, 3e8, 6e-3, 2e5))), 5000)
+    for p in (EHAParams(), EHAParams().with_theta((3000.0, 3e8, 6e-3, 2e5))):
+        _check_within_bound(*accuracy.eha_sine(p, 5000))
 
 
 @needs_numba
@@ -264,3 +218,148 @@ def test_rodas4_batch_equals_single() -> None:
     for i in range(n):
         np.testing.assert_array_equal(batch[i], fast.eha_step(x[i], u[i], f[i], P[i], DT, 1, tol))
     assert np.all(np.isfinite(batch))
+
+
+# ---- coupled arm ----------------------------------------------------------------------------------
+def _random_arm_params(rng: np.random.Generator, n: int):
+    from ehagym.physics.coupled import ArmPlantParams
+
+    out = []
+    for _ in range(n):
+        base = ArmPlantParams().with_payload(rng.uniform(0.0, 2.0))
+        act = _random_eha_params(rng, 2)
+        th = [a.theta for a in act]
+        out.append(base.with_theta(th[0], th[1]).with_supply(rng.uniform(30e5, 50e5)))
+    return out
+
+
+def _random_arm_states(rng: np.random.Generator, n: int, p) -> np.ndarray:
+    """Joint angles spanning both end stops of both cylinders, rates, pressures and spools beyond range."""
+    from ehagym.physics import coupled
+
+    # within each mount's reach: the forearm mount cannot extend past +39.9 mm, i.e. its upper stop
+    y = np.column_stack([rng.uniform(-0.045, 0.0415, n), rng.uniform(-0.045, 0.0399, n)])
+    x = coupled.state_from_cylinder(y, rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(-1.2e5, 55e5, (n, 2)),
+                                    rng.uniform(-1.2e5, 55e5, (n, 2)), rng.uniform(-9e-3, 9e-3, (n, 2)), p)
+    return x
+
+
+@needs_numba
+def test_arm_rhs_matches_numpy_at_random_states() -> None:
+    from ehagym.physics import coupled
+
+    rng = np.random.default_rng(11)
+    plants = _random_arm_params(rng, 4)
+    for p in plants:
+        n = 200
+        x = _random_arm_states(rng, n, p)
+        u = rng.uniform(-12.0, 12.0, (n, 2))
+        f = rng.uniform(-100.0, 100.0, (n, 2))
+        got = fast.arm_rhs(x, u, f, fast.pack_arm_batch(p, n))
+        ref = coupled.derivative(x, u, f, p)
+        assert np.all(np.abs(got - ref) <= 1e-9 * np.abs(ref) + 1e-300)
+        y = coupled.cylinder_kinematics(x, p)[0]
+        assert np.any(y[:, 0] > 0.04) and np.any(y < -0.04)  # the end stops are exercised
+
+
+@needs_numba
+def test_arm_jacobian_matches_finite_differences() -> None:
+    from ehagym.physics import coupled
+
+    rng = np.random.default_rng(12)
+    p = _random_arm_params(rng, 1)[0]
+    x = _random_arm_states(rng, 60, p)
+    P = fast.pack_arm(p)
+    steps = (1e-7, 1e-7, 1e-5, 1e-5, 1.0, 1.0, 1e-9, 1.0, 1.0, 1e-9)
+    for i in range(x.shape[0]):
+        u = rng.uniform(-12.0, 12.0, 2)
+        f = rng.uniform(-100.0, 100.0, 2)
+        jac = fast.arm_jac(x[i], u, f, P)
+        num = np.empty((10, 10))
+        for j, d in enumerate(steps):
+            xp, xm = x[i].copy(), x[i].copy()
+            xp[j] += d
+            xm[j] -= d
+            num[:, j] = (coupled.derivative(xp, u, f, p) - coupled.derivative(xm, u, f, p)) / (2.0 * d)
+        row_scale = np.abs(num).max(axis=1, keepdims=True) + 1e-30
+        assert np.all(np.abs(jac - num) <= 1e-5 * row_scale), i
+
+
+@needs_numba
+def test_arm_step_single_and_batch_match_rk4_hold() -> None:
+    from ehagym.physics import coupled
+
+    rng = np.random.default_rng(13)
+    p = _random_arm_params(rng, 1)[0]
+    n = 16
+    x = _random_arm_states(rng, n, p)
+    u = rng.uniform(-10.0, 10.0, (n, 2))
+    f = rng.uniform(-50.0, 50.0, (n, 2))
+    P = fast.pack_arm_batch(p, n)
+    ref = integrate.rk4_hold(coupled.derivative, x, DT, 40, u, f, p)
+    for par in (True, False):
+        got = fast.arm_step_batch(x, u, f, P, DT, 40, parallel=par)
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(fast.arm_step(x[3], u[3], f[3], P[3], DT, 40), ref[3], rtol=1e-9, atol=0)
+    # RODAS4: batch (both dispatches) equals single
+    b = fast.arm_step_batch(x, u, f, P, DT, 1, fast.DEFAULT_TOL, parallel=True)
+    np.testing.assert_array_equal(b, fast.arm_step_batch(x, u, f, P, DT, 1, fast.DEFAULT_TOL, parallel=False))
+    np.testing.assert_array_equal(b[5], fast.arm_step(x[5], u[5], f[5], P[5], DT, 1, fast.DEFAULT_TOL))
+
+
+def _arm_trajectory(seconds: float) -> None:
+    from ehagym.physics import coupled
+    from ehagym.physics.coupled import ArmPlantParams
+
+    p = ArmPlantParams()
+    # P gains low enough that RK4 at 1e-4 s stays stable (where it is not, both paths amplify their
+    # rounding differences alike and the comparison says nothing about the mirror)
+    n, n_sub = 2, 10
+    P = fast.pack_arm_batch(p, n)
+    w = np.array([1.4 * np.pi, 2.0 * np.pi])
+    k_p = np.array([[50.0], [100.0]])
+    x_np = np.repeat(coupled.equilibrium_state(np.zeros(2), p, yd=0.029 * w).reshape(1, -1), n, axis=0)
+    x_nb = x_np.copy()
+    err_y = err_p = 0.0
+    zero = np.zeros((n, 2))
+    for k in range(round(seconds / DT)):
+        y_d = 0.029 * np.sin(w * k * DT)
+        u_np = np.clip(k_p * (y_d - coupled.cylinder_kinematics(x_np, p)[0]), -10.0, 10.0)
+        u_nb = np.clip(k_p * (y_d - coupled.cylinder_kinematics(x_nb, p)[0]), -10.0, 10.0)
+        x_np = integrate.rk4_hold(coupled.derivative, x_np, DT, n_sub, u_np, zero, p)
+        x_nb = fast.arm_step_batch(x_nb, u_nb, zero, P, DT, n_sub)
+        y_np, y_nb = coupled.cylinder_kinematics(x_np, p)[0], coupled.cylinder_kinematics(x_nb, p)[0]
+        err_y = max(err_y, float(np.max(np.abs(y_np - y_nb))))
+        err_p = max(err_p, float(np.max(np.abs(x_np[:, [4, 5, 7, 8]] - x_nb[:, [4, 5, 7, 8]]))))
+    assert np.all(np.isfinite(x_nb))
+    assert err_y < 1e-6 and err_p < 0.1e5, (err_y, err_p)
+
+
+@needs_numba
+def test_arm_trajectory_matches_numpy_half_second() -> None:
+    _arm_trajectory(0.5)
+
+
+@needs_numba
+@pytest.mark.slow
+def test_arm_trajectory_matches_numpy_5s() -> None:
+    _arm_trajectory(5.0)
+
+
+@needs_numba
+def test_rodas4_arm_stress_case_within_bound_of_radau() -> None:
+    from ehagym.physics.coupled import ArmPlantParams
+
+    p = ArmPlantParams()
+    plant, (R, U, F) = accuracy.arm_stress(p)
+    pr = R[:, [4, 5, 7, 8]]
+    assert p.upper.p_s - pr.max() < 0.5e5 and pr.min() - p.upper.p_r < 0.5e5
+    _check_within_bound(plant, (R, U, F))
+
+
+@needs_numba
+@pytest.mark.slow
+def test_rodas4_arm_sine_5s_within_bound_of_radau() -> None:
+    from ehagym.physics.coupled import ArmPlantParams
+
+    _check_within_bound(*accuracy.arm_sine(ArmPlantParams(), 5000))

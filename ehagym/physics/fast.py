@@ -28,12 +28,16 @@ from __future__ import annotations
 
 import math
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ehagym.physics.eha import BETA_FLOOR
 from ehagym.physics.params import EHAParams
+
+if TYPE_CHECKING:
+    from ehagym.physics.coupled import ArmPlantParams
 
 __all__ = [
     "AVAILABLE",
@@ -659,3 +663,363 @@ def eha_step_batch(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArr
         parallel = x.shape[0] >= PARALLEL_MIN
     kernel = _eha_batch_parallel if parallel else _eha_batch_serial
     return kernel(x, u, f_load, P, float(dt), int(n_sub), float(tol))
+
+
+# ---- coupled arm (two links + two EHAs), mirroring ehagym.physics.coupled ------------------------
+# Packed layout: upper actuator [0, N_PARAMS), forearm actuator [N_PARAMS, 2 N_PARAMS), then the arm.
+_AO = 2 * N_PARAMS
+J_L1, J_L2, J_L1S2, J_S1, J_S2, J_M00C, J_J2, J_G, J_MR1, J_MR2 = range(_AO, _AO + 10)
+J_SA, J_SB, J_SOFF, J_SLMID, J_EA, J_EB, J_EOFF, J_ELMID = range(_AO + 10, _AO + 18)
+J_ERR = _AO + 18  # four error scales of q1, q2, q1', q2' [rad, rad, rad/s, rad/s]
+#: Length of the coupled plant's packed parameter vector.
+N_PARAMS_ARM = _AO + 22
+#: Error scales of the arm's hydraulic states [Pa, Pa, m] (the joint scales are in the packed vector:
+#: 1 um and 1e-4 m/s of cylinder travel mapped through each mount's mid-stroke moment arm).
+ARM_HYD_ERR_SCALE = np.array([1e4, 1e4, 1e-6])
+
+
+def pack_arm(params: ArmPlantParams) -> NDArray[np.float64]:
+    """Flatten an :class:`~ehagym.physics.coupled.ArmPlantParams` into the arm kernels' vector.
+
+    Returns
+    -------
+    ndarray, shape (N_PARAMS_ARM,)
+        The two actuators' :func:`pack` vectors followed by the arm's constants (link lengths,
+        mass-matrix and gravity coefficients, rod masses, both mounts' ``a, b, offset, L_mid``)
+        and the joint error scales of the error-controlled stepping.
+    """
+    a = params.arm
+    out = np.empty(N_PARAMS_ARM)
+    out[0:N_PARAMS] = pack(params.upper)
+    out[N_PARAMS:_AO] = pack(params.fore)
+    out[J_L1], out[J_L2], out[J_L1S2], out[J_S1], out[J_S2] = a.l1, a.l2, a.l1 * a.s2, a.s1, a.s2
+    out[J_M00C] = a.J1 + a.J2 + (a.m2 + a.m_payload) * a.l1**2  # same evaluation order as arm.mass_matrix
+    out[J_J2], out[J_G] = a.J2, a.gravity
+    out[J_MR1], out[J_MR2] = params.m_rod
+    for base, m in ((J_SA, a.shoulder), (J_EA, a.elbow)):
+        out[base], out[base + 1], out[base + 2], out[base + 3] = m.a, m.b, m.offset, m.L_mid
+    for i, m in enumerate(a.mounts):
+        out[J_ERR + i] = 1e-6 / m.lever_mid
+        out[J_ERR + 2 + i] = 1e-4 / m.lever_mid
+    return out
+
+
+def pack_arm_batch(params: ArmPlantParams | list | tuple, n: int) -> NDArray[np.float64]:
+    """Packed arm parameters for a batch of ``n`` envs, shape ``(n, N_PARAMS_ARM)``."""
+    if isinstance(params, list | tuple):
+        if len(params) != n:
+            raise ValueError(f"got {len(params)} parameter sets for a batch of {n}")
+        return np.stack([pack_arm(p) for p in params])
+    return np.tile(pack_arm(params), (n, 1))
+
+
+@_njit()
+def _mount(q: float, a: float, b: float, off: float) -> tuple[float, float, float]:
+    """Triangle mount at joint angle ``q``: ``(L, L', L'')`` as in :mod:`ehagym.physics.arm`."""
+    phi = q + off
+    ell = math.sqrt(a * a + b * b + 2.0 * a * b * math.sin(phi))
+    lev = a * b * math.cos(phi) / ell
+    curv = -(a * b * math.sin(phi) + lev * lev) / ell
+    return ell, lev, curv
+
+
+@_njit()
+def _arm_f(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
+           out: NDArray[np.float64]) -> None:
+    """Coupled-plant right-hand side, as :func:`ehagym.physics.coupled.derivative`; writes ``out (10,)``."""
+    q1 = x[0]
+    q2 = x[1]
+    w1 = x[2]
+    w2 = x[3]
+    l1 = P[J_L1]
+    l2 = P[J_L2]
+    # tip force through the tip Jacobian (arm.tip_torque)
+    q12 = q1 + q2
+    s12 = l2 * math.sin(q12)
+    c12 = l2 * math.cos(q12)
+    tau0 = (-l1 * math.sin(q1) - s12) * fx + (l1 * math.cos(q1) + c12) * fy
+    tau1 = -s12 * fx + c12 * fy
+    # actuators: cylinder force to joint torque through the mount, chamber and spool rates
+    ell1, lev1, curv1 = _mount(q1, P[J_SA], P[J_SB], P[J_SOFF])
+    ell2, lev2, curv2 = _mount(q2, P[J_EA], P[J_EB], P[J_EOFF])
+    y1 = ell1 - P[J_SLMID]
+    yd1 = lev1 * w1
+    f_cyl, f_stop, dpa, dpb, dxv = _hyd(y1, yd1, x[4], x[5], x[6], u0, P, 0)
+    tau0 += (f_cyl + f_stop) * lev1
+    out[4], out[5], out[6] = dpa, dpb, dxv
+    y2 = ell2 - P[J_ELMID]
+    yd2 = lev2 * w2
+    f_cyl, f_stop, dpa, dpb, dxv = _hyd(y2, yd2, x[7], x[8], x[9], u1, P, N_PARAMS)
+    tau1 += (f_cyl + f_stop) * lev2
+    out[7], out[8], out[9] = dpa, dpb, dxv
+    # rigid body (arm.forward_dynamics)
+    mr1 = P[J_MR1]
+    mr2 = P[J_MR2]
+    k = P[J_L1S2] * math.cos(q2)
+    m00 = P[J_M00C] + 2.0 * k + mr1 * lev1 * lev1
+    m01 = P[J_J2] + k
+    m11 = P[J_J2] + mr2 * lev2 * lev2
+    h = P[J_L1S2] * math.sin(q2)
+    cq12 = math.cos(q1 + q2)
+    g = P[J_G]
+    b0 = g * (P[J_S1] * math.cos(q1) + P[J_S2] * cq12) + (-h * (2.0 * w1 * w2 + w2 * w2)
+                                                          + mr1 * lev1 * curv1 * w1 * w1)
+    b1 = g * P[J_S2] * cq12 + (h * w1 * w1 + mr2 * lev2 * curv2 * w2 * w2)
+    r0 = tau0 - b0
+    r1 = tau1 - b1
+    det = m00 * m11 - m01 * m01
+    out[0] = w1
+    out[1] = w2
+    out[2] = (m11 * r0 - m01 * r1) / det
+    out[3] = (m00 * r1 - m01 * r0) / det
+
+
+@_njit()
+def _arm_hold(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+              P: NDArray[np.float64], dt: float, n_sub: int, out: NDArray[np.float64]) -> None:
+    """``n_sub`` RK4 sub-steps of the coupled plant with ``u (2,)``, ``f_tip (2,)`` held."""
+    n = 10
+    h = dt / n_sub
+    hh = 0.5 * h
+    h6 = h / 6.0
+    u0, u1, fx, fy = u[0], u[1], f_tip[0], f_tip[1]
+    y = out
+    for i in range(n):
+        y[i] = x[i]
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    z = np.empty(n)
+    for _ in range(n_sub):
+        _arm_f(y, u0, u1, fx, fy, P, k1)
+        for i in range(n):
+            z[i] = y[i] + hh * k1[i]
+        _arm_f(z, u0, u1, fx, fy, P, k2)
+        for i in range(n):
+            z[i] = y[i] + hh * k2[i]
+        _arm_f(z, u0, u1, fx, fy, P, k3)
+        for i in range(n):
+            z[i] = y[i] + h * k3[i]
+        _arm_f(z, u0, u1, fx, fy, P, k4)
+        for i in range(n):
+            y[i] = y[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@_njit()
+def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
+             f0: NDArray[np.float64], J: NDArray[np.float64], work: NDArray[np.float64]) -> None:
+    """Jacobian of the coupled plant into ``J (10, 10)``; ``f0`` is the right-hand side at ``x``.
+
+    Analytic in the joint rates, pressures and spools (every stiff coupling); forward differences
+    in the two joint angles (mount geometry, mass matrix, gravity: slow terms).
+    """
+    J[:, :] = 0.0
+    J[0, 2] = 1.0
+    J[1, 3] = 1.0
+    q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
+    _, lev1, curv1 = _mount(q1, P[J_SA], P[J_SB], P[J_SOFF])
+    _, lev2, curv2 = _mount(q2, P[J_EA], P[J_EB], P[J_EOFF])
+    mr1 = P[J_MR1]
+    mr2 = P[J_MR2]
+    k = P[J_L1S2] * math.cos(q2)
+    m00 = P[J_M00C] + 2.0 * k + mr1 * lev1 * lev1
+    m01 = P[J_J2] + k
+    m11 = P[J_J2] + mr2 * lev2 * lev2
+    det = m00 * m11 - m01 * m01
+    i00 = m11 / det
+    i01 = -m01 / det
+    i11 = m00 / det
+    h = P[J_L1S2] * math.sin(q2)
+    # d(tau - bias)/d(w1, w2)
+    dr = np.empty((2, 2))
+    for a in range(2):
+        o = a * N_PARAMS
+        lev = lev1 if a == 0 else lev2
+        ell = _mount(x[a], P[J_SA + 4 * a], P[J_SB + 4 * a], P[J_SOFF + 4 * a])[0]
+        y = ell - P[J_SLMID + 4 * a]
+        yd = lev * x[2 + a]
+        (df_dy, df_dyd, a_y, a_yd, a_pa, a_pb, a_xv,
+         b_y, b_yd, b_pa, b_pb, b_xv, dxv) = _hyd_jac(y, yd, x[4 + 3 * a], x[5 + 3 * a], x[6 + 3 * a],
+                                                     u0 if a == 0 else u1, P, o)
+        ia = 4 + 3 * a
+        # pressure rows: d/d(w_a) through yd = lev w_a; own pressures and spool
+        J[ia, 2 + a] = a_yd * lev
+        J[ia + 1, 2 + a] = b_yd * lev
+        J[ia, ia], J[ia, ia + 1], J[ia, ia + 2] = a_pa, a_pb, a_xv
+        J[ia + 1, ia], J[ia + 1, ia + 1], J[ia + 1, ia + 2] = b_pa, b_pb, b_xv
+        J[ia + 2, ia + 2] = dxv
+        # joint accelerations: d tau_a / d p = (A_a, -A_b) lev, d tau_a / d w_a = dF/dyd lev^2
+        ga = P[o + I_AA] * lev
+        gb = -P[o + I_AB] * lev
+        ca = i00 if a == 0 else i01
+        cb = i01 if a == 0 else i11
+        J[2, ia], J[3, ia] = ca * ga, cb * ga
+        J[2, ia + 1], J[3, ia + 1] = ca * gb, cb * gb
+        dr[a, a] = df_dyd * lev * lev
+        dr[a, 1 - a] = 0.0
+    dr[0, 0] -= -h * 2.0 * w2 + 2.0 * mr1 * lev1 * curv1 * w1
+    dr[0, 1] -= -h * (2.0 * w1 + 2.0 * w2)
+    dr[1, 0] -= 2.0 * h * w1
+    dr[1, 1] -= 2.0 * mr2 * lev2 * curv2 * w2
+    for c in range(2):
+        J[2, 2 + c] = i00 * dr[0, c] + i01 * dr[1, c]
+        J[3, 2 + c] = i01 * dr[0, c] + i11 * dr[1, c]
+    # joint-angle columns by forward differences
+    z = work[0:10]
+    fz = work[10:20]
+    for c in range(2):
+        for i in range(10):
+            z[i] = x[i]
+        d = 1.5e-8 * max(abs(x[c]), 1.0)
+        z[c] = x[c] + d
+        _arm_f(z, u0, u1, fx, fy, P, fz)
+        for i in range(10):
+            J[i, c] = (fz[i] - f0[i]) / d
+
+
+@_njit()
+def _arm_ros(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+             P: NDArray[np.float64], dt: float, n_sub: int, tol: float, out: NDArray[np.float64]) -> int:
+    """One control period of the coupled plant with error-controlled RODAS4 (as :func:`_eha_ros`)."""
+    n = 10
+    u0, u1, fx, fy = u[0], u[1], f_tip[0], f_tip[1]
+    y = out
+    for i in range(n):
+        y[i] = x[i]
+    scale = np.empty(n)
+    for i in range(4):
+        scale[i] = P[J_ERR + i]
+    for i in range(6):
+        scale[4 + i] = ARM_HYD_ERR_SCALE[i % 3]
+    K = np.empty((_R_STAGES, n))
+    J = np.empty((n, n))
+    G = np.empty((n, n))
+    piv = np.empty(n, np.int64)
+    f0 = np.empty(n)
+    ys = np.empty(n)
+    fs = np.empty(n)
+    work = np.empty(2 * n)
+    t = 0.0
+    h = dt / n_sub
+    h_min = _H_MIN_FRAC * dt
+    tries = 0
+    fresh = True
+    while dt - t > h_min:
+        if fresh:
+            _arm_f(y, u0, u1, fx, fy, P, f0)
+            _arm_jac(y, u0, u1, fx, fy, P, f0, J, work)
+            fresh = False
+        if t + h >= dt - h_min or t + 1.05 * h > dt:
+            h = dt - t
+        _ros_form(G, J, h, piv)
+        for s in range(_R_STAGES):
+            if s == 0:
+                for i in range(n):
+                    fs[i] = f0[i]
+            else:
+                _ros_stage_point(y, K, s, ys)
+                _arm_f(ys, u0, u1, fx, fy, P, fs)
+            _ros_stage_solve(fs, K, s, h, G, piv)
+        e = _ros_finish(y, K, scale, tol)
+        tries += 1
+        if e <= 1.0 or h <= h_min:
+            _ros_accept(y, K)
+            t += h
+            fresh = True
+            h *= _ros_factor(e, True)
+        else:
+            h *= _ros_factor(e, False)
+    return tries
+
+
+@_njit()
+def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+             P: NDArray[np.float64], dt: float, n_sub: int, tol: float, out: NDArray[np.float64]) -> None:
+    if tol > 0.0:
+        _arm_ros(x, u, f_tip, P, dt, n_sub, tol, out)
+    else:
+        _arm_hold(x, u, f_tip, P, dt, n_sub, out)
+
+
+@_njit()
+def arm_rhs(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+            P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Batched coupled-plant right-hand side: ``x (N, 10)``, ``u (N, 2)``, ``f_tip (N, 2)``, ``P (N, .)``."""
+    out = np.empty((x.shape[0], 10))
+    for i in range(x.shape[0]):
+        _arm_f(x[i], u[i, 0], u[i, 1], f_tip[i, 0], f_tip[i, 1], P[i], out[i])
+    return out
+
+
+@_njit()
+def arm_jac(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+            P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Jacobian ``d(dx/dt)/dx`` of the coupled plant at one state, shape ``(10, 10)``."""
+    f0 = np.empty(10)
+    _arm_f(x, u[0], u[1], f_tip[0], f_tip[1], P, f0)
+    J = np.empty((10, 10))
+    _arm_jac(x, u[0], u[1], f_tip[0], f_tip[1], P, f0, J, np.empty(20))
+    return J
+
+
+@_njit()
+def arm_step(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+             P: NDArray[np.float64], dt: float, n_sub: int, tol: float = 0.0) -> NDArray[np.float64]:
+    """Advance the coupled plant by one control period ``dt`` [s], inputs held.
+
+    Parameters
+    ----------
+    x : ndarray, shape (10,)
+        State ``[q1, q2, q1', q2', p_a1, p_b1, x_v1, p_a2, p_b2, x_v2]`` (SI).
+    u : ndarray, shape (2,)
+        Valve voltages [V].
+    f_tip : ndarray, shape (2,)
+        World-frame force on the payload [N].
+    P : ndarray, shape (N_PARAMS_ARM,)
+        Packed parameters (:func:`pack_arm`).
+    dt, n_sub, tol
+        As in :func:`eha_step` (``tol == 0``: RK4 with ``n_sub`` sub-steps, as
+        :func:`ehagym.physics.integrate.rk4_hold` over :func:`ehagym.physics.coupled.derivative`;
+        ``tol > 0``: error-controlled RODAS4).
+
+    Returns
+    -------
+    ndarray, shape (10,)
+    """
+    out = np.empty(10)
+    _arm_one(x, u, f_tip, P, dt, n_sub, tol, out)
+    return out
+
+
+@_njit()
+def _arm_batch_serial(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+                      P: NDArray[np.float64], dt: float, n_sub: int, tol: float) -> NDArray[np.float64]:
+    out = np.empty((x.shape[0], 10))
+    for i in range(x.shape[0]):
+        _arm_one(x[i], u[i], f_tip[i], P[i], dt, n_sub, tol, out[i])
+    return out
+
+
+@_njit(parallel=True)
+def _arm_batch_parallel(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+                        P: NDArray[np.float64], dt: float, n_sub: int, tol: float) -> NDArray[np.float64]:
+    out = np.empty((x.shape[0], 10))
+    for i in prange(x.shape[0]):
+        _arm_one(x[i], u[i], f_tip[i], P[i], dt, n_sub, tol, out[i])
+    return out
+
+
+def arm_step_batch(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+                   P: NDArray[np.float64], dt: float, n_sub: int, tol: float = 0.0,
+                   parallel: bool | None = None) -> NDArray[np.float64]:
+    """Advance a batch of coupled plants by one control period.
+
+    ``x (N, 10)``, ``u (N, 2)``, ``f_tip (N, 2)``, ``P (N, N_PARAMS_ARM)`` (C-contiguous float64);
+    ``dt``, ``n_sub``, ``tol`` as in :func:`arm_step`, ``parallel`` as in :func:`eha_step_batch`.
+    Returns the new states ``(N, 10)``.
+    """
+    if parallel is None:
+        parallel = x.shape[0] >= PARALLEL_MIN
+    kernel = _arm_batch_parallel if parallel else _arm_batch_serial
+    return kernel(x, u, f_tip, P, float(dt), int(n_sub), float(tol))
