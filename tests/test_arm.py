@@ -194,6 +194,10 @@ def test_equilibrium_state_at_rest_is_static():
     # the spool is the standing opening of the hold voltage K_sv u = x_v
     u_hold = x[[6, 9]] / np.array([a.K_sv for a in P.actuators])
     assert np.all(np.abs(C.derivative(x, u_hold, np.zeros(2), P)[[6, 9]]) < 1e-12)
+    np.testing.assert_array_equal(C.equilibrium_state(0.0, P), C.equilibrium_state(np.zeros(2), P))
+    assert C.equilibrium_state(np.zeros((3, 2)), P, yd=0.01).shape == (3, 10)
+    with pytest.raises(ValueError, match=r"\(\.\.\., 2\)"):
+        C.equilibrium_state(np.zeros(3), P)
 
 
 def test_equilibrium_state_on_reference_gives_reference_acceleration():

@@ -348,7 +348,7 @@ def equilibrium_state(
 
     Parameters
     ----------
-    y, yd, ydd : array_like, broadcastable to (..., 2)
+    y, yd, ydd : array_like, shape (..., 2), or scalars (the same for both cylinders)
         Cylinder positions from mid-stroke [m], velocities [m/s] and accelerations [m/s^2].
     params : ArmPlantParams
         Plant parameters.
@@ -364,9 +364,11 @@ def equilibrium_state(
         leakage balance of :func:`ehagym.physics.eha.equilibrium_state`). The returned state's
         joint accelerations equal the requested ``y''`` mapped to joint space.
     """
-    y, yd, ydd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in (y, yd, ydd)))
+    y, yd, ydd = (np.asarray(a, dtype=float) for a in (y, yd, ydd))
+    y, yd, ydd = (a if a.ndim else np.full(2, float(a)) for a in (y, yd, ydd))
+    y, yd, ydd = np.broadcast_arrays(y, yd, ydd)
     if y.shape[-1] != 2:
-        y, yd, ydd = (np.broadcast_to(a[..., None], a.shape + (2,)) for a in (y, yd, ydd))
+        raise ValueError(f"y, yd, ydd must have shape (..., 2) or be scalars (got {y.shape})")
     force = required_forces(y, yd, ydd, params, f_tip)
     p_a = np.empty(y.shape)
     p_b = np.empty(y.shape)
