@@ -365,10 +365,11 @@ def equilibrium_state(
         joint accelerations equal the requested ``y''`` mapped to joint space.
     """
     y, yd, ydd = (np.asarray(a, dtype=float) for a in (y, yd, ydd))
+    for a in (y, yd, ydd):
+        if a.ndim and a.shape[-1] != 2:
+            raise ValueError(f"y, yd, ydd must have shape (..., 2) or be scalars (got {a.shape})")
     y, yd, ydd = (a if a.ndim else np.full(2, float(a)) for a in (y, yd, ydd))
     y, yd, ydd = np.broadcast_arrays(y, yd, ydd)
-    if y.shape[-1] != 2:
-        raise ValueError(f"y, yd, ydd must have shape (..., 2) or be scalars (got {y.shape})")
     force = required_forces(y, yd, ydd, params, f_tip)
     p_a = np.empty(y.shape)
     p_b = np.empty(y.shape)
