@@ -223,10 +223,13 @@ class MultiActuatorController:
 
 
 # ---- configs ------------------------------------------------------------------------------------
-def load_config(cls: type, config: str | Path | dict[str, Any] | None, default_file: str | None) -> list[Any]:
+def load_config(
+    cls: type, config: str | Path | dict[str, Any] | None, default_file: str | None, env_id: str | None = None
+) -> list[Any]:
     """Validate a controller config into one ``cls`` instance per actuator.
 
-    The config is the default YAML ``default_file`` (in ``configs/controllers/``), updated by
+    The config is the default YAML ``default_file`` (in ``configs/controllers/``), updated by its
+    ``env_overrides[env_id]`` mapping when there is one (a tuning for that env), then by
     ``config`` (a mapping, or a path to a YAML file). The optional key ``per_actuator`` holds a
     list of mappings overriding fields for actuator 0, 1, ...; it is resolved by
     :func:`build_controller`. Unknown keys, wrong types and out-of-range values raise
@@ -237,6 +240,11 @@ def load_config(cls: type, config: str | Path | dict[str, Any] | None, default_f
     if default_file is not None:
         data.update(load_yaml(CONFIG_DIR / default_file))
         where = default_file
+    overrides = data.pop("env_overrides", None) or {}
+    if not isinstance(overrides, dict):
+        raise ParameterError(f"{where}: env_overrides must map env ids to mappings")
+    if env_id is not None and env_id in overrides:
+        data.update(overrides[env_id])
     if isinstance(config, str | Path):
         data.update(load_yaml(config))
         where = str(config)
@@ -266,6 +274,7 @@ _REGISTRY: dict[str, tuple[str, str, str, str]] = {
     "qlf_dob_matched": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_matched.yaml"),
     "blf_dsc": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_tuned.yaml"),
     "blf_dsc_paper": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_paper.yaml"),
+    "blf_dsc_bench": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_bench.yaml"),
 }
 
 
@@ -294,6 +303,7 @@ def build_controller(
     k_c1: float | Sequence[float] | None = None,
     x3bar_bounds: Sequence[float] | Sequence[Sequence[float]] | None = None,
     log_signals: bool = True,
+    env_id: str | None = None,
 ) -> MultiActuatorController:
     """Build controller ``name`` for actuators with nominal ``params`` without an env.
 
@@ -313,9 +323,11 @@ def build_controller(
         Load-pressure bounds [Pa] (None: Remark 4 of each actuator).
     log_signals : bool
         Record internal signals.
+    env_id : str or None
+        Env id whose ``env_overrides`` section of the default config applies.
     """
     cls, cfg_cls, default_file = _lookup(name)
-    cfgs = load_config(cfg_cls, config, default_file)
+    cfgs = load_config(cfg_cls, config, default_file, env_id)
     n = len(params)
     kc = [None] * n if k_c1 is None else list(np.broadcast_to(np.asarray(k_c1, dtype=float), (n,)))
     if x3bar_bounds is None:
@@ -337,7 +349,8 @@ def make_controller(
     """Build controller ``name`` for ``env`` (one instance per actuator).
 
     Reads ``env.unwrapped.dt`` (control period), ``n_actuators``, ``nominal_actuator_params``,
-    ``k_c1`` and ``x3bar_bounds``; nothing about the true (randomized) plant.
+    ``k_c1`` and ``x3bar_bounds``, and the env id (for the config's ``env_overrides``); nothing
+    about the true (randomized) plant.
     """
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; valid names are {list(CONTROLLERS)}")
@@ -348,5 +361,10 @@ def make_controller(
     return build_controller(
         name, params, float(u.dt), config,
         k_c1=getattr(u, "k_c1", None), x3bar_bounds=getattr(u, "x3bar_bounds", None),
-        log_signals=log_signals,
+        log_signals=log_signals, env_id=_env_id(env),
     )
+
+
+def _env_id(env: Any) -> str | None:
+    spec = getattr(env, "spec", None) or getattr(env.unwrapped, "spec", None)
+    return getattr(spec, "id", None)

@@ -4,22 +4,22 @@
 length_unit: mm
 pressure_unit: MPa
 k1: 300
-k2: 1380.53
-k3: 668.65
-k4: 303.726
-W1: 1022.52
-W3: 5.75768e+06
-W4: 4.43983e+09
+k2: 1023.49
+k3: 572.046
+k4: 305.726
+W1: 574.348
+W3: 2.58041e+06
+W4: 1.49762e+09
 normalize_barriers: true     # V = k^2/2 ln(k^2/(k^2-z^2)) (-> z^2/2 inside the barrier)
 k_c1: null                   # the env's k_c1
 barrier_z3: bounds           # -k_a < z3 < k_b  <=>  x3bar inside the env's load-pressure bounds
 alpha2_bound: bounds         # Remark 6: alpha_2 kept alpha2_margin inside those bounds
 alpha2_margin: 0.02
-barrier_floor: 1.0e-3
-K_d: 412.357
+barrier_floor: 0.05             # (k^2 - z^2)/k^2 floor: mu <= 20 for a sampled state past a barrier
+K_d: 547.244
 do_init: rest
 adapt: true
-k_theta: [0.24672, 9.43067e-09, 1.17216e+14, 0.23513]   # k_theta_i = W_i E[r_i^2] T_a / k_i, T_a = 0.5 s (docs/controllers.md)
+k_theta: [0.0665573, 9.88053e-10, 1.22807e+13, 0.0246346]   # k_theta_i = W_i E[r_i^2] T_a / k_i, T_a = 0.1 s (docs/controllers.md)
 theta0: [2000.0, 2.3e+8, 5.2e-3, 1.5e+5]
 theta_min: [1500.0, 2.0e+8, 5.0e-3, 1.0e+5]
 theta_max: [3000.0, 3.0e+8, 6.0e-3, 2.0e+5]
@@ -30,3 +30,17 @@ dsc_discretization: foh
 tanh_k: 1.0e+5
 f32_printed: false
 sqrt_floor: 1.0e+4
+
+env_overrides:
+  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (same protocol, 40 candidates)
+  ehagym/HydraulicArm-v0:
+    k1: 71.3037
+    k2: 616.165
+    k3: 430.132
+    k4: 703.619
+    W1: 46753.5
+    W3: 208.004
+    W4: 111335
+    K_d: 350.44
+    tau: [0.000987607, 0.000987607, 0.000987607]
+    k_theta: [0.110556, 1.05924e-13, 1.31655e+09, 2.64094e-06]

@@ -3,3 +3,9 @@
 k_p: 320.321
 k_i: 3000.0
 anti_windup: true
+
+env_overrides:
+  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (same protocol, 40 candidates)
+  ehagym/HydraulicArm-v0:
+    k_p: 260.939
+    k_i: 1.30852

@@ -7,16 +7,28 @@
 length_unit: mm
 pressure_unit: MPa
 k1: 300
-k2: 1380.53
-k3: 668.65
-k4: 303.726
-W1: 1022.52
-W3: 5.75768e+06
-W4: 4.43983e+09
-K_d: 412.357
+k2: 1023.49
+k3: 572.046
+k4: 305.726
+W1: 574.348
+W3: 2.58041e+06
+W4: 1.49762e+09
+K_d: 547.244
 do_init: rest
 d_hat_sign: corrected
 theta: null
 tanh_k: 1.0e+5
 f32_printed: false
 sqrt_floor: 1.0e+4
+
+env_overrides:
+  # the arm tuning of blf_dsc_tuned.yaml, copied (poles matched on the arm as well)
+  ehagym/HydraulicArm-v0:
+    k1: 71.3037
+    k2: 616.165
+    k3: 430.132
+    k4: 703.619
+    W1: 46753.5
+    W3: 208.004
+    W4: 111335
+    K_d: 350.44

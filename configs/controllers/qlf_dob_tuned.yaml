@@ -17,3 +17,15 @@ theta: null
 tanh_k: 1.0e+5
 f32_printed: false
 sqrt_floor: 1.0e+4
+
+env_overrides:
+  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (same protocol, 40 candidates)
+  ehagym/HydraulicArm-v0:
+    k1: 36.864
+    k2: 1067.34
+    k3: 401.752
+    k4: 381.932
+    W1: 56717.8
+    W3: 150.247
+    W4: 93050.8
+    K_d: 226.61

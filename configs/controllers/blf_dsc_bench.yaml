@@ -1,0 +1,33 @@
+# BLF-DSC for the bench sensors (8-bit joint encoder, velocity by filtered differentiation):
+# blf_dsc_tuned.yaml with the outer rates k1, k2 lowered (the quantized position enters beta_1 and z_2
+# directly) and the position barrier widened to k_c1 = 3 mm. Picked by hand from three tries on
+# EHA-v0 with sensors="encoder8bit" (docs/controllers.md), not by the tuning protocol.
+length_unit: mm
+pressure_unit: MPa
+k1: 30.0
+k2: 200.0
+k3: 572.046
+k4: 305.726
+W1: 574.348
+W3: 2.58041e+06
+W4: 1.49762e+09
+normalize_barriers: true     # V = k^2/2 ln(k^2/(k^2-z^2)) (-> z^2/2 inside the barrier)
+k_c1: 3.0e-3                 # widened for the 8-bit encoder: 1 mm + 2 counts (a count is 0.7-1.1 mm)
+barrier_z3: bounds           # -k_a < z3 < k_b  <=>  x3bar inside the env's load-pressure bounds
+alpha2_bound: bounds         # Remark 6: alpha_2 kept alpha2_margin inside those bounds
+alpha2_margin: 0.02
+barrier_floor: 0.05             # (k^2 - z^2)/k^2 floor: mu <= 20 for a sampled state past a barrier
+K_d: 547.244
+do_init: rest
+adapt: true
+k_theta: [0.0665573, 9.88053e-10, 1.22807e+13, 0.0246346]   # k_theta_i = W_i E[r_i^2] T_a / k_i, T_a = 0.1 s (docs/controllers.md)
+theta0: [2000.0, 2.3e+8, 5.2e-3, 1.5e+5]
+theta_min: [1500.0, 2.0e+8, 5.0e-3, 1.0e+5]
+theta_max: [3000.0, 3.0e+8, 6.0e-3, 2.0e+5]
+sigma: [0.0, 0.0, 0.0, 0.0, 0.0]
+sigma_eps: [1.0e-3, 1.0e-2, 1.0e-3]
+tau: [0.0005, 0.0005, 0.0005]
+dsc_discretization: foh
+tanh_k: 1.0e+5
+f32_printed: false
+sqrt_floor: 1.0e+4

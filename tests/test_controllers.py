@@ -1,0 +1,296 @@
+"""Tests of the analytic controllers (agents/): blocks, laws, closed loop, configs, envs."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from eha_loop import metrics, run_eha
+
+from agents.base import CONTROLLERS, Controller, build_controller
+from agents.blocks import DisturbanceObserver, DynamicSurface, ProjectedEstimator, StrictFeedback, project
+from ehagym.physics.params import EHAParams, ParameterError
+
+NOMINAL = EHAParams()
+THETA_MIN = (1500.0, 2e8, 5e-3, 1e5)
+THETA_MAX = (3000.0, 3e8, 6e-3, 2e5)
+THETA0 = (2000.0, 2.3e8, 5.2e-3, 1.5e5)
+
+
+# ---- blocks -------------------------------------------------------------------------------------
+def test_projection_stays_in_bounds_and_stops_at_a_bound():
+    rng = np.random.default_rng(0)
+    est = ProjectedEstimator(0.5, 0.0, 1.0, dt=0.1)
+    for r in rng.normal(0.0, 5.0, 2000):
+        th = est.update(float(r))
+        assert 0.0 <= th <= 1.0
+    # (16): at the upper bound an outward rate gives zero motion, an inward rate moves it
+    assert project(1.0, 3.0, 0.0, 1.0) == 0.0
+    assert project(0.0, -3.0, 0.0, 1.0) == 0.0
+    assert project(1.0, -3.0, 0.0, 1.0) == -3.0
+    assert project(0.5, 3.0, 0.0, 1.0) == 3.0
+    est = ProjectedEstimator(0.9, 0.0, 1.0, dt=0.1)
+    assert est.update(10.0) == 1.0  # a step across the bound stops on it
+    assert est.update(10.0) == 1.0  # and stays there while the rate points outwards
+    assert est.update(-1.0) == pytest.approx(0.9)  # an inward rate leaves the bound at once
+
+
+@pytest.mark.parametrize("K_d", [50.0, 300.0, 1000.0])
+def test_observer_error_decays_at_rate_Kd_on_constant_disturbance(K_d):
+    dt, d = 1e-3, -85.0
+    obs = DisturbanceObserver(K_d, dt)
+    x2, errs = 0.0, []
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        a = float(rng.normal(0.0, 50.0))  # known model acceleration, held over the period
+        errs.append(d - obs.update(x2, a))
+        x2 += dt * (a + d)  # exact for a held acceleration
+    ratio = np.array(errs[2:12]) / np.array(errs[1:11])
+    np.testing.assert_allclose(ratio, math.exp(-K_d * dt), rtol=1e-9)
+
+
+def test_observer_in_closed_loop_converges_at_rate_Kd():
+    """QLF-DOB (nominal theta) holding y = 0 against a constant 300 N load: |d - d_hat| ~ exp(-K_d t)."""
+    K_d = 200.0
+    slow = {"k1": 20.0, "k2": 50.0, "k3": 100.0, "k4": 100.0}  # a loop slow next to K_d
+    ctrl = build_controller("qlf_dob", [NOMINAL], 1e-3, config={"K_d": K_d, "do_init": "zero", **slow})
+    hold = lambda t: (0.0, 0.0, 0.0, 0.0, 0.0)  # noqa: E731
+    run_eha(ctrl, T=0.05, reference=hold, load=lambda t: 300.0)
+    d_hat = ctrl.log()["d_hat"][:, 0]
+    err = np.abs(-300.0 / NOMINAL.m - d_hat)
+    k = np.arange(2, 16)
+    rate = -np.polyfit(k * 1e-3, np.log(err[k]), 1)[0]
+    assert rate == pytest.approx(K_d, rel=0.15)
+    assert err[40] < 0.05 * err[1]  # down to what the within-period variation of x3bar leaves
+
+
+@pytest.mark.parametrize("mode", ["zoh", "foh"])
+def test_dynamic_surface_matches_eq14_as_discretized(mode):
+    """(14) solved exactly with beta held (zoh) or linear (foh) between samples."""
+    tau, h = 2e-3, 1e-3
+    f = DynamicSurface(tau, h, mode)
+    rng = np.random.default_rng(2)
+    betas = np.cumsum(rng.normal(0.0, 1.0, 60))
+    a_exact = betas[0]
+    for k, b in enumerate(betas):
+        alpha, s, adot = f.update(float(b))
+        if k > 0:
+            b0, b1 = betas[k - 1], b
+            e = math.exp(-h / tau)
+            if mode == "zoh":  # tau a' + a = b0 on the whole period
+                a_exact = b0 + (a_exact - b0) * e
+            else:  # beta(t) = b0 + r t: a = beta - r tau + C exp(-t/tau)
+                r = (b1 - b0) / h
+                a_exact = b1 - r * tau + (a_exact - b0 + r * tau) * e
+        assert alpha == pytest.approx(a_exact, rel=1e-12, abs=1e-12)
+        assert s == pytest.approx(alpha - b) and adot == pytest.approx(-(alpha - b) / tau)
+    # a ramp: foh returns its slope exactly, zoh overestimates it by h / (tau (1 - e))
+    f = DynamicSurface(1e-3, 1e-3, mode)
+    for k in range(50):
+        _, _, adot = f.update(3.0 * k * 1e-3)
+    gain = 1.0 if mode == "foh" else 1e-3 / (1e-3 * (1.0 - math.exp(-1.0)))
+    assert adot == pytest.approx(3.0 * gain, rel=1e-6)
+
+
+def test_strict_feedback_units_and_f32_form():
+    sf = StrictFeedback(NOMINAL, "mm", "MPa", tanh_k=1e5)
+    assert sf.g2 == pytest.approx(NOMINAL.A_a / NOMINAL.m * 1e9)
+    th = NOMINAL.theta
+    x = (1.0, 20.0, 2.5, 1.7, 0.05)  # mm, mm/s, MPa, MPa, mm
+    x3d, x4d = sf.chamber_rates(*x, th)
+    # theta2 f31 + theta3 f32 + theta4 g3 x5 is the x3bar rate of the model
+    lhs = (th[1] * sf.f31(x[0], x[1]) + th[2] * sf.f32(x[0], x[2], x[3])
+           + th[3] * sf.g3(x[0], x[2], x[3], x[4]) * x[4])
+    assert lhs == pytest.approx(x3d - sf.v * x4d, rel=1e-6)
+    printed = StrictFeedback(NOMINAL, "mm", "MPa", tanh_k=1e5, f32_printed=True)
+    assert printed.f32(0.0, 2.5, 1.7) != pytest.approx(sf.f32(0.0, 2.5, 1.7))
+
+
+def test_qlf_dob_virtual_control_derivatives_match_finite_differences():
+    ctrl = build_controller("qlf_dob", [NOMINAL], 1e-3).actuators[0]
+    sf, th = ctrl.sf, ctrl.theta
+    x = np.array([3.0, 50.0, 2.6, 1.7, 0.05])
+    ref = np.array([2.0, 60.0, -300.0, -2000.0, 1e4])
+    d_hat, u_prev = -80e3, 0.8
+
+    def xdot(x):
+        a2 = sf.f21(x[0]) + th[0] * sf.f22(x[1]) + sf.g2 * (x[2] - sf.v * x[3]) + d_hat
+        x3d, x4d = sf.chamber_rates(*x, th)
+        return np.array([x[1], a2, x3d, x4d, (ctrl.Ksv * u_prev - x[4]) * sf.inv_Tsv])
+
+    refd = np.array([ref[1], ref[2], ref[3], ref[4], 0.0])
+    _, _, ald = ctrl.virtual_controls(tuple(x), tuple(ref), d_hat, u_prev)
+    h = 1e-6
+    _, ap, _ = ctrl.virtual_controls(tuple(x + h * xdot(x)), tuple(ref + h * refd), d_hat, u_prev)
+    _, am, _ = ctrl.virtual_controls(tuple(x - h * xdot(x)), tuple(ref - h * refd), d_hat, u_prev)
+    for i in range(3):
+        assert ald[i] == pytest.approx((ap[i] - am[i]) / (2 * h), rel=1e-5)
+
+
+# ---- configs and registry -------------------------------------------------------------------------
+def test_registry_and_config_errors():
+    with pytest.raises(ValueError, match="valid names are"):
+        build_controller("lqr", [NOMINAL], 1e-3)
+    with pytest.raises(ParameterError, match="unknown key.*k_5"):
+        build_controller("blf_dsc", [NOMINAL], 1e-3, config={"k_5": 1.0})
+    with pytest.raises(ParameterError, match="k1"):
+        build_controller("qlf_dob", [NOMINAL], 1e-3, config={"k1": -3.0})
+    with pytest.raises(ParameterError, match="K_d.*greater than or equal to 0"):
+        build_controller("blf_dsc", [NOMINAL], 1e-3, config={"K_d": -1.0})
+    with pytest.raises(ParameterError, match="dsc_discretization"):
+        build_controller("blf_dsc", [NOMINAL], 1e-3, config={"dsc_discretization": "tustin"})
+    with pytest.raises(ParameterError, match="theta0"):
+        build_controller("blf_dsc", [NOMINAL], 1e-3, config={"theta0": [1.0, 2.3e8, 5.2e-3, 1.5e5]})
+    with pytest.raises(ParameterError, match="k_p"):
+        build_controller("pi", [NOMINAL], 1e-3, config={"k_p": "fast"})
+    for name in CONTROLLERS:
+        ctrl = build_controller(name, [NOMINAL, NOMINAL], 1e-3)
+        assert isinstance(ctrl, Controller) and ctrl.n_actuators == 2
+
+
+def test_per_actuator_overrides():
+    ctrl = build_controller("pi", [NOMINAL, NOMINAL], 1e-3, config={"per_actuator": [{}, {"k_p": 7.0}]})
+    assert ctrl.actuators[0].config.k_p == 100.0 and ctrl.actuators[1].config.k_p == 7.0
+
+
+def test_predict_batch_and_episode_start():
+    ctrl = build_controller("blf_dsc", [NOMINAL], 1e-3)
+    obs = np.zeros((3, 12), dtype=np.float32)
+    obs[:, 5] = [0.0, 0.05, -0.05]
+    a, state = ctrl.predict(obs, episode_start=np.array([True, True, True]))
+    assert a.shape == (3, 1) and a.dtype == np.float32 and state is None
+    assert np.all(np.abs(a) <= 1.0)
+    a1, _ = ctrl.predict(obs[0])
+    assert a1.shape == (1,)
+
+
+# ---- closed loop on the single EHA (own loop; the env tests are below) ----------------------------
+def test_pi_paper_gains_match_the_paper_range():
+    m = metrics(run_eha(build_controller("pi", [NOMINAL], 1e-3), T=2.0))
+    assert 1.5e-3 < m["e_max"] < 3.5e-3 and 0.5e-3 < m["sigma_e"] < 1.5e-3
+
+
+def test_blf_dsc_keeps_both_barriers_on_the_nominal_eha():
+    k_c1, bounds = 1e-3, (NOMINAL.x3bar_bounds[0] + 1e5, NOMINAL.x3bar_bounds[1] - 1e5)
+    ctrl = build_controller("blf_dsc", [NOMINAL], 1e-3, k_c1=k_c1, x3bar_bounds=bounds)
+    out = run_eha(ctrl, T=2.0)
+    z1 = ctrl.log()["z1"][:, 0]
+    assert np.max(np.abs(z1)) < k_c1  # from t = 0
+    assert np.max(np.abs(out["e"])) < k_c1
+    assert bounds[0] < out["x3bar"].min() and out["x3bar"].max() < bounds[1]
+
+
+def test_printed_d_hat_sign_doubles_the_load():
+    hold = lambda t: (0.0, 0.0, 0.0, 0.0, 0.0)  # noqa: E731
+    errs = {}
+    for sign in ("corrected", "printed"):
+        ctrl = build_controller("qlf_dob", [NOMINAL], 1e-3, config={"d_hat_sign": sign})
+        out = run_eha(ctrl, T=0.3, reference=hold, load=lambda t: 300.0)
+        errs[sign] = np.abs(out["e"][-50:]).max()
+    assert errs["corrected"] < 1e-5 < errs["printed"]
+
+
+def test_controller_cost_per_step():
+    ctrl = build_controller("blf_dsc", [NOMINAL], 1e-3, log_signals=False)
+    obs = np.zeros(12, dtype=np.float32)
+    obs[2], obs[3] = 1.2, 0.8
+    ctrl.predict(obs)
+    n = 2000
+    t = time.perf_counter()
+    for _ in range(n):
+        ctrl.predict(obs)
+    assert (time.perf_counter() - t) / n < 2e-4  # ~30-60 us on a laptop core; generous for CI
+
+
+# ---- adaptation (issue 5 item 5) ------------------------------------------------------------------
+# The four theta corners on which docs/controllers.md reports the criterion met; the other four
+# corners of the study (benchmarks/controller_study.py adaptation) miss part of it, see the docs.
+CORNERS = [THETA_MIN, (1500.0, 3e8, 6e-3, 1e5), (3000.0, 2e8, 5e-3, 2e5), (3000.0, 3e8, 5e-3, 1e5)]
+
+
+def _ratio(th):
+    """The combinations the paper's sine identifies: C_tl = theta3/theta2 and K_q = theta4/theta2."""
+    return np.array([th[2] / th[1], th[3] / th[1]])
+
+
+def _adaptation_run(theta_true, adapt, T=5.0):
+    ctrl = build_controller("blf_dsc", [NOMINAL], 1e-3, config={"adapt": adapt})
+    out = run_eha(ctrl, plant=NOMINAL.with_theta(theta_true), T=T)
+    th = np.stack([ctrl.log()[f"theta_hat{i}"][:, 0] for i in range(1, 5)], axis=1)
+    return metrics(out), th, out
+
+
+@pytest.mark.parametrize("theta_true", CORNERS)
+def test_adaptation_identifies_the_excited_combinations(theta_true):
+    """Item 5: theta corners, estimates from the paper's initial values, observer on, 5 s."""
+    cfg = build_controller("blf_dsc", [NOMINAL], 1e-3).actuators[0].config
+    assert tuple(cfg.theta0) == THETA0 and cfg.K_d > 0.0
+    m_on, th, out_on = _adaptation_run(theta_true, True)
+    m_off, _, out_off = _adaptation_run(theta_true, False)
+    err0 = np.abs(_ratio(THETA0) / _ratio(theta_true) - 1.0)
+    err5 = np.abs(_ratio(th[-1]) / _ratio(theta_true) - 1.0)
+    assert np.all(err5 <= 0.5 * err0)  # each identifiable combination halves its error within 5 s
+    lo, hi = np.array(THETA_MIN), np.array(THETA_MAX)
+    assert np.all((th >= lo) & (th <= hi))
+    parked = np.all((th[-1000:] <= lo * (1 + 1e-9)) | (th[-1000:] >= hi * (1 - 1e-9)), axis=0)
+    assert not np.any(parked[1:])  # theta_hat2..4 not parked on a projection bound for the last second
+    upper = NOMINAL.x3bar_bounds[1]
+    if theta_true[0] == THETA_MIN[0]:  # b = 1500: a plant that can follow the sine inside the bounds
+        assert m_on["e_max"] <= m_off["e_max"] and m_on["sigma_e"] <= m_off["sigma_e"]
+    else:  # b = 3000 needs more than the bounds allow at the sine's peaks: the bound is kept
+        assert out_on["x3bar"][500:].max() < upper
+
+
+# ---- the envs -------------------------------------------------------------------------------------
+def _env_ids():
+    import gymnasium as gym
+
+    import ehagym  # noqa: F401
+
+    return [i for i in ("ehagym/EHA-v0", "ehagym/HydraulicArm-v0") if i in gym.registry]
+
+
+@pytest.mark.parametrize("env_id", ["ehagym/EHA-v0", "ehagym/HydraulicArm-v0"])
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_every_controller_runs_on_both_envs(env_id, name):
+    import gymnasium as gym
+
+    from agents.base import make_controller
+
+    if env_id not in _env_ids():
+        pytest.skip(f"{env_id} is not registered yet")
+    env = gym.make(env_id, episode_length=0.3)
+    ctrl = make_controller(name, env)
+    for seed in (0, 1):
+        obs, _ = env.reset(seed=seed)
+        ctrl.reset()
+        done = False
+        while not done:
+            a, _ = ctrl.predict(obs)
+            assert a.shape == env.action_space.shape and np.all(np.isfinite(a))
+            obs, _, term, trunc, info = env.step(a)
+            done = term or trunc
+        assert np.all(np.isfinite(info["true_state"]))
+    lg = ctrl.log()
+    assert all(v.shape[1] == env.unwrapped.n_actuators for v in lg.values())
+
+
+def test_tuned_law_is_unit_invariant_once_weights_are_converted():
+    """mm/MPa -> m/Pa: rates unchanged, W3 x a^2/p^2, k_theta x a^2 (docs/controllers.md)."""
+    base = build_controller("blf_dsc", [NOMINAL], 1e-3).actuators[0].config
+    a, p = 1e-3, 1e6
+    conv = {"length_unit": "m", "pressure_unit": "Pa", "W3": base.W3 * a * a / (p * p),
+            "k_theta": [k * a * a for k in base.k_theta],
+            "sigma_eps": [base.sigma_eps[0] * a, base.sigma_eps[1] * a, base.sigma_eps[2] * p]}
+    u_mm = run_eha(build_controller("blf_dsc", [NOMINAL], 1e-3), T=0.5)["u"]
+    u_si = run_eha(build_controller("blf_dsc", [NOMINAL], 1e-3, config=conv), T=0.5)["u"]
+    np.testing.assert_allclose(u_si, u_mm, atol=1e-6 * NOMINAL.u_max)
+
+
+@pytest.mark.parametrize("name", ["blf_dsc_paper", "qlf_dob_paper"])
+def test_printed_gains_saturate(name):
+    """NOTES: with the printed gains the law is bang-bang at +-10 V."""
+    out = run_eha(build_controller(name, [NOMINAL], 1e-3), T=1.0)
+    assert np.mean(np.abs(out["u"]) >= 0.999 * NOMINAL.u_max) > 0.9
