@@ -246,7 +246,14 @@ def test_reward_is_the_sum_of_its_terms(env_id: str) -> None:
 
 
 def test_termination_penalty_sized_against_episode_length() -> None:
-    env = gym.make("ehagym/EHA-v0", episode_length=1.0)
+    # start at rest at the edge of the usable window, 11 mm from the end stop
+    from ehagym.scenario.references import Sine
+
+    # (integrator="rk4": the adaptive one takes ~70 sub-steps per ms with the valve pinned open,
+    # which is slow on the numpy path; the penalty bookkeeping does not depend on it)
+    env = gym.make(
+        "ehagym/EHA-v0", episode_length=1.0, reference=Sine(amplitude=0.0, offset=0.029), integrator="rk4"
+    )
     env.reset(seed=0)
     w = env.unwrapped.config.reward
     k = 0
@@ -377,7 +384,8 @@ def test_random_action_rollout_10s_stays_finite() -> None:
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(r))
         assert envs.observation_space.contains(obs)
         ends += int(te.sum())
-    assert ends > 0
+    if n_steps == 10_000:
+        assert ends > 0  # random full-scale commands do reach the end stops within 10 s
 
 
 def test_pickle_env_roundtrip() -> None:

@@ -163,3 +163,11 @@ def test_max_episode_steps_from_make_vec() -> None:
     venv.reset(seed=0)
     trunc = [venv.step(np.zeros((2, 1), np.float32))[3].all() for _ in range(3)]
     assert trunc == [False, False, True]
+
+
+def test_vector_render_rgb_array() -> None:
+    venv = HydraulicArmVectorEnv(num_envs=2, render_mode="rgb_array")
+    venv.reset(seed=0)
+    frames = venv.render()
+    assert len(frames) == 2 and all(f.shape == (400, 600, 3) and f.dtype == np.uint8 for f in frames)
+    venv.close()

@@ -299,6 +299,8 @@ class BatchSim:
         self._load0 = np.zeros((n, model.n_load))
         self._y_prev = np.zeros((n, na))
         self._ydot_prev = np.zeros((n, na))
+        self._no_reason = np.full(n, "", dtype="<U10")
+        self._inv_n = 1.0 / na
         self._dirty: set[int] = set()
         self._synced = False
 
@@ -401,24 +403,19 @@ class BatchSim:
         ref = self.reference(envs)  # (n, 5, na)
         meas = self.sensors.measure(out["y"], out["ydot"], out["p_a"], out["p_b"], out["q"], envs, advance)
         y_d = ref[:, 0]
-        cols = (
-            meas["y"],
-            meas["ydot"],
-            meas["p_a"],
-            meas["p_b"],
-            out["x_v"],
-            y_d,
-            ref[:, 1],
-            ref[:, 2],
-            ref[:, 3],
-            ref[:, 4],
-            meas["y"] - y_d,
-            self.a_prev[envs],
-        )
-        raw = np.stack(cols, axis=-1) / self.scale  # (n, na, N_FIELDS)
-        clipped = np.clip(raw, -self.high, self.high)
-        n_clip = np.count_nonzero(clipped != raw, axis=(1, 2))
-        obs = clipped.reshape(len(envs), -1).astype(np.float32)
+        raw = np.empty((len(envs), self.model.n_actuators, layout.N_FIELDS))
+        raw[..., 0] = meas["y"]
+        raw[..., 1] = meas["ydot"]
+        raw[..., 2] = meas["p_a"]
+        raw[..., 3] = meas["p_b"]
+        raw[..., 4] = out["x_v"]
+        raw[..., 5:10] = np.moveaxis(ref, 1, 2)
+        raw[..., 10] = meas["y"] - y_d
+        raw[..., 11] = self.a_prev[envs]
+        raw /= self.scale
+        n_clip = np.count_nonzero(np.abs(raw) > self.high, axis=(1, 2))
+        np.clip(raw, -self.high, self.high, out=raw)
+        obs = raw.reshape(len(envs), -1).astype(np.float32)
         e = out["y"] - y_d
         x3bar = out["p_a"] - self.v[envs] * out["p_b"]
         info: dict[str, Any] = {
@@ -488,16 +485,20 @@ class BatchSim:
         cav = (np.minimum(out["p_a"], out["p_b"]) < cfg.cavitation_pressure).any(axis=1)
         terminated = bad | stop | cav
         truncated = self.k >= self.max_steps
-        reason = np.where(bad, "non_finite", np.where(stop, "end_stop", np.where(cav, "cavitation", "")))
-        # reward (each term bounded by its weight, except the termination term)
+        if terminated.any():
+            reason = np.where(bad, "non_finite", np.where(stop, "end_stop", np.where(cav, "cavitation", "")))
+        else:
+            reason = self._no_reason.copy()
+        # reward (each term bounded by its weight, except the termination term); sum / n_act is the mean
         w = cfg.reward
         c = info["constraints"]
+        inv_n = self._inv_n
         n_viol = (c["z1"] > 0.0).astype(float) + (c["x3bar_upper"] > 0.0) + (c["x3bar_lower"] > 0.0)
-        r_track = -w.tracking * np.minimum(np.abs(info["e"]) / w.error_scale, 1.0).mean(axis=1)
-        r_action = -w.action * (a * a).mean(axis=1)
+        r_track = -w.tracking * (np.minimum(np.abs(info["e"]) / w.error_scale, 1.0).sum(axis=1) * inv_n)
+        r_action = -w.action * ((a * a).sum(axis=1) * inv_n)
         da = 0.5 * (a - a_prev)
-        r_smooth = -w.smoothness * (da * da).mean(axis=1)
-        r_constraint = -w.constraint * n_viol.mean(axis=1) / 3.0
+        r_smooth = -w.smoothness * ((da * da).sum(axis=1) * inv_n)
+        r_constraint = -w.constraint * (n_viol.sum(axis=1) * (inv_n / 3.0))
         remaining = np.maximum(self.max_steps - self.k, 0)
         r_term = np.where(terminated, -w.step_bound * remaining, 0.0)
         reward = r_track + r_action + r_smooth + r_constraint + r_term
@@ -515,23 +516,13 @@ class BatchSim:
 
 
 def unbatch(info: dict[str, Any], i: int = 0) -> dict[str, Any]:
-    """Row ``i`` of a batched info dict (nested dicts too); scalars become Python scalars."""
+    """Row ``i`` of a batched info dict (nested dicts too); 0-d rows become Python scalars."""
     out: dict[str, Any] = {}
     for k, v in info.items():
-        if isinstance(v, dict):
+        if type(v) is dict:
             out[k] = unbatch(v, i)
+        elif type(v) is np.ndarray and v.ndim == 1 and v.dtype != object:
+            out[k] = v[i].item()  # float, int, bool or str
         else:
-            row = v[i]
-            if isinstance(row, np.ndarray):
-                out[k] = row
-            elif isinstance(row, np.bool_):
-                out[k] = bool(row)
-            elif isinstance(row, np.integer):
-                out[k] = int(row)
-            elif isinstance(row, np.floating):
-                out[k] = float(row)
-            elif isinstance(row, np.str_):
-                out[k] = str(row)
-            else:
-                out[k] = row
+            out[k] = v[i]
     return out
