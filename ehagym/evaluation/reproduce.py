@@ -111,18 +111,21 @@ PAPER_COLUMN = {"pi": "PI", "qlf_dob": "QLFDOB", "qlf_dob_matched": "QLFDOB", "b
 def table2(result: EvaluationResult) -> dict[str, dict[str, dict[str, float | None]]]:
     """Table II indices of one setting: ``{controller: {arm: {index: value}}}`` in mm / bar.
 
-    A failed episode gives ``None`` for every index and its reason under ``"failed"``.
+    A failed episode gives its reason under ``"failed"``, and ``None`` for every index unless
+    the env terminated it after the metric window began (then the indices of the part that ran).
     """
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for label in result.controllers:
         ep = result.episode(label, result.seeds[0])
         arms: dict[str, dict[str, Any]] = {}
         for i, arm in enumerate(ARMS):
+            if not ep.actuators:
+                arms[arm] = {k: None for k in TABLE2_KEYS}
+            else:
+                m = ep.actuators[i].as_dict()
+                arms[arm] = {k: _finite(m[name] * scale) for k, (name, scale) in TABLE2_KEYS.items()}
             if ep.status != "ok":
-                arms[arm] = {k: None for k in TABLE2_KEYS} | {"failed": ep.reason}
-                continue
-            m = ep.actuators[i].as_dict()
-            arms[arm] = {k: _finite(m[name] * scale) for k, (name, scale) in TABLE2_KEYS.items()}
+                arms[arm]["failed"] = ep.reason
         out[label] = arms
     return out
 
@@ -186,10 +189,14 @@ def draw_figures(result: EvaluationResult, folder: Path) -> dict[str, Path]:
     tr = {c: result.traces[(c, seed)] for c in result.controllers if (c, seed) in result.traces}
     arm_names = ["upper arm (y_1)", "forearm (y_2)"]
     files: dict[str, Path] = {}
-    series = {c: (t.t, t.e) for c, (t, _) in tr.items()}
+    # Figs. 5-6 compare the controllers that completed the episode; a failed one is named in the title
+    ok = {c: v for c, v in tr.items() if result.episode(c, seed).status == "ok"}
+    failed = [c for c in result.controllers if c not in ok]
+    note = f" (failed, not shown: {', '.join(failed)})" if failed else ""
+    series = {c: (t.t, t.e) for c, (t, _) in ok.items()}
     files["fig5"] = time_series(series, folder / "fig5_tracking_errors.png", ylabel="e [mm]", scale=1e3,
-                                title="Fig. 5: position tracking errors (true)", panel_names=arm_names)
-    series = {c: (t.t, t.x3bar) for c, (t, _) in tr.items()}
+                                title="Fig. 5: position tracking errors (true)" + note, panel_names=arm_names)
+    series = {c: (t.t, t.x3bar) for c, (t, _) in ok.items()}
     any_tr = next(iter(tr.values()))[0] if tr else None
     bands = None
     if any_tr is not None and any_tr.x3bar_upper is not None:
@@ -197,7 +204,7 @@ def draw_figures(result: EvaluationResult, folder: Path) -> dict[str, Path]:
         lo = any_tr.x3bar + any_tr.x3bar_lower
         bands = [(float(lo[0, i]) * 1e-5, float(hi[0, i]) * 1e-5) for i in range(hi.shape[1])]
     files["fig6"] = time_series(series, folder / "fig6_load_pressures.png", ylabel="x3bar [bar]", scale=1e-5,
-                                title="Fig. 6: load pressures p_a - v p_b (dashed: bounds)",
+                                title="Fig. 6: load pressures p_a - v p_b (dashed: bounds)" + note,
                                 panel_names=arm_names, bands=bands)
 
     def keyed(ctrls: Sequence[str], pattern: str) -> list[tuple[str, list[str]]]:

@@ -17,6 +17,9 @@ Controllers may be given as
 * a name known to :func:`agents.make_controller` (``"pi"``, ``"qlf_dob"``, ...);
 * a path to a stable-baselines3 model zip (``"models/sac.zip"``, optionally ``"sac:models/x.zip"``
   to name the algorithm); SB3 is imported only when such a controller is evaluated;
+* ``"prefix:PATH"`` for a prefix of :data:`CONTROLLER_PREFIXES` (``"residual:models/x"``: a residual
+  RL policy on its analytic base controller, :mod:`agents.residual.controller`); the loader is
+  imported only when such a controller is evaluated;
 * any object with ``predict(obs, state, episode_start, deterministic) -> (action, state)``
   (deep-copied for every episode; it must be picklable to run in worker processes or on Ray).
 
@@ -87,6 +90,10 @@ __all__ = [
 #: The names documented in the controller contract (used if ``agents`` does not list its own).
 DOCUMENTED_CONTROLLERS = ("pi", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper")
 SB3_ALGOS = ("A2C", "DDPG", "PPO", "SAC", "TD3")
+#: ``prefix -> "module:loader"``; ``loader(path, env)`` builds the controller of ``"prefix:path"``.
+CONTROLLER_PREFIXES: dict[str, str] = {
+    "residual": "agents.residual.controller:load_residual_controller",
+}
 FORMAT_VERSION = 1
 
 Backend = Literal["local", "ray"]
@@ -191,16 +198,17 @@ class ControllerEntry:
     ----------
     label : str
         Name in the results.
-    kind : {"agent", "sb3", "object"}
-        A named controller of :mod:`agents`, an SB3 model zip, or a ``predict`` object.
+    kind : {"agent", "sb3", "prefixed", "object"}
+        A named controller of :mod:`agents`, an SB3 model zip, a ``prefix:PATH`` of
+        :data:`CONTROLLER_PREFIXES`, or a ``predict`` object.
     spec : str or object
-        The name, the ``[algo:]path``, or the object.
+        The name, the ``[algo:]path``, the ``prefix:PATH``, or the object.
     config : dict
         Controller configuration (``agents`` controllers only).
     """
 
     label: str
-    kind: Literal["agent", "sb3", "object"]
+    kind: Literal["agent", "sb3", "prefixed", "object"]
     spec: Any
     config: dict[str, Any] = field(default_factory=dict)
 
@@ -212,6 +220,11 @@ class ControllerEntry:
             path = Path(str(self.spec).split(":", 1)[-1])
             st = path.stat() if path.exists() else None
             spec = [str(self.spec), st.st_size if st else None, st.st_mtime_ns if st else None]
+        elif self.kind == "prefixed":
+            path = Path(str(self.spec).split(":", 1)[1])
+            files = sorted(path.glob("*")) if path.is_dir() else [path]
+            spec = [str(self.spec)] + [[str(f), f.stat().st_size, f.stat().st_mtime_ns] for f in files
+                                       if f.is_file() and f.suffix in (".zip", ".pkl", ".yaml")]
         else:
             spec = self.spec
         return {"label": self.label, "kind": self.kind, "spec": spec, "config": self.config}
@@ -220,6 +233,13 @@ class ControllerEntry:
 def _is_sb3_spec(s: str) -> bool:
     path = s.split(":", 1)[1] if ":" in s and s.split(":", 1)[0].upper() in SB3_ALGOS else s
     return path.endswith(".zip") or os.path.isfile(path)
+
+
+def _prefix_of(s: str) -> str | None:
+    """The :data:`CONTROLLER_PREFIXES` key of a ``prefix:PATH`` spec, else ``None``."""
+    if ":" in s and s.split(":", 1)[0] in CONTROLLER_PREFIXES:
+        return s.split(":", 1)[0]
+    return None
 
 
 def resolve_controllers(
@@ -260,12 +280,16 @@ def resolve_controllers(
             if spec in valid:
                 kind = "agent"
                 lab = label or spec
+            elif _prefix_of(spec) is not None:
+                kind = "prefixed"
+                lab = label or spec
             elif _is_sb3_spec(spec):
                 kind = "sb3"
                 lab = label or Path(spec.split(":", 1)[-1]).stem
             else:
                 raise ValueError(
                     f"unknown controller {spec!r}; valid controllers are {valid}, "
+                    f"'<prefix>:PATH' with a prefix in {sorted(CONTROLLER_PREFIXES)}, "
                     "a path to a stable-baselines3 model .zip, or an object with predict()"
                 )
         elif callable(getattr(spec, "predict", None)):
@@ -347,6 +371,10 @@ def build_controller(entry: ControllerEntry, env: Any) -> Any:
         return agents.make_controller(entry.spec, env, config=dict(entry.config) or None)
     if entry.kind == "sb3":
         return load_sb3_model(str(entry.spec))
+    if entry.kind == "prefixed":
+        prefix, path = str(entry.spec).split(":", 1)
+        mod, attr = CONTROLLER_PREFIXES[prefix].split(":")
+        return getattr(importlib.import_module(mod), attr)(path, env)
     return copy.deepcopy(entry.spec)
 
 
@@ -364,8 +392,9 @@ class EpisodeResult:
     seed : int
         Episode seed.
     status : {"ok", "failed"}
-        ``failed``: the controller raised, returned a non-finite action, or the plant state
-        became non-finite; ``reason`` says which.
+        ``failed``: the controller raised, returned a non-finite action, the plant state became
+        non-finite, or the env terminated the episode (end stop, cavitation); ``reason`` says
+        which. Failed episodes are never aggregated.
     reason : str or None
         Why it failed.
     n_steps : int
@@ -379,7 +408,8 @@ class EpisodeResult:
     feasible : bool
         ``feasibility_margin`` is absent or ``>= 0``.
     actuators : tuple of ActuatorMetrics
-        Metrics per actuator (empty if failed).
+        Metrics per actuator (empty if failed, except for a terminated episode whose window
+        held samples: then the metrics of the part that ran).
     wall_time_s : float
         Wall-clock time of the episode (not part of equality).
     """
@@ -578,19 +608,26 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
             y_d=_collect(infos, "y_d"),
         )
         fm = episode_feasibility_margin(trace)
+        status: Literal["ok", "failed"] = "ok"
+        reason: str | None = None
+        if terminated:
+            # a physical failure (end stop, cavitation): the metrics of the part that ran are kept
+            # for inspection but, like every failed episode, never aggregated
+            status = "failed"
+            reason = f"the plant terminated ({term_reason}) at t = {len(infos) * dt:.3f} s"
         try:
-            acts = tuple(actuator_metrics(trace, task.transient, task.t_end))
+            acts: tuple[ActuatorMetrics, ...] = tuple(actuator_metrics(trace, task.transient, task.t_end))
         except ValueError as err:
-            if terminated:
-                return failed(f"the plant terminated ({term_reason}) at t = {len(infos) * dt:.3f} s, "
-                              f"before the metric window t >= {task.transient} s", len(infos), fm)
-            return failed(f"no metrics: {err}", len(infos), fm)
+            acts = ()
+            status = "failed"
+            reason = (f"{reason}, before the metric window t >= {task.transient} s" if terminated
+                      else f"no metrics: {err}")
         bad = [f"{name}[{i}]" for i, a in enumerate(acts) for name in ("e_max", "x3bar_max")
                if not math.isfinite(getattr(a, name))]
         if bad:
             return failed(f"non-finite metrics {bad}", len(infos), fm)
         res = EpisodeResult(
-            label, seed, "ok", None, len(infos), terminated, fm, fm is None or fm >= 0.0, acts,
+            label, seed, status, reason, len(infos), terminated, fm, fm is None or fm >= 0.0, acts,
             termination_reason=term_reason, wall_time_s=time.perf_counter() - t0,
         )
         log = None
@@ -613,7 +650,8 @@ class ControllerSummary:
     controller : str
         Label.
     n_episodes, n_ok, n_failed, n_infeasible, n_terminated : int
-        Episode counts (``n_infeasible`` and ``n_terminated`` count successful episodes).
+        Episode counts (``n_infeasible`` counts successful episodes; ``n_terminated`` the failed
+        episodes that the env terminated).
     feasible : GroupSummary
         Statistics over the successful, feasible episodes (the headline numbers).
     infeasible : GroupSummary
@@ -680,7 +718,7 @@ def summarize_controller(
         n_ok=len(ok),
         n_failed=len(episodes) - len(ok),
         n_infeasible=len(infeas),
-        n_terminated=sum(e.terminated for e in ok),
+        n_terminated=sum(e.terminated for e in episodes),
         feasible=group(feas),
         infeasible=group(infeas),
         failures=tuple((e.seed, e.reason or "") for e in episodes if e.status != "ok"),
@@ -816,7 +854,8 @@ class EvaluationResult:
             lines.append("|" + "---|" * len(head))
             for label in self.controllers:
                 s = self.summaries[label]
-                cells = [label, str(s.n_ok - s.n_infeasible), str(s.n_failed), str(s.n_infeasible)]
+                failed = f"{s.n_failed} ({s.n_terminated} terminated)" if s.n_terminated else str(s.n_failed)
+                cells = [label, str(s.n_ok - s.n_infeasible), failed, str(s.n_infeasible)]
                 for n in act_names:
                     st = s.feasible.actuators[i][n] if s.feasible.actuators else None
                     cells.append(_fmt_stat(st, METRICS[n].display_scale))
@@ -1040,7 +1079,7 @@ def evaluate(
         env.reset(seed=seeds[0])
         n_act = int(env.unwrapped.n_actuators)
         for e in entries:
-            if e.kind == "agent":
+            if e.kind in ("agent", "prefixed"):
                 build_controller(e, env)
     finally:
         env.close()
