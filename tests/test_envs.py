@@ -471,7 +471,7 @@ def test_rgb_array_render_and_gif(env_id: str, tmp_path: Path) -> None:
     env.close()  # twice is fine
 
 
-def test_render_without_mode_warns_and_human_needs_a_display(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_render_without_mode_warns_and_headless_human_mode_runs(monkeypatch: pytest.MonkeyPatch) -> None:
     env = gym.make("ehagym/EHA-v0").unwrapped
     env.reset(seed=0)
     with pytest.warns(UserWarning, match="render_mode"):
@@ -479,5 +479,14 @@ def test_render_without_mode_warns_and_human_needs_a_display(monkeypatch: pytest
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     human = gym.make("ehagym/EHA-v0", render_mode="human").unwrapped
-    with pytest.raises(RuntimeError, match="display"):
-        human.reset(seed=0)
+    human.reset(seed=0)
+    assert human.render() is None and human._renderer.headless
+    human.close()
+
+
+def test_gymnasium_check_env_with_render_check() -> None:
+    env = gym.make("ehagym/EHA-v0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+    env.close()

@@ -1,8 +1,9 @@
 """Rendering of the hydraulic environments (pygame, optional extra ``render``) and episode videos.
 
 ``render_mode="rgb_array"`` returns an ``(H, W, 3)`` uint8 frame; ``"human"`` shows the same frame
-in a window (it needs a display: ``DISPLAY`` or ``WAYLAND_DISPLAY`` on Linux) at the env's
-``render_fps``. A frame shows:
+in a window at the env's ``render_fps`` when a display exists (``DISPLAY`` or ``WAYLAND_DISPLAY``
+on Linux); without one it draws into SDL's dummy video driver (no window, no error), so headless
+machines can still run and check a ``"human"`` env. A frame shows:
 
 * ``EHA-v0``: the cylinder (barrel, piston at its position, rod, the moving mass and the load
   spring), each chamber filled with a colour for its pressure (blue 0 bar to red 40 bar gauge), and
@@ -65,11 +66,11 @@ class Renderer:
             import pygame
         except ImportError as err:  # pragma: no cover - pygame is in the "render" extra
             raise DependencyNotInstalled('pygame is not installed: pip install "ehagym[render]"') from err
-        if render_mode == "human" and not _has_display():
-            raise RuntimeError(
-                "render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is not set); "
-                "use render_mode='rgb_array' and save_video() instead"
-            )
+        self.headless = render_mode == "human" and not _has_display()
+        if self.headless:
+            # no display: SDL's dummy video driver keeps "human" mode working (and checkable) without
+            # a window; frames can still be saved through rgb_array
+            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
         self._pg = pygame
         self.model = model
         self.render_mode = render_mode
