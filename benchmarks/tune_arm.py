@@ -33,9 +33,10 @@ N_RANDOM, N_LOCAL = 30, 10
 ENV_ID = "ehagym/HydraulicArm-v0"
 
 
-def rollout(name: str, config: dict | None, T: float = 2.0, seed: int = 0, **env_kw) -> dict:
-    """Run one nominal arm episode; metrics per actuator (m, Pa)."""
-    env = gym.make(ENV_ID, episode_length=T, **env_kw)
+def rollout(name: str, config: dict | None, T: float = 2.0, seed: int = 0, env_id: str = ENV_ID,
+            **env_kw) -> dict:
+    """Run one episode (default: the nominal arm); metrics per actuator (m, Pa)."""
+    env = gym.make(env_id, episode_length=T, **env_kw)
     ctrl = make_controller(name, env, config=config, log_signals=False)
     obs, _ = env.reset(seed=seed)
     ctrl.reset()

@@ -252,18 +252,19 @@ def _env_ids():
     return [i for i in ("ehagym/EHA-v0", "ehagym/HydraulicArm-v0") if i in gym.registry]
 
 
+@pytest.mark.parametrize("randomize", [False, True])
 @pytest.mark.parametrize("env_id", ["ehagym/EHA-v0", "ehagym/HydraulicArm-v0"])
 @pytest.mark.parametrize("name", CONTROLLERS)
-def test_every_controller_runs_on_both_envs(env_id, name):
+def test_every_controller_runs_on_both_envs(env_id, name, randomize):
     import gymnasium as gym
 
     from agents.base import make_controller
 
     if env_id not in _env_ids():
         pytest.skip(f"{env_id} is not registered yet")
-    env = gym.make(env_id, episode_length=0.3)
+    env = gym.make(env_id, episode_length=0.3, randomize=randomize)
     ctrl = make_controller(name, env)
-    for seed in (0, 1):
+    for seed in (0,) if randomize else (0, 1):
         obs, _ = env.reset(seed=seed)
         ctrl.reset()
         done = False
