@@ -295,3 +295,39 @@ def test_printed_gains_saturate(name):
     """NOTES: with the printed gains the law is bang-bang at +-10 V."""
     out = run_eha(build_controller(name, [NOMINAL], 1e-3), T=1.0)
     assert np.mean(np.abs(out["u"]) >= 0.999 * NOMINAL.u_max) > 0.9
+
+
+@pytest.fixture(scope="module")
+def arm_blf_run():
+    import gymnasium as gym
+
+    from agents.base import make_controller
+
+    if "ehagym/HydraulicArm-v0" not in _env_ids():
+        pytest.skip("ehagym/HydraulicArm-v0 is not registered yet")
+    env = gym.make("ehagym/HydraulicArm-v0", episode_length=2.5)
+    ctrl = make_controller("blf_dsc", env)
+    obs, _ = env.reset(seed=0)
+    e, x3 = [], []
+    done = False
+    while not done:
+        a, _ = ctrl.predict(obs)
+        obs, _, term, trunc, info = env.step(a)
+        e.append(info["e"])
+        x3.append(info["x3bar"])
+        done = term or trunc
+    assert not term
+    return env.unwrapped, np.array(e), np.array(x3)
+
+
+def test_blf_dsc_keeps_z1_inside_k_c1_on_the_nominal_arm(arm_blf_run):
+    env, e, _ = arm_blf_run
+    assert np.max(np.abs(e)) < env.k_c1  # from t = 0, both actuators
+
+
+@pytest.mark.xfail(strict=True, reason="known limit (docs/controllers.md): on the arm x3bar exceeds the "
+                   "env's bound by up to 0.7 bar when the arm's inertia drives the cylinder")
+def test_blf_dsc_keeps_the_load_pressure_bounds_on_the_nominal_arm(arm_blf_run):
+    env, _, x3 = arm_blf_run
+    lo, hi = env.x3bar_bounds
+    assert lo < x3.min() and x3.max() < hi
