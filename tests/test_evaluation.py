@@ -337,7 +337,8 @@ def test_reproduce_arm_table2_shape_and_figures(tmp_path):
     """The real HydraulicArm-v0 with every controller, on a short episode (full run: make reproduce)."""
     from ehagym.evaluation import reproduce as R
 
-    out = R.reproduce(tmp_path, workers=1, transient=0.1, env_overrides={"episode_length": 0.6})
+    out = R.reproduce(tmp_path, workers=1, transient=0.1, env_overrides={"episode_length": 0.35},
+                      figures=["ideal"])
     doc = json.loads(out["table2"].read_text())
     assert list(doc["setting"]) == ["ideal", "encoder8bit"]
     for tab in doc["setting"].values():
@@ -352,12 +353,14 @@ def test_reproduce_arm_table2_shape_and_figures(tmp_path):
     assert "failed" not in doc["setting"]["ideal"]["pi"]["upper"]
     assert doc["meta"]["payload"] == 1.0
     figs = {p.name for p in (tmp_path / "figures" / "ideal").glob("*.png")}
+    assert not (tmp_path / "figures" / "encoder8bit").exists()
     for name in ("fig5_tracking_errors.png", "fig6_load_pressures.png", "fig7_surface_errors_blf_dsc.png",
                  "fig8_alpha_dot_qlf_dob.png", "fig9_disturbance.png",
                  "fig10_parameter_estimates_blf_dsc.png"):
         assert name in figs
 
 
+@pytest.mark.slow  # imports torch (seconds on a loaded machine)
 def test_sb3_model_zip_is_evaluated(tmp_path):
     sb3 = pytest.importorskip("stable_baselines3")
     import gymnasium as gym

@@ -277,7 +277,7 @@ def reproduce(
     env_overrides: Mapping[str, Any] | None = None,
     controller_configs: Mapping[str, Mapping[str, Any]] | None = None,
     transient: float | None = None,
-    figures: bool = True,
+    figures: bool | Sequence[str] = True,
     progress: bool = False,
 ) -> dict[str, Any]:
     """Run the reproduction and write its files to ``out``.
@@ -306,8 +306,8 @@ def reproduce(
         ``{controller: config}`` overrides.
     transient : float or None
         Metric transient [s] (default :data:`TRANSIENT`).
-    figures : bool
-        Draw the PNG figures.
+    figures : bool or sequence of str
+        Draw the PNG figures (``True``: for every setting; a sequence: for those settings).
     progress : bool
         Show a progress bar.
 
@@ -340,7 +340,7 @@ def reproduce(
                        backend=backend, ray_address=ray_address, record=True, progress=progress)
         tables[setting] = table2(res)
         atomic_write_text(out / f"summary_{setting}.json", json.dumps(res.to_dict(), indent=1))
-        if figures:
+        if figures is True or (not isinstance(figures, bool) and setting in figures):
             for k, p in draw_figures(res, out / "figures" / setting).items():
                 files[f"{setting}_{k}"] = p
     wall = time.perf_counter() - t0
