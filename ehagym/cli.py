@@ -149,7 +149,8 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
                    help="environment id, e.g. ehagym/EHA-v0 or ehagym/HydraulicArm-v0")
     p.add_argument("--controllers", required=True,
                    help="comma-separated controllers: names (pi, qlf_dob, qlf_dob_matched, blf_dsc, "
-                        "blf_dsc_paper) and/or SB3 model zips ([algo:]path.zip)")
+                        "blf_dsc_paper), residual policies (residual:PATH, a folder made by "
+                        "'ehagym train') and/or SB3 model zips ([algo:]path.zip)")
     p.add_argument("--episodes", type=int, default=10, help="number of randomized episodes (default 10)")
     p.add_argument("--seed", type=int, default=0,
                    help="first seed; episodes use seed, seed+1, ... (default 0)")

@@ -1,0 +1,286 @@
+"""Training configs of ``ehagym train`` (``configs/rl/*.yaml``): schema, validation, overrides.
+
+A config has five sections; every unknown key raises :class:`ConfigError` listing the valid ones.
+
+* ``algo``: ``sac`` (default), ``td3`` or ``ppo``;
+* ``env``: ``id`` and ``kwargs`` of :func:`gymnasium.make` (randomized ``ehagym/HydraulicArm-v0``);
+* ``residual``: :class:`agents.residual.wrapper.ResidualSettings` (``base: null`` is pure RL);
+* ``policy``: ``net_arch``, ``log_std_init`` and ``zero_init_mean`` (an untrained deterministic
+  policy outputs exactly zero), ``action_noise`` (TD3: Gaussian sigma);
+* ``algo_kwargs``: keyword arguments of the SB3 algorithm (checked against its signature by
+  :mod:`agents.residual.train`);
+* ``train``: the run (:class:`TrainSettings`).
+
+No torch or SB3 import here.
+
+>>> cfg = load_config(CONFIG_DIR / "residual_sac.yaml", ["train.total_timesteps=500"])
+>>> cfg.algo, cfg.train.total_timesteps, cfg.residual.base
+('sac', 500, 'blf_dsc')
+>>> try:
+...     load_config(CONFIG_DIR / "residual_sac.yaml", ["train.total_timestep=5"])
+... except ConfigError as err:
+...     print(str(err)[:82])
+unknown key 'total_timestep' in section 'train'; valid keys are ['checkpoint_freq'
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from agents.residual.wrapper import ResidualSettings, check_disjoint
+
+__all__ = ["ALGOS", "CONFIG_DIR", "ConfigError", "PolicySettings", "TrainConfig", "TrainSettings",
+           "load_config", "seed_set"]
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "rl"
+ALGOS = ("sac", "td3", "ppo")
+SECTIONS = ("algo", "env", "residual", "policy", "algo_kwargs", "train")
+
+
+class ConfigError(ValueError):
+    """An invalid training config (unknown key, bad value, overlapping seeds)."""
+
+
+def seed_set(spec: Any, what: str) -> range | list[int]:
+    """Seeds from ``[start, stop]`` given as ``{"range": [start, stop]}`` or an explicit list."""
+    if isinstance(spec, dict):
+        if set(spec) != {"range"} or len(spec["range"]) != 2:
+            raise ConfigError(f"{what} must be a list of ints or {{range: [start, stop]}}, got {spec!r}")
+        lo, hi = (int(v) for v in spec["range"])
+        if not 0 <= lo < hi:
+            raise ConfigError(f"{what}: range must satisfy 0 <= start < stop, got {spec['range']}")
+        return range(lo, hi)
+    if isinstance(spec, list | tuple) and spec and all(isinstance(s, int) and s >= 0 for s in spec):
+        if len(set(spec)) != len(spec):
+            raise ConfigError(f"{what}: seeds must be distinct")
+        return [int(s) for s in spec]
+    raise ConfigError(
+        f"{what} must be a non-empty list of ints >= 0 or {{range: [start, stop]}}, got {spec!r}"
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainSettings:
+    """The run.
+
+    Attributes
+    ----------
+    total_timesteps : int
+        Policy decisions (wrapper steps, over all envs) to train for.
+    n_envs : int
+        Parallel training envs (``DummyVecEnv``: one process, they step in turn).
+    seed : int
+        Seed of the run (model, env order, exploration): the same config gives the same run.
+    train_seeds : dict or list
+        Episode seeds of the training envs (``{range: [start, stop]}`` or a list).
+    eval_seeds : dict or list
+        Held-out episode seeds of ``EvalCallback``; must not overlap ``train_seeds``.
+    eval_freq : int
+        Evaluate every this many decisions (over all envs; divided by ``n_envs`` for SB3).
+    eval_episodes : int
+        Episodes per evaluation (the first ``eval_episodes`` of ``eval_seeds``).
+    checkpoint_freq : int
+        Save a checkpoint (model, VecNormalize, replay buffer) every this many decisions.
+    normalize_obs, normalize_reward : bool
+        ``VecNormalize`` settings.
+    torch_threads : int
+        ``torch.set_num_threads`` (1: leave the other cores to the simulation).
+    out : str
+        Output folder of the run (model, config, logs, checkpoints, curves).
+    """
+
+    total_timesteps: int = 50_000
+    n_envs: int = 4
+    seed: int = 0
+    train_seeds: Any = dataclasses.field(default_factory=lambda: {"range": [100_000, 1_100_000]})
+    eval_seeds: Any = dataclasses.field(default_factory=lambda: {"range": [50_000, 50_010]})
+    eval_freq: int = 5_000
+    eval_episodes: int = 5
+    checkpoint_freq: int = 10_000
+    normalize_obs: bool = True
+    normalize_reward: bool = False
+    torch_threads: int = 1
+    out: str = "runs/residual_sac"
+
+    def __post_init__(self) -> None:
+        for name in ("total_timesteps", "n_envs", "eval_freq", "eval_episodes", "checkpoint_freq",
+                     "torch_threads"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"train.{name} must be an int >= 1, got {v!r}")
+        tr = seed_set(self.train_seeds, "train.train_seeds")
+        ev = seed_set(self.eval_seeds, "train.eval_seeds")
+        try:
+            check_disjoint(train_seeds=tr, eval_seeds=ev)
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
+        if self.eval_episodes > len(ev):
+            raise ConfigError(f"train.eval_episodes={self.eval_episodes} > {len(ev)} eval seeds")
+
+    @property
+    def train_seed_set(self) -> range | list[int]:
+        """The training seeds."""
+        return seed_set(self.train_seeds, "train.train_seeds")
+
+    @property
+    def eval_seed_list(self) -> list[int]:
+        """The held-out seeds used by ``EvalCallback``."""
+        return list(seed_set(self.eval_seeds, "train.eval_seeds"))[: self.eval_episodes]
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicySettings:
+    """Network and exploration.
+
+    Attributes
+    ----------
+    net_arch : list of int
+        Hidden layers of the actor and the critic(s).
+    log_std_init : float
+        Initial log standard deviation of the Gaussian (SAC, PPO): ``-2`` gives 0.14 of ``scale``.
+    zero_init_mean : bool
+        Zero the last layer of the actor's mean, so the untrained deterministic policy is ``a = 0``
+        (the base controller exactly).
+    action_noise : float
+        TD3: standard deviation of the Gaussian exploration noise (in units of the action range).
+    """
+
+    net_arch: tuple[int, ...] = (64, 64)
+    log_std_init: float = -2.0
+    zero_init_mean: bool = True
+    action_noise: float = 0.1
+
+    def __post_init__(self) -> None:
+        arch = tuple(self.net_arch)
+        if not arch or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in arch):
+            raise ConfigError(f"policy.net_arch must be a non-empty list of ints >= 1, got {self.net_arch!r}")
+        object.__setattr__(self, "net_arch", arch)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """A validated training config (see the module docstring)."""
+
+    algo: str
+    env: dict[str, Any]
+    residual: ResidualSettings
+    policy: PolicySettings
+    algo_kwargs: dict[str, Any]
+    train: TrainSettings
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain mapping (what ``config.yaml`` beside the model holds)."""
+        return {
+            "algo": self.algo,
+            "env": copy.deepcopy(self.env),
+            "residual": dataclasses.asdict(self.residual),
+            "policy": {**dataclasses.asdict(self.policy), "net_arch": list(self.policy.net_arch)},
+            "algo_kwargs": copy.deepcopy(self.algo_kwargs),
+            "train": dataclasses.asdict(self.train),
+        }
+
+    def dump(self, path: str | Path) -> Path:
+        """Write the resolved config as YAML."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False), encoding="utf-8")
+        return path
+
+
+def _fields(cls: type) -> list[str]:
+    return sorted(f.name for f in dataclasses.fields(cls))
+
+
+def _section(cls: type, data: Any, name: str) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"section {name!r} must be a mapping, got {data!r}")
+    valid = _fields(cls)
+    for k in data:
+        if k not in valid:
+            raise ConfigError(f"unknown key {k!r} in section {name!r}; valid keys are {valid}")
+    try:
+        return cls(**data)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"section {name!r}: {err}") from None
+
+
+def from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Validate a config mapping.
+
+    Raises
+    ------
+    ConfigError
+        On an unknown section or key (the valid ones are listed) or an invalid value.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"a training config must be a mapping, got {type(data).__name__}")
+    bad = sorted(set(data) - set(SECTIONS))
+    if bad:
+        raise ConfigError(f"unknown section(s) {bad}; valid sections are {list(SECTIONS)}")
+    algo = str(data.get("algo", "sac")).lower()
+    if algo not in ALGOS:
+        raise ConfigError(f"unknown algo {algo!r}; valid algos are {list(ALGOS)}")
+    env = dict(data.get("env") or {})
+    bad = sorted(set(env) - {"id", "kwargs"})
+    if bad:
+        raise ConfigError(f"unknown key(s) {bad} in section 'env'; valid keys are ['id', 'kwargs']")
+    env.setdefault("id", "ehagym/HydraulicArm-v0")
+    env["kwargs"] = dict(env.get("kwargs") or {})
+    ak = data.get("algo_kwargs") or {}
+    if not isinstance(ak, dict):
+        raise ConfigError(f"section 'algo_kwargs' must be a mapping, got {ak!r}")
+    return TrainConfig(
+        algo=algo,
+        env=env,
+        residual=_section(ResidualSettings, data.get("residual"), "residual"),
+        policy=_section(PolicySettings, data.get("policy"), "policy"),
+        algo_kwargs=dict(ak),
+        train=_section(TrainSettings, data.get("train"), "train"),
+    )
+
+
+def apply_sets(data: dict[str, Any], items: Sequence[str]) -> dict[str, Any]:
+    """Apply ``section.key=value`` overrides (values parsed like ``ehagym evaluate --set``)."""
+    from ehagym.cli import parse_value
+
+    data = copy.deepcopy(data)
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set expects key=value, got {item!r}")
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        value = parse_value(text)
+        if parts == ["algo"]:
+            data["algo"] = value
+            continue
+        if len(parts) < 2 or not all(parts):
+            raise ConfigError(f"--set key {key!r} must be section.key with section one of {list(SECTIONS)}")
+        if parts[0] not in SECTIONS:
+            raise ConfigError(f"unknown section {parts[0]!r} in --set {item!r}; valid sections are "
+                              f"{list(SECTIONS)}")
+        d = data.setdefault(parts[0], {})
+        for p in parts[1:-1]:
+            d = d.setdefault(p, {})
+            if not isinstance(d, dict):
+                raise ConfigError(f"cannot set {key}: {p!r} is a value")
+        d[parts[-1]] = value
+    return data
+
+
+def load_config(path: str | Path, sets: Sequence[str] = ()) -> TrainConfig:
+    """Read a YAML training config, apply ``--set`` overrides and validate it."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"training config {str(path)!r} does not exist")
+    data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    return from_dict(apply_sets(data, sets))

@@ -1,0 +1,42 @@
+# Residual SAC on BLF-DSC (the default of `ehagym train`), randomized HydraulicArm-v0.
+# u = clip(u_blf + 0.02 * a, -1, 1): the residual has +-0.2 V of authority, decided every 10 ms.
+algo: sac
+env:
+  id: ehagym/HydraulicArm-v0
+  kwargs: {randomize: true, episode_length: 4.0}
+residual:
+  base: blf_dsc
+  scale: 0.02
+  policy_period: 0.01
+  include_pressures: true
+  error_scale: 1.0e-3
+  error_clip: 10.0
+  residual_weight: 0.01
+  rate_weight: 0.01
+policy:
+  net_arch: [64, 64]
+  log_std_init: -2.0
+  zero_init_mean: true
+algo_kwargs:
+  learning_rate: 3.0e-4
+  buffer_size: 200000
+  batch_size: 256
+  learning_starts: 256       # uniform-random warm-up kept to ~1 episode (within +-scale)
+  gamma: 0.98                # horizon ~50 decisions = 0.5 s
+  tau: 0.005
+  train_freq: 1
+  gradient_steps: 2          # per vector step of 4 envs: 1 update per 2 transitions
+  ent_coef: auto_0.01
+train:
+  total_timesteps: 40000
+  n_envs: 4
+  seed: 0
+  train_seeds: {range: [100000, 1100000]}
+  eval_seeds: {range: [50000, 50005]}
+  eval_freq: 8000
+  eval_episodes: 5
+  checkpoint_freq: 10000
+  normalize_obs: true
+  normalize_reward: false
+  torch_threads: 1
+  out: runs/residual_blf_dsc_sac
