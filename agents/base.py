@@ -119,22 +119,20 @@ class ActuatorController:
             tuple(float(b) for b in x3bar_bounds) if x3bar_bounds is not None else params.x3bar_bounds
         )
         self.log_signals = log_signals
-        self._log: dict[str, list[float]] = {s: [] for s in self.signals}
         self.reset()
 
     def reset(self) -> None:
         """Reset the internal state and clear the log."""
-        self._log = {s: [] for s in self.signals}
-        self._first = True
+        self._rows: list[tuple[float, ...]] = []
 
     def compute(self, m: Meas) -> float:
         """Valve voltage [V] for the measured signals ``m`` (SI floats, layout order)."""
         raise NotImplementedError
 
-    def _record(self, values: dict[str, float]) -> None:
+    def _record(self, values: tuple[float, ...]) -> None:
+        """Append one step's signals, in the order of :attr:`signals`."""
         if self.log_signals:
-            for k, v in values.items():
-                self._log[k].append(v)
+            self._rows.append(values)
 
     def _units(self) -> dict[str, float]:
         """Factors from the controller's units to SI of the logged signals (default: all 1)."""
@@ -143,7 +141,8 @@ class ActuatorController:
     def log(self) -> dict[str, NDArray[np.float64]]:
         """Per-step internal signals recorded since the last reset, SI, ``{name: (T,) array}``."""
         f = self._units()
-        return {k: np.asarray(v, dtype=float) * f.get(k, 1.0) for k, v in self._log.items()}
+        arr = np.asarray(self._rows, dtype=float).reshape(len(self._rows), len(self.signals))
+        return {k: arr[:, i] * f.get(k, 1.0) for i, k in enumerate(self.signals)}
 
 
 class MultiActuatorController:
@@ -190,8 +189,18 @@ class MultiActuatorController:
         deterministic: bool = True,
     ) -> tuple[NDArray[np.float32], Any]:
         """Return ``(action, state)``; ``state`` is passed through (the controllers keep their own)."""
-        obs = np.asarray(observation, dtype=np.float64)
         nf = layout.N_FIELDS
+        if (episode_start is None and isinstance(observation, np.ndarray) and observation.ndim == 1
+                and observation.shape[0] == self.n_actuators * nf):  # fast path: one env
+            row = observation.tolist()
+            sc = self._scale
+            act = []
+            for j, c in enumerate(self._sets[0]):
+                u = c.compute([v * f for v, f in zip(row[j * nf:(j + 1) * nf], sc, strict=True)])
+                u /= self._u_max[j]
+                act.append(1.0 if u > 1.0 else (-1.0 if u < -1.0 else u))
+            return np.array(act, dtype=np.float32), state
+        obs = np.asarray(observation, dtype=np.float64)
         width = self.n_actuators * nf
         if obs.shape[-1] != width or obs.ndim > 2:
             raise ValueError(

@@ -190,6 +190,13 @@ class BLFDSCController(ActuatorController):
             self.a2_lo, self.a2_hi = -float("inf"), float("inf")
         if c.barrier_z3 == "bounds" and c.alpha2_bound != "bounds":
             raise ValueError("barrier_z3='bounds' needs alpha2_bound='bounds' (the barriers must stay > 0)")
+        s1, s2, s3, s4, s5 = c.sigma
+        # constants of compute(), unpacked once per step
+        self._p = (sf.LS, PS, sf.v, sf.g2, sf.Km, sf.inv_m, sf.inv_Tsv, sf.g4, c.k1, c.k2, c.k3, c.k4,
+                   c.W1, c.W3, c.W3 / c.W4, c.K_d, self.kc1,
+                   self.kc1 * self.kc1 if c.normalize_barriers else 1.0, c.normalize_barriers,
+                   c.barrier_floor, c.barrier_z3 == "paper", bool(s2 or s3 or s4), s1, s2, s3, s4, s5,
+                   *c.sigma_eps, c.tau[1], c.adapt, tuple(c.k_theta), params.u_max)
 
     def reset(self) -> None:
         """Reset observer, estimates, dynamic surfaces and log."""
@@ -202,53 +209,50 @@ class BLFDSCController(ActuatorController):
 
     def compute(self, m: Meas) -> float:
         """Valve voltage [V] for the measurements ``m`` (SI)."""
-        c, sf = self.config, self.sf
-        LS, PS = sf.LS, sf.PS
+        (LS, PS, v, g2, Km, inv_m, inv_Tsv, g4, k1, k2, k3, k4, W1, W3, c34, K_d, kc1, n1, normalize,
+         floor, paper_z3, sig, s1, s2, s3, s4, s5, eps1, eps2, eps3, tau2, adapt, kt, u_max) = self._p
         x1, x2 = m[Y] * LS, m[YDOT] * LS
         x3, x4, x5 = m[P_A] * PS, m[P_B] * PS, m[X_V] * LS
         yd, yd1 = m[Y_D] * LS, m[YD1] * LS
-        x3bar = x3 - sf.v * x4
-        th1, th2, th3, th4 = (e.theta for e in self.est)
-        g2 = sf.g2
-        f21, f22 = sf.f21(x1), sf.f22(x2)
-        s1, s2, s3, s4, s5 = c.sigma
-        eps1, eps2, eps3 = c.sigma_eps
+        x3bar = x3 - v * x4
+        est = self.est
+        th1, th2, th3, th4 = est[0].theta, est[1].theta, est[2].theta, est[3].theta
+        f21, f22 = -Km * x1, -inv_m * x2  # eq. (7)
 
         d_hat = self.do.update(x2, f21 + th1 * f22 + g2 * x3bar)  # eqs. (8)-(9)
 
         # step 1: position error and the symmetric BLF, eqs. (11), (17)
         z1 = x1 - yd
-        n1 = self.kc1 * self.kc1 if c.normalize_barriers else 1.0
-        phi1 = blf_sym(z1, self.kc1, c.barrier_floor) / n1
-        beta1 = -c.k1 * phi1 * z1 + yd1
+        phi1 = blf_sym(z1, kc1, floor) / n1
+        beta1 = -k1 * phi1 * z1 + yd1
         if s1:
             beta1 -= 0.5 * s1 * phi1 * reg_inv(z1, eps1)
         alpha1, S1, a1dot = self.dsc[0].update(beta1)  # eq. (14)
 
         # step 2: velocity error, eq. (17) beta_2
         z2 = x2 - alpha1
-        r2 = c.k2 * z2 + c.W1 * z1 / phi1 + f21 + th1 * f22 + d_hat - a1dot
-        if s2 or s3 or s4:
-            r2 -= 0.5 * (s2 + s3 + c.K_d * abs(f22) * s4) * reg_inv(z2, eps2)
+        r2 = k2 * z2 + W1 * z1 / phi1 + f21 + th1 * f22 + d_hat - a1dot
+        if sig:
+            r2 -= 0.5 * (s2 + s3 + K_d * abs(f22) * s4) * reg_inv(z2, eps2)
         beta2 = -r2 / g2
-        beta2 = min(max(beta2, self.a2_lo), self.a2_hi)  # Remark 6
-        alpha2, S2, a2dot = self.dsc[1].update(beta2)
-        alpha2 = self.dsc[1].clamp(self.a2_lo, self.a2_hi)
+        lo2, hi2 = self.a2_lo, self.a2_hi
+        beta2 = lo2 if beta2 < lo2 else (hi2 if beta2 > hi2 else beta2)  # Remark 6
+        self.dsc[1].update(beta2)
+        alpha2 = self.dsc[1].clamp(lo2, hi2)
         S2 = alpha2 - beta2
-        a2dot = -S2 / c.tau[1]
+        a2dot = -S2 / tau2
 
         # step 3: load-pressure error and the asymmetric BLF, eq. (12)
         z3 = x3bar - alpha2
-        if c.barrier_z3 == "paper":
+        if paper_z3:
             k_a, k_b = self.ka1, self.kb1
         else:
             k_a, k_b = alpha2 - self.lo, self.hi - alpha2
-        d3, kk = blf_asym(z3, k_a, k_b, c.barrier_floor)
-        phi3 = d3 / kk if c.normalize_barriers else d3
+        d3, kk = blf_asym(z3, k_a, k_b, floor)
+        phi3 = d3 / kk if normalize else d3
         mu3 = 1.0 / phi3
-        g3 = sf.g3(x1, x3, x4, x5)
-        f31, f32 = sf.f31(x1, x2), sf.f32(x1, x3, x4)
-        r3 = phi3 * g2 * z2 / c.W3 + th2 * f31 + th3 * f32 - a2dot + c.k3 * phi3 * z3
+        f31, f32, g3 = self.sf.pressure_terms(x1, x2, x3, x4, x5)
+        r3 = phi3 * g2 * z2 / W3 + th2 * f31 + th3 * f32 - a2dot + k3 * phi3 * z3
         if s5:
             r3 -= 0.5 * phi3 * s5 * reg_inv(z3, eps3)
         beta3 = -r3 / (th4 * g3)
@@ -256,26 +260,19 @@ class BLFDSCController(ActuatorController):
 
         # step 4: spool error and the control law, eq. (17)
         z4 = x5 - alpha3
-        f4 = -sf.inv_Tsv * x5
-        u = -(c.k4 * z4 + (c.W3 / c.W4) * mu3 * th4 * g3 * z3 + f4 - a3dot) / sf.g4
-        u_max = self.params.u_max
-        u = min(max(u, -u_max), u_max)
+        f4 = -inv_Tsv * x5
+        u = -(k4 * z4 + c34 * mu3 * th4 * g3 * z3 + f4 - a3dot) / g4
+        u = -u_max if u < -u_max else (u_max if u > u_max else u)
 
         # adaptive laws (15) with the projection (16), advanced for the next period
-        if c.adapt:
-            w = c.W3 * mu3 * z3
-            kt = c.k_theta
-            self.est[0].update(z2 * f22 / kt[0])
-            self.est[1].update(w * f31 / kt[1])
-            self.est[2].update(w * f32 / kt[2])
-            self.est[3].update(w * g3 * x5 / kt[3])
+        if adapt:
+            w = W3 * mu3 * z3
+            est[0].update(z2 * f22 / kt[0])
+            est[1].update(w * f31 / kt[1])
+            est[2].update(w * f32 / kt[2])
+            est[3].update(w * g3 * x5 / kt[3])
 
         if self.log_signals:
-            self._record({
-                "z1": z1, "z2": z2, "z3": z3, "z4": z4, "beta1": beta1, "beta2": beta2,
-                "beta3": beta3, "alpha1": alpha1, "alpha2": alpha2, "alpha3": alpha3,
-                "S1": S1, "S2": S2, "S3": S3, "d_hat": d_hat, "theta_hat1": th1,
-                "theta_hat2": th2, "theta_hat3": th3, "theta_hat4": th4, "k_a": k_a, "k_b": k_b,
-                "u": u,
-            })
+            self._rows.append((z1, z2, z3, z4, beta1, beta2, beta3, alpha1, alpha2, alpha3, S1, S2, S3,
+                               d_hat, th1, th2, th3, th4, k_a, k_b, u))
         return u

@@ -140,6 +140,28 @@ class StrictFeedback:
         v = self.v
         return self.PS / self.LS * (s1 * (r1 / va + v * r2 / vb) + s2 * (r3 / va + v * r4 / vb))
 
+    def pressure_terms(
+        self, x1: float, x2: float, x3: float, x4: float, x5: float
+    ) -> tuple[float, float, float]:
+        """``(f31, f32, g3)`` in one pass (the chamber volumes computed once)."""
+        y = x1 / self.LS
+        va = self.V0a + self.Aa * y
+        vb = self.V0b - self.Ab * y
+        va = va if va > self.Vmin_a else self.Vmin_a
+        vb = vb if vb > self.Vmin_b else self.Vmin_b
+        v, PS, LS = self.v, self.PS, self.LS
+        f31 = -PS * (self.Aa / va + v * self.Ab / vb) * x2 / LS
+        f32 = -(x3 - x4) * (1.0 / va + self.vb2 / vb)
+        t = math.tanh(self.k * x5)
+        pa, pb, fl = x3 / PS, x4 / PS, self.floor
+        d1, d2, d3, d4 = self.ps - pa, pb - self.pr, pa - self.pr, self.ps - pb
+        r1 = math.sqrt(d1 if d1 > fl else fl)
+        r2 = math.sqrt(d2 if d2 > fl else fl)
+        r3 = math.sqrt(d3 if d3 > fl else fl)
+        r4 = math.sqrt(d4 if d4 > fl else fl)
+        g3 = PS / LS * 0.5 * ((1.0 + t) * (r1 / va + v * r2 / vb) + (1.0 - t) * (r3 / va + v * r4 / vb))
+        return f31, f32, g3
+
     # -- model rates (nominal theta) used by QLF-DOB's chain rule ------------------------------
     def chamber_rates(
         self, x1: float, x2: float, x3: float, x4: float, x5: float, theta: tuple[float, ...]

@@ -57,5 +57,5 @@ class PIController(ActuatorController):
             self.integral += e * self.dt
         u = c.k_p * e + c.k_i * self.integral
         u = min(max(u, -u_max), u_max)
-        self._record({"z1": -e, "integral": self.integral, "u": u})
+        self._record((-e, self.integral, u))
         return u

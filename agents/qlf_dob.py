@@ -194,7 +194,5 @@ class QLFDOBController(ActuatorController):
         u = (-c.k4 * z4 - (c.W3 / c.W4) * self.theta[3] * g3 * z3 - f4 + ald[2]) / sf.g4
         u = min(max(u, -u_max), u_max)
         if self.log_signals:
-            self._record({"z1": z1, "z2": z2, "z3": z3, "z4": z4, "alpha1": al[0], "alpha2": al[1],
-                          "alpha3": al[2], "alpha1_dot": ald[0], "alpha2_dot": ald[1],
-                          "alpha3_dot": ald[2], "d_hat": d_hat, "u": u})
+            self._rows.append((z1, z2, z3, z4, al[0], al[1], al[2], ald[0], ald[1], ald[2], d_hat, u))
         return u
