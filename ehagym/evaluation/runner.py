@@ -216,7 +216,7 @@ class ControllerEntry:
         """Return a JSON-able description identifying the controller (for resuming)."""
         if self.kind == "object":
             spec = f"{type(self.spec).__module__}.{type(self.spec).__qualname__}"
-        elif self.kind == "sb3":
+        elif self.kind in ("sb3", "prefixed"):  # a retrained model at the same path is a new run
             path = Path(str(self.spec).split(":", 1)[-1])
             st = path.stat() if path.exists() else None
             spec = [str(self.spec), st.st_size if st else None, st.st_mtime_ns if st else None]
