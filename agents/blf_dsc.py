@@ -103,6 +103,9 @@ class BLFDSCConfig:
         Dynamic-surface time constants [s] of (14).
     dsc_discretization : str
         ``"foh"`` or ``"zoh"`` (see :class:`agents.blocks.DynamicSurface`).
+    s_sign_printed : bool
+        Use the ``S_i = beta_i - alpha_i`` line of (17) in the ``+S_i / tau_i`` terms (the sign that
+        contradicts (14)): the filter derivatives then enter with the wrong sign.
     tanh_k : float
         Smoothed-sign slope of Remark 3 [1/m].
     f32_printed : bool
@@ -137,6 +140,7 @@ class BLFDSCConfig:
     sigma_eps: tuple[Pos, Pos, Pos] = (1e-3, 1e-2, 1e-3)
     tau: tuple[Pos, Pos, Pos] = (1e-3, 1e-3, 1e-3)
     dsc_discretization: Literal["foh", "zoh"] = "foh"
+    s_sign_printed: bool = False
     tanh_k: Pos = 1000.0
     f32_printed: bool = False
     sqrt_floor: Annotated[float, Field(gt=0.0, le=1e6)] = 1e4
@@ -196,7 +200,8 @@ class BLFDSCController(ActuatorController):
                    c.W1, c.W3, c.W3 / c.W4, c.K_d, self.kc1,
                    self.kc1 * self.kc1 if c.normalize_barriers else 1.0, c.normalize_barriers,
                    c.barrier_floor, c.barrier_z3 == "paper", bool(s2 or s3 or s4), s1, s2, s3, s4, s5,
-                   *c.sigma_eps, c.tau[1], c.adapt, tuple(c.k_theta), params.u_max)
+                   *c.sigma_eps, c.tau[1], c.adapt, tuple(c.k_theta), params.u_max,
+                   -1.0 if c.s_sign_printed else 1.0)
 
     def reset(self) -> None:
         """Reset observer, estimates, dynamic surfaces and log."""
@@ -210,7 +215,7 @@ class BLFDSCController(ActuatorController):
     def compute(self, m: Meas) -> float:
         """Valve voltage [V] for the measurements ``m`` (SI)."""
         (LS, PS, v, g2, Km, inv_m, inv_Tsv, g4, k1, k2, k3, k4, W1, W3, c34, K_d, kc1, n1, normalize,
-         floor, paper_z3, sig, s1, s2, s3, s4, s5, eps1, eps2, eps3, tau2, adapt, kt, u_max) = self._p
+         floor, paper_z3, sig, s1, s2, s3, s4, s5, eps1, eps2, eps3, tau2, adapt, kt, u_max, ssgn) = self._p
         x1, x2 = m[Y] * LS, m[YDOT] * LS
         x3, x4, x5 = m[P_A] * PS, m[P_B] * PS, m[X_V] * LS
         yd, yd1 = m[Y_D] * LS, m[YD1] * LS
@@ -228,6 +233,7 @@ class BLFDSCController(ActuatorController):
         if s1:
             beta1 -= 0.5 * s1 * phi1 * reg_inv(z1, eps1)
         alpha1, S1, a1dot = self.dsc[0].update(beta1)  # eq. (14)
+        a1dot *= ssgn
 
         # step 2: velocity error, eq. (17) beta_2
         z2 = x2 - alpha1
@@ -240,7 +246,7 @@ class BLFDSCController(ActuatorController):
         self.dsc[1].update(beta2)
         alpha2 = self.dsc[1].clamp(lo2, hi2)
         S2 = alpha2 - beta2
-        a2dot = -S2 / tau2
+        a2dot = -ssgn * S2 / tau2
 
         # step 3: load-pressure error and the asymmetric BLF, eq. (12)
         z3 = x3bar - alpha2
@@ -257,6 +263,7 @@ class BLFDSCController(ActuatorController):
             r3 -= 0.5 * phi3 * s5 * reg_inv(z3, eps3)
         beta3 = -r3 / (th4 * g3)
         alpha3, S3, a3dot = self.dsc[2].update(beta3)
+        a3dot *= ssgn
 
         # step 4: spool error and the control law, eq. (17)
         z4 = x5 - alpha3

@@ -98,6 +98,7 @@ ABLATIONS = {
     "W4 = W3 (z3 cross term in u as printed)": {"W4": "W3"},
     "tanh k = 1000 1/m (printed)": {"tanh_k": 1000.0},
     "DSC zoh instead of foh": {"dsc_discretization": "zoh"},
+    "S_i = beta_i - alpha_i as printed in (17)": {"s_sign_printed": True},
     "tau = 1 ms (printed)": {"tau": [1e-3, 1e-3, 1e-3]},
     "observer starts at d_hat = 0": {"do_init": "zero"},
     "K_d = 100 (printed)": {"K_d": 100.0},
