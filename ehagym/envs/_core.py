@@ -297,6 +297,7 @@ class BatchSim:
         self._load = np.zeros((n, _BLOCK, model.n_load))
         self._load_k0 = np.full(n, -(10**12), dtype=np.int64)
         self._load0 = np.zeros((n, model.n_load))
+        self._x0 = np.zeros((n, model.n_state))
         self._y_prev = np.zeros((n, na))
         self._ydot_prev = np.zeros((n, na))
         self._no_reason = np.full(n, "", dtype="<U10")
@@ -370,6 +371,7 @@ class BatchSim:
                 f"initial state of {self.model.name} is not a finite ({self.model.n_state},) array"
             )
         self.x[i] = x0
+        self._x0[i] = x0
         self.v[i] = [a.v for a in ep.actuators]
         self.half_stroke[i] = [0.5 * a.stroke for a in ep.actuators]
         out = self.model.outputs(x0[None])
@@ -446,11 +448,16 @@ class BatchSim:
         return obs, info
 
     # ---- step --------------------------------------------------------------------------------
-    def step(self, actions: Array) -> tuple[Array, Array, Array, Array, dict[str, Any]]:
+    def step(
+        self, actions: Array, skip: NDArray[np.bool_] | None = None
+    ) -> tuple[Array, Array, Array, Array, dict[str, Any]]:
         """Advance every env by one control period with normalized actions ``(N, n_act)`` (finite).
 
-        Out-of-range actions are clipped to ``[-1, 1]``. Returns ``obs (N, n_obs) float32,
-        reward (N,), terminated (N,), truncated (N,), info`` (a dict of batched arrays).
+        Out-of-range actions are clipped to ``[-1, 1]``. Envs flagged in ``skip`` (the vector
+        env's autoreset rows, reset right after) go through the physics call from their episode's
+        initial state with the valve closed (cheap and harmless: their results are discarded), so
+        a failed state is never integrated again. Returns ``obs (N, n_obs) float32, reward (N,),
+        terminated (N,), truncated (N,), info`` (a dict of batched arrays).
         """
         self._sync_params()
         cfg = self.cfg
@@ -459,7 +466,16 @@ class BatchSim:
         u = a * self.u_max
         load = self.load(envs)
         x_old = self.x
-        x_new = self.stepper.step(x_old, u, load)
+        if skip is not None and skip.any():
+            idx = np.flatnonzero(skip)
+            x_in = x_old.copy()
+            x_in[idx] = self._x0[idx]
+            u = u.copy()
+            u[idx] = 0.0
+            self.stepper.reset_envs(idx)
+            x_new = self.stepper.step(x_in, u, load)
+        else:
+            x_new = self.stepper.step(x_old, u, load)
         bad = ~np.isfinite(x_new).all(axis=1)
         if bad.any():  # keep the last finite state; the episode ends
             x_new = np.where(bad[:, None], x_old, x_new)

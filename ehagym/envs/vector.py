@@ -211,7 +211,7 @@ class HydraulicVectorEnv(VectorEnv):
         a = validate_action(actions, self.action_space.shape)
         if self._rngs is None:
             raise RuntimeError("call reset() before step()")
-        obs, reward, terminated, truncated, info = self._sim.step(a)
+        obs, reward, terminated, truncated, info = self._sim.step(a, skip=self._prev_done)
         done_prev = np.flatnonzero(self._prev_done)
         if len(done_prev):
             records = np.empty(self.num_envs, dtype=object)
