@@ -53,6 +53,16 @@ def test_module_imports_and_reports_without_numba() -> None:
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "REASON" in res.stdout and "EHAGYM_DISABLE_NUMBA" in res.stdout
+    # numba not importable at all: the package, the module and an env still work (numpy backend)
+    code = (
+        "import sys; sys.modules['numba'] = None\n"
+        "import gymnasium as gym, ehagym, ehagym.physics.fast as f\n"
+        "assert not f.AVAILABLE and 'not installed' in f.UNAVAILABLE_REASON\n"
+        "env = gym.make('ehagym/EHA-v0'); env.reset(seed=0)\n"
+        "assert env.unwrapped.backend == 'numpy'\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
 
 
 def test_pack_layout() -> None:
