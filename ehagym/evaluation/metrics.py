@@ -62,6 +62,7 @@ __all__ = [
     "MetricSpec",
     "MetricSummary",
     "actuator_metrics",
+    "actuator_names",
     "bootstrap_ci",
     "check_metric_names",
     "summarize_values",
@@ -123,6 +124,19 @@ EPISODE_METRICS: dict[str, MetricSpec] = {
         "Pa", "episode feasibility margin (< 0: infeasible for any controller)", "min", "bar", 1e-5
     ),
 }
+
+
+def actuator_names(n_actuators: int) -> list[str]:
+    """Names of the actuators in tables and figures (index 0 is the upper arm on the arm).
+
+    Examples
+    --------
+    >>> actuator_names(1), actuator_names(2)
+    (['actuator 0'], ['actuator 0 (upper arm)', 'actuator 1 (forearm)'])
+    """
+    if n_actuators == 2:
+        return ["actuator 0 (upper arm)", "actuator 1 (forearm)"]
+    return [f"actuator {i}" for i in range(n_actuators)]
 
 
 def check_metric_names(names: Sequence[str]) -> list[str]:

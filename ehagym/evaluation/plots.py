@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ehagym.evaluation.metrics import METRICS, check_metric_names
+from ehagym.evaluation.metrics import METRICS, actuator_names, check_metric_names
 
 if TYPE_CHECKING:  # pragma: no cover
     from ehagym.evaluation.runner import EvaluationResult
@@ -38,7 +38,7 @@ def boxplots(
     result: EvaluationResult,
     path: str | os.PathLike[str],
     metrics: Sequence[str] = BOX_METRICS,
-    actuator_names: Sequence[str] | None = None,
+    column_titles: Sequence[str] | None = None,
 ) -> Path:
     """Box plots of per-episode metrics, one box per controller, over feasible successful episodes.
 
@@ -50,8 +50,8 @@ def boxplots(
         PNG file to write.
     metrics : sequence of str
         Per-actuator metrics (rows of the figure).
-    actuator_names : sequence of str, optional
-        Column titles (default ``actuator 0``, ``actuator 1``, ...).
+    column_titles : sequence of str, optional
+        Column titles (default :func:`~ehagym.evaluation.metrics.actuator_names`).
 
     Returns
     -------
@@ -61,7 +61,7 @@ def boxplots(
     metrics = [m for m in check_metric_names(list(metrics)) if m in METRICS]
     plt = _plt()
     n_act = result.n_actuators
-    names = list(actuator_names or [f"actuator {i}" for i in range(n_act)])
+    names = list(column_titles or actuator_names(n_act))
     fig, axes = plt.subplots(len(metrics), n_act, figsize=(4.0 + 2.2 * n_act, 2.2 * len(metrics)),
                              squeeze=False)
     for r, m in enumerate(metrics):

@@ -63,6 +63,7 @@ from ehagym.evaluation.metrics import (
     EpisodeTrace,
     GroupSummary,
     actuator_metrics,
+    actuator_names,
     check_metric_names,
     episode_feasibility_margin,
     summarize_group,
@@ -848,7 +849,7 @@ class EvaluationResult:
             f"{n} ({METRICS[n].display_unit})" for n in act_names
         ] + (["feasibility_margin (bar)"] if show_fm else [])
         for i in range(self.n_actuators):
-            lines.append(f"### Actuator {i}")
+            lines.append(f"### {actuator_names(self.n_actuators)[i].capitalize()}")
             lines.append("")
             lines.append("| " + " | ".join(head) + " |")
             lines.append("|" + "---|" * len(head))
