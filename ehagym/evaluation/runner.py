@@ -7,10 +7,12 @@ A unit of work is one (controller, seed) pair; it builds its own environment and
 its result depends only on the pair and not on which process runs it, in which order, or with
 how many workers. On one machine the results are therefore identical bit for bit with
 ``workers=1`` (in this process), ``workers=N`` (local processes, ``spawn`` start method) and
-``backend="ray"``. Across machines, numpy's elementwise float64 operations are IEEE exact, but
-vectorized libm calls (``exp``, ``sqrt`` via SIMD paths) and numba-compiled kernels may differ in
-the last bits between CPUs; expect metric agreement to about 1e-9 relative there, and larger
-differences only where a controller is chaotic (bang-bang switching).
+``backend="ray"`` (tested). Across machines, numpy's elementwise float64 operations are IEEE
+exact, but vectorized libm calls (``exp``, ``sqrt`` via SIMD paths) and numba-compiled kernels may
+differ in the last bits between CPUs, and the error-controlled sub-stepping (rtol 1e-6) can turn
+such a difference into a different step size: expect metric agreement to about the integrator
+tolerance (1e-6 relative) for tracking controllers, and larger differences where a controller
+switches bang-bang.
 
 Controllers may be given as
 
@@ -23,8 +25,10 @@ Controllers may be given as
 * any object with ``predict(obs, state, episode_start, deterministic) -> (action, state)``
   (deep-copied for every episode; it must be picklable to run in worker processes or on Ray).
 
-An episode whose controller raises, returns a non-finite action, or drives the plant to a
-non-finite state is marked ``failed`` with the reason, and the run goes on. With ``out=DIR`` each
+An episode whose controller raises, returns a non-finite action, drives the plant to a
+non-finite state, or makes the env terminate it (end stop, cavitation) is marked ``failed`` with
+the reason, and the run goes on; failed episodes are never aggregated, and infeasible ones
+(negative feasibility margin) are aggregated apart. With ``out=DIR`` each
 finished episode is written atomically (temporary file + :func:`os.replace`) to
 ``DIR/episodes/<controller>/seed_<s>.json``; ``resume=True`` reuses those files (when they were
 produced by the same configuration) and recomputes only the missing episodes.
