@@ -31,7 +31,7 @@ def _grid(ref: R.Reference) -> np.ndarray:
     return t
 
 
-@pytest.mark.parametrize("ref", CONCRETE, ids=lambda r: type(r).__name__ + "-" + str(hash(r) % 1000))
+@pytest.mark.parametrize("ref", CONCRETE, ids=[f"{type(r).__name__}-{i}" for i, r in enumerate(CONCRETE)])
 def test_derivatives_are_exact(ref: R.Reference) -> None:
     t = _grid(ref)
     h = 1e-6
@@ -53,7 +53,7 @@ def test_derivatives_match_closed_form_sine() -> None:
     np.testing.assert_allclose(d[4], 0.029 * w**4 * np.sin(w * t), rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("ref", CONCRETE, ids=lambda r: type(r).__name__ + "-" + str(hash(r) % 1000))
+@pytest.mark.parametrize("ref", CONCRETE, ids=[f"{type(r).__name__}-{i}" for i, r in enumerate(CONCRETE)])
 def test_inside_the_window(ref: R.Reference) -> None:
     t = np.linspace(0.0, 20.0, 200001)
     assert np.abs(ref.evaluate(t)[0]).max() <= R.HALF_WINDOW * (1 + 1e-9)
