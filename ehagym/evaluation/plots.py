@@ -78,16 +78,19 @@ def boxplots(
             # spread over orders of magnitude (a diverging controller beside good ones): log axis
             if flat.size and flat.min() > 0 and flat.max() / flat.min() > 50:
                 ax.set_yscale("log")
-            ax.set_xticks(range(1, len(result.controllers) + 1), result.controllers, rotation=30,
-                          fontsize=7)
+            # n per box: failed (e.g. terminated) episodes are not in the boxes, so say how many are
+            labels = [f"{c}\n(n={int(np.isfinite(d).sum())})"
+                      for c, d in zip(result.controllers, data, strict=True)]
+            ax.set_xticks(range(1, len(result.controllers) + 1), labels, rotation=30, fontsize=7)
             ax.set_ylabel(f"{m} [{spec.display_unit}]", fontsize=7)
             ax.tick_params(axis="y", labelsize=7)
             ax.grid(True, alpha=0.3)
             if r == 0:
                 ax.set_title(names[i], fontsize=9)
     n = len(result.seeds)
-    fig.suptitle(f"{result.env_id}: {n} seeds, t >= {result.transient} s (feasible episodes)", fontsize=9)
-    fig.tight_layout()
+    fig.suptitle(f"{result.env_id}: {n} seeds, t >= {result.transient} s (successful feasible episodes; "
+                 "n per box)", fontsize=9)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.98))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
