@@ -968,11 +968,16 @@ def _iter_local(tasks: Sequence[EpisodeTask], workers: int) -> Iterable[EpisodeO
         for t in tasks:
             yield run_episode(t)
         return
+    # spawn: fresh interpreters (no inherited threads or state), the same imports as Ray workers
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx)
+    try:
         futs = [pool.submit(run_episode, t) for t in tasks]
         for f in as_completed(futs):
             yield f.result()
+    finally:
+        # on an error or an abandoned run, drop the episodes not started yet instead of running them
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _iter_ray(tasks: Sequence[EpisodeTask], address: str | None,
@@ -987,9 +992,13 @@ def _iter_ray(tasks: Sequence[EpisodeTask], address: str | None,
         ray.init(address=address, **kw)
     remote = ray.remote(num_cpus=1)(run_episode)
     pending = [remote.remote(t) for t in tasks]
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(done[0])
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        for ref in pending:  # an error or an abandoned run: do not leave tasks running
+            ray.cancel(ref)
 
 
 def evaluate(
