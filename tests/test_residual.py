@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -162,10 +163,14 @@ def test_train_save_load_resume(tmp_path):
     assert np.array_equal(np.concatenate(applied_w), np.array(applied_c))
     assert np.any(np.concatenate(residual) != 0)  # the trained policy does act
 
-    # resume from a checkpoint continues the step count
-    cfg2 = tiny_config(tmp_path, train__total_timesteps=300)
-    res2 = train(cfg2, resume=out / "checkpoints" / "rl_model_200_steps.zip")
-    assert res2["num_timesteps"] == 300
+    # resume from a checkpoint (CLI; the run's config.yaml is found beside it) continues the count
+    from ehagym.cli import main
+
+    ckpt = out / "checkpoints" / "rl_model_200_steps.zip"
+    assert main(["train", "--resume", str(ckpt), "--set", "train.total_timesteps=300"]) == 0
+    info = json.loads((out / "train_info.json").read_text())
+    assert info["num_timesteps"] == 300 and info["resumed_from"] == str(ckpt)
+    assert main(["train", "--config", str(out / "config.yaml"), "--set", "train.total_timestep=1"]) == 2
 
 
 def test_seed_sets_must_be_disjoint(tmp_path):

@@ -134,11 +134,14 @@ def run_benchmark(
     episode_length: float = 3.0,
     workers: int | None = 2,
     nominal: bool = True,
+    resume: bool = True,
 ) -> dict[str, Any]:
     """Evaluate ``pairs`` (``(residual:PATH, base)``) and ``extra`` controllers; write the tables.
 
     Writes ``out/randomized/`` and ``out/nominal/`` (the harness's files) and ``out/paired.json`` /
-    ``out/paired.md``.
+    ``out/paired.md``. With ``resume`` the episodes already in ``out`` made by the same controller
+    and settings are reused (e.g. the base controllers' from an earlier ``ehagym evaluate`` into
+    ``out/randomized`` with the same env kwargs).
     """
     from ehagym.evaluation.runner import evaluate
 
@@ -157,7 +160,7 @@ def run_benchmark(
     payload: dict[str, Any] = {}
     for name, (kw, sd) in scen.items():
         r = evaluate(ctrls, "ehagym/HydraulicArm-v0", sd, env_kwargs=kw, workers=workers,
-                     out=out / name, progress=False)
+                     out=out / name, resume=resume, progress=False)
         r.save(out / name)
         res[name] = r
         rows = paired_table(r, pairs)
