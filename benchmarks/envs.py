@@ -106,10 +106,10 @@ def with_controller(env_id: str, backend: str, n_steps: int, name: str = "blf_ds
             "us_per_step_env": (total - t_ctrl) / n_steps * 1e6, "episode_ends": ends, "n_steps": n_steps}
 
 
-def vector_env(env_id: str, backend: str, n_envs: int, env_steps: int) -> dict:
+def vector_env(env_id: str, backend: str, n_envs: int, env_steps: int, min_steps: int = 20) -> dict:
     env = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", backend=backend)
     env.reset(seed=0)
-    n_steps = max(20, env_steps // n_envs)
+    n_steps = max(min_steps, env_steps // n_envs)
     acts = _actions(n_steps, env.action_space.shape)
     env.step(acts[0])
     t0, c0 = time.perf_counter(), time.process_time()
@@ -207,7 +207,9 @@ def main(quick: bool = False) -> dict:
     for env_id in IDS:
         r: dict = {}
         for b in backends:
-            scale = 1 if b == "numba" else 10
+            # the numpy reference path is ~100x slower under random actions (explicit adaptive steps
+            # in the stiff regime): far fewer steps keep the run short
+            scale = 1 if b == "numba" else 20
             rb: dict = {"single": single_env(env_id, b, n_single // scale, repeats=3 if b == "numba" else 1)}
             sps = rb["single"]["steps_per_s"]
             print(f"{env_id} {b} single: {sps:.0f} steps/s", file=sys.stderr, flush=True)
@@ -215,10 +217,11 @@ def main(quick: bool = False) -> dict:
                 rb["blf_dsc"] = with_controller(env_id, b, n_single // scale)
             except Exception as err:  # controller not available / failed: record why
                 rb["blf_dsc"] = {"skipped": f"{type(err).__name__}: {err}"}
-            rb["vector"] = [vector_env(env_id, b, n, n_vec // scale) for n in (1, 16, 256, 1024)]
+            rb["vector"] = [vector_env(env_id, b, n, n_vec // (scale * 10 if b == "numpy" else 1),
+                                       min_steps=20 if b == "numba" else 5) for n in (1, 16, 256, 1024)]
             print(f"{env_id} {b} vector: " + ", ".join(f"{v['num_envs']}: {v['env_steps_per_s']:.0f}"
                                                        for v in rb["vector"]), file=sys.stderr, flush=True)
-            rb["reset"] = reset_cost(env_id, b, 50 if quick else 200)
+            rb["reset"] = reset_cost(env_id, b, 50 if quick or b == "numpy" else 200)
             rb["memory"] = memory_per_env(env_id, b)
             rb["profile_single_step"] = profile_single(env_id, b, max(200, n_single // (5 * scale)))
             r[b] = rb

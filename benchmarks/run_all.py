@@ -113,6 +113,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="shorter runs (1.5 s sines, fewer steps)")
     ap.add_argument("--skip-ray", action="store_true")
     ap.add_argument("--skip-accuracy", action="store_true", help="reuse the accuracy block of results.json")
+    ap.add_argument("--skip-kernels", action="store_true", help="reuse the kernels block of results.json")
     ap.add_argument("--out", type=Path, default=HERE / "results.json")
     args = ap.parse_args()
     import accuracy
@@ -131,9 +132,15 @@ def main() -> None:
     else:
         res["accuracy"] = accuracy.study(args.quick)
     print(f"accuracy done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
-    res["kernels"] = kernels.main(args.quick)
+    args.out.write_text(json.dumps(res, indent=1))
+    if args.skip_kernels and "kernels" in old:
+        res["kernels"] = old["kernels"]
+    else:
+        res["kernels"] = kernels.main(args.quick)
+    args.out.write_text(json.dumps(res, indent=1))
     print(f"kernels done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     res["envs"] = envs.main(args.quick)
+    args.out.write_text(json.dumps(res, indent=1))
     print(f"envs done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     res["ray"] = {"skipped": "--skip-ray"} if args.skip_ray else ray_overhead.main()
     res["meta"]["loadavg_end"] = [round(v, 1) for v in os.getloadavg()]
