@@ -24,7 +24,8 @@ import numpy as np
 from agents.residual.wrapper import check_disjoint
 from ehagym.evaluation.metrics import METRICS, bootstrap_ci
 
-__all__ = ["PAIRED_METRICS", "check_benchmark_seeds", "paired_markdown", "paired_table", "run_benchmark"]
+__all__ = ["PAIRED_METRICS", "check_benchmark_seeds", "model_markdown", "paired_markdown", "paired_table",
+           "run_benchmark"]
 
 #: Metrics of the paired table: tracking, constraints, chatter.
 PAIRED_METRICS = ("rmse", "e_max", "z1_violation_fraction", "x3bar_violation_fraction", "u_total_variation")
@@ -113,6 +114,17 @@ def paired_markdown(rows: Sequence[dict[str, Any]], title: str = "") -> str:
         )
     lines += ["", "`*`: the 95 % bootstrap CI of the paired difference excludes zero."]
     return "\n".join(lines)
+
+
+def model_markdown(paired: dict[str, Any], candidate: str) -> str:
+    """The rows of ``paired.json`` (as written by :func:`run_benchmark`) that concern ``candidate``."""
+    out = []
+    for scen, d in paired.items():
+        rows = [r for r in d["paired"] if r["candidate"] == candidate]
+        if rows:
+            out.append(paired_markdown(rows, f"### {scen}: {d['n_episodes']} episode(s), seeds "
+                                             f"{d['seeds'][0]}-{d['seeds'][1]}, env {d['env_kwargs']}"))
+    return "\n\n".join(out) + "\n"
 
 
 def check_benchmark_seeds(models: Sequence[str], seeds: Sequence[int]) -> None:

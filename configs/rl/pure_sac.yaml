@@ -28,12 +28,12 @@ algo_kwargs:
   gradient_steps: 2          # per vector step of 4 envs: 1 update per 2 transitions
   ent_coef: auto_0.01
 train:
-  total_timesteps: 40000
+  total_timesteps: 30000
   n_envs: 4
   seed: 0
   train_seeds: {range: [100000, 1100000]}
   eval_seeds: {range: [50000, 50005]}
-  eval_freq: 8000
+  eval_freq: 10000
   eval_episodes: 5
   checkpoint_freq: 10000
   normalize_obs: true
