@@ -45,6 +45,7 @@ from agents.blocks import (
     StrictFeedback,
     blf_asym,
     blf_sym,
+    model_params,
     reg_inv,
 )
 
@@ -112,10 +113,16 @@ class BLFDSCConfig:
         Use ``f32`` with ``(h1 + h2)`` as printed.
     sqrt_floor : float
         Smallest pressure drop under the square roots of ``g3`` [Pa].
+    m_model : float or None
+        Moving mass ``m`` [kg] of the controller's eq. (6)/(7) model (``g2 = A_a / m``,
+        ``f22 = -x2 / m``, ``K / m``); None takes the nominal actuator parameters' ``m`` (the
+        paper's reading; on the arm ``m_1f`` / ``m_2f``). On the arm the configs set the reflected
+        inertia at mid-stroke of the nominal arm (:func:`agents.base.arm_reflected_masses`).
     """
 
     length_unit: Literal["m", "mm"] = "mm"
     pressure_unit: Literal["Pa", "bar", "MPa"] = "MPa"
+    m_model: Annotated[float, Field(gt=0.0, le=1e5)] | None = None
     k1: Pos = 5000.0
     k2: Pos = 500.0
     k3: Pos = 10.0
@@ -172,8 +179,8 @@ class BLFDSCController(ActuatorController):
 
     def __init__(self, params, dt, config, k_c1=None, x3bar_bounds=None, log_signals=True) -> None:  # noqa: D107
         c: BLFDSCConfig = config
-        self.sf = StrictFeedback(params, c.length_unit, c.pressure_unit, c.tanh_k, c.f32_printed,
-                                 c.sqrt_floor)
+        self.sf = StrictFeedback(model_params(params, c.m_model), c.length_unit, c.pressure_unit,
+                                 c.tanh_k, c.f32_printed, c.sqrt_floor)
         self.do = DisturbanceObserver(c.K_d, dt, c.do_init == "rest")
         self.est = [ProjectedEstimator(c.theta0[i], c.theta_min[i], c.theta_max[i], dt) for i in range(4)]
         self.dsc = [DynamicSurface(c.tau[i], dt, c.dsc_discretization) for i in range(3)]

@@ -22,6 +22,7 @@ carry the unit conversion, so that e.g. ``theta_2 * f31`` is a pressure rate in 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from ehagym.physics.params import EHAParams
@@ -35,6 +36,7 @@ __all__ = [
     "StrictFeedback",
     "blf_asym",
     "blf_sym",
+    "model_params",
     "project",
     "reg_inv",
 ]
@@ -43,6 +45,16 @@ __all__ = [
 LENGTH_UNITS = {"m": 1.0, "mm": 1e3}
 #: controller pressure units: factor from pascals
 PRESSURE_UNITS = {"Pa": 1.0, "bar": 1e-5, "MPa": 1e-6}
+
+
+def model_params(params: EHAParams, m_model: float | None) -> EHAParams:
+    """``params`` with the model's moving mass replaced by ``m_model`` [kg] (None: unchanged).
+
+    The controllers' eq. (6) model lumps everything that moves with the rod into ``m``; on the arm
+    that is the reflected link inertia (hundreds of kg at the shoulder), not the link mass
+    ``m_1f`` / ``m_2f`` the paper prints (docs/controllers.md, "the arm's model mass").
+    """
+    return params if m_model is None else dataclasses.replace(params, m=float(m_model))
 
 
 class StrictFeedback:

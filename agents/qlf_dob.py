@@ -46,7 +46,7 @@ from agents.base import (
     Meas,
     Y,
 )
-from agents.blocks import DisturbanceObserver, StrictFeedback
+from agents.blocks import DisturbanceObserver, StrictFeedback, model_params
 
 __all__ = ["QLFDOBConfig", "QLFDOBController"]
 
@@ -79,10 +79,14 @@ class QLFDOBConfig:
         ``f32`` with ``(h1 + h2)`` as printed.
     sqrt_floor : float
         Smallest pressure drop under the square roots of ``g3`` [Pa].
+    m_model : float or None
+        Moving mass ``m`` [kg] of the controller's model; None: the nominal actuator parameters'
+        (see :class:`agents.blf_dsc.BLFDSCConfig`).
     """
 
     length_unit: Literal["m", "mm"] = "mm"
     pressure_unit: Literal["Pa", "bar", "MPa"] = "MPa"
+    m_model: Annotated[float, Field(gt=0.0, le=1e5)] | None = None
     k1: Pos = 5000.0
     k2: Pos = 500.0
     k3: Pos = 10.0
@@ -107,8 +111,8 @@ class QLFDOBController(ActuatorController):
 
     def __init__(self, params, dt, config, k_c1=None, x3bar_bounds=None, log_signals=True) -> None:  # noqa: D107
         c: QLFDOBConfig = config
-        self.sf = StrictFeedback(params, c.length_unit, c.pressure_unit, c.tanh_k, c.f32_printed,
-                                 c.sqrt_floor)
+        self.sf = StrictFeedback(model_params(params, c.m_model), c.length_unit, c.pressure_unit,
+                                 c.tanh_k, c.f32_printed, c.sqrt_floor)
         self.theta = tuple(c.theta) if c.theta is not None else params.theta
         self.do = DisturbanceObserver(c.K_d, dt, c.do_init == "rest")
         self.Ksv = params.K_sv * self.sf.LS

@@ -1,6 +1,13 @@
-"""Paper scenario on ``ehagym/HydraulicArm-v0`` (nominal, ideal sensors, 3 s, metrics after 0.5 s).
+"""Paper scenario on ``ehagym/HydraulicArm-v0`` (nominal, 3 s, metrics after 0.5 s), and the ablations
+of the arm's model mass and of the chatter terms of the arm tuning score (docs/controllers.md).
+
+TV(u) is the total variation of the valve command per second, ``sum |u_k - u_{k-1}| / T`` [V/s];
+x3bar extremes and the saturation share are over the whole episode. ``blf_dsc_bench`` runs with
+``sensors="encoder8bit"``, every other row with ideal sensors.
 
 Usage: ``python benchmarks/arm_table.py``; writes ``benchmarks/results/study_arm.json``.
+``python benchmarks/arm_table.py eha``: the same columns on ``ehagym/EHA-v0`` (the single EHA,
+nominal, paper sine and load); writes ``benchmarks/results/study_eha_tv.json``.
 """
 
 from __future__ import annotations
@@ -12,22 +19,88 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-from tune_arm import rollout  # noqa: E402
+from tune_arm import env_kw, rollout  # noqa: E402
 
-NAMES = ["pi", "pi_tuned", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper", "qlf_dob_paper"]
+NAMES = ["pi", "pi_tuned", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper", "qlf_dob_paper",
+         "blf_dsc_bench"]
 
-if __name__ == "__main__":
+
+def _paper_mass(cfg_name: str) -> dict:
+    """Override that undoes only the arm model mass (``m_model: null``), every gain kept."""
+    import gymnasium as gym
+
+    from agents.base import make_controller
+
+    env = gym.make("ehagym/HydraulicArm-v0")
+    acts = make_controller(cfg_name, env, log_signals=False).actuators
+    per = [{"m_model": None} for _ in acts]
+    if hasattr(acts[0].config, "k_theta"):
+        for p, a in zip(per, acts, strict=True):
+            p["k_theta"] = list(a.config.k_theta)
+    return {"per_actuator": per}
+
+
+def _tuned(path: str) -> dict | None:
+    f = ROOT / "results" / path
+    return json.loads(f.read_text())["best_config"] if f.exists() else None
+
+
+def ablations() -> list[tuple[str, str, dict | None]]:
+    """(row label, controller, config) of the ablation rows."""
+    rows = []
+    for n in ("blf_dsc", "qlf_dob"):
+        rows.append((f"{n}, m_model = m_1f / m_2f (undone alone, gains kept)", n, _paper_mass(n)))
+        cfg = _tuned(f"tuning_arm_{n}_paper_mass.json")
+        if cfg is not None:
+            rows.append((f"{n}, m_model = m_1f / m_2f, retuned (same J)", n, cfg))
+        cfg = _tuned(f"tuning_arm_{n}_plain_score.json")
+        if cfg is not None:
+            rows.append((f"{n}, J without TV / saturation / bound terms, retuned", n, cfg))
+    return rows
+
+
+def row(label: str, m: dict) -> list[str]:
+    """Markdown rows (one per actuator) of one run."""
+    if m["failed"]:
+        return [f"| {label} | both | failed ({m.get('reason')}, {m.get('steps')} steps) | | | | | | |"]
+    return [f"| {label} | {arm} | {m['e_max'][i] * 1e3:.3f} | {m['sigma_e'][i] * 1e3:.3f} | "
+            f"{m['mu_e'][i] * 1e3:+.3f} | {m['x3bar_max'][i] * 1e-5:.2f} | {m['x3bar_min'][i] * 1e-5:.2f} | "
+            f"{m['tv_u'][i]:.1f} | {m['u_sat'][i]:.3f} |" for i, arm in enumerate(("upper", "fore"))]
+
+
+HEAD = ["| controller | arm | e_max (mm) | sigma_e (mm) | mu_e (mm) | x3bar max (bar) | x3bar min (bar) "
+        "| TV(u) (V/s) | u saturated |", "|---|---|---|---|---|---|---|---|---|"]
+
+def eha_table() -> None:
+    """The single-EHA env with the same columns (one actuator)."""
     res = {}
-    print("| controller | arm | e_max (mm) | sigma_e (mm) | mu_e (mm) | x3bar max (bar) | x3bar min (bar) |")
-    print("|---|---|---|---|---|---|---|")
+    print("\n".join(HEAD))
     for n in NAMES:
-        m = rollout(n, None, T=3.0)
+        m = rollout(n, None, T=3.0, env_id="ehagym/EHA-v0", **env_kw(n))
         res[n] = m
         if m["failed"]:
-            print(f"| {n} | both | failed ({m.get('reason')}, {m.get('steps')} steps) | | | | |")
+            print(f"| {n} | eha | failed |")
             continue
-        for i, arm in enumerate(("upper", "fore")):
-            print(f"| {n} | {arm} | {m['e_max'][i] * 1e3:.3f} | {m['sigma_e'][i] * 1e3:.3f} | "
-                  f"{m['mu_e'][i] * 1e3:+.3f} | {m['x3bar_max'][i] * 1e-5:.2f} | "
-                  f"{m['x3bar_min'][i] * 1e-5:.2f} |")
+        print(f"| {n} | eha | {m['e_max'][0] * 1e3:.4f} | {m['sigma_e'][0] * 1e3:.4f} | "
+              f"{m['mu_e'][0] * 1e3:+.4f} | {m['x3bar_max'][0] * 1e-5:.2f} | "
+              f"{m['x3bar_min'][0] * 1e-5:.2f} | "
+              f"{m['tv_u'][0]:.2f} | {m['u_sat'][0]:.3f} |", flush=True)
+    (ROOT / "results" / "study_eha_tv.json").write_text(json.dumps(res, indent=2))
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["eha"]:
+    eha_table()
+elif __name__ == "__main__":
+    res = {}
+    print("\n".join(HEAD))
+    for n in NAMES:
+        m = rollout(n, None, T=3.0, **env_kw(n))
+        res[n] = m
+        print("\n".join(row(n, m)), flush=True)
+    print()
+    print("\n".join(HEAD))
+    for label, n, cfg in ablations():
+        m = rollout(n, cfg, T=3.0)
+        res[label] = m
+        print("\n".join(row(label, m)), flush=True)
     (ROOT / "results" / "study_arm.json").write_text(json.dumps(res, indent=2))

@@ -1,4 +1,4 @@
-"""Randomized plants: every controller on both envs, 5 seeds, 3 s; failures and errors.
+"""Randomized plants: every controller on both envs, 5 seeds, 3 s; failures, errors and TV(u).
 
 Usage: ``python benchmarks/randomized_check.py``; writes ``benchmarks/results/study_randomized.json``.
 """
@@ -21,8 +21,9 @@ ENVS = ["ehagym/EHA-v0", "ehagym/HydraulicArm-v0"]
 
 if __name__ == "__main__":
     res = {}
-    print("| env | controller | runs finished | median e_max (mm) | worst e_max (mm) | median sigma_e (mm) |")
-    print("|---|---|---|---|---|---|")
+    print("| env | controller | runs finished | median e_max (mm) | worst e_max (mm) | median sigma_e (mm) "
+          "| median TV(u) (V/s) | worst TV(u) (V/s) |")
+    print("|---|---|---|---|---|---|---|---|")
     for env_id in ENVS:
         for n in NAMES:
             runs = [rollout(n, None, T=3.0, seed=s, env_id=env_id, randomize=True) for s in range(5)]
@@ -30,8 +31,10 @@ if __name__ == "__main__":
             ok = [r for r in runs if not r["failed"]]
             em = [max(r["e_max"]) * 1e3 for r in ok]
             sg = [max(r["sigma_e"]) * 1e3 for r in ok]
+            tv = [max(r["tv_u"]) for r in ok]
             reasons = [r.get("reason") for r in runs if r["failed"]]
             print(f"| {env_id} | {n} | {len(ok)}/5 {reasons if reasons else ''} | "
                   f"{np.median(em) if em else float('nan'):.3f} | {max(em) if em else float('nan'):.3f} | "
-                  f"{np.median(sg) if sg else float('nan'):.3f} |")
+                  f"{np.median(sg) if sg else float('nan'):.3f} | "
+                  f"{np.median(tv) if tv else float('nan'):.1f} | {max(tv) if tv else float('nan'):.1f} |")
     (ROOT / "results" / "study_randomized.json").write_text(json.dumps(res, indent=2, default=str))

@@ -297,37 +297,90 @@ def test_printed_gains_saturate(name):
     assert np.mean(np.abs(out["u"]) >= 0.999 * NOMINAL.u_max) > 0.9
 
 
-@pytest.fixture(scope="module")
-def arm_blf_run():
+#: chatter limit of the arm tests: TV(u) = sum |u_k - u_{k-1}| / T [V/s]; PI (paper gains) has 3-4 V/s,
+#: the tunings of the arm tuning score 1-10 V/s, the chattering earlier tuning 1300-3900 V/s
+ARM_TV_LIMIT = 40.0
+
+
+def _arm_run(name, **env_kw):
     import gymnasium as gym
 
     from agents.base import make_controller
 
     if "ehagym/HydraulicArm-v0" not in _env_ids():
         pytest.skip("ehagym/HydraulicArm-v0 is not registered yet")
-    env = gym.make("ehagym/HydraulicArm-v0", episode_length=2.5)
-    ctrl = make_controller("blf_dsc", env)
+    env = gym.make("ehagym/HydraulicArm-v0", episode_length=2.5, **env_kw)
+    ctrl = make_controller(name, env, log_signals=False)
     obs, _ = env.reset(seed=0)
-    e, x3 = [], []
+    e, x3, u = [], [], []
     done = False
     while not done:
         a, _ = ctrl.predict(obs)
         obs, _, term, trunc, info = env.step(a)
         e.append(info["e"])
         x3.append(info["x3bar"])
+        u.append(info["u"])
         done = term or trunc
     assert not term
-    return env.unwrapped, np.array(e), np.array(x3)
+    return env.unwrapped, np.array(e), np.array(x3), np.array(u)
+
+
+@pytest.fixture(scope="module")
+def arm_blf_run():
+    return _arm_run("blf_dsc")
 
 
 def test_blf_dsc_keeps_z1_inside_k_c1_on_the_nominal_arm(arm_blf_run):
-    env, e, _ = arm_blf_run
+    env, e, _, _ = arm_blf_run
     assert np.max(np.abs(e)) < env.k_c1  # from t = 0, both actuators
 
 
-@pytest.mark.xfail(strict=True, reason="known limit (docs/controllers.md): on the arm x3bar exceeds the "
-                   "env's bound by up to 0.7 bar when the arm's inertia drives the cylinder")
 def test_blf_dsc_keeps_the_load_pressure_bounds_on_the_nominal_arm(arm_blf_run):
-    env, _, x3 = arm_blf_run
+    env, _, x3, _ = arm_blf_run
     lo, hi = env.x3bar_bounds
     assert lo < x3.min() and x3.max() < hi
+
+
+def _tv(u, dt):
+    return np.abs(np.diff(u, axis=0)).sum(0) / (len(u) * dt)
+
+
+def test_blf_dsc_does_not_chatter_on_the_nominal_arm(arm_blf_run):
+    """TV(u) below ARM_TV_LIMIT on both actuators and no saturation (the earlier tuning: 1300-3900 V/s)."""
+    env, _, _, u = arm_blf_run
+    assert np.all(_tv(u, env.dt) < ARM_TV_LIMIT)
+    assert np.all(np.abs(u) < 0.999 * 10.0)
+
+
+def test_qlf_dob_does_not_chatter_on_the_nominal_arm():
+    env, _, x3, u = _arm_run("qlf_dob")
+    lo, hi = env.x3bar_bounds
+    assert np.all(_tv(u, env.dt) < ARM_TV_LIMIT) and np.all(np.abs(u) < 0.999 * 10.0)
+    assert lo < x3.min() and x3.max() < hi
+
+
+def test_arm_model_mass_is_the_nominal_reflected_inertia():
+    """The arm configs' m_model are M_ii / L_i'^2 of the nominal arm at mid-stroke (not the truth)."""
+    import gymnasium as gym
+
+    from agents.base import arm_reflected_masses, make_controller
+    from ehagym.physics.coupled import load_arm_plant_params
+
+    if "ehagym/HydraulicArm-v0" not in _env_ids():
+        pytest.skip("ehagym/HydraulicArm-v0 is not registered yet")
+    expect = arm_reflected_masses(load_arm_plant_params())
+    assert 100.0 < expect[0] < 1000.0 and 20.0 < expect[1] < 500.0  # hundreds of kg, not m_1f, m_2f
+    env = gym.make("ehagym/HydraulicArm-v0")
+    for name in ("qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_bench"):
+        acts = make_controller(name, env, log_signals=False).actuators
+        for a, m in zip(acts, expect, strict=True):
+            assert a.config.m_model == pytest.approx(m, rel=1e-4)
+            assert a.sf.inv_m == pytest.approx(1.0 / m, rel=1e-4)
+    # the paper's reading stays available: m_model null is eq. (6) with m_1f / m_2f
+    acts = make_controller("blf_dsc", env, config={"per_actuator": [{"m_model": None}] * 2}).actuators
+    paper = [p.m for p in env.unwrapped.nominal_actuator_params]
+    assert [1.0 / a.sf.inv_m for a in acts] == pytest.approx(paper)
+    assert acts[0].sf.inv_m == pytest.approx(1.0 / 3.511)
+    # single EHA: no override, the actuator's own mass
+    single = build_controller("blf_dsc", [NOMINAL], 1e-3).actuators[0]
+    assert single.sf.inv_m == pytest.approx(1.0 / NOMINAL.m)

@@ -32,15 +32,21 @@ f32_printed: false
 sqrt_floor: 1.0e+4
 
 env_overrides:
-  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (same protocol, 40 candidates)
+  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md:
+  # 60 candidates, J with the chatter, saturation and load-pressure-bound terms; results in
+  # benchmarks/results/tuning_arm_blf_dsc.json). m_model: the reflected inertia at mid-stroke of the
+  # nominal arm, M_ii / L_i'^2 (agents.base.arm_reflected_masses), instead of m_1f / m_2f;
+  # k_theta per actuator (the f22 regressor scales with 1 / m_model).
   ehagym/HydraulicArm-v0:
-    k1: 71.3037
-    k2: 616.165
-    k3: 430.132
-    k4: 703.619
-    W1: 46753.5
-    W3: 208.004
-    W4: 111335
-    K_d: 350.44
-    tau: [0.000987607, 0.000987607, 0.000987607]
-    k_theta: [0.110556, 1.05924e-13, 1.31655e+09, 2.64094e-06]
+    k1: 100.057
+    k2: 50
+    k3: 344.93
+    k4: 591.056
+    W1: 89.9072
+    W3: 233.884
+    W4: 1.60284e+07
+    K_d: 80.1775
+    tau: [0.0005, 0.0005, 0.0005]
+    per_actuator:
+      - {m_model: 256.696, k_theta: [0.000254879, 1.48523e-13, 1.84603e+09, 3.70305e-06]}
+      - {m_model: 50.2469, k_theta: [0.00163189, 1.48523e-13, 1.84603e+09, 3.70305e-06]}

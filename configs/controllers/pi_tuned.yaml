@@ -5,7 +5,8 @@ k_i: 3000.0
 anti_windup: true
 
 env_overrides:
-  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (same protocol, 40 candidates)
+  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md,
+  # 60 candidates, results in benchmarks/results/tuning_arm_pi.json)
   ehagym/HydraulicArm-v0:
-    k_p: 260.939
-    k_i: 1.30852
+    k_p: 149.262
+    k_i: 19.8299

@@ -22,13 +22,17 @@ f32_printed: false
 sqrt_floor: 1.0e+4
 
 env_overrides:
-  # the arm tuning of blf_dsc_tuned.yaml, copied (poles matched on the arm as well)
+  # the arm tuning of blf_dsc_tuned.yaml, copied (poles matched on the arm as well), with the same
+  # arm model mass m_model (reflected inertia at mid-stroke of the nominal arm)
   ehagym/HydraulicArm-v0:
-    k1: 71.3037
-    k2: 616.165
-    k3: 430.132
-    k4: 703.619
-    W1: 46753.5
-    W3: 208.004
-    W4: 111335
-    K_d: 350.44
+    k1: 100.057
+    k2: 50
+    k3: 344.93
+    k4: 591.056
+    W1: 89.9072
+    W3: 233.884
+    W4: 1.60284e+07
+    K_d: 80.1775
+    per_actuator:
+      - {m_model: 256.696}
+      - {m_model: 50.2469}

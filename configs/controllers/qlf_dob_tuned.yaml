@@ -19,13 +19,17 @@ f32_printed: false
 sqrt_floor: 1.0e+4
 
 env_overrides:
-  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (same protocol, 40 candidates)
+  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md,
+  # 60 candidates, results in benchmarks/results/tuning_arm_qlf_dob.json); m_model as blf_dsc_tuned.yaml
   ehagym/HydraulicArm-v0:
-    k1: 36.864
-    k2: 1067.34
-    k3: 401.752
-    k4: 381.932
-    W1: 56717.8
-    W3: 150.247
-    W4: 93050.8
-    K_d: 226.61
+    k1: 88.5648
+    k2: 1916.98
+    k3: 57.5349
+    k4: 439.397
+    W1: 716.66
+    W3: 5.37856e+06
+    W4: 4.27573e+13
+    K_d: 264.886
+    per_actuator:
+      - {m_model: 256.696}
+      - {m_model: 50.2469}
