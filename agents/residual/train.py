@@ -214,14 +214,16 @@ def plot_learning_curve(out: Path) -> Path | None:
             rows.append((float(v["t"]), float(v["mean_abs_error_mm"]), int(v["l"])))
     if rows:
         rows.sort()
-        steps = np.cumsum([r[2] for r in rows]) * len(list((out / "monitor").glob("*.monitor.csv")))
+        steps = np.cumsum([r[2] for r in rows])  # decisions of all envs, in the order episodes ended
         err = np.array([r[1] for r in rows])
         k = max(1, len(err) // 20)
         smooth = np.convolve(err, np.ones(k) / k, mode="valid")
         axes[1].plot(steps, err, ".", alpha=0.3, label="training episodes")
         axes[1].plot(steps[k - 1:], smooth, "-", label=f"running mean ({k})")
         axes[1].set_yscale("log")
-    axes[1].set_xlabel("decisions (approx., all envs)")
+    axes[1].set_xlabel("decisions (all envs; episodes in the order they ended)")
+    for ax in axes:
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
     axes[1].set_ylabel("episode mean |e| [mm]")
     axes[1].legend(fontsize=8)
     fig.suptitle(out.name)
