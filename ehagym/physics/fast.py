@@ -16,12 +16,23 @@ batched kernels, so every env of a batch may have its own randomized plant).
 
 Kernels
 -------
-eha_rhs(x, u, f_load, P)
-    ``dx/dt`` for a batch ``x (N, 5)``, ``u (N,)``, ``f_load (N,)``, ``P (N, N_PARAMS)``.
-eha_step(x, u, f_load, P, dt, n_sub)
-    One control period for one actuator: ``x (5,)``, ``P (N_PARAMS,)``, returns the new state.
-eha_step_batch(x, u, f_load, P, dt, n_sub)
-    One control period for a batch (``prange`` over envs), returns the new states ``(N, 5)``.
+Single EHA (state (5,), ``P`` from :func:`pack` / :func:`pack_batch`):
+``eha_rhs(x (N, 5), u (N,), f_load (N,), P (N, .))``, ``eha_jac(x, u, f_load, P)``,
+``eha_step(x, u, f_load, P, dt, n_sub, tol=0.0)``, ``eha_step_batch(x, u, f_load, P, dt, n_sub,
+tol=0.0, parallel=None)``.
+
+Coupled arm (state (10,), ``P`` from :func:`pack_arm` / :func:`pack_arm_batch`):
+``arm_rhs(x (N, 10), u (N, 2), f_tip (N, 2), P (N, .))``, ``arm_jac(x, u, f_tip, P)``,
+``arm_step(x, u (2,), f_tip (2,), P, dt, n_sub, tol=0.0)``, ``arm_step_batch(...)``.
+
+Stepping over one control period ``dt`` with the inputs held: ``tol == 0`` gives ``n_sub`` RK4
+sub-steps (the compiled :func:`ehagym.physics.integrate.rk4_hold`); ``tol > 0`` gives
+error-controlled RODAS4 (Hairer & Wanner; linearly implicit, L-stable, order 4 with an embedded
+order-3 estimate; analytic Jacobian in every stiff direction) whose local error stays below ``tol``
+times 1 um / 0.1 bar per step. :data:`DEFAULT_TOL` = 0.1 is the validated setting: within
+0.23 um and 0.011 bar of Radau on the stress steps and the paper's sines of both plants
+(``benchmarks/accuracy.py``, ``tests/test_fast.py``), where RK4 needs a sub-step of 2.5e-6 s.
+Batches below :data:`PARALLEL_MIN` envs run on one thread (``parallel=`` forces either).
 """
 
 from __future__ import annotations
