@@ -52,12 +52,22 @@ if TYPE_CHECKING:
 
 __all__ = [
     "AVAILABLE",
+    "DEFAULT_TOL",
     "N_PARAMS",
+    "N_PARAMS_ARM",
+    "PARALLEL_MIN",
     "UNAVAILABLE_REASON",
+    "arm_jac",
+    "arm_rhs",
+    "arm_step",
+    "arm_step_batch",
+    "eha_jac",
     "eha_rhs",
     "eha_step",
     "eha_step_batch",
     "pack",
+    "pack_arm",
+    "pack_arm_batch",
     "pack_batch",
     "require",
 ]
