@@ -341,8 +341,8 @@ def test_reproduce_arm_table2_shape_and_figures(tmp_path):
                       figures=["ideal"])
     doc = json.loads(out["table2"].read_text())
     assert list(doc["setting"]) == ["ideal", "encoder8bit"]
-    for tab in doc["setting"].values():
-        assert list(tab) == list(R.CONTROLLERS)
+    for setting, tab in doc["setting"].items():
+        assert list(tab) == list(R.CONTROLLERS) + list(R.SETTING_EXTRA_CONTROLLERS.get(setting, ()))
         for arms in tab.values():
             assert list(arms) == ["upper", "fore"]
             for arm in arms.values():

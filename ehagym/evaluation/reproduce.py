@@ -40,6 +40,7 @@ __all__ = [
     "ENV_ID",
     "PAPER_TABLE2",
     "SETTINGS",
+    "SETTING_EXTRA_CONTROLLERS",
     "TABLE2_KEYS",
     "draw_figures",
     "markdown",
@@ -69,6 +70,10 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "ideal": {"sensors": "ideal"},
     "encoder8bit": {"sensors": "encoder8bit"},
 }
+#: Extra controllers run in one setting only (with the default controller list): in
+#: ``encoder8bit`` also ``blf_dsc_bench``, BLF-DSC with the barrier widened to 3 mm for the
+#: encoder's ~1 mm counts (``docs/controllers.md``); ``blf_dsc`` stays the ideal-sensor tuning.
+SETTING_EXTRA_CONTROLLERS: dict[str, tuple[str, ...]] = {"encoder8bit": ("blf_dsc_bench",)}
 
 #: ``table2.json`` index -> (metric of :mod:`metrics`, display factor).
 TABLE2_KEYS: dict[str, tuple[str, float]] = {
@@ -105,7 +110,7 @@ PAPER_TABLE2: dict[str, dict[str, dict[str, float]]] = {
 }
 #: Which paper column each simulated controller is compared with.
 PAPER_COLUMN = {"pi": "PI", "qlf_dob": "QLFDOB", "qlf_dob_matched": "QLFDOB", "blf_dsc": "Proposed",
-                "blf_dsc_paper": "Proposed"}
+                "blf_dsc_paper": "Proposed", "blf_dsc_bench": "Proposed"}
 
 
 def table2(result: EvaluationResult) -> dict[str, dict[str, dict[str, float | None]]]:
@@ -150,7 +155,8 @@ def markdown(tables: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -
         f"`{meta['env_id']}`, nominal plant, paper sines, {meta['payload']} kg payload, "
         f"{meta['episode_length']} s episode, indices on the true error over t >= {meta['transient']} s. "
         "The last three columns are the paper's bench experiment (Table II) for comparison: "
-        "PI ~ `pi`, QLFDOB ~ `qlf_dob`/`qlf_dob_matched`, Proposed ~ `blf_dsc`/`blf_dsc_paper`. "
+        "PI ~ `pi`, QLFDOB ~ `qlf_dob`/`qlf_dob_matched`, Proposed ~ `blf_dsc`/`blf_dsc_paper` (and, with "
+        "the encoder, `blf_dsc_bench`: BLF-DSC with its barrier widened to 3 mm for the ~1 mm counts). "
         "The paper gives no x3bar_min, RMS or violation share (`-`).",
         "",
     ]
@@ -335,7 +341,10 @@ def reproduce(
         base = BASE_ENV_KWARGS if base_env_kwargs is None else base_env_kwargs
         env_kwargs = {**base, **SETTINGS[setting], **dict(env_overrides or {})}
         env_kwargs_all[setting] = env_kwargs
-        res = evaluate(list(controllers), env_id, [SEED], env_kwargs=env_kwargs,
+        names = list(controllers)
+        if tuple(controllers) == CONTROLLERS:
+            names += [c for c in SETTING_EXTRA_CONTROLLERS.get(setting, ()) if c not in names]
+        res = evaluate(names, env_id, [SEED], env_kwargs=env_kwargs,
                        controller_configs=controller_configs, transient=transient, workers=workers,
                        backend=backend, ray_address=ray_address, record=True, progress=progress)
         tables[setting] = table2(res)
