@@ -242,8 +242,10 @@ def test_benchmark_table_shape(tmp_path):
     for r in rows:
         assert r["n"] == 3 and r["ci_low"] <= r["diff_mean"] <= r["ci_high"]
         assert r["diff_mean"] == pytest.approx(r["candidate_mean"] - r["reference_mean"])
+        assert 0 <= r["n_lower"] <= r["n"]
     rmse = [r for r in rows if r["metric"] == "rmse"]
-    assert all(r["diff_mean"] < 0 and r["significant"] for r in rmse)  # BLF-DSC beats PI on both joints
+    # BLF-DSC beats PI on both joints, on every seed
+    assert all(r["diff_mean"] < 0 and r["significant"] and r["n_lower"] == 3 for r in rmse)
     md = paired_markdown(rows)
     assert md.count("\n| b | a |") == len(rows)
     with pytest.raises(ValueError, match="not in the result"):

@@ -55,8 +55,9 @@ def paired_table(
     list of dict
         One row per (pair, actuator, metric): ``candidate``, ``reference``, ``actuator``,
         ``metric``, ``n``, ``reference_mean``, ``candidate_mean``, ``diff_mean``, ``ci_low``,
-        ``ci_high``, ``rel_change`` (``diff_mean / reference_mean``), ``significant`` (CI
-        excludes 0), ``n_failed_candidate``, ``n_failed_reference`` (SI units).
+        ``ci_high``, ``diff_median``, ``n_lower`` (seeds where the candidate's value is lower),
+        ``rel_change`` (``diff_mean / reference_mean``), ``significant`` (CI excludes 0),
+        ``n_failed_candidate``, ``n_failed_reference`` (SI units).
     """
     rows: list[dict[str, Any]] = []
     for cand, ref in pairs:
@@ -84,6 +85,8 @@ def paired_table(
                     "candidate": cand, "reference": ref, "actuator": i, "metric": m, "n": int(d.size),
                     "reference_mean": rm, "candidate_mean": float(c.mean()) if c.size else math.nan,
                     "diff_mean": dm, "ci_low": lo, "ci_high": hi,
+                    "diff_median": float(np.median(d)) if d.size else math.nan,
+                    "n_lower": int((d < 0).sum()),
                     "rel_change": dm / rm if rm not in (0.0,) and math.isfinite(rm) else math.nan,
                     "significant": bool(d.size > 1 and (lo > 0.0 or hi < 0.0)),
                     "n_failed_candidate": int(n_fail_c), "n_failed_reference": int(n_fail_r),
@@ -95,8 +98,9 @@ def paired_markdown(rows: Sequence[dict[str, Any]], title: str = "") -> str:
     """Markdown table of :func:`paired_table` rows (display units of each metric)."""
     lines = [title, ""] if title else []
     lines += [
-        "| candidate | vs | actuator | metric | n | reference | candidate | change [95 % CI] | relative |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| candidate | vs | actuator | metric | n | reference | candidate | change [95 % CI] | relative "
+        "| median change | lower on |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         spec = METRICS[r["metric"]]
@@ -110,9 +114,12 @@ def paired_markdown(rows: Sequence[dict[str, Any]], title: str = "") -> str:
         lines.append(
             f"| {r['candidate']} | {r['reference']} | {r['actuator']} | {r['metric']} ({spec.display_unit}) "
             f"| {r['n']} | {f(r['reference_mean'])} | {f(r['candidate_mean'])} "
-            f"| {f(r['diff_mean'])} [{f(r['ci_low'])}, {f(r['ci_high'])}]{star} | {rel} |"
+            f"| {f(r['diff_mean'])} [{f(r['ci_low'])}, {f(r['ci_high'])}]{star} | {rel} "
+            f"| {f(r['diff_median'])} | {r['n_lower']}/{r['n']} |"
         )
-    lines += ["", "`*`: the 95 % bootstrap CI of the paired difference excludes zero."]
+    lines += ["", "Means over the seeds both controllers finished (feasible episodes); `*`: the 95 % "
+              "bootstrap CI of the mean paired difference excludes zero; *lower on*: seeds where the "
+              "candidate's value is lower (for every metric here, lower is better)."]
     return "\n".join(lines)
 
 
