@@ -258,3 +258,18 @@ def test_residual_modules_import_without_torch():
             "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_committed_pi_residual_loads_and_beats_pi():
+    from pathlib import Path
+
+    from ehagym.evaluation.runner import evaluate
+
+    path = Path(__file__).resolve().parents[1] / "models" / "residual_pi_sac"
+    if not (path / "model.zip").is_file():
+        pytest.skip("models/residual_pi_sac is not committed")
+    label = f"residual:{path}"
+    res = evaluate(["pi", label], ENV, [0], env_kwargs={"randomize": True, "episode_length": 1.5}, workers=1)
+    pi, rl = res.episode("pi", 0), res.episode(label, 0)
+    assert rl.status == "ok"
+    assert rl.actuators[0].rmse < pi.actuators[0].rmse  # measured on 91/91 held-out seeds (docs/rl.md)
