@@ -273,3 +273,18 @@ def test_committed_pi_residual_loads_and_beats_pi():
     pi, rl = res.episode("pi", 0), res.episode(label, 0)
     assert rl.status == "ok"
     assert rl.actuators[0].rmse < pi.actuators[0].rmse  # measured on 91/91 held-out seeds (docs/rl.md)
+
+
+def test_seed_fixes_the_run(tmp_path):
+    from stable_baselines3 import SAC
+
+    from agents.residual.train import train
+
+    preds = []
+    for name in ("a", "b"):
+        cfg = tiny_config(tmp_path, train__total_timesteps=120, train__out=str(tmp_path / name))
+        train(cfg)
+        model = SAC.load(tmp_path / name / "model.zip", device="cpu")
+        obs = np.random.default_rng(2).normal(size=(6, model.observation_space.shape[0])).astype(np.float32)
+        preds.append(model.predict(obs, deterministic=True)[0])
+    assert np.array_equal(preds[0], preds[1]) and np.any(preds[0] != 0)
