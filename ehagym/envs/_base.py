@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -28,7 +29,7 @@ def validate_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
         raise ValueError(f"action must be a numeric array of shape {shape}, got {action!r}") from err
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got shape {a.shape}: {action!r}")
-    if not np.isfinite(a).all():
+    if not (all(map(math.isfinite, a.tolist())) if a.ndim == 1 and a.size <= 16 else np.isfinite(a).all()):
         raise ValueError(
             f"action must be finite (no NaN or inf), got {action!r}; it never reaches the physics"
         )
@@ -142,12 +143,17 @@ class HydraulicEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         a = validate_action(action, self.action_space.shape)
         if self._episode is None:
             raise RuntimeError("call reset() before step()")
-        obs, reward, terminated, truncated, info = self._sim.step(a[None])
-        info = unbatch(info)
+        sim = self._sim
+        if sim.lean:
+            obs1, reward1, term1, trunc1, info = sim.step_single(a)
+        else:
+            obs, reward, terminated, truncated, info = sim.step(a[None])
+            info = unbatch(info)
+            obs1, reward1, term1, trunc1 = obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0])
         self._last_info = info
         if self.render_mode == "human":
             self.render()
-        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+        return obs1, reward1, term1, trunc1, info
 
     def render(self) -> NDArray[np.uint8] | None:
         """Draw the current state (``rgb_array``: returns an ``(H, W, 3)`` uint8 image)."""

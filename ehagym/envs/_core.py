@@ -217,6 +217,13 @@ class PlantModel:
         """Return ``y, ydot, p_a, p_b, x_v`` each ``(N, n_act)`` and ``q`` (joint angles or ``None``)."""
         raise NotImplementedError
 
+    def outputs1(self, x: list[float]) -> tuple[list[float], ...]:
+        """:meth:`outputs` of one state given as a list: ``y, ydot, p_a, p_b, x_v`` lists, ``q`` or ``None``.
+
+        Must give the same numbers as :meth:`outputs` (the lean single-env step uses it).
+        """
+        raise NotImplementedError
+
 
 def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
     """Validate ``reset(options=...)``; unknown keys or bad values raise :class:`ValueError` naming them."""
@@ -301,6 +308,18 @@ class BatchSim:
         self._y_prev = np.zeros((n, na))
         self._ydot_prev = np.zeros((n, na))
         self._no_reason = np.full(n, "", dtype="<U10")
+        self._feas = np.zeros(n)  # feasibility margin of each env's episode
+        self._env0 = np.array([0])
+        self._ideal = self.sensors.config.ideal
+        #: Use the lean single-env step (:meth:`step_single`); ``False`` forces the batched path.
+        self.lean = True
+        self._lean_consts = (
+            self.u_max.tolist(),
+            layout.SCALE.tolist(),
+            layout.HIGH.tolist(),
+            lo.tolist(),
+            hi.tolist(),
+        )
         self._inv_n = 1.0 / na
         self._dirty: set[int] = set()
         self._synced = False
@@ -358,6 +377,7 @@ class BatchSim:
             ep = self.model.draw_episode(rng, cfg)
         ep.record["start"] = start
         self.episodes[i] = ep
+        self._feas[i] = ep.feasibility_margin
         self._dirty.add(i)
         self.stepper.reset_envs([i])
         self.k[i] = 0
@@ -415,8 +435,8 @@ class BatchSim:
         raw[..., 10] = meas["y"] - y_d
         raw[..., 11] = self.a_prev[envs]
         raw /= self.scale
-        n_clip = np.count_nonzero(np.abs(raw) > self.high, axis=(1, 2))
-        np.clip(raw, -self.high, self.high, out=raw)
+        n_clip = np.count_nonzero((np.abs(raw) > self.high).reshape(len(envs), -1), axis=1)
+        np.minimum(np.maximum(raw, -self.high, out=raw), self.high, out=raw)
         obs = raw.reshape(len(envs), -1).astype(np.float32)
         e = out["y"] - y_d
         x3bar = out["p_a"] - self.v[envs] * out["p_b"]
@@ -435,7 +455,7 @@ class BatchSim:
                 "x3bar_upper": x3bar - self.x3bar_hi,
                 "x3bar_lower": self.x3bar_lo - x3bar,
             },
-            "feasibility_margin": np.array([self.episodes[int(i)].feasibility_margin for i in envs]),
+            "feasibility_margin": self._feas[envs],
             "n_clipped_obs": n_clip,
         }
         return obs, info, out
@@ -462,7 +482,7 @@ class BatchSim:
         self._sync_params()
         cfg = self.cfg
         envs = np.arange(self.N)
-        a = np.clip(actions, -1.0, 1.0)
+        a = np.minimum(np.maximum(actions, -1.0), 1.0)  # np.clip for finite actions, without its dispatch
         u = a * self.u_max
         load = self.load(envs)
         x_old = self.x
@@ -528,6 +548,168 @@ class BatchSim:
             "termination": r_term,
         }
         info["termination_reason"] = reason
+        return obs, reward, terminated, truncated, info
+
+
+    # ---- lean single-env step ---------------------------------------------------------------
+    def step_single(self, action: Array) -> tuple[Array, float, bool, bool, dict[str, Any]]:
+        """One control period of a batch of one with the action ``(n_act,)`` (finite).
+
+        The same arithmetic as :meth:`step` followed by :func:`unbatch` (the same numbers, bit for
+        bit, and the same info entries and types), done on Python floats and 1-D arrays instead of
+        ``(1, ...)`` batch arrays: a single env's step is dominated by per-call overhead, not by
+        arithmetic. Returns ``obs (n_obs,) float32, reward, terminated, truncated, info``.
+        """
+        if self.N != 1:
+            raise ValueError("step_single needs a batch of one env")
+        if self._dirty:
+            self._sync_params()
+        cfg = self.cfg
+        model = self.model
+        na = model.n_actuators
+        u_max, scale, high, lo, hi = self._lean_consts
+        n_fields = layout.N_FIELDS
+        al = [min(max(v, -1.0), 1.0) for v in action.tolist()]
+        ul = [al[j] * u_max[j] for j in range(na)]
+        a = np.array([al])
+        k = int(self.k[0])
+        off = k - int(self._load_k0[0])
+        if off < 0 or off >= _BLOCK:
+            self._refill(self._env0, "load")
+            off = k - int(self._load_k0[0])
+        load = self._load[0, off].copy()
+        x_old = self.x
+        x_new = self.stepper.step_single(x_old[0], np.array(ul), load)
+        xl = x_new.tolist()
+        bad = not all(map(math.isfinite, xl))
+        if bad:  # keep the last finite state; the episode ends
+            x_new = x_old[0].copy()
+            xl = x_new.tolist()
+        self.x = x_new.reshape(1, -1)
+        k += 1
+        self.k[0] = k
+        a_prev = self.a_prev[0].tolist()
+        self.a_prev = a
+        # observation (as _observe)
+        y, yd, pa, pb, xv, q = model.outputs1(xl)
+        off = k - int(self._ref_k0[0])
+        if off < 0 or off >= _BLOCK:
+            self._refill(self._env0, "ref")
+            off = k - int(self._ref_k0[0])
+        ref = self._ref[0, off].copy()  # (5, na)
+        rl = ref.tolist()
+        y_d = rl[0]
+        if self._ideal:
+            ym, ydm, pam, pbm = y, yd, pa, pb
+        else:
+            m = self.sensors.measure(
+                np.array([y]), np.array([yd]), np.array([pa]), np.array([pb]),
+                None if q is None else np.array([q]), self._env0, True,
+            )
+            ym, ydm, pam, pbm = (m[name][0].tolist() for name in ("y", "ydot", "p_a", "p_b"))
+        # one pass over the actuators: observation, constraint values, termination flags and the
+        # reward sums (left to right from the first actuator, like numpy's sum of a short row)
+        v = self.v[0].tolist()
+        hs = self.half_stroke[0].tolist()
+        y_prev = self._y_prev[0].tolist()
+        yd_prev = self._ydot_prev[0].tolist()
+        w = cfg.reward
+        k_c1, es = cfg.k_c1, w.error_scale
+        tol_stop, v_imp, p_cav = cfg.end_stop_tolerance, cfg.impact_speed, cfg.cavitation_pressure
+        r0, r1, r2, r3, r4 = rl
+        vals: list[float] = []
+        e: list[float] = []
+        x3bar: list[float] = []
+        z1: list[float] = []
+        xu: list[float] = []
+        xlo: list[float] = []
+        n_clip = 0
+        stop = cav = False
+        s_trk = s_aa = s_dd = s_viol = 0.0
+        for j in range(na):
+            yj, ydj, paj, pbj, aj = y[j], yd[j], pa[j], pb[j], al[j]
+            ymj = ym[j]
+            row = (ymj, ydm[j], pam[j], pbm[j], xv[j], r0[j], r1[j], r2[j], r3[j], r4[j], ymj - y_d[j], aj)
+            for f in range(n_fields):
+                r = row[f] / scale[f]
+                h = high[f]
+                if r > h:
+                    r = h
+                    n_clip += 1
+                elif r < -h:
+                    r = -h
+                    n_clip += 1
+                vals.append(r)
+            ej = yj - y_d[j]
+            xb = paj - v[j] * pbj
+            zj = abs(ej) - k_c1
+            uj = xb - hi[j]
+            lj = lo[j] - xb
+            e.append(ej)
+            x3bar.append(xb)
+            z1.append(zj)
+            xu.append(uj)
+            xlo.append(lj)
+            # termination (as step)
+            sg = (yj > 0.0) - (yj < 0.0)
+            pen = abs(yj) - hs[j]
+            if (
+                pen > tol_stop
+                or (pen > 0.0 and sg * ydj > v_imp)
+                or (pen > 0.0 and abs(y_prev[j]) <= hs[j] and sg * yd_prev[j] > v_imp)
+            ):
+                stop = True
+            if min(paj, pbj) < p_cav:
+                cav = True
+            # reward terms
+            t_trk = min(abs(ej) / es, 1.0)
+            t_aa = aj * aj
+            dj = 0.5 * (aj - a_prev[j])
+            t_dd = dj * dj
+            t_viol = float(zj > 0.0) + (uj > 0.0) + (lj > 0.0)
+            if j == 0:
+                s_trk, s_aa, s_dd, s_viol = t_trk, t_aa, t_dd, t_viol
+            else:
+                s_trk, s_aa, s_dd, s_viol = s_trk + t_trk, s_aa + t_aa, s_dd + t_dd, s_viol + t_viol
+        obs = np.array(vals, dtype=np.float32)
+        self._y_prev[0] = y
+        self._ydot_prev[0] = yd
+        terminated = bad or stop or cav
+        truncated = k >= self.max_steps
+        reason = "non_finite" if bad else "end_stop" if stop else "cavitation" if cav else ""
+        inv_n = self._inv_n
+        r_track = -w.tracking * (s_trk * inv_n)
+        r_action = -w.action * (s_aa * inv_n)
+        r_smooth = -w.smoothness * (s_dd * inv_n)
+        r_constraint = -w.constraint * (s_viol * (inv_n / 3.0))
+        r_term = -w.step_bound * max(self.max_steps - k, 0) if terminated else 0.0
+        reward = r_track + r_action + r_smooth + r_constraint + r_term
+        # the per-actuator info entries: rows of one array (one allocation instead of twelve)
+        b = np.array([y, yd, e, x3bar, ym, ydm, pam, pbm, z1, xu, xlo, ul])
+        info: dict[str, Any] = {
+            "t": k * self.dt,
+            "true_state": x_new.copy(),
+            "y": b[0],
+            "ydot": b[1],
+            "y_d": ref[0].copy(),
+            "reference": ref,
+            "e": b[2],
+            "x3bar": b[3],
+            "measured": {"y": b[4], "ydot": b[5], "p_a": b[6], "p_b": b[7]},
+            "constraints": {"z1": b[8], "x3bar_upper": b[9], "x3bar_lower": b[10]},
+            "feasibility_margin": float(self._feas[0]),
+            "n_clipped_obs": n_clip,
+            "u": b[11],
+            "load_force": load,
+            "reward_terms": {
+                "tracking": r_track,
+                "action": r_action,
+                "smoothness": r_smooth,
+                "constraint": r_constraint,
+                "termination": r_term,
+            },
+            "termination_reason": reason,
+        }
         return obs, reward, terminated, truncated, info
 
 

@@ -227,9 +227,9 @@ class Stepper:
         -------
         ndarray, shape (N, n_state)
         """
+        if self._fast is not None:  # compiled kernels: no numpy floating-point warnings to silence
+            return self._step_fast(x, u, load)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
-            if self._fast is not None:
-                return self._step_fast(x, u, load)
             if self.plant == "eha":
                 from ehagym.physics import eha
 
@@ -243,6 +243,23 @@ class Stepper:
             x_new, h_next, _ = integrate.dopri_hold(f, x, self.dt, self._h, ATOL[self.plant], *args)
             self._h = np.where(np.isfinite(h_next) & (h_next > 0.0), h_next, self.dt / self.n_sub)
             return x_new
+
+    def step_single(self, x: Array, u: Array, load: Array) -> Array:
+        """:meth:`step` of one env: ``x (n_state,)``, ``u (n_act,)``, ``load (n_load,)`` -> ``(n_state,)``."""
+        f = self._fast
+        if f is None:
+            return self.step(x[None], u[None], load[None])[0]
+        P = self._packed
+        assert P is not None
+        tol = float(f.DEFAULT_TOL) if self.integrator == "adaptive" else 0.0
+        x = np.ascontiguousarray(x, dtype=float)
+        if self.plant == "eha":
+            return f.eha_step(x, float(u[0]), float(load[0]), P[0], self.dt, self.n_sub, tol)
+        if not (u.flags.c_contiguous and u.dtype == np.float64):
+            u = np.ascontiguousarray(u, dtype=float)
+        if not (load.flags.c_contiguous and load.dtype == np.float64):
+            load = np.ascontiguousarray(load, dtype=float)
+        return f.arm_step(x, u, load, P[0], self.dt, self.n_sub, tol)
 
     def _step_fast(self, x: Array, u: Array, load: Array) -> Array:
         f = self._fast

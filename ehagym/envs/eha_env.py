@@ -186,6 +186,9 @@ class EHAModel(PlantModel):
             "q": None,
         }
 
+    def outputs1(self, x: list[float]) -> tuple[Any, ...]:  # noqa: D102
+        return [x[0]], [x[1]], [x[2]], [x[3]], [x[4]], None
+
 
 def _build(
     *,

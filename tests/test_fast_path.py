@@ -1,0 +1,99 @@
+"""The lean single-env step (``BatchSim.step_single``) against the batched path it shortcuts.
+
+``HydraulicEnv.step`` takes the lean path by default; ``env.unwrapped._sim.lean = False`` forces
+the batched ``BatchSim.step`` + ``unbatch`` (the path the vector env runs). Both must give the same
+trajectories bit for bit: observations, rewards, flags and every info entry, with its type.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ehagym
+
+IDS = [i for i in ehagym.ENV_IDS if i in gym.registry]
+
+
+def _same(a: Any, b: Any, where: str) -> None:
+    assert type(a) is type(b), f"{where}: {type(a).__name__} vs {type(b).__name__}"
+    if isinstance(a, dict):
+        assert list(a) == list(b), f"{where}: keys {list(a)} vs {list(b)}"
+        for k in a:
+            _same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape, f"{where}: {a.dtype}{a.shape} vs {b.dtype}{b.shape}"
+        # bitwise: the same float64 / float32 words (NaN-safe, signed zeros count)
+        assert a.tobytes() == b.tobytes(), f"{where}: {a} vs {b}"
+    elif isinstance(a, float):
+        assert np.float64(a).tobytes() == np.float64(b).tobytes(), f"{where}: {a!r} vs {b!r}"
+    else:
+        assert a == b, f"{where}: {a!r} vs {b!r}"
+
+
+def _rollout(env_id: str, lean: bool, n_steps: int, backend: str, **kwargs: Any) -> list[tuple]:
+    env = gym.make(env_id, backend=backend, episode_length=0.12, **kwargs)
+    env.unwrapped._sim.lean = lean
+    rng = np.random.default_rng(3)
+    out = []
+    obs, info = env.reset(seed=11)
+    ends = 0
+    for k in range(n_steps):
+        # saturating actions most of the time (end stops, cavitation), some gentle ones
+        scale = 3.0 if k % 50 < 40 else 0.2
+        a = (scale * rng.uniform(-1.0, 1.0, env.action_space.shape)).astype(np.float32)
+        step = env.step(a)
+        out.append(step)
+        if step[2] or step[3]:
+            ends += 1
+            out.append(env.reset())
+    env.close()
+    assert ends >= 2  # episode ends (termination or truncation) are part of the comparison
+    return out
+
+
+def _backends(env_id: str) -> list[tuple[str, int]]:
+    from ehagym.physics import fast
+
+    # the numpy reference path is ~100x slower under saturating actions: a short run there
+    runs = [("numpy", 260 if env_id.endswith("EHA-v0") else 0)]
+    if fast.AVAILABLE:
+        runs.append(("numba", 600))
+    return [(b, n) for b, n in runs if n > 0]
+
+
+@pytest.mark.parametrize("sensors", [None, "bench"])
+@pytest.mark.parametrize("randomize", [False, True])
+@pytest.mark.parametrize("env_id", IDS)
+def test_lean_step_matches_batched_step(env_id: str, randomize: bool, sensors: str | None) -> None:
+    for backend, n in _backends(env_id):
+        kw: dict[str, Any] = {"randomize": randomize}
+        if sensors is not None:
+            kw["sensors"] = sensors
+        lean = _rollout(env_id, True, n, backend, **kw)
+        ref = _rollout(env_id, False, n, backend, **kw)
+        assert len(lean) == len(ref)
+        for k, (a, b) in enumerate(zip(lean, ref, strict=True)):
+            assert len(a) == len(b)
+            for j, (x, y) in enumerate(zip(a, b, strict=True)):
+                _same(x, y, f"{backend} step {k} item {j}")
+
+
+def test_lean_step_is_the_default() -> None:
+    env = gym.make("ehagym/EHA-v0")
+    env.reset(seed=0)
+    sim = env.unwrapped._sim
+    assert sim.lean
+    calls = []
+    orig = sim.step_single
+
+    def spy(a: Any) -> Any:
+        calls.append(1)
+        return orig(a)
+
+    sim.step_single = spy
+    env.step(env.action_space.sample())
+    assert calls == [1]
