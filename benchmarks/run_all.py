@@ -37,6 +37,11 @@ def table(res: dict) -> str:
     lines.append(f"Run: {meta.get('date', '?')}, {meta.get('cpu', '?')}, {meta.get('cpus', '?')} cores, "
                  f"load average {meta.get('loadavg_start', '?')} at start (the box is shared). Rates are "
                  "per CPU second of this process (what a quiet core gives); vector rates are per core.")
+    if "envs_rerun" in meta:
+        e = meta["envs_rerun"]
+        lines[-1] += (f" The environment rows were re-run on {e['date']} (load average "
+                      f"{e['loadavg_start']} at start) after the env-side speed-up; the other blocks are "
+                      "from the run above.")
     acc = res.get("accuracy", {})
     if "cases" in acc:
         lines += ["", "**Accuracy against Radau (rtol 1e-10), largest error over the run**", "",
