@@ -36,7 +36,44 @@ def validate_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
     return a
 
 
-class HydraulicEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+class EnvAttributes:
+    """Attributes the controllers and the harness read, shared by the single and the vector envs.
+
+    Needs ``self._cfg`` (:class:`EnvConfig`), ``self._model`` (:class:`PlantModel`) and
+    ``self._sim`` (:class:`BatchSim`).
+    """
+
+    _cfg: EnvConfig
+    _model: PlantModel
+    _sim: BatchSim
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return self._cfg.control_period
+
+    @property
+    def n_actuators(self) -> int:
+        """Number of actuators (1: single EHA, 2: arm)."""
+        return self._model.n_actuators
+
+    @property
+    def nominal_actuator_params(self) -> tuple[EHAParams, ...]:
+        """Nominal Table I model of each actuator, as the paper's controller sees it (never the truth)."""
+        return self._model.nominal_actuator_params
+
+    @property
+    def k_c1(self) -> float:
+        """Configured position-error barrier ``k_c1`` [m]."""
+        return self._cfg.k_c1
+
+    @property
+    def x3bar_bounds(self) -> tuple[float, float]:
+        """Configured load-pressure bounds ``(lower, upper)`` [Pa]: Remark 4's, ``x3bar_margin`` inside."""
+        return float(self._sim.x3bar_lo.max()), float(self._sim.x3bar_hi.min())
+
+
+class HydraulicEnv(EnvAttributes, gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     """Common machinery of the hydraulic environments (see :class:`ehagym.envs.eha_env.EHAEnv`)."""
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -62,32 +99,6 @@ class HydraulicEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         state = dict(self.__dict__)
         state["_renderer"] = None  # windows and surfaces do not pickle
         return state
-
-    # ---- attributes the controllers and the harness use ----------------------------------------
-    @property
-    def dt(self) -> float:
-        """Control period [s]."""
-        return self._cfg.control_period
-
-    @property
-    def n_actuators(self) -> int:
-        """Number of actuators (1: single EHA, 2: arm)."""
-        return self._model.n_actuators
-
-    @property
-    def nominal_actuator_params(self) -> tuple[EHAParams, ...]:
-        """Nominal Table I model of each actuator, as the paper's controller sees it (never the truth)."""
-        return self._model.nominal_actuator_params
-
-    @property
-    def k_c1(self) -> float:
-        """Configured position-error barrier ``k_c1`` [m]."""
-        return self._cfg.k_c1
-
-    @property
-    def x3bar_bounds(self) -> tuple[float, float]:
-        """Configured load-pressure bounds ``(lower, upper)`` [Pa]: Remark 4's, ``x3bar_margin`` inside."""
-        return float(self._sim.x3bar_lo.max()), float(self._sim.x3bar_hi.min())
 
     @property
     def max_steps(self) -> int:

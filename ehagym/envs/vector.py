@@ -37,9 +37,8 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from ehagym.envs import layout
-from ehagym.envs._base import validate_action
+from ehagym.envs._base import EnvAttributes, validate_action
 from ehagym.envs._core import BatchSim, EnvConfig, PlantModel, parse_reset_options
-from ehagym.physics.params import EHAParams
 
 __all__ = ["EHAVectorEnv", "HydraulicArmVectorEnv", "HydraulicVectorEnv"]
 
@@ -59,7 +58,7 @@ def _zero_rows(d: dict[str, Any], idx: NDArray[np.intp]) -> None:
         v[idx] = 0.0
 
 
-class HydraulicVectorEnv(VectorEnv):
+class HydraulicVectorEnv(EnvAttributes, VectorEnv):
     """Batched environment over a :class:`~ehagym.envs._core.PlantModel` (see the module docstring)."""
 
     metadata: dict[str, Any] = {
@@ -101,32 +100,7 @@ class HydraulicVectorEnv(VectorEnv):
         self._renderers: list[Any] | None = None
         self._last_info: dict[str, Any] | None = None
 
-    # ---- attributes (as the single env) ----------------------------------------------------------
-    @property
-    def dt(self) -> float:
-        """Control period [s]."""
-        return self._cfg.control_period
-
-    @property
-    def n_actuators(self) -> int:
-        """Actuators per sub-env."""
-        return self._model.n_actuators
-
-    @property
-    def nominal_actuator_params(self) -> tuple[EHAParams, ...]:
-        """Nominal Table I model of each actuator (never the randomized truth)."""
-        return self._model.nominal_actuator_params
-
-    @property
-    def k_c1(self) -> float:
-        """Configured position-error barrier [m]."""
-        return self._cfg.k_c1
-
-    @property
-    def x3bar_bounds(self) -> tuple[float, float]:
-        """Configured load-pressure bounds ``(lower, upper)`` [Pa]."""
-        return float(self._sim.x3bar_lo.max()), float(self._sim.x3bar_hi.min())
-
+    # ---- attributes: dt, n_actuators, nominal_actuator_params, k_c1, x3bar_bounds (EnvAttributes)
     @property
     def max_steps(self) -> int:
         """Control steps per episode."""

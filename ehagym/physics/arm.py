@@ -58,6 +58,7 @@ from pydantic import ConfigDict, Field, model_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics.params import ParameterError, params_from_dict
+from ehagym.physics.params import bounded_field as _f
 
 __all__ = [
     "ArmParams",
@@ -85,15 +86,6 @@ Array = NDArray[np.float64]
 
 _CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
 _DEG = math.pi / 180.0
-
-
-def _f(default: float, lo: float | None, hi: float | None, doc: str, *, open_lo: bool = True) -> Any:
-    kw: dict[str, float] = {}
-    if lo is not None:
-        kw["gt" if open_lo else "ge"] = lo
-    if hi is not None:
-        kw["le"] = hi
-    return Field(default=default, description=doc, **kw)
 
 
 @dataclass(config=_CFG)

@@ -22,6 +22,7 @@ __all__ = [
     "EHAParams",
     "ParameterError",
     "PAPER_CONFIG",
+    "bounded_field",
     "load_yaml",
     "params_from_dict",
 ]
@@ -35,7 +36,9 @@ class ParameterError(ValueError):
     """A parameter or configuration value is unknown, of the wrong type, or out of its range."""
 
 
-def _f(default: float, lo: float | None, hi: float | None, doc: str, *, open_lo: bool = True) -> Any:
+def bounded_field(
+    default: float, lo: float | None, hi: float | None, doc: str, *, open_lo: bool = True
+) -> Any:
     """Build a constrained float field with its unit and physical range in the description."""
     kw: dict[str, float] = {}
     if lo is not None:
@@ -43,6 +46,9 @@ def _f(default: float, lo: float | None, hi: float | None, doc: str, *, open_lo:
     if hi is not None:
         kw["le"] = hi
     return Field(default=default, description=doc, **kw)
+
+
+_f = bounded_field
 
 
 @dataclass(config=_CFG)
