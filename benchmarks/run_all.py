@@ -100,6 +100,14 @@ def table(res: dict) -> str:
                          f"{ray['ray_overhead_s_per_episode'] * 1e3:.0f} ms per episode "
                          f"(local processes: {ray['local_processes_overhead_s_per_episode'] * 1e3:.0f} ms); "
                          f"ray.init {ray['ray_init_s']:.1f} s.")
+    vr = res.get("vector_ratio")
+    if vr:
+        lines += ["", "**Vector env per-env cost, N = 256 against N = 1** (`vector_ratio.py`; tracking = a "
+                  "vectorized P law on the measured errors, random = uniform actions)", "",
+                  "| env:regime | us per env step, N = 1 | N = 256 | ratio |", "|---|---|---|---|"]
+        for k, v in vr.items():
+            lines.append(f"| {k} | {v['us_per_env_step_n1']:.1f} | {v['us_per_env_step_n256']:.1f} | "
+                         f"{v['ratio_n256_over_n1']:.3f} |")
     return "\n".join(lines)
 
 
@@ -125,6 +133,7 @@ def main() -> None:
     import envs
     import kernels
     import ray_overhead
+    import vector_ratio
 
     old = json.loads(args.out.read_text()) if args.out.exists() else {}
     meta = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "python": sys.version.split()[0],
@@ -147,6 +156,8 @@ def main() -> None:
     res["envs"] = envs.main(args.quick)
     args.out.write_text(json.dumps(res, indent=1))
     print(f"envs done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+    res["vector_ratio"] = vector_ratio.main(args.quick)
+    args.out.write_text(json.dumps(res, indent=1))
     res["ray"] = {"skipped": "--skip-ray"} if args.skip_ray else ray_overhead.main()
     res["meta"]["loadavg_end"] = [round(v, 1) for v in os.getloadavg()]
     res["meta"]["total_s"] = time.perf_counter() - t0
