@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ehagym.physics.params import EHAParams
+from ehagym.scenario._specs import spec_from_dict
 
 __all__ = [
     "DEFAULT_EHA_LOAD",
@@ -294,24 +295,7 @@ def load_from_dict(data: dict[str, Any] | Load) -> Load:
     """
     if isinstance(data, Load):
         return data
-    if not isinstance(data, dict):
-        raise ValueError(f"a load must be a dict with a 'type' key or a Load, got {type(data).__name__}")
-    d = dict(data)
-    kind = d.pop("type", None)
-    if kind not in _REGISTRY:
-        raise ValueError(f"load 'type' must be one of {sorted(_REGISTRY)}, got {kind!r}")
-    cls = _REGISTRY[kind]
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(d) - set(names))
-    if unknown:
-        raise ValueError(f"load of type {kind!r}: unknown key(s) {unknown}; valid keys are {names}")
-    for k, v in list(d.items()):
-        if isinstance(v, list):
-            d[k] = tuple(v)
-    try:
-        return cls(**d)
-    except TypeError as err:
-        raise ValueError(f"load of type {kind!r}: {err}") from None
+    return spec_from_dict(data, _REGISTRY, "load")
 
 
 # ---- single-EHA inverse dynamics ---------------------------------------------------------------

@@ -49,6 +49,8 @@ import numpy as np
 from numpy.polynomial import polynomial as _poly
 from numpy.typing import ArrayLike, NDArray
 
+from ehagym.scenario._specs import spec_from_dict
+
 __all__ = [
     "HALF_WINDOW",
     "PRESETS",
@@ -537,26 +539,7 @@ def reference_from_dict(data: dict[str, Any] | Reference) -> Reference:
     """
     if isinstance(data, Reference):
         return data
-    if not isinstance(data, dict):
-        raise ValueError(
-            f"a reference must be a dict with a 'type' key or a Reference, got {type(data).__name__}"
-        )
-    d = dict(data)
-    kind = d.pop("type", None)
-    if kind not in _REGISTRY:
-        raise ValueError(f"reference 'type' must be one of {sorted(_REGISTRY)}, got {kind!r}")
-    cls = _REGISTRY[kind]
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(d) - set(names))
-    if unknown:
-        raise ValueError(f"reference of type {kind!r}: unknown key(s) {unknown}; valid keys are {names}")
-    for k, v in list(d.items()):
-        if isinstance(v, list):
-            d[k] = tuple(v)
-    try:
-        return cls(**d)
-    except TypeError as err:
-        raise ValueError(f"reference of type {kind!r}: {err}") from None
+    return spec_from_dict(data, _REGISTRY, "reference")
 
 
 def paper_references(n_actuators: int = 2, half_window: float = HALF_WINDOW) -> tuple[Sine, ...]:
