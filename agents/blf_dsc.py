@@ -39,8 +39,10 @@ from pydantic.dataclasses import dataclass
 
 from agents.base import CONFIG_CFG, P_A, P_B, X_V, Y_D, YD1, YDOT, ActuatorController, Meas, Y
 from agents.blocks import (
+    BacksteppingConfig,
     DisturbanceObserver,
     DynamicSurface,
+    Pos,
     ProjectedEstimator,
     StrictFeedback,
     blf_asym,
@@ -51,14 +53,13 @@ from agents.blocks import (
 
 __all__ = ["BLFDSCConfig", "BLFDSCController"]
 
-Pos = Annotated[float, Field(gt=0.0, le=1e20)]
 NonNeg = Annotated[float, Field(ge=0.0, le=1e12)]
 Big = Annotated[float, Field(gt=0.0, le=1e30)]
 Theta = tuple[float, float, float, float]
 
 
 @dataclass(config=CONFIG_CFG)
-class BLFDSCConfig:
+class BLFDSCConfig(BacksteppingConfig):
     """Configuration of :class:`BLFDSCController` (see ``configs/controllers/blf_dsc_*.yaml``).
 
     Attributes
@@ -120,16 +121,6 @@ class BLFDSCConfig:
         inertia at mid-stroke of the nominal arm (:func:`agents.base.arm_reflected_masses`).
     """
 
-    length_unit: Literal["m", "mm"] = "mm"
-    pressure_unit: Literal["Pa", "bar", "MPa"] = "MPa"
-    m_model: Annotated[float, Field(gt=0.0, le=1e5)] | None = None
-    k1: Pos = 5000.0
-    k2: Pos = 500.0
-    k3: Pos = 10.0
-    k4: Pos = 1.0
-    W1: Pos = 1.0
-    W3: Pos = 1.0
-    W4: Pos = 1.0
     normalize_barriers: bool = False
     k_c1: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
     barrier_z3: Literal["paper", "bounds"] = "paper"
@@ -148,9 +139,6 @@ class BLFDSCConfig:
     tau: tuple[Pos, Pos, Pos] = (1e-3, 1e-3, 1e-3)
     dsc_discretization: Literal["foh", "zoh"] = "foh"
     s_sign_printed: bool = False
-    tanh_k: Pos = 1000.0
-    f32_printed: bool = False
-    sqrt_floor: Annotated[float, Field(gt=0.0, le=1e6)] = 1e4
 
     def __post_init__(self) -> None:
         for i in range(4):

@@ -24,8 +24,40 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Annotated, Literal
 
+from pydantic import Field
+from pydantic.dataclasses import dataclass as pydantic_dataclass
+
+from agents.base import CONFIG_CFG
 from ehagym.physics.params import EHAParams
+
+#: A positive gain or weight (controller configs).
+Pos = Annotated[float, Field(gt=0.0, le=1e20)]
+
+
+@pydantic_dataclass(config=CONFIG_CFG)
+class BacksteppingConfig:
+    """Fields shared by the configs of the two model-based controllers (QLF-DOB, BLF-DSC).
+
+    The unit system the law computes in, the model mass, the backstepping gains ``k1..k4`` and
+    Lyapunov weights ``W1, W3, W4``, the smoothed sign's slope ``tanh_k`` [1/m], the ``f32``
+    variant and the ``g3`` square-root floor [Pa]; each subclass documents them with its own.
+    """
+
+    length_unit: Literal["m", "mm"] = "mm"
+    pressure_unit: Literal["Pa", "bar", "MPa"] = "MPa"
+    m_model: Annotated[float, Field(gt=0.0, le=1e5)] | None = None
+    k1: Pos = 5000.0
+    k2: Pos = 500.0
+    k3: Pos = 10.0
+    k4: Pos = 1.0
+    W1: Pos = 1.0
+    W3: Pos = 1.0
+    W4: Pos = 1.0
+    tanh_k: Pos = 1000.0
+    f32_printed: bool = False
+    sqrt_floor: Annotated[float, Field(gt=0.0, le=1e6)] = 1e4
 
 __all__ = [
     "LENGTH_UNITS",

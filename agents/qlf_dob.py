@@ -46,15 +46,14 @@ from agents.base import (
     Meas,
     Y,
 )
-from agents.blocks import DisturbanceObserver, StrictFeedback, model_params
+from agents.blocks import BacksteppingConfig, DisturbanceObserver, Pos, StrictFeedback, model_params
 
 __all__ = ["QLFDOBConfig", "QLFDOBController"]
 
-Pos = Annotated[float, Field(gt=0.0, le=1e20)]
 
 
 @dataclass(config=CONFIG_CFG)
-class QLFDOBConfig:
+class QLFDOBConfig(BacksteppingConfig):
     """Configuration of :class:`QLFDOBController` (see ``configs/controllers/qlf_dob_*.yaml``).
 
     Attributes
@@ -84,23 +83,10 @@ class QLFDOBConfig:
         (see :class:`agents.blf_dsc.BLFDSCConfig`).
     """
 
-    length_unit: Literal["m", "mm"] = "mm"
-    pressure_unit: Literal["Pa", "bar", "MPa"] = "MPa"
-    m_model: Annotated[float, Field(gt=0.0, le=1e5)] | None = None
-    k1: Pos = 5000.0
-    k2: Pos = 500.0
-    k3: Pos = 10.0
-    k4: Pos = 1.0
-    W1: Pos = 1.0
-    W3: Pos = 1.0
-    W4: Pos = 1.0
     K_d: Annotated[float, Field(ge=0.0, le=1e12)] = 100.0
     do_init: Literal["zero", "rest"] = "zero"
     d_hat_sign: Literal["corrected", "printed"] = "corrected"
     theta: tuple[Pos, Pos, Pos, Pos] | None = None
-    tanh_k: Pos = 1000.0
-    f32_printed: bool = False
-    sqrt_floor: Annotated[float, Field(gt=0.0, le=1e6)] = 1e4
 
 
 class QLFDOBController(ActuatorController):
