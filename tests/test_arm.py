@@ -1,4 +1,4 @@
-"""Two-link arm, triangle mounts, coupled plant, feasibility (issue 3)."""
+"""Two-link arm, triangle mounts, coupled plant, feasibility."""
 
 from __future__ import annotations
 
@@ -361,11 +361,11 @@ def test_documented_config_sections_equal_the_defaults(tmp_path):
 
 
 def test_paper_config_is_the_documented_plant():
-    """configs/paper.yaml (eha: + arm:) builds the plant whose feasibility table docs/arm.md shows."""
-    from ehagym.physics.params import PAPER_CONFIG
+    """The shipped paper config (eha: + arm:) builds the plant whose feasibility table docs/arm.md shows."""
+    from ehagym.physics.params import PAPER_CONFIG, load_eha_params
     from ehagym.scenario.randomization import RandomizationConfig, load_randomization_config
 
-    if not PAPER_CONFIG.exists():  # pragma: no cover - the file is part of the repository
-        pytest.skip("configs/paper.yaml missing")
-    assert C.load_arm_plant_params(PAPER_CONFIG) == P
-    assert load_randomization_config(PAPER_CONFIG) == RandomizationConfig()
+    assert PAPER_CONFIG.is_file()
+    assert C.load_arm_plant_params() == C.load_arm_plant_params(PAPER_CONFIG) == P
+    assert load_randomization_config() == load_randomization_config(PAPER_CONFIG) == RandomizationConfig()
+    assert load_eha_params() == EHAParams()

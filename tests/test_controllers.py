@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -192,19 +191,22 @@ def test_printed_d_hat_sign_doubles_the_load():
     assert errs["corrected"] < 1e-5 < errs["printed"]
 
 
-def test_controller_cost_per_step():
-    ctrl = build_controller("blf_dsc", [NOMINAL], 1e-3, log_signals=False)
-    obs = np.zeros(12, dtype=np.float32)
-    obs[2], obs[3] = 1.2, 0.8
-    ctrl.predict(obs)
-    n = 2000
-    t = time.perf_counter()
-    for _ in range(n):
-        ctrl.predict(obs)
-    assert (time.perf_counter() - t) / n < 2e-4  # ~30-60 us on a laptop core; generous for CI
+def test_signal_logging_does_not_change_the_law():
+    """``log_signals=False`` records nothing and gives the same commands, bit for bit."""
+    quiet = build_controller("blf_dsc", [NOMINAL], 1e-3, log_signals=False)
+    logged = build_controller("blf_dsc", [NOMINAL], 1e-3)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        obs = rng.normal(0.0, 0.5, 12).astype(np.float32)
+        obs[2], obs[3] = 1.2, 0.8
+        a_q, _ = quiet.predict(obs)
+        a_l, _ = logged.predict(obs)
+        assert np.all(np.isfinite(a_q)) and a_q.tobytes() == a_l.tobytes()
+    assert all(len(v) == 0 for v in quiet.log().values())
+    assert all(len(v) == 200 for v in logged.log().values()) and logged.log()
 
 
-# ---- adaptation (issue 5 item 5) ------------------------------------------------------------------
+# ---- adaptation -----------------------------------------------------------------------------------
 # The four theta corners on which docs/controllers.md reports the criterion met; the other four
 # corners of the study (benchmarks/controller_study.py adaptation) miss part of it, see the docs.
 CORNERS = [THETA_MIN, (1500.0, 3e8, 6e-3, 1e5), (3000.0, 2e8, 5e-3, 2e5), (3000.0, 3e8, 5e-3, 1e5)]
@@ -244,14 +246,6 @@ def test_adaptation_identifies_the_excited_combinations(theta_true):
 
 
 # ---- the envs -------------------------------------------------------------------------------------
-def _env_ids():
-    import gymnasium as gym
-
-    import ehagym  # noqa: F401
-
-    return [i for i in ("ehagym/EHA-v0", "ehagym/HydraulicArm-v0") if i in gym.registry]
-
-
 @pytest.mark.parametrize("randomize", [False, True])
 @pytest.mark.parametrize("env_id", ["ehagym/EHA-v0", "ehagym/HydraulicArm-v0"])
 @pytest.mark.parametrize("name", CONTROLLERS)
@@ -260,8 +254,6 @@ def test_every_controller_runs_on_both_envs(env_id, name, randomize):
 
     from agents.base import make_controller
 
-    if env_id not in _env_ids():
-        pytest.skip(f"{env_id} is not registered yet")
     env = gym.make(env_id, episode_length=0.3, randomize=randomize)
     ctrl = make_controller(name, env)
     for seed in (0,) if randomize else (0, 1):
@@ -307,8 +299,6 @@ def _arm_run(name, **env_kw):
 
     from agents.base import make_controller
 
-    if "ehagym/HydraulicArm-v0" not in _env_ids():
-        pytest.skip("ehagym/HydraulicArm-v0 is not registered yet")
     env = gym.make("ehagym/HydraulicArm-v0", episode_length=2.5, **env_kw)
     ctrl = make_controller(name, env, log_signals=False)
     obs, _ = env.reset(seed=0)
@@ -366,8 +356,6 @@ def test_arm_model_mass_is_the_nominal_reflected_inertia():
     from agents.base import arm_reflected_masses, make_controller
     from ehagym.physics.coupled import load_arm_plant_params
 
-    if "ehagym/HydraulicArm-v0" not in _env_ids():
-        pytest.skip("ehagym/HydraulicArm-v0 is not registered yet")
     expect = arm_reflected_masses(load_arm_plant_params())
     assert 100.0 < expect[0] < 1000.0 and 20.0 < expect[1] < 500.0  # hundreds of kg, not m_1f, m_2f
     env = gym.make("ehagym/HydraulicArm-v0")

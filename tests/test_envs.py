@@ -12,6 +12,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from _extras import require_extra
 from gymnasium.utils.env_checker import check_env
 
 import ehagym
@@ -20,7 +21,7 @@ from ehagym.physics import eha
 from ehagym.physics.params import EHAParams
 
 ROOT = Path(__file__).resolve().parents[1]
-IDS = [i for i in ehagym.ENV_IDS if i in gym.registry]
+IDS = ehagym.ENV_IDS
 
 
 def _fast(env_id: str = "ehagym/EHA-v0") -> bool:
@@ -43,12 +44,24 @@ def test_gymnasium_check_env_no_warnings(env_id: str) -> None:
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_sb3_check_env_no_warnings(env_id: str) -> None:
-    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    require_extra("rl")
+    from stable_baselines3.common import env_checker as sb3_checker
+
     env = gym.make(env_id)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         sb3_checker.check_env(env)
     env.close()
+
+
+def test_every_listed_env_is_registered_and_makes() -> None:
+    assert len(ehagym.ENV_IDS) == 2
+    for env_id in ehagym.ENV_IDS:
+        assert env_id in gym.registry, f"{env_id} is in ehagym.ENV_IDS but not registered"
+        env = gym.make(env_id)
+        obs, _ = env.reset(seed=0)
+        assert env.observation_space.contains(obs)
+        env.close()
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -374,7 +387,9 @@ def test_clipped_observation_entries_are_counted() -> None:
 
 def test_random_action_rollout_10s_stays_finite() -> None:
     """10 s of uniformly random actions (terminating and resetting as needed): every observation finite."""
-    n_steps = _steps(10_000, 200)
+    # for these seeds the first end-stop contact comes at step 393 (env 3): the short numpy-path run
+    # still reaches one
+    n_steps = _steps(10_000, 600)
     envs = gym.make_vec("ehagym/EHA-v0", num_envs=4, vectorization_mode="vector_entry_point")
     obs, _ = envs.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -384,8 +399,7 @@ def test_random_action_rollout_10s_stays_finite() -> None:
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(r))
         assert envs.observation_space.contains(obs)
         ends += int(te.sum())
-    if n_steps == 10_000:
-        assert ends > 0  # random full-scale commands do reach the end stops within 10 s
+    assert ends > 0  # random full-scale commands do reach the end stops
 
 
 def test_pickle_env_roundtrip() -> None:

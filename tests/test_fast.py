@@ -9,13 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _extras import needs_extra
 
 from ehagym.physics import eha, fast, integrate
 from ehagym.physics.params import EHAParams
 
-needs_numba = pytest.mark.skipif(
-    not fast.AVAILABLE, reason=f"compiled path unavailable: {fast.UNAVAILABLE_REASON}"
-)
+needs_numba = needs_extra("fast")
 
 DT = 1e-3
 

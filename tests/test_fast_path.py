@@ -15,7 +15,7 @@ import pytest
 
 import ehagym
 
-IDS = [i for i in ehagym.ENV_IDS if i in gym.registry]
+IDS = ehagym.ENV_IDS
 
 
 def _same(a: Any, b: Any, where: str) -> None:
@@ -34,8 +34,10 @@ def _same(a: Any, b: Any, where: str) -> None:
         assert a == b, f"{where}: {a!r} vs {b!r}"
 
 
-def _rollout(env_id: str, lean: bool, n_steps: int, backend: str, **kwargs: Any) -> list[tuple]:
-    env = gym.make(env_id, backend=backend, episode_length=0.12, **kwargs)
+def _rollout(
+    env_id: str, lean: bool, n_steps: int, backend: str, episode_length: float, **kwargs: Any
+) -> list[tuple]:
+    env = gym.make(env_id, backend=backend, episode_length=episode_length, **kwargs)
     env.unwrapped._sim.lean = lean
     rng = np.random.default_rng(3)
     out = []
@@ -55,26 +57,28 @@ def _rollout(env_id: str, lean: bool, n_steps: int, backend: str, **kwargs: Any)
     return out
 
 
-def _backends(env_id: str) -> list[tuple[str, int]]:
+def _backends(env_id: str) -> list[tuple[str, int, float]]:
+    """(backend, steps, episode length [s]) of each run; every run crosses at least two episode ends."""
     from ehagym.physics import fast
 
-    # the numpy reference path is ~100x slower under saturating actions: a short run there
-    runs = [("numpy", 260 if env_id.endswith("EHA-v0") else 0)]
+    # the numpy reference path is ~10 ms (EHA) / ~50 ms (arm) a step under saturating actions:
+    # short runs of short episodes there
+    runs = [("numpy", 260, 0.12) if env_id.endswith("EHA-v0") else ("numpy", 25, 0.01)]
     if fast.AVAILABLE:
-        runs.append(("numba", 600))
-    return [(b, n) for b, n in runs if n > 0]
+        runs.append(("numba", 600, 0.12))
+    return runs
 
 
 @pytest.mark.parametrize("sensors", [None, "bench"])
 @pytest.mark.parametrize("randomize", [False, True])
 @pytest.mark.parametrize("env_id", IDS)
 def test_lean_step_matches_batched_step(env_id: str, randomize: bool, sensors: str | None) -> None:
-    for backend, n in _backends(env_id):
+    for backend, n, episode_length in _backends(env_id):
         kw: dict[str, Any] = {"randomize": randomize}
         if sensors is not None:
             kw["sensors"] = sensors
-        lean = _rollout(env_id, True, n, backend, **kw)
-        ref = _rollout(env_id, False, n, backend, **kw)
+        lean = _rollout(env_id, True, n, backend, episode_length, **kw)
+        ref = _rollout(env_id, False, n, backend, episode_length, **kw)
         assert len(lean) == len(ref)
         for k, (a, b) in enumerate(zip(lean, ref, strict=True)):
             assert len(a) == len(b)

@@ -1,4 +1,4 @@
-"""Seeded plant / tip-load randomization and its feasibility share (issue 3, item 5)."""
+"""Seeded plant / tip-load randomization and its feasibility share."""
 
 from __future__ import annotations
 

@@ -5,17 +5,19 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from _extras import require_extra
 
 import ehagym  # noqa: F401
 from agents.base import make_controller
 from agents.residual.config import CONFIG_DIR, ConfigError, from_dict, load_config
 from agents.residual.wrapper import ResidualWrapper, SeedSchedule, check_disjoint
 
-pytest.importorskip("stable_baselines3")
+require_extra("rl")
 
 ENV = "ehagym/HydraulicArm-v0"
 KW = {"randomize": True, "episode_length": 0.2}
@@ -85,9 +87,13 @@ def test_residual_moves_the_command_and_is_clipped():
 
 
 def test_wrapper_passes_sb3_env_checker():
+    """SB3's checker accepts the wrapper without a single warning (warnings are errors here)."""
     from stable_baselines3.common.env_checker import check_env
 
-    check_env(ResidualWrapper(gym.make(ENV, **KW), base="pi"), warn=True)
+    env = ResidualWrapper(gym.make(ENV, **KW), base="pi")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, warn=True)
 
 
 def test_untrained_policy_is_zero_and_harness_matches_base(tmp_path):
@@ -266,8 +272,7 @@ def test_committed_pi_residual_loads_and_beats_pi():
     from ehagym.evaluation.runner import evaluate
 
     path = Path(__file__).resolve().parents[1] / "models" / "residual_pi_sac"
-    if not (path / "model.zip").is_file():
-        pytest.skip("models/residual_pi_sac is not committed")
+    assert (path / "model.zip").is_file(), f"{path} is committed with the repository"
     label = f"residual:{path}"
     res = evaluate(["pi", label], ENV, [0], env_kwargs={"randomize": True, "episode_length": 1.5}, workers=1)
     pi, rl = res.episode("pi", 0), res.episode(label, 0)
