@@ -18,6 +18,9 @@ import sys
 import time
 from pathlib import Path
 
+# numba's OpenMP workers wait passively in this benchmark process: on a loaded machine spinning
+# workers cost a scheduler time slice per parallel batch call (a user's setting wins).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
@@ -40,7 +43,7 @@ def table(res: dict) -> str:
     if "envs_rerun" in meta:
         e = meta["envs_rerun"]
         lines[-1] += (f" The environment rows were re-run on {e['date']} (load average "
-                      f"{e['loadavg_start']} at start) after the env-side speed-up; the other blocks are "
+                      f"{e['loadavg_start']} at start), with the lean single-env step; the other blocks are "
                       "from the run above.")
     acc = res.get("accuracy", {})
     if "cases" in acc:

@@ -58,7 +58,7 @@ NOMINAL_PLANT = load_arm_plant_params()
 M_REFLECTED = arm_reflected_masses(NOMINAL_PLANT)
 M_PAPER = (NOMINAL_PLANT.arm.m1, NOMINAL_PLANT.arm.m2)
 MODEL = os.environ.get("EHAGYM_ARM_MODEL", "reflected")  # "reflected" or "paper"
-#: "full": J as above; "plain": the earlier J = e_max + sigma_e only (the ablation of the new terms)
+#: "full": J as above; "plain": J = e_max + sigma_e only (ablation of the chatter, saturation, bound terms)
 SCORE = os.environ.get("EHAGYM_ARM_SCORE", "full")
 
 

@@ -290,7 +290,7 @@ def test_printed_gains_saturate(name):
 
 
 #: chatter limit of the arm tests: TV(u) = sum |u_k - u_{k-1}| / T [V/s]; PI (paper gains) has 3-4 V/s,
-#: the tunings of the arm tuning score 1-10 V/s, the chattering earlier tuning 1300-3900 V/s
+#: the tunings of the arm tuning score 1-10 V/s, a chattering hand-picked tuning 1300-3900 V/s
 ARM_TV_LIMIT = 40.0
 
 
@@ -336,7 +336,7 @@ def _tv(u, dt):
 
 
 def test_blf_dsc_does_not_chatter_on_the_nominal_arm(arm_blf_run):
-    """TV(u) below ARM_TV_LIMIT on both actuators and no saturation (the earlier tuning: 1300-3900 V/s)."""
+    """TV(u) below ARM_TV_LIMIT on both actuators and no saturation (a chattering tuning: 1300-3900 V/s)."""
     env, _, _, u = arm_blf_run
     assert np.all(_tv(u, env.dt) < ARM_TV_LIMIT)
     assert np.all(np.abs(u) < 0.999 * 10.0)
