@@ -12,7 +12,8 @@ the reference and its derivatives) and the *nominal* actuator parameters; never 
 >>> from ehagym.physics.params import EHAParams
 >>> ctrl = build_controller("pi", [EHAParams()], dt=1e-3)
 >>> import numpy as np
->>> from ehagym.envs import layout
+>>> from ehagym.configs import ROOT as CONFIG_ROOT
+from ehagym.envs import layout
 >>> obs = np.zeros(layout.N_FIELDS); obs[layout.index("y_d")] = 1e-3 / 0.02
 >>> action, _ = ctrl.predict(obs)
 >>> round(float(action[0]) * 10.0, 6)  # u = k_p * 1 mm = 0.1 V (+ k_i * 1 mm * dt)
@@ -26,18 +27,22 @@ import dataclasses
 import importlib
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
+from ehagym.configs import ROOT as CONFIG_ROOT
 from numpy.typing import NDArray
 from pydantic import ConfigDict
 
 from ehagym.envs import layout
 from ehagym.physics.params import EHAParams, ParameterError, load_yaml, params_from_dict
+from ehagym.registry import Controller
 
 __all__ = [
     "CONFIG_DIR",
     "CONTROLLERS",
+    "REGISTRY",
+    "RegistryEntry",
     "CONFIG_CFG",
     "ActuatorController",
     "Controller",
@@ -50,7 +55,8 @@ __all__ = [
     "make_controller",
 ]
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs" / "controllers"
+#: The shipped default controller configs (``configs/controllers/`` in the repository).
+CONFIG_DIR = CONFIG_ROOT / "controllers"
 
 #: pydantic config of every controller-config dataclass: unknown keys and bad types are errors.
 CONFIG_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
@@ -58,25 +64,6 @@ CONFIG_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assi
 # Indices of the per-actuator measurement list (the fields of ehagym.envs.layout, in SI).
 Y, YDOT, P_A, P_B, X_V, Y_D, YD1, YD2, YD3, YD4, E, U_PREV = range(layout.N_FIELDS)
 Meas = list[float]
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """The SB3 ``PolicyPredictor`` shape (no SB3 or torch import)."""
-
-    def predict(
-        self,
-        observation: NDArray,
-        state: Any = None,
-        episode_start: NDArray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray, Any]:
-        """Return ``(action, state)`` for ``observation``."""
-        ...
-
-    def reset(self) -> None:
-        """Forget all internal state (start of an episode)."""
-        ...
 
 
 class ActuatorController:
@@ -294,29 +281,47 @@ def load_config(
 
 
 # ---- registry -----------------------------------------------------------------------------------
-_REGISTRY: dict[str, tuple[str, str, str, str]] = {
-    # name: (module, controller class, config class, default config file)
-    "pi": ("agents.pi", "PIController", "PIConfig", "pi.yaml"),
-    "pi_tuned": ("agents.pi", "PIController", "PIConfig", "pi_tuned.yaml"),
-    "qlf_dob": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_tuned.yaml"),
-    "qlf_dob_paper": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_paper.yaml"),
-    "qlf_dob_matched": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_matched.yaml"),
-    "blf_dsc": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_tuned.yaml"),
-    "blf_dsc_paper": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_paper.yaml"),
-    "blf_dsc_bench": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_bench.yaml"),
+@dataclasses.dataclass(frozen=True)
+class RegistryEntry:
+    """One named controller of :mod:`agents`: its law, config schema and default config file."""
+
+    module: str
+    controller: str
+    config_class: str
+    config_file: str
+    doc: str
+
+
+REGISTRY: dict[str, RegistryEntry] = {
+    "pi": RegistryEntry("agents.pi", "PIController", "PIConfig", "pi.yaml",
+                        "the paper's PI, k_p = 100, k_i = 15 (SI)"),
+    "pi_tuned": RegistryEntry("agents.pi", "PIController", "PIConfig", "pi_tuned.yaml",
+                              "PI through the same tuning protocol as the others"),
+    "qlf_dob": RegistryEntry("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_tuned.yaml",
+                             "QLF-DOB baseline, eq. (23), tuned"),
+    "qlf_dob_paper": RegistryEntry("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_paper.yaml",
+                                   "eq. (23) with the printed gains"),
+    "qlf_dob_matched": RegistryEntry("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig",
+                                     "qlf_dob_matched.yaml", "eq. (23) with BLF-DSC's linearized poles"),
+    "blf_dsc": RegistryEntry("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_tuned.yaml",
+                             "the proposed BLF-DSC controller, eqs. (8)-(17), tuned"),
+    "blf_dsc_paper": RegistryEntry("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_paper.yaml",
+                                   "BLF-DSC with the printed values"),
+    "blf_dsc_bench": RegistryEntry("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_bench.yaml",
+                                   "BLF-DSC for the 8-bit encoder (widened k_c1)"),
 }
 
 
 def _lookup(name: str) -> tuple[type, type, str]:
-    if name not in _REGISTRY:
+    if name not in REGISTRY:
         raise ValueError(f"unknown controller {name!r}; valid names are {list(CONTROLLERS)}")
-    mod, ctrl, cfg, default_file = _REGISTRY[name]
-    module = importlib.import_module(mod)
-    return getattr(module, ctrl), getattr(module, cfg), default_file
+    entry = REGISTRY[name]
+    module = importlib.import_module(entry.module)
+    return getattr(module, entry.controller), getattr(module, entry.config_class), entry.config_file
 
 
 #: names accepted by :func:`make_controller`
-CONTROLLERS = tuple(_REGISTRY)
+CONTROLLERS = tuple(REGISTRY)
 
 
 def controller_names() -> tuple[str, ...]:

@@ -1,4 +1,4 @@
-r"""The ``ehagym`` command line: ``evaluate``, ``reproduce``, and hooks for ``train`` and ``bench``.
+r"""The ``ehagym`` command line (also ``python -m ehagym``): ``evaluate``, ``reproduce``, ``train``.
 
 Examples
 --------
@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -43,7 +44,6 @@ __all__ = ["LAZY_SUBCOMMANDS", "apply_overrides", "build_parser", "main", "parse
 #: name -> (module, one-line help). The module provides ``add_arguments(parser)`` and ``run(args)``.
 LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("agents.residual.train", "train a residual RL policy (needs ehagym[rl])"),
-    "bench": ("ehagym.bench", "speed benchmarks of the simulators"),
 }
 
 
@@ -147,10 +147,12 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 def _add_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env", required=True,
                    help="environment id, e.g. ehagym/EHA-v0 or ehagym/HydraulicArm-v0")
+    from ehagym.registry import controller_names, scheme_names
+
     p.add_argument("--controllers", required=True,
-                   help="comma-separated controllers: names (pi, qlf_dob, qlf_dob_matched, blf_dsc, "
-                        "blf_dsc_paper), residual policies (residual:PATH, a folder made by "
-                        "'ehagym train') and/or SB3 model zips ([algo:]path.zip)")
+                   help=f"comma-separated controllers: registered names ({', '.join(controller_names())}) "
+                        f"and/or SCHEME:PATH with a scheme in {scheme_names()}: residual:PATH (a folder "
+                        "made by 'ehagym train'), sb3:[ALGO:]PATH.zip (a stable-baselines3 model)")
     p.add_argument("--episodes", type=int, default=10, help="number of randomized episodes (default 10)")
     p.add_argument("--seed", type=int, default=0,
                    help="first seed; episodes use seed, seed+1, ... (default 0)")
@@ -304,6 +306,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         Exit status: 0 on success, 2 on a user error (a message on stderr, no traceback).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    # numba's OpenMP workers spin while waiting by default: on a loaded machine each parallel
+    # batch call then costs a scheduler time slice. Passive waiting costs nothing on free cores.
+    # Set for this command's own process only (before the OpenMP runtime starts); a user's setting wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:

@@ -70,7 +70,7 @@ def test_apply_overrides_parsing():
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--controllers", "pi,nope"], "valid controllers are"),
+        (["--controllers", "pi,nope"], "registered controllers are"),
         (["--env", "ehagym/Nope-v0"], "valid ids are"),
         (["--metrics", "e_max,nope"], "valid metrics are"),
         (["--set", "env.nope=1"], "valid options are"),
@@ -92,8 +92,17 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys, extra, message):
     assert message in err and "Traceback" not in err
 
 
+def test_every_lazy_subcommand_points_to_a_module():
+    import importlib.util
+
+    from ehagym import cli
+
+    for name, (module, _) in cli.LAZY_SUBCOMMANDS.items():
+        assert importlib.util.find_spec(module) is not None, f"ehagym {name}: no module {module}"
+
+
 def test_lazy_subcommand_hook(capsys):
-    # "bench" is wired through LAZY_SUBCOMMANDS; a missing module is a clear error, not a crash
+    # a lazy subcommand whose module cannot be imported is a clear error, not a crash
     from ehagym import cli
 
     cli.LAZY_SUBCOMMANDS["selftest-missing"] = ("ehagym._no_such_module", "placeholder")

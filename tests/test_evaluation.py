@@ -170,7 +170,7 @@ def test_overrides_change_results():
 
 
 def test_bad_inputs_list_valid_choices():
-    with pytest.raises(ValueError, match="valid controllers are .*'pi'"):
+    with pytest.raises(ValueError, match="registered controllers are .*'pi'"):
         evaluate(["pid"], TOY, [0])
     with pytest.raises(ValueError, match="valid ids are"):
         evaluate(["pi"], "ehagym/NoSuchEnv-v0", [0])
@@ -186,14 +186,21 @@ def test_bad_inputs_list_valid_choices():
         evaluate(["pi", "pi"], TOY, [0])
 
 
-def test_sb3_path_is_lazy_and_clear(tmp_path):
+def test_model_specs_are_clear_errors(tmp_path):
     from ehagym.evaluation.runner import resolve_controllers
 
-    (entry,) = resolve_controllers([str(tmp_path / "policy.zip")])
-    assert entry.kind == "sb3" and entry.label == "policy"
-    res = evaluate([str(tmp_path / "policy.zip")], TOY, [0], env_kwargs={"episode_length": 0.2},
-                   transient=0.05, workers=1)
-    assert res.episodes[0].status == "failed" and "could not be built" in res.episodes[0].reason
+    # a bare path is no spec: the error lists the registered names and schemes
+    listed = r"registered controllers are .*'pi'.*scheme in \['residual', 'sb3'\]"
+    with pytest.raises(ValueError, match=listed):
+        resolve_controllers([str(tmp_path / "policy.zip")])
+    (entry,) = resolve_controllers([f"sb3:{tmp_path / 'policy.zip'}"])
+    assert entry.kind == "spec" and entry.label == f"sb3:{tmp_path / 'policy.zip'}"
+    # a missing model file is named before any episode runs (SB3 is not imported for that)
+    with pytest.raises(FileNotFoundError, match="policy.zip"):
+        evaluate([f"sb3:{tmp_path / 'policy.zip'}"], TOY, [0], env_kwargs={"episode_length": 0.2},
+                 transient=0.05, workers=1)
+    with pytest.raises(FileNotFoundError, match="no model.zip"):
+        evaluate([f"residual:{tmp_path}"], TOY, [0], workers=1)
 
 
 # ---- determinism across worker counts and backends -----------------------------------------------
@@ -223,18 +230,7 @@ EHA_KW = {"episode_length": 0.3, "randomize": True}
 
 
 def _real_controllers():
-    import importlib
-
-    from agents.base import _REGISTRY
-
-    ok = []
-    for name in ("pi", "blf_dsc"):
-        try:
-            importlib.import_module(_REGISTRY[name][0])
-        except ImportError:
-            continue
-        ok.append(name)
-    return ok
+    return ["pi", "blf_dsc"]
 
 
 @pytest.fixture(scope="module")
@@ -370,11 +366,11 @@ def test_sb3_model_zip_is_evaluated(tmp_path):
                     device="cpu")
     path = tmp_path / "ppo_toy.zip"
     model.save(path)
-    res = evaluate([str(path), "pi"], TOY, [0, 1], env_kwargs={"episode_length": 0.2}, transient=0.05,
-                   workers=1)
+    res = evaluate({"ppo_toy": f"sb3:{path}", "pi": "pi"}, TOY, [0, 1], env_kwargs={"episode_length": 0.2},
+                   transient=0.05, workers=1)
     assert res.controllers == ["ppo_toy", "pi"]
     assert all(e.status == "ok" for e in res.episodes), [e.reason for e in res.episodes]
     # the algorithm is read from the zip; naming it explicitly gives the same result
-    named = evaluate({"ppo_toy": f"ppo:{path}"}, TOY, [0, 1], env_kwargs={"episode_length": 0.2},
+    named = evaluate({"ppo_toy": f"sb3:PPO:{path}"}, TOY, [0, 1], env_kwargs={"episode_length": 0.2},
                      transient=0.05, workers=1)
     assert named.episodes == res.episodes[:2]

@@ -27,18 +27,22 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import os
 from collections.abc import Sequence
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
 import yaml
+from ehagym.configs import ROOT as CONFIG_ROOT
 
 from agents.residual.wrapper import ResidualSettings, check_disjoint
 
 __all__ = ["ALGOS", "CONFIG_DIR", "ConfigError", "PolicySettings", "TrainConfig", "TrainSettings",
            "load_config", "seed_set"]
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "rl"
+#: The shipped training configs (``configs/rl/`` in the repository).
+CONFIG_DIR = CONFIG_ROOT / "rl"
 ALGOS = ("sac", "td3", "ppo")
 SECTIONS = ("algo", "env", "residual", "policy", "algo_kwargs", "train")
 
@@ -277,9 +281,9 @@ def apply_sets(data: dict[str, Any], items: Sequence[str]) -> dict[str, Any]:
     return data
 
 
-def load_config(path: str | Path, sets: Sequence[str] = ()) -> TrainConfig:
-    """Read a YAML training config, apply ``--set`` overrides and validate it."""
-    path = Path(path)
+def load_config(path: str | Path | Traversable, sets: Sequence[str] = ()) -> TrainConfig:
+    """Read a YAML training config (a path or a shipped config), apply ``--set`` overrides, validate it."""
+    path = Path(path) if isinstance(path, str | os.PathLike) else path
     if not path.is_file():
         raise FileNotFoundError(f"training config {str(path)!r} does not exist")
     data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}

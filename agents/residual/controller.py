@@ -27,8 +27,10 @@ from numpy.typing import NDArray
 
 from agents.residual.config import TrainConfig, from_dict
 from agents.residual.wrapper import ResidualCore, n_features
+from ehagym.registry import ControllerScheme
 
-__all__ = ["PREFIX", "ResidualController", "config_of", "load_residual_controller", "resolve_paths"]
+__all__ = ["PREFIX", "RESIDUAL_SCHEME", "ResidualController", "config_of", "load_residual_controller",
+           "model_files", "resolve_paths"]
 
 #: The controller-spec prefix registered with the evaluation harness.
 PREFIX = "residual"
@@ -177,3 +179,20 @@ def config_of(path: str | Path) -> TrainConfig:
     import yaml
 
     return from_dict(yaml.safe_load(resolve_paths(path)[2].read_text(encoding="utf-8")))
+
+
+def model_files(path: str | Path) -> list[Path]:
+    """Every file a ``residual:PATH`` controller is loaded from: model, statistics, config, base config."""
+    import yaml
+
+    from agents.base import CONFIG_DIR, REGISTRY
+
+    model, vn, cfg = resolve_paths(path)
+    base = from_dict(yaml.safe_load(cfg.read_text(encoding="utf-8"))).residual.base
+    base_cfg = [CONFIG_DIR / REGISTRY[base].config_file] if base in REGISTRY else []
+    return [model, *([vn] if vn is not None else []), cfg, *base_cfg]
+
+
+#: The ``residual`` scheme of the entry-point group ``ehagym.controller_schemes``.
+RESIDUAL_SCHEME = ControllerScheme(load_residual_controller, model_files,
+                                   doc="a residual RL policy on its analytic base controller (ehagym train)")

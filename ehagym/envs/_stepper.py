@@ -29,7 +29,6 @@ the caller as a non-finite state and ends the episode).
 from __future__ import annotations
 
 import dataclasses
-import os
 import types
 from collections.abc import Sequence
 from typing import Any, Literal
@@ -51,12 +50,6 @@ ATOL = {
     "eha": np.array([1e-9, 1e-7, 10.0, 10.0, 1e-9]),
     "arm": np.array([2e-8, 2e-8, 2e-6, 2e-6, 10.0, 10.0, 1e-9, 10.0, 10.0, 1e-9]),
 }
-
-# numba's OpenMP threading layer spins its workers by default ("active" waiting): on a loaded
-# machine (more busy threads than cores) every parallel batch call then costs a scheduler time
-# slice (~20 ms measured on 2 cores). Passive waiting costs nothing when the cores are free. It
-# must be set before the OpenMP runtime starts (the first parallel call); a user's setting wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 Array = NDArray[np.float64]
 Plant = Literal["eha", "arm"]

@@ -14,15 +14,13 @@ such a difference into a different step size: expect metric agreement to about t
 tolerance (1e-6 relative) for tracking controllers, and larger differences where a controller
 switches bang-bang.
 
-Controllers may be given as
+Controllers are given as specs of the controller registry (:mod:`ehagym.registry`):
 
-* a name known to :func:`agents.make_controller` (``"pi"``, ``"qlf_dob"``, ...);
-* a path to a stable-baselines3 model zip (``"models/sac.zip"``, optionally ``"sac:models/x.zip"``
-  to name the algorithm); SB3 is imported only when such a controller is evaluated;
-* ``"prefix:PATH"`` for a prefix of :data:`CONTROLLER_PREFIXES` (``"residual:models/x"``: a residual
-  RL policy on its analytic base controller, :mod:`agents.residual.controller`); the loader is
-  imported only when such a controller is evaluated;
-* any object with ``predict(obs, state, episode_start, deterministic) -> (action, state)``
+* ``NAME``: a registered name (``"pi"``, ``"qlf_dob"``, ``"blf_dsc"``, ...; ``ehagym.registry.
+  controller_names()`` lists them);
+* ``SCHEME:PATH``: ``"residual:models/x"`` (a residual RL policy on its analytic base controller),
+  ``"sb3:SAC:runs/x/model.zip"`` (a stable-baselines3 model; SB3 is imported only when one is built);
+* or any object with ``predict(obs, state, episode_start, deterministic) -> (action, state)``
   (deep-copied for every episode; it must be picklable to run in worker processes or on Ray).
 
 An episode whose controller raises, returns a non-finite action, drives the plant to a
@@ -30,8 +28,9 @@ non-finite state, or makes the env terminate it (end stop, cavitation) is marked
 the reason, and the run goes on; failed episodes are never aggregated, and infeasible ones
 (negative feasibility margin) are aggregated apart. With ``out=DIR`` each
 finished episode is written atomically (temporary file + :func:`os.replace`) to
-``DIR/episodes/<controller>/seed_<s>.json``; ``resume=True`` reuses those files (when they were
-produced by the same configuration) and recomputes only the missing episodes.
+``DIR/episodes/<controller>/seed_<s>.json``; ``resume=True`` reuses those files when they were
+produced by the same content (the controller's config and every file it is built from, the env
+settings, the seed, the metric window and the package version) and recomputes the rest.
 """
 
 from __future__ import annotations
@@ -47,10 +46,10 @@ import json
 import math
 import multiprocessing
 import os
+import pickle
 import shutil
 import time
 import traceback
-import zipfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -59,6 +58,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ehagym import registry
 from ehagym.evaluation.metrics import (
     DEFAULT_TRANSIENT,
     EPISODE_METRICS,
@@ -86,20 +86,15 @@ __all__ = [
     "available_controllers",
     "available_envs",
     "evaluate",
-    "load_sb3_model",
     "make_env",
     "resolve_controllers",
     "run_episode",
 ]
 
-#: The names documented in the controller contract (used if ``agents`` does not list its own).
-DOCUMENTED_CONTROLLERS = ("pi", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper")
-SB3_ALGOS = ("A2C", "DDPG", "PPO", "SAC", "TD3")
-#: ``prefix -> "module:loader"``; ``loader(path, env)`` builds the controller of ``"prefix:path"``.
-CONTROLLER_PREFIXES: dict[str, str] = {
-    "residual": "agents.residual.controller:load_residual_controller",
-}
+#: Version of the result files' layout (``results.json``).
 FORMAT_VERSION = 1
+#: Version of the cache keys of episode files (a new key scheme never reuses old files).
+CACHE_VERSION = 2
 
 Backend = Literal["local", "ray"]
 
@@ -181,18 +176,17 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> Any:
 
 
 def available_controllers() -> list[str]:
-    """Return the names accepted by :func:`agents.make_controller`."""
-    for modname in ("agents", "agents.base"):
-        try:
-            mod = importlib.import_module(modname)
-        except ImportError:
-            continue
-        names = getattr(mod, "CONTROLLERS", None)
-        if names is None and callable(getattr(mod, "controller_names", None)):
-            names = mod.controller_names()
-        if names is not None:
-            return list(names)
-    return list(DOCUMENTED_CONTROLLERS)
+    """Return the registered controller names (entry-point group ``ehagym.controllers``)."""
+    return registry.controller_names()
+
+
+def _object_digest(obj: Any) -> str:
+    """Content hash of a ``predict`` object: its pickle (the form it takes to a worker)."""
+    try:
+        blob = pickle.dumps(obj, protocol=5)
+    except Exception:  # noqa: BLE001 - an unpicklable object runs only in this process
+        blob = f"{type(obj).__module__}.{type(obj).__qualname__}:{id(obj)}".encode()
+    return hashlib.sha256(blob).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -203,48 +197,32 @@ class ControllerEntry:
     ----------
     label : str
         Name in the results.
-    kind : {"agent", "sb3", "prefixed", "object"}
-        A named controller of :mod:`agents`, an SB3 model zip, a ``prefix:PATH`` of
-        :data:`CONTROLLER_PREFIXES`, or a ``predict`` object.
+    kind : {"spec", "object"}
+        A registry spec (``NAME`` or ``SCHEME:PATH``, :mod:`ehagym.registry`) or a ``predict``
+        object.
     spec : str or object
-        The name, the ``[algo:]path``, the ``prefix:PATH``, or the object.
+        The spec string or the object.
     config : dict
-        Controller configuration (``agents`` controllers only).
+        Config overrides (named controllers only).
     """
 
     label: str
-    kind: Literal["agent", "sb3", "prefixed", "object"]
+    kind: Literal["spec", "object"]
     spec: Any
     config: dict[str, Any] = field(default_factory=dict)
 
-    def key(self) -> dict[str, Any]:
-        """Return a JSON-able description identifying the controller (for resuming)."""
+    def fingerprint(self) -> str:
+        """Content hash of the controller: its config and every file it is built from."""
         if self.kind == "object":
-            spec = f"{type(self.spec).__module__}.{type(self.spec).__qualname__}"
-        elif self.kind in ("sb3", "prefixed"):  # a retrained model at the same path is a new run
-            path = Path(str(self.spec).split(":", 1)[-1])
-            st = path.stat() if path.exists() else None
-            spec = [str(self.spec), st.st_size if st else None, st.st_mtime_ns if st else None]
-        elif self.kind == "prefixed":
-            path = Path(str(self.spec).split(":", 1)[1])
-            files = sorted(path.glob("*")) if path.is_dir() else [path]
-            spec = [str(self.spec)] + [[str(f), f.stat().st_size, f.stat().st_mtime_ns] for f in files
-                                       if f.is_file() and f.suffix in (".zip", ".pkl", ".yaml")]
-        else:
-            spec = self.spec
-        return {"label": self.label, "kind": self.kind, "spec": spec, "config": self.config}
+            return _object_digest(self.spec)
+        return registry.fingerprint(str(self.spec), self.config or None)
 
-
-def _is_sb3_spec(s: str) -> bool:
-    path = s.split(":", 1)[1] if ":" in s and s.split(":", 1)[0].upper() in SB3_ALGOS else s
-    return path.endswith(".zip") or os.path.isfile(path)
-
-
-def _prefix_of(s: str) -> str | None:
-    """The :data:`CONTROLLER_PREFIXES` key of a ``prefix:PATH`` spec, else ``None``."""
-    if ":" in s and s.split(":", 1)[0] in CONTROLLER_PREFIXES:
-        return s.split(":", 1)[0]
-    return None
+    def key(self) -> dict[str, Any]:
+        """Return a JSON-able description identifying the controller by content (for resuming)."""
+        obj = type(self.spec)
+        spec = self.spec if self.kind == "spec" else f"{obj.__module__}.{obj.__qualname__}"
+        return {"label": self.label, "kind": self.kind, "spec": spec, "config": self.config,
+                "fingerprint": self.fingerprint()}
 
 
 def resolve_controllers(
@@ -256,15 +234,16 @@ def resolve_controllers(
     Parameters
     ----------
     controllers : sequence or mapping
-        Names, SB3 zip paths or ``predict`` objects; a mapping gives ``{label: spec}``.
+        Registry specs (``NAME``, ``SCHEME:PATH``) or ``predict`` objects; a mapping gives
+        ``{label: controller}``.
     configs : mapping, optional
         ``{label: config}`` for named controllers.
 
     Raises
     ------
     ValueError
-        On an unknown controller name (the valid ones are listed), a duplicate label, or a
-        config for a controller that is not evaluated.
+        On an unknown controller name or scheme (the registered ones are listed), a duplicate
+        label, or a config for a controller that is not evaluated or takes none.
     """
     if isinstance(controllers, Mapping):
         items = list(controllers.items())
@@ -273,38 +252,21 @@ def resolve_controllers(
     if not items:
         raise ValueError("no controllers given")
     configs = dict(configs or {})
-    valid = available_controllers()
     out: list[ControllerEntry] = []
     for label, spec in items:
         if isinstance(spec, ControllerEntry):
             out.append(spec)
             continue
-        if isinstance(spec, os.PathLike):
-            spec = os.fspath(spec)
         if isinstance(spec, str):
-            if spec in valid:
-                kind = "agent"
-                lab = label or spec
-            elif _prefix_of(spec) is not None:
-                kind = "prefixed"
-                lab = label or spec
-            elif _is_sb3_spec(spec):
-                kind = "sb3"
-                lab = label or Path(spec.split(":", 1)[-1]).stem
-            else:
-                raise ValueError(
-                    f"unknown controller {spec!r}; valid controllers are {valid}, "
-                    f"'<prefix>:PATH' with a prefix in {sorted(CONTROLLER_PREFIXES)}, "
-                    "a path to a stable-baselines3 model .zip, or an object with predict()"
-                )
+            registry.parse_spec(spec)  # raises, listing the registered names and schemes
+            entry = ControllerEntry(str(label or spec), "spec", spec)
         elif callable(getattr(spec, "predict", None)):
-            kind = "object"
             lab = label or getattr(spec, "name", None) or type(spec).__name__
+            entry = ControllerEntry(str(lab), "object", spec)
         else:
-            raise ValueError(
-                f"controller {spec!r} is neither a name, a model path nor an object with predict()"
-            )
-        out.append(ControllerEntry(str(lab), kind, spec, dict(configs.get(str(lab), {}) or {})))
+            raise ValueError(f"controller {spec!r} is neither a registry spec (NAME, SCHEME:PATH) nor an "
+                             "object with predict()")
+        out.append(dataclasses.replace(entry, config=dict(configs.get(entry.label, {}) or {})))
     labels = [e.label for e in out]
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
@@ -315,71 +277,15 @@ def resolve_controllers(
             f"config given for controller(s) {extra} that are not evaluated; evaluated: {labels}"
         )
     for e in out:
-        if e.config and e.kind != "agent":
-            raise ValueError(f"controller {e.label!r} ({e.kind}) takes no config; got {sorted(e.config)}")
+        if e.config and (e.kind != "spec" or registry.parse_spec(e.spec)[1] is not None):
+            raise ValueError(f"controller {e.label!r} takes no config; got {sorted(e.config)}")
     return out
-
-
-def _guess_sb3_algo(data: Mapping[str, Any]) -> str | None:
-    """Guess the SB3 algorithm of a saved model from its ``data`` (policy module, hyperparameters)."""
-    module = str(data.get("policy_class", {}).get("__module__", ""))
-    for name in ("SAC", "TD3"):  # DDPG models use TD3's policy and load as TD3
-        if f".{name.lower()}." in f".{module}.":
-            return name
-    if "clip_range" in data:
-        return "PPO"
-    if "normalize_advantage" in data or "use_rms_prop" in data:
-        return "A2C"
-    return None
-
-
-def load_sb3_model(spec: str) -> Any:
-    """Load a stable-baselines3 model from ``[algo:]path.zip`` (SB3 imported only here).
-
-    The algorithm is read from the zip's ``data`` (the policy class's module, PPO's ``clip_range``)
-    unless named.
-
-    Raises
-    ------
-    ImportError
-        If stable-baselines3 is not installed.
-    """
-    algo: str | None = None
-    path = spec
-    if ":" in spec and spec.split(":", 1)[0].upper() in SB3_ALGOS:
-        algo, path = spec.split(":", 1)
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"SB3 model file {path!r} does not exist")
-    try:
-        sb3 = importlib.import_module("stable_baselines3")
-    except ImportError as err:
-        raise ImportError(
-            f"controller {spec!r} is a stable-baselines3 model but SB3 is not installed: "
-            "pip install 'ehagym[rl]'"
-        ) from err
-    if algo is None:
-        with zipfile.ZipFile(path) as zf:
-            data = json.loads(zf.read("data").decode())
-        algo = _guess_sb3_algo(data)
-        if algo is None:
-            raise ValueError(f"{path}: cannot tell the SB3 algorithm from the saved data; use 'algo:{path}' "
-                             f"with algo one of {[a.lower() for a in SB3_ALGOS]}")
-    return getattr(sb3, algo.upper()).load(path, device="cpu")
 
 
 def build_controller(entry: ControllerEntry, env: Any) -> Any:
     """Instantiate the controller of ``entry`` for ``env``."""
-    if entry.kind == "agent":
-        agents = importlib.import_module("agents")
-        if not hasattr(agents, "make_controller"):
-            agents = importlib.import_module("agents.base")
-        return agents.make_controller(entry.spec, env, config=dict(entry.config) or None)
-    if entry.kind == "sb3":
-        return load_sb3_model(str(entry.spec))
-    if entry.kind == "prefixed":
-        prefix, path = str(entry.spec).split(":", 1)
-        mod, attr = CONTROLLER_PREFIXES[prefix].split(":")
-        return getattr(importlib.import_module(mod), attr)(path, env)
+    if entry.kind == "spec":
+        return registry.make_controller(str(entry.spec), env, dict(entry.config) or None)
     return copy.deepcopy(entry.spec)
 
 
@@ -568,7 +474,7 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
         act_shape = env.action_space.shape
         try:
             ctrl = build_controller(task.entry, env)
-            if hasattr(ctrl, "reset") and task.entry.kind != "sb3":
+            if hasattr(ctrl, "reset"):  # SB3 models and bare predict objects keep no episode state
                 ctrl.reset()
         except Exception as err:  # noqa: BLE001 - reported as the episode's failure
             return failed(f"controller could not be built: {type(err).__name__}: {err}")
@@ -934,12 +840,24 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
 
 def _run_key(env_id: str, env_kwargs: Mapping[str, Any], entry: ControllerEntry, transient: float,
              t_end: float | None) -> str:
+    """Content key of a (controller, env settings, window) run.
+
+    It hashes the controller's fingerprint (its config and every file it is built from), the env
+    settings, the metric window and the package version.
+    """
+    from ehagym import __version__
+
     blob = json.dumps(
-        {"v": FORMAT_VERSION, "env_id": env_id, "env_kwargs": env_kwargs, "controller": entry.key(),
-         "transient": transient, "t_end": t_end},
+        {"v": CACHE_VERSION, "ehagym": __version__, "env_id": env_id, "env_kwargs": env_kwargs,
+         "controller": entry.key(), "transient": transient, "t_end": t_end},
         sort_keys=True, default=repr,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _episode_key(run_key: str, seed: int) -> str:
+    """Cache key of one episode file: the run's key and the seed."""
+    return hashlib.sha256(f"{run_key}:{seed}".encode()).hexdigest()[:16]
 
 
 def _episode_path(out: Path, label: str, seed: int) -> Path:
@@ -1027,7 +945,7 @@ def evaluate(
     Parameters
     ----------
     controllers : sequence or mapping
-        Controller names of :mod:`agents`, SB3 model zips (``[algo:]path.zip``) or objects with
+        Registry specs (``"pi"``, ``"residual:models/x"``, ``"sb3:SAC:x.zip"``) or objects with
         ``predict``; a mapping ``{label: controller}`` names them.
     env_id : str
         Gymnasium id (``"ehagym/EHA-v0"``, ``"ehagym/HydraulicArm-v0"``, or ``"module:Id"``).
@@ -1036,7 +954,7 @@ def evaluate(
     env_kwargs : mapping, optional
         Keyword arguments of :func:`gymnasium.make` (episode length, randomization, sensors...).
     controller_configs : mapping, optional
-        ``{label: config}`` passed to :func:`agents.make_controller`.
+        ``{label: config}``: config overrides of named controllers (:func:`ehagym.registry.make_controller`).
     transient : float
         Initial transient excluded from the metrics [s].
     t_end : float or None
@@ -1093,7 +1011,7 @@ def evaluate(
         env.reset(seed=seeds[0])
         n_act = int(env.unwrapped.n_actuators)
         for e in entries:
-            if e.kind in ("agent", "prefixed"):
+            if e.kind == "spec":
                 build_controller(e, env)
     finally:
         env.close()
@@ -1105,7 +1023,7 @@ def evaluate(
         if resume:
             for e in entries:
                 for s in seeds:
-                    r = _load_episode(_episode_path(out_path, e.label, s), keys[e.label])
+                    r = _load_episode(_episode_path(out_path, e.label, s), _episode_key(keys[e.label], s))
                     if r is not None:
                         done[(e.label, s)] = r
         elif (out_path / "episodes").exists():
@@ -1137,7 +1055,7 @@ def evaluate(
             r = outcome.result
             done[(r.controller, r.seed)] = r
             if out_path is not None:
-                payload = {"run_key": keys[r.controller], "result": r.to_dict()}
+                payload = {"run_key": _episode_key(keys[r.controller], r.seed), "result": r.to_dict()}
                 atomic_write_text(_episode_path(out_path, r.controller, r.seed),
                                   json.dumps(_clean_json(payload), allow_nan=False))
             if record and outcome.trace is not None:

@@ -30,6 +30,8 @@ True
 from __future__ import annotations
 
 import dataclasses
+import os
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -149,15 +151,15 @@ class ArmPlantParams:
         )
 
 
-def load_arm_plant_params(path: str | Path = PAPER_CONFIG) -> ArmPlantParams:
+def load_arm_plant_params(path: str | Path | Traversable = PAPER_CONFIG) -> ArmPlantParams:
     """Load the coupled plant from a YAML config (default ``configs/paper.yaml``).
 
     The actuators are the ``eha:`` section (Table I) with ``m`` replaced by ``arm.m_rod`` (or
     :data:`M_ROD`) and ``K = 0``; the ``arm:`` section builds :class:`ArmParams` (its optional
     key ``m_rod`` [kg] is the piston-and-rod mass). A missing file or section gives the defaults.
     """
-    path = Path(path)
-    data = load_yaml(path) if path.exists() else {}
+    path = Path(path) if isinstance(path, str | os.PathLike) else path
+    data = load_yaml(path) if path.is_file() else {}
     eha = params_from_dict(EHAParams, data.get("eha"), where=f"{path}:eha")
     arm_data = dict(data.get("arm") or {})
     m_rod = float(arm_data.pop("m_rod", M_ROD))

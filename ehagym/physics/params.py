@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Annotated, Any
 
 import yaml
 from pydantic import ConfigDict, Field, ValidationError, model_validator
 from pydantic.dataclasses import dataclass
+
+from ehagym.configs import config_file
 
 __all__ = [
     "EHAParams",
@@ -27,7 +31,8 @@ __all__ = [
     "params_from_dict",
 ]
 
-PAPER_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "paper.yaml"
+#: The shipped paper config (Table I + assumptions; ``configs/paper.yaml`` in the repository).
+PAPER_CONFIG: Traversable = config_file("paper.yaml")
 
 _CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
 
@@ -245,10 +250,10 @@ def params_from_dict(cls: type, data: dict[str, Any] | None, *, where: str = "")
         raise ParameterError(_format_validation_error(where or cls.__name__, err)) from None
 
 
-def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping from ``path`` (a clear error if it is not a mapping)."""
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh)
+def load_yaml(path: str | Path | Traversable) -> dict[str, Any]:
+    """Read a YAML mapping from ``path``, a file path or a shipped config (a clear error if not a mapping)."""
+    res = Path(path) if isinstance(path, str | os.PathLike) else path
+    data = yaml.safe_load(res.read_text(encoding="utf-8"))
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -256,7 +261,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_eha_params(path: str | Path = PAPER_CONFIG, section: str = "eha") -> EHAParams:
+def load_eha_params(path: str | Path | Traversable = PAPER_CONFIG, section: str = "eha") -> EHAParams:
     """Load :class:`EHAParams` from the ``section`` of a YAML file (default ``configs/paper.yaml``)."""
     data = load_yaml(path)
     return params_from_dict(EHAParams, data.get(section), where=f"{path}:{section}")

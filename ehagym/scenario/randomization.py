@@ -20,6 +20,8 @@ forearm's rod side), which is why its default range stops short of the paper's 3
 from __future__ import annotations
 
 import math
+import os
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -129,7 +131,7 @@ class RandomizationConfig:
         return cls(**{**PAPER_THETA_BOUNDS, **changes})
 
 
-def load_randomization_config(path: str | Path = PAPER_CONFIG) -> RandomizationConfig:
+def load_randomization_config(path: str | Path | Traversable = PAPER_CONFIG) -> RandomizationConfig:
     """Load :class:`RandomizationConfig` from the ``randomization:`` section of a YAML config.
 
     Pressures may be given in bar with the key ``p_s_bar``. A missing file or section gives the
@@ -140,8 +142,8 @@ def load_randomization_config(path: str | Path = PAPER_CONFIG) -> RandomizationC
     ParameterError
         On an unknown key, wrong type or out-of-range value.
     """
-    path = Path(path)
-    data = dict((load_yaml(path) if path.exists() else {}).get("randomization") or {})
+    path = Path(path) if isinstance(path, str | os.PathLike) else path
+    data = dict((load_yaml(path) if path.is_file() else {}).get("randomization") or {})
     if "p_s_bar" in data:
         if "p_s" in data:
             raise ParameterError(f"{path}:randomization: give p_s or p_s_bar, not both")

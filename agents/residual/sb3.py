@@ -1,0 +1,84 @@
+"""A saved stable-baselines3 model as a harness controller: ``sb3:ALGO:PATH`` or ``sb3:PATH``.
+
+The model acts on the env's own observation (no base controller, no normalization): the spec for
+a policy trained directly on an ehagym env. ``ALGO`` (``SAC``, ``PPO``, ...) names the algorithm;
+without it the algorithm is read from the zip's saved ``data`` (the policy class's module, PPO's
+``clip_range``). SB3 is imported only when such a controller is built.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from ehagym.registry import ControllerScheme
+
+__all__ = ["SB3_ALGOS", "SB3_SCHEME", "guess_algo", "load_sb3_model", "split_spec"]
+
+SB3_ALGOS = ("A2C", "DDPG", "PPO", "SAC", "TD3")
+
+
+def split_spec(path: str) -> tuple[str | None, Path]:
+    """Split the ``[ALGO:]PATH`` part of an ``sb3:`` spec into ``(algo or None, path)``."""
+    head, sep, rest = path.partition(":")
+    if sep and head.upper() in SB3_ALGOS:
+        return head.upper(), Path(rest)
+    return None, Path(path)
+
+
+def guess_algo(data: Mapping[str, Any]) -> str | None:
+    """Guess the SB3 algorithm of a saved model from its ``data`` (policy module, hyperparameters)."""
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    for name in ("SAC", "TD3"):  # DDPG models use TD3's policy and load as TD3
+        if f".{name.lower()}." in f".{module}.":
+            return name
+    if "clip_range" in data:
+        return "PPO"
+    if "normalize_advantage" in data or "use_rms_prop" in data:
+        return "A2C"
+    return None
+
+
+def _files(path: str) -> list[Path]:
+    _, p = split_spec(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"SB3 model file {os.fspath(p)!r} does not exist")
+    return [p]
+
+
+def load_sb3_model(path: str, env: Any = None) -> Any:
+    """Load the SB3 model of ``[ALGO:]PATH`` (on the CPU; SB3 imported only here).
+
+    Raises
+    ------
+    FileNotFoundError
+        If the model file does not exist.
+    ImportError
+        If stable-baselines3 is not installed.
+    ValueError
+        If the algorithm is not named and cannot be read from the zip.
+    """
+    algo, p = split_spec(path)
+    _files(path)
+    try:
+        import stable_baselines3 as sb3
+    except ImportError as err:
+        raise ImportError(
+            f"controller 'sb3:{path}' needs stable-baselines3: pip install 'ehagym[rl]'"
+        ) from err
+    if algo is None:
+        with zipfile.ZipFile(p) as zf:
+            algo = guess_algo(json.loads(zf.read("data").decode()))
+        if algo is None:
+            raise ValueError(f"{p}: cannot tell the SB3 algorithm from the saved data; use 'sb3:ALGO:{p}' "
+                             f"with ALGO one of {list(SB3_ALGOS)}")
+    return getattr(sb3, algo).load(str(p), device="cpu")
+
+
+#: The ``sb3`` scheme of the entry-point group ``ehagym.controller_schemes``.
+SB3_SCHEME = ControllerScheme(load_sb3_model, _files,
+                              doc="a stable-baselines3 model zip on the env's observation")

@@ -1,0 +1,263 @@
+"""Controllers by name, found through entry points, so that ``ehagym`` never imports them directly.
+
+A controller spec is one of
+
+* ``NAME``: a name of the entry-point group ``ehagym.controllers`` (``pi``, ``qlf_dob``,
+  ``blf_dsc``, ...; the package ``agents`` declares its own in ``pyproject.toml``);
+* ``SCHEME:PATH``: a scheme of the group ``ehagym.controller_schemes`` and what it loads
+  (``residual:models/residual_pi_sac``, ``sb3:SAC:runs/x/model.zip``, ``sb3:runs/x/model.zip``).
+
+Each name points to a :class:`ControllerFactory`, each scheme to a :class:`ControllerScheme`. Both
+know which files decide the controller they build, so a result can be keyed on the *content* of
+the controller (:func:`fingerprint`): a model overwritten in place is a new controller.
+
+A third party adds a controller the same way ``agents`` does::
+
+    # mypkg/bang.py
+    import numpy as np
+    from ehagym.registry import ControllerFactory
+
+    class BangBang:
+        def __init__(self, env, config=None):
+            self.n = env.unwrapped.n_actuators
+        def reset(self): pass
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return -np.sign(obs[..., 10 :: 12]).astype(np.float32), state  # field 10 of 12: e
+
+    bang = ControllerFactory(BangBang)
+
+    # mypkg's pyproject.toml
+    [project.entry-points."ehagym.controllers"]
+    bang = "mypkg.bang:bang"
+
+after which ``ehagym evaluate --controllers pi,bang ...`` evaluates it beside the others.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from importlib.metadata import EntryPoint, entry_points
+from importlib.resources.abc import Traversable
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+from numpy.typing import NDArray
+
+__all__ = [
+    "CONTROLLER_GROUP",
+    "SCHEME_GROUP",
+    "Controller",
+    "ControllerFactory",
+    "ControllerScheme",
+    "UnknownControllerError",
+    "controller_names",
+    "file_digest",
+    "fingerprint",
+    "make_controller",
+    "parse_spec",
+    "scheme_names",
+]
+
+#: Entry-point group of named controllers (values: :class:`ControllerFactory` objects).
+CONTROLLER_GROUP = "ehagym.controllers"
+#: Entry-point group of ``SCHEME:PATH`` loaders (values: :class:`ControllerScheme` objects).
+SCHEME_GROUP = "ehagym.controller_schemes"
+
+ConfigLike = Mapping[str, Any] | str | os.PathLike[str] | None
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The SB3 ``PolicyPredictor`` shape every controller has (no SB3 or torch import)."""
+
+    def predict(
+        self,
+        observation: NDArray,
+        state: Any = None,
+        episode_start: NDArray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray, Any]:
+        """Return ``(action, state)`` for ``observation`` (one env or a batch)."""
+        ...
+
+    def reset(self) -> None:
+        """Forget all internal state (start of an episode)."""
+        ...
+
+
+class UnknownControllerError(ValueError):
+    """A controller spec names no registered controller or scheme (the registered ones are listed)."""
+
+
+def file_digest(paths: Iterable[str | os.PathLike[str] | Traversable]) -> str:
+    """SHA-256 of the names and contents of ``paths``, in the given order (hex)."""
+    h = hashlib.sha256()
+    for p in paths:
+        res = Path(p) if isinstance(p, str | os.PathLike) else p
+        data = res.read_bytes()
+        h.update(res.name.encode())
+        h.update(len(data).to_bytes(8, "little"))
+        h.update(data)
+    return h.hexdigest()
+
+
+def _config_blob(config: ConfigLike) -> str:
+    """Canonical text of a config: a mapping as sorted JSON, a YAML path by its content."""
+    if config is None:
+        return "null"
+    if isinstance(config, str | os.PathLike):
+        return "file:" + file_digest([config])
+    return json.dumps(config, sort_keys=True, default=repr)
+
+
+@dataclass(frozen=True)
+class ControllerFactory:
+    """What a name of the ``ehagym.controllers`` group points to.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(env, config=None) -> Controller``; ``config`` is ``None``, a mapping of overrides
+        or a YAML path, as the controller defines.
+    files : tuple of paths
+        Files whose content decides the controller besides ``config`` (its default config): their
+        content enters :meth:`fingerprint`.
+    doc : str
+        One-line description (listed by ``ehagym evaluate --help``).
+    """
+
+    build: Callable[..., Controller]
+    files: tuple[str | os.PathLike[str] | Traversable, ...] = ()
+    doc: str = ""
+
+    def __call__(self, env: Any, config: ConfigLike = None) -> Controller:
+        """Build the controller for ``env``."""
+        if config is None:
+            return self.build(env)
+        return self.build(env, config)
+
+    def fingerprint(self, config: ConfigLike = None) -> str:
+        """Content hash of what decides the controller: its files and ``config``."""
+        return hashlib.sha256((file_digest(self.files) + _config_blob(config)).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class ControllerScheme:
+    """What a scheme of the ``ehagym.controller_schemes`` group points to.
+
+    Parameters
+    ----------
+    load : callable
+        ``load(path, env) -> Controller`` for the spec ``SCHEME:path``.
+    files : callable
+        ``files(path) -> list of paths``: every file the controller of ``path`` is loaded from
+        (model weights, normalization statistics, configs); their content enters
+        :meth:`fingerprint`. Raises :class:`FileNotFoundError` when ``path`` is not loadable.
+    doc : str
+        One-line description.
+    """
+
+    load: Callable[[str, Any], Controller]
+    files: Callable[[str], list[Path]]
+    doc: str = ""
+
+    def __call__(self, path: str, env: Any) -> Controller:
+        """Load the controller of ``path`` for ``env``."""
+        return self.load(path, env)
+
+    def fingerprint(self, path: str) -> str:
+        """Content hash of every file the controller of ``path`` is loaded from."""
+        return file_digest(self.files(path))
+
+
+def _group(group: str) -> dict[str, EntryPoint]:
+    return {ep.name: ep for ep in entry_points(group=group)}
+
+
+def controller_names() -> list[str]:
+    """Registered controller names (entry-point group ``ehagym.controllers``), sorted."""
+    return sorted(_group(CONTROLLER_GROUP))
+
+
+def scheme_names() -> list[str]:
+    """Registered ``SCHEME:PATH`` schemes (entry-point group ``ehagym.controller_schemes``), sorted."""
+    return sorted(_group(SCHEME_GROUP))
+
+
+def _unknown(spec: str) -> UnknownControllerError:
+    return UnknownControllerError(
+        f"unknown controller {spec!r}; registered controllers are {controller_names()}, or "
+        f"SCHEME:PATH with a scheme in {scheme_names()} (e.g. residual:models/residual_pi_sac, "
+        "sb3:SAC:path/model.zip)"
+    )
+
+
+def parse_spec(spec: str) -> tuple[str, str | None]:
+    """Split a controller spec into ``(name_or_scheme, path)`` (``path`` is None for a name).
+
+    Raises
+    ------
+    UnknownControllerError
+        If ``spec`` is neither a registered name nor ``SCHEME:PATH`` of a registered scheme.
+    """
+    if spec in _group(CONTROLLER_GROUP):
+        return spec, None
+    scheme, sep, path = spec.partition(":")
+    if sep and path and scheme in _group(SCHEME_GROUP):
+        return scheme, path
+    raise _unknown(spec)
+
+
+def _load(group: str, name: str, kind: type) -> Any:
+    obj = _group(group)[name].load()
+    if not isinstance(obj, kind):
+        raise TypeError(f"entry point {name!r} of group {group!r} is a {type(obj).__name__}, "
+                        f"not a {kind.__module__}.{kind.__name__}")
+    return obj
+
+
+def make_controller(spec: str, env: Any, config: ConfigLike = None) -> Controller:
+    """Build the controller of ``spec`` for ``env`` (its entry point is imported only now).
+
+    Parameters
+    ----------
+    spec : str
+        ``NAME`` or ``SCHEME:PATH`` (see the module docstring).
+    env : gymnasium.Env
+        The env the controller will run on (it reads the nominal parameters, never the plant).
+    config : mapping, path or None
+        Config overrides of a named controller (a scheme takes none).
+
+    Raises
+    ------
+    UnknownControllerError
+        On an unregistered name or scheme (the registered ones are listed).
+    ValueError
+        On a config given to a ``SCHEME:PATH`` controller.
+    """
+    name, path = parse_spec(spec)
+    if path is None:
+        return _load(CONTROLLER_GROUP, name, ControllerFactory)(env, config)
+    if config:
+        raise ValueError(f"controller {spec!r} is loaded from files and takes no config; got {config!r}")
+    return _load(SCHEME_GROUP, name, ControllerScheme)(path, env)
+
+
+def fingerprint(spec: str, config: ConfigLike = None) -> str:
+    """Content hash of the controller ``spec`` would build: config and every file it comes from.
+
+    Raises
+    ------
+    UnknownControllerError
+        On an unregistered name or scheme.
+    FileNotFoundError
+        If a ``SCHEME:PATH`` controller's files do not exist.
+    """
+    name, path = parse_spec(spec)
+    if path is None:
+        return _load(CONTROLLER_GROUP, name, ControllerFactory).fingerprint(config)
+    return _load(SCHEME_GROUP, name, ControllerScheme).fingerprint(path)
