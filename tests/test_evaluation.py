@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import standin  # noqa: F401  (registers standin:ToyEHA-v0)
+from _extras import require_extra
 from standin import FailingController, PController
 
 from ehagym.evaluation import metrics as M
@@ -249,7 +250,8 @@ def test_real_env_identical_with_two_workers(eha_reference):
 
 def test_identical_on_ray(reference_run, eha_reference):
     """One local Ray instance for both checks (Ray starts slowly)."""
-    ray = pytest.importorskip("ray")
+    require_extra("ray")
+    import ray
     env = {"PYTHONPATH": os.pathsep.join([TESTS_DIR, os.environ.get("PYTHONPATH", "")])}
     try:
         res = evaluate({"p": PController(2), "pi": "pi"}, TOY, range(5),
@@ -358,8 +360,9 @@ def test_reproduce_arm_table2_shape_and_figures(tmp_path):
 
 @pytest.mark.slow  # imports torch (seconds on a loaded machine)
 def test_sb3_model_zip_is_evaluated(tmp_path):
-    sb3 = pytest.importorskip("stable_baselines3")
+    require_extra("rl")
     import gymnasium as gym
+    import stable_baselines3 as sb3
 
     env = gym.make(TOY, episode_length=0.2)
     model = sb3.PPO("MlpPolicy", env, n_steps=16, batch_size=16, policy_kwargs={"net_arch": [8]}, seed=0,

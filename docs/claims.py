@@ -1,0 +1,329 @@
+"""Write the README's results tables and comparative sentences from the committed results JSON.
+
+``python docs/claims.py`` rewrites every block between ``<!-- claims:NAME -->`` and
+``<!-- /claims:NAME -->`` in ``README.md``; ``--check`` writes nothing and exits 1 when the
+README differs from what the data gives (``tests/test_claims.py`` runs it). A sentence that
+compares controllers is therefore never typed by hand: it is computed here, and it changes (or
+the test fails) when the data does.
+
+Sources (committed):
+
+* ``docs/results/table2.json``: ``ehagym reproduce`` (nominal plant, ideal sensors and 8-bit
+  encoder);
+* ``docs/results/<benchmark>/summary.json``: ``ehagym evaluate`` runs of the randomized
+  benchmarks listed in :data:`RANDOMIZED` (paired per seed);
+* ``models/benchmark/paired.json``: the residual-RL benchmark.
+
+Rules of the wording: a difference is called *lower* / *higher* with its relative size; on
+paired episodes it is called significant only when the 95 % bootstrap CI of the mean paired
+difference excludes zero, else "no significant difference".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+TABLE2 = ROOT / "docs" / "results" / "table2.json"
+RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "paired_pi_120k.json"))
+#: randomized benchmarks: name -> (summary.json folder, one-line description)
+RANDOMIZED: dict[str, tuple[Path, str]] = {}
+
+ARMS = ("upper", "fore")
+ARM_NAME = {"upper": "upper arm", "fore": "forearm"}
+#: the cell separator of "upper arm | forearm" pairs inside a Markdown table
+SEP = " \\| "
+NAMES = {
+    "pi": "PI",
+    "pi_tuned": "PI (tuned)",
+    "qlf_dob": "QLF-DOB",
+    "qlf_dob_matched": "QLF-DOB (matched)",
+    "blf_dsc": "BLF-DSC",
+    "blf_dsc_paper": "BLF-DSC (printed gains)",
+    "blf_dsc_bench": "BLF-DSC (bench)",
+}
+DESCR = {
+    "pi": "(k_p = 100, k_i = 15)",
+    "qlf_dob": "(eq. (23), tuned)",
+    "qlf_dob_matched": "(BLF-DSC's poles)",
+    "blf_dsc": "(proposed, tuned)",
+    "blf_dsc_paper": "(printed gains)",
+}
+PAPER_COL = {"pi": "PI", "qlf_dob": "QLFDOB", "blf_dsc": "Proposed"}
+
+
+def _f(x: float | None, nd: int = 3) -> str:
+    """A number with ``nd`` significant digits (at least 2 decimals below 10), or '-'."""
+    if x is None or not math.isfinite(x):
+        return "-"
+    if abs(x) >= 10:
+        return f"{x:.1f}"
+    return f"{x:.{nd}g}" if abs(x) < 0.1 else f"{x:.2f}"
+
+
+def _rel(a: float, b: float) -> str:
+    """``a`` relative to ``b`` as '+12 %' / '-40 %' / '3.1x'."""
+    if b == 0 or not (math.isfinite(a) and math.isfinite(b)):
+        return "-"
+    r = a / b
+    if r >= 2.0:
+        return f"{r:.1f}x"
+    if r <= 0.5:
+        return f"1/{1 / r:.1f}"
+    return f"{100 * (r - 1):+.0f} %"
+
+
+def _cmp(a: float, b: float, tol: float = 0.05) -> str:
+    """'lower' / 'higher' / 'about the same' (within ``tol`` relative)."""
+    if abs(a - b) <= tol * abs(b):
+        return "about the same as"
+    return "lower than" if a < b else "higher than"
+
+
+# ---- the reproduction (table2.json) ---------------------------------------------------------------
+
+
+def _cell(row: dict[str, Any], key: str) -> str:
+    return " \\| ".join(_f(row[a].get(key)) for a in ARMS)
+
+
+def reproduction(t2: dict[str, Any]) -> str:
+    """Table II excerpt, ideal sensors, beside the paper's bench numbers."""
+    ideal = t2["setting"]["ideal"]
+    paper = t2["meta"]["paper_table2"]
+    lines = [
+        "| controller | e_max | sigma_e | x3bar_max | paper (bench): e_max, sigma_e, x3bar_max |",
+        "|---|---|---|---|---|",
+    ]
+    for name, row in ideal.items():
+        label = f"`{name}` {DESCR.get(name, '')}".rstrip()
+        fail = row[ARMS[0]].get("failed")
+        pcol = PAPER_COL.get(name)
+        ptxt = ""
+        if pcol:
+            p = paper[pcol]
+            ptxt = f"{pcol}: " + ", ".join(
+                " \\| ".join(_f(p[a][k]) for a in ARMS) for k in ("e_max_mm", "sigma_e_mm", "x3bar_max_bar")
+            )
+        if fail:
+            m = re.search(r"\((\w+)\) at t = ([0-9.]+) s", fail)
+            fail = f"{m.group(1).replace('_', ' ')} at {m.group(2)} s" if m else fail
+            lines.append(f"| {label} | fails: {fail} | | | {ptxt} |")
+        else:
+            lines.append(
+                f"| {label} | {_cell(row, 'e_max_mm')} | {_cell(row, 'sigma_e_mm')} | "
+                f"{_cell(row, 'x3bar_max_bar')} | {ptxt} |"
+            )
+    enc = t2["setting"].get("encoder8bit", {})
+    parts = [f"`{n}` {_cell(r, 'e_max_mm')} mm" for n, r in enc.items() if not r[ARMS[0]].get("failed")]
+    if parts:
+        lines += ["", "With the 8-bit encoder (e_max, upper arm \\| forearm): " + ", ".join(parts) + "."]
+    return "\n".join(lines)
+
+
+def _ok(row: dict[str, Any]) -> bool:
+    return not row[ARMS[0]].get("failed")
+
+
+def verdicts(t2: dict[str, Any]) -> str:
+    """The nominal-plant findings, computed from table2.json."""
+    ideal = t2["setting"]["ideal"]
+    out = []
+    model_based = [n for n in ("qlf_dob", "blf_dsc") if n in ideal and _ok(ideal[n])]
+    if "pi" in ideal and _ok(ideal["pi"]) and model_based:
+        ratios = [ideal["pi"][a]["e_max_mm"] / ideal[n][a]["e_max_mm"] for n in model_based for a in ARMS]
+        out.append(
+            f"* **Against PI** (nominal plant, ideal sensors): {' and '.join(NAMES[n] for n in model_based)} "
+            f"reach an e_max {min(ratios):.0f}-{max(ratios):.0f}x lower than PI's on both arms."
+        )
+    if {"qlf_dob", "blf_dsc"} <= set(model_based):
+        b, q = ideal["blf_dsc"], ideal["qlf_dob"]
+        arms = []
+        for a in ARMS:
+            eb, eq = b[a]["e_max_mm"], q[a]["e_max_mm"]
+            arms.append(f"{ARM_NAME[a]}: {_f(eb)} vs {_f(eq)} mm ({_rel(eb, eq)}, {_cmp(eb, eq)} QLF-DOB)")
+        viol = [b[a].get("z1_violation_fraction") for a in ARMS]
+        barrier = (
+            "|z1| stays below the barrier k_c1 over the whole metric window (t >= 0.5 s)"
+            if all(v == 0 for v in viol)
+            else f"|z1| >= k_c1 on {', '.join(_f(100 * v) for v in viol)} % of the samples"
+        )
+        out.append(
+            f"* **BLF-DSC against QLF-DOB** on the nominal plant, e_max: {'; '.join(arms)}; {barrier}."
+        )
+    working = [n for n, r in ideal.items() if _ok(r)]
+    if working:
+        paper = t2["meta"]["paper_table2"]
+        ours = ", ".join(
+            f"`{n}` " + SEP.join(_f(ideal[n][a]["x3bar_max_bar"]) for a in ARMS) for n in working
+        )
+        reported = ", ".join(
+            f"{col} " + SEP.join(_f(paper[col][a]["x3bar_max_bar"]) for a in ARMS)
+            for col in ("Proposed", "QLFDOB", "PI")
+        )
+        out.append(
+            f"* **Load-pressure peaks** (x3bar_max, upper arm \\| forearm): {ours} bar; the paper's bench "
+            f"reports {reported} bar."
+        )
+    return "\n".join(out)
+
+
+# ---- randomized benchmarks (summary.json, paired) ------------------------------------------------
+
+
+def randomized(name: str) -> str:
+    """Outcome counts and mean e_max per controller, and paired BLF-DSC comparisons."""
+    from ehagym.evaluation.paired import load_result, paired_table
+
+    folder, descr = RANDOMIZED[name]
+    res = load_result(folder)
+    lines = [
+        descr,
+        "",
+        "| controller | ok / failed / infeasible | e_max upper arm (mm) | e_max forearm (mm) | "
+        "rmse upper \\| forearm (mm) | TV(u) upper \\| forearm (V/s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in res.controllers:
+        s = res.summaries[c]
+        acts = s.feasible.actuators
+        if not acts or s.feasible.n_episodes == 0:
+            lines.append(
+                f"| `{c}` | {s.n_ok - s.n_infeasible} / {s.n_failed} / {s.n_infeasible} | - | - | - | - |"
+            )
+            continue
+
+        def ci(m: str, i: int, k: float = 1e3, acts: Any = acts) -> str:
+            st = acts[i][m]
+            return f"{_f(st.mean * k)} [{_f(st.ci_low * k)}, {_f(st.ci_high * k)}]"
+
+        lines.append(
+            f"| `{c}` | {s.n_ok - s.n_infeasible} / {s.n_failed} / {s.n_infeasible} | {ci('e_max', 0)} | "
+            f"{ci('e_max', 1)} | {_f(acts[0]['rmse'].mean * 1e3)} \\| {_f(acts[1]['rmse'].mean * 1e3)} | "
+            f"{_f(acts[0]['u_total_variation'].mean)} \\| {_f(acts[1]['u_total_variation'].mean)} |"
+        )
+    refs = [c for c in ("qlf_dob", "pi") if c in res.controllers]
+    if "blf_dsc" in res.controllers and refs:
+        rows = paired_table(res, [("blf_dsc", r) for r in refs], metrics=("rmse", "e_max"))
+        lines.append("")
+        for r in refs:
+            parts = []
+            for row in (x for x in rows if x["reference"] == r):
+                arm = "upper arm" if row["actuator"] == 0 else "forearm"
+                d, lo, hi = (1e3 * row[k] for k in ("diff_mean", "ci_low", "ci_high"))
+                verdict = (
+                    ("lower" if d < 0 else "higher") if row["significant"] else "no significant difference"
+                )
+                parts.append(
+                    f"{row['metric']} {arm} {d:+.3g} mm [{lo:+.3g}, {hi:+.3g}] "
+                    f"({100 * row['rel_change']:+.0f} %, {verdict})"
+                )
+            n = rows[0]["n"] if rows else 0
+            lines.append(
+                f"* Paired, BLF-DSC minus {NAMES[r]} on the {n} seeds both finish: " + "; ".join(parts) + "."
+            )
+    return "\n".join(lines)
+
+
+# ---- residual RL (models/benchmark/paired.json) ------------------------------------------------
+
+
+def rl(files: list[dict[str, Any]]) -> str:
+    """Paired RMS change of each committed residual model against its base (one or more benchmarks)."""
+    rows = [r for paired in files for r in paired["randomized"]["paired"]]
+    lines = [
+        "| model | base | RMS error change (mm), upper arm | forearm | TV(u) base -> model (V/s) |",
+        "|---|---|---|---|---|",
+    ]
+    for cand in dict.fromkeys(r["candidate"] for r in rows):
+        mine = [r for r in rows if r["candidate"] == cand]
+        ref = mine[0]["reference"]
+        cells = []
+        for i in (0, 1):
+            r = next(x for x in mine if x["actuator"] == i and x["metric"] == "rmse")
+            sig = "" if r["significant"] else ", n.s."
+            cells.append(
+                f"{1e3 * r['diff_mean']:+.2f} [{1e3 * r['ci_low']:+.2f}, {1e3 * r['ci_high']:+.2f}] "
+                f"({100 * r['rel_change']:+.0f} %{sig})"
+            )
+        tv = [
+            next(x for x in mine if x["actuator"] == i and x["metric"] == "u_total_variation") for i in (0, 1)
+        ]
+        tvs = " \\| ".join(f"{_f(t['reference_mean'])} -> {_f(t['candidate_mean'])}" for t in tv)
+        lines.append(f"| `{cand.split(':', 1)[-1]}` | `{ref}` | {cells[0]} | {cells[1]} | {tvs} |")
+    n = "/".join(sorted({str(p["randomized"]["n_episodes"]) for p in files}))
+    lines += [
+        "",
+        f"Mean paired difference [95 % bootstrap CI] over the {n} held-out randomized episodes "
+        "(seeds never trained on) that both finish; n.s.: the CI contains zero.",
+    ]
+    return "\n".join(lines)
+
+
+# ---- the README ---------------------------------------------------------------------------------
+
+
+def blocks() -> dict[str, Callable[[], str]]:
+    """Every generated block: name -> function returning its Markdown."""
+    t2 = json.loads(TABLE2.read_text(encoding="utf-8"))
+    out: dict[str, Callable[[], str]] = {
+        "reproduction": lambda: reproduction(t2),
+        "verdicts": lambda: verdicts(t2),
+        "rl": lambda: rl([json.loads(p.read_text(encoding="utf-8")) for p in RL_PAIRED]),
+    }
+    for name in RANDOMIZED:
+        out[f"randomized_{name}"] = lambda name=name: randomized(name)
+    return out
+
+
+def render(text: str) -> str:
+    """Return ``text`` with every generated block rewritten.
+
+    Raises
+    ------
+    ValueError
+        If a block has no end marker, or a known block is missing from ``text``.
+    """
+    gen = blocks()
+    for name, fn in gen.items():
+        pat = re.compile(rf"(<!-- claims:{name} -->\n)(.*?)(<!-- /claims:{name} -->)", re.S)
+        if not pat.search(text):
+            raise ValueError(f"README has no block <!-- claims:{name} --> ... <!-- /claims:{name} -->")
+        body = fn()
+        text = pat.sub(lambda m, body=body: m.group(1) + body + "\n" + m.group(3), text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Rewrite (or with ``--check`` verify) the generated blocks of a README."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--check", action="store_true", help="write nothing; exit 1 if the README differs")
+    p.add_argument("--readme", type=Path, default=README)
+    args = p.parse_args(argv)
+    old = args.readme.read_text(encoding="utf-8")
+    new = render(old)
+    if args.check:
+        if new != old:
+            import difflib
+
+            sys.stdout.writelines(
+                difflib.unified_diff(
+                    old.splitlines(True), new.splitlines(True), "README (committed)", "README (from the data)"
+                )
+            )
+            return 1
+        return 0
+    args.readme.write_text(new, encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,41 @@
+"""The README's results tables and comparative sentences are what the committed data gives."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CLAIMS = ROOT / "docs" / "claims.py"
+
+
+def _check(readme: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(CLAIMS), "--check", "--readme", str(readme)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_readme_is_generated_from_the_results():
+    res = _check(ROOT / "README.md")
+    hint = "README differs from docs/claims.py's output; run `python docs/claims.py`\n"
+    assert res.returncode == 0, hint + res.stdout[-4000:] + res.stderr[-2000:]
+
+
+def test_a_hand_edited_number_fails(tmp_path):
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"<!-- claims:verdicts -->\n(.*?)<!-- /claims:verdicts -->", text, re.S)
+    assert block, "README has no verdicts block"
+    num = re.search(r"\d+\.\d+", block.group(1))
+    edited = text[: block.start(1) + num.start()] + "9" + text[block.start(1) + num.start():]
+    readme = tmp_path / "README.md"
+    readme.write_text(edited, encoding="utf-8")
+    res = _check(readme)
+    assert res.returncode == 1 and "from the data" in res.stdout
+
+
+def test_the_contradicted_sentences_are_gone():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    for sentence in ("QLF-DOB's e_max is even slightly lower", "BLF-DSC does win on randomized plants",
+                     "every working controller\nneeds the same", "every working controller needs the same"):
+        assert sentence not in text
