@@ -9,6 +9,7 @@ import pickle
 import warnings
 from pathlib import Path
 
+import episode_fixture
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -490,3 +491,108 @@ def test_gymnasium_check_env_with_render_check() -> None:
         warnings.simplefilter("error")
         check_env(env.unwrapped)
     env.close()
+
+
+# ---- the -v0 episodes, pinned -----------------------------------------------------------------
+_FIXTURE = json.loads((ROOT / "tests" / "data" / "episodes_v0.json").read_text())
+
+
+@pytest.mark.parametrize("case", [c[0] for c in episode_fixture.CASES])
+def test_v0_episodes_are_unchanged_bit_for_bit(case: str) -> None:
+    """Default and randomized episodes, rewards (constraint and termination terms included) as pinned."""
+    spec = next(c for c in episode_fixture.CASES if c[0] == case)
+    want = _FIXTURE[case]
+    got = episode_fixture.rollout(*spec)
+    assert got["record"] == want["record"]
+    assert (got["steps"], got["termination_reason"]) == (want["steps"], want["termination_reason"])
+    if got["backend"] != want["backend"]:  # another physics path: the same to the integrator tolerance
+        for key in ("rewards", "obs", "state"):
+            a = np.array([float.fromhex(x) for x in got[key]])
+            b = np.array([float.fromhex(x) for x in want[key]])
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+        return
+    assert got["rewards"] == want["rewards"]
+    assert got["obs"] == want["obs"]
+    assert got["state"] == want["state"]
+
+
+# ---- randomization presets --------------------------------------------------------------------
+def test_paper_bounds_preset_draws_the_paper_bounds_and_is_selectable_three_ways() -> None:
+    from ehagym.scenario import randomization as rz
+
+    ARM = "ehagym/HydraulicArm-v0"
+    kw = {"episode_length": 3.0}
+    by_flag = gym.make(ARM, randomize="paper_bounds", **kw)
+    by_name = gym.make(ARM, randomize=True, randomization="paper_bounds", **kw)
+    by_dict = gym.make(ARM, randomize=True, randomization={"preset": "paper_bounds"}, **kw)
+    cfg = rz.RandomizationConfig.paper_bounds(horizon=3.0)
+    by_cfg = gym.make(ARM, randomize=True, randomization=cfg, **kw)
+    default = gym.make(ARM, randomize=True, **kw)
+    assert by_flag.unwrapped._model.randomization == rz.preset("paper_bounds", horizon=3.0)
+    b_paper, b_default = [], []
+    for seed in range(30):
+        recs = [e.reset(seed=seed)[1]["episode"] for e in (by_flag, by_name, by_dict, by_cfg)]
+        assert all(r == recs[0] for r in recs[1:])
+        rec_d = default.reset(seed=seed)[1]["episode"]
+        for joint in ("upper", "fore"):
+            b_paper.append(recs[0]["plant"][joint]["b"])
+            b_default.append(rec_d["plant"][joint]["b"])
+            for key, (lo, hi) in rz.PAPER_THETA_BOUNDS.items():
+                assert lo <= recs[0]["plant"][joint][key] <= hi
+        # the same generator stream: only b's range differs, so the other theta draws coincide
+        assert recs[0]["plant"]["upper"]["beta_e"] == rec_d["plant"]["upper"]["beta_e"]
+        assert recs[0]["plant"]["m_payload"] == rec_d["plant"]["m_payload"]
+    assert max(b_default) <= 2500.0 < max(b_paper) <= 3000.0
+    assert min(b_paper) >= 1500.0
+    # true keeps today's ranges; a preset dict can still change single fields
+    assert default.unwrapped._model.randomization == rz.RandomizationConfig(horizon=3.0)
+    env = gym.make(ARM, randomization={"preset": "paper_bounds", "m_payload": [1.0, 1.0]}, randomize=True)
+    assert env.unwrapped._model.randomization.b == (1500.0, 3000.0)
+    assert env.unwrapped._model.randomization.m_payload == (1.0, 1.0)
+
+
+def test_paper_bounds_preset_in_the_vector_env_matches_the_single_env() -> None:
+    from ehagym.envs.vector import HydraulicArmVectorEnv
+
+    venv = HydraulicArmVectorEnv(num_envs=3, randomize="paper_bounds", episode_length=0.05)
+    _, vinfo = venv.reset(seed=40)
+    single = gym.make("ehagym/HydraulicArm-v0", randomize="paper_bounds", episode_length=0.05)
+    for i in range(3):
+        assert single.reset(seed=40 + i)[1]["episode"] == vinfo["episode"][i]
+
+
+def test_randomization_preset_from_the_command_line() -> None:
+    from ehagym.cli import apply_overrides
+    from ehagym.evaluation.runner import make_env
+
+    env_kw, _, _ = apply_overrides(["env.randomize=paper_bounds", "env.episode_length=3.0"], ["pi"])
+    assert env_kw == {"randomize": "paper_bounds", "episode_length": 3.0}
+    env = make_env("ehagym/HydraulicArm-v0", env_kw)
+    assert env.unwrapped._model.randomization.b == (1500.0, 3000.0)
+    env_kw, _, _ = apply_overrides(["env.randomize=true", "env.randomization.preset=paper_bounds"], ["pi"])
+    assert make_env("ehagym/HydraulicArm-v0", env_kw).unwrapped._model.randomization.b == (1500.0, 3000.0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"randomize": "paper"}, r"a randomization preset \['default', 'paper_bounds'\], got 'paper'"),
+        ({"randomize": 2}, "randomize must be a bool"),
+        ({"randomize": "paper_bounds", "randomization": "default"}, "disagree"),
+        ({"randomize": True, "randomization": "wide"}, "randomization preset must be one of"),
+        ({"randomize": True, "randomization": {"bb": 1}}, r"unknown key\(s\) \['bb'\].*preset"),
+        ({"randomize": True, "randomization": {"preset": "paper_bounds", "b": [1000, 2000]}},
+         "paper's bounds"),
+    ],
+)
+def test_bad_randomization_presets_raise_naming_the_choices(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        gym.make("ehagym/HydraulicArm-v0", **kwargs)
+
+
+def test_eha_accepts_the_preset_names_with_its_paper_bounds_draws() -> None:
+    recs = [gym.make("ehagym/EHA-v0", randomize=r).reset(seed=9)[1]["episode"]
+            for r in (True, "paper_bounds")]
+    assert recs[0] == recs[1]
+    with pytest.raises(ValueError, match="randomization preset"):
+        gym.make("ehagym/EHA-v0", randomize="wide")

@@ -132,3 +132,18 @@ def test_config_validation_and_loader(tmp_path):
 def test_feasible_share_2000_draws():
     draws = R.draw_many(np.random.default_rng(0), 2000, base=BASE)
     assert np.mean([d["feasible"] for d in draws]) >= 0.95
+
+
+def test_presets_by_name():
+    assert R.PRESETS == ("default", "paper_bounds")
+    assert R.preset("default") == R.RandomizationConfig()
+    pb = R.preset("paper_bounds", horizon=3.0)
+    assert pb == R.RandomizationConfig.paper_bounds(horizon=3.0)
+    for key, rng in R.PAPER_THETA_BOUNDS.items():
+        assert getattr(pb, key) == rng
+    assert pb.b == (1500.0, 3000.0)
+    # everything but theta as the default
+    for key in ("m_payload", "p_s", "load_weights", "load_amplitude", "load_frequency"):
+        assert getattr(pb, key) == getattr(R.RandomizationConfig(), key)
+    with pytest.raises(ValueError, match=r"unknown randomization preset 'wide'; valid presets are"):
+        R.preset("wide")

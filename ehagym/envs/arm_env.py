@@ -18,7 +18,7 @@ from ehagym.envs._core import (
     check_record_keys,
     reward_weights,
 )
-from ehagym.envs.eha_env import resolve_references
+from ehagym.envs.eha_env import resolve_randomize, resolve_references
 from ehagym.physics import coupled as _coupled
 from ehagym.physics.coupled import ArmPlantParams
 from ehagym.physics.params import EHAParams, ParameterError, params_from_dict
@@ -273,19 +273,38 @@ def _plant(spec: ArmPlantParams | dict[str, Any] | None) -> ArmPlantParams:
     raise ValueError(f"plant must be None or an ArmPlantParams, got {type(spec).__name__}")
 
 
-def _randomization(spec: Any, episode_length: float) -> rz.RandomizationConfig:
+def _randomization(spec: Any, episode_length: float, preset: str | None = None) -> rz.RandomizationConfig:
+    """Resolve ``randomization``: None, a preset name, a dict (``"preset"`` picks the base), a config.
+
+    ``preset`` is the preset named by ``randomize``; a different one named here is an error.
+    """
+    if isinstance(spec, str):
+        spec = {"preset": spec}
     if spec is None:
-        return rz.RandomizationConfig(horizon=episode_length)
+        spec = {}
     if isinstance(spec, rz.RandomizationConfig):
+        if preset is not None:
+            raise ValueError(
+                f"randomize={preset!r} names a preset and randomization is a RandomizationConfig; give one"
+            )
         return spec
     if isinstance(spec, dict):
-        data = {"horizon": episode_length, **spec}
+        data = dict(spec)
+        name = data.pop("preset", preset if preset is not None else "default")
+        if not isinstance(name, str) or name not in rz.PRESETS:
+            raise ValueError(f"randomization preset must be one of {list(rz.PRESETS)}, got {name!r}")
+        if preset is not None and name != preset:
+            raise ValueError(f"randomize={preset!r} and randomization preset {name!r} disagree; give one")
+        if not data:
+            return rz.preset(name, horizon=episode_length)
+        base = dataclasses.asdict(rz.preset(name, horizon=episode_length))
         try:
-            return params_from_dict(rz.RandomizationConfig, data, where="randomization")
+            return params_from_dict(rz.RandomizationConfig, {**base, **data}, where="randomization")
         except ParameterError as err:
-            raise ValueError(str(err)) from None
+            raise ValueError(f"{err} (or 'preset', one of {list(rz.PRESETS)})") from None
     raise ValueError(
-        f"randomization must be None, a dict or a RandomizationConfig, got {type(spec).__name__}"
+        "randomization must be None, a preset name "
+        f"{list(rz.PRESETS)}, a dict or a RandomizationConfig, got {type(spec).__name__}"
     )
 
 
@@ -293,7 +312,7 @@ def _build(
     *,
     reference: Any,
     tip_load: Any,
-    randomize: bool,
+    randomize: bool | str,
     randomization: Any,
     sensors: Any,
     plant: Any,
@@ -314,6 +333,8 @@ def _build(
     if base.arm.mounts[0] != base.arm.shoulder:  # pragma: no cover - mounts are (shoulder, elbow)
         raise ValueError("unexpected mount order")
     refs = resolve_references(reference, 2, 0.5 * min(a.L_max for a in base.actuators))
+    randomize, preset = resolve_randomize(randomize)
+    ranges = _randomization(randomization, episode_length, preset)
     cfg = EnvConfig(
         control_period=control_period,
         episode_length=episode_length,
@@ -330,9 +351,7 @@ def _build(
         sensors=sensors_mod.sensor_config(sensors),
         reward=reward_weights(reward_weights_),
     )
-    model = ArmModel(
-        base, refs, _tip_load(tip_load), randomize, _randomization(randomization, episode_length)
-    )
+    model = ArmModel(base, refs, _tip_load(tip_load), randomize, ranges)
     return model, cfg
 
 
@@ -428,8 +447,8 @@ class HydraulicArmEnv(HydraulicEnv):
 
     | Parameter       | Type                     | Default | Description                                     |
     |-----------------|--------------------------|---------|-------------------------------------------------|
-    | `randomize`     | bool                     | False   | draw plant and tip load per episode (1)         |
-    | `randomization` | dict, RandomizationConfig | None   | ranges of the draws (1)                         |
+    | `randomize`     | bool or str              | False   | draw plant and tip load per episode (1)         |
+    | `randomization` | str, dict, RandomizationConfig | None | ranges of the draws (1)                   |
     | `tip_load`      | dict, VectorLoad or None | None    | tip force (2); None: none, or the drawn one     |
     | `plant`         | ArmPlantParams or None   | None    | nominal plant (``configs/paper.yaml``)          |
 
@@ -438,7 +457,13 @@ class HydraulicArmEnv(HydraulicEnv):
     supply pressure 38-42 bar and a tip load (none, constant, step, sinusoid or smooth random, up
     to 5 N per axis); ``randomization`` overrides the ranges (fields of
     :class:`~ehagym.scenario.randomization.RandomizationConfig`; its ``horizon`` defaults to
-    ``episode_length``). (2) A :func:`~ehagym.scenario.randomization.tip_force` spec
+    ``episode_length``). Presets by name (:data:`ehagym.scenario.randomization.PRESETS`):
+    ``randomize="paper_bounds"`` (or ``randomize=True, randomization="paper_bounds"``) draws theta
+    over the paper's full bounds (``b`` 1500-3000 N s/m), the other ranges as the default;
+    ``randomize=True`` is the preset ``"default"``. A dict may name its base preset under
+    ``"preset"`` (``{"preset": "paper_bounds", "m_payload": [1.0, 1.0]}``); a preset named both in
+    ``randomize`` and ``randomization`` must agree.
+    (2) A :func:`~ehagym.scenario.randomization.tip_force` spec
     (``{"kind": "sinusoid", "fx": 0.0, "fy": -5.0, "frequency": 1.0, "phase": 0.0}``) or a
     two-component :class:`~ehagym.scenario.loads.VectorLoad` (world frame, N).
 
@@ -473,7 +498,7 @@ class HydraulicArmEnv(HydraulicEnv):
         render_mode: str | None = None,
         reference: Any = "paper",
         tip_load: Any = None,
-        randomize: bool = False,
+        randomize: bool | str = False,
         randomization: Any = None,
         sensors: Any = None,
         plant: ArmPlantParams | None = None,

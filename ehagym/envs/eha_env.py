@@ -22,10 +22,11 @@ from ehagym.physics import coupled as _coupled
 from ehagym.physics import eha as _eha
 from ehagym.physics.params import EHAParams, ParameterError, params_from_dict
 from ehagym.scenario import loads as loads_mod
+from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
 
-__all__ = ["EHAEnv", "EHAModel", "THETA_BOUNDS", "resolve_references"]
+__all__ = ["EHAEnv", "EHAModel", "THETA_BOUNDS", "resolve_randomize", "resolve_references"]
 
 Array = NDArray[np.float64]
 
@@ -55,6 +56,25 @@ def resolve_references(spec: Any, n_actuators: int, half_window: float) -> tuple
         f"reference must be None, a preset name {list(refs_mod.PRESETS)}, a Reference, a dict or a sequence "
         f"of them, got {type(spec).__name__}"
     )
+
+
+def resolve_randomize(randomize: Any) -> tuple[bool, str | None]:
+    """Split an env's ``randomize`` argument into ``(randomize, preset name or None)``.
+
+    ``randomize`` is a bool or a preset name of :data:`ehagym.scenario.randomization.PRESETS`
+    (a name means ``True`` with that preset's ranges); anything else raises :class:`ValueError`.
+    """
+    if isinstance(randomize, str):
+        if randomize not in rz.PRESETS:
+            raise ValueError(
+                f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
+            )
+        return True, randomize
+    if not isinstance(randomize, bool | np.bool_ | int) or randomize not in (0, 1):
+        raise ValueError(
+            f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
+        )
+    return bool(randomize), None
 
 
 def _eha_params(spec: EHAParams | dict[str, Any] | None) -> EHAParams:
@@ -212,6 +232,7 @@ def _build(
 ) -> tuple[EHAModel, EnvConfig]:
     nominal = _eha_params(params)
     refs = resolve_references(reference, 1, 0.5 * nominal.L_max)
+    randomize, _ = resolve_randomize(randomize)  # both presets are THETA_BOUNDS here
     if load is None:
         load_spec: loads_mod.Load = loads_mod.RandomLoad() if randomize else loads_mod.DEFAULT_EHA_LOAD
     else:
@@ -344,7 +365,7 @@ class EHAEnv(HydraulicEnv):
     |-----------------------|-----------------|---------------|-------------------------------------|
     | `reference`           | str, spec, list | `"paper"`     | reference preset or spec (1)        |
     | `load`                | Load, dict      | None          | `F_L(t)` spec (2)                   |
-    | `randomize`           | bool            | False         | randomized plant and load (3)       |
+    | `randomize`           | bool or str     | False         | randomized plant and load (3)       |
     | `sensors`             | str, dict       | None (ideal)  | sensor models (4)                   |
     | `params`              | EHAParams, dict | Table I       | nominal plant                       |
     | `control_period`      | float           | 1e-3          | control period (s)                  |
@@ -366,7 +387,10 @@ class EHAEnv(HydraulicEnv):
     dict, or a one-element list. (2) A :class:`~ehagym.scenario.loads.Load` or its dict; None:
     ``300 + 100 sin(2 pi t)`` N, or :class:`~ehagym.scenario.loads.RandomLoad` if ``randomize``.
     (3) Draws ``b, beta_e, beta_e C_tl, beta_e K_q`` uniformly within the paper's bounds
-    (:data:`THETA_BOUNDS`). (4) ``"ideal"``, ``"encoder8bit"``, ``"bench"`` or the fields of
+    (:data:`THETA_BOUNDS`); a preset name of :data:`ehagym.scenario.randomization.PRESETS`
+    (``"default"``, ``"paper_bounds"``) is accepted as on the arm and draws the same (the single
+    EHA's default already spans the paper's bounds).
+    (4) ``"ideal"``, ``"encoder8bit"``, ``"bench"`` or the fields of
     :class:`~ehagym.scenario.sensors.SensorConfig`. (5) ``tracking``, ``error_scale`` (m),
     ``action``, ``smoothness``, ``constraint``.
 
@@ -405,7 +429,7 @@ class EHAEnv(HydraulicEnv):
         render_mode: str | None = None,
         reference: Any = "paper",
         load: Any = None,
-        randomize: bool = False,
+        randomize: bool | str = False,
         sensors: Any = None,
         params: EHAParams | dict[str, Any] | None = None,
         control_period: float = 1e-3,

@@ -15,6 +15,14 @@ The default ranges (:class:`RandomizationConfig`) keep at least 95 % of the draw
 measured share is in ``docs/arm.md``. The viscous friction ``b`` sets the binding limit (the
 forearm's rod side), which is why its default range stops short of the paper's 3000 N s/m;
 :meth:`RandomizationConfig.paper_bounds` gives the paper's full ranges (a larger share infeasible).
+
+Named presets (:data:`PRESETS`, :func:`preset`), selectable by name from the environments
+(``randomize="paper_bounds"`` or ``randomization="paper_bounds"``):
+
+``default``       :class:`RandomizationConfig` as is (``b`` 1500-2500 N s/m).
+``paper_bounds``  the paper's full theta bounds :data:`PAPER_THETA_BOUNDS` for both actuators
+                  (``b`` 1500-3000 N s/m, ``beta_e`` 2e8-3e8 Pa, ``beta_e C_tl`` 5e-3-6e-3 m^3/s,
+                  ``beta_e K_q`` 1e5-2e5), payload, supply and tip loads as ``default``.
 """
 
 from __future__ import annotations
@@ -35,12 +43,14 @@ from ehagym.scenario.feasibility import PAPER_PERIOD, ReferenceLike, feasibility
 __all__ = [
     "LOAD_KINDS",
     "PAPER_THETA_BOUNDS",
+    "PRESETS",
     "RandomizationConfig",
     "draw",
     "draw_many",
     "load_randomization_config",
     "nominal_draw",
     "plant_from_draw",
+    "preset",
     "tip_force",
 ]
 
@@ -127,6 +137,32 @@ class RandomizationConfig:
     def paper_bounds(cls, **changes: Any) -> RandomizationConfig:
         """Use the paper's full theta bounds (``b`` up to 3000 N s/m), other ranges as the default."""
         return cls(**{**PAPER_THETA_BOUNDS, **changes})
+
+
+#: Names of the randomization presets (see the module docstring), in documentation order.
+PRESETS: tuple[str, ...] = ("default", "paper_bounds")
+
+
+def preset(name: str, **changes: Any) -> RandomizationConfig:
+    """Return the :class:`RandomizationConfig` of the preset ``name`` with ``changes`` applied.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`PRESETS`.
+    **changes
+        Fields of :class:`RandomizationConfig` replacing the preset's (e.g. ``horizon``).
+
+    Raises
+    ------
+    ValueError
+        On an unknown preset name (the valid ones are listed) or an invalid change.
+    """
+    if name == "default":
+        return RandomizationConfig(**changes)
+    if name == "paper_bounds":
+        return RandomizationConfig.paper_bounds(**changes)
+    raise ValueError(f"unknown randomization preset {name!r}; valid presets are {list(PRESETS)}")
 
 
 def load_randomization_config(path: str | Path = PAPER_CONFIG) -> RandomizationConfig:
