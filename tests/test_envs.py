@@ -328,7 +328,10 @@ def test_info_contract() -> None:
         assert key in info, key
     for key in ("true_state", "y", "y_d", "e", "x3bar", "constraints", "feasibility_margin", "episode"):
         assert key in info0, key
-    assert set(info["constraints"]) == {"z1", "x3bar_upper", "x3bar_lower"}
+    assert set(info["constraints"]) == {"z1", "x3bar_upper", "x3bar_lower", "cavitation", "end_stop"}
+    assert info["p_a"][0] == info["true_state"][2] and info["p_b"][0] == info["true_state"][3]
+    assert info["constraints"]["cavitation"][0] == -0.5e5 - min(info["p_a"][0], info["p_b"][0])
+    assert info["constraints"]["end_stop"][0] == abs(info["y"][0]) - 0.04
     assert info["load_force"][0] == pytest.approx(300.0 + 100.0 * np.sin(2 * np.pi * 0.5e-3))
     assert info["reference"].shape == (5, 1)
     assert isinstance(info["n_clipped_obs"], int) and isinstance(info["feasibility_margin"], float)
@@ -596,3 +599,77 @@ def test_eha_accepts_the_preset_names_with_its_paper_bounds_draws() -> None:
     assert recs[0] == recs[1]
     with pytest.raises(ValueError, match="randomization preset"):
         gym.make("ehagym/EHA-v0", randomize="wide")
+
+
+# ---- terminate_on -----------------------------------------------------------------------------
+def test_terminate_on_lets_an_episode_run_through_an_end_stop() -> None:
+    """The end-stop case of the fixture: identical up to the stop; with [] it runs on, in contact."""
+    name, env_id, kw, seed, steps = next(c for c in episode_fixture.CASES if c[0] == "arm_end_stop")
+    want = _FIXTURE[name]
+    n_stop = want["steps"]
+    assert want["termination_reason"] == "end_stop"
+    for spec in ([], ["cavitation"], ["non_finite"]):
+        env = gym.make(env_id, terminate_on=spec, **kw)
+        obs, _ = env.reset(seed=seed)
+        idx = [layout.index("e", i) for i in range(2)]
+        rewards, in_stop, terms = [], 0, []
+        for _ in range(n_stop + 100):
+            a = np.clip(3.0 * obs[idx], -1.0, 1.0).astype(np.float32)
+            obs, r, term, trunc, info = env.step(a)
+            rewards.append(r)
+            terms.append(info["reward_terms"]["termination"])
+            in_stop += bool((info["constraints"]["end_stop"] > 0.0).any())
+            assert not term and info["termination_reason"] == ""
+        got = [float(r).hex() for r in rewards[: n_stop - 1]]
+        assert got == want["rewards"][: n_stop - 1]
+        # the terminating step's reward without its termination term
+        last = float.fromhex(want["rewards"][n_stop - 1])
+        full = gym.make(env_id, **kw)
+        o, _ = full.reset(seed=seed)
+        for _ in range(n_stop):
+            o, r, term, _, finfo = full.step(np.clip(3.0 * o[idx], -1.0, 1.0).astype(np.float32))
+        assert term and r == last
+        assert rewards[n_stop - 1] == pytest.approx(last - finfo["reward_terms"]["termination"], abs=1e-9)
+        assert all(t == 0.0 for t in terms) and in_stop > 0
+
+
+def test_terminate_on_end_stop_only_matches_the_default_on_an_end_stop() -> None:
+    name, env_id, kw, seed, _ = next(c for c in episode_fixture.CASES if c[0] == "eha_end_stop")
+    got = episode_fixture.rollout(name, env_id, {**kw, "terminate_on": ["end_stop"]}, seed, 2000)
+    assert got["rewards"] == _FIXTURE[name]["rewards"] and got["termination_reason"] == "end_stop"
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_terminate_on_validation(env_id: str) -> None:
+    with pytest.raises(ValueError, match=r"terminate_on: unknown name\(s\) \['end_stops'\]; valid names are"):
+        gym.make(env_id, terminate_on=["end_stops"])
+    with pytest.raises(ValueError, match="terminate_on must be a list of names"):
+        gym.make(env_id, terminate_on=3)
+    assert gym.make(env_id, terminate_on="cavitation").unwrapped.config.terminate_on == ("cavitation",)
+    assert gym.make(env_id, terminate_on=["non_finite", "end_stop"]).unwrapped.config.terminate_on == (
+        "end_stop", "non_finite")
+    assert gym.make(env_id).unwrapped.config.terminate_on == ("end_stop", "cavitation", "non_finite")
+
+
+def test_terminate_on_in_the_vector_env_matches_single_envs() -> None:
+    from ehagym.envs.vector import HydraulicArmVectorEnv
+
+    kw = {"randomize": True, "episode_length": 0.3, "terminate_on": []}
+    venv = HydraulicArmVectorEnv(num_envs=2, **kw)
+    singles = [gym.make("ehagym/HydraulicArm-v0", **kw) for _ in range(2)]
+    ov, _ = venv.reset(seed=5)
+    for i, e in enumerate(singles):
+        assert np.array_equal(e.reset(seed=5 + i)[0], ov[i])
+    idx = [layout.index("e", i) for i in range(2)]
+    contact = 0
+    for _ in range(200):  # positive feedback: the cylinders hit their end stops
+        act = np.clip(3.0 * ov[:, idx], -1.0, 1.0).astype(np.float32)
+        ov, rv, tv, _, iv = venv.step(act)
+        for i, env in enumerate(singles):
+            o, r, te, _, info = env.step(act[i])
+            assert np.array_equal(o, ov[i]) and r == rv[i] and te == tv[i] == False  # noqa: E712
+            for key, val in info["constraints"].items():
+                assert np.array_equal(val, iv["constraints"][key][i]), key
+            assert np.array_equal(info["p_a"], iv["p_a"][i])
+        contact += int((iv["constraints"]["end_stop"] > 0).sum())
+    assert contact > 0

@@ -28,7 +28,16 @@ from ehagym.physics.params import EHAParams
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
 
-__all__ = ["BatchSim", "EnvConfig", "Episode", "PlantModel", "RewardWeights", "START_MODES"]
+__all__ = [
+    "BatchSim",
+    "EnvConfig",
+    "Episode",
+    "PlantModel",
+    "RewardWeights",
+    "START_MODES",
+    "TERMINATION_REASONS",
+    "terminate_on",
+]
 
 Array = NDArray[np.float64]
 
@@ -40,6 +49,8 @@ RESET_OPTION_KEYS = ("episode", "start")
 _BLOCK = 256
 #: Version of the episode record layout.
 EPISODE_VERSION = 1
+#: Conditions that can end an episode (``terminate_on``); all of them by default.
+TERMINATION_REASONS = ("end_stop", "cavitation", "non_finite")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,6 +106,30 @@ def reward_weights(spec: None | dict[str, Any] | RewardWeights) -> RewardWeights
     return RewardWeights(**spec)
 
 
+def terminate_on(spec: Any) -> tuple[str, ...]:
+    """Validate an env's ``terminate_on``: a subset of :data:`TERMINATION_REASONS` (a name or a sequence).
+
+    Returns the names in :data:`TERMINATION_REASONS` order; ``None`` gives all of them.
+
+    Raises
+    ------
+    ValueError
+        On a name outside :data:`TERMINATION_REASONS` (the valid ones are listed) or another type.
+    """
+    if spec is None:
+        return TERMINATION_REASONS
+    if isinstance(spec, str):
+        spec = (spec,)
+    if not isinstance(spec, list | tuple | set | frozenset) or not all(isinstance(v, str) for v in spec):
+        raise ValueError(
+            f"terminate_on must be a list of names from {list(TERMINATION_REASONS)} (or []), got {spec!r}"
+        )
+    bad = sorted(set(spec) - set(TERMINATION_REASONS))
+    if bad:
+        raise ValueError(f"terminate_on: unknown name(s) {bad}; valid names are {list(TERMINATION_REASONS)}")
+    return tuple(r for r in TERMINATION_REASONS if r in spec)
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """Settings common to both environments (the constructor arguments; see the env docstrings)."""
@@ -113,6 +148,7 @@ class EnvConfig:
     randomize: bool = False
     sensors: sensors_mod.SensorConfig = dataclasses.field(default_factory=sensors_mod.SensorConfig)
     reward: RewardWeights = dataclasses.field(default_factory=RewardWeights)
+    terminate_on: tuple[str, ...] = TERMINATION_REASONS
 
     def __post_init__(self) -> None:
         def pos(name: str) -> None:
@@ -134,6 +170,11 @@ class EnvConfig:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         if self.start not in START_MODES:
             raise ValueError(f"start must be one of {START_MODES}, got {self.start!r}")
+        if self.terminate_on != terminate_on(self.terminate_on):
+            raise ValueError(
+                f"terminate_on must be a tuple of names from {list(TERMINATION_REASONS)} in that order, "
+                f"got {self.terminate_on!r}"
+            )
         if self.episode_length < self.control_period:
             raise ValueError(
                 f"episode_length ({self.episode_length} s) must be at least one control period "
@@ -321,6 +362,8 @@ class BatchSim:
             hi.tolist(),
         )
         self._inv_n = 1.0 / na
+        self._term_stop = "end_stop" in cfg.terminate_on
+        self._term_cav = "cavitation" in cfg.terminate_on
         self._dirty: set[int] = set()
         self._synced = False
 
@@ -450,10 +493,14 @@ class BatchSim:
             "e": e,
             "x3bar": x3bar,
             "measured": meas,
+            "p_a": out["p_a"],
+            "p_b": out["p_b"],
             "constraints": {
                 "z1": np.abs(e) - self.cfg.k_c1,
                 "x3bar_upper": x3bar - self.x3bar_hi,
                 "x3bar_lower": self.x3bar_lo - x3bar,
+                "cavitation": self.cfg.cavitation_pressure - np.minimum(out["p_a"], out["p_b"]),
+                "end_stop": np.abs(out["y"]) - self.half_stroke[envs],
             },
             "feasibility_margin": self._feas[envs],
             "n_clipped_obs": n_clip,
@@ -504,7 +551,7 @@ class BatchSim:
         a_prev = self.a_prev
         self.a_prev = a
         obs, info, out = self._observe(envs, advance=True)
-        # termination: end-stop impact, cavitation, non-finite state
+        # termination: end-stop impact, cavitation (each if in cfg.terminate_on), non-finite state
         # (an impact lasts about a millisecond: besides the penetration and the speed at the sample,
         # the speed towards the stop just before the contact began counts)
         pen = np.abs(out["y"]) - self.half_stroke
@@ -519,6 +566,10 @@ class BatchSim:
         self._y_prev = out["y"].copy()
         self._ydot_prev = out["ydot"].copy()
         cav = (np.minimum(out["p_a"], out["p_b"]) < cfg.cavitation_pressure).any(axis=1)
+        if not self._term_stop:
+            stop = np.zeros_like(stop)
+        if not self._term_cav:
+            cav = np.zeros_like(cav)
         terminated = bad | stop | cav
         truncated = self.k >= self.max_steps
         if terminated.any():
@@ -674,6 +725,8 @@ class BatchSim:
         obs = np.array(vals, dtype=np.float32)
         self._y_prev[0] = y
         self._ydot_prev[0] = yd
+        stop = stop and self._term_stop
+        cav = cav and self._term_cav
         terminated = bad or stop or cav
         truncated = k >= self.max_steps
         reason = "non_finite" if bad else "end_stop" if stop else "cavitation" if cav else ""
@@ -685,7 +738,9 @@ class BatchSim:
         r_term = -w.step_bound * max(self.max_steps - k, 0) if terminated else 0.0
         reward = r_track + r_action + r_smooth + r_constraint + r_term
         # the per-actuator info entries: rows of one array (one allocation instead of twelve)
-        b = np.array([y, yd, e, x3bar, ym, ydm, pam, pbm, z1, xu, xlo, ul])
+        cav_c = [p_cav - min(pa[j], pb[j]) for j in range(na)]
+        stop_c = [abs(y[j]) - hs[j] for j in range(na)]
+        b = np.array([y, yd, e, x3bar, ym, ydm, pam, pbm, z1, xu, xlo, ul, pa, pb, cav_c, stop_c])
         info: dict[str, Any] = {
             "t": k * self.dt,
             "true_state": x_new.copy(),
@@ -696,7 +751,11 @@ class BatchSim:
             "e": b[2],
             "x3bar": b[3],
             "measured": {"y": b[4], "ydot": b[5], "p_a": b[6], "p_b": b[7]},
-            "constraints": {"z1": b[8], "x3bar_upper": b[9], "x3bar_lower": b[10]},
+            "p_a": b[12],
+            "p_b": b[13],
+            "constraints": {
+                "z1": b[8], "x3bar_upper": b[9], "x3bar_lower": b[10], "cavitation": b[14], "end_stop": b[15],
+            },
             "feasibility_margin": float(self._feas[0]),
             "n_clipped_obs": n_clip,
             "u": b[11],

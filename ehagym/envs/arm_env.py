@@ -18,6 +18,7 @@ from ehagym.envs._core import (
     check_record_keys,
     reward_weights,
 )
+from ehagym.envs._core import terminate_on as terminate_on_
 from ehagym.envs.eha_env import resolve_randomize, resolve_references
 from ehagym.physics import coupled as _coupled
 from ehagym.physics.coupled import ArmPlantParams
@@ -328,6 +329,7 @@ def _build(
     end_stop_tolerance: float,
     impact_speed: float,
     cavitation_pressure: float,
+    terminate_on: Any = None,
 ) -> tuple[ArmModel, EnvConfig]:
     base = _plant(plant)
     if base.arm.mounts[0] != base.arm.shoulder:  # pragma: no cover - mounts are (shoulder, elbow)
@@ -347,6 +349,7 @@ def _build(
         end_stop_tolerance=end_stop_tolerance,
         impact_speed=impact_speed,
         cavitation_pressure=cavitation_pressure,
+        terminate_on=terminate_on_(terminate_on),
         randomize=bool(randomize),
         sensors=sensors_mod.sensor_config(sensors),
         reward=reward_weights(reward_weights_),
@@ -432,7 +435,9 @@ class HydraulicArmEnv(HydraulicEnv):
     ### Termination
     As ``EHA-v0``: an end-stop impact on either cylinder (beyond ``+-40 mm`` by more than
     ``end_stop_tolerance``, or reaching or touching it faster than ``impact_speed``), cavitation
-    (a chamber below ``cavitation_pressure``) or a non-finite state.
+    (a chamber below ``cavitation_pressure``) or a non-finite state; ``terminate_on`` picks which of
+    the first two end the episode (``[]``: neither; the violations stay visible in
+    ``info["constraints"]["end_stop"]`` and ``["cavitation"]``).
 
     ### Truncation
     ``episode_length`` (default 10 s, the common period of the paper's references;
@@ -442,7 +447,8 @@ class HydraulicArmEnv(HydraulicEnv):
 
     As ``EHA-v0`` (``reference``, ``sensors``, ``control_period``, ``episode_length``, ``substep``,
     ``backend``, ``integrator``, ``start``, ``k_c1``, ``x3bar_margin``, ``reward_weights``,
-    ``end_stop_tolerance``, ``impact_speed``, ``cavitation_pressure``, ``render_mode``; a single
+    ``end_stop_tolerance``, ``impact_speed``, ``cavitation_pressure``, ``terminate_on``,
+    ``render_mode``; a single
     reference is used for both actuators, a list of two gives one each), and:
 
     | Parameter       | Type                     | Default | Description                                     |
@@ -514,6 +520,7 @@ class HydraulicArmEnv(HydraulicEnv):
         end_stop_tolerance: float = 1e-4,
         impact_speed: float = 0.05,
         cavitation_pressure: float = -0.5e5,
+        terminate_on: Any = ("end_stop", "cavitation", "non_finite"),
     ) -> None:
         model, cfg = _build(
             reference=reference,
@@ -534,5 +541,6 @@ class HydraulicArmEnv(HydraulicEnv):
             end_stop_tolerance=end_stop_tolerance,
             impact_speed=impact_speed,
             cavitation_pressure=cavitation_pressure,
+            terminate_on=terminate_on,
         )
         super().__init__(model, cfg, render_mode)

@@ -18,6 +18,7 @@ from ehagym.envs._core import (
     check_record_keys,
     reward_weights,
 )
+from ehagym.envs._core import terminate_on as terminate_on_
 from ehagym.physics import coupled as _coupled
 from ehagym.physics import eha as _eha
 from ehagym.physics.params import EHAParams, ParameterError, params_from_dict
@@ -229,6 +230,7 @@ def _build(
     end_stop_tolerance: float,
     impact_speed: float,
     cavitation_pressure: float,
+    terminate_on: Any = None,
 ) -> tuple[EHAModel, EnvConfig]:
     nominal = _eha_params(params)
     refs = resolve_references(reference, 1, 0.5 * nominal.L_max)
@@ -249,6 +251,7 @@ def _build(
         end_stop_tolerance=end_stop_tolerance,
         impact_speed=impact_speed,
         cavitation_pressure=cavitation_pressure,
+        terminate_on=terminate_on_(terminate_on),
         randomize=bool(randomize),
         sensors=sensors_mod.sensor_config(sensors),
         reward=reward_weights(reward_weights_),
@@ -311,10 +314,12 @@ class EHAEnv(HydraulicEnv):
     ``info`` (every step, SI; all per actuator arrays of shape ``(1,)`` unless noted):
     ``t`` (s), ``true_state`` ``[y, y', p_a, p_b, x_v]`` (5,), ``y``, ``ydot``, ``y_d``,
     ``reference`` (5, 1) ``[y_d .. y_d'''']``, ``e = y - y_d`` (true error), ``x3bar = p_a - v p_b``
-    (Pa), ``measured`` (dict ``y, ydot, p_a, p_b``), ``u`` (applied voltage, V), ``load_force``
-    (``F_L`` held over the last period, N, shape (1,)), ``constraints`` (dict of signed arrays, > 0
-    means violated: ``z1 = |e| - k_c1``, ``x3bar_upper = x3bar - x3bar_bounds[1]``,
-    ``x3bar_lower = x3bar_bounds[0] - x3bar``), ``feasibility_margin`` (Pa; smallest distance of the
+    (Pa), ``p_a``, ``p_b`` (true chamber pressures, gauge, Pa), ``measured`` (dict ``y, ydot, p_a,
+    p_b``), ``u`` (applied voltage, V), ``load_force`` (``F_L`` held over the last period, N, shape
+    (1,)), ``constraints`` (dict of signed arrays, > 0 means violated: ``z1 = |e| - k_c1``,
+    ``x3bar_upper = x3bar - x3bar_bounds[1]``, ``x3bar_lower = x3bar_bounds[0] - x3bar``,
+    ``cavitation = cavitation_pressure - min(p_a, p_b)`` (Pa), ``end_stop = |y| - stroke / 2`` (m,
+    > 0: the piston is in an end stop's contact)), ``feasibility_margin`` (Pa; smallest distance of the
     load pressure the reference needs, ``(m y_d'' + b y_d' + K y_d + F_L) / A_a``, to the true plant's
     Remark-4 bounds; < 0: no controller can follow), ``reward_terms`` (dict), ``n_clipped_obs``,
     ``termination_reason`` (``""``, ``"end_stop"``, ``"cavitation"``, ``"non_finite"``). Using
@@ -353,6 +358,9 @@ class EHAEnv(HydraulicEnv):
     0.05 m/s, judged from the speed at the last sample before the contact),
     cavitation (a chamber pressure below ``cavitation_pressure`` = -0.5 bar gauge), or a non-finite
     state (the state is then held at its last finite value, so the observation stays finite).
+    ``terminate_on`` picks which of ``"end_stop"`` and ``"cavitation"`` end the episode (default
+    both; ``[]`` lets the episode run on through them, to watch the violations in
+    ``info["constraints"]``); a non-finite state always ends it (there is no state to go on from).
 
     ### Truncation
     The time limit ``episode_length`` (default 10 s = 10,000 steps at 1 ms; registered as
@@ -380,6 +388,7 @@ class EHAEnv(HydraulicEnv):
     | `end_stop_tolerance`  | float           | 1e-4          | end-stop penetration that ends (m)  |
     | `impact_speed`        | float           | 0.05          | end-stop impact speed that ends (m/s) |
     | `cavitation_pressure` | float           | -5e4          | chamber pressure that ends (Pa)     |
+    | `terminate_on`        | list of str     | all three     | `end_stop`, `cavitation`, `non_finite` |
     | `render_mode`         | str or None     | None          | `rgb_array` or `human`              |
 
     (1) A name of :data:`ehagym.scenario.references.PRESETS` (`paper`, `sine`, `steps`, `chirp`,
@@ -444,6 +453,7 @@ class EHAEnv(HydraulicEnv):
         end_stop_tolerance: float = 1e-4,
         impact_speed: float = 0.05,
         cavitation_pressure: float = -0.5e5,
+        terminate_on: Any = ("end_stop", "cavitation", "non_finite"),
     ) -> None:
         model, cfg = _build(
             reference=reference,
@@ -463,5 +473,6 @@ class EHAEnv(HydraulicEnv):
             end_stop_tolerance=end_stop_tolerance,
             impact_speed=impact_speed,
             cavitation_pressure=cavitation_pressure,
+            terminate_on=terminate_on,
         )
         super().__init__(model, cfg, render_mode)
