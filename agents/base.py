@@ -299,9 +299,11 @@ _REGISTRY: dict[str, tuple[str, str, str, str]] = {
     "pi": ("agents.pi", "PIController", "PIConfig", "pi.yaml"),
     "pi_tuned": ("agents.pi", "PIController", "PIConfig", "pi_tuned.yaml"),
     "qlf_dob": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_tuned.yaml"),
+    "qlf_dob_plain": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_plain.yaml"),
     "qlf_dob_paper": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_paper.yaml"),
     "qlf_dob_matched": ("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_matched.yaml"),
     "blf_dsc": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_tuned.yaml"),
+    "blf_dsc_plain": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_plain.yaml"),
     "blf_dsc_paper": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_paper.yaml"),
     "blf_dsc_bench": ("agents.blf_dsc", "BLFDSCController", "BLFDSCConfig", "blf_dsc_bench.yaml"),
 }

@@ -37,7 +37,7 @@ from typing import Annotated, Literal
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
-from agents.base import CONFIG_CFG, P_A, P_B, X_V, Y_D, YD1, YDOT, ActuatorController, Meas, Y
+from agents.base import CONFIG_CFG, P_A, P_B, U_PREV, X_V, Y_D, YD1, YDOT, ActuatorController, Meas, Y
 from agents.blocks import (
     BacksteppingConfig,
     DisturbanceObserver,
@@ -47,6 +47,7 @@ from agents.blocks import (
     StrictFeedback,
     blf_asym,
     blf_sym,
+    consistent_theta,
     model_params,
     reg_inv,
 )
@@ -93,6 +94,30 @@ class BLFDSCConfig(BacksteppingConfig):
         measured load pressure of an actuator at rest.
     adapt : bool
         Run the adaptive laws (15); False keeps ``theta_hat = theta0``.
+    theta_init : str
+        ``"config"``: ``theta_hat(0) = theta0``. ``"measured"``: ``theta_hat_2..4(0)`` moved from
+        ``theta0`` (within the projection bounds, along the adaptive law's metric
+        ``diag(1 / k_theta)``) so that the model's load-pressure rate at the first measurement is
+        zero, ``theta_2 f31 + theta_3 f32 + theta_4 g3 x4bar = 0`` (the plant starts with its
+        chamber flows balanced, as ``do_init: rest`` takes its acceleration as zero); see
+        :func:`agents.blocks.consistent_theta`.
+    anti_windup : bool
+        Freeze the observer (``d_hat`` held) and the adaptive laws while the loop is saturated:
+        the valve command at ``u_max`` or the applied input (the observation's ``u_prev``)
+        differing from the last command by more than 1 % of ``u_max`` (an actuator limit
+        downstream), ``beta_2`` clipped by Remark 6's bound, or ``x3bar`` outside the
+        load-pressure bounds (also when ``beta_3`` is clipped by ``beta3_bound``).
+    beta3_bound : str
+        Saturation of the spool virtual control by the load-pressure bounds ``(lo', hi')`` (the
+        env's bounds ``beta3_margin`` of their range inside). ``"rate"``: always kept where the
+        model's load-pressure rate points back inside, ``gamma (lo' - x3bar) <= theta_2 f31 +
+        theta_3 f32 + theta_4 g3 beta_3 <= gamma (hi' - x3bar)``, and past a bound it may not
+        open towards it (``beta_3 <= 0`` above ``hi'``, ``>= 0`` below ``lo'``). ``"bounds"``:
+        the same rate bound applied only while ``x3bar`` is past a bound; ``"closed"``: as
+        ``"bounds"`` with the ``beta_3 <= 0`` / ``>= 0`` cap past the bound; ``"none"``.
+    beta3_rate : float or None
+        The rate ``gamma`` [1/s] of that set, ``gamma (lo - x3bar) <= ... <= gamma (hi - x3bar)``
+        (None: ``k3``).
     k_theta : tuple of 4 floats
         Adaptation gains ``k_theta_i`` of (15) (units: see docs/controllers.md).
     theta0, theta_min, theta_max : tuple of 4 floats
@@ -130,6 +155,11 @@ class BLFDSCConfig(BacksteppingConfig):
     K_d: NonNeg = 100.0
     do_init: Literal["zero", "rest"] = "zero"
     adapt: bool = True
+    theta_init: Literal["config", "measured"] = "config"
+    anti_windup: bool = False
+    beta3_bound: Literal["none", "bounds", "closed", "rate"] = "none"
+    beta3_rate: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
+    beta3_margin: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.0
     k_theta: tuple[Big, Big, Big, Big] = (1e3, 3e9, 200.0, 1e6)
     theta0: Theta = (2000.0, 2.3e8, 5.2e-3, 1.5e5)
     theta_min: Theta = (1500.0, 2e8, 5e-3, 1e5)
@@ -197,10 +227,30 @@ class BLFDSCController(ActuatorController):
                    c.barrier_floor, c.barrier_z3 == "paper", bool(s2 or s3 or s4), s1, s2, s3, s4, s5,
                    *c.sigma_eps, c.tau[1], c.adapt, tuple(c.k_theta), params.u_max,
                    -1.0 if c.s_sign_printed else 1.0)
+        self._aw = c.anti_windup
+        self._b3 = c.beta3_bound != "none"
+        self._b3_always = c.beta3_bound == "rate"
+        self._b3_closed = c.beta3_bound == "closed"
+        self._g3r = c.k3 if c.beta3_rate is None else c.beta3_rate
+        mb = c.beta3_margin * (self.hi - self.lo)
+        self._b3lo, self._b3hi = self.lo + mb, self.hi - mb
+
+    def _init_theta(self, x1: float, x2: float, x3: float, x4: float, x5: float) -> None:
+        """``theta_init: measured``: zero model load-pressure rate at the first measurement."""
+        f31, f32, g3 = self.sf.pressure_terms(x1, x2, x3, x4, x5)
+        c, est = self.config, self.est[1:]
+        th = consistent_theta([e.theta for e in est], (f31, f32, g3 * x5),
+                              tuple(1.0 / k for k in c.k_theta[1:]),
+                              tuple(c.theta_min[1:]), tuple(c.theta_max[1:]))
+        for e, t in zip(est, th, strict=True):
+            e.theta = t
 
     def reset(self) -> None:
         """Reset observer, estimates, dynamic surfaces and log."""
         super().reset()
+        self._first = True
+        self._sat = False
+        self._u_cmd: float | None = None
         self.do.reset()
         for e in self.est:
             e.reset()
@@ -216,10 +266,17 @@ class BLFDSCController(ActuatorController):
         yd, yd1 = m[Y_D] * LS, m[YD1] * LS
         x3bar = x3 - v * x4
         est = self.est
+        if self._first:
+            self._first = False
+            if self.config.theta_init == "measured":
+                self._init_theta(x1, x2, x3, x4, x5)
         th1, th2, th3, th4 = est[0].theta, est[1].theta, est[2].theta, est[3].theta
         f21, f22 = -Km * x1, -inv_m * x2  # eq. (7)
 
-        d_hat = self.do.update(x2, f21 + th1 * f22 + g2 * x3bar)  # eqs. (8)-(9)
+        if self._aw and self._u_cmd is not None and abs(m[U_PREV] * u_max - self._u_cmd) > 0.01 * u_max:
+            self._sat = True  # the applied input was not the command
+        d_hat = self.do.update(x2, f21 + th1 * f22 + g2 * x3bar, self._sat)  # eqs. (8)-(9)
+        held = self._sat
 
         # step 1: position error and the symmetric BLF, eqs. (11), (17)
         z1 = x1 - yd
@@ -237,6 +294,7 @@ class BLFDSCController(ActuatorController):
             r2 -= 0.5 * (s2 + s3 + K_d * abs(f22) * s4) * reg_inv(z2, eps2)
         beta2 = -r2 / g2
         lo2, hi2 = self.a2_lo, self.a2_hi
+        clipped = beta2 < lo2 or beta2 > hi2
         beta2 = lo2 if beta2 < lo2 else (hi2 if beta2 > hi2 else beta2)  # Remark 6
         self.dsc[1].update(beta2)
         alpha2 = self.dsc[1].clamp(lo2, hi2)
@@ -256,7 +314,37 @@ class BLFDSCController(ActuatorController):
         r3 = phi3 * g2 * z2 / W3 + th2 * f31 + th3 * f32 - a2dot + k3 * phi3 * z3
         if s5:
             r3 -= 0.5 * phi3 * s5 * reg_inv(z3, eps3)
-        beta3 = -r3 / (th4 * g3)
+        den3 = th4 * g3
+        beta3 = -r3 / den3
+        clip3 = False
+        if self._b3_always:
+            # the model's x3bar rate kept in [gamma (lo - x3bar), gamma (hi - x3bar)] (beta3_bound: rate)
+            ff = th2 * f31 + th3 * f32
+            b_hi = (self._g3r * (self._b3hi - x3bar) - ff) / den3
+            b_lo = (self._g3r * (self._b3lo - x3bar) - ff) / den3
+            if x3bar >= self._b3hi and b_hi > 0.0:
+                b_hi = 0.0
+            if x3bar <= self._b3lo and b_lo < 0.0:
+                b_lo = 0.0
+            if beta3 > b_hi:
+                beta3, clip3 = b_hi, True
+            elif beta3 < b_lo:
+                beta3, clip3 = b_lo, True
+        elif self._b3 and not (self._b3lo < x3bar < self._b3hi):
+            # past a bound: the spool may not drive x3bar further out (model rate <= gamma (hi - x3bar))
+            ff = th2 * f31 + th3 * f32  # model load-pressure rate with the spool closed
+            if x3bar >= self._b3hi:
+                b_hi = (self._g3r * (self._b3hi - x3bar) - ff) / den3
+                if self._b3_closed and b_hi > 0.0:
+                    b_hi = 0.0
+                if beta3 > b_hi:
+                    beta3, clip3 = b_hi, True
+            else:
+                b_lo = (self._g3r * (self._b3lo - x3bar) - ff) / den3
+                if self._b3_closed and b_lo < 0.0:
+                    b_lo = 0.0
+                if beta3 < b_lo:
+                    beta3, clip3 = b_lo, True
         alpha3, S3, a3dot = self.dsc[2].update(beta3)
         a3dot *= ssgn
 
@@ -264,10 +352,18 @@ class BLFDSCController(ActuatorController):
         z4 = x5 - alpha3
         f4 = -inv_Tsv * x5
         u = -(k4 * z4 + c34 * mu3 * th4 * g3 * z3 + f4 - a3dot) / g4
+        sat = u <= -u_max or u >= u_max
         u = -u_max if u < -u_max else (u_max if u > u_max else u)
+        if self._aw:
+            # anti-windup: saturated valve, clipped beta_2 or x3bar outside its bounds
+            self._sat = sat or clipped or clip3 or not (self.lo < x3bar < self.hi)
+            self._u_cmd = u
+            frozen = held or self._sat
+        else:
+            frozen = False
 
         # adaptive laws (15) with the projection (16), advanced for the next period
-        if adapt:
+        if adapt and not frozen:
             w = W3 * mu3 * z3
             est[0].update(z2 * f22 / kt[0])
             est[1].update(w * f31 / kt[1])

@@ -68,6 +68,7 @@ __all__ = [
     "StrictFeedback",
     "blf_asym",
     "blf_sym",
+    "consistent_theta",
     "model_params",
     "project",
     "reg_inv",
@@ -296,13 +297,18 @@ class DisturbanceObserver:
         self.xi = None
         self.d_hat = 0.0
 
-    def update(self, x2: float, a_known: float) -> float:
+    def update(self, x2: float, a_known: float, hold: bool = False) -> float:
         """Return ``d_hat`` for the measured velocity ``x2``, then advance ``xi`` by one period.
 
         ``a_known = f21 + theta1_hat f22 + g2 x3bar``, the modelled acceleration of (9).
+        ``hold`` (anti-windup) keeps ``d_hat`` at its last value: ``xi = x2 - d_hat / L``
+        re-anchors the observer state on the measurement instead of integrating (9), so the
+        innovation of a period in which the input saturated is not learnt as disturbance.
         """
         if self.xi is None:
             self.xi = x2 + (a_known / self.L if self.init_at_rest and self.L > 0.0 else 0.0)
+        elif hold and self.L > 0.0:
+            self.xi = x2 - self.d_hat / self.L
         self.d_hat = self.L * (x2 - self.xi)  # eq. (8)
         self.xi += self.dt * (a_known + self.d_hat)  # eq. (9)
         return self.d_hat
@@ -340,6 +346,33 @@ class ProjectedEstimator:
         r = project(self.theta, rate, self.lo, self.hi)
         self.theta = min(max(self.theta + self.dt * r, self.lo), self.hi)
         return self.theta
+
+
+def consistent_theta(
+    theta: list[float], r: tuple[float, ...], gamma: tuple[float, ...], lo: tuple[float, ...],
+    hi: tuple[float, ...], rate: float = 0.0, iters: int = 8,
+) -> list[float]:
+    """Estimates ``theta`` moved, within ``[lo, hi]``, so that ``r . theta = rate`` where possible.
+
+    The projected normalized-gradient step ``theta += (rate - r.theta) G r / (r' G r)`` with
+    ``G = diag(gamma)`` (the adaptive law's own metric), repeated on the components not held at a
+    bound; the result is the point of the box nearest (in ``G^-1``) to ``theta`` on the plane
+    ``r . theta = rate``, or the box's closest point when the plane misses it.
+    """
+    th = list(theta)
+    free = [True] * len(th)
+    for _ in range(iters):
+        err = rate - sum(ri * ti for ri, ti in zip(r, th, strict=True))
+        den = sum(g * ri * ri for g, ri, f in zip(gamma, r, free, strict=True) if f)
+        if den <= 0.0 or err == 0.0:
+            break
+        for i in range(len(th)):
+            if free[i]:
+                t = th[i] + err * gamma[i] * r[i] / den
+                if t <= lo[i] or t >= hi[i]:
+                    free[i] = False
+                th[i] = min(max(t, lo[i]), hi[i])
+    return th
 
 
 class DynamicSurface:

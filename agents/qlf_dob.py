@@ -46,7 +46,14 @@ from agents.base import (
     Meas,
     Y,
 )
-from agents.blocks import BacksteppingConfig, DisturbanceObserver, Pos, StrictFeedback, model_params
+from agents.blocks import (
+    BacksteppingConfig,
+    DisturbanceObserver,
+    Pos,
+    StrictFeedback,
+    consistent_theta,
+    model_params,
+)
 
 __all__ = ["QLFDOBConfig", "QLFDOBController"]
 
@@ -72,6 +79,16 @@ class QLFDOBConfig(BacksteppingConfig):
         ``"corrected"``: ``-d_hat`` in ``alpha_2`` (cancels the load); ``"printed"``: ``+d_hat``.
     theta : tuple of 4 floats or None
         ``theta_bar``, SI; None takes the nominal actuator parameters'.
+    theta_init : str
+        ``"config"``: ``theta_bar`` as given. ``"measured"``: ``theta_bar_2..4`` moved once, at
+        the first measurement and within ``[theta_min, theta_max]``, so that the model's
+        load-pressure rate there is zero (as BLF-DSC's ``theta_init``; metric
+        ``diag(theta_bar_i^2)``, i.e. equal relative changes), then held.
+    theta_min, theta_max : tuple of 4 floats
+        Bounds of that correction, SI (the paper's parameter bounds).
+    anti_windup : bool
+        Hold the observer's ``d_hat`` in a period after a saturated valve command or with
+        ``x3bar`` outside the load-pressure bounds (as BLF-DSC's ``anti_windup``).
     tanh_k : float
         Smoothed-sign slope [1/m].
     f32_printed : bool
@@ -87,6 +104,10 @@ class QLFDOBConfig(BacksteppingConfig):
     do_init: Literal["zero", "rest"] = "zero"
     d_hat_sign: Literal["corrected", "printed"] = "corrected"
     theta: tuple[Pos, Pos, Pos, Pos] | None = None
+    theta_init: Literal["config", "measured"] = "config"
+    theta_min: tuple[Pos, Pos, Pos, Pos] = (1500.0, 2e8, 5e-3, 1e5)
+    theta_max: tuple[Pos, Pos, Pos, Pos] = (3000.0, 3e8, 6e-3, 2e5)
+    anti_windup: bool = False
 
 
 class QLFDOBController(ActuatorController):
@@ -99,7 +120,8 @@ class QLFDOBController(ActuatorController):
         c: QLFDOBConfig = config
         self.sf = StrictFeedback(model_params(params, c.m_model), c.length_unit, c.pressure_unit,
                                  c.tanh_k, c.f32_printed, c.sqrt_floor)
-        self.theta = tuple(c.theta) if c.theta is not None else params.theta
+        self.theta0 = tuple(c.theta) if c.theta is not None else params.theta
+        self.theta = self.theta0
         self.do = DisturbanceObserver(c.K_d, dt, c.do_init == "rest")
         self.Ksv = params.K_sv * self.sf.LS
         super().__init__(params, dt, config, k_c1, x3bar_bounds, log_signals)
@@ -110,8 +132,11 @@ class QLFDOBController(ActuatorController):
                 "alpha1_dot": L, "alpha2_dot": P, "alpha3_dot": L, "d_hat": L}
 
     def reset(self) -> None:
-        """Reset the observer and the log."""
+        """Reset the observer, ``theta_bar`` and the log."""
         super().reset()
+        self.theta = self.theta0
+        self._first = True
+        self._sat = False
         self.do.reset()
 
     def virtual_controls(
@@ -176,12 +201,23 @@ class QLFDOBController(ActuatorController):
         ref = (m[Y_D] * LS, m[YD1] * LS, m[YD2] * LS, m[YD3] * LS, m[YD4] * LS)
         u_max = self.params.u_max
         u_prev = m[U_PREV] * u_max
+        if self._first:
+            self._first = False
+            if c.theta_init == "measured":
+                th = self.theta
+                r = (sf.f31(x[0], x[1]), sf.f32(x[0], x[2], x[3]), sf.g3(x[0], x[2], x[3], x[4]) * x[4])
+                new = consistent_theta(list(th[1:]), r, tuple(t * t for t in th[1:]),
+                                       tuple(c.theta_min[1:]), tuple(c.theta_max[1:]))
+                self.theta = (th[0], *new)
         th1 = self.theta[0]
         x3bar = x[2] - sf.v * x[3]
-        d_hat = self.do.update(x[1], sf.f21(x[0]) + th1 * sf.f22(x[1]) + sf.g2 * x3bar)  # (8)-(9)
+        d_hat = self.do.update(x[1], sf.f21(x[0]) + th1 * sf.f22(x[1]) + sf.g2 * x3bar, self._sat)  # (8)-(9)
         (z1, z2, z3, z4, g3), al, ald = self.virtual_controls(x, ref, d_hat, u_prev)
         f4 = -sf.inv_Tsv * x[4]
         u = (-c.k4 * z4 - (c.W3 / c.W4) * self.theta[3] * g3 * z3 - f4 + ald[2]) / sf.g4
+        if c.anti_windup:
+            lo, hi = self.x3bar_bounds[0] * PS, self.x3bar_bounds[1] * PS
+            self._sat = u <= -u_max or u >= u_max or not (lo < x3bar < hi)
         u = min(max(u, -u_max), u_max)
         if self.log_signals:
             self._rows.append((z1, z2, z3, z4, al[0], al[1], al[2], ald[0], ald[1], ald[2], d_hat, u))

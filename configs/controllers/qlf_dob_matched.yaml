@@ -20,6 +20,9 @@ theta: null
 tanh_k: 1.0e+5
 f32_printed: false
 sqrt_floor: 1.0e+4
+# start-up handling as blf_dsc_tuned.yaml (docs/controllers.md, "Randomized plants"):
+theta_init: measured         # theta_bar_2..4: zero model load-pressure rate at the first sample
+anti_windup: false
 
 env_overrides:
   # the arm tuning of blf_dsc_tuned.yaml, copied (poles matched on the arm as well), with the same

@@ -1,0 +1,39 @@
+# QLF-DOB as tuned, without the start-up and saturation handling of qlf_dob_tuned.yaml
+# (theta_init: config, anti_windup: false): the ablation baseline `qlf_dob_plain`.
+# QLF-DOB, eq. (23), tuned at 1 kHz with the same frozen protocol and budget as BLF-DSC
+# (benchmarks/tune_controllers.py, results in benchmarks/results/tuning_qlf_dob.json).
+# Controller units mm, MPa; nominal theta_bar; -d_hat (the printed +d_hat doubles the load).
+length_unit: mm
+pressure_unit: MPa
+k1: 300
+k2: 455.971
+k3: 1012.11
+k4: 1000
+W1: 844.289
+W3: 1819.45
+W4: 1.46769e+07
+K_d: 266.316
+do_init: rest
+d_hat_sign: corrected
+theta: null
+tanh_k: 1.0e+5
+f32_printed: false
+sqrt_floor: 1.0e+4
+theta_init: config
+anti_windup: false
+
+env_overrides:
+  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md,
+  # 60 candidates, results in benchmarks/results/tuning_arm_qlf_dob.json); m_model as blf_dsc_tuned.yaml
+  ehagym/HydraulicArm-v0:
+    k1: 88.5648
+    k2: 1916.98
+    k3: 57.5349
+    k4: 439.397
+    W1: 716.66
+    W3: 5.37856e+06
+    W4: 4.27573e+13
+    K_d: 264.886
+    per_actuator:
+      - {m_model: 256.696}
+      - {m_model: 50.2469}
