@@ -27,6 +27,12 @@ Metrics per actuator (SI units; :data:`METRICS` lists them with units and worst-
                  (``info["constraints"]["z1"] > 0``)
 ``x3bar_violation_fraction``  share of window samples with ``x3bar`` outside the configured
                  load-pressure bounds (``constraints["x3bar_upper"] > 0`` or ``["x3bar_lower"] > 0``)
+``cavitation_fraction``  share of window samples with a chamber below the env's
+                 ``cavitation_pressure`` (``constraints["cavitation"] > 0``; nonzero only when the env
+                 does not terminate on cavitation, ``terminate_on``)
+``z1_violation_fraction_start``, ``x3bar_violation_fraction_start``, ``cavitation_fraction_start``
+                 the same three shares over the start ``0 < t < transient`` (NaN when the transient
+                 is 0): how a controller's start-up treats the constraints, apart from its tracking
 ``u_rms``        control effort, RMS of the applied valve voltage [V]
 ``u_total_variation``  ``sum |u_k - u_{k-1}|`` over the window, divided by the window length
                  [V/s]: the chatter rate (independent of episode length)
@@ -61,6 +67,8 @@ __all__ = [
     "EpisodeTrace",
     "MetricSpec",
     "MetricSummary",
+    "TABLE_METRICS",
+    "VIOLATION_METRICS",
     "actuator_metrics",
     "actuator_names",
     "bootstrap_ci",
@@ -92,6 +100,9 @@ class MetricSpec:
         Unit used in tables (mm, bar, ...).
     display_scale : float
         Factor from the SI value to the display unit.
+    in_table : bool
+        Shown in the default per-actuator table of ``summary.md`` (the violation shares are in
+        their own table).
     """
 
     unit: str
@@ -99,6 +110,7 @@ class MetricSpec:
     worst: Worst
     display_unit: str
     display_scale: float
+    in_table: bool = True
 
 
 #: Per-actuator metrics (name -> spec), in table order.
@@ -116,7 +128,27 @@ METRICS: dict[str, MetricSpec] = {
     ),
     "u_rms": MetricSpec("V", "RMS valve voltage (control effort)", "max", "V", 1.0),
     "u_total_variation": MetricSpec("V/s", "total variation of u per second (chatter)", "max", "V/s", 1.0),
+    "cavitation_fraction": MetricSpec(
+        "-", "share of time with a chamber below the cavitation pressure", "max", "-", 1.0, False
+    ),
+    "z1_violation_fraction_start": MetricSpec(
+        "-", "share of the start (t < transient) with |z_1| >= k_c1", "max", "-", 1.0, False
+    ),
+    "x3bar_violation_fraction_start": MetricSpec(
+        "-", "share of the start with the load pressure outside its bounds", "max", "-", 1.0, False
+    ),
+    "cavitation_fraction_start": MetricSpec(
+        "-", "share of the start with a chamber below the cavitation pressure", "max", "-", 1.0, False
+    ),
 }
+#: The metrics of the default per-actuator table.
+TABLE_METRICS: tuple[str, ...] = tuple(n for n, m in METRICS.items() if m.in_table)
+#: Violation shares, over the window and over the start: ``(name, window metric, start metric)``.
+VIOLATION_METRICS: tuple[tuple[str, str, str], ...] = (
+    ("|z1| >= k_c1", "z1_violation_fraction", "z1_violation_fraction_start"),
+    ("x3bar outside its bounds", "x3bar_violation_fraction", "x3bar_violation_fraction_start"),
+    ("cavitation", "cavitation_fraction", "cavitation_fraction_start"),
+)
 
 #: Per-episode metric (not per actuator).
 EPISODE_METRICS: dict[str, MetricSpec] = {
@@ -183,6 +215,8 @@ class EpisodeTrace:
         Per-step feasibility margin from the env info.
     y, y_d : ndarray, shape (n, n_act) or None
         True position and reference [m] (for plots).
+    cavitation : ndarray, shape (n, n_act) or None
+        Signed cavitation constraint (``> 0``: a chamber below the cavitation pressure) [Pa].
     """
 
     dt: float
@@ -196,6 +230,7 @@ class EpisodeTrace:
     feasibility_margin: NDArray[np.float64] | None = None
     y: NDArray[np.float64] | None = None
     y_d: NDArray[np.float64] | None = None
+    cavitation: NDArray[np.float64] | None = None
 
     @property
     def n_steps(self) -> int:
@@ -208,9 +243,13 @@ class EpisodeTrace:
         return (np.arange(self.n_steps) + 1.0) * self.dt
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class ActuatorMetrics:
-    """Metrics of one actuator over one episode's window (SI units; see :data:`METRICS`)."""
+    """Metrics of one actuator over one episode's window (SI units; see :data:`METRICS`).
+
+    NaN marks a metric the episode cannot give (a signal the env does not report, an empty start
+    window, or a result file older than the metric); two NaN values compare equal.
+    """
 
     e_max: float
     mu_e: float
@@ -223,10 +262,25 @@ class ActuatorMetrics:
     x3bar_violation_fraction: float
     u_rms: float
     u_total_variation: float
+    cavitation_fraction: float = float("nan")
+    z1_violation_fraction_start: float = float("nan")
+    x3bar_violation_fraction_start: float = float("nan")
+    cavitation_fraction_start: float = float("nan")
 
     def as_dict(self) -> dict[str, float]:
         """Plain ``{metric: value}`` mapping."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, ActuatorMetrics):
+            return NotImplemented
+        return all(
+            a == b or (a != a and b != b)  # NaN == NaN here
+            for a, b in zip(self.as_dict().values(), other.as_dict().values(), strict=True)
+        )
+
+    def __hash__(self) -> int:
+        return hash(tuple(repr(v) for v in self.as_dict().values()))
 
 
 def window_mask(n_steps: int, dt: float, transient: float, t_end: float | None = None) -> NDArray[np.bool_]:
@@ -314,6 +368,23 @@ def actuator_metrics(
 
     z1_frac = _violation_fraction(_w(trace.z1))
     x3_frac = _violation_fraction(_w(trace.x3bar_upper), _w(trace.x3bar_lower))
+    cav_frac = _violation_fraction(_w(trace.cavitation))
+    # the start 0 < t < transient (no samples: NaN)
+    start = ((np.arange(trace.n_steps) + 1.0) * trace.dt) < transient - 1e-6 * trace.dt
+
+    def _s(a: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+        return None if a is None else np.asarray(a, dtype=float)[start]
+
+    if start.any():
+        z1_s = _violation_fraction(_s(trace.z1))
+        x3_s = _violation_fraction(_s(trace.x3bar_upper), _s(trace.x3bar_lower))
+        cav_s = _violation_fraction(_s(trace.cavitation))
+    else:
+        z1_s = x3_s = cav_s = np.full(1, np.nan)
+
+    def _at(frac: NDArray[np.float64], i: int) -> float:
+        return float(frac[i] if frac.size == n_act else np.nan)
+
     duration = e.shape[0] * trace.dt
     mu = e.mean(axis=0)
     sigma = e.std(axis=0, ddof=1)
@@ -333,6 +404,10 @@ def actuator_metrics(
                 x3bar_violation_fraction=float(x3_frac[i] if x3_frac.size == n_act else np.nan),
                 u_rms=float(np.sqrt(np.mean(u[:, i] ** 2))),
                 u_total_variation=float(np.abs(np.diff(u[:, i])).sum() / duration),
+                cavitation_fraction=_at(cav_frac, i),
+                z1_violation_fraction_start=_at(z1_s, i),
+                x3bar_violation_fraction_start=_at(x3_s, i),
+                cavitation_fraction_start=_at(cav_s, i),
             )
         )
     return out

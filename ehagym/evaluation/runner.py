@@ -59,10 +59,13 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ehagym.evaluation.failures import FailureAnalysis, FailureTrace, analyze_failure, failure_reason
 from ehagym.evaluation.metrics import (
     DEFAULT_TRANSIENT,
     EPISODE_METRICS,
     METRICS,
+    TABLE_METRICS,
+    VIOLATION_METRICS,
     ActuatorMetrics,
     EpisodeTrace,
     GroupSummary,
@@ -99,7 +102,7 @@ SB3_ALGOS = ("A2C", "DDPG", "PPO", "SAC", "TD3")
 CONTROLLER_PREFIXES: dict[str, str] = {
     "residual": "agents.residual.controller:load_residual_controller",
 }
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 Backend = Literal["local", "ray"]
 
@@ -417,6 +420,10 @@ class EpisodeResult:
         held samples: then the metrics of the part that ran).
     wall_time_s : float
         Wall-clock time of the episode (not part of equality).
+    failure : FailureAnalysis or None
+        For a failed episode: when, on which actuator, why, and what saturated first before it
+        (:mod:`ehagym.evaluation.failures`); ``None`` for a successful one (and in result files
+        written before the harness analysed failures).
     """
 
     controller: str
@@ -430,21 +437,25 @@ class EpisodeResult:
     actuators: tuple[ActuatorMetrics, ...] = ()
     termination_reason: str | None = None
     wall_time_s: float = field(default=0.0, compare=False)
+    failure: FailureAnalysis | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping (floats round-trip exactly)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["actuators"] = [_json_floats(a.as_dict()) for a in self.actuators]
         d["feasibility_margin"] = _json_float(self.feasibility_margin)
+        d["failure"] = None if self.failure is None else self.failure.as_dict()
         return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> EpisodeResult:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`; also reads files without the newer keys (they take defaults)."""
+        known = {f.name for f in dataclasses.fields(ActuatorMetrics)}
         acts = tuple(
-            ActuatorMetrics(**{k: (math.nan if v is None else float(v)) for k, v in a.items()})
+            ActuatorMetrics(**{k: (math.nan if v is None else float(v)) for k, v in a.items() if k in known})
             for a in d["actuators"]
         )
+        fa = d.get("failure")
         return cls(
             controller=d["controller"],
             seed=int(d["seed"]),
@@ -457,6 +468,7 @@ class EpisodeResult:
             actuators=acts,
             termination_reason=d.get("termination_reason"),
             wall_time_s=float(d.get("wall_time_s", 0.0)),
+            failure=None if fa is None else FailureAnalysis.from_dict(fa),
         )
 
 
@@ -527,6 +539,41 @@ def _log_arrays(log: Any) -> dict[str, Any]:
     return out
 
 
+def _failure_context(
+    uw: Any, episode: Any, info0: Mapping[str, Any], n_act: int, dt: float
+) -> dict[str, Any]:
+    """What the failure analysis compares against: ``u_max``, the true ``p_s``, ``p_r`` (None: unknown)."""
+    params = list(getattr(uw, "nominal_actuator_params", ()) or ())[:n_act]
+    u_max = np.array([float(getattr(p, "u_max", np.inf)) for p in params]) if params else None
+    p_r = None
+    if params and all(hasattr(p, "p_r") for p in params):
+        p_r = np.array([float(p.p_r) for p in params])
+    plant = episode.get("plant") if isinstance(episode, Mapping) else None
+    p_s = plant.get("p_s") if isinstance(plant, Mapping) else None
+    fm = info0.get("feasibility_margin")
+    try:
+        fm = None if fm is None else float(np.min(np.asarray(fm, dtype=float)))
+    except (TypeError, ValueError):
+        fm = None
+    return {"dt": dt, "u_max": u_max, "p_s": None if p_s is None else float(p_s), "p_r": p_r, "fm": fm}
+
+
+def _analyze(infos: Sequence[Mapping[str, Any]], ctx: Mapping[str, Any], reason: str) -> FailureAnalysis:
+    """:func:`ehagym.evaluation.failures.analyze_failure` on the recorded infos of an episode."""
+    tr = FailureTrace(
+        dt=float(ctx["dt"]),
+        u=_collect(infos, "u"),
+        x3bar_upper=_collect(infos, "constraints", "x3bar_upper"),
+        x3bar_lower=_collect(infos, "constraints", "x3bar_lower"),
+        p_a=_collect(infos, "p_a"),
+        p_b=_collect(infos, "p_b"),
+        cavitation=_collect(infos, "constraints", "cavitation"),
+        end_stop=_collect(infos, "constraints", "end_stop"),
+    )
+    u_max = ctx["u_max"] if ctx["u_max"] is not None else np.full(1, np.inf)
+    return analyze_failure(tr, reason, u_max=u_max, p_s=ctx["p_s"], p_r=ctx["p_r"])
+
+
 def run_episode(task: EpisodeTask) -> EpisodeOutcome:
     """Run one controller on one seed's episode and compute its metrics.
 
@@ -549,11 +596,17 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
     _import_envs()
     env = make_env(task.env_id, task.env_kwargs)
     label, seed = task.entry.label, int(task.seed)
+    infos: list[Mapping[str, Any]] = []
+    ctx: dict[str, Any] = {"dt": 0.0, "u_max": None, "p_s": None, "p_r": None, "fm": None}
+
+    def analysis(reason: str | None, term_reason: str | None) -> FailureAnalysis:
+        return _analyze(infos, ctx, failure_reason(reason, term_reason))
 
     def failed(reason: str, n_steps: int = 0, fm: float | None = None) -> EpisodeOutcome:
+        fm = fm if fm is not None else ctx["fm"]
         res = EpisodeResult(
             label, seed, "failed", reason, n_steps, False, fm, fm is None or fm >= 0.0,
-            wall_time_s=time.perf_counter() - t0,
+            wall_time_s=time.perf_counter() - t0, failure=analysis(reason, None),
         )
         return EpisodeOutcome(res)
 
@@ -565,6 +618,7 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
         n_act = int(uw.n_actuators)
         dt = float(uw.dt)
         v = _actuator_v(env, n_act)
+        ctx.update(_failure_context(uw, episode, info0, n_act, dt))
         act_shape = env.action_space.shape
         try:
             ctrl = build_controller(task.entry, env)
@@ -572,7 +626,6 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
                 ctrl.reset()
         except Exception as err:  # noqa: BLE001 - reported as the episode's failure
             return failed(f"controller could not be built: {type(err).__name__}: {err}")
-        infos: list[Mapping[str, Any]] = []
         state = None
         episode_start = np.ones((1,), dtype=bool)
         terminated = False
@@ -611,6 +664,7 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
             feasibility_margin=_collect(infos, "feasibility_margin"),
             y=_collect(infos, "y"),
             y_d=_collect(infos, "y_d"),
+            cavitation=_collect(infos, "constraints", "cavitation"),
         )
         fm = episode_feasibility_margin(trace)
         status: Literal["ok", "failed"] = "ok"
@@ -634,6 +688,7 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
         res = EpisodeResult(
             label, seed, status, reason, len(infos), terminated, fm, fm is None or fm >= 0.0, acts,
             termination_reason=term_reason, wall_time_s=time.perf_counter() - t0,
+            failure=analysis(reason, term_reason) if status == "failed" else None,
         )
         log = None
         if task.record:
@@ -663,6 +718,12 @@ class ControllerSummary:
         Statistics over the successful, infeasible episodes, reported apart.
     failures : tuple of (int, str)
         ``(seed, reason)`` of every failed episode.
+    failure_analyses : tuple of (int, bool, FailureAnalysis or None)
+        ``(seed, feasible, analysis)`` of every failed episode, in the order of ``failures``.
+    headline : dict
+        The robustness figures (:func:`headline`): failures among the feasible episodes (count and
+        share) and, over the finished feasible episodes, the mean violation shares (window and
+        start) and the mean RMS error, pooled over the actuators.
     """
 
     controller: str
@@ -674,9 +735,17 @@ class ControllerSummary:
     feasible: GroupSummary
     infeasible: GroupSummary
     failures: tuple[tuple[int, str], ...] = ()
+    failure_analyses: tuple[tuple[int, bool, FailureAnalysis | None], ...] = ()
+    headline: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready mapping."""
+        analyses = {seed: (feas, fa) for seed, feas, fa in self.failure_analyses}
+        rows = []
+        for seed, reason in self.failures:
+            feas, fa = analyses.get(seed, (None, None))
+            rows.append({"seed": seed, "reason": reason, "feasible": feas,
+                         "failure": None if fa is None else fa.as_dict()})
         return {
             "controller": self.controller,
             "n_episodes": self.n_episodes,
@@ -684,9 +753,10 @@ class ControllerSummary:
             "n_failed": self.n_failed,
             "n_infeasible": self.n_infeasible,
             "n_terminated": self.n_terminated,
+            "headline": _clean_json(self.headline),
             "feasible": _clean_json(self.feasible.as_dict()),
             "infeasible": _clean_json(self.infeasible.as_dict()),
-            "failures": [{"seed": s, "reason": r} for s, r in self.failures],
+            "failures": rows,
         }
 
 
@@ -717,6 +787,7 @@ def summarize_controller(
             seed=seed,
         )
 
+    failed = [e for e in episodes if e.status != "ok"]
     return ControllerSummary(
         controller=label,
         n_episodes=len(episodes),
@@ -726,8 +797,47 @@ def summarize_controller(
         n_terminated=sum(e.terminated for e in episodes),
         feasible=group(feas),
         infeasible=group(infeas),
-        failures=tuple((e.seed, e.reason or "") for e in episodes if e.status != "ok"),
+        failures=tuple((e.seed, e.reason or "") for e in failed),
+        failure_analyses=tuple((e.seed, e.feasible, e.failure) for e in failed),
+        headline=headline(episodes),
     )
+
+
+def _pooled_mean(eps: Sequence[EpisodeResult], name: str) -> float:
+    vals = [getattr(a, name) for e in eps for a in e.actuators]
+    vals = [v for v in vals if math.isfinite(v)]
+    return float(np.mean(vals)) if vals else math.nan
+
+
+def headline(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """Robustness figures of one controller's episodes.
+
+    Returns
+    -------
+    dict
+        ``n_feasible`` (episodes with a margin >= 0, finished or not), ``n_failed_feasible`` and
+        ``failed_feasible_share`` (-) among them, ``n_finished_feasible``; over the finished feasible
+        episodes, pooled over actuators (mean of the per-episode, per-actuator values):
+        ``z1_violation_fraction`` (window t >= transient), ``z1_violation_fraction_start``
+        (t < transient), ``x3bar_violation_fraction``, ``x3bar_violation_fraction_start``,
+        ``cavitation_fraction``, ``cavitation_fraction_start`` (-) and ``rmse`` (m); and
+        ``n_failed_infeasible``.
+    """
+    feas = [e for e in episodes if e.feasible]
+    fin = [e for e in feas if e.status == "ok"]
+    n_fail = len(feas) - len(fin)
+    out: dict[str, Any] = {
+        "n_feasible": len(feas),
+        "n_failed_feasible": n_fail,
+        "failed_feasible_share": n_fail / len(feas) if feas else math.nan,
+        "n_finished_feasible": len(fin),
+        "n_failed_infeasible": sum(1 for e in episodes if not e.feasible and e.status != "ok"),
+    }
+    for name in ("z1_violation_fraction", "z1_violation_fraction_start", "x3bar_violation_fraction",
+                 "x3bar_violation_fraction_start", "cavitation_fraction", "cavitation_fraction_start",
+                 "rmse"):
+        out[name] = _pooled_mean(fin, name)
+    return out
 
 
 @dataclass
@@ -838,7 +948,7 @@ class EvaluationResult:
 
         Each cell is ``mean ± std [95 % CI] (worst)`` over the feasible, successful episodes.
         """
-        names = check_metric_names(metrics) if metrics else list(METRICS)
+        names = check_metric_names(metrics) if metrics else [*TABLE_METRICS, *EPISODE_METRICS]
         act_names = [n for n in names if n in METRICS]
         lines = [
             f"Evaluation of {', '.join(self.controllers)} on `{self.env_id}`, {len(self.seeds)} seeds, "
@@ -869,14 +979,90 @@ class EvaluationResult:
                     cells.append(_fmt_stat(s.feasible.episode.get("feasibility_margin"), spec.display_scale))
                 lines.append("| " + " | ".join(cells) + " |")
             lines.append("")
-        failures = [(lab, sd, r) for lab, s in self.summaries.items() for sd, r in s.failures]
-        if failures:
-            lines.append("### Failed episodes")
-            lines.append("")
-            for lab, sd, r in failures:
-                lines.append(f"- `{lab}` seed {sd}: {r}")
-            lines.append("")
+        lines += self._robustness_markdown()
+        lines += self._failures_markdown()
         return "\n".join(lines)
+
+    def _robustness_markdown(self) -> list[str]:
+        tr = self.transient
+        lines = [
+            "### Robustness",
+            "",
+            f"Failures among the feasible episodes; violation shares (start t < {tr} s / window "
+            f"t >= {tr} s, %) and RMS error, means over the finished feasible episodes and the actuators.",
+            "",
+            "| controller | feasible | failed (feasible) | failed (infeasible) | "
+            + " | ".join(f"{name} (start / window, %)" for name, _, _ in VIOLATION_METRICS)
+            + " | RMS error (mm) |",
+            "|" + "---|" * (5 + len(VIOLATION_METRICS)),
+        ]
+        for label in self.controllers:
+            h = self.summaries[label].headline
+            if not h:
+                continue
+            share = h["failed_feasible_share"]
+            failed = "-"
+            if math.isfinite(share):
+                failed = f"{h['n_failed_feasible']} ({_fmt_num(100.0 * share)} %)"
+            cells = [f"`{label}`", str(h["n_feasible"]), failed, str(h["n_failed_infeasible"])]
+            for _, window, start in VIOLATION_METRICS:
+                cells.append(f"{_fmt_num(100.0 * h[start])} / {_fmt_num(100.0 * h[window])}")
+            cells.append(_fmt_num(1e3 * h["rmse"]))
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+        return lines
+
+    def _failures_markdown(self) -> list[str]:
+        rows = []
+        for lab, s in self.summaries.items():
+            analyses = s.failure_analyses or tuple((sd, None, None) for sd, _ in s.failures)
+            for (seed, msg), (_, feas, fa) in zip(s.failures, analyses, strict=True):
+                rows.append((lab, seed, feas, fa, msg))
+        if not rows:
+            return []
+        lines = [
+            "### Failed episodes",
+            "",
+            "Actuator 0 is the single EHA or the upper arm, 1 the forearm. First saturation: the earliest "
+            "of the valve command at +-u_max, the load pressure at its bounds (x3bar_upper / x3bar_lower), "
+            "a chamber at the supply or the return pressure; then the first instant of every other "
+            "kind (`ehagym.evaluation.failures`).",
+            "",
+            "| controller | seed | feasible | reason | actuator | t (s) | first saturation | at (s) | "
+            "saturations, first instant (s) | message |",
+            "|" + "---|" * 10,
+        ]
+        for lab, seed, feas, fa, msg in rows:
+            if fa is None:
+                lines.append(f"| `{lab}` | {seed} | {_yes(feas)} | - | - | - | - | - | - | {msg} |")
+                continue
+            first = fa.first_saturation
+            sats = ", ".join(f"{x.kind}({x.actuator}) {x.t:.3f}" for x in fa.saturations) or "none"
+            lines.append(
+                f"| `{lab}` | {seed} | {_yes(feas)} | {fa.reason} | "
+                f"{'-' if fa.actuator is None else fa.actuator} | {fa.t:.3f} | "
+                f"{'none' if first is None else f'{first.kind} ({first.actuator})'} | "
+                f"{'-' if first is None else f'{first.t:.3f}'} | {sats} | {msg} |"
+            )
+        lines.append("")
+        clusters = failure_clusters(self.episodes, self.transient)
+        if clusters:
+            lines += [
+                "### Failure clusters",
+                "",
+                "Failed episodes grouped by reason, failing actuator, time (before / after "
+                f"{self.transient} s) and first saturation, counted per controller.",
+                "",
+                "| reason | actuator | when | first saturation | "
+                + " | ".join(f"`{c}`" for c in self.controllers) + " | total |",
+                "|" + "---|" * (5 + len(self.controllers)),
+            ]
+            for c in clusters:
+                counts = [str(c["counts"].get(lab, 0)) for lab in self.controllers]
+                lines.append(f"| {c['reason']} | {c['actuator']} | {c['when']} | {c['first_saturation']} | "
+                             + " | ".join(counts) + f" | {c['total']} |")
+            lines.append("")
+        return lines
 
     def save(self, out: str | os.PathLike[str], metrics: Sequence[str] | None = None) -> dict[str, Path]:
         """Write ``summary.json``, ``episodes.csv``, ``summary.csv`` and ``summary.md`` to ``out``.
@@ -899,6 +1085,43 @@ class EvaluationResult:
         atomic_write_text(files["summary_csv"], self.summary_csv())
         atomic_write_text(files["markdown"], self.to_markdown(metrics))
         return files
+
+
+def _yes(flag: bool | None) -> str:
+    return "-" if flag is None else ("yes" if flag else "no")
+
+
+def failure_clusters(episodes: Sequence[EpisodeResult], transient: float) -> list[dict[str, Any]]:
+    """Group failed episodes by reason, failing actuator, before/after ``transient`` and first saturation.
+
+    Returns
+    -------
+    list of dict
+        ``{"reason", "actuator", "when", "first_saturation", "counts": {controller: n}, "total",
+        "seeds": {controller: [seed, ...]}}``, largest clusters first. ``when`` is ``"t < T"`` or
+        ``"t >= T"``; an episode without an analysis (older result files) is grouped by its
+        ``termination_reason`` alone.
+    """
+    groups: dict[tuple[str, str, str, str], dict[str, Any]] = {}
+    for e in episodes:
+        if e.status == "ok":
+            continue
+        fa = e.failure
+        if fa is None:
+            key = (e.termination_reason or "unknown", "-", "-", "-")
+        else:
+            when = f"t < {transient:g} s" if fa.t < transient else f"t >= {transient:g} s"
+            act = "-" if fa.actuator is None else str(fa.actuator)
+            first = "none" if fa.first_saturation is None else (
+                f"{fa.first_saturation.kind} ({fa.first_saturation.actuator})")
+            key = (fa.reason, act, when, first)
+        g = groups.setdefault(key, {"reason": key[0], "actuator": key[1], "when": key[2],
+                                    "first_saturation": key[3], "counts": {}, "seeds": {}, "total": 0})
+        g["counts"][e.controller] = g["counts"].get(e.controller, 0) + 1
+        g["seeds"].setdefault(e.controller, []).append(e.seed)
+        g["total"] += 1
+    return sorted(groups.values(), key=lambda g: (-g["total"], g["reason"], g["actuator"], g["when"],
+                                                  g["first_saturation"]))
 
 
 def _fmt_stat(st: Any, scale: float) -> str:
