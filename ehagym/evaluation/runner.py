@@ -28,7 +28,9 @@ Controllers may be given as
 An episode whose controller raises, returns a non-finite action, drives the plant to a
 non-finite state, or makes the env terminate it (end stop, cavitation) is marked ``failed`` with
 the reason, and the run goes on; failed episodes are never aggregated, and infeasible ones
-(negative feasibility margin) are aggregated apart. With ``out=DIR`` each
+(negative feasibility margin) are aggregated apart. Each failed episode carries a
+:class:`~ehagym.evaluation.failures.FailureAnalysis` (when, which actuator, why, and what saturated
+first before it), listed with the failure clusters in ``summary.md``. With ``out=DIR`` each
 finished episode is written atomically (temporary file + :func:`os.replace`) to
 ``DIR/episodes/<controller>/seed_<s>.json``; ``resume=True`` reuses those files (when they were
 produced by the same configuration) and recomputes only the missing episodes.
