@@ -56,6 +56,7 @@ arm:                       # two-link arm (docs/arm.md); actuators = eha with m 
     q_mid_deg: -45.0
 
 randomization:             # seeded plant draws (ehagym.scenario.randomization, docs/arm.md); uniform
+                           # (the env's preset "default"; randomize="paper_bounds" widens b to 3000)
   b: [1500.0, 2500.0]             # N s/m, per actuator (paper bounds 1500-3000; above ~2660 the
                                   # forearm cannot follow the paper's reference at all)
   beta_e: [2.0e8, 3.0e8]          # Pa, per actuator (paper bounds)

@@ -673,3 +673,12 @@ def test_terminate_on_in_the_vector_env_matches_single_envs() -> None:
             assert np.array_equal(info["p_a"], iv["p_a"][i])
         contact += int((iv["constraints"]["end_stop"] > 0).sum())
     assert contact > 0
+
+
+def test_terminate_on_from_the_command_line() -> None:
+    from ehagym.cli import apply_overrides
+    from ehagym.evaluation.runner import make_env
+
+    for text, want in (("[]", ()), ("[cavitation]", ("cavitation",)), ("end_stop", ("end_stop",))):
+        env_kw, _, _ = apply_overrides([f"env.terminate_on={text}"], ["pi"])
+        assert make_env("ehagym/HydraulicArm-v0", env_kw).unwrapped.config.terminate_on == want
