@@ -32,6 +32,7 @@ replaced by the bounded :func:`agents.blocks.reg_inv`. Every deviation is in
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from pydantic import Field
@@ -115,6 +116,15 @@ class BLFDSCConfig(BacksteppingConfig):
         open towards it (``beta_3 <= 0`` above ``hi'``, ``>= 0`` below ``lo'``). ``"bounds"``:
         the same rate bound applied only while ``x3bar`` is past a bound; ``"closed"``: as
         ``"bounds"`` with the ``beta_3 <= 0`` / ``>= 0`` cap past the bound; ``"none"``.
+    past_barrier : str
+        ``"floor"``: a sampled ``z3`` at or past its barrier weights every barrier term with the
+        floor, ``phi_3 = barrier_floor``, the ``k3`` feedback of ``beta_3`` included (1/20 of its
+        weight at 0.05). ``"feedback"``: the ``k3`` feedback there keeps its full weight
+        (``k3 z3`` with ``phi_3 = 1``) while the other barrier terms keep the floor.
+    residual_tau : float or None
+        With ``theta_init: measured``: the part of the first sample's model load-pressure rate
+        error the bounded estimates cannot absorb is added to ``beta_3``'s feedforward and decays
+        with this time constant [s] (None: not used).
     beta3_rate : float or None
         The rate ``gamma`` [1/s] of that set, ``gamma (lo - x3bar) <= ... <= gamma (hi - x3bar)``
         (None: ``k3``).
@@ -157,7 +167,9 @@ class BLFDSCConfig(BacksteppingConfig):
     adapt: bool = True
     theta_init: Literal["config", "measured"] = "config"
     anti_windup: bool = False
-    beta3_bound: Literal["none", "bounds", "closed", "rate"] = "none"
+    beta3_bound: Literal["none", "bounds", "closed", "rate", "rate_closed"] = "none"
+    past_barrier: Literal["floor", "feedback"] = "floor"
+    residual_tau: Annotated[float, Field(gt=0.0, le=1e3)] | None = None
     beta3_rate: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
     beta3_margin: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.0
     k_theta: tuple[Big, Big, Big, Big] = (1e3, 3e9, 200.0, 1e6)
@@ -229,7 +241,10 @@ class BLFDSCController(ActuatorController):
                    -1.0 if c.s_sign_printed else 1.0)
         self._aw = c.anti_windup
         self._b3 = c.beta3_bound != "none"
-        self._b3_always = c.beta3_bound == "rate"
+        self._past_fb = c.past_barrier == "feedback"
+        self._d3_decay = 0.0 if c.residual_tau is None else math.exp(-dt / c.residual_tau)
+        self._b3_always = c.beta3_bound in ("rate", "rate_closed")
+        self._b3_cap = c.beta3_bound == "rate_closed"
         self._b3_closed = c.beta3_bound == "closed"
         self._g3r = c.k3 if c.beta3_rate is None else c.beta3_rate
         mb = c.beta3_margin * (self.hi - self.lo)
@@ -244,12 +259,16 @@ class BLFDSCController(ActuatorController):
                               tuple(c.theta_min[1:]), tuple(c.theta_max[1:]))
         for e, t in zip(est, th, strict=True):
             e.theta = t
+        if c.residual_tau is not None:
+            # what the bounded estimates cannot absorb: the model's rate error at the first sample
+            self._d3 = -(th[0] * f31 + th[1] * f32 + th[2] * g3 * x5)
 
     def reset(self) -> None:
         """Reset observer, estimates, dynamic surfaces and log."""
         super().reset()
         self._first = True
         self._sat = False
+        self._d3 = 0.0
         self._u_cmd: float | None = None
         self.do.reset()
         for e in self.est:
@@ -311,7 +330,10 @@ class BLFDSCController(ActuatorController):
         phi3 = d3 / kk if normalize else d3
         mu3 = 1.0 / phi3
         f31, f32, g3 = self.sf.pressure_terms(x1, x2, x3, x4, x5)
-        r3 = phi3 * g2 * z2 / W3 + th2 * f31 + th3 * f32 - a2dot + k3 * phi3 * z3
+        # past the barrier (phi3 on its floor) the k3 feedback keeps its full weight (past_barrier)
+        fb3 = (1.0 if normalize else kk) if (self._past_fb and z3 * z3 >= kk) else phi3
+        r3 = phi3 * g2 * z2 / W3 + th2 * f31 + th3 * f32 - a2dot + k3 * fb3 * z3 + self._d3
+        self._d3 *= self._d3_decay
         if s5:
             r3 -= 0.5 * phi3 * s5 * reg_inv(z3, eps3)
         den3 = th4 * g3
@@ -322,9 +344,9 @@ class BLFDSCController(ActuatorController):
             ff = th2 * f31 + th3 * f32
             b_hi = (self._g3r * (self._b3hi - x3bar) - ff) / den3
             b_lo = (self._g3r * (self._b3lo - x3bar) - ff) / den3
-            if x3bar >= self._b3hi and b_hi > 0.0:
+            if self._b3_cap and x3bar >= self._b3hi and b_hi > 0.0:
                 b_hi = 0.0
-            if x3bar <= self._b3lo and b_lo < 0.0:
+            if self._b3_cap and x3bar <= self._b3lo and b_lo < 0.0:
                 b_lo = 0.0
             if beta3 > b_hi:
                 beta3, clip3 = b_hi, True

@@ -1,5 +1,5 @@
 # BLF-DSC as tuned, without the start-up and saturation handling of blf_dsc_tuned.yaml
-# (theta_init: config, anti_windup: false, beta3_bound: none): the ablation baseline
+# (theta_init: config, past_barrier: floor, anti_windup: false, beta3_bound: none): the ablation baseline
 # `blf_dsc_plain` (docs/controllers.md, "Randomized plants").
 # BLF-DSC, the working tuning at the env's 1 kHz control rate (docs/controllers.md).
 # Controller units: mm, MPa, s, V. Gains from the frozen tuning protocol
@@ -36,6 +36,7 @@ sqrt_floor: 1.0e+4
 theta_init: config
 anti_windup: false
 beta3_bound: none
+past_barrier: floor
 
 env_overrides:
   # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md:

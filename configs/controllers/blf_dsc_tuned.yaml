@@ -32,9 +32,9 @@ f32_printed: false
 sqrt_floor: 1.0e+4
 # start-up and saturation handling (docs/controllers.md, "Randomized plants"):
 theta_init: measured         # theta_hat_2..4(0): zero model load-pressure rate at the first sample
-anti_windup: false           # observer and adaptation not frozen (the ablation rows measure both)
-beta3_bound: rate            # spool virtual control keeps the model x3bar rate pointing inside the bounds
-beta3_margin: 0.02           # that set's bounds 2 % of the range inside (lo, hi), as alpha2_margin
+past_barrier: feedback       # past the z3 barrier the k3 feedback keeps its full weight (not the floor's 1/20)
+anti_windup: false           # observer and adaptation not frozen (ablation rows measure it)
+beta3_bound: none            # no rate bound on the spool virtual control (ablation rows measure it)
 
 env_overrides:
   # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md:
