@@ -16,11 +16,13 @@ __all__ = [
     "blf_dsc",
     "blf_dsc_bench",
     "blf_dsc_paper",
+    "blf_dsc_plain",
     "pi",
     "pi_tuned",
     "qlf_dob",
     "qlf_dob_matched",
     "qlf_dob_paper",
+    "qlf_dob_plain",
 ]
 
 
@@ -33,8 +35,10 @@ def _factory(name: str) -> ControllerFactory:
 pi = _factory("pi")
 pi_tuned = _factory("pi_tuned")
 qlf_dob = _factory("qlf_dob")
+qlf_dob_plain = _factory("qlf_dob_plain")
 qlf_dob_paper = _factory("qlf_dob_paper")
 qlf_dob_matched = _factory("qlf_dob_matched")
 blf_dsc = _factory("blf_dsc")
+blf_dsc_plain = _factory("blf_dsc_plain")
 blf_dsc_paper = _factory("blf_dsc_paper")
 blf_dsc_bench = _factory("blf_dsc_bench")

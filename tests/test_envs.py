@@ -9,6 +9,7 @@ import pickle
 import warnings
 from pathlib import Path
 
+import episode_fixture
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -340,7 +341,10 @@ def test_info_contract() -> None:
         assert key in info, key
     for key in ("true_state", "y", "y_d", "e", "x3bar", "constraints", "feasibility_margin", "episode"):
         assert key in info0, key
-    assert set(info["constraints"]) == {"z1", "x3bar_upper", "x3bar_lower"}
+    assert set(info["constraints"]) == {"z1", "x3bar_upper", "x3bar_lower", "cavitation", "end_stop"}
+    assert info["p_a"][0] == info["true_state"][2] and info["p_b"][0] == info["true_state"][3]
+    assert info["constraints"]["cavitation"][0] == -0.5e5 - min(info["p_a"][0], info["p_b"][0])
+    assert info["constraints"]["end_stop"][0] == abs(info["y"][0]) - 0.04
     assert info["load_force"][0] == pytest.approx(300.0 + 100.0 * np.sin(2 * np.pi * 0.5e-3))
     assert info["reference"].shape == (5, 1)
     assert isinstance(info["n_clipped_obs"], int) and isinstance(info["feasibility_margin"], float)
@@ -504,3 +508,191 @@ def test_gymnasium_check_env_with_render_check() -> None:
         warnings.simplefilter("error")
         check_env(env.unwrapped)
     env.close()
+
+
+# ---- the -v0 episodes, pinned -----------------------------------------------------------------
+_FIXTURE = json.loads((ROOT / "tests" / "data" / "episodes_v0.json").read_text())
+
+
+@pytest.mark.parametrize("case", [c[0] for c in episode_fixture.CASES])
+def test_v0_episodes_are_unchanged_bit_for_bit(case: str) -> None:
+    """Default and randomized episodes, rewards (constraint and termination terms included) as pinned."""
+    spec = next(c for c in episode_fixture.CASES if c[0] == case)
+    want = _FIXTURE[case]
+    got = episode_fixture.rollout(*spec)
+    assert got["record"] == want["record"]
+    assert (got["steps"], got["termination_reason"]) == (want["steps"], want["termination_reason"])
+    if got["backend"] != want["backend"]:  # another physics path: the same to the integrator tolerance
+        for key in ("rewards", "obs", "state"):
+            a = np.array([float.fromhex(x) for x in got[key]])
+            b = np.array([float.fromhex(x) for x in want[key]])
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+        return
+    assert got["rewards"] == want["rewards"]
+    assert got["obs"] == want["obs"]
+    assert got["state"] == want["state"]
+
+
+# ---- randomization presets --------------------------------------------------------------------
+def test_paper_bounds_preset_draws_the_paper_bounds_and_is_selectable_three_ways() -> None:
+    from ehagym.scenario import randomization as rz
+
+    ARM = "ehagym/HydraulicArm-v0"
+    kw = {"episode_length": 3.0}
+    by_flag = gym.make(ARM, randomize="paper_bounds", **kw)
+    by_name = gym.make(ARM, randomize=True, randomization="paper_bounds", **kw)
+    by_dict = gym.make(ARM, randomize=True, randomization={"preset": "paper_bounds"}, **kw)
+    cfg = rz.RandomizationConfig.paper_bounds(horizon=3.0)
+    by_cfg = gym.make(ARM, randomize=True, randomization=cfg, **kw)
+    default = gym.make(ARM, randomize=True, **kw)
+    assert by_flag.unwrapped._model.randomization == rz.preset("paper_bounds", horizon=3.0)
+    b_paper, b_default = [], []
+    for seed in range(30):
+        recs = [e.reset(seed=seed)[1]["episode"] for e in (by_flag, by_name, by_dict, by_cfg)]
+        assert all(r == recs[0] for r in recs[1:])
+        rec_d = default.reset(seed=seed)[1]["episode"]
+        for joint in ("upper", "fore"):
+            b_paper.append(recs[0]["plant"][joint]["b"])
+            b_default.append(rec_d["plant"][joint]["b"])
+            for key, (lo, hi) in rz.PAPER_THETA_BOUNDS.items():
+                assert lo <= recs[0]["plant"][joint][key] <= hi
+        # the same generator stream: only b's range differs, so the other theta draws coincide
+        assert recs[0]["plant"]["upper"]["beta_e"] == rec_d["plant"]["upper"]["beta_e"]
+        assert recs[0]["plant"]["m_payload"] == rec_d["plant"]["m_payload"]
+    assert max(b_default) <= 2500.0 < max(b_paper) <= 3000.0
+    assert min(b_paper) >= 1500.0
+    # true keeps today's ranges; a preset dict can still change single fields
+    assert default.unwrapped._model.randomization == rz.RandomizationConfig(horizon=3.0)
+    env = gym.make(ARM, randomization={"preset": "paper_bounds", "m_payload": [1.0, 1.0]}, randomize=True)
+    assert env.unwrapped._model.randomization.b == (1500.0, 3000.0)
+    assert env.unwrapped._model.randomization.m_payload == (1.0, 1.0)
+
+
+def test_paper_bounds_preset_in_the_vector_env_matches_the_single_env() -> None:
+    from ehagym.envs.vector import HydraulicArmVectorEnv
+
+    venv = HydraulicArmVectorEnv(num_envs=3, randomize="paper_bounds", episode_length=0.05)
+    _, vinfo = venv.reset(seed=40)
+    single = gym.make("ehagym/HydraulicArm-v0", randomize="paper_bounds", episode_length=0.05)
+    for i in range(3):
+        assert single.reset(seed=40 + i)[1]["episode"] == vinfo["episode"][i]
+
+
+def test_randomization_preset_from_the_command_line() -> None:
+    from ehagym.cli import apply_overrides
+    from ehagym.evaluation.runner import make_env
+
+    env_kw, _, _ = apply_overrides(["env.randomize=paper_bounds", "env.episode_length=3.0"], ["pi"])
+    assert env_kw == {"randomize": "paper_bounds", "episode_length": 3.0}
+    env = make_env("ehagym/HydraulicArm-v0", env_kw)
+    assert env.unwrapped._model.randomization.b == (1500.0, 3000.0)
+    env_kw, _, _ = apply_overrides(["env.randomize=true", "env.randomization.preset=paper_bounds"], ["pi"])
+    assert make_env("ehagym/HydraulicArm-v0", env_kw).unwrapped._model.randomization.b == (1500.0, 3000.0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"randomize": "paper"}, r"a randomization preset \['default', 'paper_bounds'\], got 'paper'"),
+        ({"randomize": 2}, "randomize must be a bool"),
+        ({"randomize": "paper_bounds", "randomization": "default"}, "disagree"),
+        ({"randomize": True, "randomization": "wide"}, "randomization preset must be one of"),
+        ({"randomize": True, "randomization": {"bb": 1}}, r"unknown key\(s\) \['bb'\].*preset"),
+        ({"randomize": True, "randomization": {"preset": "paper_bounds", "b": [1000, 2000]}},
+         "paper's bounds"),
+    ],
+)
+def test_bad_randomization_presets_raise_naming_the_choices(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        gym.make("ehagym/HydraulicArm-v0", **kwargs)
+
+
+def test_eha_accepts_the_preset_names_with_its_paper_bounds_draws() -> None:
+    recs = [gym.make("ehagym/EHA-v0", randomize=r).reset(seed=9)[1]["episode"]
+            for r in (True, "paper_bounds")]
+    assert recs[0] == recs[1]
+    with pytest.raises(ValueError, match="randomization preset"):
+        gym.make("ehagym/EHA-v0", randomize="wide")
+
+
+# ---- terminate_on -----------------------------------------------------------------------------
+def test_terminate_on_lets_an_episode_run_through_an_end_stop() -> None:
+    """The end-stop case of the fixture: identical up to the stop; with [] it runs on, in contact."""
+    name, env_id, kw, seed, steps = next(c for c in episode_fixture.CASES if c[0] == "arm_end_stop")
+    want = _FIXTURE[name]
+    n_stop = want["steps"]
+    assert want["termination_reason"] == "end_stop"
+    for spec in ([], ["cavitation"], ["non_finite"]):
+        env = gym.make(env_id, terminate_on=spec, **kw)
+        obs, _ = env.reset(seed=seed)
+        idx = [layout.index("e", i) for i in range(2)]
+        rewards, in_stop, terms = [], 0, []
+        for _ in range(n_stop + 100):
+            a = np.clip(3.0 * obs[idx], -1.0, 1.0).astype(np.float32)
+            obs, r, term, trunc, info = env.step(a)
+            rewards.append(r)
+            terms.append(info["reward_terms"]["termination"])
+            in_stop += bool((info["constraints"]["end_stop"] > 0.0).any())
+            assert not term and info["termination_reason"] == ""
+        got = [float(r).hex() for r in rewards[: n_stop - 1]]
+        assert got == want["rewards"][: n_stop - 1]
+        # the terminating step's reward without its termination term
+        last = float.fromhex(want["rewards"][n_stop - 1])
+        full = gym.make(env_id, **kw)
+        o, _ = full.reset(seed=seed)
+        for _ in range(n_stop):
+            o, r, term, _, finfo = full.step(np.clip(3.0 * o[idx], -1.0, 1.0).astype(np.float32))
+        assert term and r == last
+        assert rewards[n_stop - 1] == pytest.approx(last - finfo["reward_terms"]["termination"], abs=1e-9)
+        assert all(t == 0.0 for t in terms) and in_stop > 0
+
+
+def test_terminate_on_end_stop_only_matches_the_default_on_an_end_stop() -> None:
+    name, env_id, kw, seed, _ = next(c for c in episode_fixture.CASES if c[0] == "eha_end_stop")
+    got = episode_fixture.rollout(name, env_id, {**kw, "terminate_on": ["end_stop"]}, seed, 2000)
+    assert got["rewards"] == _FIXTURE[name]["rewards"] and got["termination_reason"] == "end_stop"
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_terminate_on_validation(env_id: str) -> None:
+    with pytest.raises(ValueError, match=r"terminate_on: unknown name\(s\) \['end_stops'\]; valid names are"):
+        gym.make(env_id, terminate_on=["end_stops"])
+    with pytest.raises(ValueError, match="terminate_on must be a list of names"):
+        gym.make(env_id, terminate_on=3)
+    assert gym.make(env_id, terminate_on="cavitation").unwrapped.config.terminate_on == ("cavitation",)
+    assert gym.make(env_id, terminate_on=["non_finite", "end_stop"]).unwrapped.config.terminate_on == (
+        "end_stop", "non_finite")
+    assert gym.make(env_id).unwrapped.config.terminate_on == ("end_stop", "cavitation", "non_finite")
+
+
+def test_terminate_on_in_the_vector_env_matches_single_envs() -> None:
+    from ehagym.envs.vector import HydraulicArmVectorEnv
+
+    kw = {"randomize": True, "episode_length": 0.3, "terminate_on": []}
+    venv = HydraulicArmVectorEnv(num_envs=2, **kw)
+    singles = [gym.make("ehagym/HydraulicArm-v0", **kw) for _ in range(2)]
+    ov, _ = venv.reset(seed=5)
+    for i, e in enumerate(singles):
+        assert np.array_equal(e.reset(seed=5 + i)[0], ov[i])
+    idx = [layout.index("e", i) for i in range(2)]
+    contact = 0
+    for _ in range(200):  # positive feedback: the cylinders hit their end stops
+        act = np.clip(3.0 * ov[:, idx], -1.0, 1.0).astype(np.float32)
+        ov, rv, tv, _, iv = venv.step(act)
+        for i, env in enumerate(singles):
+            o, r, te, _, info = env.step(act[i])
+            assert np.array_equal(o, ov[i]) and r == rv[i] and te == tv[i] == False  # noqa: E712
+            for key, val in info["constraints"].items():
+                assert np.array_equal(val, iv["constraints"][key][i]), key
+            assert np.array_equal(info["p_a"], iv["p_a"][i])
+        contact += int((iv["constraints"]["end_stop"] > 0).sum())
+    assert contact > 0
+
+
+def test_terminate_on_from_the_command_line() -> None:
+    from ehagym.cli import apply_overrides
+    from ehagym.evaluation.runner import make_env
+
+    for text, want in (("[]", ()), ("[cavitation]", ("cavitation",)), ("end_stop", ("end_stop",))):
+        env_kw, _, _ = apply_overrides([f"env.terminate_on={text}"], ["pi"])
+        assert make_env("ehagym/HydraulicArm-v0", env_kw).unwrapped.config.terminate_on == want

@@ -30,6 +30,11 @@ dsc_discretization: foh
 tanh_k: 1.0e+5
 f32_printed: false
 sqrt_floor: 1.0e+4
+# start-up and saturation handling (docs/controllers.md, "Randomized plants"):
+theta_init: measured         # theta_hat_2..4(0): zero model load-pressure rate at the first sample
+past_barrier: feedback       # past the z3 barrier the k3 feedback keeps its full weight (not the floor's 1/20)
+anti_windup: false           # observer and adaptation not frozen (ablation rows measure it)
+beta3_bound: none            # no rate bound on the spool virtual control (ablation rows measure it)
 
 env_overrides:
   # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md:

@@ -18,14 +18,16 @@ from ehagym.envs._core import (
     check_record_keys,
     reward_weights,
 )
+from ehagym.envs._core import terminate_on as terminate_on_
 from ehagym.physics import coupled as _coupled
 from ehagym.physics import eha as _eha
 from ehagym.physics.params import EHAParams, ParameterError, params_from_dict
 from ehagym.scenario import loads as loads_mod
+from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
 
-__all__ = ["EHAEnv", "EHAModel", "THETA_BOUNDS", "resolve_references"]
+__all__ = ["EHAEnv", "EHAModel", "THETA_BOUNDS", "resolve_randomize", "resolve_references"]
 
 Array = NDArray[np.float64]
 
@@ -55,6 +57,25 @@ def resolve_references(spec: Any, n_actuators: int, half_window: float) -> tuple
         f"reference must be None, a preset name {list(refs_mod.PRESETS)}, a Reference, a dict or a sequence "
         f"of them, got {type(spec).__name__}"
     )
+
+
+def resolve_randomize(randomize: Any) -> tuple[bool, str | None]:
+    """Split an env's ``randomize`` argument into ``(randomize, preset name or None)``.
+
+    ``randomize`` is a bool or a preset name of :data:`ehagym.scenario.randomization.PRESETS`
+    (a name means ``True`` with that preset's ranges); anything else raises :class:`ValueError`.
+    """
+    if isinstance(randomize, str):
+        if randomize not in rz.PRESETS:
+            raise ValueError(
+                f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
+            )
+        return True, randomize
+    if not isinstance(randomize, bool | np.bool_ | int) or randomize not in (0, 1):
+        raise ValueError(
+            f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
+        )
+    return bool(randomize), None
 
 
 def _eha_params(spec: EHAParams | dict[str, Any] | None) -> EHAParams:
@@ -209,9 +230,11 @@ def _build(
     end_stop_tolerance: float,
     impact_speed: float,
     cavitation_pressure: float,
+    terminate_on: Any = None,
 ) -> tuple[EHAModel, EnvConfig]:
     nominal = _eha_params(params)
     refs = resolve_references(reference, 1, 0.5 * nominal.L_max)
+    randomize, _ = resolve_randomize(randomize)  # both presets are THETA_BOUNDS here
     if load is None:
         load_spec: loads_mod.Load = loads_mod.RandomLoad() if randomize else loads_mod.DEFAULT_EHA_LOAD
     else:
@@ -228,6 +251,7 @@ def _build(
         end_stop_tolerance=end_stop_tolerance,
         impact_speed=impact_speed,
         cavitation_pressure=cavitation_pressure,
+        terminate_on=terminate_on_(terminate_on),
         randomize=bool(randomize),
         sensors=sensors_mod.sensor_config(sensors),
         reward=reward_weights(reward_weights_),
@@ -290,10 +314,12 @@ class EHAEnv(HydraulicEnv):
     ``info`` (every step, SI; all per actuator arrays of shape ``(1,)`` unless noted):
     ``t`` (s), ``true_state`` ``[y, y', p_a, p_b, x_v]`` (5,), ``y``, ``ydot``, ``y_d``,
     ``reference`` (5, 1) ``[y_d .. y_d'''']``, ``e = y - y_d`` (true error), ``x3bar = p_a - v p_b``
-    (Pa), ``measured`` (dict ``y, ydot, p_a, p_b``), ``u`` (applied voltage, V), ``load_force``
-    (``F_L`` held over the last period, N, shape (1,)), ``constraints`` (dict of signed arrays, > 0
-    means violated: ``z1 = |e| - k_c1``, ``x3bar_upper = x3bar - x3bar_bounds[1]``,
-    ``x3bar_lower = x3bar_bounds[0] - x3bar``), ``feasibility_margin`` (Pa; smallest distance of the
+    (Pa), ``p_a``, ``p_b`` (true chamber pressures, gauge, Pa), ``measured`` (dict ``y, ydot, p_a,
+    p_b``), ``u`` (applied voltage, V), ``load_force`` (``F_L`` held over the last period, N, shape
+    (1,)), ``constraints`` (dict of signed arrays, > 0 means violated: ``z1 = |e| - k_c1``,
+    ``x3bar_upper = x3bar - x3bar_bounds[1]``, ``x3bar_lower = x3bar_bounds[0] - x3bar``,
+    ``cavitation = cavitation_pressure - min(p_a, p_b)`` (Pa), ``end_stop = |y| - stroke / 2`` (m,
+    > 0: the piston is in an end stop's contact)), ``feasibility_margin`` (Pa; smallest distance of the
     load pressure the reference needs, ``(m y_d'' + b y_d' + K y_d + F_L) / A_a``, to the true plant's
     Remark-4 bounds; < 0: no controller can follow), ``reward_terms`` (dict), ``n_clipped_obs``,
     ``termination_reason`` (``""``, ``"end_stop"``, ``"cavitation"``, ``"non_finite"``). Using
@@ -332,6 +358,9 @@ class EHAEnv(HydraulicEnv):
     0.05 m/s, judged from the speed at the last sample before the contact),
     cavitation (a chamber pressure below ``cavitation_pressure`` = -0.5 bar gauge), or a non-finite
     state (the state is then held at its last finite value, so the observation stays finite).
+    ``terminate_on`` picks which of ``"end_stop"`` and ``"cavitation"`` end the episode (default
+    both; ``[]`` lets the episode run on through them, to watch the violations in
+    ``info["constraints"]``); a non-finite state always ends it (there is no state to go on from).
 
     ### Truncation
     The time limit ``episode_length`` (default 10 s = 10,000 steps at 1 ms; registered as
@@ -344,7 +373,7 @@ class EHAEnv(HydraulicEnv):
     |-----------------------|-----------------|---------------|-------------------------------------|
     | `reference`           | str, spec, list | `"paper"`     | reference preset or spec (1)        |
     | `load`                | Load, dict      | None          | `F_L(t)` spec (2)                   |
-    | `randomize`           | bool            | False         | randomized plant and load (3)       |
+    | `randomize`           | bool or str     | False         | randomized plant and load (3)       |
     | `sensors`             | str, dict       | None (ideal)  | sensor models (4)                   |
     | `params`              | EHAParams, dict | Table I       | nominal plant                       |
     | `control_period`      | float           | 1e-3          | control period (s)                  |
@@ -359,6 +388,7 @@ class EHAEnv(HydraulicEnv):
     | `end_stop_tolerance`  | float           | 1e-4          | end-stop penetration that ends (m)  |
     | `impact_speed`        | float           | 0.05          | end-stop impact speed that ends (m/s) |
     | `cavitation_pressure` | float           | -5e4          | chamber pressure that ends (Pa)     |
+    | `terminate_on`        | list of str     | all three     | `end_stop`, `cavitation`, `non_finite` |
     | `render_mode`         | str or None     | None          | `rgb_array` or `human`              |
 
     (1) A name of :data:`ehagym.scenario.references.PRESETS` (`paper`, `sine`, `steps`, `chirp`,
@@ -366,7 +396,10 @@ class EHAEnv(HydraulicEnv):
     dict, or a one-element list. (2) A :class:`~ehagym.scenario.loads.Load` or its dict; None:
     ``300 + 100 sin(2 pi t)`` N, or :class:`~ehagym.scenario.loads.RandomLoad` if ``randomize``.
     (3) Draws ``b, beta_e, beta_e C_tl, beta_e K_q`` uniformly within the paper's bounds
-    (:data:`THETA_BOUNDS`). (4) ``"ideal"``, ``"encoder8bit"``, ``"bench"`` or the fields of
+    (:data:`THETA_BOUNDS`); a preset name of :data:`ehagym.scenario.randomization.PRESETS`
+    (``"default"``, ``"paper_bounds"``) is accepted as on the arm and draws the same (the single
+    EHA's default already spans the paper's bounds).
+    (4) ``"ideal"``, ``"encoder8bit"``, ``"bench"`` or the fields of
     :class:`~ehagym.scenario.sensors.SensorConfig`. (5) ``tracking``, ``error_scale`` (m),
     ``action``, ``smoothness``, ``constraint``.
 
@@ -405,7 +438,7 @@ class EHAEnv(HydraulicEnv):
         render_mode: str | None = None,
         reference: Any = "paper",
         load: Any = None,
-        randomize: bool = False,
+        randomize: bool | str = False,
         sensors: Any = None,
         params: EHAParams | dict[str, Any] | None = None,
         control_period: float = 1e-3,
@@ -420,6 +453,7 @@ class EHAEnv(HydraulicEnv):
         end_stop_tolerance: float = 1e-4,
         impact_speed: float = 0.05,
         cavitation_pressure: float = -0.5e5,
+        terminate_on: Any = ("end_stop", "cavitation", "non_finite"),
     ) -> None:
         model, cfg = _build(
             reference=reference,
@@ -439,5 +473,6 @@ class EHAEnv(HydraulicEnv):
             end_stop_tolerance=end_stop_tolerance,
             impact_speed=impact_speed,
             cavitation_pressure=cavitation_pressure,
+            terminate_on=terminate_on,
         )
         super().__init__(model, cfg, render_mode)

@@ -37,9 +37,9 @@ def result_from_dict(d: Mapping[str, Any], *, bootstrap_seed: int = 0) -> Evalua
         If the file was written by another layout version (the supported one is named).
     """
     version = d.get("format_version")
-    if version != FORMAT_VERSION:
+    if version not in range(1, FORMAT_VERSION + 1):
         raise ValueError(f"result format_version {version!r} is not supported; this ehagym reads "
-                         f"format_version {FORMAT_VERSION}")
+                         f"format_version 1 to {FORMAT_VERSION}")
     episodes = [EpisodeResult.from_dict(e) for e in d["episodes"]]
     n_act = int(d["n_actuators"])
     controllers = list(d["controllers"])
