@@ -44,6 +44,7 @@ __all__ = ["LAZY_SUBCOMMANDS", "apply_overrides", "build_parser", "main", "parse
 LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("agents.residual.train", "train a residual RL policy (needs ehagym[rl])"),
     "bench": ("ehagym.bench", "speed benchmarks of the simulators"),
+    "tune": ("ehagym.evaluation.tune", "tune a controller on Optuna with the shared objective"),
 }
 
 

@@ -1,0 +1,850 @@
+r"""Equal-effort tuning of a controller on Optuna: ``ehagym tune``.
+
+Every controller is tuned by the same procedure for a sensor setting: one objective
+(:func:`plant_costs`, :func:`score`) on one fixed set of training plants of
+``ehagym/HydraulicArm-v0`` (:func:`training_plants`), one seeded sampler (Optuna's TPE), a
+log-uniform box per controller shipped in ``configs/tuning/<controller>.yaml``, the same trial
+budget, and a re-score of the best trials on held-out plants (:func:`heldout_plants`) from which
+the winner is taken. Every episode runs through the harness's one episode loop
+(:func:`ehagym.evaluation.runner.run_episode`) and its metrics
+(:mod:`ehagym.evaluation.metrics`), on its executors (local ``spawn`` processes or Ray).
+
+Reproducibility
+---------------
+Trials are handled by *slot* (0, 1, ..., ``n_trials - 1``) in fixed batches of ``batch`` slots:
+a batch is asked in slot order, its episodes run in parallel, and its trials are told in slot
+order. The parameters of slot ``j`` are drawn by a TPE sampler seeded with ``(seed, j)`` that sees
+the trials told before the batch (and, as constant-liar RUNNING trials, the slots of the batch
+asked before ``j``). So the parameters and values of every slot depend only on the seed, the box,
+the objective and ``batch`` -- not on the number of workers or the backend.
+
+``--resume`` after a crash or ``kill -9``: RUNNING trials left by the dead process are marked
+FAIL (user attribute ``stale``); their slots are asked again with the parameters they had (stored
+at ask time), and the slots never asked are drawn as above. The resumed study then holds the same
+slot -> (parameters, value) as an uninterrupted one, bit for bit on the same machine; only Optuna's
+trial numbers differ (the FAIL trials keep theirs). This holds wherever the kill lands (asking,
+evaluating or telling a batch), since all slots of a batch are asked before any is told.
+
+Output in ``out``: ``<controller>.journal`` (the Optuna journal storage: a later run with
+``resume`` extends it), ``<controller>.yaml`` (the winner, loadable with
+``agents.base.make_controller(name, env, config=path)``) and ``<controller>.study.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+import warnings
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ehagym.evaluation.runner import (
+    ControllerEntry,
+    EpisodeResult,
+    EpisodeTask,
+    _iter_local,
+    _iter_ray,
+    atomic_write_text,
+    make_env,
+)
+
+__all__ = [
+    "ENV_ID",
+    "EVALUATION_SEEDS",
+    "HELDOUT_SEED_BASE",
+    "TRAIN_SEED_BASE",
+    "Box",
+    "Plant",
+    "TuneSettings",
+    "add_arguments",
+    "check_seeds_disjoint",
+    "config_from_params",
+    "edge_hits",
+    "heldout_plants",
+    "load_box",
+    "plant_costs",
+    "run",
+    "run_study",
+    "score",
+    "training_plants",
+]
+
+#: The env every study tunes on.
+ENV_ID = "ehagym/HydraulicArm-v0"
+
+#: Seeds of the evaluations the harness reports (benchmarks, randomized tables, fresh-seed checks).
+#: Tuning seeds must stay out of them: :func:`check_seeds_disjoint`.
+EVALUATION_SEEDS: dict[str, range] = {
+    "evaluate": range(0, 100),
+    "randomized_benchmark": range(1000, 1100),
+    "fresh_seeds": range(5000, 5200),
+}
+#: First seed of the training plants (nominal and corners take the first four).
+TRAIN_SEED_BASE = 100_000
+#: First seed of the held-out re-score plants.
+HELDOUT_SEED_BASE = 200_000
+
+SETTINGS = ("ideal", "encoder8bit", "bench")
+_BOX_DIR = "tuning"
+
+
+# ---- seeds and plants ---------------------------------------------------------------------------
+
+
+def check_seeds_disjoint(seeds: Iterable[int], registry: Mapping[str, Iterable[int]] | None = None) -> None:
+    """Raise if any tuning seed is also an evaluation seed.
+
+    Parameters
+    ----------
+    seeds : iterable of int
+        Seeds a study uses (training and held-out plants).
+    registry : mapping, optional
+        ``{name: seeds}`` of the evaluations (default :data:`EVALUATION_SEEDS`).
+
+    Raises
+    ------
+    ValueError
+        Naming the overlapping seeds and the evaluation they belong to.
+    """
+    registry = EVALUATION_SEEDS if registry is None else registry
+    used = {int(s) for s in seeds}
+    for name, eval_seeds in registry.items():
+        common = sorted(used & {int(s) for s in eval_seeds})
+        if common:
+            raise ValueError(f"tuning seeds {common[:10]} overlap the evaluation seeds of {name!r}; "
+                             f"tuning seeds must be >= {TRAIN_SEED_BASE} and outside {dict(registry)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Plant:
+    """One training or held-out plant: env keyword arguments (without sensors/length) and a seed."""
+
+    name: str
+    env_kwargs: dict[str, Any]
+    seed: int
+
+
+def _nominal_values() -> dict[str, float]:
+    from ehagym.scenario.randomization import nominal_draw
+
+    nd = nominal_draw()
+    vals = {k: float(nd["upper"][k]) for k in ("b", "beta_e", "beta_e_C_tl", "beta_e_K_q")}
+    vals.update(m_payload=float(nd["m_payload"]), p_s=float(nd["p_s"]))
+    return vals
+
+
+def _corner(**values: float) -> dict[str, Any]:
+    """A fixed plant of the ``paper_bounds`` ranges: every range collapsed to a point, no tip load."""
+    point = {**_nominal_values(), **values}
+    rz: dict[str, Any] = {"preset": "paper_bounds", "load_weights": [1.0, 0.0, 0.0, 0.0, 0.0]}
+    rz.update({k: [v, v] for k, v in point.items()})
+    return {"randomize": True, "randomization": rz}
+
+
+#: The fixed corners of the training set (both actuators; unnamed values nominal). ``heavy``: low
+#: supply, heavy payload and the highest damping that keeps the upper arm feasible at that supply
+#: over the paper's 10-s reference period; ``low_Kq``: the smallest valve gain of the bounds;
+#: ``stiff``: the fastest plant (stiffest oil, largest valve gain, least damping and leakage,
+#: light payload, high supply).
+CORNERS: dict[str, dict[str, float]] = {
+    "heavy": {"p_s": 38e5, "m_payload": 1.5, "b": 2100.0},
+    "low_Kq": {"beta_e_K_q": 1e5},
+    "stiff": {"beta_e": 3e8, "beta_e_K_q": 2e5, "b": 1500.0, "beta_e_C_tl": 5e-3, "m_payload": 0.5,
+              "p_s": 42e5},
+}
+
+
+def _feasible_random(first_seed: int, n: int, episode_length: float) -> list[Plant]:
+    """The first ``n`` seeds from ``first_seed`` on whose ``paper_bounds`` draw is feasible."""
+    out: list[Plant] = []
+    kw = {"randomize": "paper_bounds"}
+    env = make_env(ENV_ID, {**kw, "episode_length": episode_length})
+    try:
+        s = first_seed
+        while len(out) < n:
+            _, info = env.reset(seed=s)
+            if float(info["episode"]["feasibility_margin"]) > 0.0:
+                out.append(Plant(f"random_{s}", dict(kw), s))
+            s += 1
+            if s - first_seed > 20 * n + 100:
+                raise RuntimeError(f"fewer than {n} feasible paper_bounds draws from seed {first_seed}")
+    finally:
+        env.close()
+    return out
+
+
+def training_plants(n_random: int = 8, episode_length: float = 2.0, corners: bool = True) -> list[Plant]:
+    """The fixed training plants: nominal, the :data:`CORNERS`, then ``n_random`` feasible draws.
+
+    Seeds from :data:`TRAIN_SEED_BASE` on (nominal and corners: the first four, which set only the
+    sensor noise and encoder phase; random draws from ``TRAIN_SEED_BASE + 4`` on, skipping
+    infeasible ones).
+    """
+    plants = [Plant("nominal", {"randomize": False}, TRAIN_SEED_BASE)]
+    if corners:
+        plants += [Plant(name, _corner(**vals), TRAIN_SEED_BASE + 1 + i)
+                   for i, (name, vals) in enumerate(CORNERS.items())]
+    plants += _feasible_random(TRAIN_SEED_BASE + 4, n_random, episode_length)
+    return plants
+
+
+def heldout_plants(n: int = 32, episode_length: float = 3.0) -> list[Plant]:
+    """``n`` feasible ``paper_bounds`` draws from :data:`HELDOUT_SEED_BASE` on (the re-score set)."""
+    return _feasible_random(HELDOUT_SEED_BASE, n, episode_length)
+
+
+# ---- settings, box, configs ---------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSettings:
+    """Budget-independent settings of a study (``--set tune.<field>=value``); part of the objective.
+
+    Attributes
+    ----------
+    episode_length : float
+        Training episode length [s].
+    transient : float
+        Initial transient excluded from the metrics [s].
+    n_random : int
+        Random training plants besides the nominal one and the corners.
+    corners : bool
+        Include the :data:`CORNERS`.
+    rescore_plants : int
+        Held-out plants of the re-score.
+    rescore_length : float
+        Held-out episode length [s].
+    top_k : int
+        Best trials re-scored; the winner is the best re-score.
+    n_startup : int
+        Random (seeded) trials before TPE models the history.
+    batch : int
+        Slots asked, evaluated and told together (0: the number of workers). Part of the
+        reproducibility key: the same seed and batch give the same study.
+    w_emax, w_worst : float
+        Weight of ``e_max`` beside the RMS error, and of the worst plant beside the mean [-].
+    w_tv : float
+        Weight of the total variation of ``u`` [mm per V/s].
+    w_pressure : float
+        Weight of the share of time outside the load-pressure bounds [mm].
+    fail_cost : float
+        Cost of a failed plant at its failure time 0 is ``2 fail_cost``, at the end ``fail_cost``
+        [mm]; finished plants are capped below ``fail_cost``.
+    edge_tol : float
+        An edge hit: within this share of the log box width of an edge [-].
+    flat_tol : float
+        An edge hit is flat when the 2x-inward value re-scores within this share [-].
+    """
+
+    episode_length: float = 2.0
+    transient: float = 0.5
+    n_random: int = 8
+    corners: bool = True
+    rescore_plants: int = 32
+    rescore_length: float = 3.0
+    top_k: int = 5
+    n_startup: int = 20
+    batch: int = 0
+    w_emax: float = 0.5
+    w_worst: float = 0.5
+    w_tv: float = 1e-3
+    w_pressure: float = 10.0
+    fail_cost: float = 1000.0
+    edge_tol: float = 0.02
+    flat_tol: float = 0.02
+
+    def __post_init__(self) -> None:
+        f = {x.name: getattr(self, x.name) for x in dataclasses.fields(self)}
+        for name in ("episode_length", "rescore_length", "fail_cost"):
+            if not (isinstance(f[name], int | float) and math.isfinite(f[name]) and f[name] > 0):
+                raise ValueError(f"tune.{name} must be a number > 0, got {f[name]!r}")
+        for name in ("transient", "w_emax", "w_worst", "w_tv", "w_pressure", "edge_tol", "flat_tol"):
+            if not (isinstance(f[name], int | float) and math.isfinite(f[name]) and f[name] >= 0):
+                raise ValueError(f"tune.{name} must be a number >= 0, got {f[name]!r}")
+        for name, lo in (("n_random", 0), ("rescore_plants", 1), ("top_k", 1), ("n_startup", 0),
+                         ("batch", 0)):
+            if not (isinstance(f[name], int) and not isinstance(f[name], bool) and f[name] >= lo):
+                raise ValueError(f"tune.{name} must be an int >= {lo}, got {f[name]!r}")
+        if self.transient >= min(self.episode_length, self.rescore_length):
+            raise ValueError(f"tune.transient ({self.transient} s) must be shorter than the episodes")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TuneSettings:
+        """Build from ``{field: value}``; unknown fields raise naming the valid ones."""
+        names = [x.name for x in dataclasses.fields(cls)]
+        bad = sorted(set(d) - set(names))
+        if bad:
+            raise ValueError(f"unknown tune setting(s) {bad}; valid settings are {names}")
+        return cls(**dict(d))
+
+
+@dataclasses.dataclass(frozen=True)
+class Box:
+    """A controller's search box: ``params`` (``{low, high, log}`` or ``{choices}``) and edges."""
+
+    controller: str
+    params: dict[str, dict[str, Any]]
+    structural_edges: dict[str, str]
+
+    def distributions(self) -> dict[str, Any]:
+        """Optuna distributions of the box."""
+        import optuna
+
+        out: dict[str, Any] = {}
+        for name, p in self.params.items():
+            if "choices" in p:
+                out[name] = optuna.distributions.CategoricalDistribution(list(p["choices"]))
+            else:
+                out[name] = optuna.distributions.FloatDistribution(
+                    float(p["low"]), float(p["high"]), log=bool(p.get("log", False)))
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        return {"params": self.params, "structural_edges": self.structural_edges}
+
+
+def box_dir() -> Path:
+    """Folder of the search boxes (``configs/tuning`` beside the controller configs)."""
+    from agents.base import CONFIG_DIR
+
+    return Path(CONFIG_DIR).parent / _BOX_DIR
+
+
+def load_box(controller: str, path: str | Path | None = None) -> Box:
+    """Load and check ``configs/tuning/<controller>.yaml`` (or ``path``).
+
+    Raises
+    ------
+    ValueError
+        No box for ``controller`` (the available ones are listed), or a malformed entry.
+    """
+    p = Path(path) if path is not None else box_dir() / f"{controller}.yaml"
+    if not p.is_file():
+        avail = sorted(f.stem for f in box_dir().glob("*.yaml"))
+        raise ValueError(f"no search box for controller {controller!r} ({p}); boxes exist for {avail}")
+    data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    params = dict(data.get("params") or {})
+    for name, spec in params.items():
+        if "choices" in spec:
+            if not spec["choices"]:
+                raise ValueError(f"{p}: params.{name}.choices is empty")
+            continue
+        lo, hi = float(spec["low"]), float(spec["high"])
+        if not (0.0 < lo < hi and math.isfinite(hi)):
+            raise ValueError(f"{p}: params.{name} needs 0 < low < high, got ({lo}, {hi})")
+        if not spec.get("log", False):
+            raise ValueError(f"{p}: params.{name} must be log-uniform (log: true)")
+    edges = {str(k): str(v) for k, v in (data.get("structural_edges") or {}).items()}
+    for key in edges:
+        name, _, side = key.rpartition(".")
+        if name not in params or side not in ("low", "high"):
+            raise ValueError(f"{p}: structural edge {key!r} must be <param>.low or <param>.high "
+                             f"of a box parameter {sorted(params)}")
+    return Box(str(data.get("controller", controller)), params, edges)
+
+
+def _reflected() -> tuple[float, float]:
+    from agents.base import arm_reflected_masses
+    from ehagym.physics.coupled import load_arm_plant_params
+
+    return arm_reflected_masses(load_arm_plant_params())
+
+
+def _default_k_theta(controller: str) -> list[list[float]]:
+    """Per-actuator ``k_theta`` of ``controller``'s default arm config."""
+    from agents.base import _lookup, load_config
+
+    _, cfg_cls, default_file = _lookup(controller)
+    cfgs = load_config(cfg_cls, None, default_file, ENV_ID)
+    per = cfgs[1:] if len(cfgs) > 1 else cfgs[:1] * 2
+    return [[float(v) for v in c.k_theta] for c in per[:2]]
+
+
+def config_from_params(controller: str, params: Mapping[str, Any]) -> dict[str, Any]:
+    """Controller config (for :func:`agents.base.make_controller`) of one point of the box.
+
+    ``m_model``: ``"paper"`` (the paper's ``m_1f, m_2f``: the env's nominal masses) or
+    ``"reflected"`` (:func:`agents.base.arm_reflected_masses` of the nominal arm), per actuator;
+    ``tau`` sets the three filter constants; ``k_theta_scale`` multiplies the default per-actuator
+    ``k_theta``. Other names are config keys.
+    """
+    cfg: dict[str, Any] = {}
+    per: list[dict[str, Any]] = [{}, {}]
+    for name, v in params.items():
+        if name == "m_model":
+            if v not in ("paper", "reflected"):
+                raise ValueError(f"m_model must be 'paper' or 'reflected', got {v!r}")
+            masses = (None, None) if v == "paper" else _reflected()
+            cfg["m_model"] = None
+            for i in range(2):
+                per[i]["m_model"] = None if masses[i] is None else float(masses[i])
+        elif name == "tau":
+            cfg["tau"] = [float(v)] * 3
+        elif name == "k_theta_scale":
+            for i, kt in enumerate(_default_k_theta(controller)):
+                per[i]["k_theta"] = [float(v) * k for k in kt]
+        else:
+            cfg[name] = float(v) if isinstance(v, int | float) else v
+    if any(per):
+        cfg["per_actuator"] = per
+    return cfg
+
+
+# ---- objective ----------------------------------------------------------------------------------
+
+
+def plant_costs(
+    results: Sequence[EpisodeResult], settings: TuneSettings, n_total: int
+) -> list[dict[str, Any]]:
+    """Per-plant terms of the objective, in the order of ``results``.
+
+    A finished plant: ``c = mean_i (rmse_i + w_emax e_max_i)`` [mm] over the actuators (capped
+    just below ``fail_cost``), its mean TV(u) [V/s] and its mean share of time outside the
+    load-pressure bounds. A failed plant: ``c = fail_cost (2 - n_steps / n_total)``, so it costs
+    more than any finished one and less the later it failed.
+    """
+    out = []
+    for r in results:
+        if r.status == "ok" and r.actuators:
+            c = float(np.mean([1e3 * (a.rmse + settings.w_emax * a.e_max) for a in r.actuators]))
+            tv = float(np.mean([a.u_total_variation for a in r.actuators]))
+            xv = [a.x3bar_violation_fraction for a in r.actuators]
+            pv = float(np.mean([0.0 if not math.isfinite(x) else x for x in xv]))
+            cap = math.nextafter(settings.fail_cost, 0.0)
+            out.append({"seed": r.seed, "failed": False, "cost": min(c, cap), "tv": tv, "pressure": pv})
+        else:
+            frac = min(1.0, r.n_steps / max(n_total, 1))
+            out.append({"seed": r.seed, "failed": True, "cost": settings.fail_cost * (2.0 - frac),
+                        "tv": 0.0, "pressure": 0.0, "reason": r.reason})
+    return out
+
+
+def score(costs: Sequence[Mapping[str, Any]], settings: TuneSettings) -> float:
+    """The objective: ``mean_p c_p + w_worst max_p c_p + w_tv TV + w_pressure P``.
+
+    ``TV`` and ``P`` are the means over the finished plants of the per-plant TV(u) [V/s] and
+    pressure-bound share (0 when none finished).
+    """
+    c = np.array([x["cost"] for x in costs], dtype=float)
+    fin = [x for x in costs if not x["failed"]]
+    tv = float(np.mean([x["tv"] for x in fin])) if fin else 0.0
+    pv = float(np.mean([x["pressure"] for x in fin])) if fin else 0.0
+    return float(c.mean() + settings.w_worst * c.max() + settings.w_tv * tv + settings.w_pressure * pv)
+
+
+def _objective_doc(settings: TuneSettings) -> str:
+    s = settings
+    return (f"J = mean_p c_p + {s.w_worst} max_p c_p + {s.w_tv} mean_p TV_p [V/s] + {s.w_pressure} "
+            f"mean_p P_p; c_p = mean_i (rmse_i + {s.w_emax} e_max_i) [mm] over the actuators of a "
+            f"finished plant (< {s.fail_cost}), {s.fail_cost} (2 - t_fail / T) for a failed one; "
+            "TV_p: total variation of u per second, P_p: share of time outside the load-pressure "
+            f"bounds, both over the finished plants; metric window t >= {s.transient} s")
+
+
+# ---- evaluation of configs ----------------------------------------------------------------------
+
+
+class _Evaluator:
+    """Runs labelled configs on a plant set through the harness's executors."""
+
+    def __init__(self, controller: str, setting: str, settings: TuneSettings, workers: int,
+                 backend: str, ray_address: str | None, env_overrides: Mapping[str, Any]) -> None:
+        self.controller, self.setting, self.settings = controller, setting, settings
+        self.workers, self.backend, self.ray_address = workers, backend, ray_address
+        self.env_overrides = dict(env_overrides)
+        env = make_env(ENV_ID, {**self.env_overrides})
+        self.dt = float(env.unwrapped.dt)
+        env.close()
+
+    def env_kwargs(self, plant: Plant, length: float) -> dict[str, Any]:
+        return {**plant.env_kwargs, "sensors": self.setting, "episode_length": float(length),
+                **self.env_overrides}
+
+    def run(self, configs: Mapping[str, dict[str, Any]], plants: Sequence[Plant],
+            length: float) -> dict[str, float]:
+        """``{label: score}`` of each config on ``plants`` (episodes of ``length`` s)."""
+        tasks = [
+            EpisodeTask(ENV_ID, self.env_kwargs(p, length),
+                        ControllerEntry(label, "agent", self.controller, cfg), p.seed,
+                        self.settings.transient, None)
+            for label, cfg in configs.items() for p in plants
+        ]
+        if self.backend == "ray":
+            stream = _iter_ray(tasks, self.ray_address, None)
+        else:
+            stream = _iter_local(tasks, self.workers)
+        got = {(o.result.controller, o.result.seed): o.result for o in stream}
+        n_total = int(round(length / self.dt))
+        self.last_costs = {
+            label: plant_costs([got[(label, p.seed)] for p in plants], self.settings, n_total)
+            for label in configs
+        }
+        return {label: score(c, self.settings) for label, c in self.last_costs.items()}
+
+
+# ---- the study ----------------------------------------------------------------------------------
+
+
+def _slot_seed(seed: int, slot: int) -> int:
+    return int(np.random.SeedSequence([int(seed), int(slot)]).generate_state(1)[0])
+
+
+def _sampler(seed: int, slot: int, settings: TuneSettings, fixed: Mapping[str, Any] | None) -> Any:
+    import optuna
+
+    tpe = optuna.samplers.TPESampler(seed=_slot_seed(seed, slot), n_startup_trials=settings.n_startup,
+                                     multivariate=True, constant_liar=True)
+    if fixed:
+        return optuna.samplers.PartialFixedSampler(dict(fixed), tpe)
+    return tpe
+
+
+def _ask_slot(study: Any, slot: int, seed: int, settings: TuneSettings, dists: Mapping[str, Any],
+              fixed: Mapping[str, Any] | None = None) -> Any:
+    """Ask the trial of ``slot`` (its stored parameters when ``fixed``)."""
+    study.sampler = _sampler(seed, slot, settings, fixed)
+    trial = study.ask(fixed_distributions=dict(dists))
+    trial.set_user_attr("slot", int(slot))
+    return trial
+
+
+def _storage(path: Path) -> Any:
+    import optuna
+    from optuna.storages.journal import JournalFileBackend
+
+    return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+
+
+def _meta(controller: str, setting: str, seed: int, settings: TuneSettings, box: Box,
+          env_overrides: Mapping[str, Any]) -> dict[str, Any]:
+    return {"controller": controller, "setting": setting, "seed": int(seed),
+            "settings": dataclasses.asdict(settings), "box": box.to_dict(),
+            "env_overrides": dict(env_overrides)}
+
+
+def _open_study(path: Path, name: str, meta: Mapping[str, Any], resume: bool) -> Any:
+    import optuna
+
+    if path.exists() and not resume:
+        raise ValueError(f"{path} exists: pass --resume to continue that study, or choose another --out")
+    storage = _storage(path)
+    if resume and path.exists():
+        study = optuna.load_study(study_name=name, storage=storage)
+        old = study.user_attrs.get("meta")
+        if json.loads(json.dumps(old)) != json.loads(json.dumps(meta)):
+            raise ValueError(f"--resume: the study in {path} was made with other settings "
+                             f"({old}); this run has {dict(meta)}")
+        return study
+    study = optuna.create_study(study_name=name, storage=storage, direction="minimize")
+    study.set_user_attr("meta", json.loads(json.dumps(meta)))
+    study.set_user_attr("wall_time_s", 0.0)
+    return study
+
+
+def _slots(study: Any) -> tuple[dict[int, Any], dict[int, dict[str, Any]]]:
+    """Mark stale RUNNING trials FAIL; return ``{slot: complete trial}`` and ``{slot: stale params}``."""
+    from optuna.trial import TrialState
+
+    done: dict[int, Any] = {}
+    stale: dict[int, dict[str, Any]] = {}
+    storage = study._storage
+    for t in study.get_trials(deepcopy=False):
+        slot = t.user_attrs.get("slot")
+        if t.state == TrialState.RUNNING:  # left by a dead process (one study runs at a time)
+            storage.set_trial_user_attr(t._trial_id, "stale", True)
+            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+            if slot is not None and t.params and len(t.params) == len(t.distributions):
+                stale[int(slot)] = dict(t.params)
+        elif t.state == TrialState.COMPLETE and slot is not None:
+            done[int(slot)] = t
+    for s in done:
+        stale.pop(s, None)
+    return done, stale
+
+
+def edge_hits(params: Mapping[str, Any], box: Box, tol: float = 0.02) -> list[dict[str, Any]]:
+    """Box parameters whose value lies within ``tol`` of the log box width of an edge.
+
+    Returns
+    -------
+    list of dict
+        ``{"param", "edge" ("low"/"high"), "value", "structural" (the declared reason or None),
+        "inward" (the value moved 2x inward, kept inside the box)}``.
+    """
+    out = []
+    for name, spec in box.params.items():
+        if "choices" in spec or name not in params:
+            continue
+        lo, hi, v = math.log(spec["low"]), math.log(spec["high"]), math.log(float(params[name]))
+        width = hi - lo
+        for edge, e, inward in (("low", lo, 2.0), ("high", hi, 0.5)):
+            if abs(v - e) <= tol * width:
+                new = min(max(float(params[name]) * inward, spec["low"]), spec["high"])
+                out.append({"param": name, "edge": edge, "value": float(params[name]),
+                            "structural": box.structural_edges.get(f"{name}.{edge}"), "inward": new})
+    return out
+
+
+def _write_outputs(out: Path, controller: str, record: dict[str, Any], config: dict[str, Any]) -> None:
+    head = (f"# {controller} tuned by `ehagym tune` (setting {record['setting']}, {record['n_trials']} "
+            f"trials, seed {record['seed']}); study in {controller}.study.json\n")
+    atomic_write_text(out / f"{controller}.yaml",
+                      head + yaml.safe_dump({"controller": controller, **config}, sort_keys=False))
+    atomic_write_text(out / f"{controller}.study.json", json.dumps(record, indent=1, allow_nan=False) + "\n")
+
+
+def run_study(
+    controller: str,
+    setting: str,
+    n_trials: int,
+    seed: int,
+    out: str | Path,
+    *,
+    workers: int = 1,
+    backend: str = "local",
+    ray_address: str | None = None,
+    resume: bool = False,
+    settings: TuneSettings | None = None,
+    env_overrides: Mapping[str, Any] | None = None,
+    progress: bool = True,
+    box_path: str | Path | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) a study and write its outputs into ``out``; return the ``study.json`` record.
+
+    Parameters
+    ----------
+    controller : str
+        Controller name of :mod:`agents` with a box in ``configs/tuning``.
+    setting : {"ideal", "encoder8bit", "bench"}
+        Sensor preset of :mod:`ehagym.scenario.sensors`.
+    n_trials : int
+        Slots of the study (a resumed study may be extended).
+    seed : int
+        Seed of the sampler.
+    out : path
+        Output folder.
+    workers : int
+        Local worker processes (1: this process).
+    backend : {"local", "ray"}
+        Executor of the episodes.
+    ray_address : str or None
+        Ray cluster address.
+    resume : bool
+        Continue the study in ``out``.
+    settings : TuneSettings, optional
+        Objective and procedure settings.
+    env_overrides : mapping, optional
+        Extra env keyword arguments for every episode (part of the objective).
+    progress : bool
+        Show a tqdm bar.
+    box_path : path, optional
+        Search box YAML instead of ``configs/tuning/<controller>.yaml``.
+    """
+    import optuna
+
+    from agents.base import CONTROLLERS
+
+    t_start = time.perf_counter()
+    if controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; valid names are {list(CONTROLLERS)}")
+    if setting not in SETTINGS:
+        raise ValueError(f"unknown setting {setting!r}; valid settings are {list(SETTINGS)}")
+    if n_trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {n_trials}")
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    if backend not in ("local", "ray"):
+        raise ValueError(f"unknown backend {backend!r}; valid backends are ['local', 'ray']")
+    settings = settings or TuneSettings()
+    env_overrides = dict(env_overrides or {})
+    box = load_box(controller, box_path)
+    dists = box.distributions()
+    batch = settings.batch or workers
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    train = training_plants(settings.n_random, settings.episode_length, settings.corners)
+    held = heldout_plants(settings.rescore_plants, settings.rescore_length)
+    check_seeds_disjoint([p.seed for p in train] + [p.seed for p in held])
+    ev = _Evaluator(controller, setting, settings, workers, backend, ray_address, env_overrides)
+    # every plant must be feasible: an infeasible one would score every controller as failed
+    for plants, length in ((train, settings.episode_length), (held, settings.rescore_length)):
+        for p in plants:
+            env = make_env(ENV_ID, ev.env_kwargs(p, length))
+            _, info = env.reset(seed=p.seed)
+            env.close()
+            if not float(info["episode"]["feasibility_margin"]) > 0.0:
+                raise ValueError(f"training plant {p.name} (seed {p.seed}) is infeasible")
+    # a bad box point (unknown key, out of the config's range) raises here, before any worker starts
+    from agents.base import make_controller
+
+    probe = make_env(ENV_ID, ev.env_kwargs(train[0], settings.episode_length))
+    probe.reset(seed=train[0].seed)
+    for pick in ("low", "high"):
+        pt = {k: (d.choices[0] if hasattr(d, "choices") else getattr(d, pick)) for k, d in dists.items()}
+        make_controller(controller, probe, config=config_from_params(controller, pt))
+    probe.close()
+
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    meta = _meta(controller, setting, seed, settings, box, env_overrides)
+    meta["batch"] = batch
+    storage_path = out / f"{controller}.journal"
+    study = _open_study(storage_path, f"{controller}-{setting}", meta, resume)
+    done, stale = _slots(study)
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n_trials, initial=min(len([s for s in done if s < n_trials]), n_trials),
+                   desc=f"tune {controller} ({setting})", unit="trial", disable=None)
+    try:
+        n_batches = -(-n_trials // batch)
+        for b in range(n_batches):
+            slots = [j for j in range(b * batch, min((b + 1) * batch, n_trials)) if j not in done]
+            if not slots:
+                continue
+            t_batch = time.perf_counter()
+            trials = {j: _ask_slot(study, j, seed, settings, dists, stale.get(j)) for j in slots}
+            configs = {f"slot_{j}": config_from_params(controller, t.params) for j, t in trials.items()}
+            values = ev.run(configs, train, settings.episode_length)
+            for j in slots:  # told in slot order
+                t = trials[j]
+                costs = ev.last_costs[f"slot_{j}"]
+                t.set_user_attr("plant_costs", [round(c["cost"], 9) for c in costs])
+                t.set_user_attr("failed_plants", [p.name for p, c in zip(train, costs, strict=True)
+                                                  if c["failed"]])
+                done[j] = study.tell(t, values[f"slot_{j}"])
+            study.set_user_attr("wall_time_s", float(study.user_attrs.get("wall_time_s", 0.0))
+                                + time.perf_counter() - t_batch)
+            if bar is not None:
+                bar.update(len(slots))
+                bar.set_postfix(best=f"{min(t.value for t in done.values()):.4g}")
+    finally:
+        if bar is not None:
+            bar.close()
+
+    # ---- re-score the best trials on the held-out plants; the winner is the best re-score
+    t_rescore = time.perf_counter()
+    in_study = sorted((t for s, t in done.items() if s < n_trials),
+                      key=lambda t: (t.value, t.user_attrs["slot"]))
+    top = in_study[: settings.top_k]
+    cfgs = {f"slot_{t.user_attrs['slot']}": config_from_params(controller, t.params) for t in top}
+    res = ev.run(cfgs, held, settings.rescore_length)
+    rescore = [{"slot": int(t.user_attrs["slot"]), "train_value": float(t.value),
+                "rescore_value": float(res[f"slot_{t.user_attrs['slot']}"]),
+                "failed_plants": [p.name for p, c in zip(held, ev.last_costs[f"slot_{t.user_attrs['slot']}"],
+                                                         strict=True) if c["failed"]],
+                "params": dict(t.params)} for t in top]
+    winner = min(rescore, key=lambda r: (r["rescore_value"], r["slot"]))
+    best_params = winner["params"]
+
+    # ---- edge hits of the winner: structural, flat (2x inward re-scores within flat_tol), or not
+    checks = edge_hits(best_params, box, settings.edge_tol)
+    moved = {f"edge_{i}": config_from_params(controller, {**best_params, c["param"]: c["inward"]})
+             for i, c in enumerate(checks) if not c["structural"]}
+    moved_scores = ev.run(moved, held, settings.rescore_length) if moved else {}
+    for i, c in enumerate(checks):
+        if c["structural"]:
+            c["verdict"] = "structural"
+            continue
+        s_in = moved_scores[f"edge_{i}"]
+        c["inward_rescore"] = float(s_in)
+        c["relative_change"] = float(s_in / winner["rescore_value"] - 1.0)
+        c["verdict"] = "flat" if abs(c["relative_change"]) <= settings.flat_tol else "unexplained"
+    rescore_wall = time.perf_counter() - t_rescore
+
+    record = {
+        "controller": controller,
+        "setting": setting,
+        "env_id": ENV_ID,
+        "n_trials": int(n_trials),
+        "sampler": {"name": "TPESampler", "multivariate": True, "constant_liar": True,
+                    "n_startup_trials": settings.n_startup, "seed_per_slot": "SeedSequence([seed, slot])",
+                    "batch": batch},
+        "seed": int(seed),
+        "objective": {"formula": _objective_doc(settings), "settings": dataclasses.asdict(settings),
+                      "env_overrides": env_overrides, "train_episode_length": settings.episode_length,
+                      "rescore_episode_length": settings.rescore_length,
+                      "train_plants": [dataclasses.asdict(p) for p in train]},
+        "box": box.to_dict(),
+        "best_params": best_params,
+        "best_value": float(winner["rescore_value"]),
+        "best_train_value": float(winner["train_value"]),
+        "best_slot": int(winner["slot"]),
+        "edge_hits": [c for c in checks if c["verdict"] == "unexplained"],
+        "edge_checks": checks,
+        "structural_edges": box.structural_edges,
+        "train_seeds": [p.seed for p in train],
+        "heldout_seeds": [p.seed for p in held],
+        "rescore": rescore,
+        "n_failed_trials": sum(1 for t in study.get_trials(deepcopy=False) if t.state.name == "FAIL"),
+        "wall_time_s": float(study.user_attrs.get("wall_time_s", 0.0)) + rescore_wall,
+        "wall_time_trials_s": float(study.user_attrs.get("wall_time_s", 0.0)),
+        "wall_time_rescore_s": rescore_wall,
+        "wall_time_this_run_s": time.perf_counter() - t_start,
+        "storage": storage_path.name,
+    }
+    _write_outputs(out, controller, record, config_from_params(controller, best_params))
+    return record
+
+
+def study_trials(out: str | Path, controller: str, setting: str) -> dict[int, tuple[dict[str, Any], float]]:
+    """``{slot: (params, value)}`` of the complete trials of the study in ``out`` (for checks)."""
+    import optuna
+
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    study = optuna.load_study(study_name=f"{controller}-{setting}",
+                              storage=_storage(Path(out) / f"{controller}.journal"))
+    return {int(t.user_attrs["slot"]): (dict(t.params), float(t.value))
+            for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"}
+
+
+# ---- command line -------------------------------------------------------------------------------
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``ehagym tune``."""
+    p.add_argument("--controller", required=True, help="controller to tune (pi, qlf_dob, blf_dsc)")
+    p.add_argument("--setting", required=True, choices=SETTINGS, help="sensor setting")
+    p.add_argument("--trials", type=int, required=True, help="number of trials (slots)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampler (default 0)")
+    p.add_argument("--out", required=True, help="output folder (storage, <controller>.yaml, .study.json)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local", help="episode executor")
+    p.add_argument("--ray-address", default=None, help="address of a running Ray cluster")
+    p.add_argument("--resume", action="store_true", help="continue the study in --out")
+    p.add_argument("--box", default=None, help="search box YAML (default configs/tuning/<controller>.yaml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="tune.<setting> (fields of TuneSettings), env.<kwarg>, eval.transient (repeatable)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``ehagym tune``."""
+    from ehagym.cli import apply_overrides
+
+    env, sections, ev = apply_overrides(args.overrides, ["tune"])
+    if "t_end" in ev:
+        raise ValueError("tune: eval.t_end is not a tuning option (the window ends with the episode)")
+    tune = dict(sections.get("tune", {}))
+    if "transient" in ev:
+        tune["transient"] = ev["transient"]
+    settings = TuneSettings.from_dict(tune)
+    rec = run_study(args.controller, args.setting, args.trials, args.seed, args.out,
+                    workers=args.workers, backend=args.backend, ray_address=args.ray_address,
+                    resume=args.resume, settings=settings, env_overrides=env,
+                    progress=not args.no_progress, box_path=args.box)
+    print(json.dumps({k: rec[k] for k in ("controller", "setting", "n_trials", "best_value", "best_params",
+                                          "edge_hits", "wall_time_s")}, indent=1))
+    print(f"wrote {Path(args.out) / (args.controller + '.yaml')} and {args.controller}.study.json")
+    return 0
