@@ -648,11 +648,68 @@ def run_study(
     box_path : path, optional
         Search box YAML instead of ``configs/tuning/<controller>.yaml``.
     """
-    import optuna
+    t_start = time.perf_counter()
+    settings = settings or TuneSettings()
+    env_overrides = dict(env_overrides or {})
+    _check_args(controller, setting, n_trials, workers, backend)
+    box = load_box(controller, box_path)
+    batch = settings.batch or workers
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ev = _Evaluator(controller, setting, settings, workers, backend, ray_address, env_overrides)
+    train, held = _prepare_plants(ev, box)
 
+    meta = _meta(controller, setting, seed, settings, box, env_overrides)
+    meta["batch"] = batch
+    storage_path = out / f"{controller}.journal"
+    study = _open_study(storage_path, f"{controller}-{setting}", meta, resume)
+    done = _run_trials(study, ev, box, train, n_trials, seed, batch, progress)
+
+    t_rescore = time.perf_counter()
+    top = sorted((t for s, t in done.items() if s < n_trials),
+                 key=lambda t: (t.value, t.user_attrs["slot"]))[: settings.top_k]
+    rescore = _rescore(ev, top, held)
+    winner = min(rescore, key=lambda r: (r["rescore_value"], r["slot"]))
+    checks = _check_edges(ev, box, winner, held)
+    rescore_wall = time.perf_counter() - t_rescore
+
+    trials_wall = float(study.user_attrs.get("wall_time_s", 0.0))
+    record = {
+        "controller": controller,
+        "setting": setting,
+        "env_id": ENV_ID,
+        "n_trials": int(n_trials),
+        "sampler": {"name": "TPESampler", "multivariate": True, "constant_liar": True,
+                    "n_startup_trials": settings.n_startup, "seed_per_slot": "SeedSequence([seed, slot])",
+                    "batch": batch},
+        "seed": int(seed),
+        "objective": {"formula": _objective_doc(settings), "settings": dataclasses.asdict(settings),
+                      "env_overrides": env_overrides, "train_plants": [dataclasses.asdict(p) for p in train]},
+        "box": box.to_dict(),
+        "best_params": winner["params"],
+        "best_value": float(winner["rescore_value"]),
+        "best_train_value": float(winner["train_value"]),
+        "best_slot": int(winner["slot"]),
+        "edge_hits": [c for c in checks if c["verdict"] == "unexplained"],
+        "edge_checks": checks,
+        "structural_edges": box.structural_edges,
+        "train_seeds": [p.seed for p in train],
+        "heldout_seeds": [p.seed for p in held],
+        "rescore": rescore,
+        "n_failed_trials": sum(1 for t in study.get_trials(deepcopy=False) if t.state.name == "FAIL"),
+        "wall_time_s": trials_wall + rescore_wall,
+        "wall_time_trials_s": trials_wall,
+        "wall_time_rescore_s": rescore_wall,
+        "wall_time_this_run_s": time.perf_counter() - t_start,
+        "storage": storage_path.name,
+    }
+    _write_outputs(out, controller, record, config_from_params(controller, winner["params"]))
+    return record
+
+
+def _check_args(controller: str, setting: str, n_trials: int, workers: int, backend: str) -> None:
     from agents.base import CONTROLLERS
 
-    t_start = time.perf_counter()
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; valid names are {list(CONTROLLERS)}")
     if setting not in SETTINGS:
@@ -663,60 +720,59 @@ def run_study(
         raise ValueError(f"--workers must be >= 1, got {workers}")
     if backend not in ("local", "ray"):
         raise ValueError(f"unknown backend {backend!r}; valid backends are ['local', 'ray']")
-    settings = settings or TuneSettings()
-    env_overrides = dict(env_overrides or {})
-    box = load_box(controller, box_path)
-    dists = box.distributions()
-    batch = settings.batch or workers
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
 
-    train = training_plants(settings.n_random, settings.episode_length, settings.corners)
-    held = heldout_plants(settings.rescore_plants, settings.rescore_length)
+
+def _prepare_plants(ev: _Evaluator, box: Box) -> tuple[list[Plant], list[Plant]]:
+    """Training and held-out plants, checked: seeds disjoint, all feasible, the box buildable."""
+    from agents.base import make_controller
+
+    st = ev.settings
+    train = training_plants(st.n_random, st.episode_length, st.corners)
+    held = heldout_plants(st.rescore_plants, st.rescore_length)
     check_seeds_disjoint([p.seed for p in train] + [p.seed for p in held])
-    ev = _Evaluator(controller, setting, settings, workers, backend, ray_address, env_overrides)
     # every plant must be feasible: an infeasible one would score every controller as failed
-    for plants, length in ((train, settings.episode_length), (held, settings.rescore_length)):
+    for plants, length in ((train, st.episode_length), (held, st.rescore_length)):
         for p in plants:
             env = make_env(ENV_ID, ev.env_kwargs(p, length))
             _, info = env.reset(seed=p.seed)
             env.close()
             if not float(info["episode"]["feasibility_margin"]) > 0.0:
-                raise ValueError(f"training plant {p.name} (seed {p.seed}) is infeasible")
+                raise ValueError(f"tuning plant {p.name} (seed {p.seed}) is infeasible")
     # a bad box point (unknown key, out of the config's range) raises here, before any worker starts
-    from agents.base import make_controller
-
-    probe = make_env(ENV_ID, ev.env_kwargs(train[0], settings.episode_length))
+    probe = make_env(ENV_ID, ev.env_kwargs(train[0], st.episode_length))
     probe.reset(seed=train[0].seed)
     for pick in ("low", "high"):
-        pt = {k: (d.choices[0] if hasattr(d, "choices") else getattr(d, pick)) for k, d in dists.items()}
-        make_controller(controller, probe, config=config_from_params(controller, pt))
+        pt = {k: (d.choices[0] if hasattr(d, "choices") else getattr(d, pick))
+              for k, d in box.distributions().items()}
+        make_controller(ev.controller, probe, config=config_from_params(ev.controller, pt))
     probe.close()
+    return train, held
+
+
+def _run_trials(study: Any, ev: _Evaluator, box: Box, train: Sequence[Plant], n_trials: int, seed: int,
+                batch: int, progress: bool) -> dict[int, Any]:
+    """Ask, evaluate and tell the missing slots ``< n_trials`` batch by batch; ``{slot: trial}``."""
+    import optuna
 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    meta = _meta(controller, setting, seed, settings, box, env_overrides)
-    meta["batch"] = batch
-    storage_path = out / f"{controller}.journal"
-    study = _open_study(storage_path, f"{controller}-{setting}", meta, resume)
+    dists = box.distributions()
     done, stale = _slots(study)
-
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=n_trials, initial=min(len([s for s in done if s < n_trials]), n_trials),
-                   desc=f"tune {controller} ({setting})", unit="trial", disable=None)
+        bar = tqdm(total=n_trials, initial=len([s for s in done if s < n_trials]),
+                   desc=f"tune {ev.controller} ({ev.setting})", unit="trial", disable=None)
     try:
-        n_batches = -(-n_trials // batch)
-        for b in range(n_batches):
+        for b in range(-(-n_trials // batch)):
             slots = [j for j in range(b * batch, min((b + 1) * batch, n_trials)) if j not in done]
             if not slots:
                 continue
             t_batch = time.perf_counter()
-            trials = {j: _ask_slot(study, j, seed, settings, dists, stale.get(j)) for j in slots}
-            configs = {f"slot_{j}": config_from_params(controller, t.params) for j, t in trials.items()}
-            values = ev.run(configs, train, settings.episode_length)
+            trials = {j: _ask_slot(study, j, seed, ev.settings, dists, stale.get(j)) for j in slots}
+            configs = {f"slot_{j}": config_from_params(ev.controller, t.params) for j, t in trials.items()}
+            values = ev.run(configs, train, ev.settings.episode_length)
             for j in slots:  # told in slot order
                 t = trials[j]
                 costs = ev.last_costs[f"slot_{j}"]
@@ -732,70 +788,43 @@ def run_study(
     finally:
         if bar is not None:
             bar.close()
+    return done
 
-    # ---- re-score the best trials on the held-out plants; the winner is the best re-score
-    t_rescore = time.perf_counter()
-    in_study = sorted((t for s, t in done.items() if s < n_trials),
-                      key=lambda t: (t.value, t.user_attrs["slot"]))
-    top = in_study[: settings.top_k]
-    cfgs = {f"slot_{t.user_attrs['slot']}": config_from_params(controller, t.params) for t in top}
-    res = ev.run(cfgs, held, settings.rescore_length)
-    rescore = [{"slot": int(t.user_attrs["slot"]), "train_value": float(t.value),
-                "rescore_value": float(res[f"slot_{t.user_attrs['slot']}"]),
-                "failed_plants": [p.name for p, c in zip(held, ev.last_costs[f"slot_{t.user_attrs['slot']}"],
-                                                         strict=True) if c["failed"]],
-                "params": dict(t.params)} for t in top]
-    winner = min(rescore, key=lambda r: (r["rescore_value"], r["slot"]))
-    best_params = winner["params"]
 
-    # ---- edge hits of the winner: structural, flat (2x inward re-scores within flat_tol), or not
-    checks = edge_hits(best_params, box, settings.edge_tol)
-    moved = {f"edge_{i}": config_from_params(controller, {**best_params, c["param"]: c["inward"]})
+def _rescore(ev: _Evaluator, top: Sequence[Any], held: Sequence[Plant]) -> list[dict[str, Any]]:
+    """Re-score the trials ``top`` on the held-out plants."""
+    labels = {f"slot_{t.user_attrs['slot']}": t for t in top}
+    res = ev.run({k: config_from_params(ev.controller, t.params) for k, t in labels.items()},
+                 held, ev.settings.rescore_length)
+    return [{"slot": int(t.user_attrs["slot"]), "train_value": float(t.value), "rescore_value": float(res[k]),
+             "failed_plants": [p.name for p, c in zip(held, ev.last_costs[k], strict=True) if c["failed"]],
+             "params": dict(t.params)} for k, t in labels.items()]
+
+
+def edge_verdict(structural: str | None, relative_change: float | None, flat_tol: float) -> str:
+    """``"structural"`` (declared edge), ``"flat"`` (2x inward within ``flat_tol``) or ``"unexplained"``."""
+    if structural:
+        return "structural"
+    if relative_change is None or not math.isfinite(relative_change):
+        return "unexplained"
+    return "flat" if abs(relative_change) <= flat_tol else "unexplained"
+
+
+def _check_edges(ev: _Evaluator, box: Box, winner: Mapping[str, Any],
+                 held: Sequence[Plant]) -> list[dict[str, Any]]:
+    """Edge hits of the winner, each re-scored 2x inward unless its edge is structural."""
+    best = winner["params"]
+    checks = edge_hits(best, box, ev.settings.edge_tol)
+    moved = {f"edge_{i}": config_from_params(ev.controller, {**best, c["param"]: c["inward"]})
              for i, c in enumerate(checks) if not c["structural"]}
-    moved_scores = ev.run(moved, held, settings.rescore_length) if moved else {}
+    scores = ev.run(moved, held, ev.settings.rescore_length) if moved else {}
     for i, c in enumerate(checks):
-        if c["structural"]:
-            c["verdict"] = "structural"
-            continue
-        s_in = moved_scores[f"edge_{i}"]
-        c["inward_rescore"] = float(s_in)
-        c["relative_change"] = float(s_in / winner["rescore_value"] - 1.0)
-        c["verdict"] = "flat" if abs(c["relative_change"]) <= settings.flat_tol else "unexplained"
-    rescore_wall = time.perf_counter() - t_rescore
-
-    record = {
-        "controller": controller,
-        "setting": setting,
-        "env_id": ENV_ID,
-        "n_trials": int(n_trials),
-        "sampler": {"name": "TPESampler", "multivariate": True, "constant_liar": True,
-                    "n_startup_trials": settings.n_startup, "seed_per_slot": "SeedSequence([seed, slot])",
-                    "batch": batch},
-        "seed": int(seed),
-        "objective": {"formula": _objective_doc(settings), "settings": dataclasses.asdict(settings),
-                      "env_overrides": env_overrides, "train_episode_length": settings.episode_length,
-                      "rescore_episode_length": settings.rescore_length,
-                      "train_plants": [dataclasses.asdict(p) for p in train]},
-        "box": box.to_dict(),
-        "best_params": best_params,
-        "best_value": float(winner["rescore_value"]),
-        "best_train_value": float(winner["train_value"]),
-        "best_slot": int(winner["slot"]),
-        "edge_hits": [c for c in checks if c["verdict"] == "unexplained"],
-        "edge_checks": checks,
-        "structural_edges": box.structural_edges,
-        "train_seeds": [p.seed for p in train],
-        "heldout_seeds": [p.seed for p in held],
-        "rescore": rescore,
-        "n_failed_trials": sum(1 for t in study.get_trials(deepcopy=False) if t.state.name == "FAIL"),
-        "wall_time_s": float(study.user_attrs.get("wall_time_s", 0.0)) + rescore_wall,
-        "wall_time_trials_s": float(study.user_attrs.get("wall_time_s", 0.0)),
-        "wall_time_rescore_s": rescore_wall,
-        "wall_time_this_run_s": time.perf_counter() - t_start,
-        "storage": storage_path.name,
-    }
-    _write_outputs(out, controller, record, config_from_params(controller, best_params))
-    return record
+        rel = None
+        if f"edge_{i}" in scores:
+            c["inward_rescore"] = float(scores[f"edge_{i}"])
+            rel = c["relative_change"] = float(scores[f"edge_{i}"] / winner["rescore_value"] - 1.0)
+        c["verdict"] = edge_verdict(c["structural"], rel, ev.settings.flat_tol)
+    return checks
 
 
 def study_trials(out: str | Path, controller: str, setting: str) -> dict[int, tuple[dict[str, Any], float]]:
