@@ -149,10 +149,10 @@ def _corner(**values: float) -> dict[str, Any]:
 
 
 #: The fixed corners of the training set (both actuators; unnamed values nominal). ``heavy``: low
-#: supply, heavy payload and the highest damping that keeps the upper arm feasible at that supply
-#: over the paper's 10-s reference period; ``low_Kq``: the smallest valve gain of the bounds;
-#: ``stiff``: the fastest plant (stiffest oil, largest valve gain, least damping and leakage,
-#: light payload, high supply).
+#: supply, heavy payload and damping 2100 N s/m, feasible by 0.25 bar for the upper arm at that
+#: supply over the paper's 10-s reference period (2150 N s/m is not); ``low_Kq``: the smallest
+#: valve gain of the bounds; ``stiff``: the fastest plant (stiffest oil, largest valve gain, least
+#: damping and leakage, light payload, high supply).
 CORNERS: dict[str, dict[str, float]] = {
     "heavy": {"p_s": 38e5, "m_payload": 1.5, "b": 2100.0},
     "low_Kq": {"beta_e_K_q": 1e5},
