@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from pydantic import ConfigDict
 
 from ehagym.envs import layout
+from ehagym.physics.coupled import reflected_masses as arm_reflected_masses
 from ehagym.physics.params import EHAParams, ParameterError, load_yaml, params_from_dict
 from ehagym.registry import Controller
 
@@ -217,25 +218,6 @@ class MultiActuatorController:
         keys = logs[0].keys()
         n = min((len(v) for lg in logs for v in lg.values()), default=0)
         return {k: np.stack([lg[k][:n] for lg in logs], axis=-1) for k in keys}
-
-
-def arm_reflected_masses(plant: Any) -> tuple[float, float]:
-    """Reflected inertia [kg] of a two-link arm at each cylinder, at mid-stroke, from ``plant``.
-
-    ``m_i = M_ii(q_mid) / L_i'(q_mid)^2`` with ``M`` the arm's mass matrix (links, nominal payload
-    and the cylinders' moving masses) and ``L_i'`` the mount's moment arm: the mass an eq. (6)
-    model of cylinder ``i`` sees when the other joint is held. ``plant`` is an
-    :class:`~ehagym.physics.coupled.ArmPlantParams` -- pass the *nominal* one
-    (``configs/paper.yaml``), never a randomized draw. The arm configs' ``m_model`` values are
-    these numbers (``tests/test_controllers.py`` checks them).
-    """
-    from ehagym.physics.arm import mass_matrix, mount_lever
-
-    arm = plant.arm
-    q = np.asarray(arm.q_mid, dtype=float)
-    M = mass_matrix(q, arm, plant.m_rod)
-    lev = (float(mount_lever(q[0], arm.shoulder)), float(mount_lever(q[1], arm.elbow)))
-    return (float(M[0, 0]) / lev[0] ** 2, float(M[1, 1]) / lev[1] ** 2)
 
 
 # ---- configs ------------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ evaluating or telling a batch), since all slots of a batch are asked before any 
 
 Output in ``out``: ``<controller>.journal`` (the Optuna journal storage: a later run with
 ``resume`` extends it), ``<controller>.yaml`` (the winner, loadable with
-``agents.base.make_controller(name, env, config=path)``) and ``<controller>.study.json``.
+``ehagym.registry.make_controller(name, env, config=path)``) and ``<controller>.study.json``.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ehagym import registry
 from ehagym.evaluation.runner import (
     ControllerEntry,
     EpisodeResult,
@@ -312,10 +313,10 @@ class Box:
 
 
 def box_dir() -> Path:
-    """Folder of the search boxes (``configs/tuning`` beside the controller configs)."""
-    from agents.base import CONFIG_DIR
+    """Folder of the shipped search boxes (``configs/tuning``, package ``ehagym.configs``)."""
+    from ehagym.configs import ROOT
 
-    return Path(CONFIG_DIR).parent / _BOX_DIR
+    return Path(str(ROOT / _BOX_DIR))
 
 
 def load_box(controller: str, path: str | Path | None = None) -> Box:
@@ -352,27 +353,26 @@ def load_box(controller: str, path: str | Path | None = None) -> Box:
 
 
 def _reflected() -> tuple[float, float]:
-    from agents.base import arm_reflected_masses
-    from ehagym.physics.coupled import load_arm_plant_params
+    from ehagym.physics.coupled import load_arm_plant_params, reflected_masses
 
-    return arm_reflected_masses(load_arm_plant_params())
+    return reflected_masses(load_arm_plant_params())
 
 
 def _default_k_theta(controller: str) -> list[list[float]]:
-    """Per-actuator ``k_theta`` of ``controller``'s default arm config."""
-    from agents.base import _lookup, load_config
-
-    _, cfg_cls, default_file = _lookup(controller)
-    cfgs = load_config(cfg_cls, None, default_file, ENV_ID)
-    per = cfgs[1:] if len(cfgs) > 1 else cfgs[:1] * 2
-    return [[float(v) for v in c.k_theta] for c in per[:2]]
+    """Per-actuator ``k_theta`` of ``controller``'s default arm config (read off the built controller)."""
+    env = make_env(ENV_ID, {})
+    try:
+        ctrl = registry.make_controller(controller, env)
+        return [[float(v) for v in a.config.k_theta] for a in ctrl.actuators[:2]]
+    finally:
+        env.close()
 
 
 def config_from_params(controller: str, params: Mapping[str, Any]) -> dict[str, Any]:
-    """Controller config (for :func:`agents.base.make_controller`) of one point of the box.
+    """Controller config (for :func:`ehagym.registry.make_controller`) of one point of the box.
 
     ``m_model``: ``"paper"`` (the paper's ``m_1f, m_2f``: the env's nominal masses) or
-    ``"reflected"`` (:func:`agents.base.arm_reflected_masses` of the nominal arm), per actuator;
+    ``"reflected"`` (:func:`ehagym.physics.coupled.reflected_masses` of the nominal arm), per actuator;
     ``tau`` sets the three filter constants; ``k_theta_scale`` multiplies the default per-actuator
     ``k_theta``. Other names are config keys.
     """
@@ -708,10 +708,8 @@ def run_study(
 
 
 def _check_args(controller: str, setting: str, n_trials: int, workers: int, backend: str) -> None:
-    from agents.base import CONTROLLERS
-
-    if controller not in CONTROLLERS:
-        raise ValueError(f"unknown controller {controller!r}; valid names are {list(CONTROLLERS)}")
+    if controller not in registry.controller_names():
+        raise ValueError(f"unknown controller {controller!r}; valid names are {registry.controller_names()}")
     if setting not in SETTINGS:
         raise ValueError(f"unknown setting {setting!r}; valid settings are {list(SETTINGS)}")
     if n_trials < 1:
@@ -724,8 +722,6 @@ def _check_args(controller: str, setting: str, n_trials: int, workers: int, back
 
 def _prepare_plants(ev: _Evaluator, box: Box) -> tuple[list[Plant], list[Plant]]:
     """Training and held-out plants, checked: seeds disjoint, all feasible, the box buildable."""
-    from agents.base import make_controller
-
     st = ev.settings
     train = training_plants(st.n_random, st.episode_length, st.corners)
     held = heldout_plants(st.rescore_plants, st.rescore_length)
@@ -744,7 +740,7 @@ def _prepare_plants(ev: _Evaluator, box: Box) -> tuple[list[Plant], list[Plant]]
     for pick in ("low", "high"):
         pt = {k: (d.choices[0] if hasattr(d, "choices") else getattr(d, pick))
               for k, d in box.distributions().items()}
-        make_controller(ev.controller, probe, config=config_from_params(ev.controller, pt))
+        registry.make_controller(ev.controller, probe, config=config_from_params(ev.controller, pt))
     probe.close()
     return train, held
 

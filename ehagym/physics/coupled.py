@@ -54,6 +54,7 @@ __all__ = [
     "derivative",
     "equilibrium_state",
     "load_arm_plant_params",
+    "reflected_masses",
     "required_forces",
     "state_from_cylinder",
 ]
@@ -165,6 +166,23 @@ def load_arm_plant_params(path: str | Path | Traversable = PAPER_CONFIG) -> ArmP
     m_rod = float(arm_data.pop("m_rod", M_ROD))
     arm_p = _arm.arm_params_from_dict(arm_data, where=f"{path}:arm")
     return ArmPlantParams.from_eha(eha, arm=arm_p, m_rod=m_rod)
+
+
+def reflected_masses(plant: ArmPlantParams) -> tuple[float, float]:
+    """Reflected inertia [kg] of a two-link arm at each cylinder, at mid-stroke, from ``plant``.
+
+    ``m_i = M_ii(q_mid) / L_i'(q_mid)^2`` with ``M`` the arm's mass matrix (links, nominal payload
+    and the cylinders' moving masses) and ``L_i'`` the mount's moment arm: the mass an eq. (6)
+    model of cylinder ``i`` sees when the other joint is held. ``plant`` is an
+    :class:`ArmPlantParams` -- pass the *nominal* one
+    (``configs/paper.yaml``), never a randomized draw. The arm configs' ``m_model`` values are
+    these numbers (``tests/test_controllers.py`` checks them).
+    """
+    arm = plant.arm
+    q = np.asarray(arm.q_mid, dtype=float)
+    M = _arm.mass_matrix(q, arm, plant.m_rod)
+    lev = (float(_arm.mount_lever(q[0], arm.shoulder)), float(_arm.mount_lever(q[1], arm.elbow)))
+    return (float(M[0, 0]) / lev[0] ** 2, float(M[1, 1]) / lev[1] ** 2)
 
 
 # ---- kinematics ------------------------------------------------------------------------------
