@@ -32,11 +32,10 @@ from typing import Any
 import numpy as np
 from ehagym.configs import ROOT as CONFIG_ROOT
 from numpy.typing import NDArray
-from pydantic import ConfigDict
 
 from ehagym.envs import layout
 from ehagym.physics.coupled import reflected_masses as arm_reflected_masses
-from ehagym.physics.params import EHAParams, ParameterError, load_yaml, params_from_dict
+from ehagym.physics.params import CONFIG, EHAParams, ParameterError, load_yaml, params_from_dict
 from ehagym.registry import Controller
 
 __all__ = [
@@ -59,8 +58,8 @@ __all__ = [
 #: The shipped default controller configs (``configs/controllers/`` in the repository).
 CONFIG_DIR = CONFIG_ROOT / "controllers"
 
-#: pydantic config of every controller-config dataclass: unknown keys and bad types are errors.
-CONFIG_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
+#: pydantic config of every controller-config dataclass: the package's one settings config.
+CONFIG_CFG = CONFIG
 
 # Indices of the per-actuator measurement list (the fields of ehagym.envs.layout, in SI).
 Y, YDOT, P_A, P_B, X_V, Y_D, YD1, YD2, YD3, YD4, E, U_PREV = range(layout.N_FIELDS)

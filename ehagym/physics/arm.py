@@ -54,10 +54,10 @@ from typing import Annotated, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 from pydantic.dataclasses import dataclass
 
-from ehagym.physics.params import ParameterError, params_from_dict
+from ehagym.physics.params import CONFIG, ParameterError, params_from_dict
 from ehagym.physics.params import bounded_field as _f
 
 __all__ = [
@@ -84,11 +84,10 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
 _DEG = math.pi / 180.0
 
 
-@dataclass(config=_CFG)
+@dataclass(config=CONFIG)
 class TriangleMount:
     """Triangle mount of a cylinder on a revolute joint, ``L = sqrt(a^2 + b^2 + 2ab sin(q + offset))``.
 
@@ -132,7 +131,7 @@ class TriangleMount:
         return self.a * self.b * math.cos(self.phi_mid) / self.L_mid
 
 
-@dataclass(config=_CFG)
+@dataclass(config=CONFIG)
 class ArmParams:
     """Rigid-body and mount parameters of the two-link arm (SI); defaults are ``docs/arm.md``'s.
 

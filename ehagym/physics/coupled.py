@@ -37,13 +37,13 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics import arm as _arm
 from ehagym.physics import eha as _eha
 from ehagym.physics.arm import ArmParams
-from ehagym.physics.params import PAPER_CONFIG, EHAParams, load_yaml, params_from_dict
+from ehagym.physics.params import CONFIG, PAPER_CONFIG, EHAParams, load_yaml, params_from_dict
 
 __all__ = [
     "N_STATE",
@@ -66,14 +66,13 @@ M_ROD = 0.15
 
 Array = NDArray[np.float64]
 
-_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
 
 
 def _default_actuator() -> EHAParams:
     return EHAParams(m=M_ROD, K=0.0)
 
 
-@dataclass(config=_CFG)
+@dataclass(config=CONFIG)
 class ArmPlantParams:
     """Parameters of the coupled plant: the arm (with its payload) and one EHA per joint (SI).
 

@@ -23,8 +23,10 @@ from pydantic.dataclasses import dataclass
 from ehagym.configs import config_file
 
 __all__ = [
+    "CONFIG",
     "EHAParams",
     "ParameterError",
+    "SpecError",
     "PAPER_CONFIG",
     "bounded_field",
     "load_yaml",
@@ -34,11 +36,21 @@ __all__ = [
 #: The shipped paper config (Table I + assumptions; ``configs/paper.yaml`` in the repository).
 PAPER_CONFIG: Traversable = config_file("paper.yaml")
 
-_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
+#: The pydantic config of every settings model and dataclass of the package (parameters, scenario
+#: specs, controller configs): unknown keys and bad types are errors, instances are immutable.
+CONFIG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
 
 
-class ParameterError(ValueError):
-    """A parameter or configuration value is unknown, of the wrong type, or out of its range."""
+class SpecError(ValueError):
+    """A setting is unknown, of the wrong type, or out of its range (the message names the field).
+
+    The one error type of bad settings: parameters, scenario specs, ``--set`` overrides and
+    configuration files.
+    """
+
+
+#: The same error type under the name the parameter modules use.
+ParameterError = SpecError
 
 
 def bounded_field(
@@ -56,7 +68,7 @@ def bounded_field(
 _f = bounded_field
 
 
-@dataclass(config=_CFG)
+@dataclass(config=CONFIG)
 class EHAParams:
     """Parameters of one single-rod electrohydraulic actuator, eq. (6), Table I defaults (SI).
 

@@ -35,11 +35,11 @@ from typing import Annotated, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics.coupled import ArmPlantParams, load_arm_plant_params
-from ehagym.physics.params import PAPER_CONFIG, ParameterError, load_yaml, params_from_dict
+from ehagym.physics.params import CONFIG, PAPER_CONFIG, ParameterError, load_yaml, params_from_dict
 from ehagym.scenario.feasibility import PAPER_PERIOD, ReferenceLike, feasibility_report, paper_reference
 
 __all__ = [
@@ -71,14 +71,13 @@ LOAD_KINDS = ("none", "constant", "step", "sinusoid", "smooth_random")
 #: Number of sine components of a ``smooth_random`` load.
 N_SMOOTH = 4
 
-_CFG = ConfigDict(extra="forbid", frozen=True, strict=False, validate_assignment=True)
 
 
 def _range(default: Range, doc: str) -> Any:
     return Field(default=default, description=doc)
 
 
-@dataclass(config=_CFG)
+@dataclass(config=CONFIG)
 class RandomizationConfig:
     """Ranges of the randomized quantities (uniform draws), SI.
 
