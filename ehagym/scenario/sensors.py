@@ -36,12 +36,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field
+from pydantic.dataclasses import dataclass
 
 from ehagym.physics.arm import TriangleMount, mount_length
+from ehagym.physics.params import CONFIG, params_from_dict
 
 __all__ = ["PRESETS", "SensorBank", "SensorConfig", "sensor_config", "EHA_ENCODER_MOUNT"]
 
@@ -54,7 +57,7 @@ EHA_ENCODER_MOUNT = TriangleMount(a=0.322, b=0.045, phi_mid=0.0, q_mid=0.0)
 _BLOCK = 256
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class SensorConfig:
     """Which sensor models are on, and their settings (all off by default: ideal sensors).
 
@@ -77,22 +80,18 @@ class SensorConfig:
     """
 
     encoder: bool = False
-    encoder_bits: int = 8
+    encoder_bits: Annotated[int, Field(ge=1, le=32, description="encoder bits per revolution [-]")] = 8
     pressure_noise: bool = False
-    pressure_noise_std: float = 5e4
-    pressure_resolution: float = 0.0
+    pressure_noise_std: Annotated[
+        float, Field(ge=0.0, allow_inf_nan=False, description="pressure noise std [Pa]")
+    ] = 5e4
+    pressure_resolution: Annotated[
+        float, Field(ge=0.0, allow_inf_nan=False, description="pressure quantization step [Pa]")
+    ] = 0.0
     velocity_filter: bool = False
-    velocity_cutoff: float = 30.0
-
-    def __post_init__(self) -> None:
-        if int(self.encoder_bits) != self.encoder_bits or not 1 <= self.encoder_bits <= 32:
-            raise ValueError(f"sensors.encoder_bits must be an int in [1, 32], got {self.encoder_bits!r}")
-        for name in ("pressure_noise_std", "pressure_resolution"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"sensors.{name} must be finite and >= 0, got {v!r}")
-        if not (math.isfinite(self.velocity_cutoff) and self.velocity_cutoff > 0.0):
-            raise ValueError(f"sensors.velocity_cutoff must be > 0 Hz, got {self.velocity_cutoff!r}")
+    velocity_cutoff: Annotated[
+        float, Field(gt=0.0, allow_inf_nan=False, description="differentiation filter cutoff [Hz]")
+    ] = 30.0
 
     @property
     def encoder_resolution(self) -> float:
@@ -136,11 +135,7 @@ def sensor_config(spec: None | str | dict[str, Any] | SensorConfig) -> SensorCon
             raise ValueError(f"unknown sensors preset {spec!r}; choose one of {sorted(PRESETS)}")
         return PRESETS[spec]
     if isinstance(spec, dict):
-        names = [f.name for f in dataclasses.fields(SensorConfig)]
-        unknown = sorted(set(spec) - set(names))
-        if unknown:
-            raise ValueError(f"sensors: unknown key(s) {unknown}; valid keys are {names}")
-        return SensorConfig(**spec)
+        return params_from_dict(SensorConfig, spec, where="sensors")
     raise ValueError(
         f"sensors must be None, a preset name, a dict or a SensorConfig, got {type(spec).__name__}"
     )
