@@ -9,7 +9,8 @@ Importing the package registers the environments (``gymnasium.make`` them by id)
 
 Both have a batched ``vector_entry_point`` (``gymnasium.make_vec(..., vectorization_mode=
 "vector_entry_point")``) and take their variants through ``kwargs`` (``randomize``,
-``reference``, ``sensors``, ``control_period``, ``episode_length``, ...).
+``reference``, ``sensors``, ``control_period``, ``episode_length``, ...) or a scenario spec
+(``spec=``, :mod:`ehagym.spec`).
 """
 
 from gymnasium.envs.registration import register as _register

@@ -20,6 +20,7 @@ import ehagym
 from ehagym.envs import layout
 from ehagym.physics import eha
 from ehagym.physics.params import EHAParams
+from ehagym.spec import SpecError
 
 ROOT = Path(__file__).resolve().parents[1]
 IDS = ehagym.ENV_IDS
@@ -269,7 +270,7 @@ def test_termination_penalty_sized_against_episode_length() -> None:
         "ehagym/EHA-v0", episode_length=1.0, reference=Sine(amplitude=0.0, offset=0.029), integrator="rk4"
     )
     env.reset(seed=0)
-    w = env.unwrapped.config.reward
+    w = env.unwrapped.config.reward.weights
     k = 0
     while k < 1000:
         k += 1
@@ -655,14 +656,21 @@ def test_terminate_on_end_stop_only_matches_the_default_on_an_end_stop() -> None
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_terminate_on_validation(env_id: str) -> None:
-    with pytest.raises(ValueError, match=r"terminate_on: unknown name\(s\) \['end_stops'\]; valid names are"):
+    with pytest.raises(
+        SpecError, match=r"termination.terminate_on.0 \(argument terminate_on\): Input should be 'end_stop', "
+        r"'cavitation' or 'non_finite'; got 'end_stops'"
+    ):
         gym.make(env_id, terminate_on=["end_stops"])
-    with pytest.raises(ValueError, match="terminate_on must be a list of names"):
+    with pytest.raises(SpecError, match=r"termination.terminate_on \(argument terminate_on\): Input should "
+                       "be a valid tuple; got 3"):
         gym.make(env_id, terminate_on=3)
-    assert gym.make(env_id, terminate_on="cavitation").unwrapped.config.terminate_on == ("cavitation",)
-    assert gym.make(env_id, terminate_on=["non_finite", "end_stop"]).unwrapped.config.terminate_on == (
-        "end_stop", "non_finite")
-    assert gym.make(env_id).unwrapped.config.terminate_on == ("end_stop", "cavitation", "non_finite")
+
+    def term(**kw):
+        return gym.make(env_id, **kw).unwrapped.config.termination.terminate_on
+
+    assert term(terminate_on="cavitation") == ("cavitation",)
+    assert term(terminate_on=["non_finite", "end_stop"]) == ("end_stop", "non_finite")
+    assert term() == ("end_stop", "cavitation", "non_finite")
 
 
 def test_terminate_on_in_the_vector_env_matches_single_envs() -> None:
@@ -695,4 +703,4 @@ def test_terminate_on_from_the_command_line() -> None:
 
     for text, want in (("[]", ()), ("[cavitation]", ("cavitation",)), ("end_stop", ("end_stop",))):
         env_kw, _, _ = apply_overrides([f"env.terminate_on={text}"], ["pi"])
-        assert make_env("ehagym/HydraulicArm-v0", env_kw).unwrapped.config.terminate_on == want
+        assert make_env("ehagym/HydraulicArm-v0", env_kw).unwrapped.config.termination.terminate_on == want

@@ -136,7 +136,7 @@ def test_bad_actions_raise() -> None:
     for bad in (np.zeros((2,), np.float32), np.full((2, 1), np.nan, np.float32), np.zeros((3, 1))):
         with pytest.raises(ValueError, match="action"):
             venv.step(bad)
-    with pytest.raises(TypeError, match="frobnicate"):
+    with pytest.raises(ValueError, match=r"unknown argument\(s\) \['frobnicate'\]; valid ones are \['back"):
         EHAVectorEnv(num_envs=2, frobnicate=True)
 
 

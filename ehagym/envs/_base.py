@@ -12,8 +12,9 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from ehagym.envs import layout
-from ehagym.envs._core import BatchSim, EnvConfig, PlantModel, parse_reset_options, unbatch
+from ehagym.envs._core import BatchSim, PlantModel, parse_reset_options, unbatch
 from ehagym.physics.params import EHAParams
+from ehagym.spec import ScenarioSpec
 
 __all__ = ["HydraulicEnv", "validate_action"]
 
@@ -39,18 +40,18 @@ def validate_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
 class EnvAttributes:
     """Attributes the controllers and the harness read, shared by the single and the vector envs.
 
-    Needs ``self._cfg`` (:class:`EnvConfig`), ``self._model`` (:class:`PlantModel`) and
+    Needs ``self._cfg`` (:class:`~ehagym.spec.ScenarioSpec`), ``self._model`` (:class:`PlantModel`) and
     ``self._sim`` (:class:`BatchSim`).
     """
 
-    _cfg: EnvConfig
+    _cfg: ScenarioSpec
     _model: PlantModel
     _sim: BatchSim
 
     @property
     def dt(self) -> float:
         """Control period [s]."""
-        return self._cfg.control_period
+        return self._cfg.integration.control_period
 
     @property
     def n_actuators(self) -> int:
@@ -65,7 +66,7 @@ class EnvAttributes:
     @property
     def k_c1(self) -> float:
         """Configured position-error barrier ``k_c1`` [m]."""
-        return self._cfg.k_c1
+        return self._cfg.reward.k_c1
 
     @property
     def x3bar_bounds(self) -> tuple[float, float]:
@@ -78,7 +79,7 @@ class HydraulicEnv(EnvAttributes, gym.Env[NDArray[np.float32], NDArray[np.float3
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
 
-    def __init__(self, model: PlantModel, cfg: EnvConfig, render_mode: str | None = None) -> None:
+    def __init__(self, model: PlantModel, cfg: ScenarioSpec, render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
@@ -106,8 +107,8 @@ class HydraulicEnv(EnvAttributes, gym.Env[NDArray[np.float32], NDArray[np.float3
         return self._cfg.max_steps
 
     @property
-    def config(self) -> EnvConfig:
-        """The resolved settings."""
+    def config(self) -> ScenarioSpec:
+        """The resolved settings (the scenario spec with the keyword arguments applied)."""
         return self._cfg
 
     @property

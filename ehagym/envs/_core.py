@@ -23,173 +23,29 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ehagym.envs import layout
-from ehagym.envs._stepper import BACKENDS, INTEGRATORS, Stepper, default_n_sub
-from ehagym.physics.params import EHAParams
+from ehagym.envs._stepper import Stepper
+from ehagym.physics.params import EHAParams, SpecError
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
+from ehagym.spec import START_MODES, TERMINATION_REASONS, RewardWeights, ScenarioSpec
 
 __all__ = [
     "BatchSim",
-    "EnvConfig",
     "Episode",
     "PlantModel",
     "RewardWeights",
     "START_MODES",
     "TERMINATION_REASONS",
-    "terminate_on",
 ]
 
 Array = NDArray[np.float64]
 
-#: Accepted values of ``start`` (the initial state).
-START_MODES = ("reference", "rest")
 #: Keys accepted by ``reset(options=...)``.
 RESET_OPTION_KEYS = ("episode", "start")
 #: Control steps of the reference / load look-up tables refilled at a time per env.
 _BLOCK = 256
 #: Version of the episode record layout.
 EPISODE_VERSION = 1
-#: Conditions that can end an episode (``terminate_on``); all of them by default.
-TERMINATION_REASONS = ("end_stop", "cavitation", "non_finite")
-
-
-@dataclasses.dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the reward terms (see the env docstrings).
-
-    Attributes
-    ----------
-    tracking : float
-        Weight of the tracking term ``-mean_i min(|e_i| / error_scale, 1)`` [-].
-    error_scale : float
-        Tracking error at which the tracking term saturates [m] (default 10 mm).
-    action : float
-        Weight of the action term ``-mean_i a_i^2`` [-].
-    smoothness : float
-        Weight of the smoothness term ``-mean_i ((a_i - a_prev_i) / 2)^2`` [-].
-    constraint : float
-        Weight of the constraint term ``-(share of violated constraints)`` [-].
-    """
-
-    tracking: float = 1.0
-    error_scale: float = 0.01
-    action: float = 0.05
-    smoothness: float = 0.05
-    constraint: float = 0.1
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"reward_weights.{f.name} must be a finite number >= 0, got {v!r}")
-        if self.error_scale <= 0.0:
-            raise ValueError(f"reward_weights.error_scale must be > 0 m, got {self.error_scale!r}")
-
-    @property
-    def step_bound(self) -> float:
-        """Largest magnitude of the per-step reward without the termination term [-]."""
-        return self.tracking + self.action + self.smoothness + self.constraint
-
-
-def reward_weights(spec: None | dict[str, Any] | RewardWeights) -> RewardWeights:
-    """Build :class:`RewardWeights` from ``None`` (defaults), a dict or an instance (unknown keys raise)."""
-    if spec is None:
-        return RewardWeights()
-    if isinstance(spec, RewardWeights):
-        return spec
-    if not isinstance(spec, dict):
-        raise ValueError(f"reward_weights must be a dict or RewardWeights, got {type(spec).__name__}")
-    names = [f.name for f in dataclasses.fields(RewardWeights)]
-    unknown = sorted(set(spec) - set(names))
-    if unknown:
-        raise ValueError(f"reward_weights: unknown key(s) {unknown}; valid keys are {names}")
-    return RewardWeights(**spec)
-
-
-def terminate_on(spec: Any) -> tuple[str, ...]:
-    """Validate an env's ``terminate_on``: a subset of :data:`TERMINATION_REASONS` (a name or a sequence).
-
-    Returns the names in :data:`TERMINATION_REASONS` order; ``None`` gives all of them.
-
-    Raises
-    ------
-    ValueError
-        On a name outside :data:`TERMINATION_REASONS` (the valid ones are listed) or another type.
-    """
-    if spec is None:
-        return TERMINATION_REASONS
-    if isinstance(spec, str):
-        spec = (spec,)
-    if not isinstance(spec, list | tuple | set | frozenset) or not all(isinstance(v, str) for v in spec):
-        raise ValueError(
-            f"terminate_on must be a list of names from {list(TERMINATION_REASONS)} (or []), got {spec!r}"
-        )
-    bad = sorted(set(spec) - set(TERMINATION_REASONS))
-    if bad:
-        raise ValueError(f"terminate_on: unknown name(s) {bad}; valid names are {list(TERMINATION_REASONS)}")
-    return tuple(r for r in TERMINATION_REASONS if r in spec)
-
-
-@dataclasses.dataclass(frozen=True)
-class EnvConfig:
-    """Settings common to both environments (the constructor arguments; see the env docstrings)."""
-
-    control_period: float = 1e-3
-    episode_length: float = 10.0
-    substep: float | None = None
-    backend: str = "auto"
-    integrator: str = "adaptive"
-    start: str = "reference"
-    k_c1: float = 1e-3
-    x3bar_margin: float = 1e5
-    end_stop_tolerance: float = 1e-4
-    impact_speed: float = 0.05
-    cavitation_pressure: float = -0.5e5
-    randomize: bool = False
-    sensors: sensors_mod.SensorConfig = dataclasses.field(default_factory=sensors_mod.SensorConfig)
-    reward: RewardWeights = dataclasses.field(default_factory=RewardWeights)
-    terminate_on: tuple[str, ...] = TERMINATION_REASONS
-
-    def __post_init__(self) -> None:
-        def pos(name: str) -> None:
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0.0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-
-        for name in ("control_period", "episode_length", "k_c1", "end_stop_tolerance", "impact_speed"):
-            pos(name)
-        if self.substep is not None:
-            pos("substep")
-        if not (math.isfinite(self.x3bar_margin) and self.x3bar_margin >= 0.0):
-            raise ValueError(f"x3bar_margin must be finite and >= 0 Pa, got {self.x3bar_margin!r}")
-        if not math.isfinite(self.cavitation_pressure):
-            raise ValueError(f"cavitation_pressure must be finite, got {self.cavitation_pressure!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
-        if self.start not in START_MODES:
-            raise ValueError(f"start must be one of {START_MODES}, got {self.start!r}")
-        if self.terminate_on != terminate_on(self.terminate_on):
-            raise ValueError(
-                f"terminate_on must be a tuple of names from {list(TERMINATION_REASONS)} in that order, "
-                f"got {self.terminate_on!r}"
-            )
-        if self.episode_length < self.control_period:
-            raise ValueError(
-                f"episode_length ({self.episode_length} s) must be at least one control period "
-                f"({self.control_period} s)"
-            )
-
-    @property
-    def max_steps(self) -> int:
-        """Control steps per episode (``round(episode_length / control_period)``)."""
-        return max(1, int(round(self.episode_length / self.control_period)))
-
-    @property
-    def n_sub(self) -> int:
-        """RK4 sub-steps per control period."""
-        return default_n_sub(self.control_period, self.substep)
 
 
 @dataclasses.dataclass
@@ -242,11 +98,11 @@ class PlantModel:
         """Joint mount of each actuator (for the encoder model)."""
         raise NotImplementedError
 
-    def draw_episode(self, rng: np.random.Generator, cfg: EnvConfig) -> Episode:
+    def draw_episode(self, rng: np.random.Generator, cfg: ScenarioSpec) -> Episode:
         """Draw an episode from ``rng`` (plant, load, reference, sensor seed, in this order)."""
         raise NotImplementedError
 
-    def episode_from_record(self, record: dict[str, Any], cfg: EnvConfig) -> Episode:
+    def episode_from_record(self, record: dict[str, Any], cfg: ScenarioSpec) -> Episode:
         """Rebuild the episode of a record produced by :meth:`draw_episode` (bad keys raise)."""
         raise NotImplementedError
 
@@ -309,27 +165,29 @@ class BatchSim:
         The plant.
     n_envs : int
         Batch size.
-    cfg : EnvConfig
+    cfg : ScenarioSpec
         Settings.
     """
 
-    def __init__(self, model: PlantModel, n_envs: int, cfg: EnvConfig) -> None:
+    def __init__(self, model: PlantModel, n_envs: int, cfg: ScenarioSpec) -> None:
         if int(n_envs) != n_envs or n_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {n_envs!r}")
         self.model = model
         self.cfg = cfg
         self.N = n = int(n_envs)
         na = model.n_actuators
-        self.dt = cfg.control_period
+        integ = cfg.integration
+        self.dt = integ.control_period
         self.max_steps = cfg.max_steps
-        self.stepper = Stepper(model.plant, self.dt, cfg.n_sub, cfg.backend, cfg.integrator)
+        self.stepper = Stepper(model.plant, self.dt, integ.n_sub, integ.backend, integ.integrator)
         self.sensors = sensors_mod.SensorBank(cfg.sensors, n, na, self.dt, model.mounts)
         nominal = model.nominal_actuator_params
         self.u_max = np.array([p.u_max for p in nominal])
-        lo = np.array([p.x3bar_bounds[0] for p in nominal]) + cfg.x3bar_margin
-        hi = np.array([p.x3bar_bounds[1] for p in nominal]) - cfg.x3bar_margin
+        margin = cfg.reward.x3bar_margin
+        lo = np.array([p.x3bar_bounds[0] for p in nominal]) + margin
+        hi = np.array([p.x3bar_bounds[1] for p in nominal]) - margin
         if np.any(lo >= hi):
-            raise ValueError(f"x3bar_margin = {cfg.x3bar_margin} Pa leaves no room inside Remark 4's bounds")
+            raise SpecError(f"reward.x3bar_margin = {margin} Pa leaves no room inside Remark 4's bounds")
         self.x3bar_lo, self.x3bar_hi = lo, hi
         self.high = layout.HIGH
         self.scale = layout.SCALE
@@ -362,8 +220,8 @@ class BatchSim:
             hi.tolist(),
         )
         self._inv_n = 1.0 / na
-        self._term_stop = "end_stop" in cfg.terminate_on
-        self._term_cav = "cavitation" in cfg.terminate_on
+        self._term_stop = "end_stop" in cfg.termination.terminate_on
+        self._term_cav = "cavitation" in cfg.termination.terminate_on
         self._dirty: set[int] = set()
         self._synced = False
 
@@ -411,7 +269,8 @@ class BatchSim:
         """Start a new episode of env ``i``: drawn from ``rng`` or replayed from ``options['episode']``."""
         cfg = self.cfg
         record = options.get("episode")
-        start = options.get("start", cfg.start if record is None else record.get("start", cfg.start))
+        start0 = cfg.plant.start
+        start = options.get("start", start0 if record is None else record.get("start", start0))
         if start not in START_MODES:
             raise ValueError(f"options['episode']['start'] must be one of {START_MODES}, got {start!r}")
         if record is not None:
@@ -496,10 +355,10 @@ class BatchSim:
             "p_a": out["p_a"],
             "p_b": out["p_b"],
             "constraints": {
-                "z1": np.abs(e) - self.cfg.k_c1,
+                "z1": np.abs(e) - self.cfg.reward.k_c1,
                 "x3bar_upper": x3bar - self.x3bar_hi,
                 "x3bar_lower": self.x3bar_lo - x3bar,
-                "cavitation": self.cfg.cavitation_pressure - np.minimum(out["p_a"], out["p_b"]),
+                "cavitation": self.cfg.termination.cavitation_pressure - np.minimum(out["p_a"], out["p_b"]),
                 "end_stop": np.abs(out["y"]) - self.half_stroke[envs],
             },
             "feasibility_margin": self._feas[envs],
@@ -528,6 +387,7 @@ class BatchSim:
         """
         self._sync_params()
         cfg = self.cfg
+        term = cfg.termination
         envs = np.arange(self.N)
         a = np.minimum(np.maximum(actions, -1.0), 1.0)  # np.clip for finite actions, without its dispatch
         u = a * self.u_max
@@ -551,7 +411,7 @@ class BatchSim:
         a_prev = self.a_prev
         self.a_prev = a
         obs, info, out = self._observe(envs, advance=True)
-        # termination: end-stop impact, cavitation (each if in cfg.terminate_on), non-finite state
+        # termination: end-stop impact, cavitation (each if in terminate_on), non-finite state
         # (an impact lasts about a millisecond: besides the penetration and the speed at the sample,
         # the speed towards the stop just before the contact began counts)
         pen = np.abs(out["y"]) - self.half_stroke
@@ -559,13 +419,13 @@ class BatchSim:
         into_prev = np.sign(out["y"]) * self._ydot_prev
         entered = (pen > 0.0) & (np.abs(self._y_prev) <= self.half_stroke)
         stop = (
-            (pen > cfg.end_stop_tolerance)
-            | ((pen > 0.0) & (into > cfg.impact_speed))
-            | (entered & (into_prev > cfg.impact_speed))
+            (pen > term.end_stop_tolerance)
+            | ((pen > 0.0) & (into > term.impact_speed))
+            | (entered & (into_prev > term.impact_speed))
         ).any(axis=1)
         self._y_prev = out["y"].copy()
         self._ydot_prev = out["ydot"].copy()
-        cav = (np.minimum(out["p_a"], out["p_b"]) < cfg.cavitation_pressure).any(axis=1)
+        cav = (np.minimum(out["p_a"], out["p_b"]) < term.cavitation_pressure).any(axis=1)
         if not self._term_stop:
             stop = np.zeros_like(stop)
         if not self._term_cav:
@@ -577,7 +437,7 @@ class BatchSim:
         else:
             reason = self._no_reason.copy()
         # reward (each term bounded by its weight, except the termination term); sum / n_act is the mean
-        w = cfg.reward
+        w = cfg.reward.weights
         c = info["constraints"]
         inv_n = self._inv_n
         n_viol = (c["z1"] > 0.0).astype(float) + (c["x3bar_upper"] > 0.0) + (c["x3bar_lower"] > 0.0)
@@ -664,9 +524,10 @@ class BatchSim:
         hs = self.half_stroke[0].tolist()
         y_prev = self._y_prev[0].tolist()
         yd_prev = self._ydot_prev[0].tolist()
-        w = cfg.reward
-        k_c1, es = cfg.k_c1, w.error_scale
-        tol_stop, v_imp, p_cav = cfg.end_stop_tolerance, cfg.impact_speed, cfg.cavitation_pressure
+        w = cfg.reward.weights
+        k_c1, es = cfg.reward.k_c1, w.error_scale
+        term = cfg.termination
+        tol_stop, v_imp, p_cav = term.end_stop_tolerance, term.impact_speed, term.cavitation_pressure
         r0, r1, r2, r3, r4 = rl
         vals: list[float] = []
         e: list[float] = []

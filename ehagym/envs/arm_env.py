@@ -12,24 +12,21 @@ from numpy.typing import NDArray
 from ehagym.envs._base import HydraulicEnv
 from ehagym.envs._core import (
     EPISODE_VERSION,
-    EnvConfig,
     Episode,
     PlantModel,
     check_record_keys,
-    reward_weights,
 )
-from ehagym.envs._core import terminate_on as terminate_on_
-from ehagym.envs.eha_env import resolve_randomize, resolve_references
+from ehagym.envs.eha_env import resolve_references
 from ehagym.physics import coupled as _coupled
 from ehagym.physics.coupled import ArmPlantParams
-from ehagym.physics.params import EHAParams, ParameterError, params_from_dict
+from ehagym.physics.params import EHAParams, ParameterError
 from ehagym.scenario import feasibility as feas
 from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
-from ehagym.scenario import sensors as sensors_mod
+from ehagym.spec import ArmSpec, ScenarioSpec, resolve_randomization, resolve_randomize
 
-__all__ = ["HydraulicArmEnv", "ArmModel", "TipLoad"]
+__all__ = ["HydraulicArmEnv", "ArmModel", "TipLoad", "tip_load"]
 
 Array = NDArray[np.float64]
 
@@ -72,7 +69,8 @@ class TipLoad:
         return dict(self.spec)
 
 
-def _tip_load(spec: Any) -> TipLoad | loads_mod.Load | None:
+def tip_load(spec: Any) -> TipLoad | loads_mod.Load | None:
+    """Resolve ``tip_load``: None, a :class:`TipLoad` or its ``{"kind": ...}`` dict, a 2-D Load or dict."""
     if spec is None:
         return None
     if isinstance(spec, TipLoad):
@@ -84,7 +82,7 @@ def _tip_load(spec: Any) -> TipLoad | loads_mod.Load | None:
     if isinstance(spec, dict) and "kind" in spec:
         return TipLoad(dict(spec))
     if isinstance(spec, dict) and "type" in spec:
-        return _tip_load(loads_mod.load_from_dict(spec))
+        return tip_load(loads_mod.load_from_dict(spec))
     raise ValueError(
         "tip_load must be None, a randomization.tip_force spec {'kind': ...}, a VectorLoad or its dict, "
         f"got {spec!r}"
@@ -135,7 +133,7 @@ class ArmModel(PlantModel):
 
         return fn
 
-    def draw_episode(self, rng: np.random.Generator, cfg: EnvConfig) -> Episode:  # noqa: D102
+    def draw_episode(self, rng: np.random.Generator, cfg: ScenarioSpec) -> Episode:  # noqa: D102
         references = tuple(r.sample(rng) for r in self.references)
         if self.randomize:
             d = rz.draw(rng, self.randomization, self.base, reference=self._reference_fn(references))
@@ -155,7 +153,7 @@ class ArmModel(PlantModel):
         load: TipLoad | loads_mod.Load,
         references: tuple[refs_mod.Reference, ...],
         sensor_seed: int,
-        cfg: EnvConfig,
+        cfg: ScenarioSpec,
         margins: list[float] | None = None,
     ) -> Episode:
         params = rz.plant_from_draw(plant, self.base)
@@ -188,7 +186,7 @@ class ArmModel(PlantModel):
             feasibility_margin=margin,
         )
 
-    def episode_from_record(self, record: dict[str, Any], cfg: EnvConfig) -> Episode:  # noqa: D102
+    def episode_from_record(self, record: dict[str, Any], cfg: ScenarioSpec) -> Episode:  # noqa: D102
         check_record_keys(
             record,
             ("plant", "load", "reference", "sensor_seed"),
@@ -212,7 +210,7 @@ class ArmModel(PlantModel):
         except (ParameterError, ValueError, TypeError) as err:
             raise ValueError(f"options['episode']['plant']: {err}") from None
         try:
-            load = _tip_load(record["load"])
+            load = tip_load(record["load"])
         except ValueError as err:
             raise ValueError(f"options['episode']['load']: {err}") from None
         if load is None:
@@ -274,88 +272,15 @@ def _plant(spec: ArmPlantParams | dict[str, Any] | None) -> ArmPlantParams:
     raise ValueError(f"plant must be None or an ArmPlantParams, got {type(spec).__name__}")
 
 
-def _randomization(spec: Any, episode_length: float, preset: str | None = None) -> rz.RandomizationConfig:
-    """Resolve ``randomization``: None, a preset name, a dict (``"preset"`` picks the base), a config.
-
-    ``preset`` is the preset named by ``randomize``; a different one named here is an error.
-    """
-    if isinstance(spec, str):
-        spec = {"preset": spec}
-    if spec is None:
-        spec = {}
-    if isinstance(spec, rz.RandomizationConfig):
-        if preset is not None:
-            raise ValueError(
-                f"randomize={preset!r} names a preset and randomization is a RandomizationConfig; give one"
-            )
-        return spec
-    if isinstance(spec, dict):
-        data = dict(spec)
-        name = data.pop("preset", preset if preset is not None else "default")
-        if not isinstance(name, str) or name not in rz.PRESETS:
-            raise ValueError(f"randomization preset must be one of {list(rz.PRESETS)}, got {name!r}")
-        if preset is not None and name != preset:
-            raise ValueError(f"randomize={preset!r} and randomization preset {name!r} disagree; give one")
-        if not data:
-            return rz.preset(name, horizon=episode_length)
-        base = dataclasses.asdict(rz.preset(name, horizon=episode_length))
-        try:
-            return params_from_dict(rz.RandomizationConfig, {**base, **data}, where="randomization")
-        except ParameterError as err:
-            raise ValueError(f"{err} (or 'preset', one of {list(rz.PRESETS)})") from None
-    raise ValueError(
-        "randomization must be None, a preset name "
-        f"{list(rz.PRESETS)}, a dict or a RandomizationConfig, got {type(spec).__name__}"
-    )
-
-
-def _build(
-    *,
-    reference: Any,
-    tip_load: Any,
-    randomize: bool | str,
-    randomization: Any,
-    sensors: Any,
-    plant: Any,
-    control_period: float,
-    episode_length: float,
-    substep: float | None,
-    backend: str,
-    integrator: str,
-    start: str,
-    k_c1: float,
-    x3bar_margin: float,
-    reward_weights_: Any,
-    end_stop_tolerance: float,
-    impact_speed: float,
-    cavitation_pressure: float,
-    terminate_on: Any = None,
-) -> tuple[ArmModel, EnvConfig]:
-    base = _plant(plant)
+def _build(spec: ArmSpec) -> ArmModel:
+    p = spec.plant
+    base = _plant(p.params)
     if base.arm.mounts[0] != base.arm.shoulder:  # pragma: no cover - mounts are (shoulder, elbow)
         raise ValueError("unexpected mount order")
-    refs = resolve_references(reference, 2, 0.5 * min(a.L_max for a in base.actuators))
-    randomize, preset = resolve_randomize(randomize)
-    ranges = _randomization(randomization, episode_length, preset)
-    cfg = EnvConfig(
-        control_period=control_period,
-        episode_length=episode_length,
-        substep=substep,
-        backend=backend,
-        integrator=integrator,
-        start=start,
-        k_c1=k_c1,
-        x3bar_margin=x3bar_margin,
-        end_stop_tolerance=end_stop_tolerance,
-        impact_speed=impact_speed,
-        cavitation_pressure=cavitation_pressure,
-        terminate_on=terminate_on_(terminate_on),
-        randomize=bool(randomize),
-        sensors=sensors_mod.sensor_config(sensors),
-        reward=reward_weights(reward_weights_),
-    )
-    model = ArmModel(base, refs, _tip_load(tip_load), randomize, ranges)
-    return model, cfg
+    refs = resolve_references(spec.reference, 2, 0.5 * min(a.L_max for a in base.actuators))
+    randomize, preset = resolve_randomize(p.randomize)
+    ranges = resolve_randomization(p.randomization, spec.termination.episode_length, preset)
+    return ArmModel(base, refs, tip_load(spec.load), randomize, ranges)
 
 
 class HydraulicArmEnv(HydraulicEnv):
@@ -457,6 +382,7 @@ class HydraulicArmEnv(HydraulicEnv):
     | `randomization` | str, dict, RandomizationConfig | None | ranges of the draws (1)                   |
     | `tip_load`      | dict, VectorLoad or None | None    | tip force (2); None: none, or the drawn one     |
     | `plant`         | ArmPlantParams or None   | None    | nominal plant (``configs/paper.yaml``)          |
+    | `spec`          | ArmSpec, dict or None    | None    | scenario spec, overridden by the arguments (3)  |
 
     (1) :func:`ehagym.scenario.randomization.draw`: per actuator the four uncertain parameters
     within the paper's bounds (``b`` in 1500-2500 N s/m by default), payload mass 0.5-1.5 kg,
@@ -472,6 +398,8 @@ class HydraulicArmEnv(HydraulicEnv):
     (2) A :func:`~ehagym.scenario.randomization.tip_force` spec
     (``{"kind": "sinusoid", "fx": 0.0, "fy": -5.0, "frequency": 1.0, "phase": 0.0}``) or a
     two-component :class:`~ehagym.scenario.loads.VectorLoad` (world frame, N).
+    (3) :class:`ehagym.spec.ArmSpec` (or its ``to_dict`` / YAML form), as ``EHA-v0``'s ``spec``:
+    ``tip_load`` is its field ``load``, ``plant`` its ``plant.params``.
 
     ``env.unwrapped.nominal_actuator_params`` is the paper's controller model of each actuator:
     Table I eq. (6) with ``m = m_1f = 3.511 kg`` (upper arm) and ``m_2f = 1.739 kg`` (forearm),
@@ -499,48 +427,7 @@ class HydraulicArmEnv(HydraulicEnv):
     [3.511, 1.739]
     """
 
-    def __init__(
-        self,
-        render_mode: str | None = None,
-        reference: Any = "paper",
-        tip_load: Any = None,
-        randomize: bool | str = False,
-        randomization: Any = None,
-        sensors: Any = None,
-        plant: ArmPlantParams | None = None,
-        control_period: float = 1e-3,
-        episode_length: float = 10.0,
-        substep: float | None = None,
-        backend: str = "auto",
-        integrator: str = "adaptive",
-        start: str = "reference",
-        k_c1: float = 1e-3,
-        x3bar_margin: float = 1e5,
-        reward_weights: dict[str, float] | None = None,
-        end_stop_tolerance: float = 1e-4,
-        impact_speed: float = 0.05,
-        cavitation_pressure: float = -0.5e5,
-        terminate_on: Any = ("end_stop", "cavitation", "non_finite"),
-    ) -> None:
-        model, cfg = _build(
-            reference=reference,
-            tip_load=tip_load,
-            randomize=randomize,
-            randomization=randomization,
-            sensors=sensors,
-            plant=plant,
-            control_period=control_period,
-            episode_length=episode_length,
-            substep=substep,
-            backend=backend,
-            integrator=integrator,
-            start=start,
-            k_c1=k_c1,
-            x3bar_margin=x3bar_margin,
-            reward_weights_=reward_weights,
-            end_stop_tolerance=end_stop_tolerance,
-            impact_speed=impact_speed,
-            cavitation_pressure=cavitation_pressure,
-            terminate_on=terminate_on,
-        )
-        super().__init__(model, cfg, render_mode)
+    def __init__(self, render_mode: str | None = None, spec: ArmSpec | dict[str, Any] | None = None,
+                 **overrides: Any) -> None:
+        cfg = ArmSpec.from_kwargs(spec, **overrides)
+        super().__init__(_build(cfg), cfg, render_mode)

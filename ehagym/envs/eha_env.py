@@ -12,20 +12,17 @@ from numpy.typing import NDArray
 from ehagym.envs._base import HydraulicEnv
 from ehagym.envs._core import (
     EPISODE_VERSION,
-    EnvConfig,
     Episode,
     PlantModel,
     check_record_keys,
-    reward_weights,
 )
-from ehagym.envs._core import terminate_on as terminate_on_
 from ehagym.physics import coupled as _coupled
 from ehagym.physics import eha as _eha
 from ehagym.physics.params import EHAParams, ParameterError, params_from_dict
 from ehagym.scenario import loads as loads_mod
-from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
+from ehagym.spec import EHASpec, ScenarioSpec, resolve_randomize
 
 __all__ = ["EHAEnv", "EHAModel", "THETA_BOUNDS", "resolve_randomize", "resolve_references"]
 
@@ -59,35 +56,6 @@ def resolve_references(spec: Any, n_actuators: int, half_window: float) -> tuple
     )
 
 
-def resolve_randomize(randomize: Any) -> tuple[bool, str | None]:
-    """Split an env's ``randomize`` argument into ``(randomize, preset name or None)``.
-
-    ``randomize`` is a bool or a preset name of :data:`ehagym.scenario.randomization.PRESETS`
-    (a name means ``True`` with that preset's ranges); anything else raises :class:`ValueError`.
-    """
-    if isinstance(randomize, str):
-        if randomize not in rz.PRESETS:
-            raise ValueError(
-                f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
-            )
-        return True, randomize
-    if not isinstance(randomize, bool | np.bool_ | int) or randomize not in (0, 1):
-        raise ValueError(
-            f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
-        )
-    return bool(randomize), None
-
-
-def _eha_params(spec: EHAParams | dict[str, Any] | None) -> EHAParams:
-    if spec is None:
-        return EHAParams()
-    if isinstance(spec, EHAParams):
-        return spec
-    if isinstance(spec, dict):
-        return params_from_dict(EHAParams, spec, where="params")
-    raise ValueError(f"params must be None, an EHAParams or a dict, got {type(spec).__name__}")
-
-
 class EHAModel(PlantModel):
     """The single EHA of eq. (6) with its spring ``K`` and the external load ``F_L(t)``."""
 
@@ -119,7 +87,7 @@ class EHAModel(PlantModel):
     def mounts(self) -> tuple[Any, ...]:  # noqa: D102
         return (sensors_mod.EHA_ENCODER_MOUNT,)
 
-    def draw_episode(self, rng: np.random.Generator, cfg: EnvConfig) -> Episode:  # noqa: D102
+    def draw_episode(self, rng: np.random.Generator, cfg: ScenarioSpec) -> Episode:  # noqa: D102
         params = self.nominal
         if self.randomize:
             theta = tuple(float(rng.uniform(lo, hi)) for lo, hi in THETA_BOUNDS)
@@ -135,9 +103,10 @@ class EHAModel(PlantModel):
         load: loads_mod.Load,
         references: tuple[refs_mod.Reference, ...],
         sensor_seed: int,
-        cfg: EnvConfig,
+        cfg: ScenarioSpec,
     ) -> Episode:
-        margin = loads_mod.eha_feasibility_margin(references[0], load, params, t_end=cfg.episode_length)
+        t_end = cfg.termination.episode_length
+        margin = loads_mod.eha_feasibility_margin(references[0], load, params, t_end=t_end)
         record = {
             "version": EPISODE_VERSION,
             "env": self.name,
@@ -157,7 +126,7 @@ class EHAModel(PlantModel):
             feasibility_margin=margin,
         )
 
-    def episode_from_record(self, record: dict[str, Any], cfg: EnvConfig) -> Episode:  # noqa: D102
+    def episode_from_record(self, record: dict[str, Any], cfg: ScenarioSpec) -> Episode:  # noqa: D102
         check_record_keys(
             record,
             ("plant", "load", "reference", "sensor_seed"),
@@ -211,52 +180,15 @@ class EHAModel(PlantModel):
         return [x[0]], [x[1]], [x[2]], [x[3]], [x[4]], None
 
 
-def _build(
-    *,
-    reference: Any,
-    load: Any,
-    randomize: bool,
-    sensors: Any,
-    params: Any,
-    control_period: float,
-    episode_length: float,
-    substep: float | None,
-    backend: str,
-    integrator: str,
-    start: str,
-    k_c1: float,
-    x3bar_margin: float,
-    reward_weights_: Any,
-    end_stop_tolerance: float,
-    impact_speed: float,
-    cavitation_pressure: float,
-    terminate_on: Any = None,
-) -> tuple[EHAModel, EnvConfig]:
-    nominal = _eha_params(params)
-    refs = resolve_references(reference, 1, 0.5 * nominal.L_max)
-    randomize, _ = resolve_randomize(randomize)  # both presets are THETA_BOUNDS here
-    if load is None:
-        load_spec: loads_mod.Load = loads_mod.RandomLoad() if randomize else loads_mod.DEFAULT_EHA_LOAD
+def _build(spec: EHASpec) -> EHAModel:
+    nominal = spec.plant.params
+    refs = resolve_references(spec.reference, 1, 0.5 * nominal.L_max)
+    randomize, _ = resolve_randomize(spec.plant.randomize)  # both presets are THETA_BOUNDS here
+    if spec.load is None:
+        load: loads_mod.Load = loads_mod.RandomLoad() if randomize else loads_mod.DEFAULT_EHA_LOAD
     else:
-        load_spec = loads_mod.load_from_dict(load)
-    cfg = EnvConfig(
-        control_period=control_period,
-        episode_length=episode_length,
-        substep=substep,
-        backend=backend,
-        integrator=integrator,
-        start=start,
-        k_c1=k_c1,
-        x3bar_margin=x3bar_margin,
-        end_stop_tolerance=end_stop_tolerance,
-        impact_speed=impact_speed,
-        cavitation_pressure=cavitation_pressure,
-        terminate_on=terminate_on_(terminate_on),
-        randomize=bool(randomize),
-        sensors=sensors_mod.sensor_config(sensors),
-        reward=reward_weights(reward_weights_),
-    )
-    return EHAModel(nominal, refs, load_spec, randomize), cfg
+        load = loads_mod.load_from_dict(spec.load)
+    return EHAModel(nominal, refs, load, randomize)
 
 
 class EHAEnv(HydraulicEnv):
@@ -390,6 +322,7 @@ class EHAEnv(HydraulicEnv):
     | `cavitation_pressure` | float           | -5e4          | chamber pressure that ends (Pa)     |
     | `terminate_on`        | list of str     | all three     | `end_stop`, `cavitation`, `non_finite` |
     | `render_mode`         | str or None     | None          | `rgb_array` or `human`              |
+    | `spec`                | EHASpec, dict   | None          | scenario spec (6)                   |
 
     (1) A name of :data:`ehagym.scenario.references.PRESETS` (`paper`, `sine`, `steps`, `chirp`,
     `multisine`, `random`, `random_steps`), a :class:`~ehagym.scenario.references.Reference`, its
@@ -401,7 +334,11 @@ class EHAEnv(HydraulicEnv):
     EHA's default already spans the paper's bounds).
     (4) ``"ideal"``, ``"encoder8bit"``, ``"bench"`` or the fields of
     :class:`~ehagym.scenario.sensors.SensorConfig`. (5) ``tracking``, ``error_scale`` (m),
-    ``action``, ``smoothness``, ``constraint``.
+    ``action``, ``smoothness``, ``constraint``. (6) :class:`ehagym.spec.EHASpec` (or its
+    ``to_dict`` / YAML form), the settings of every other argument grouped in sections; the other
+    arguments override its fields (``EHASpec.kwarg_paths()`` maps each to its field). Every argument
+    is validated by the spec: a bad value raises :class:`ehagym.spec.SpecError` naming the field and
+    the allowed range. ``env.unwrapped.config`` is the resolved spec.
 
     ``reset(seed=...)`` draws the plant, load, reference and sensor seed from ``self.np_random``
     and returns them in ``info["episode"]`` (a plain, picklable dict); ``reset(options={"episode":
@@ -433,46 +370,7 @@ class EHAEnv(HydraulicEnv):
     (0.0, 0.0)
     """
 
-    def __init__(
-        self,
-        render_mode: str | None = None,
-        reference: Any = "paper",
-        load: Any = None,
-        randomize: bool | str = False,
-        sensors: Any = None,
-        params: EHAParams | dict[str, Any] | None = None,
-        control_period: float = 1e-3,
-        episode_length: float = 10.0,
-        substep: float | None = None,
-        backend: str = "auto",
-        integrator: str = "adaptive",
-        start: str = "reference",
-        k_c1: float = 1e-3,
-        x3bar_margin: float = 1e5,
-        reward_weights: dict[str, float] | None = None,
-        end_stop_tolerance: float = 1e-4,
-        impact_speed: float = 0.05,
-        cavitation_pressure: float = -0.5e5,
-        terminate_on: Any = ("end_stop", "cavitation", "non_finite"),
-    ) -> None:
-        model, cfg = _build(
-            reference=reference,
-            load=load,
-            randomize=randomize,
-            sensors=sensors,
-            params=params,
-            control_period=control_period,
-            episode_length=episode_length,
-            substep=substep,
-            backend=backend,
-            integrator=integrator,
-            start=start,
-            k_c1=k_c1,
-            x3bar_margin=x3bar_margin,
-            reward_weights_=reward_weights,
-            end_stop_tolerance=end_stop_tolerance,
-            impact_speed=impact_speed,
-            cavitation_pressure=cavitation_pressure,
-            terminate_on=terminate_on,
-        )
-        super().__init__(model, cfg, render_mode)
+    def __init__(self, render_mode: str | None = None, spec: EHASpec | dict[str, Any] | None = None,
+                 **overrides: Any) -> None:
+        cfg = EHASpec.from_kwargs(spec, **overrides)
+        super().__init__(_build(cfg), cfg, render_mode)

@@ -25,7 +25,6 @@ seeded ``seed + i`` step for step, bit for bit.
 from __future__ import annotations
 
 import copy
-import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -38,7 +37,8 @@ from numpy.typing import NDArray
 
 from ehagym.envs import layout
 from ehagym.envs._base import EnvAttributes, validate_action
-from ehagym.envs._core import BatchSim, EnvConfig, PlantModel, parse_reset_options
+from ehagym.envs._core import BatchSim, PlantModel, parse_reset_options
+from ehagym.spec import ArmSpec, EHASpec, ScenarioSpec
 
 __all__ = ["EHAVectorEnv", "HydraulicArmVectorEnv", "HydraulicVectorEnv"]
 
@@ -70,7 +70,7 @@ class HydraulicVectorEnv(EnvAttributes, VectorEnv):
     def __init__(
         self,
         model: PlantModel,
-        cfg: EnvConfig,
+        cfg: ScenarioSpec,
         num_envs: int,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
@@ -254,60 +254,35 @@ def _expand(info: dict[str, Any], idx: NDArray[np.intp], n: int) -> dict[str, An
     return out
 
 
-def _vector_cfg(cfg: EnvConfig, **changes: Any) -> EnvConfig:
-    return dataclasses.replace(cfg, **changes)
-
-
 class EHAVectorEnv(HydraulicVectorEnv):
-    """``num_envs`` copies of ``ehagym/EHA-v0`` in one batch (arguments as ``EHAEnv``)."""
+    """``num_envs`` copies of ``ehagym/EHA-v0`` in one batch (``spec`` and arguments as ``EHAEnv``)."""
 
     def __init__(
         self,
         num_envs: int = 1,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
-        **kwargs: Any,
+        spec: EHASpec | dict[str, Any] | None = None,
+        **overrides: Any,
     ) -> None:
-        from ehagym.envs.eha_env import EHAEnv, _build
+        from ehagym.envs.eha_env import _build
 
-        _check_kwargs(EHAEnv, kwargs)
-        model, cfg = _build(**_with_defaults(EHAEnv, kwargs))
-        super().__init__(model, cfg, num_envs, max_episode_steps, render_mode)
+        cfg = EHASpec.from_kwargs(spec, **overrides)
+        super().__init__(_build(cfg), cfg, num_envs, max_episode_steps, render_mode)
 
 
 class HydraulicArmVectorEnv(HydraulicVectorEnv):
-    """``num_envs`` copies of ``ehagym/HydraulicArm-v0`` in one batch (arguments as the single env)."""
+    """``num_envs`` copies of ``ehagym/HydraulicArm-v0`` in one batch (``spec`` and arguments as the env)."""
 
     def __init__(
         self,
         num_envs: int = 1,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
-        **kwargs: Any,
+        spec: ArmSpec | dict[str, Any] | None = None,
+        **overrides: Any,
     ) -> None:
-        from ehagym.envs.arm_env import HydraulicArmEnv, _build
+        from ehagym.envs.arm_env import _build
 
-        _check_kwargs(HydraulicArmEnv, kwargs)
-        model, cfg = _build(**_with_defaults(HydraulicArmEnv, kwargs))
-        super().__init__(model, cfg, num_envs, max_episode_steps, render_mode)
-
-
-def _params_of(cls: type) -> dict[str, Any]:
-    import inspect
-
-    sig = inspect.signature(cls.__init__)
-    return {k: p.default for k, p in sig.parameters.items() if k not in ("self", "render_mode")}
-
-
-def _check_kwargs(cls: type, kwargs: dict[str, Any]) -> None:
-    valid = _params_of(cls)
-    unknown = sorted(set(kwargs) - set(valid))
-    if unknown:
-        raise TypeError(f"{cls.__name__}: unknown argument(s) {unknown}; valid ones are {sorted(valid)}")
-
-
-def _with_defaults(cls: type, kwargs: dict[str, Any]) -> dict[str, Any]:
-    out = _params_of(cls)
-    out.update(kwargs)
-    out["reward_weights_"] = out.pop("reward_weights")
-    return out
+        cfg = ArmSpec.from_kwargs(spec, **overrides)
+        super().__init__(_build(cfg), cfg, num_envs, max_episode_steps, render_mode)

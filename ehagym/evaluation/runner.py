@@ -42,7 +42,6 @@ import csv
 import dataclasses
 import hashlib
 import importlib
-import inspect
 import io
 import json
 import math
@@ -77,6 +76,7 @@ from ehagym.evaluation.metrics import (
     episode_feasibility_margin,
     summarize_group,
 )
+from ehagym.spec import _import_envs, available_envs, make_env
 
 __all__ = [
     "EPISODE_METRICS",
@@ -107,74 +107,7 @@ Backend = Literal["local", "ray"]
 # ---- environments -------------------------------------------------------------------------------
 
 
-def _import_envs() -> None:
-    """Register the package's environments (``import ehagym`` registers them)."""
-    importlib.import_module("ehagym")
-    try:
-        importlib.import_module("ehagym.envs")
-    except ImportError:  # pragma: no cover - envs package missing only in a broken install
-        pass
-
-
-def available_envs() -> list[str]:
-    """Return the registered Gymnasium ids of this package (``ehagym/...``)."""
-    import gymnasium as gym
-
-    _import_envs()
-    return sorted(k for k in gym.registry if k.startswith("ehagym/"))
-
-
-def _check_env_id(env_id: str) -> None:
-    """Raise a :class:`ValueError` listing the valid ids if ``env_id`` is not registered."""
-    import gymnasium as gym
-
-    _import_envs()
-    name = env_id
-    if ":" in env_id:
-        mod, name = env_id.split(":", 1)
-        try:
-            importlib.import_module(mod)
-        except ImportError as err:
-            raise ValueError(f"env id {env_id!r}: cannot import module {mod!r} ({err})") from None
-    if name not in gym.registry:
-        raise ValueError(f"unknown env id {env_id!r}; valid ids are {available_envs()}")
-
-
-def env_kwarg_names(env_id: str) -> list[str] | None:
-    """Keyword arguments accepted by the env's constructor (``None`` if it takes ``**kwargs``)."""
-    import gymnasium as gym
-
-    _check_env_id(env_id)
-    spec = gym.spec(env_id.split(":", 1)[-1])
-    ep = spec.entry_point
-    if isinstance(ep, str):
-        mod, attr = ep.split(":")
-        ep = getattr(importlib.import_module(mod), attr)
-    sig = inspect.signature(ep)
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values()):
-        return None
-    names = [n for n, p in sig.parameters.items() if p.kind is not inspect.Parameter.VAR_POSITIONAL]
-    return [n for n in names if n != "self"] + ["max_episode_steps"]
-
-
-def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> Any:
-    """``gymnasium.make(env_id, **env_kwargs)`` with clear errors for bad ids and keys.
-
-    Raises
-    ------
-    ValueError
-        On an unknown env id or keyword (the valid choices are listed).
-    """
-    import gymnasium as gym
-
-    _check_env_id(env_id)
-    kwargs = dict(env_kwargs or {})
-    valid = env_kwarg_names(env_id)
-    if valid is not None:
-        bad = sorted(set(kwargs) - set(valid))
-        if bad:
-            raise ValueError(f"unknown env option(s) {bad} for {env_id}; valid options are {sorted(valid)}")
-    return gym.make(env_id, **kwargs)
+# ids and keyword arguments are checked by the scenario specs: ehagym.spec.available_envs, make_env
 
 
 # ---- controllers --------------------------------------------------------------------------------
