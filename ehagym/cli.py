@@ -14,11 +14,14 @@ The paper's experiment in simulation (Table II, Figs. 5-10)::
 
 Overrides of any configuration value, ``--set key=value`` (repeatable):
 
-* ``env.<kwarg>=value`` -- an env keyword argument (dotted deeper keys build nested mappings);
+* ``env.<kwarg>=value`` -- an env keyword argument (the fields of its scenario spec,
+  :mod:`ehagym.spec`; dotted deeper keys build nested mappings);
 * ``<controller>.<key>=value`` -- a key of that controller's config;
 * ``eval.transient=value`` / ``eval.t_end=value`` -- the metric window [s].
 
-Values are parsed as int, float, then YAML (``true``, ``[1, 2]``, ``null``), else kept as text.
+Values are parsed as int, float, then YAML (``true``, ``[1, 2]``, ``null``), else kept as text. Every
+command (``evaluate``, ``reproduce``, ``tune``, ``train``) parses ``--set`` with
+:func:`ehagym.spec.parse_overrides`: the same errors, with the valid sections and keys listed.
 
 Adding a subcommand
 -------------------
@@ -37,9 +40,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
+from ehagym.spec import SpecError, env_kwarg_names, parse_overrides, parse_value
 
-__all__ = ["LAZY_SUBCOMMANDS", "apply_overrides", "build_parser", "main", "parse_value"]
+__all__ = ["CLIError", "LAZY_SUBCOMMANDS", "apply_overrides", "build_parser", "main", "parse_value"]
 
 #: name -> (module, one-line help). The module provides ``add_arguments(parser)`` and ``run(args)``.
 LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -48,49 +51,27 @@ LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-class CLIError(ValueError):
-    """A user error on the command line (reported without a traceback, exit status 2)."""
+#: A user error on the command line (reported without a traceback, exit status 2): the package's
+#: one settings error.
+CLIError = SpecError
 
-
-def parse_value(text: str) -> Any:
-    """Parse an override value: int, float, then YAML, else the text itself.
-
-    Examples
-    --------
-    >>> [parse_value(s) for s in ("3", "1e-3", "true", "[1, 2]", "ideal")]
-    [3, 0.001, True, [1, 2], 'ideal']
-    """
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
-        return text
-
-
-def _set_nested(d: dict[str, Any], keys: Sequence[str], value: Any) -> None:
-    for k in keys[:-1]:
-        nxt = d.setdefault(k, {})
-        if not isinstance(nxt, dict):
-            raise CLIError(f"cannot set {'.'.join(keys)}: {k!r} is already a value ({nxt!r})")
-        d = nxt
-    d[keys[-1]] = value
+#: Keys of the ``eval`` section of ``--set``.
+EVAL_KEYS = ("transient", "t_end")
 
 
 def apply_overrides(
-    items: Sequence[str], controllers: Sequence[str]
+    items: Sequence[str], controllers: Sequence[str], env_id: str | None = None
 ) -> tuple[dict[str, Any], dict[str, dict[str, Any]], dict[str, Any]]:
-    """Split ``key=value`` overrides into env kwargs, controller configs and evaluation options.
+    """Split ``--set`` overrides into env kwargs, controller configs and evaluation options.
 
     Parameters
     ----------
     items : sequence of str
-        ``section.key=value`` strings.
+        ``section.key=value`` strings (parsed by :func:`ehagym.spec.parse_overrides`).
     controllers : sequence of str
         Labels of the evaluated controllers (valid sections besides ``env`` and ``eval``).
+    env_id : str, optional
+        The env the ``env`` section is for: its keys are checked against its scenario spec.
 
     Returns
     -------
@@ -99,34 +80,12 @@ def apply_overrides(
 
     Raises
     ------
-    CLIError
-        On a malformed item or an unknown section or ``eval`` key (the valid ones are listed).
+    SpecError
+        On a malformed item or an unknown section or key (the valid ones are listed).
     """
-    env: dict[str, Any] = {}
-    ctrl: dict[str, dict[str, Any]] = {}
-    ev: dict[str, Any] = {}
-    sections = ["env", "eval", *controllers]
-    for item in items:
-        if "=" not in item:
-            raise CLIError(f"--set expects key=value, got {item!r}")
-        key, text = item.split("=", 1)
-        parts = key.strip().split(".")
-        if len(parts) < 2 or not all(parts):
-            raise CLIError(f"--set key {key!r} must be section.key with section one of {sections}")
-        section, rest = parts[0], parts[1:]
-        value = parse_value(text)
-        if section == "env":
-            _set_nested(env, rest, value)
-        elif section == "eval":
-            if rest[0] not in ("transient", "t_end") or len(rest) != 1:
-                raise CLIError(f"unknown eval option {'.'.join(rest)!r}; valid eval options are "
-                               "['transient', 't_end']")
-            ev[rest[0]] = value
-        elif section in controllers:
-            _set_nested(ctrl.setdefault(section, {}), rest, value)
-        else:
-            raise CLIError(f"unknown --set section {section!r} in {item!r}; valid sections are {sections}")
-    return env, ctrl, ev
+    env_keys = env_kwarg_names(env_id) if env_id is not None else None
+    d = parse_overrides(items, {"env": env_keys, "eval": EVAL_KEYS, **{c: None for c in controllers}})
+    return d.get("env", {}), {c: d[c] for c in controllers if c in d}, d.get("eval", {})
 
 
 # ---- evaluate -----------------------------------------------------------------------------------
@@ -177,7 +136,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         raise CLIError("--episodes must be >= 1")
     metrics = check_metric_names([m.strip() for m in args.metrics.split(",")]) if args.metrics else None
     labels = [e.label for e in resolve_controllers(specs)]
-    env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, labels)
+    env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, labels, args.env)
     transient = ev.get("transient", args.transient if args.transient is not None else DEFAULT_TRANSIENT)
     result = evaluate(
         specs,
@@ -222,7 +181,7 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     from ehagym.evaluation import reproduce as rep
 
     settings = [s.strip() for s in args.settings.split(",") if s.strip()]
-    env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, list(rep.CONTROLLERS))
+    env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, list(rep.CONTROLLERS), rep.ENV_ID)
     out = rep.reproduce(
         args.out,
         settings=settings,

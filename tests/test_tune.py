@@ -143,7 +143,10 @@ def test_cli_rejects_bad_input(tmp_path, capsys):
     assert main([*base, "--controller", "nope"]) == 2
     assert "valid names" in capsys.readouterr().err
     assert main([*base, "--controller", "pi", "--set", "tune.n_plants=3"]) == 2
-    assert "valid settings" in capsys.readouterr().err
+    assert "unknown key 'n_plants' in --set section 'tune'; valid keys are" in capsys.readouterr().err
+    assert main([*base, "--controller", "pi", "--set", "eval.t_end=3"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown key 't_end' in --set section 'eval'; valid keys are ['transient']" in err
     assert main([*base, "--controller", "blf_dsc_paper"]) == 2
     assert "no search box" in capsys.readouterr().err
 

@@ -37,6 +37,7 @@ import yaml
 from ehagym.configs import ROOT as CONFIG_ROOT
 
 from agents.residual.wrapper import ResidualSettings, check_disjoint
+from ehagym.spec import SpecError, env_kwarg_names, parse_overrides, parse_value
 
 __all__ = ["ALGOS", "CONFIG_DIR", "ConfigError", "PolicySettings", "TrainConfig", "TrainSettings",
            "load_config", "seed_set"]
@@ -47,8 +48,11 @@ ALGOS = ("sac", "td3", "ppo")
 SECTIONS = ("algo", "env", "residual", "policy", "algo_kwargs", "train")
 
 
-class ConfigError(ValueError):
-    """An invalid training config (unknown key, bad value, overlapping seeds)."""
+#: An invalid training config (unknown key, bad value, overlapping seeds): the package's one
+#: settings error.
+ConfigError = SpecError
+#: Env of a config that names none.
+DEFAULT_ENV_ID = "ehagym/HydraulicArm-v0"
 
 
 def seed_set(spec: Any, what: str) -> range | list[int]:
@@ -238,7 +242,7 @@ def from_dict(data: dict[str, Any]) -> TrainConfig:
     bad = sorted(set(env) - {"id", "kwargs"})
     if bad:
         raise ConfigError(f"unknown key(s) {bad} in section 'env'; valid keys are ['id', 'kwargs']")
-    env.setdefault("id", "ehagym/HydraulicArm-v0")
+    env.setdefault("id", DEFAULT_ENV_ID)
     env["kwargs"] = dict(env.get("kwargs") or {})
     ak = data.get("algo_kwargs") or {}
     if not isinstance(ak, dict):
@@ -254,31 +258,25 @@ def from_dict(data: dict[str, Any]) -> TrainConfig:
 
 
 def apply_sets(data: dict[str, Any], items: Sequence[str]) -> dict[str, Any]:
-    """Apply ``section.key=value`` overrides (values parsed like ``ehagym evaluate --set``)."""
-    from ehagym.cli import parse_value
+    """Apply ``section.key=value`` overrides (the one ``--set`` parser, :func:`ehagym.spec.parse_overrides`).
 
-    data = copy.deepcopy(data)
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(f"--set expects key=value, got {item!r}")
-        key, text = item.split("=", 1)
-        parts = key.strip().split(".")
-        value = parse_value(text)
-        if parts == ["algo"]:
-            data["algo"] = value
-            continue
-        if len(parts) < 2 or not all(parts):
-            raise ConfigError(f"--set key {key!r} must be section.key with section one of {list(SECTIONS)}")
-        if parts[0] not in SECTIONS:
-            raise ConfigError(f"unknown section {parts[0]!r} in --set {item!r}; valid sections are "
-                              f"{list(SECTIONS)}")
-        d = data.setdefault(parts[0], {})
-        for p in parts[1:-1]:
-            d = d.setdefault(p, {})
-            if not isinstance(d, dict):
-                raise ConfigError(f"cannot set {key}: {p!r} is a value")
-        d[parts[-1]] = value
-    return data
+    ``env.kwargs.<name>`` keys are checked against the scenario spec of the config's env id.
+    """
+    env = data.get("env") or {}
+    env_id = next((parse_value(i.split("=", 1)[1]) for i in items if i.startswith("env.id=")),
+                  env.get("id", DEFAULT_ENV_ID))
+    try:
+        env_keys = env_kwarg_names(str(env_id))
+    except ValueError:
+        env_keys = None  # an unknown id is reported when the config is validated
+    sections: dict[str, Any] = {
+        "env": {"id": None, "kwargs": env_keys},
+        "residual": _fields(ResidualSettings),
+        "policy": _fields(PolicySettings),
+        "algo_kwargs": None,
+        "train": _fields(TrainSettings),
+    }
+    return parse_overrides(items, sections, bare=("algo",), into=data)
 
 
 def load_config(path: str | Path | Traversable, sets: Sequence[str] = ()) -> TrainConfig:

@@ -856,14 +856,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``ehagym tune``."""
-    from ehagym.cli import apply_overrides
+    from ehagym.spec import env_kwarg_names, parse_overrides
 
-    env, sections, ev = apply_overrides(args.overrides, ["tune"])
-    if "t_end" in ev:
-        raise ValueError("tune: eval.t_end is not a tuning option (the window ends with the episode)")
-    tune = dict(sections.get("tune", {}))
-    if "transient" in ev:
-        tune["transient"] = ev["transient"]
+    tune_keys = [f.name for f in dataclasses.fields(TuneSettings)]
+    sections = {"env": env_kwarg_names(ENV_ID), "eval": ["transient"], "tune": tune_keys}
+    d = parse_overrides(args.overrides, sections)
+    env, tune = d.get("env", {}), dict(d.get("tune", {}))
+    if "transient" in d.get("eval", {}):
+        tune["transient"] = d["eval"]["transient"]
     settings = TuneSettings.from_dict(tune)
     rec = run_study(args.controller, args.setting, args.trials, args.seed, args.out,
                     workers=args.workers, backend=args.backend, ray_address=args.ray_address,
