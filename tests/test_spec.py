@@ -13,6 +13,8 @@ import ehagym  # noqa: F401 - registers the ids
 from ehagym import spec as spec_mod
 from ehagym.envs.arm_env import HydraulicArmEnv
 from ehagym.envs.eha_env import EHAEnv
+from ehagym.physics.coupled import load_arm_plant_params
+from ehagym.physics.params import EHAParams
 from ehagym.spec import ArmSpec, EHASpec, SpecError, load_spec
 
 EHA, ARM = "ehagym/EHA-v0", "ehagym/HydraulicArm-v0"
@@ -113,7 +115,9 @@ def test_defaults_are_the_documented_ones():
 def test_yaml_round_trip(env_id, tmp_path):
     cls = SPECS[env_id]
     refs = [{"type": "sine", "amplitude": 0.01, "frequency": 0.5}] * cls.n_actuators
-    for s in (cls(), cls.from_kwargs(**KWARGS[env_id]), cls.from_kwargs(reference=refs, substep=1e-5)):
+    plant = {"params": EHAParams(b=1800.0)} if env_id == EHA else {"plant": load_arm_plant_params()}
+    for s in (cls(), cls.from_kwargs(**KWARGS[env_id]), cls.from_kwargs(reference=refs, substep=1e-5),
+              cls.from_kwargs(**plant)):
         text = s.to_yaml(tmp_path / "s.yaml")
         assert cls.from_yaml_text(text) == s
         assert load_spec(tmp_path / "s.yaml") == s
