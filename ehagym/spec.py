@@ -601,12 +601,29 @@ def check_env_id(env_id: str) -> None:
 
 
 def env_kwarg_names(env_id: str) -> list[str] | None:
-    """Keyword arguments of a registered env (``None`` for an env without a scenario spec)."""
+    """Keyword arguments of a registered env: its scenario spec's (:meth:`ScenarioSpec.kwarg_paths`).
+
+    An env of another package has no scenario spec: its constructor's signature is then the only
+    declaration of its arguments (``None`` if it takes ``**kwargs``).
+    """
     check_env_id(env_id)
-    cls = SPECS.get(env_id.split(":", 1)[-1])
-    if cls is None:
+    name = env_id.split(":", 1)[-1]
+    cls = SPECS.get(name)
+    if cls is not None:
+        return sorted([*cls.kwarg_paths(), "spec", "render_mode", "max_episode_steps"])
+    import inspect
+
+    import gymnasium as gym
+
+    ep = gym.spec(name).entry_point
+    if isinstance(ep, str):
+        mod, attr = ep.split(":")
+        ep = getattr(importlib.import_module(mod), attr)
+    params = inspect.signature(ep).parameters.values()
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
         return None
-    return sorted([*cls.kwarg_paths(), "spec", "render_mode", "max_episode_steps"])
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    return sorted([p.name for p in params if p.kind in kinds and p.name != "self"] + ["max_episode_steps"])
 
 
 def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> Any:
