@@ -267,43 +267,37 @@ class RewardSpec(_Section):
         return RewardWeights() if v is None else v
 
 
-def _check_randomize(v: Any) -> Any:
-    resolve_randomize(v)
-    return bool(v) if not isinstance(v, str) else v
+class _PlantSpec(_Section):
+    """Fields common to both plants: randomization switch and starting state."""
+
+    randomize: bool | str = Field(False, description="draw the plant and load per episode (or a preset name)")
+    start: Literal[START_MODES] = Field("reference", description="initial state: reference or rest")
+
+    @field_validator("randomize", mode="before")
+    @classmethod
+    def _randomize(cls, v: Any) -> Any:
+        resolve_randomize(v)
+        return bool(v) if not isinstance(v, str) else v
 
 
-class EHAPlantSpec(_Section):
+class EHAPlantSpec(_PlantSpec):
     """The single EHA's plant: nominal parameters, randomization, starting state."""
 
     params: EHAParams = Field(default_factory=EHAParams, description="nominal plant (Table I)")
-    randomize: bool | str = Field(False, description="draw the plant and load per episode (or a preset name)")
-    start: Literal[START_MODES] = Field("reference", description="initial state: reference or rest")
 
     @field_validator("params", mode="before")
     @classmethod
     def _params(cls, v: Any) -> Any:
         return EHAParams() if v is None else v
 
-    @field_validator("randomize", mode="before")
-    @classmethod
-    def _randomize(cls, v: Any) -> Any:
-        return _check_randomize(v)
 
-
-class ArmPlantSpec(_Section):
+class ArmPlantSpec(_PlantSpec):
     """The arm's plant: nominal parameters, randomization ranges, starting state."""
 
     params: ArmPlantParams | None = Field(
         None, description="nominal plant (None: configs/paper.yaml)", json_schema_extra={"kwarg": "plant"}
     )
-    randomize: bool | str = Field(False, description="draw plant and tip load per episode (or a preset name)")
     randomization: str | dict[str, Any] | None = Field(None, description="ranges of the draws")
-    start: Literal[START_MODES] = Field("reference", description="initial state: reference or rest")
-
-    @field_validator("randomize", mode="before")
-    @classmethod
-    def _randomize(cls, v: Any) -> Any:
-        return _check_randomize(v)
 
     @field_validator("randomization", mode="before")
     @classmethod
