@@ -46,14 +46,14 @@ import numpy as np
 import yaml
 
 from ehagym import registry
+from ehagym.evaluation import executors
 from ehagym.evaluation.runner import (
     ControllerEntry,
     EpisodeResult,
     EpisodeTask,
-    _iter_local,
-    _iter_ray,
     atomic_write_text,
     make_env,
+    run_episode,
 )
 
 __all__ = [
@@ -478,9 +478,9 @@ class _Evaluator:
             for label, cfg in configs.items() for p in plants
         ]
         if self.backend == "ray":
-            stream = _iter_ray(tasks, self.ray_address, None)
+            stream = executors.iter_ray(run_episode, tasks, self.ray_address, None)
         else:
-            stream = _iter_local(tasks, self.workers)
+            stream = executors.iter_local(run_episode, tasks, self.workers)
         got = {(o.result.controller, o.result.seed): o.result for o in stream}
         n_total = int(round(length / self.dt))
         self.last_costs = {
