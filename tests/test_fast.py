@@ -5,13 +5,12 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from _extras import needs_extra
 
-from ehagym.physics import eha, fast, integrate
+from ehagym.physics import eha, fast, integrate, validation
 from ehagym.physics.params import EHAParams
 
 needs_numba = needs_extra("fast")
@@ -150,16 +149,14 @@ def test_eha_trajectory_matches_numpy_over_5s() -> None:
 
 
 # ---- error-controlled RODAS4 against Radau ------------------------------------------------------
-# The reference cases are those of benchmarks/accuracy.py (one source for the tested and the reported
-# numbers): a Radau closed loop (rtol 1e-10) gives states and held inputs that the scheme replays.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import accuracy  # noqa: E402
+# The reference cases of ehagym.physics.validation (one source for the tested and the reported numbers,
+# benchmarks/accuracy.py): a Radau closed loop (rtol 1e-10) gives states and held inputs to replay.
 
 
 def _check_within_bound(plant, ref, tol: float = fast.DEFAULT_TOL) -> tuple[float, float]:
     R, U, F = ref
-    X, _ = accuracy.replay(plant, R[0], U, F, 1, tol)
-    ey, ep = accuracy.errors(plant, X, R)
+    X, _ = validation.replay(plant, R[0], U, F, 1, tol)
+    ey, ep = validation.errors(plant, X, R)
     assert ey < 1e-6 and ep < 0.1e5, (ey, ep)
     return ey, ep
 
@@ -186,19 +183,19 @@ def test_eha_jacobian_matches_finite_differences() -> None:
 @needs_numba
 def test_rodas4_eha_stress_case_within_bound_of_radau() -> None:
     p = EHAParams()
-    plant, (R, U, F) = accuracy.eha_stress(p)
+    plant, (R, U, F) = validation.eha_stress(p)
     # the case really drives both chambers to within 0.5 bar of p_s and of p_r, and reaches its targets
     assert p.p_s - R[:, 2:4].max() < 0.5e5 and R[:, 2:4].min() - p.p_r < 0.5e5
     assert abs(R[249, 0] - 0.02) < 1e-3 and abs(R[-1, 0]) < 2e-3
     _check_within_bound(plant, (R, U, F))
     # ... where fixed-step RK4 at the old default sub-step (2e-5 s) is far outside the bound
-    X, _ = accuracy.replay(plant, R[0], U, F, 50, 0.0)
-    assert accuracy.errors(plant, X, R)[0] > 1e-5
+    X, _ = validation.replay(plant, R[0], U, F, 50, 0.0)
+    assert validation.errors(plant, X, R)[0] > 1e-5
 
 
 @needs_numba
 def test_rodas4_eha_paper_sine_within_bound_of_radau() -> None:
-    plant, ref = accuracy.eha_sine(EHAParams(), 1500)
+    plant, ref = validation.eha_sine(EHAParams(), 1500)
     assert np.abs(ref[0][:, 0]).max() > 0.025
     _check_within_bound(plant, ref)
 
@@ -208,7 +205,7 @@ def test_rodas4_eha_paper_sine_within_bound_of_radau() -> None:
 def test_rodas4_eha_paper_sine_5s_two_plants() -> None:
     # nominal, and the stiffest corner of the paper's parameter bounds
     for p in (EHAParams(), EHAParams().with_theta((3000.0, 3e8, 6e-3, 2e5))):
-        _check_within_bound(*accuracy.eha_sine(p, 5000))
+        _check_within_bound(*validation.eha_sine(p, 5000))
 
 
 @needs_numba
@@ -360,7 +357,7 @@ def test_rodas4_arm_stress_case_within_bound_of_radau() -> None:
     from ehagym.physics.coupled import ArmPlantParams
 
     p = ArmPlantParams()
-    plant, (R, U, F) = accuracy.arm_stress(p)
+    plant, (R, U, F) = validation.arm_stress(p)
     pr = R[:, [4, 5, 7, 8]]
     assert p.upper.p_s - pr.max() < 0.5e5 and pr.min() - p.upper.p_r < 0.5e5
     _check_within_bound(plant, (R, U, F))
@@ -371,4 +368,4 @@ def test_rodas4_arm_stress_case_within_bound_of_radau() -> None:
 def test_rodas4_arm_sine_5s_within_bound_of_radau() -> None:
     from ehagym.physics.coupled import ArmPlantParams
 
-    _check_within_bound(*accuracy.arm_sine(ArmPlantParams(), 5000))
+    _check_within_bound(*validation.arm_sine(ArmPlantParams(), 5000))
