@@ -54,6 +54,7 @@ __all__ = [
     "ControllerFactory",
     "ControllerScheme",
     "UnknownControllerError",
+    "config_files",
     "controller_names",
     "file_digest",
     "fingerprint",
@@ -245,6 +246,19 @@ def make_controller(spec: str, env: Any, config: ConfigLike = None) -> Controlle
     if config:
         raise ValueError(f"controller {spec!r} is loaded from files and takes no config; got {config!r}")
     return _load(SCHEME_GROUP, name, ControllerScheme)(path, env)
+
+
+def config_files(name: str) -> tuple[Path, ...]:
+    """The files a named controller's default config comes from (its :class:`ControllerFactory` ``files``).
+
+    Raises
+    ------
+    UnknownControllerError
+        On an unregistered name.
+    """
+    if name not in _group(CONTROLLER_GROUP):
+        raise _unknown(name)
+    return tuple(Path(str(f)) for f in _load(CONTROLLER_GROUP, name, ControllerFactory).files)
 
 
 def fingerprint(spec: str, config: ConfigLike = None) -> str:

@@ -21,6 +21,7 @@ the env info and the controllers' ``log()``.
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import re
@@ -74,6 +75,10 @@ SETTINGS: dict[str, dict[str, Any]] = {
 #: ``encoder8bit`` also ``blf_dsc_bench``, BLF-DSC with the barrier widened to 3 mm for the
 #: encoder's ~1 mm counts (``docs/controllers.md``); ``blf_dsc`` stays the ideal-sensor tuning.
 SETTING_EXTRA_CONTROLLERS: dict[str, tuple[str, ...]] = {"encoder8bit": ("blf_dsc_bench",)}
+#: Controllers whose config comes, per setting, from that setting's committed tuning study
+#: (``configs/controllers/tuned/<setting>/<study>.yaml``, written by ``ehagym tune``) when there is
+#: one: controller -> study. ``pi`` keeps the paper's gains (the paper's baseline).
+TUNED_STUDIES: dict[str, str] = {"pi_tuned": "pi", "qlf_dob": "qlf_dob", "blf_dsc": "blf_dsc"}
 
 #: ``table2.json`` index -> (metric of :mod:`metrics`, display factor).
 TABLE2_KEYS: dict[str, tuple[str, float]] = {
@@ -133,6 +138,41 @@ def table2(result: EvaluationResult) -> dict[str, dict[str, dict[str, float | No
                 arms[arm]["failed"] = ep.reason
         out[label] = arms
     return out
+
+
+def setting_configs(
+    setting: str, names: Sequence[str], overrides: Mapping[str, Mapping[str, Any]] | None = None
+) -> tuple[dict[str, dict[str, Any]], dict[str, str]]:
+    """Controller configs of a setting: the setting's tuned config (if committed) under ``overrides``.
+
+    Returns
+    -------
+    (dict, dict)
+        ``{controller: config overrides}`` for :func:`evaluate`, and ``{controller: source}`` with
+        the shipped config each controller starts from (``controllers/tuned/<setting>/<study>.yaml``
+        or its default ``controllers/<file>.yaml``), for ``table2.json["configs"]``.
+    """
+    import yaml
+
+    from ehagym import registry
+    from ehagym.configs import ROOT
+
+    configs: dict[str, dict[str, Any]] = {}
+    sources: dict[str, str] = {}
+    for name in names:
+        study = TUNED_STUDIES.get(name)
+        tuned = ROOT / "controllers" / "tuned" / setting / f"{study}.yaml" if study else None
+        cfg: dict[str, Any] = {}
+        if tuned is not None and tuned.is_file():
+            cfg = dict(yaml.safe_load(tuned.read_text(encoding="utf-8")) or {})
+            sources[name] = f"controllers/tuned/{setting}/{study}.yaml"
+        else:
+            files = registry.config_files(name)
+            sources[name] = "/".join(files[0].parts[-2:]) if files else name
+        cfg.update(copy.deepcopy(dict((overrides or {}).get(name) or {})))
+        if cfg:
+            configs[name] = cfg
+    return configs, sources
 
 
 def _finite(x: float) -> float | None:
@@ -337,6 +377,7 @@ def reproduce(
     tables: dict[str, Any] = {}
     files: dict[str, Any] = {}
     env_kwargs_all: dict[str, Any] = {}
+    sources: dict[str, dict[str, str]] = {}
     for setting in settings:
         base = BASE_ENV_KWARGS if base_env_kwargs is None else base_env_kwargs
         env_kwargs = {**base, **SETTINGS[setting], **dict(env_overrides or {})}
@@ -344,8 +385,9 @@ def reproduce(
         names = list(controllers)
         if tuple(controllers) == CONTROLLERS:
             names += [c for c in SETTING_EXTRA_CONTROLLERS.get(setting, ()) if c not in names]
+        cfgs, sources[setting] = setting_configs(setting, names, controller_configs)
         res = evaluate(names, env_id, [SEED], env_kwargs=env_kwargs,
-                       controller_configs=controller_configs, transient=transient, workers=workers,
+                       controller_configs=cfgs, transient=transient, workers=workers,
                        backend=backend, ray_address=ray_address, record=True, progress=progress)
         tables[setting] = table2(res)
         atomic_write_text(out / f"summary_{setting}.json", json.dumps(res.to_dict(), indent=1))
@@ -358,6 +400,7 @@ def reproduce(
             "episode_length": env_kwargs_all[settings[0]].get("episode_length"), "transient": transient}
     doc = {
         "setting": tables,
+        "configs": sources,
         "meta": {**meta, "seed": SEED, "env_kwargs": env_kwargs_all, "wall_time_s": wall,
                  "units": {k: METRICS[m].display_unit for k, (m, _) in TABLE2_KEYS.items()},
                  "paper_table2": PAPER_TABLE2},
