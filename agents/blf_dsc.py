@@ -80,7 +80,8 @@ class BLFDSCConfig(BacksteppingConfig):
     barrier_z3 : str
         ``"paper"``: constant ``k_a1 = (v+1) p_s - p_r``, ``k_b1 = p_s - (v+1) p_r`` of (12).
         ``"bounds"``: ``k_a = alpha_2 - lo``, ``k_b = hi - alpha_2`` with ``(lo, hi)`` the load-
-        pressure bounds, so that ``-k_a < z3 < k_b`` is ``lo < x3bar < hi``.
+        pressure bounds, so that ``-k_a < z3 < k_b`` is ``lo < x3bar < hi`` (without
+        ``alpha2_bound: bounds`` each is kept at least 1 % of ``hi - lo``).
     alpha2_bound : str
         Remark 6: ``"paper"`` keeps ``alpha_2`` in ``(p_r, p_s)`` as printed; ``"bounds"`` keeps it
         ``alpha2_margin`` inside the load-pressure bounds; ``"none"``.
@@ -229,8 +230,8 @@ class BLFDSCController(ActuatorController):
             self.a2_lo, self.a2_hi = self.lo + m, self.hi - m
         else:
             self.a2_lo, self.a2_hi = -float("inf"), float("inf")
-        if c.barrier_z3 == "bounds" and c.alpha2_bound != "bounds":
-            raise ValueError("barrier_z3='bounds' needs alpha2_bound='bounds' (the barriers must stay > 0)")
+        # without Remark 6's bound inside (lo, hi) the moving barriers are kept >= 1 % of the range
+        self._kmin = 0.0 if c.alpha2_bound == "bounds" else 0.01 * (self.hi - self.lo)
         s1, s2, s3, s4, s5 = c.sigma
         # constants of compute(), unpacked once per step
         self._p = (sf.LS, PS, sf.v, sf.g2, sf.Km, sf.inv_m, sf.inv_Tsv, sf.g4, c.k1, c.k2, c.k3, c.k4,
@@ -326,6 +327,8 @@ class BLFDSCController(ActuatorController):
             k_a, k_b = self.ka1, self.kb1
         else:
             k_a, k_b = alpha2 - self.lo, self.hi - alpha2
+            if self._kmin:
+                k_a, k_b = max(k_a, self._kmin), max(k_b, self._kmin)
         d3, kk = blf_asym(z3, k_a, k_b, floor)
         phi3 = d3 / kk if normalize else d3
         mu3 = 1.0 / phi3
