@@ -204,7 +204,7 @@ def test_controller_cost_per_step():
     assert (time.perf_counter() - t) / n < 2e-4  # ~30-60 us on a laptop core; generous for CI
 
 
-# ---- adaptation (issue 5 item 5) ------------------------------------------------------------------
+# ---- adaptation ----------------------------------------------------------------------------------
 # The four theta corners on which docs/controllers.md reports the criterion met; the other four
 # corners of the study (benchmarks/controller_study.py adaptation) miss part of it, see the docs.
 CORNERS = [THETA_MIN, (1500.0, 3e8, 6e-3, 1e5), (3000.0, 2e8, 5e-3, 2e5), (3000.0, 3e8, 5e-3, 1e5)]
