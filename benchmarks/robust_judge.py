@@ -1,12 +1,12 @@
 """Judge a controller on fresh randomized arm episodes: failures, RMS error, z1-violation fraction.
 
-Usage: ``python benchmarks/robust_judge.py NAME PRESET FIRST_SEED N [CONFIG_JSON]`` with PRESET
+Usage: ``python benchmarks/robust_judge.py NAME PRESET FIRST_SEED N [CONFIG_JSON [LABEL]]`` with PRESET
 ``default`` (``randomize=True``) or ``paper_bounds``; 3 s episodes of ``ehagym/HydraulicArm-v0``,
 default termination. Per episode: the feasibility margin (feasible: ``>= 0``), how it ended, and
 over ``t >= 0.5 s`` per actuator the RMS error [mm] and the fraction of periods with
 ``|e| >= k_c1``, over ``0-0.5 s`` the same fraction, and whether ``x3bar`` stayed inside
 ``x3bar_bounds`` over the first 50 ms. Writes ``benchmarks/results/judge_<NAME>_<PRESET>_<FIRST>.json``
-(atomically) and prints a summary.
+(``judge_<LABEL>_...`` with a label; atomically) and prints a summary.
 """
 
 from __future__ import annotations
@@ -81,9 +81,11 @@ def summarize(rows: list[dict]) -> dict:
 def main() -> None:  # noqa: D103
     name, preset, first, n = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
     config = json.loads(sys.argv[5]) if len(sys.argv) > 5 else None
+    label = sys.argv[6] if len(sys.argv) > 6 else name
     res = run(name, preset, first, n, config)
+    res["label"] = label
     OUT.mkdir(parents=True, exist_ok=True)
-    path = OUT / f"judge_{name}_{preset}_{first}.json"
+    path = OUT / f"judge_{label}_{preset}_{first}.json"
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(res, indent=1))
     os.replace(tmp, path)
