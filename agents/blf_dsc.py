@@ -103,6 +103,9 @@ class BLFDSCConfig(BacksteppingConfig):
         zero, ``theta_2 f31 + theta_3 f32 + theta_4 g3 x4bar = 0`` (the plant starts with its
         chamber flows balanced, as ``do_init: rest`` takes its acceleration as zero); see
         :func:`agents.blocks.consistent_theta`.
+    theta_init_metric : str
+        Metric of that correction: ``"adaptation"``, ``diag(1 / k_theta)``; ``"relative"``,
+        ``diag(theta0_i^2)`` (equal relative changes, as QLF-DOB's).
     anti_windup : bool
         Freeze the observer (``d_hat`` held) and the adaptive laws while the loop is saturated:
         the valve command at ``u_max`` or the applied input (the observation's ``u_prev``)
@@ -167,6 +170,7 @@ class BLFDSCConfig(BacksteppingConfig):
     do_init: Literal["zero", "rest"] = "zero"
     adapt: bool = True
     theta_init: Literal["config", "measured"] = "config"
+    theta_init_metric: Literal["adaptation", "relative"] = "adaptation"
     anti_windup: bool = False
     beta3_bound: Literal["none", "bounds", "closed", "rate", "rate_closed"] = "none"
     past_barrier: Literal["floor", "feedback"] = "floor"
@@ -255,8 +259,11 @@ class BLFDSCController(ActuatorController):
         """``theta_init: measured``: zero model load-pressure rate at the first measurement."""
         f31, f32, g3 = self.sf.pressure_terms(x1, x2, x3, x4, x5)
         c, est = self.config, self.est[1:]
-        th = consistent_theta([e.theta for e in est], (f31, f32, g3 * x5),
-                              tuple(1.0 / k for k in c.k_theta[1:]),
+        if c.theta_init_metric == "adaptation":
+            gamma = tuple(1.0 / k for k in c.k_theta[1:])
+        else:
+            gamma = tuple(e.theta * e.theta for e in est)
+        th = consistent_theta([e.theta for e in est], (f31, f32, g3 * x5), gamma,
                               tuple(c.theta_min[1:]), tuple(c.theta_max[1:]))
         for e, t in zip(est, th, strict=True):
             e.theta = t

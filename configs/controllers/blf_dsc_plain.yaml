@@ -34,6 +34,7 @@ tanh_k: 1.0e+5
 f32_printed: false
 sqrt_floor: 1.0e+4
 theta_init: config
+theta_init_metric: adaptation
 anti_windup: false
 beta3_bound: none
 past_barrier: floor

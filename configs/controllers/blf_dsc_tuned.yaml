@@ -32,6 +32,7 @@ f32_printed: false
 sqrt_floor: 1.0e+4
 # start-up and saturation handling (docs/controllers.md, "Randomized plants"):
 theta_init: measured         # theta_hat_2..4(0): zero model load-pressure rate at the first sample
+theta_init_metric: relative  # that correction with equal relative changes of theta_2..4
 past_barrier: feedback       # past the z3 barrier the k3 feedback keeps its full weight (not the floor's 1/20)
 anti_windup: false           # observer and adaptation not frozen (ablation rows measure it)
 beta3_bound: none            # no rate bound on the spool virtual control (ablation rows measure it)
