@@ -80,7 +80,8 @@ class BLFDSCConfig(BacksteppingConfig):
     barrier_z3 : str
         ``"paper"``: constant ``k_a1 = (v+1) p_s - p_r``, ``k_b1 = p_s - (v+1) p_r`` of (12).
         ``"bounds"``: ``k_a = alpha_2 - lo``, ``k_b = hi - alpha_2`` with ``(lo, hi)`` the load-
-        pressure bounds, so that ``-k_a < z3 < k_b`` is ``lo < x3bar < hi``.
+        pressure bounds, so that ``-k_a < z3 < k_b`` is ``lo < x3bar < hi`` (without
+        ``alpha2_bound: bounds`` each is kept at least 1 % of ``hi - lo``).
     alpha2_bound : str
         Remark 6: ``"paper"`` keeps ``alpha_2`` in ``(p_r, p_s)`` as printed; ``"bounds"`` keeps it
         ``alpha2_margin`` inside the load-pressure bounds; ``"none"``.
@@ -102,6 +103,9 @@ class BLFDSCConfig(BacksteppingConfig):
         zero, ``theta_2 f31 + theta_3 f32 + theta_4 g3 x4bar = 0`` (the plant starts with its
         chamber flows balanced, as ``do_init: rest`` takes its acceleration as zero); see
         :func:`agents.blocks.consistent_theta`.
+    theta_init_metric : str
+        Metric of that correction: ``"adaptation"``, ``diag(1 / k_theta)``; ``"relative"``,
+        ``diag(theta0_i^2)`` (equal relative changes, as QLF-DOB's).
     anti_windup : bool
         Freeze the observer (``d_hat`` held) and the adaptive laws while the loop is saturated:
         the valve command at ``u_max`` or the applied input (the observation's ``u_prev``)
@@ -166,6 +170,7 @@ class BLFDSCConfig(BacksteppingConfig):
     do_init: Literal["zero", "rest"] = "zero"
     adapt: bool = True
     theta_init: Literal["config", "measured"] = "config"
+    theta_init_metric: Literal["adaptation", "relative"] = "adaptation"
     anti_windup: bool = False
     beta3_bound: Literal["none", "bounds", "closed", "rate", "rate_closed"] = "none"
     past_barrier: Literal["floor", "feedback"] = "floor"
@@ -229,8 +234,8 @@ class BLFDSCController(ActuatorController):
             self.a2_lo, self.a2_hi = self.lo + m, self.hi - m
         else:
             self.a2_lo, self.a2_hi = -float("inf"), float("inf")
-        if c.barrier_z3 == "bounds" and c.alpha2_bound != "bounds":
-            raise ValueError("barrier_z3='bounds' needs alpha2_bound='bounds' (the barriers must stay > 0)")
+        # without Remark 6's bound inside (lo, hi) the moving barriers are kept >= 1 % of the range
+        self._kmin = 0.0 if c.alpha2_bound == "bounds" else 0.01 * (self.hi - self.lo)
         s1, s2, s3, s4, s5 = c.sigma
         # constants of compute(), unpacked once per step
         self._p = (sf.LS, PS, sf.v, sf.g2, sf.Km, sf.inv_m, sf.inv_Tsv, sf.g4, c.k1, c.k2, c.k3, c.k4,
@@ -254,8 +259,11 @@ class BLFDSCController(ActuatorController):
         """``theta_init: measured``: zero model load-pressure rate at the first measurement."""
         f31, f32, g3 = self.sf.pressure_terms(x1, x2, x3, x4, x5)
         c, est = self.config, self.est[1:]
-        th = consistent_theta([e.theta for e in est], (f31, f32, g3 * x5),
-                              tuple(1.0 / k for k in c.k_theta[1:]),
+        if c.theta_init_metric == "adaptation":
+            gamma = tuple(1.0 / k for k in c.k_theta[1:])
+        else:
+            gamma = tuple(e.theta * e.theta for e in est)
+        th = consistent_theta([e.theta for e in est], (f31, f32, g3 * x5), gamma,
                               tuple(c.theta_min[1:]), tuple(c.theta_max[1:]))
         for e, t in zip(est, th, strict=True):
             e.theta = t
@@ -326,6 +334,8 @@ class BLFDSCController(ActuatorController):
             k_a, k_b = self.ka1, self.kb1
         else:
             k_a, k_b = alpha2 - self.lo, self.hi - alpha2
+            if self._kmin:
+                k_a, k_b = max(k_a, self._kmin), max(k_b, self._kmin)
         d3, kk = blf_asym(z3, k_a, k_b, floor)
         phi3 = d3 / kk if normalize else d3
         mu3 = 1.0 / phi3
