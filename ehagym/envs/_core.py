@@ -48,6 +48,28 @@ _BLOCK = 256
 EPISODE_VERSION = 1
 
 
+def record_references_and_seed(record: dict[str, Any], n: int) -> tuple[tuple[refs_mod.Reference, ...], int]:
+    """The ``n`` references and the sensor seed of an episode record (``options["episode"]``).
+
+    Raises
+    ------
+    ValueError
+        Naming the bad entry of ``options['episode']``.
+    """
+    refs = record["reference"]
+    if not isinstance(refs, list | tuple) or len(refs) != n:
+        what = "one reference dict" if n == 1 else f"{n} reference dicts"
+        raise ValueError(f"options['episode']['reference'] must be a list of {what}")
+    try:
+        references = tuple(refs_mod.reference_from_dict(r) for r in refs)
+    except ValueError as err:
+        raise ValueError(f"options['episode']['reference']: {err}") from None
+    seed = record["sensor_seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"options['episode']['sensor_seed'] must be an int >= 0, got {seed!r}")
+    return references, int(seed)
+
+
 @dataclasses.dataclass
 class Episode:
     """A concrete episode: everything drawn at reset, plus its plain-dict record.

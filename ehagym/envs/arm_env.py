@@ -15,6 +15,7 @@ from ehagym.envs._core import (
     Episode,
     PlantModel,
     check_record_keys,
+    record_references_and_seed,
 )
 from ehagym.envs.eha_env import resolve_references
 from ehagym.physics import coupled as _coupled
@@ -215,17 +216,8 @@ class ArmModel(PlantModel):
             raise ValueError(f"options['episode']['load']: {err}") from None
         if load is None:
             raise ValueError("options['episode']['load'] must be a tip-load spec")
-        refs = record["reference"]
-        if not isinstance(refs, list | tuple) or len(refs) != 2:
-            raise ValueError("options['episode']['reference'] must be a list of two reference dicts")
-        try:
-            references = tuple(refs_mod.reference_from_dict(r) for r in refs)
-        except ValueError as err:
-            raise ValueError(f"options['episode']['reference']: {err}") from None
-        seed = record["sensor_seed"]
-        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-            raise ValueError(f"options['episode']['sensor_seed'] must be an int >= 0, got {seed!r}")
-        return self._episode(dict(plant), load, references, int(seed), cfg)
+        references, seed = record_references_and_seed(record, 2)
+        return self._episode(dict(plant), load, references, seed, cfg)
 
     def initial_state(self, ep: Episode, ref0: Array, load0: Array, start: str) -> Array:  # noqa: D102
         y, yd, ydd = ref0[0], ref0[1], ref0[2]

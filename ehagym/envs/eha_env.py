@@ -15,6 +15,7 @@ from ehagym.envs._core import (
     Episode,
     PlantModel,
     check_record_keys,
+    record_references_and_seed,
 )
 from ehagym.physics import coupled as _coupled
 from ehagym.physics import eha as _eha
@@ -144,17 +145,8 @@ class EHAModel(PlantModel):
             raise ValueError(f"options['episode']['load']: {err}") from None
         if load.dim != 1:
             raise ValueError("options['episode']['load'] must be a scalar load")
-        refs = record["reference"]
-        if not isinstance(refs, list | tuple) or len(refs) != 1:
-            raise ValueError("options['episode']['reference'] must be a list of one reference dict")
-        try:
-            references = tuple(refs_mod.reference_from_dict(r) for r in refs)
-        except ValueError as err:
-            raise ValueError(f"options['episode']['reference']: {err}") from None
-        seed = record["sensor_seed"]
-        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-            raise ValueError(f"options['episode']['sensor_seed'] must be an int >= 0, got {seed!r}")
-        return self._episode(params, load, references, int(seed), cfg)
+        references, seed = record_references_and_seed(record, 1)
+        return self._episode(params, load, references, seed, cfg)
 
     def initial_state(self, ep: Episode, ref0: Array, load0: Array, start: str) -> Array:  # noqa: D102
         p: EHAParams = ep.params
