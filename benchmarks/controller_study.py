@@ -153,7 +153,7 @@ def _ratio(th):
 
 
 def part_adaptation():
-    """Item 5: eight theta corners, estimates from the paper's initial values, observer on."""
+    """Eight theta corners, estimates from the paper's initial values (theta_init: config), observer on."""
     lo, hi = np.array(THETA_MIN), np.array(THETA_MAX)
     corners = [tuple(np.where(np.array(b), hi, lo)) for b in
                [(0, 0, 0, 0), (1, 1, 1, 1), (0, 0, 1, 1), (1, 1, 0, 0), (0, 1, 0, 1), (1, 0, 1, 0),
@@ -164,8 +164,8 @@ def part_adaptation():
     print("|---|---|---|---|---|---|---|---|")
     for th_true in corners:
         plant = NOMINAL.with_theta(th_true)
-        r_on, _, c_on = evaluate("blf_dsc", plant=plant, T=5.0)
-        r_off, _, _ = evaluate("blf_dsc", {"adapt": False}, plant=plant, T=5.0)
+        r_on, _, c_on = evaluate("blf_dsc", {"theta_init": "config"}, plant=plant, T=5.0)
+        r_off, _, _ = evaluate("blf_dsc", {"adapt": False, "theta_init": "config"}, plant=plant, T=5.0)
         lg = c_on.log()
         th = np.stack([lg[f"theta_hat{i}"][:, 0] for i in range(1, 5)], axis=1)
         e0 = _ratio(THETA0) / _ratio(th_true) - 1.0

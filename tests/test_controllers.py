@@ -216,7 +216,7 @@ def _ratio(th):
 
 
 def _adaptation_run(theta_true, adapt, T=5.0):
-    ctrl = build_controller("blf_dsc", [NOMINAL], 1e-3, config={"adapt": adapt})
+    ctrl = build_controller("blf_dsc", [NOMINAL], 1e-3, config={"adapt": adapt, "theta_init": "config"})
     out = run_eha(ctrl, plant=NOMINAL.with_theta(theta_true), T=T)
     th = np.stack([ctrl.log()[f"theta_hat{i}"][:, 0] for i in range(1, 5)], axis=1)
     return metrics(out), th, out
@@ -224,7 +224,7 @@ def _adaptation_run(theta_true, adapt, T=5.0):
 
 @pytest.mark.parametrize("theta_true", CORNERS)
 def test_adaptation_identifies_the_excited_combinations(theta_true):
-    """Item 5: theta corners, estimates from the paper's initial values, observer on, 5 s."""
+    """Theta corners, estimates from the paper's initial values (theta_init: config), observer on, 5 s."""
     cfg = build_controller("blf_dsc", [NOMINAL], 1e-3).actuators[0].config
     assert tuple(cfg.theta0) == THETA0 and cfg.K_d > 0.0
     m_on, th, out_on = _adaptation_run(theta_true, True)
