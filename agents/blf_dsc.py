@@ -112,6 +112,12 @@ class BLFDSCConfig(BacksteppingConfig):
         differing from the last command by more than 1 % of ``u_max`` (an actuator limit
         downstream), ``beta_2`` clipped by Remark 6's bound, or ``x3bar`` outside the
         load-pressure bounds (also when ``beta_3`` is clipped by ``beta3_bound``).
+    anti_windup_on : str
+        ``"all"``: every condition above; ``"input"``: only the input ones (the valve command at
+        ``u_max`` or the applied input differing from it); ``"adaptation"``: the input ones, and
+        only the adaptive laws are frozen (the observer runs on: it sees the measured pressure,
+        not the command, so it does not wind up); ``"valve_alpha2"``: the input ones and
+        ``beta_2`` clipped.
     beta3_bound : str
         Saturation of the spool virtual control by the load-pressure bounds ``(lo', hi')`` (the
         env's bounds ``beta3_margin`` of their range inside). ``"rate"``: always kept where the
@@ -172,6 +178,7 @@ class BLFDSCConfig(BacksteppingConfig):
     theta_init: Literal["config", "measured"] = "config"
     theta_init_metric: Literal["adaptation", "relative"] = "adaptation"
     anti_windup: bool = False
+    anti_windup_on: Literal["all", "input", "adaptation", "valve_alpha2"] = "all"
     beta3_bound: Literal["none", "bounds", "closed", "rate", "rate_closed"] = "none"
     past_barrier: Literal["floor", "feedback"] = "floor"
     residual_tau: Annotated[float, Field(gt=0.0, le=1e3)] | None = None
@@ -245,6 +252,9 @@ class BLFDSCController(ActuatorController):
                    *c.sigma_eps, c.tau[1], c.adapt, tuple(c.k_theta), params.u_max,
                    -1.0 if c.s_sign_printed else 1.0)
         self._aw = c.anti_windup
+        self._aw_all = c.anti_windup_on == "all"
+        self._aw_do = c.anti_windup_on != "adaptation"
+        self._aw_a2 = c.anti_windup_on == "valve_alpha2"
         self._b3 = c.beta3_bound != "none"
         self._past_fb = c.past_barrier == "feedback"
         self._d3_decay = 0.0 if c.residual_tau is None else math.exp(-dt / c.residual_tau)
@@ -302,7 +312,7 @@ class BLFDSCController(ActuatorController):
 
         if self._aw and self._u_cmd is not None and abs(m[U_PREV] * u_max - self._u_cmd) > 0.01 * u_max:
             self._sat = True  # the applied input was not the command
-        d_hat = self.do.update(x2, f21 + th1 * f22 + g2 * x3bar, self._sat)  # eqs. (8)-(9)
+        d_hat = self.do.update(x2, f21 + th1 * f22 + g2 * x3bar, self._sat and self._aw_do)  # (8)-(9)
         held = self._sat
 
         # step 1: position error and the symmetric BLF, eqs. (11), (17)
@@ -388,7 +398,8 @@ class BLFDSCController(ActuatorController):
         u = -u_max if u < -u_max else (u_max if u > u_max else u)
         if self._aw:
             # anti-windup: saturated valve, clipped beta_2 or x3bar outside its bounds
-            self._sat = sat or clipped or clip3 or not (self.lo < x3bar < self.hi)
+            self._sat = sat or (self._aw_all and (clipped or clip3 or not (self.lo < x3bar < self.hi))) \
+                or (self._aw_a2 and clipped)
             self._u_cmd = u
             frozen = held or self._sat
         else:

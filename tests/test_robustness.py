@@ -59,7 +59,7 @@ def test_startup_excursions_of_the_default_law_are_rare():
 def _windup_run(config: dict, t_cap=(0.5, 0.7), cap=0.1, T=1.2):
     """Nominal arm, valve capped at +-cap V over t_cap by a wrapper; (recovery time [s], in bounds)."""
     env = gym.make(ARM, episode_length=T)
-    ctrl = make_controller("blf_dsc", env, config=config, log_signals=False)
+    ctrl = make_controller("blf_dsc", env, config=config or None, log_signals=False)
     obs, _ = env.reset(seed=0)
     lo, hi = env.unwrapped.x3bar_bounds
     u_max = env.unwrapped.nominal_actuator_params[0].u_max
@@ -81,8 +81,9 @@ def _windup_run(config: dict, t_cap=(0.5, 0.7), cap=0.1, T=1.2):
 
 
 def test_anti_windup_recovers_sooner_and_keeps_the_pressure_bounds():
-    """After 0.2 s of a +-0.1 V valve cap: |e| < 1 mm within 0.3 s, sooner than without anti-windup."""
-    t_on, ok_on = _windup_run({"anti_windup": True})
+    """Default blf_dsc after 0.2 s of a +-0.1 V valve cap: |e| < 1 mm within 0.3 s, sooner than
+    without anti-windup, and x3bar inside its bounds after the release (not without)."""
+    t_on, ok_on = _windup_run({})
     t_off, ok_off = _windup_run({"anti_windup": False})
     assert t_on < 0.3
     assert t_on < t_off

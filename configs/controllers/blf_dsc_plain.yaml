@@ -36,6 +36,7 @@ sqrt_floor: 1.0e+4
 theta_init: config
 theta_init_metric: adaptation
 anti_windup: false
+anti_windup_on: all
 beta3_bound: none
 past_barrier: floor
 
