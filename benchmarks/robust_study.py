@@ -33,13 +33,14 @@ TEN = (1007, 1012, 1034, 1043, 1063, 1065, 1071, 1082, 1088, 1092)
 
 #: each start-up / saturation switch of blf_dsc undone alone, and the barrier / saturation grid
 BLF_ROWS = {
-    "blf_dsc (both: moving z3 barrier and alpha_2 saturation)": {},
+    "blf_dsc (both: moving z3 barrier and alpha_2 saturation; defaults)": {},
     "virtual-control saturation only (constant barrier of (12))": {"barrier_z3": "paper"},
     "barrier only (alpha_2 unbounded)": {"alpha2_bound": "none"},
     "neither": {"barrier_z3": "paper", "alpha2_bound": "none"},
     "theta_init: config (estimates from theta0)": {"theta_init": "config"},
     "past_barrier: floor (k3 feedback at the floor past the barrier)": {"past_barrier": "floor"},
-    "anti_windup on": {"anti_windup": True},
+    "anti_windup off": {"anti_windup": False},
+    "anti_windup_on: all (also beta_3 clipped, x3bar outside its bounds)": {"anti_windup_on": "all"},
     "spool rate bound on (rate_closed, 2 %)": {"beta3_bound": "rate_closed", "beta3_margin": 0.02},
 }
 
