@@ -3,6 +3,9 @@
 Usage: ``python benchmarks/robust_study.py [figure|seeds|barrier|qlf ...]``; writes
 ``benchmarks/results/robust_<part>.json`` (atomically) and prints markdown tables.
 
+``blf_dsc`` runs here with ``anti_windup: false`` (the base of the ablations; the anti-windup has
+its own row and its own test).
+
 * ``figure``: seed 1092 of the committed randomized benchmark (``ehagym/HydraulicArm-v0``,
   ``randomize=True``, 3 s), upper arm, ``blf_dsc_plain`` against ``blf_dsc`` over the first 0.3 s:
   ``docs/img/robust_startup_1092.png``.
@@ -31,18 +34,20 @@ from controller_study import NOMINAL, THETA_MAX, evaluate  # noqa: E402
 OUT = ROOT / "benchmarks" / "results"
 TEN = (1007, 1012, 1034, 1043, 1063, 1065, 1071, 1082, 1088, 1092)
 
-#: each start-up / saturation switch of blf_dsc undone alone, and the barrier / saturation grid
+#: each start-up / saturation switch of blf_dsc undone alone, and the barrier / saturation grid;
+#: the base is blf_dsc with ``anti_windup: false`` (its row measures the anti-windup)
+_BASE = {"anti_windup": False}
 BLF_ROWS = {
-    "blf_dsc (both: moving z3 barrier and alpha_2 saturation; defaults)": {},
+    "blf_dsc (both: moving z3 barrier and alpha_2 saturation)": {},
     "virtual-control saturation only (constant barrier of (12))": {"barrier_z3": "paper"},
     "barrier only (alpha_2 unbounded)": {"alpha2_bound": "none"},
     "neither": {"barrier_z3": "paper", "alpha2_bound": "none"},
     "theta_init: config (estimates from theta0)": {"theta_init": "config"},
     "past_barrier: floor (k3 feedback at the floor past the barrier)": {"past_barrier": "floor"},
-    "anti_windup off": {"anti_windup": False},
-    "anti_windup_on: all (also beta_3 clipped, x3bar outside its bounds)": {"anti_windup_on": "all"},
+    "anti_windup on": {"anti_windup": True, "anti_windup_on": "all"},
     "spool rate bound on (rate_closed, 2 %)": {"beta3_bound": "rate_closed", "beta3_margin": 0.02},
 }
+BLF_ROWS = {k: {**_BASE, **v} for k, v in BLF_ROWS.items()}
 
 
 def _write(part: str, res: dict) -> None:
@@ -60,6 +65,8 @@ def _arm_run(name: str, seed: int, T: float, config: dict | None = None):
     from agents.base import make_controller
 
     env = gym.make("ehagym/HydraulicArm-v0", randomize=True, episode_length=3.0)
+    if name == "blf_dsc" and config is None:
+        config = dict(_BASE)
     ctrl = make_controller(name, env, config=config)
     obs, info = env.reset(seed=seed)
     env.unwrapped.episode_plant = info["episode"]["plant"]

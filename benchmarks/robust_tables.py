@@ -1,7 +1,8 @@
 """Markdown tables of docs/controllers.md "Start-up and saturation" from the judge JSONs.
 
 Usage: ``python benchmarks/robust_tables.py judge`` (fresh seeds 5000-5199, both presets) or
-``python benchmarks/robust_tables.py ablation`` (the ``abl_*`` runs on seeds 1000-1049).
+``python benchmarks/robust_tables.py ablation`` (the ``abl_*`` runs on seeds 1000-1049, each a
+config over ``blf_dsc`` with ``anti_windup: false``).
 """
 
 from __future__ import annotations
@@ -40,11 +41,10 @@ def judge() -> str:
 
 
 LABELS = {
-    "abl_blf_dsc": "`blf_dsc` (all defaults)",
+    "abl_blf_dsc": "`blf_dsc` with `anti_windup: false` (the base of these rows)",
     "abl_no_theta_init": "`theta_init: config`",
     "abl_no_past_feedback": "`past_barrier: floor`",
-    "abl_anti_windup": "`anti_windup: false`",
-    "abl_anti_windup_all": "`anti_windup_on: all` (also beta_3 clipped, x3bar outside its bounds)",
+    "abl_anti_windup": "`anti_windup: true`, `anti_windup_on: all`",
     "abl_rate_bound": "`beta3_bound: rate_closed`",
     "abl_saturation_only": "virtual-control saturation only (`barrier_z3: paper`)",
     "abl_barrier_only": "barrier only (`alpha2_bound: none`)",
