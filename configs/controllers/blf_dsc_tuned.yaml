@@ -34,8 +34,8 @@ sqrt_floor: 1.0e+4
 theta_init: measured         # theta_hat_2..4(0): zero model load-pressure rate at the first sample
 theta_init_metric: relative  # that correction with equal relative changes of theta_2..4
 past_barrier: feedback       # past the z3 barrier the k3 feedback keeps its full weight (not the floor's 1/20)
-anti_windup: true            # observer and adaptation frozen while the valve saturates or beta_2 is clipped
-anti_windup_on: valve_alpha2
+anti_windup: true            # observer and adaptation frozen while the valve input saturates
+anti_windup_on: input
 beta3_bound: none            # no rate bound on the spool virtual control (ablation rows measure it)
 
 env_overrides:
