@@ -34,8 +34,13 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 TABLE2 = ROOT / "docs" / "results" / "table2.json"
 RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "paired_pi_120k.json"))
-#: randomized benchmarks: name -> (summary.json folder, one-line description)
-RANDOMIZED: dict[str, tuple[Path, str]] = {}
+#: randomized benchmarks of the README: block name -> summary.json folder
+RANDOMIZED: dict[str, Path] = {
+    "randomized_true": ROOT / "docs" / "results" / "randomized_arm_100",
+    "randomized_paper_bounds": ROOT / "docs" / "results" / "randomized_arm_100_paper_bounds",
+    "fresh_true": ROOT / "docs" / "results" / "fresh_200_true",
+    "fresh_paper_bounds": ROOT / "docs" / "results" / "fresh_200_paper_bounds",
+}
 
 ARMS = ("upper", "fore")
 ARM_NAME = {"upper": "upper arm", "fore": "forearm"}
@@ -179,44 +184,53 @@ def verdicts(t2: dict[str, Any]) -> str:
 # ---- randomized benchmarks (summary.json, paired) ------------------------------------------------
 
 
+def _pct(v: float | None) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{100 * v:.2f}"
+
+
 def randomized(name: str) -> str:
-    """Outcome counts and mean e_max per controller, and paired BLF-DSC comparisons."""
+    """Robustness headline and e_max per controller, and paired comparisons of BLF-DSC."""
     from ehagym.evaluation.paired import load_result, paired_table
 
-    folder, descr = RANDOMIZED[name]
-    res = load_result(folder)
+    folder = RANDOMIZED[name]
+    raw = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    rel = folder.relative_to(ROOT).as_posix()
     lines = [
-        descr,
+        f"From `{rel}/summary.json` ({len(raw['seeds'])} seeds from {raw['seeds'][0]}):",
         "",
-        "| controller | ok / failed / infeasible | e_max upper arm (mm) | e_max forearm (mm) | "
-        "rmse upper \\| forearm (mm) | TV(u) upper \\| forearm (V/s) |",
-        "|---|---|---|---|---|---|",
+        "| controller | finished feasible / failed / infeasible | failed (share of feasible) | "
+        "abs(z1) >= k_c1, 0-0.5 s / t >= 0.5 s (%) | RMS error (mm) | e_max upper arm (mm) | "
+        "e_max forearm (mm) |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for c in res.controllers:
-        s = res.summaries[c]
-        acts = s.feasible.actuators
-        if not acts or s.feasible.n_episodes == 0:
-            lines.append(
-                f"| `{c}` | {s.n_ok - s.n_infeasible} / {s.n_failed} / {s.n_infeasible} | - | - | - | - |"
+    for c in raw["controllers"]:
+        s = raw["summaries"][c]
+        h = s["headline"]
+        cells = []
+        for a in s["feasible"]["actuators"]:
+            e = a["e_max"]
+            cells.append(
+                "-"
+                if not e.get("n")
+                else f"{_f(e['mean'] * 1e3)} [{_f(e['ci_low'] * 1e3)}, {_f(e['ci_high'] * 1e3)}]"
             )
-            continue
-
-        def ci(m: str, i: int, k: float = 1e3, acts: Any = acts) -> str:
-            st = acts[i][m]
-            return f"{_f(st.mean * k)} [{_f(st.ci_low * k)}, {_f(st.ci_high * k)}]"
-
+        cells += ["-"] * (2 - len(cells))
+        rms = h.get("rmse")
         lines.append(
-            f"| `{c}` | {s.n_ok - s.n_infeasible} / {s.n_failed} / {s.n_infeasible} | {ci('e_max', 0)} | "
-            f"{ci('e_max', 1)} | {_f(acts[0]['rmse'].mean * 1e3)} \\| {_f(acts[1]['rmse'].mean * 1e3)} | "
-            f"{_f(acts[0]['u_total_variation'].mean)} \\| {_f(acts[1]['u_total_variation'].mean)} |"
+            f"| `{c}` | {h['n_finished_feasible']} / {s['n_failed']} / {s['n_infeasible']} | "
+            f"{h['n_failed_feasible']} of {h['n_feasible']} ({100 * h['failed_feasible_share']:.1f} %) | "
+            f"{_pct(h.get('z1_violation_fraction_start'))} / {_pct(h.get('z1_violation_fraction'))} | "
+            f"{'-' if rms is None else _f(rms * 1e3)} | {cells[0]} | {cells[1]} |"
         )
-    refs = [c for c in ("qlf_dob", "pi") if c in res.controllers]
+    res = load_result(folder)
+    refs = [c for c in ("blf_dsc_plain", "qlf_dob", "pi") if c in res.controllers]
     if "blf_dsc" in res.controllers and refs:
         rows = paired_table(res, [("blf_dsc", r) for r in refs], metrics=("rmse", "e_max"))
         lines.append("")
         for r in refs:
+            mine = [x for x in rows if x["reference"] == r]
             parts = []
-            for row in (x for x in rows if x["reference"] == r):
+            for row in mine:
                 arm = "upper arm" if row["actuator"] == 0 else "forearm"
                 d, lo, hi = (1e3 * row[k] for k in ("diff_mean", "ci_low", "ci_high"))
                 verdict = (
@@ -226,9 +240,10 @@ def randomized(name: str) -> str:
                     f"{row['metric']} {arm} {d:+.3g} mm [{lo:+.3g}, {hi:+.3g}] "
                     f"({100 * row['rel_change']:+.0f} %, {verdict})"
                 )
-            n = rows[0]["n"] if rows else 0
             lines.append(
-                f"* Paired, BLF-DSC minus {NAMES[r]} on the {n} seeds both finish: " + "; ".join(parts) + "."
+                f"* Paired, `blf_dsc` minus `{r}` on the {mine[0]['n']} seeds both finish: "
+                + "; ".join(parts)
+                + "."
             )
     return "\n".join(lines)
 
@@ -280,7 +295,7 @@ def blocks() -> dict[str, Callable[[], str]]:
         "rl": lambda: rl([json.loads(p.read_text(encoding="utf-8")) for p in RL_PAIRED]),
     }
     for name in RANDOMIZED:
-        out[f"randomized_{name}"] = lambda name=name: randomized(name)
+        out[name] = lambda name=name: randomized(name)
     return out
 
 
