@@ -101,7 +101,7 @@ def test_wider_anti_windup_trigger_recovers_sooner():
 
 @pytest.mark.parametrize("name", ["blf_dsc_plain", "qlf_dob_plain"])
 def test_plain_laws_reproduce_the_previous_commands(name):
-    """``*_plain`` gives the commands of the laws before the start-up and saturation handling."""
+    """``*_plain`` gives the commands recorded from the laws with every start-up / saturation switch off."""
     ref = json.loads(DATA.read_text())[name]
     env = gym.make(ARM, randomize=True, episode_length=3.0)
     ctrl = make_controller(name, env, log_signals=False)
