@@ -201,3 +201,46 @@ def test_objective_terms():
     c = [x["cost"] for x in costs]
     expect = sum(c) / 4 + 0.5 * max(c) + 1e-3 * (100.0 / 3) + 10.0 * (0.1 / 3)
     assert tune.score(costs, st) == pytest.approx(expect)
+
+
+def test_warm_start_slot_0_is_the_default_config(tmp_path):
+    import dataclasses
+
+    import gymnasium as gym
+
+    from agents.base import make_controller
+
+    st = dataclasses.replace(SETTINGS, warm_start=True)
+    tune.run_study("pi", "ideal", 2, 0, tmp_path, settings=st, progress=False)
+    trials = tune.study_trials(tmp_path, "pi", "ideal")
+    assert trials[0][0] == {"k_p": 100.0, "k_i": 15.0}  # configs/controllers/pi.yaml
+    assert trials[1][0] != trials[0][0]
+    env = gym.make("ehagym/HydraulicArm-v0")
+    env.reset(seed=0)
+    for c in ("qlf_dob", "blf_dsc"):
+        params = tune.default_params(c, tune.load_box(c))
+        assert params["m_model"] == "reflected"
+        ref = make_controller(c, env).actuators
+        got = make_controller(c, env, config=tune.config_from_params(c, params)).actuators
+        for a, b in zip(ref, got, strict=True):
+            for k in ("k1", "k2", "k3", "k4", "W1", "W3", "W4", "K_d"):
+                assert getattr(a.config, k) == getattr(b.config, k), k
+            assert b.config.m_model == pytest.approx(a.config.m_model, rel=1e-5)
+            if c == "blf_dsc":
+                assert b.config.k_theta == pytest.approx(a.config.k_theta, rel=1e-12)
+                assert b.config.tau == a.config.tau
+
+
+def test_resume_accepts_a_study_made_before_a_settings_field_existed(tmp_path):
+    box = tune.load_box("pi")
+    meta = tune._meta("pi", "ideal", 0, SETTINGS, box, {})
+    old = json.loads(json.dumps(meta))
+    del old["settings"]["warm_start"]
+    study = tune._open_study(tmp_path / "pi.journal", "pi-ideal", meta, resume=False)
+    study.set_user_attr("meta", old)
+    tune._open_study(tmp_path / "pi.journal", "pi-ideal", meta, resume=True)
+    import dataclasses
+
+    other = tune._meta("pi", "ideal", 0, dataclasses.replace(SETTINGS, warm_start=True), box, {})
+    with pytest.raises(ValueError, match="other settings"):
+        tune._open_study(tmp_path / "pi.journal", "pi-ideal", other, resume=True)

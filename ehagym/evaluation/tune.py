@@ -241,6 +241,8 @@ class TuneSettings:
         An edge hit: within this share of the log box width of an edge [-].
     flat_tol : float
         An edge hit is flat when the 2x-inward value re-scores within this share [-].
+    warm_start : bool
+        Slot 0 is the controller's default config (:func:`default_params`) instead of a draw.
     """
 
     episode_length: float = 2.0
@@ -259,6 +261,7 @@ class TuneSettings:
     fail_cost: float = 1000.0
     edge_tol: float = 0.02
     flat_tol: float = 0.02
+    warm_start: bool = False
 
     def __post_init__(self) -> None:
         f = {x.name: getattr(self, x.name) for x in dataclasses.fields(self)}
@@ -272,6 +275,9 @@ class TuneSettings:
                          ("batch", 0)):
             if not (isinstance(f[name], int) and not isinstance(f[name], bool) and f[name] >= lo):
                 raise ValueError(f"tune.{name} must be an int >= {lo}, got {f[name]!r}")
+        for name in ("corners", "warm_start"):
+            if not isinstance(f[name], bool):
+                raise ValueError(f"tune.{name} must be true or false, got {f[name]!r}")
         if self.transient >= min(self.episode_length, self.rescore_length):
             raise ValueError(f"tune.transient ({self.transient} s) must be shorter than the episodes")
 
@@ -366,6 +372,47 @@ def _default_k_theta(controller: str) -> list[list[float]]:
     cfgs = load_config(cfg_cls, None, default_file, ENV_ID)
     per = cfgs[1:] if len(cfgs) > 1 else cfgs[:1] * 2
     return [[float(v) for v in c.k_theta] for c in per[:2]]
+
+
+def default_params(controller: str, box: Box) -> dict[str, Any]:
+    """The point of ``box`` that is ``controller``'s default arm config (the warm start).
+
+    ``m_model`` is ``paper`` when the default leaves it unset, ``reflected`` when it holds the
+    reflected masses (to 1e-5); ``tau`` its common value; ``k_theta_scale`` 1.
+
+    Raises
+    ------
+    ValueError
+        If the default is not a point of the box (a value outside it, or unequal ``tau``).
+    """
+    from agents.base import _lookup, load_config
+
+    _, cfg_cls, default_file = _lookup(controller)
+    cfgs = load_config(cfg_cls, None, default_file, ENV_ID)
+    base, per = cfgs[0], (cfgs[1:] or cfgs[:1] * 2)[:2]
+    out: dict[str, Any] = {}
+    for name, spec in box.params.items():
+        if name == "m_model":
+            ms = [c.m_model for c in per]
+            if all(m is None for m in ms):
+                out[name] = "paper"
+            elif all(m is not None for m in ms) and np.allclose(ms, _reflected(), rtol=1e-5):
+                out[name] = "reflected"
+            else:
+                raise ValueError(f"{controller}: default m_model {ms} is neither 'paper' nor 'reflected'")
+        elif name == "tau":
+            if len(set(base.tau)) != 1:
+                raise ValueError(f"{controller}: default tau {base.tau} is not one value")
+            out[name] = float(base.tau[0])
+        elif name == "k_theta_scale":
+            out[name] = 1.0
+        else:
+            out[name] = float(getattr(base, name))
+        v = out[name]
+        if "choices" not in spec and not spec["low"] <= v <= spec["high"]:
+            raise ValueError(f"{controller}: default {name} = {v} is outside the box "
+                             f"[{spec['low']}, {spec['high']}]")
+    return out
 
 
 def config_from_params(controller: str, params: Mapping[str, Any]) -> dict[str, Any]:
@@ -538,8 +585,14 @@ def _open_study(path: Path, name: str, meta: Mapping[str, Any], resume: bool) ->
     storage = _storage(path)
     if resume and path.exists():
         study = optuna.load_study(study_name=name, storage=storage)
-        old = study.user_attrs.get("meta")
-        if json.loads(json.dumps(old)) != json.loads(json.dumps(meta)):
+        old = json.loads(json.dumps(study.user_attrs.get("meta")))
+        new = json.loads(json.dumps(meta))
+        # a settings field added since the study was made matches when it keeps its default
+        defaults = dataclasses.asdict(TuneSettings())
+        for k in set(new["settings"]) - set(old.get("settings", {})):
+            if new["settings"][k] == defaults[k]:
+                del new["settings"][k]
+        if old != new:
             raise ValueError(f"--resume: the study in {path} was made with other settings "
                              f"({old}); this run has {dict(meta)}")
         return study
@@ -758,6 +811,8 @@ def _run_trials(study: Any, ev: _Evaluator, box: Box, train: Sequence[Plant], n_
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     dists = box.distributions()
     done, stale = _slots(study)
+    if ev.settings.warm_start and 0 not in stale:
+        stale[0] = default_params(ev.controller, box)
     bar = None
     if progress:
         from tqdm.auto import tqdm
