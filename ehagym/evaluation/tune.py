@@ -385,11 +385,12 @@ def default_params(controller: str, box: Box) -> dict[str, Any]:
     ValueError
         If the default is not a point of the box (a value outside it, or unequal ``tau``).
     """
-    from agents.base import _lookup, load_config
-
-    _, cfg_cls, default_file = _lookup(controller)
-    cfgs = load_config(cfg_cls, None, default_file, ENV_ID)
-    base, per = cfgs[0], (cfgs[1:] or cfgs[:1] * 2)[:2]
+    env = make_env(ENV_ID, {})
+    try:  # the configs the controller is built with on the nominal arm (per actuator)
+        per = [a.config for a in registry.make_controller(controller, env).actuators[:2]]
+    finally:
+        env.close()
+    base = per[0]
     out: dict[str, Any] = {}
     for name, spec in box.params.items():
         if name == "m_model":
