@@ -13,9 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+import optuna  # noqa: E402, F401
 import pytest
-
-optuna = pytest.importorskip("optuna")
 
 from ehagym.cli import main  # noqa: E402
 from ehagym.evaluation import tune  # noqa: E402
@@ -217,6 +216,8 @@ def test_warm_start_slot_0_is_the_default_config(tmp_path):
     tune.run_study("pi", "ideal", 2, 0, tmp_path, settings=st, progress=False)
     trials = tune.study_trials(tmp_path, "pi", "ideal")
     assert trials[0][0] == {"k_p": 100.0, "k_i": 15.0}  # configs/controllers/pi.yaml
+    # the paper's PI finishes both plants: its score is that of finished plants, below a failure's
+    assert 0.0 < trials[0][1] < SETTINGS.fail_cost
     assert trials[1][0] != trials[0][0]
     env = gym.make("ehagym/HydraulicArm-v0")
     env.reset(seed=0)

@@ -57,6 +57,10 @@ class ControllerEntry:
     spec: Any
     config: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        if self.kind not in ("spec", "object"):
+            raise ValueError(f"ControllerEntry.kind must be 'spec' or 'object', got {self.kind!r}")
+
     def fingerprint(self) -> str:
         """Content hash of the controller: its config and every file it is built from."""
         if self.kind == "object":

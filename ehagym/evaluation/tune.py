@@ -521,7 +521,7 @@ class _Evaluator:
         """``{label: score}`` of each config on ``plants`` (episodes of ``length`` s)."""
         tasks = [
             EpisodeTask(ENV_ID, self.env_kwargs(p, length),
-                        ControllerEntry(label, "agent", self.controller, cfg), p.seed,
+                        ControllerEntry(label, "spec", self.controller, cfg), p.seed,
                         self.settings.transient, None)
             for label, cfg in configs.items() for p in plants
         ]
