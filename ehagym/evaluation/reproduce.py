@@ -50,8 +50,9 @@ __all__ = [
 ]
 
 ENV_ID = "ehagym/HydraulicArm-v0"
-#: Controllers of the reproduction (``blf_dsc`` is the tuned proposed controller).
-CONTROLLERS = ("pi", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper")
+#: Controllers of the reproduction: ``pi`` with the paper's gains (the paper's baseline) and
+#: ``pi_tuned`` beside it, ``blf_dsc`` the tuned proposed controller (see :data:`TUNED_STUDIES`).
+CONTROLLERS = ("pi", "pi_tuned", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper")
 ARMS = ("upper", "fore")
 #: Episode length [s] (about 7 periods of the 0.7 Hz upper-arm reference) and metric transient [s].
 EPISODE_LENGTH = 10.0
@@ -114,8 +115,8 @@ PAPER_TABLE2: dict[str, dict[str, dict[str, float]]] = {
     },
 }
 #: Which paper column each simulated controller is compared with.
-PAPER_COLUMN = {"pi": "PI", "qlf_dob": "QLFDOB", "qlf_dob_matched": "QLFDOB", "blf_dsc": "Proposed",
-                "blf_dsc_paper": "Proposed", "blf_dsc_bench": "Proposed"}
+PAPER_COLUMN = {"pi": "PI", "pi_tuned": "PI", "qlf_dob": "QLFDOB", "qlf_dob_matched": "QLFDOB",
+                "blf_dsc": "Proposed", "blf_dsc_paper": "Proposed", "blf_dsc_bench": "Proposed"}
 
 
 def table2(result: EvaluationResult) -> dict[str, dict[str, dict[str, float | None]]]:
