@@ -1,0 +1,14 @@
+# qlf_dob tuned by `ehagym tune` (setting ideal, 200 trials, seed 0); study in qlf_dob.study.json
+controller: qlf_dob
+k1: 1271.2305721473642
+k2: 69.01897550773329
+k3: 373.4459644562989
+k4: 1234.7754556524828
+W1: 0.016831722502298047
+W3: 17114.34058337257
+W4: 7161.994663849426
+K_d: 9.595937116368196
+m_model: null
+per_actuator:
+- m_model: 256.69635487546986
+- m_model: 50.24690512539568
