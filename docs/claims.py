@@ -57,6 +57,7 @@ NAMES = {
 }
 DESCR = {
     "pi": "(k_p = 100, k_i = 15)",
+    "pi_tuned": "(the same tuning protocol as the other laws)",
     "qlf_dob": "(eq. (23), tuned)",
     "qlf_dob_matched": "(BLF-DSC's poles)",
     "blf_dsc": "(proposed, tuned)",
