@@ -1,9 +1,11 @@
 """Paper scenario on ``ehagym/HydraulicArm-v0`` (nominal, 3 s, metrics after 0.5 s), and the ablations
 of the arm's model mass and of the chatter terms of the arm tuning score (docs/controllers.md).
 
-TV(u) is the total variation of the valve command per second, ``sum |u_k - u_{k-1}| / T`` [V/s];
-x3bar extremes and the saturation share are over the whole episode. ``blf_dsc_bench`` runs with
-``sensors="encoder8bit"``, every other row with ideal sensors.
+Every run goes through the one episode loop (:func:`ehagym.evaluation.episode.run_controller`)
+and the metrics of :mod:`ehagym.evaluation.metrics`: TV(u) is their total variation of the valve
+voltage per second, ``sum |u_k - u_{k-1}| / T`` [V/s]; TV(u), x3bar extremes and the saturation
+share are over the whole episode. ``blf_dsc_bench`` runs with ``sensors="encoder8bit"``, every
+other row with ideal sensors.
 
 Usage: ``python benchmarks/arm_table.py``; writes ``benchmarks/results/study_arm.json``.
 ``python benchmarks/arm_table.py eha``: the same columns on ``ehagym/EHA-v0`` (the single EHA,
@@ -17,9 +19,38 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT.parent))
 
-from tune_arm import env_kw, rollout  # noqa: E402
+from ehagym.evaluation.cases import ARM_ENV_ID  # noqa: E402
+from ehagym.evaluation.episode import run_controller  # noqa: E402
+from ehagym.evaluation.metrics import actuator_metrics, bound_excursion, saturation_fraction  # noqa: E402
+from ehagym.physics.params import EHAParams  # noqa: E402
+
+#: valve voltage limit of both envs' actuators (Table I) [V]
+U_MAX = EHAParams().u_max
+
+
+def env_kw(name: str) -> dict:
+    """Env arguments of the row of ``name`` (``blf_dsc_bench``: the bench's 8-bit encoder)."""
+    return {"sensors": "encoder8bit"} if name == "blf_dsc_bench" else {}
+
+
+def rollout(name: str, config: dict | None, T: float = 2.0, seed: int = 0, env_id: str = ARM_ENV_ID,
+            **env_kwargs) -> dict:
+    """One episode (default: the nominal arm); metrics per actuator (m, Pa, V/s)."""
+    out = run_controller(env_id, name, seed=seed, config=config,
+                         env_kwargs={"episode_length": T, **env_kwargs})
+    r = out.result
+    if r.status != "ok":
+        return {"failed": True, "reason": r.termination_reason or r.reason, "steps": r.n_steps}
+    win, whole = r.actuators, actuator_metrics(out.trace, transient=0.0)
+    return {"failed": False, "e_max": [a.e_max for a in win], "sigma_e": [a.sigma_e for a in win],
+            "mu_e": [a.mu_e for a in win], "x3bar_max": [a.x3bar_max for a in whole],
+            "x3bar_min": [a.x3bar_min for a in whole],
+            "x3bar_over_bar": (bound_excursion(out.trace) * 1e-5).tolist(),
+            "e_max_all": [a.e_max for a in whole], "tv_u": [a.u_total_variation for a in whole],
+            "u_sat": saturation_fraction(out.trace, [U_MAX] * len(win)).tolist()}
+
 
 NAMES = ["pi", "pi_tuned", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper", "qlf_dob_paper",
          "blf_dsc_bench"]

@@ -1,7 +1,9 @@
 """Measurements behind docs/controllers.md: results table, ablations, adaptation, barrier scenario.
 
-Single EHA on the closed loop of ``tests/eha_loop.py`` (RK4 sub-step 2e-5 s, 1 ms control
-period, input held, ideal sensors unless stated), paper sine and load, metrics after 0.5 s.
+Single EHA on the study case of :func:`ehagym.evaluation.cases.eha_case` (``ehagym/EHA-v0``,
+RK4 sub-step 2e-5 s, 1 ms control period, input held, ideal sensors, start at rest), paper sine and
+load, through the one episode loop (:func:`ehagym.evaluation.episode.run_controller`); metrics of
+:mod:`ehagym.evaluation.metrics` over t >= 0.5 s.
 
 Usage: ``python benchmarks/controller_study.py [table|ablation|adaptation|barrier|units ...]``;
 writes ``benchmarks/results/study_<part>.json`` and prints markdown tables.
@@ -17,11 +19,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-
-from eha_loop import metrics, paper_reference, run_eha  # noqa: E402
+sys.path.insert(0, str(ROOT))
 
 from agents.base import build_controller  # noqa: E402
+from ehagym.evaluation.cases import EHA_ENV_ID, eha_case, load_pulse  # noqa: E402
+from ehagym.evaluation.episode import run_controller  # noqa: E402
+from ehagym.evaluation.metrics import actuator_metrics, bound_excursion, saturation_fraction  # noqa: E402
 from ehagym.physics.params import EHAParams  # noqa: E402
 
 NOMINAL = EHAParams()
@@ -33,31 +36,34 @@ OUT = ROOT / "benchmarks" / "results"
 
 
 def evaluate(name, config=None, plant=NOMINAL, T=3.0, k_c1=1e-3, bounds=BOUNDS, load=None, ref=None):
-    """Metrics (mm, bar) of one run; ``failed`` if the loop leaves +-20 mm or goes non-finite."""
+    """Metrics (mm, bar) of one run, and its outcome (trace, controller log).
+
+    ``failed``: the controller or the plant broke, the env ended the episode (end stop,
+    cavitation), or the error left +-20 mm. ``load`` and ``ref`` are env load / reference specs.
+    """
     ctrl = build_controller(name, [NOMINAL], 1e-3, config=config, k_c1=k_c1, x3bar_bounds=bounds)
-    kw = {}
+    kw = {"params": plant}
     if load is not None:
         kw["load"] = load
     if ref is not None:
         kw["reference"] = ref
-    try:
-        out = run_eha(ctrl, plant=plant, T=T, **kw)
-    except FloatingPointError:
-        return {"failed": True}, None, ctrl
-    m = metrics(out)
-    z1 = np.abs(out["e"])
+    out = run_controller(EHA_ENV_ID, ctrl, env_kwargs=eha_case(T, **kw))
+    if out.trace is None or not out.result.actuators:
+        return {"failed": True, "reason": out.result.reason}, out
+    m, whole = out.result.actuators[0], actuator_metrics(out.trace, transient=0.0)[0]
     res = {
-        "e_max": m["e_max"] * 1e3, "sigma_e": m["sigma_e"] * 1e3, "mu_e": m["mu_e"] * 1e3,
-        "x3bar_max": m["x3bar_max"] * 1e-5, "x3bar_min": m["x3bar_min"] * 1e-5,
-        "e_max_all": m["e_max_all"] * 1e3, "u_sat": float(np.mean(np.abs(out["u"]) > 0.999 * NOMINAL.u_max)),
-        "z1_over_kc1": float(np.max(z1) / k_c1),
-        "x3bar_over": float(max(out["x3bar"].max() - bounds[1], bounds[0] - out["x3bar"].min(), 0.0) * 1e-5),
-        "x3bar_over_after_0.5s": float(
-            max(m["x3bar_max"] - bounds[1], bounds[0] - m["x3bar_min"], 0.0) * 1e-5),
-        "z1_over_kc1_after_0.5s": float(m["e_max"] / k_c1),
-        "failed": bool(m["e_max_all"] > 0.02 or not math.isfinite(m["e_max"])),
+        "e_max": m.e_max * 1e3, "sigma_e": m.sigma_e * 1e3, "mu_e": m.mu_e * 1e3,
+        "x3bar_max": m.x3bar_max * 1e-5, "x3bar_min": m.x3bar_min * 1e-5,
+        "e_max_all": whole.e_max * 1e3,
+        "u_sat": float(saturation_fraction(out.trace, [NOMINAL.u_max])[0]),
+        "z1_over_kc1": float(whole.e_max / k_c1),
+        "x3bar_over": float(bound_excursion(out.trace, bounds)[0] * 1e-5),
+        "x3bar_over_after_0.5s": float(max(m.x3bar_max - bounds[1], bounds[0] - m.x3bar_min, 0.0) * 1e-5),
+        "z1_over_kc1_after_0.5s": float(m.e_max / k_c1),
+        "failed": bool(out.result.status != "ok" or whole.e_max > 0.02 or not math.isfinite(m.e_max)),
+        "reason": out.result.reason,
     }
-    return res, out, ctrl
+    return res, out
 
 
 def fmt(r):
@@ -80,7 +86,7 @@ def part_table():
     for pn, plant in plants.items():
         print(f"\n#### plant {pn}\n\n| controller {HEAD}\n|---|---|---|---|---|---|---|")
         for n in names:
-            r, _, _ = evaluate(n, plant=plant)
+            r, _ = evaluate(n, plant=plant)
             res[f"{pn}/{n}"] = r
             print(f"| {n} {fmt(r)}")
     return res
@@ -119,7 +125,7 @@ def part_ablation():
         if over.get("W4") == "W3":
             over["W4"] = base.W3
         for pn, plant in (("nominal", NOMINAL), ("theta_max", NOMINAL.with_theta(THETA_MAX))):
-            r, _, _ = evaluate("blf_dsc", config=over, plant=plant)
+            r, _ = evaluate("blf_dsc", config=over, plant=plant)
             res[f"{label}/{pn}"] = r
             print(f"| {label} | {pn} {fmt(r)}")
     return res
@@ -138,9 +144,9 @@ def part_units():
     over = {"length_unit": "m", "pressure_unit": "Pa", "W3": base.W3 * a * a / (p * p),
             "k_theta": [k * a * a for k in kt],
             "sigma_eps": [base.sigma_eps[0] * a, base.sigma_eps[1] * a, base.sigma_eps[2] * p]}
-    r_mm, _, _ = evaluate("blf_dsc")
-    r_si, _, _ = evaluate("blf_dsc", config=over)
-    r_raw, _, _ = evaluate("blf_dsc", config={"length_unit": "m", "pressure_unit": "Pa"})
+    r_mm, _ = evaluate("blf_dsc")
+    r_si, _ = evaluate("blf_dsc", config=over)
+    r_raw, _ = evaluate("blf_dsc", config={"length_unit": "m", "pressure_unit": "Pa"})
     print(f"| units {HEAD}\n|---|---|---|---|---|---|---|")
     print("| mm, MPa (tuned)", fmt(r_mm))
     print("| m, Pa, weights converted", fmt(r_si))
@@ -164,9 +170,9 @@ def part_adaptation():
     print("|---|---|---|---|---|---|---|---|")
     for th_true in corners:
         plant = NOMINAL.with_theta(th_true)
-        r_on, _, c_on = evaluate("blf_dsc", {"theta_init": "config"}, plant=plant, T=5.0)
-        r_off, _, _ = evaluate("blf_dsc", {"adapt": False, "theta_init": "config"}, plant=plant, T=5.0)
-        lg = c_on.log()
+        r_on, o_on = evaluate("blf_dsc", {"theta_init": "config"}, plant=plant, T=5.0)
+        r_off, _ = evaluate("blf_dsc", {"adapt": False, "theta_init": "config"}, plant=plant, T=5.0)
+        lg = o_on.log
         th = np.stack([lg[f"theta_hat{i}"][:, 0] for i in range(1, 5)], axis=1)
         e0 = _ratio(THETA0) / _ratio(th_true) - 1.0
         e5 = _ratio(th[-1]) / _ratio(th_true) - 1.0
@@ -192,8 +198,7 @@ def part_barrier():
     # A: a margin bound inside Remark 4 (upper load-pressure bound 30 bar) on the paper's scenario
     tight = (lo + 1e5, 30e5)
     # B: a load pulse near the power limit: +250 N for 0.3 s at t = 1.2 s on top of the paper's load
-    def pulse(t):
-        return 300.0 + 100.0 * math.sin(2 * math.pi * t) + (250.0 if 1.2 <= t < 1.5 else 0.0)
+    pulse = load_pulse(250.0, 1.2, 1.5)
     scen = {
         "A: x3bar <= 30 bar (margin bound), paper scenario, k_c1 = 5 mm": {"bounds": tight, "k_c1": 5e-3},
         "A': same, k_c1 = 1 mm": {"bounds": tight},
@@ -204,7 +209,7 @@ def part_barrier():
     print("|---|---|---|---|---|---|---|---|")
     for sn, kw in scen.items():
         for n in ("qlf_dob_matched", "blf_dsc"):
-            r, _, _ = evaluate(n, T=3.0, **kw)
+            r, _ = evaluate(n, T=3.0, **kw)
             res[f"{sn}/{n}"] = r
             if "e_max" not in r:
                 print(f"| {sn} | {n} | diverged | | | | | |")
@@ -221,4 +226,3 @@ if __name__ == "__main__":
     for p in parts:
         res = globals()[f"part_{p}"]()
         (OUT / f"study_{p}.json").write_text(json.dumps(res, indent=2, default=float))
-    _ = paper_reference

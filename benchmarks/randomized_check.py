@@ -1,5 +1,7 @@
 """Randomized plants: every controller on both envs, 5 seeds, 3 s; failures, errors and TV(u).
 
+The runs of ``arm_table.rollout`` (the one episode loop and the package's metrics).
+
 Usage: ``python benchmarks/randomized_check.py``; writes ``benchmarks/results/study_randomized.json``.
 """
 
@@ -14,7 +16,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-from tune_arm import rollout  # noqa: E402
+from arm_table import rollout  # noqa: E402
 
 NAMES = ["pi", "qlf_dob", "qlf_dob_matched", "blf_dsc"]
 ENVS = ["ehagym/EHA-v0", "ehagym/HydraulicArm-v0"]

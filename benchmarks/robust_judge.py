@@ -2,11 +2,13 @@
 
 Usage: ``python benchmarks/robust_judge.py NAME PRESET FIRST_SEED N [CONFIG_JSON [LABEL]]`` with PRESET
 ``default`` (``randomize=True``) or ``paper_bounds``; 3 s episodes of ``ehagym/HydraulicArm-v0``,
-default termination. Per episode: the feasibility margin (feasible: ``>= 0``), how it ended, and
-over ``t >= 0.5 s`` per actuator the RMS error [mm] and the fraction of periods with
-``|e| >= k_c1``, over ``0-0.5 s`` the same fraction, and whether ``x3bar`` stayed inside
-``x3bar_bounds`` over the first 50 ms. Writes ``benchmarks/results/judge_<NAME>_<PRESET>_<FIRST>.json``
-(``judge_<LABEL>_...`` with a label; atomically) and prints a summary.
+default termination, through the one episode loop (:func:`ehagym.evaluation.episode.run_controller`).
+Per episode: the feasibility margin (feasible: ``>= 0``), how it ended, and per actuator the
+metrics of :mod:`ehagym.evaluation.metrics`: the RMS error [mm] and the share of periods with
+``|e| >= k_c1`` over the window ``t >= 0.5 s``, the same share over the start ``t < 0.5 s``, and
+whether ``x3bar`` stayed inside ``x3bar_bounds`` over the first 50 ms. Writes
+``benchmarks/results/judge_<NAME>_<PRESET>_<FIRST>.json`` (``judge_<LABEL>_...`` with a label;
+atomically) and prints a summary.
 """
 
 from __future__ import annotations
@@ -16,47 +18,40 @@ import os
 import sys
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
-import ehagym  # noqa: F401
-from agents.base import make_controller
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ehagym.evaluation.cases import ARM_ENV_ID  # noqa: E402
+from ehagym.evaluation.episode import run_controller  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results"
 JUDGING = range(5000, 5200)
 
 
+def _record(seed: int, out) -> dict:
+    """The judge's row of one episode."""
+    r, tr, acts = out.result, out.trace, out.result.actuators
+    reason = r.termination_reason if r.terminated else (r.reason if r.status != "ok" else None)
+    start_ok = tr is not None and bool(np.all(tr.x3bar_upper[:50] < 0) and np.all(tr.x3bar_lower[:50] < 0))
+    return {
+        "seed": seed, "feasibility_margin": r.feasibility_margin,
+        "failed": r.status != "ok", "reason": reason, "t_end": r.n_steps * 1e-3,
+        "rms_mm": [a.rmse * 1e3 for a in acts] if acts else None,
+        "z1_violation": [a.z1_violation_fraction for a in acts] if acts else None,
+        "z1_violation_start": [a.z1_violation_fraction_start for a in acts] if acts else None,
+        "startup_in_bounds": start_ok,
+        "x3bar_max_bar": None if tr is None else (tr.x3bar.max(axis=0) / 1e5).tolist(),
+    }
+
+
 def run(name: str, preset: str, first: int, n: int, config: dict | None = None) -> dict:
     """Episodes ``first .. first + n - 1``; returns the per-episode records and the summary."""
     rand = True if preset == "default" else preset
-    env = gym.make("ehagym/HydraulicArm-v0", randomize=rand, episode_length=3.0)
-    ctrl = make_controller(name, env, config=config, log_signals=False)
-    kc = env.unwrapped.k_c1
-    rows = []
-    for seed in range(first, first + n):
-        obs, info = env.reset(seed=seed)
-        ctrl.reset()
-        lo, hi = env.unwrapped.x3bar_bounds
-        E, X, end = [], [], None
-        while True:
-            act, _ = ctrl.predict(obs)
-            obs, _, term, trunc, info = env.step(act)
-            E.append(info["e"].copy())
-            X.append(info["x3bar"].copy())
-            if term or trunc:
-                end = info.get("termination_reason") if term else None
-                break
-        E, X = np.array(E), np.array(X)
-        w, s = E[500:], E[:500]
-        rows.append({
-            "seed": seed, "feasibility_margin": float(info["feasibility_margin"]),
-            "failed": end is not None, "reason": end, "t_end": float(info["t"]),
-            "rms_mm": (np.sqrt((w ** 2).mean(0)) * 1e3).tolist() if len(w) else None,
-            "z1_violation": (np.abs(w) >= kc).mean(0).tolist() if len(w) else None,
-            "z1_violation_start": (np.abs(s) >= kc).mean(0).tolist(),
-            "startup_in_bounds": bool(np.all((X[:50] > lo) & (X[:50] < hi))),
-            "x3bar_max_bar": (X.max(0) / 1e5).tolist(),
-        })
+    kw = {"randomize": rand, "episode_length": 3.0}
+    rows = [_record(seed, run_controller(ARM_ENV_ID, name, seed=seed, config=config, env_kwargs=kw))
+            for seed in range(first, first + n)]
     return {"controller": name, "preset": preset, "config": config, "episodes": rows,
             "summary": summarize(rows)}
 

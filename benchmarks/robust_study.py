@@ -19,7 +19,6 @@ its own row and its own test).
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 from pathlib import Path
@@ -30,6 +29,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from controller_study import NOMINAL, THETA_MAX, evaluate  # noqa: E402
+
+from ehagym.evaluation.cases import ARM_ENV_ID, load_pulse  # noqa: E402
+from ehagym.evaluation.episode import EpisodeOutcome, run_controller  # noqa: E402
+from ehagym.evaluation.metrics import actuator_metrics  # noqa: E402
+
+#: the randomized arm of the committed benchmark
+ARM_KWARGS = {"randomize": True, "episode_length": 3.0}
 
 OUT = ROOT / "benchmarks" / "results"
 TEN = (1007, 1012, 1034, 1043, 1063, 1065, 1071, 1082, 1088, 1092)
@@ -58,28 +64,30 @@ def _write(part: str, res: dict) -> None:
     os.replace(tmp, path)
 
 
-def _arm_run(name: str, seed: int, T: float, config: dict | None = None):
-    import gymnasium as gym
+def _arm_run(name: str, seed: int, T: float, config: dict | None = None) -> tuple[EpisodeOutcome, tuple]:
+    """The first ``T`` s of the randomized arm's episode ``seed``; the outcome and ``(t_end, reason)``.
 
-    import ehagym  # noqa: F401
-    from agents.base import make_controller
-
-    env = gym.make("ehagym/HydraulicArm-v0", randomize=True, episode_length=3.0)
+    ``reason`` is the env's termination reason, the failure reason of a broken run, or ``None``;
+    metrics over ``t >= 0.5 s``.
+    """
     if name == "blf_dsc" and config is None:
         config = dict(_BASE)
-    ctrl = make_controller(name, env, config=config)
-    obs, info = env.reset(seed=seed)
-    env.unwrapped.episode_plant = info["episode"]["plant"]
-    rows, end = [], None
-    for _ in range(int(round(T / 1e-3))):
-        a, _ = ctrl.predict(obs)
-        obs, _, term, trunc, info = env.step(a)
-        rows.append((info["t"], info["e"].copy(), info["x3bar"].copy(), a * 10.0,
-                     info["p_a"].copy() if "p_a" in info else info["measured"]["p_a"].copy()))
-        if term or trunc:
-            end = (float(info["t"]), info.get("termination_reason") if term else None)
-            break
-    return env, ctrl, rows, end
+    out = run_controller(ARM_ENV_ID, name, seed=seed, config=config, env_kwargs=ARM_KWARGS,
+                         max_steps=int(round(T / 1e-3)))
+    r = out.result
+    reason = r.termination_reason if r.terminated else (r.reason if out.trace is None else None)
+    return out, (r.n_steps * 1e-3, reason)
+
+
+def _episode_plant(seed: int) -> dict:
+    """The true plant drawn for ``seed`` (``info["episode"]["plant"]`` of the reset)."""
+    import gymnasium as gym
+
+    env = gym.make(ARM_ENV_ID, **ARM_KWARGS)
+    _, info = env.reset(seed=seed)
+    bounds = env.unwrapped.x3bar_bounds
+    env.close()
+    return {"plant": info["episode"]["plant"], "x3bar_bounds": bounds}
 
 
 def part_figure() -> dict:
@@ -92,20 +100,21 @@ def part_figure() -> dict:
     res = {}
     fig, ax = plt.subplots(4, 1, figsize=(7.5, 8.5), sharex=True)
     for name, style in (("blf_dsc_plain", "C3"), ("blf_dsc", "C0")):
-        env, ctrl, rows, end = _arm_run(name, 1092, 0.3)
-        lo, hi = env.unwrapped.x3bar_bounds
-        t = np.array([r[0] for r in rows])
-        lg = ctrl.log()
-        x3 = np.array([r[2][0] for r in rows]) / 1e5
+        out, end = _arm_run(name, 1092, 0.3)
+        tr, lg = out.trace, out.log
+        t = tr.t
+        x3 = tr.x3bar[:, 0] / 1e5
         ax[0].plot(t, x3, style, label=name)
-        ax[1].plot(t, [r[3][0] for r in rows], style)
-        ax[2].plot(t, np.abs([r[1][0] for r in rows]) * 1e3, style)
+        ax[1].plot(t, tr.u[:, 0], style)
+        ax[2].plot(t, np.abs(tr.e[:, 0]) * 1e3, style)
         ax[3].plot(t, lg["theta_hat4"][: len(t), 0] / 1e5, style)
-        e0 = np.abs([r[1][0] for r in rows])
-        res[name] = {"end": end, "u_first_8": [float(r[3][0]) for r in rows[:8]],
-                     "x3bar_max_bar": float(x3.max()), "e_max_mm": float(e0.max() * 1e3),
+        res[name] = {"end": end, "u_first_8": [float(u) for u in tr.u[:8, 0]],
+                     "x3bar_max_bar": float(x3.max()),
+                     "e_max_mm": float(actuator_metrics(tr, transient=0.0)[0].e_max * 1e3),
                      "theta_hat4_0": float(lg["theta_hat4"][0, 0])}
-    true_th4 = env.unwrapped.episode_plant["upper"]["beta_e_K_q"]
+    drawn = _episode_plant(1092)
+    hi = drawn["x3bar_bounds"][1]
+    true_th4 = drawn["plant"]["upper"]["beta_e_K_q"]
     res["true_theta4_upper"] = true_th4
     ax[0].axhline(hi / 1e5, color="k", ls="--", lw=0.8, label="x3bar bounds")
     ax[0].set_ylabel("x3bar upper arm (bar)")
@@ -133,9 +142,9 @@ def part_seeds() -> dict:
     for s in TEN:
         cells = []
         for n in names:
-            _, _, rows, end = _arm_run(n, s, 3.0)
-            w = np.array([r[1] for r in rows[500:]])
-            emax = float(np.abs(w).max() * 1e3) if len(w) else float("nan")
+            out, end = _arm_run(n, s, 3.0)
+            acts = out.result.actuators
+            emax = max(a.e_max for a in acts) * 1e3 if acts else float("nan")
             res[f"{s}/{n}"] = {"end": end, "e_max_window_mm": emax}
             cells.append(f"{end[1]} at {end[0]:.3f} s" if end and end[1] else f"{emax:.3f} mm")
         print(f"| {s} | " + " | ".join(cells) + " |")
@@ -147,9 +156,7 @@ def part_barrier() -> dict:
     lo, _ = NOMINAL.x3bar_bounds
     tight = (lo + 1e5, 30e5)
 
-    def pulse(t):
-        return 300.0 + 100.0 * math.sin(2 * math.pi * t) + (250.0 if 1.2 <= t < 1.5 else 0.0)
-
+    pulse = load_pulse(250.0, 1.2, 1.5)
     scen = {"A (x3bar <= 30 bar, k_c1 = 5 mm)": {"bounds": tight, "k_c1": 5e-3},
             "A' (same, k_c1 = 1 mm)": {"bounds": tight},
             "B (+250 N pulse, env bounds, k_c1 = 1 mm)": {"load": pulse}}
@@ -161,7 +168,7 @@ def part_barrier() -> dict:
           "|---|---|---|---|---|---|---|")
     for sn, kw in scen.items():
         for label, name, over in rows:
-            r, _, _ = evaluate(name, config=over or None, T=3.0, **kw)
+            r, _ = evaluate(name, config=over or None, T=3.0, **kw)
             res[f"{sn}/{label}"] = r
             if "e_max" not in r:
                 print(f"| {sn} | {label} | diverged | | | | |")
@@ -191,7 +198,7 @@ def part_qlf() -> dict:
           "| x3bar min (bar) | u saturated |\n|---|---|---|---|---|---|---|---|")
     for label, over in over_rows.items():
         for pn, plant in (("nominal", NOMINAL), ("theta_max", NOMINAL.with_theta(THETA_MAX))):
-            r, _, _ = evaluate("qlf_dob", config=over or None, plant=plant)
+            r, _ = evaluate("qlf_dob", config=over or None, plant=plant)
             res[f"{label}/{pn}"] = r
             if "e_max" not in r:
                 print(f"| {label} | {pn} | diverged | | | | | |")

@@ -6,16 +6,25 @@ import math
 
 import numpy as np
 import pytest
-from eha_loop import metrics, run_eha
 
 from agents.base import CONTROLLERS, Controller, build_controller
 from agents.blocks import DisturbanceObserver, DynamicSurface, ProjectedEstimator, StrictFeedback, project
+from ehagym.evaluation.cases import ARM_ENV_ID, EHA_ENV_ID, HOLD, constant_load, eha_case
+from ehagym.evaluation.episode import EpisodeOutcome, run_controller
+from ehagym.evaluation.metrics import saturation_fraction
 from ehagym.physics.params import EHAParams, ParameterError
 
 NOMINAL = EHAParams()
 THETA_MIN = (1500.0, 2e8, 5e-3, 1e5)
 THETA_MAX = (3000.0, 3e8, 6e-3, 2e5)
 THETA0 = (2000.0, 2.3e8, 5.2e-3, 1.5e5)
+
+
+def _eha(ctrl, T: float, transient: float = 0.5, **env) -> EpisodeOutcome:
+    """``ctrl`` on the single-EHA study case (:func:`ehagym.evaluation.cases.eha_case`), one episode."""
+    out = run_controller(EHA_ENV_ID, ctrl, env_kwargs=eha_case(T, **env), transient=transient)
+    assert out.trace is not None and out.log is not None, out.result.reason
+    return out
 
 
 # ---- blocks -------------------------------------------------------------------------------------
@@ -55,9 +64,7 @@ def test_observer_in_closed_loop_converges_at_rate_Kd():
     K_d = 200.0
     slow = {"k1": 20.0, "k2": 50.0, "k3": 100.0, "k4": 100.0}  # a loop slow next to K_d
     ctrl = build_controller("qlf_dob", [NOMINAL], 1e-3, config={"K_d": K_d, "do_init": "zero", **slow})
-    hold = lambda t: (0.0, 0.0, 0.0, 0.0, 0.0)  # noqa: E731
-    run_eha(ctrl, T=0.05, reference=hold, load=lambda t: 300.0)
-    d_hat = ctrl.log()["d_hat"][:, 0]
+    d_hat = _eha(ctrl, 0.05, 0.0, reference=HOLD, load=constant_load(300.0)).log["d_hat"][:, 0]
     err = np.abs(-300.0 / NOMINAL.m - d_hat)
     k = np.arange(2, 16)
     rate = -np.polyfit(k * 1e-3, np.log(err[k]), 1)[0]
@@ -165,29 +172,28 @@ def test_predict_batch_and_episode_start():
     assert a1.shape == (1,)
 
 
-# ---- closed loop on the single EHA (own loop; the env tests are below) ----------------------------
+# ---- closed loop on the single EHA (the study case of ehagym.evaluation.cases) ---------------------
 def test_pi_paper_gains_match_the_paper_range():
-    m = metrics(run_eha(build_controller("pi", [NOMINAL], 1e-3), T=2.0))
-    assert 1.5e-3 < m["e_max"] < 3.5e-3 and 0.5e-3 < m["sigma_e"] < 1.5e-3
+    m = _eha(build_controller("pi", [NOMINAL], 1e-3), 2.0).result.actuators[0]
+    assert 1.5e-3 < m.e_max < 3.5e-3 and 0.5e-3 < m.sigma_e < 1.5e-3
 
 
 def test_blf_dsc_keeps_both_barriers_on_the_nominal_eha():
     k_c1, bounds = 1e-3, (NOMINAL.x3bar_bounds[0] + 1e5, NOMINAL.x3bar_bounds[1] - 1e5)
     ctrl = build_controller("blf_dsc", [NOMINAL], 1e-3, k_c1=k_c1, x3bar_bounds=bounds)
-    out = run_eha(ctrl, T=2.0)
-    z1 = ctrl.log()["z1"][:, 0]
+    out = _eha(ctrl, 2.0)
+    z1 = out.log["z1"][:, 0]
     assert np.max(np.abs(z1)) < k_c1  # from t = 0
-    assert np.max(np.abs(out["e"])) < k_c1
-    assert bounds[0] < out["x3bar"].min() and out["x3bar"].max() < bounds[1]
+    assert np.max(np.abs(out.trace.e)) < k_c1
+    assert bounds[0] < out.trace.x3bar.min() and out.trace.x3bar.max() < bounds[1]
 
 
 def test_printed_d_hat_sign_doubles_the_load():
-    hold = lambda t: (0.0, 0.0, 0.0, 0.0, 0.0)  # noqa: E731
     errs = {}
     for sign in ("corrected", "printed"):
         ctrl = build_controller("qlf_dob", [NOMINAL], 1e-3, config={"d_hat_sign": sign})
-        out = run_eha(ctrl, T=0.3, reference=hold, load=lambda t: 300.0)
-        errs[sign] = np.abs(out["e"][-50:]).max()
+        out = _eha(ctrl, 0.3, reference=HOLD, load=constant_load(300.0))
+        errs[sign] = np.abs(out.trace.e[-50:]).max()
     assert errs["corrected"] < 1e-5 < errs["printed"]
 
 
@@ -219,9 +225,9 @@ def _ratio(th):
 
 def _adaptation_run(theta_true, adapt, T=5.0):
     ctrl = build_controller("blf_dsc", [NOMINAL], 1e-3, config={"adapt": adapt, "theta_init": "config"})
-    out = run_eha(ctrl, plant=NOMINAL.with_theta(theta_true), T=T)
-    th = np.stack([ctrl.log()[f"theta_hat{i}"][:, 0] for i in range(1, 5)], axis=1)
-    return metrics(out), th, out
+    out = _eha(ctrl, T, params=NOMINAL.with_theta(theta_true))
+    th = np.stack([out.log[f"theta_hat{i}"][:, 0] for i in range(1, 5)], axis=1)
+    return out.result.actuators[0], th, out.trace
 
 
 @pytest.mark.parametrize("theta_true", CORNERS)
@@ -240,9 +246,9 @@ def test_adaptation_identifies_the_excited_combinations(theta_true):
     assert not np.any(parked[1:])  # theta_hat2..4 not parked on a projection bound for the last second
     upper = NOMINAL.x3bar_bounds[1]
     if theta_true[0] == THETA_MIN[0]:  # b = 1500: a plant that can follow the sine inside the bounds
-        assert m_on["e_max"] <= m_off["e_max"] and m_on["sigma_e"] <= m_off["sigma_e"]
+        assert m_on.e_max <= m_off.e_max and m_on.sigma_e <= m_off.sigma_e
     else:  # b = 3000 needs more than the bounds allow at the sine's peaks: the bound is kept
-        assert out_on["x3bar"][500:].max() < upper
+        assert out_on.x3bar[500:].max() < upper
 
 
 # ---- the envs -------------------------------------------------------------------------------------
@@ -277,16 +283,16 @@ def test_tuned_law_is_unit_invariant_once_weights_are_converted():
     conv = {"length_unit": "m", "pressure_unit": "Pa", "W3": base.W3 * a * a / (p * p),
             "k_theta": [k * a * a for k in base.k_theta],
             "sigma_eps": [base.sigma_eps[0] * a, base.sigma_eps[1] * a, base.sigma_eps[2] * p]}
-    u_mm = run_eha(build_controller("blf_dsc", [NOMINAL], 1e-3), T=0.5)["u"]
-    u_si = run_eha(build_controller("blf_dsc", [NOMINAL], 1e-3, config=conv), T=0.5)["u"]
+    u_mm = _eha(build_controller("blf_dsc", [NOMINAL], 1e-3), 0.5, 0.0).trace.u
+    u_si = _eha(build_controller("blf_dsc", [NOMINAL], 1e-3, config=conv), 0.5, 0.0).trace.u
     np.testing.assert_allclose(u_si, u_mm, atol=1e-6 * NOMINAL.u_max)
 
 
 @pytest.mark.parametrize("name", ["blf_dsc_paper", "qlf_dob_paper"])
 def test_printed_gains_saturate(name):
     """NOTES: with the printed gains the law is bang-bang at +-10 V."""
-    out = run_eha(build_controller(name, [NOMINAL], 1e-3), T=1.0)
-    assert np.mean(np.abs(out["u"]) >= 0.999 * NOMINAL.u_max) > 0.9
+    out = _eha(build_controller(name, [NOMINAL], 1e-3), 1.0)
+    assert saturation_fraction(out.trace, [NOMINAL.u_max])[0] > 0.9
 
 
 #: chatter limit of the arm tests: TV(u) = sum |u_k - u_{k-1}| / T [V/s]; PI (paper gains) has 3-4 V/s,
@@ -294,25 +300,11 @@ def test_printed_gains_saturate(name):
 ARM_TV_LIMIT = 40.0
 
 
-def _arm_run(name, **env_kw):
-    import gymnasium as gym
-
-    from agents.base import make_controller
-
-    env = gym.make("ehagym/HydraulicArm-v0", episode_length=2.5, **env_kw)
-    ctrl = make_controller(name, env, log_signals=False)
-    obs, _ = env.reset(seed=0)
-    e, x3, u = [], [], []
-    done = False
-    while not done:
-        a, _ = ctrl.predict(obs)
-        obs, _, term, trunc, info = env.step(a)
-        e.append(info["e"])
-        x3.append(info["x3bar"])
-        u.append(info["u"])
-        done = term or trunc
-    assert not term
-    return env.unwrapped, np.array(e), np.array(x3), np.array(u)
+def _arm_run(name: str) -> EpisodeOutcome:
+    """``name`` on the nominal arm, 2.5 s, seed 0; metrics over the whole episode (transient 0)."""
+    out = run_controller(ARM_ENV_ID, name, env_kwargs={"episode_length": 2.5}, transient=0.0)
+    assert out.result.status == "ok", out.result.reason
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -321,32 +313,32 @@ def arm_blf_run():
 
 
 def test_blf_dsc_keeps_z1_inside_k_c1_on_the_nominal_arm(arm_blf_run):
-    env, e, _, _ = arm_blf_run
-    assert np.max(np.abs(e)) < env.k_c1  # from t = 0, both actuators
+    assert np.all(arm_blf_run.trace.z1 < 0.0)  # |e| < k_c1 from t = 0, both actuators
+
+
+def _in_bounds(trace) -> bool:
+    """``x3bar`` strictly inside the env's load-pressure bounds at every step, both actuators."""
+    return bool(np.all(trace.x3bar_upper < 0.0) and np.all(trace.x3bar_lower < 0.0))
 
 
 def test_blf_dsc_keeps_the_load_pressure_bounds_on_the_nominal_arm(arm_blf_run):
-    env, _, x3, _ = arm_blf_run
-    lo, hi = env.x3bar_bounds
-    assert lo < x3.min() and x3.max() < hi
+    assert _in_bounds(arm_blf_run.trace)
 
 
-def _tv(u, dt):
-    return np.abs(np.diff(u, axis=0)).sum(0) / (len(u) * dt)
+def _no_chatter(out: EpisodeOutcome) -> bool:
+    """TV(u) below ARM_TV_LIMIT on both actuators and no step with the valve at +-10 V."""
+    tv = [a.u_total_variation for a in out.result.actuators]
+    return bool(np.all(np.array(tv) < ARM_TV_LIMIT) and np.all(np.abs(out.trace.u) < 0.999 * 10.0))
 
 
 def test_blf_dsc_does_not_chatter_on_the_nominal_arm(arm_blf_run):
     """TV(u) below ARM_TV_LIMIT on both actuators and no saturation (a chattering tuning: 1300-3900 V/s)."""
-    env, _, _, u = arm_blf_run
-    assert np.all(_tv(u, env.dt) < ARM_TV_LIMIT)
-    assert np.all(np.abs(u) < 0.999 * 10.0)
+    assert _no_chatter(arm_blf_run)
 
 
 def test_qlf_dob_does_not_chatter_on_the_nominal_arm():
-    env, _, x3, u = _arm_run("qlf_dob")
-    lo, hi = env.x3bar_bounds
-    assert np.all(_tv(u, env.dt) < ARM_TV_LIMIT) and np.all(np.abs(u) < 0.999 * 10.0)
-    assert lo < x3.min() and x3.max() < hi
+    out = _arm_run("qlf_dob")
+    assert _no_chatter(out) and _in_bounds(out.trace)
 
 
 def test_arm_model_mass_is_the_nominal_reflected_inertia():

@@ -14,6 +14,7 @@ import pytest
 
 import ehagym  # noqa: F401  (registers the envs)
 from agents.base import make_controller
+from ehagym.evaluation.episode import run_controller
 
 DATA = Path(__file__).parent / "data" / "plain_laws_reference.json"
 ARM = "ehagym/HydraulicArm-v0"
@@ -56,28 +57,38 @@ def test_startup_excursions_of_the_default_law_are_rare():
     assert 3 * len(default) <= len(plain)
 
 
+class _Capped:
+    """``inner``'s commands clipped to ``+-cap`` V while ``t_cap[0] <= t < t_cap[1]`` (a held-back valve)."""
+
+    def __init__(self, inner, t_cap, cap: float, dt: float, u_max: float) -> None:
+        self.inner, self.t_cap, self.lim, self.dt, self.k = inner, t_cap, cap / u_max, dt, 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.k = 0
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        action, _ = self.inner.predict(obs)
+        if self.t_cap[0] <= self.k * self.dt < self.t_cap[1]:
+            action = np.clip(action, -self.lim, self.lim)
+        self.k += 1
+        return action, None
+
+
 def _windup_run(config: dict, t_cap=(0.5, 0.7), cap=0.1, T=1.2):
-    """Nominal arm, valve capped at +-cap V over t_cap by a wrapper; (recovery time [s], in bounds)."""
+    """Nominal arm, valve capped at +-cap V over t_cap; (recovery time [s], in bounds after the cap)."""
     env = gym.make(ARM, episode_length=T)
-    ctrl = make_controller("blf_dsc", env, config=config or None, log_signals=False)
-    obs, _ = env.reset(seed=0)
-    lo, hi = env.unwrapped.x3bar_bounds
-    u_max = env.unwrapped.nominal_actuator_params[0].u_max
-    e, x3 = [], []
-    for k in range(int(round(T / 1e-3))):
-        action, _ = ctrl.predict(obs)
-        if t_cap[0] <= k * 1e-3 < t_cap[1]:
-            action = np.clip(action, -cap / u_max, cap / u_max)
-        obs, _, term, _, info = env.step(action)
-        assert not term
-        e.append(np.abs(info["e"]).max())
-        x3.append(info["x3bar"].copy())
+    inner = make_controller("blf_dsc", env, config=config or None, log_signals=False)
+    capped = _Capped(inner, t_cap, cap, 1e-3, env.unwrapped.nominal_actuator_params[0].u_max)
+    out = run_controller(ARM, capped, env_kwargs={"episode_length": T}, transient=0.0)
+    assert out.result.status == "ok", out.result.reason
+    tr = out.trace
+    e = np.abs(tr.e).max(axis=1)
     k1 = int(round(t_cap[1] / 1e-3))
-    e_after, x3_after = np.array(e[k1:]), np.array(x3[k1:])
-    assert np.array(e[k1 - 50:k1]).max() > 5e-3  # the cap does cost tracking
-    late = np.nonzero(e_after >= 1e-3)[0]
+    assert e[k1 - 50:k1].max() > 5e-3  # the cap does cost tracking
+    late = np.nonzero(e[k1:] >= 1e-3)[0]
     recovery = (late[-1] + 1) * 1e-3 if len(late) else 0.0
-    return recovery, bool(np.all((x3_after > lo) & (x3_after < hi)))
+    return recovery, bool(np.all(tr.x3bar_upper[k1:] < 0.0) and np.all(tr.x3bar_lower[k1:] < 0.0))
 
 
 def test_anti_windup_recovers_and_keeps_the_pressure_bounds():

@@ -22,6 +22,7 @@ import numpy as np
 from ehagym.evaluation.controllers import ControllerEntry, build_controller
 from ehagym.evaluation.failures import FailureAnalysis, FailureTrace, analyze_failure, failure_reason
 from ehagym.evaluation.metrics import (
+    DEFAULT_TRANSIENT,
     ActuatorMetrics,
     EpisodeTrace,
     actuator_metrics,
@@ -35,6 +36,7 @@ __all__ = [
     "EpisodeTask",
     "available_envs",
     "make_env",
+    "run_controller",
     "run_episode",
 ]
 
@@ -265,6 +267,58 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
         return _finish(run, env, ctrl, _actuator_v(env, n_act), float(uw.dt))
     finally:
         env.close()
+
+
+def run_controller(
+    env_id: str,
+    controller: Any,
+    *,
+    seed: int = 0,
+    env_kwargs: Mapping[str, Any] | None = None,
+    config: Mapping[str, Any] | None = None,
+    transient: float = DEFAULT_TRANSIENT,
+    t_end: float | None = None,
+    record: bool = True,
+    max_steps: int = 10_000_000,
+) -> EpisodeOutcome:
+    """One episode of one controller through :func:`run_episode` (the studies' and tests' entry).
+
+    Parameters
+    ----------
+    env_id : str
+        Registered env id.
+    controller : str, ControllerEntry or object
+        A registry spec (``NAME`` or ``SCHEME:PATH``), an entry, or an object with ``predict``
+        (deep-copied for the episode: its ``log()`` comes back in :attr:`EpisodeOutcome.log`).
+    seed : int
+        Episode seed.
+    env_kwargs : mapping, optional
+        Env keyword arguments (:func:`ehagym.spec.make_env` checks them).
+    config : mapping, optional
+        Config overrides of a registry spec.
+    transient, t_end : float
+        The metric window ``transient <= t <= t_end`` [s] (:mod:`ehagym.evaluation.metrics`).
+    record : bool
+        Return the trace and the controller's log.
+    max_steps : int
+        Stop after this many control steps (before the env's time limit).
+
+    Returns
+    -------
+    EpisodeOutcome
+    """
+    if isinstance(controller, ControllerEntry):
+        entry = controller
+    elif isinstance(controller, str):
+        entry = ControllerEntry(controller, "spec", controller, dict(config or {}))
+    else:
+        if config:
+            raise ValueError("config overrides go with a registry spec, not with a controller object")
+        label = str(getattr(controller, "name", type(controller).__name__))
+        entry = ControllerEntry(label, "object", controller)
+    task = EpisodeTask(env_id, dict(env_kwargs or {}), entry, int(seed), float(transient), t_end, record,
+                       int(max_steps))
+    return run_episode(task)
 
 
 class _Run:

@@ -72,7 +72,9 @@ __all__ = [
     "actuator_metrics",
     "actuator_names",
     "bootstrap_ci",
+    "bound_excursion",
     "check_metric_names",
+    "saturation_fraction",
     "summarize_values",
     "window_mask",
 ]
@@ -421,6 +423,54 @@ def episode_feasibility_margin(trace: EpisodeTrace) -> float | None:
     if fm.size == 0:
         return None
     return float(np.min(fm))
+
+
+def saturation_fraction(
+    trace: EpisodeTrace, u_max: Sequence[float], level: float = 0.999
+) -> NDArray[np.float64]:
+    """Share of the episode's steps with the valve at its limit, ``|u| >= level u_max``, per actuator.
+
+    Parameters
+    ----------
+    trace : EpisodeTrace
+        Recorded signals (the whole episode counts).
+    u_max : sequence of float
+        Valve voltage limit of each actuator [V].
+    level : float
+        Share of ``u_max`` counted as saturated [-].
+
+    Examples
+    --------
+    >>> tr = EpisodeTrace(dt=0.1, e=np.zeros((4, 1)), x3bar=np.zeros((4, 1)),
+    ...                   u=np.array([[0.0], [10.0], [-10.0], [5.0]]), v=np.array([0.5]))
+    >>> saturation_fraction(tr, [10.0]).tolist()
+    [0.5]
+    """
+    u = np.abs(np.asarray(trace.u, dtype=float))
+    return (u >= level * np.asarray(u_max, dtype=float)).mean(axis=0)
+
+
+def bound_excursion(trace: EpisodeTrace, bounds: tuple[float, float] | None = None) -> NDArray[np.float64]:
+    """Largest excursion of ``x3bar`` past ``bounds = (lo, hi)`` over the episode, per actuator [Pa].
+
+    Zero where the load pressure stayed inside the bounds. ``bounds=None``: the env's bounds, from
+    the recorded constraints ``x3bar_upper`` and ``x3bar_lower``.
+
+    Examples
+    --------
+    >>> tr = EpisodeTrace(dt=0.1, e=np.zeros((3, 1)), x3bar=np.array([[0.0], [3e6], [-1e6]]),
+    ...                   u=np.zeros((3, 1)), v=np.array([0.5]))
+    >>> bound_excursion(tr, (-2e6, 2.5e6)).tolist()
+    [500000.0]
+    """
+    if bounds is None:
+        if trace.x3bar_upper is None or trace.x3bar_lower is None:
+            raise ValueError("bound_excursion: the trace holds no x3bar constraints; give the bounds")
+        up, low = np.asarray(trace.x3bar_upper, dtype=float), np.asarray(trace.x3bar_lower, dtype=float)
+        return np.maximum(np.maximum(up.max(axis=0), low.max(axis=0)), 0.0)
+    x3 = np.asarray(trace.x3bar, dtype=float)
+    lo, hi = (float(b) for b in bounds)
+    return np.maximum(np.maximum(x3.max(axis=0) - hi, lo - x3.min(axis=0)), 0.0)
 
 
 # ---- aggregation --------------------------------------------------------------------------------
