@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,3 +40,90 @@ def test_one_episode_loop_in_the_harness():
         if ".step(" in path.read_text(encoding="utf-8"):
             callers.append(path.name)
     assert callers == ["episode.py"], callers
+
+
+# ---- one episode loop and one metrics module across the package, the benchmarks and the tests ----
+#: Files that call ``.step(`` besides the episode loop, and why (none computes a metric).
+STEP_CALLERS = {
+    "ehagym/evaluation/episode.py": "the episode loop",
+    "agents/residual/wrapper.py": "the training wrapper's own step (a Gymnasium wrapper)",
+    "benchmarks/accuracy.py": "integrator accuracy of the plant step",
+    "benchmarks/envs.py": "env step timings",
+    "benchmarks/profile_env.py": "env step profile",
+    "benchmarks/vector_ratio.py": "vector env step timings",
+    "tests/episode_fixture.py": "pins the env's episodes and rewards bit for bit (no controller)",
+    "tests/test_controllers.py": "env-API check: every controller's actions on both envs",
+    "tests/test_envs.py": "env-API checks",
+    "tests/test_fast_path.py": "numba and numpy paths step for step",
+    "tests/test_residual.py": "training wrapper checks",
+    "tests/test_robustness.py": "start-up bound checks and the recorded commands of the *_plain laws",
+    "tests/test_sensors.py": "sensor models step for step",
+    "tests/test_spec.py": "spec against keyword arguments, step for step",
+    "tests/test_vector.py": "vector env against single envs",
+    "tests/test_layout.py": "this check (the string)",
+}
+#: Scripts superseded by ``ehagym tune`` (ehagym/evaluation/tune.py), outside these rules.
+SUPERSEDED = {"benchmarks/tune_arm.py", "benchmarks/tune_controllers.py"}
+#: Formulas of the metrics (sigma_e: ``ddof=1``; TV(u): ``abs(diff(...))``; RMS: ``sqrt(mean(x**2))``).
+METRIC_FORMULAS = re.compile(
+    r"ddof\s*=\s*1|np\.abs\(np\.diff\(|np\.sqrt\(np\.mean\(|np\.sqrt\(\(\w+\s*\*\*\s*2\)"
+)
+#: Where the formulas may stand: the metrics module, and the tests that check it against them.
+FORMULA_FILES = {"ehagym/evaluation/metrics.py", "tests/test_evaluation.py", "tests/test_layout.py"}
+
+
+def _sources() -> list[Path]:
+    dirs = [ROOT / "ehagym", ROOT / "agents", ROOT / "benchmarks", ROOT / "tests"]
+    return sorted(p for d in dirs for p in d.rglob("*.py")
+                  if ".venv" not in p.parts and p.relative_to(ROOT).as_posix() not in SUPERSEDED)
+
+
+def _rel(p: Path) -> str:
+    return p.relative_to(ROOT).as_posix()
+
+
+def test_only_named_files_step_an_env():
+    """``.step(`` outside the envs and the physics: the episode loop, or a named env/timing check."""
+    callers = {_rel(p) for p in _sources() if ".step(" in p.read_text(encoding="utf-8")
+               and not _rel(p).startswith(("ehagym/envs/", "ehagym/physics/"))}
+    assert callers <= set(STEP_CALLERS), sorted(callers - set(STEP_CALLERS))
+
+
+def test_the_formula_pattern_finds_a_rollout_of_its_own():
+    """The rule below sees the formulas of a hand-written rollout."""
+    for line in ("sel.std(0, ddof=1)", "np.abs(np.diff(u, axis=0)).sum(0)", "np.sqrt((w ** 2).mean(0))",
+                 "np.sqrt(np.mean(e ** 2))"):
+        assert METRIC_FORMULAS.search(line), line
+
+
+def test_metrics_are_computed_in_the_metrics_module_only():
+    """No other file computes sigma_e, TV(u) or an RMS error: they come from ehagym.evaluation.metrics."""
+    bad = [f"{_rel(p)}: {m.group(0)}" for p in _sources() if _rel(p) not in FORMULA_FILES
+           for m in METRIC_FORMULAS.finditer(p.read_text(encoding="utf-8"))]
+    assert not bad, bad
+
+
+def _imports(text: str) -> set[str]:
+    """Top-level names of the modules a source imports."""
+    out = set()
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            out.add(node.module.split(".")[0])
+    return out
+
+
+def test_tests_and_benchmarks_do_not_import_each_other():
+    """Shared cases live in the package (ehagym.evaluation.cases) or a tests/ helper, not the other folder."""
+    mods = {d: {p.stem for p in (ROOT / d).glob("*.py")} | {d} for d in ("tests", "benchmarks")}
+    bad = []
+    for p in _sources():
+        rel, text = _rel(p), p.read_text(encoding="utf-8")
+        for mine, other in (("benchmarks", "tests"), ("tests", "benchmarks")):
+            if rel.startswith(mine + "/"):
+                own = {q.stem for q in (ROOT / mine).glob("*.py")}
+                hit = (_imports(text) - own) & mods[other]
+                if hit or re.search(rf"""sys\.path\.insert\([^)]*["']{other}["']""", text):
+                    bad.append(f"{rel}: {sorted(hit) or other}")
+    assert not bad, bad
