@@ -1,6 +1,8 @@
 """Training configs of ``ehagym train`` (``configs/rl/*.yaml``): schema, validation, overrides.
 
-A config has five sections; every unknown key raises :class:`ConfigError` listing the valid ones.
+A config has five sections; every unknown key raises :class:`ConfigError` listing the valid ones,
+and every bad value one naming the field and its allowed range (the sections are pydantic models
+on the package's settings config, :data:`ehagym.physics.params.CONFIG`).
 
 * ``algo``: ``sac`` (default), ``td3`` or ``ppo``;
 * ``env``: ``id`` and ``kwargs`` of :func:`gymnasium.make` (randomized ``ehagym/HydraulicArm-v0``);
@@ -31,12 +33,15 @@ import os
 from collections.abc import Sequence
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import yaml
 from ehagym.configs import ROOT as CONFIG_ROOT
+from pydantic import Field, ValidationInfo, field_validator
+from pydantic.dataclasses import dataclass
 
 from agents.residual.wrapper import ResidualSettings, check_disjoint
+from ehagym.physics.params import CONFIG, params_from_dict
 from ehagym.spec import SpecError, env_kwarg_names, parse_overrides, parse_value
 
 __all__ = ["ALGOS", "CONFIG_DIR", "ConfigError", "PolicySettings", "TrainConfig", "TrainSettings",
@@ -73,7 +78,11 @@ def seed_set(spec: Any, what: str) -> range | list[int]:
     )
 
 
-@dataclasses.dataclass(frozen=True)
+#: An int setting >= 1 (a bool is not an int here).
+_COUNT = {"strict": True, "ge": 1}
+
+
+@dataclass(config=CONFIG)
 class TrainSettings:
     """The run.
 
@@ -103,33 +112,42 @@ class TrainSettings:
         Output folder of the run (model, config, logs, checkpoints, curves).
     """
 
-    total_timesteps: int = 50_000
-    n_envs: int = 4
-    seed: int = 0
-    train_seeds: Any = dataclasses.field(default_factory=lambda: {"range": [100_000, 1_100_000]})
-    eval_seeds: Any = dataclasses.field(default_factory=lambda: {"range": [50_000, 50_010]})
-    eval_freq: int = 5_000
-    eval_episodes: int = 5
-    checkpoint_freq: int = 10_000
-    normalize_obs: bool = True
-    normalize_reward: bool = False
-    torch_threads: int = 1
-    out: str = "runs/residual_sac"
+    total_timesteps: int = Field(50_000, **_COUNT, description="policy decisions to train for")
+    n_envs: int = Field(4, **_COUNT, description="parallel training envs")
+    seed: int = Field(0, strict=True, ge=0, description="seed of the run")
+    train_seeds: Any = Field(default_factory=lambda: {"range": [100_000, 1_100_000]},
+                             description="episode seeds of the training envs")
+    eval_seeds: Any = Field(default_factory=lambda: {"range": [50_000, 50_010]},
+                            description="held-out episode seeds of the evaluations")
+    eval_freq: int = Field(5_000, **_COUNT, description="decisions between evaluations")
+    eval_episodes: int = Field(5, **_COUNT, description="episodes per evaluation")
+    checkpoint_freq: int = Field(10_000, **_COUNT, description="decisions between checkpoints")
+    normalize_obs: bool = Field(True, strict=True, description="VecNormalize the observations")
+    normalize_reward: bool = Field(False, strict=True, description="VecNormalize the reward")
+    torch_threads: int = Field(1, **_COUNT, description="torch threads")
+    out: str = Field("runs/residual_sac", description="output folder of the run")
 
-    def __post_init__(self) -> None:
-        for name in ("total_timesteps", "n_envs", "eval_freq", "eval_episodes", "checkpoint_freq",
-                     "torch_threads"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigError(f"train.{name} must be an int >= 1, got {v!r}")
-        tr = seed_set(self.train_seeds, "train.train_seeds")
-        ev = seed_set(self.eval_seeds, "train.eval_seeds")
-        try:
-            check_disjoint(train_seeds=tr, eval_seeds=ev)
-        except ValueError as err:
-            raise ConfigError(str(err)) from None
-        if self.eval_episodes > len(ev):
-            raise ConfigError(f"train.eval_episodes={self.eval_episodes} > {len(ev)} eval seeds")
+    @field_validator("train_seeds")
+    @classmethod
+    def _train_seeds(cls, v: Any) -> Any:
+        seed_set(v, "train.train_seeds")
+        return v
+
+    @field_validator("eval_seeds")
+    @classmethod
+    def _eval_seeds(cls, v: Any, info: ValidationInfo) -> Any:
+        ev = seed_set(v, "train.eval_seeds")
+        if "train_seeds" in info.data:
+            check_disjoint(train_seeds=seed_set(info.data["train_seeds"], "train.train_seeds"), eval_seeds=ev)
+        return v
+
+    @field_validator("eval_episodes")
+    @classmethod
+    def _eval_episodes(cls, v: int, info: ValidationInfo) -> int:
+        n = len(seed_set(info.data["eval_seeds"], "train.eval_seeds")) if "eval_seeds" in info.data else v
+        if v > n:
+            raise ValueError(f"must be at most the number of eval_seeds ({n})")
+        return v
 
     @property
     def train_seed_set(self) -> range | list[int]:
@@ -142,14 +160,14 @@ class TrainSettings:
         return list(seed_set(self.eval_seeds, "train.eval_seeds"))[: self.eval_episodes]
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class PolicySettings:
     """Network and exploration.
 
     Attributes
     ----------
-    net_arch : list of int
-        Hidden layers of the actor and the critic(s).
+    net_arch : tuple of int
+        Hidden layers of the actor and the critic(s) (a non-empty list of ints >= 1).
     log_std_init : float
         Initial log standard deviation of the Gaussian (SAC, PPO): ``-2`` gives 0.14 of ``scale``.
     zero_init_mean : bool
@@ -159,16 +177,11 @@ class PolicySettings:
         TD3: standard deviation of the Gaussian exploration noise (in units of the action range).
     """
 
-    net_arch: tuple[int, ...] = (64, 64)
-    log_std_init: float = -2.0
-    zero_init_mean: bool = True
-    action_noise: float = 0.1
-
-    def __post_init__(self) -> None:
-        arch = tuple(self.net_arch)
-        if not arch or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in arch):
-            raise ConfigError(f"policy.net_arch must be a non-empty list of ints >= 1, got {self.net_arch!r}")
-        object.__setattr__(self, "net_arch", arch)
+    net_arch: tuple[Annotated[int, Field(**_COUNT)], ...] = Field(
+        (64, 64), min_length=1, description="hidden layer sizes")
+    log_std_init: float = Field(-2.0, allow_inf_nan=False, description="initial log std of the Gaussian")
+    zero_init_mean: bool = Field(True, strict=True, description="untrained policy outputs exactly zero")
+    action_noise: float = Field(0.1, ge=0.0, allow_inf_nan=False, description="TD3 exploration noise")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -206,20 +219,12 @@ def _fields(cls: type) -> list[str]:
 
 
 def _section(cls: type, data: Any, name: str) -> Any:
+    """The settings ``cls`` of section ``name`` (errors name the field and its allowed range)."""
     if data is None:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"section {name!r} must be a mapping, got {data!r}")
-    valid = _fields(cls)
-    for k in data:
-        if k not in valid:
-            raise ConfigError(f"unknown key {k!r} in section {name!r}; valid keys are {valid}")
-    try:
-        return cls(**data)
-    except ConfigError:
-        raise
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"section {name!r}: {err}") from None
+    return params_from_dict(cls, data, where=name)
 
 
 def from_dict(data: dict[str, Any]) -> TrainConfig:

@@ -51,8 +51,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
+from pydantic import Field
+from pydantic.dataclasses import dataclass
 
 from ehagym.envs import layout
+from ehagym.physics.params import CONFIG, params_from_dict
 
 __all__ = [
     "FEATURES",
@@ -72,7 +75,11 @@ PRESSURE_FEATURES = ("p_a", "p_b")
 _I = {name: layout.NAMES.index(name) for name in layout.NAMES}
 
 
-@dataclasses.dataclass(frozen=True)
+_POS = {"gt": 0.0, "allow_inf_nan": False}
+_NONNEG = {"ge": 0.0, "allow_inf_nan": False}
+
+
+@dataclass(config=CONFIG)
 class ResidualSettings:
     """How the residual is applied and rewarded (the ``residual:`` section of a training config).
 
@@ -83,7 +90,7 @@ class ResidualSettings:
     base_config : dict or None
         Overrides of the base controller's config.
     scale : float
-        Residual authority, as a fraction of the valve range (``0.02`` = 0.2 V of 10 V).
+        Residual authority, as a fraction of the valve range (``0.02`` = 0.2 V of 10 V), in ``(0, 2]``.
     policy_period : float
         Time between residual updates [s] (held in between); a multiple of the env's ``dt``.
     include_pressures : bool
@@ -98,37 +105,20 @@ class ResidualSettings:
         Weight of ``((a - a_prev) / 2)^2``.
     """
 
-    base: str | None = "blf_dsc"
-    base_config: dict[str, Any] | None = None
-    scale: float = 0.02
-    policy_period: float = 0.01
-    include_pressures: bool = True
-    error_scale: float = 1e-3
-    error_clip: float = 10.0
-    residual_weight: float = 0.01
-    rate_weight: float = 0.01
-
-    def __post_init__(self) -> None:
-        for name in ("scale", "policy_period", "error_scale", "error_clip"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
-                raise ValueError(f"residual.{name} must be a finite number > 0, got {v!r}")
-        if self.scale > 2.0:
-            raise ValueError(f"residual.scale must be <= 2 (a fraction of the valve range), got {self.scale}")
-        for name in ("residual_weight", "rate_weight"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and np.isfinite(v) and v >= 0):
-                raise ValueError(f"residual.{name} must be a finite number >= 0, got {v!r}")
+    base: str | None = Field("blf_dsc", description="base controller (None: pure RL)")
+    base_config: dict[str, Any] | None = Field(None, description="overrides of the base controller's config")
+    scale: float = Field(0.02, **_POS, le=2.0, description="residual authority [share of the valve range]")
+    policy_period: float = Field(0.01, **_POS, description="time between residual updates [s]")
+    include_pressures: bool = Field(True, strict=True, description="chamber pressures in the observation")
+    error_scale: float = Field(1e-3, **_POS, description="tracking error normalizing the reward [m]")
+    error_clip: float = Field(10.0, **_POS, description="saturation of |e| / error_scale [-]")
+    residual_weight: float = Field(0.01, **_NONNEG, description="weight of a^2 [-]")
+    rate_weight: float = Field(0.01, **_NONNEG, description="weight of ((a - a_prev) / 2)^2 [-]")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> ResidualSettings:
-        """Build from a mapping; an unknown key raises :class:`ValueError` listing the valid ones."""
-        d = dict(d or {})
-        names = [f.name for f in dataclasses.fields(cls)]
-        bad = sorted(set(d) - set(names))
-        if bad:
-            raise ValueError(f"unknown residual key(s) {bad}; valid keys are {names}")
-        return cls(**d)
+        """Build from a mapping (errors: :class:`ehagym.spec.SpecError` naming the field and its range)."""
+        return params_from_dict(cls, dict(d or {}), where="residual")
 
 
 def n_features(n_actuators: int, include_pressures: bool) -> int:
@@ -341,7 +331,7 @@ class ResidualWrapper(gym.Wrapper):
         if settings is None or isinstance(settings, dict):
             settings = ResidualSettings.from_dict({**(settings or {}), **overrides})
         elif overrides:
-            settings = dataclasses.replace(settings, **overrides)
+            settings = ResidualSettings.from_dict({**dataclasses.asdict(settings), **overrides})
         self.settings = settings
         self.core = ResidualCore(env, settings)
         self.n_hold = self.core.n_hold

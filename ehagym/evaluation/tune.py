@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 import yaml
+from pydantic import Field, ValidationInfo, field_validator
+from pydantic.dataclasses import dataclass
 
 from ehagym import registry
 from ehagym.evaluation import executors
@@ -55,6 +57,7 @@ from ehagym.evaluation.runner import (
     make_env,
     run_episode,
 )
+from ehagym.physics.params import CONFIG, params_from_dict
 
 __all__ = [
     "ENV_ID",
@@ -204,7 +207,11 @@ def heldout_plants(n: int = 32, episode_length: float = 3.0) -> list[Plant]:
 # ---- settings, box, configs ---------------------------------------------------------------------
 
 
-@dataclasses.dataclass(frozen=True)
+_POS = {"gt": 0.0, "allow_inf_nan": False}
+_NONNEG = {"ge": 0.0, "allow_inf_nan": False}
+
+
+@dataclass(config=CONFIG)
 class TuneSettings:
     """Budget-independent settings of a study (``--set tune.<field>=value``); part of the objective.
 
@@ -246,50 +253,37 @@ class TuneSettings:
         Slot 0 is the controller's default config (:func:`default_params`) instead of a draw.
     """
 
-    episode_length: float = 2.0
-    transient: float = 0.5
-    n_random: int = 8
-    corners: bool = True
-    rescore_plants: int = 32
-    rescore_length: float = 3.0
-    top_k: int = 5
-    n_startup: int = 20
-    batch: int = 0
-    w_emax: float = 0.5
-    w_worst: float = 0.5
-    w_tv: float = 1e-3
-    w_pressure: float = 10.0
-    fail_cost: float = 1000.0
-    edge_tol: float = 0.02
-    flat_tol: float = 0.02
-    warm_start: bool = False
+    episode_length: float = Field(2.0, **_POS, description="training episode length [s]")
+    transient: float = Field(0.5, **_NONNEG, description="initial transient excluded [s]")
+    n_random: int = Field(8, strict=True, ge=0, description="random training plants")
+    corners: bool = Field(True, strict=True, description="include the corners")
+    rescore_plants: int = Field(32, strict=True, ge=1, description="held-out plants of the re-score")
+    rescore_length: float = Field(3.0, **_POS, validate_default=True,
+                                  description="held-out episode length [s]")
+    top_k: int = Field(5, strict=True, ge=1, description="best trials re-scored")
+    n_startup: int = Field(20, strict=True, ge=0, description="random trials before TPE")
+    batch: int = Field(0, strict=True, ge=0, description="slots asked together (0: the workers)")
+    w_emax: float = Field(0.5, **_NONNEG, description="weight of e_max [-]")
+    w_worst: float = Field(0.5, **_NONNEG, description="weight of the worst plant [-]")
+    w_tv: float = Field(1e-3, **_NONNEG, description="weight of TV(u) [mm per V/s]")
+    w_pressure: float = Field(10.0, **_NONNEG, description="weight of the pressure-bound share [mm]")
+    fail_cost: float = Field(1000.0, **_POS, description="cost of a failed plant [mm]")
+    edge_tol: float = Field(0.02, **_NONNEG, description="edge-hit tolerance [share of the log width]")
+    flat_tol: float = Field(0.02, **_NONNEG, description="flat edge-hit tolerance [-]")
+    warm_start: bool = Field(False, strict=True, description="slot 0 is the default config")
 
-    def __post_init__(self) -> None:
-        f = {x.name: getattr(self, x.name) for x in dataclasses.fields(self)}
-        for name in ("episode_length", "rescore_length", "fail_cost"):
-            if not (isinstance(f[name], int | float) and math.isfinite(f[name]) and f[name] > 0):
-                raise ValueError(f"tune.{name} must be a number > 0, got {f[name]!r}")
-        for name in ("transient", "w_emax", "w_worst", "w_tv", "w_pressure", "edge_tol", "flat_tol"):
-            if not (isinstance(f[name], int | float) and math.isfinite(f[name]) and f[name] >= 0):
-                raise ValueError(f"tune.{name} must be a number >= 0, got {f[name]!r}")
-        for name, lo in (("n_random", 0), ("rescore_plants", 1), ("top_k", 1), ("n_startup", 0),
-                         ("batch", 0)):
-            if not (isinstance(f[name], int) and not isinstance(f[name], bool) and f[name] >= lo):
-                raise ValueError(f"tune.{name} must be an int >= {lo}, got {f[name]!r}")
-        for name in ("corners", "warm_start"):
-            if not isinstance(f[name], bool):
-                raise ValueError(f"tune.{name} must be true or false, got {f[name]!r}")
-        if self.transient >= min(self.episode_length, self.rescore_length):
-            raise ValueError(f"tune.transient ({self.transient} s) must be shorter than the episodes")
+    @field_validator("rescore_length")
+    @classmethod
+    def _transient_shorter(cls, v: float, info: ValidationInfo) -> float:
+        tr, length = info.data.get("transient"), info.data.get("episode_length")
+        if tr is not None and length is not None and tr >= min(length, v):
+            raise ValueError(f"the transient ({tr} s) must be shorter than episode_length and rescore_length")
+        return v
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TuneSettings:
-        """Build from ``{field: value}``; unknown fields raise naming the valid ones."""
-        names = [x.name for x in dataclasses.fields(cls)]
-        bad = sorted(set(d) - set(names))
-        if bad:
-            raise ValueError(f"unknown tune setting(s) {bad}; valid settings are {names}")
-        return cls(**dict(d))
+        """Build from ``{field: value}`` (errors: :class:`ehagym.spec.SpecError` naming the field)."""
+        return params_from_dict(cls, dict(d), where="tune")
 
 
 @dataclasses.dataclass(frozen=True)
