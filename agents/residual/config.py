@@ -22,7 +22,7 @@ No torch or SB3 import here.
 ...     load_config(CONFIG_DIR / "residual_sac.yaml", ["train.total_timestep=5"])
 ... except ConfigError as err:
 ...     print(str(err)[:82])
-unknown key 'total_timestep' in section 'train'; valid keys are ['checkpoint_freq'
+unknown key 'total_timestep' in --set section 'train'; valid keys are ['checkpoint
 """
 
 from __future__ import annotations
