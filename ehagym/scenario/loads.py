@@ -2,10 +2,12 @@
 
 A scalar load spec's :meth:`Load.evaluate` returns the force [N] at times ``t`` (shape
 ``t.shape``). :class:`VectorLoad` stacks scalar specs into a vector-valued force (the arm's
-world-frame tip force ``(f_x, f_y)``, shape ``(2,) + t.shape``). Specs are frozen dataclasses;
-``to_dict`` / :func:`load_from_dict` round-trip them through plain dicts (unknown types or keys raise
-:class:`ValueError` naming them). Random specs (:class:`RandomLoad`) are distributions whose
-``sample(rng)`` returns a concrete spec; concrete specs return themselves.
+world-frame tip force ``(f_x, f_y)``, shape ``(2,) + t.shape``). Specs are frozen pydantic
+dataclasses (the range of each field in its type; :data:`ehagym.physics.params.CONFIG`);
+``to_dict`` / :func:`load_from_dict` round-trip them through plain dicts (unknown types or keys
+and bad values raise :class:`ehagym.physics.params.SpecError` naming them). Random specs
+(:class:`RandomLoad`) are distributions whose ``sample(rng)`` returns a concrete spec; concrete
+specs return themselves.
 
 Sign conventions
 ----------------
@@ -24,12 +26,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, ClassVar
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field, field_validator, model_validator
+from pydantic.dataclasses import dataclass
 
-from ehagym.physics.params import EHAParams
+from ehagym.physics.params import CONFIG, EHAParams
 from ehagym.scenario._specs import spec_from_dict
 
 __all__ = [
@@ -48,9 +52,17 @@ __all__ = [
 
 Array = NDArray[np.float64]
 _REGISTRY: dict[str, type[Load]] = {}
+#: A finite force, time or phase; one >= 0 (the field types of the loads).
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 
 
-@dataclasses.dataclass(frozen=True)
+def _loads(values: Any) -> Any:
+    """The terms of a composite load: specs (or their dicts) as loads."""
+    return tuple(load_from_dict(x) for x in values) if isinstance(values, list | tuple) else values
+
+
+@dataclass(config=CONFIG)
 class Load:
     """Base class of the load specs (see the module docstring)."""
 
@@ -61,15 +73,13 @@ class Load:
         if cls.kind:
             _REGISTRY[cls.kind] = cls
 
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not math.isfinite(v):
-                raise ValueError(f"{type(self).__name__}.{f.name} must be finite, got {v!r}")
+    @model_validator(mode="after")
+    def _checked(self) -> Load:
         self._validate()
+        return self
 
     def _validate(self) -> None:
-        """Check the fields (subclasses)."""
+        """Check what the field types do not (subclasses; the field ranges are in their types)."""
 
     @property
     def dim(self) -> int:
@@ -95,7 +105,7 @@ class Load:
         return out
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class ConstantLoad(Load):
     """Constant force.
 
@@ -106,13 +116,13 @@ class ConstantLoad(Load):
     """
 
     kind: ClassVar[str] = "constant"
-    value: float = 0.0
+    value: Finite = 0.0
 
     def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
         return np.full(np.shape(t), float(self.value))
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class SineLoad(Load):
     """Sinusoidal force ``offset + amplitude sin(2 pi frequency t + phase)``.
 
@@ -129,21 +139,17 @@ class SineLoad(Load):
     """
 
     kind: ClassVar[str] = "sine"
-    offset: float = 300.0
-    amplitude: float = 100.0
-    frequency: float = 1.0
-    phase: float = 0.0
-
-    def _validate(self) -> None:
-        if self.frequency < 0.0:
-            raise ValueError(f"SineLoad.frequency must be >= 0 Hz, got {self.frequency}")
+    offset: Finite = 300.0
+    amplitude: Finite = 100.0
+    frequency: NonNeg = 1.0
+    phase: Finite = 0.0
 
     def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
         t = np.asarray(t, dtype=float)
         return self.offset + self.amplitude * np.sin(2.0 * math.pi * self.frequency * t + self.phase)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class StepLoad(Load):
     """Force stepping from ``before`` to ``after`` at ``time``, blended over ``rise_time`` (minimum jerk).
 
@@ -158,14 +164,10 @@ class StepLoad(Load):
     """
 
     kind: ClassVar[str] = "step"
-    time: float = 5.0
-    before: float = 0.0
-    after: float = 100.0
-    rise_time: float = 0.01
-
-    def _validate(self) -> None:
-        if self.rise_time < 0.0:
-            raise ValueError(f"StepLoad.rise_time must be >= 0 s, got {self.rise_time}")
+    time: Finite = 5.0
+    before: Finite = 0.0
+    after: Finite = 100.0
+    rise_time: NonNeg = 0.01
 
     def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
         t = np.asarray(t, dtype=float)
@@ -177,7 +179,7 @@ class StepLoad(Load):
         return self.before + (self.after - self.before) * blend
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class SumLoad(Load):
     """Sum of scalar loads.
 
@@ -190,9 +192,7 @@ class SumLoad(Load):
     kind: ClassVar[str] = "sum"
     terms: tuple[Load, ...] = ()
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "terms", tuple(load_from_dict(x) for x in self.terms))
-        super().__post_init__()
+    _as_loads = field_validator("terms", mode="before")(_loads)
 
     def _validate(self) -> None:
         if any(x.dim != 1 for x in self.terms):
@@ -208,7 +208,7 @@ class SumLoad(Load):
         return SumLoad(terms=tuple(x.sample(rng) for x in self.terms))
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class RandomLoad(Load):
     """Distribution of single-EHA loads ``offset + amplitude sin(2 pi f t + phase)``, drawn per episode.
 
@@ -225,17 +225,15 @@ class RandomLoad(Load):
     """
 
     kind: ClassVar[str] = "random_sine"
-    offset: tuple[float, float] = (200.0, 400.0)
-    amplitude: tuple[float, float] = (50.0, 150.0)
-    frequency: tuple[float, float] = (0.5, 2.0)
+    offset: tuple[Finite, Finite] = (200.0, 400.0)
+    amplitude: tuple[Finite, Finite] = (50.0, 150.0)
+    frequency: tuple[NonNeg, NonNeg] = (0.5, 2.0)
 
     def _validate(self) -> None:
         for name in ("offset", "amplitude", "frequency"):
-            lo, hi = (float(v) for v in getattr(self, name))
+            lo, hi = getattr(self, name)
             if not lo <= hi:
                 raise ValueError(f"RandomLoad.{name} must be a (low, high) range, got {(lo, hi)}")
-        if self.frequency[0] < 0.0:
-            raise ValueError("RandomLoad.frequency must be >= 0 Hz")
 
     def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
         raise TypeError("RandomLoad is a distribution: call sample(rng) to get a load")
@@ -249,7 +247,7 @@ class RandomLoad(Load):
         )
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class VectorLoad(Load):
     """Vector-valued force whose components are scalar loads (the arm's tip force ``(f_x, f_y)``).
 
@@ -262,9 +260,7 @@ class VectorLoad(Load):
     kind: ClassVar[str] = "vector"
     components: tuple[Load, ...] = (ConstantLoad(), ConstantLoad())
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "components", tuple(load_from_dict(x) for x in self.components))
-        super().__post_init__()
+    _as_loads = field_validator("components", mode="before")(_loads)
 
     def _validate(self) -> None:
         if not self.components or any(c.dim != 1 for c in self.components):

@@ -1,11 +1,13 @@
 """Cylinder-position references with exact derivatives up to the fourth.
 
-Every reference is a small frozen dataclass (picklable, hashable) whose :meth:`Reference.evaluate`
-returns the array ``[y_d, y_d', y_d'', y_d''', y_d'''']`` of shape ``(5,) + t.shape`` in
-``[m, m/s, m/s^2, m/s^3, m/s^4]``, computed in closed form (no numerical differentiation; the
-backstepping controllers need ``y_d''''``). ``y_d = 0`` is mid-stroke. Each reference checks at
-construction that it stays inside the usable stroke window ``|y_d| <= half_window``
-(default ``L_max / 2 = 29 mm``, Table I) for all times, and raises :class:`ValueError` otherwise.
+Every reference is a small frozen pydantic dataclass on the package's settings config
+(:data:`ehagym.physics.params.CONFIG`; picklable, hashable; the range of each field is in its
+type) whose :meth:`Reference.evaluate` returns the array ``[y_d, y_d', y_d'', y_d''', y_d'''']``
+of shape ``(5,) + t.shape`` in ``[m, m/s, m/s^2, m/s^3, m/s^4]``, computed in closed form (no
+numerical differentiation; the backstepping controllers need ``y_d''''``). ``y_d = 0`` is
+mid-stroke. Each reference checks at construction that it stays inside the usable stroke
+window ``|y_d| <= half_window`` (default ``L_max / 2 = 29 mm``, Table I) for all times, and raises
+:class:`ValueError` otherwise.
 
 Concrete references
 -------------------
@@ -43,12 +45,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from numpy.polynomial import polynomial as _poly
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field, field_validator, model_validator
+from pydantic.dataclasses import dataclass
 
+from ehagym.physics.params import CONFIG
 from ehagym.scenario._specs import spec_from_dict
 
 __all__ = [
@@ -81,24 +86,22 @@ PAPER_AMPLITUDE = 0.029
 _REGISTRY: dict[str, type[Reference]] = {}
 
 
-def _tuple(values: Any, name: str) -> tuple[float, ...]:
-    try:
-        out = tuple(float(v) for v in np.atleast_1d(np.asarray(values, dtype=float)))
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be a sequence of numbers, got {values!r}") from err
-    return out
+#: A finite number; one >= 0; one > 0 (the field types of the references).
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+#: The blend profiles of :class:`SmoothSteps`.
+Profile = Literal["minimum_jerk", "minimum_snap", "minimum_crackle"]
 
 
-def _check_finite(obj: Any) -> None:
-    for f in dataclasses.fields(obj):
-        v = getattr(obj, f.name)
-        vals = v if isinstance(v, tuple) else (v,)
-        for x in vals:
-            if isinstance(x, float) and not math.isfinite(x):
-                raise ValueError(f"{type(obj).__name__}.{f.name} must be finite, got {v!r}")
+def _as_tuple(values: Any) -> Any:
+    """A number or an array as a tuple (a sequence field given one value or a numpy array)."""
+    if isinstance(values, int | float | np.ndarray | np.generic):
+        return tuple(np.atleast_1d(np.asarray(values)).tolist())
+    return values
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class Reference:
     """Base class of the cylinder-position references (see the module docstring).
 
@@ -109,17 +112,16 @@ class Reference:
     """
 
     kind: ClassVar[str] = ""
-    half_window: float = dataclasses.field(default=HALF_WINDOW, kw_only=True)
+    half_window: float = Field(HALF_WINDOW, gt=0.0, allow_inf_nan=False, kw_only=True,
+                               description="half-width of the usable stroke window [m]")
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
         if cls.kind:
             _REGISTRY[cls.kind] = cls
 
-    def __post_init__(self) -> None:
-        if not (self.half_window > 0.0 and math.isfinite(self.half_window)):
-            raise ValueError(f"half_window must be > 0 and finite, got {self.half_window!r} m")
-        _check_finite(self)
+    @model_validator(mode="after")
+    def _inside_the_window(self) -> Reference:
         self._validate()
         peak = self.peak()
         if peak > self.half_window * (1.0 + _WINDOW_SLACK):
@@ -127,9 +129,10 @@ class Reference:
                 f"{type(self).__name__} leaves the usable stroke window: its peak |y_d| is "
                 f"{peak * 1e3:.3f} mm > half_window = {self.half_window * 1e3:.3f} mm"
             )
+        return self
 
     def _validate(self) -> None:
-        """Check the fields (subclasses)."""
+        """Check what the field types do not (subclasses; the field ranges are in their types)."""
 
     def peak(self) -> float:
         """Return an upper bound of ``|y_d(t)|`` over all ``t`` [m] (exact for the built-in references)."""
@@ -176,7 +179,7 @@ def _sine_derivs(amp: Array, w: Array, ph: Array, t: Array) -> Array:
     return out
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class Sine(Reference):
     """Sinusoid ``offset + amplitude sin(2 pi frequency t + phase)``.
 
@@ -193,14 +196,10 @@ class Sine(Reference):
     """
 
     kind: ClassVar[str] = "sine"
-    amplitude: float = PAPER_AMPLITUDE
-    frequency: float = PAPER_FREQUENCIES[0]
-    phase: float = 0.0
-    offset: float = 0.0
-
-    def _validate(self) -> None:
-        if not self.frequency >= 0.0:
-            raise ValueError(f"Sine.frequency must be >= 0 Hz, got {self.frequency!r}")
+    amplitude: Finite = PAPER_AMPLITUDE
+    frequency: NonNeg = PAPER_FREQUENCIES[0]
+    phase: Finite = 0.0
+    offset: Finite = 0.0
 
     def peak(self) -> float:  # noqa: D102
         return abs(self.offset) + abs(self.amplitude)
@@ -214,7 +213,7 @@ class Sine(Reference):
         return np.stack([self.offset + a * s, a * w * c, -a * w**2 * s, -a * w**3 * c, a * w**4 * s])
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class MultiSine(Reference):
     """Sum of sines ``offset + sum_k A_k sin(2 pi f_k t + phase_k)``.
 
@@ -231,28 +230,22 @@ class MultiSine(Reference):
     """
 
     kind: ClassVar[str] = "multisine"
-    amplitudes: tuple[float, ...] = (0.012, 0.008, 0.005)
-    frequencies: tuple[float, ...] = (0.3, 0.7, 1.3)
-    phases: tuple[float, ...] = ()
-    offset: float = 0.0
+    amplitudes: tuple[Finite, ...] = (0.012, 0.008, 0.005)
+    frequencies: tuple[NonNeg, ...] = (0.3, 0.7, 1.3)
+    phases: tuple[Finite, ...] = ()
+    offset: Finite = 0.0
 
-    def __post_init__(self) -> None:
-        amps = _tuple(self.amplitudes, "MultiSine.amplitudes")
-        object.__setattr__(self, "amplitudes", amps)
-        object.__setattr__(self, "frequencies", _tuple(self.frequencies, "MultiSine.frequencies"))
-        phases = _tuple(self.phases, "MultiSine.phases") if len(self.phases) else (0.0,) * len(amps)
-        object.__setattr__(self, "phases", phases)
-        super().__post_init__()
+    _tuples = field_validator("amplitudes", "frequencies", "phases", mode="before")(_as_tuple)
 
     def _validate(self) -> None:
         n = len(self.amplitudes)
+        if not self.phases:
+            object.__setattr__(self, "phases", (0.0,) * n)
         if n == 0 or len(self.frequencies) != n or len(self.phases) != n:
             raise ValueError(
                 "MultiSine needs amplitudes, frequencies and phases of one non-zero length, got "
                 f"{len(self.amplitudes)}, {len(self.frequencies)}, {len(self.phases)}"
             )
-        if min(self.frequencies) < 0.0:
-            raise ValueError(f"MultiSine.frequencies must be >= 0 Hz, got {self.frequencies}")
 
     def peak(self) -> float:  # noqa: D102
         return abs(self.offset) + float(np.sum(np.abs(self.amplitudes)))
@@ -269,7 +262,7 @@ class MultiSine(Reference):
         return out
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class Chirp(Reference):
     """Linear chirp ``offset + amplitude sin(phi(t))``, ``phi' = 2 pi (f0 + (f1 - f0) t / duration)``.
 
@@ -290,18 +283,12 @@ class Chirp(Reference):
     """
 
     kind: ClassVar[str] = "chirp"
-    amplitude: float = 0.01
-    f0: float = 0.1
-    f1: float = 2.0
-    duration: float = 10.0
-    phase: float = 0.0
-    offset: float = 0.0
-
-    def _validate(self) -> None:
-        if not self.duration > 0.0:
-            raise ValueError(f"Chirp.duration must be > 0 s, got {self.duration!r}")
-        if self.f0 < 0.0 or self.f1 < 0.0:
-            raise ValueError(f"Chirp frequencies must be >= 0 Hz, got f0={self.f0}, f1={self.f1}")
+    amplitude: Finite = 0.01
+    f0: NonNeg = 0.1
+    f1: NonNeg = 2.0
+    duration: Positive = 10.0
+    phase: Finite = 0.0
+    offset: Finite = 0.0
 
     def peak(self) -> float:  # noqa: D102
         return abs(self.offset) + abs(self.amplitude)
@@ -333,7 +320,7 @@ _PROFILES: dict[str, tuple[float, ...]] = {
 }
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class SmoothSteps(Reference):
     """Steps from ``initial`` to ``levels[j]`` starting at ``times[j]``, each blended over ``rise_time``.
 
@@ -356,27 +343,20 @@ class SmoothSteps(Reference):
     """
 
     kind: ClassVar[str] = "steps"
-    times: tuple[float, ...] = (1.0, 3.0, 5.0, 7.0)
-    levels: tuple[float, ...] = (0.015, -0.015, 0.025, 0.0)
-    rise_time: float = 0.5
-    initial: float = 0.0
-    profile: str = "minimum_jerk"
+    times: tuple[Finite, ...] = (1.0, 3.0, 5.0, 7.0)
+    levels: tuple[Finite, ...] = (0.015, -0.015, 0.025, 0.0)
+    rise_time: Positive = 0.5
+    initial: Finite = 0.0
+    profile: Profile = "minimum_jerk"
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "times", _tuple(self.times, "SmoothSteps.times"))
-        object.__setattr__(self, "levels", _tuple(self.levels, "SmoothSteps.levels"))
-        super().__post_init__()
+    _tuples = field_validator("times", "levels", mode="before")(_as_tuple)
 
     def _validate(self) -> None:
-        if self.profile not in _PROFILES:
-            raise ValueError(f"SmoothSteps.profile must be one of {sorted(_PROFILES)}, got {self.profile!r}")
         if len(self.times) != len(self.levels):
             raise ValueError(
                 f"SmoothSteps needs one level per time, got {len(self.times)} times, "
                 f"{len(self.levels)} levels"
             )
-        if not self.rise_time > 0.0:
-            raise ValueError(f"SmoothSteps.rise_time must be > 0 s, got {self.rise_time!r}")
         if len(self.times) and (self.times[0] < 0.0 or np.any(np.diff(self.times) <= 0.0)):
             raise ValueError(f"SmoothSteps.times must be >= 0 and strictly increasing, got {self.times}")
 
@@ -405,7 +385,7 @@ class SmoothSteps(Reference):
         return out
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class RandomMultiSine(Reference):
     """Smooth random reference: a band-limited multi-sine drawn per episode.
 
@@ -425,17 +405,13 @@ class RandomMultiSine(Reference):
     """
 
     kind: ClassVar[str] = "random_multisine"
-    n_components: int = 5
-    f_min: float = 0.1
-    f_max: float = 1.5
-    peak_min: float = 0.010
-    peak_max: float = 0.027
+    n_components: int = Field(5, ge=1)
+    f_min: Positive = 0.1
+    f_max: Positive = 1.5
+    peak_min: Positive = 0.010
+    peak_max: Positive = 0.027
 
     def _validate(self) -> None:
-        if int(self.n_components) != self.n_components or self.n_components < 1:
-            raise ValueError(
-                f"RandomMultiSine.n_components must be a positive int, got {self.n_components!r}"
-            )
         if not 0.0 < self.f_min <= self.f_max:
             raise ValueError(f"RandomMultiSine needs 0 < f_min <= f_max, got {self.f_min}, {self.f_max}")
         if not 0.0 < self.peak_min <= self.peak_max:
@@ -465,7 +441,7 @@ class RandomMultiSine(Reference):
         )
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class RandomSteps(Reference):
     """Random smoothed steps drawn per episode.
 
@@ -491,23 +467,17 @@ class RandomSteps(Reference):
     """
 
     kind: ClassVar[str] = "random_steps"
-    n_steps: int = 5
-    t_start: float = 1.0
-    interval: float = 1.6
-    jitter: float = 0.3
-    max_level: float = 0.025
-    rise_time: float = 0.4
-    profile: str = "minimum_jerk"
+    n_steps: int = Field(5, ge=1)
+    t_start: Finite = 1.0
+    interval: Finite = 1.6
+    jitter: Finite = 0.3
+    max_level: Finite = 0.025
+    rise_time: Positive = 0.4
+    profile: Profile = "minimum_jerk"
 
     def _validate(self) -> None:
-        if int(self.n_steps) != self.n_steps or self.n_steps < 1:
-            raise ValueError(f"RandomSteps.n_steps must be a positive int, got {self.n_steps!r}")
         if not (self.interval > 2.0 * self.jitter >= 0.0) or self.t_start < self.jitter:
             raise ValueError("RandomSteps needs interval > 2 jitter >= 0 and t_start >= jitter")
-        if self.profile not in _PROFILES:
-            raise ValueError(f"RandomSteps.profile must be one of {sorted(_PROFILES)}, got {self.profile!r}")
-        if not self.rise_time > 0.0:
-            raise ValueError(f"RandomSteps.rise_time must be > 0 s, got {self.rise_time!r}")
 
     def peak(self) -> float:  # noqa: D102
         return abs(self.max_level)
