@@ -13,10 +13,13 @@ import dataclasses
 import hashlib
 import pickle
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from pydantic import Field
+from pydantic.dataclasses import dataclass
+
 from ehagym import registry
+from ehagym.physics.params import CONFIG
 
 __all__ = ["ControllerEntry", "available_controllers", "build_controller", "resolve_controllers"]
 
@@ -35,7 +38,7 @@ def _object_digest(obj: Any) -> str:
     return hashlib.sha256(blob).hexdigest()
 
 
-@dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class ControllerEntry:
     """One controller to evaluate.
 
@@ -55,11 +58,7 @@ class ControllerEntry:
     label: str
     kind: Literal["spec", "object"]
     spec: Any
-    config: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("spec", "object"):
-            raise ValueError(f"ControllerEntry.kind must be 'spec' or 'object', got {self.kind!r}")
+    config: dict[str, Any] = Field(default_factory=dict)
 
     def fingerprint(self) -> str:
         """Content hash of the controller: its config and every file it is built from."""
