@@ -47,6 +47,8 @@ from typing import Any, Protocol, runtime_checkable
 
 from numpy.typing import NDArray
 
+from ehagym.physics.params import SpecError
+
 __all__ = [
     "CONTROLLER_GROUP",
     "SCHEME_GROUP",
@@ -90,8 +92,11 @@ class Controller(Protocol):
         ...
 
 
-class UnknownControllerError(ValueError):
-    """A controller spec names no registered controller or scheme (the registered ones are listed)."""
+class UnknownControllerError(SpecError):
+    """A controller spec names no registered controller or scheme (the registered ones are listed).
+
+    A :class:`ehagym.physics.params.SpecError`, the package's one settings error.
+    """
 
 
 def file_digest(paths: Iterable[str | os.PathLike[str] | Traversable]) -> str:
