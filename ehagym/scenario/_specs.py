@@ -3,11 +3,42 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, ClassVar
 
+import numpy as np
 from pydantic import ValidationError
 
 from ehagym.physics.params import SpecError
+
+
+class Spec:
+    """What the reference and load specs share: registration by ``kind``, ``sample``, ``to_dict``.
+
+    A family's base class sets ``registry`` (``{kind: class}``); every subclass with a ``kind``
+    enters it (:func:`spec_from_dict` builds from it).
+    """
+
+    kind: ClassVar[str] = ""
+    registry: ClassVar[dict[str, type]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.kind:
+            cls.registry[cls.kind] = cls
+
+    def sample(self, rng: np.random.Generator) -> Any:
+        """Return the concrete spec of one episode: ``self`` (random specs override this)."""
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-dict form ``{"type": kind, field: value, ...}`` (lists for tuples, dicts for specs)."""
+        out: dict[str, Any] = {"type": self.kind}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]  (the subclasses are dataclasses)
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                v = [x.to_dict() if isinstance(x, Spec) else x for x in v]
+            out[f.name] = v
+        return out
 
 
 def _messages(err: ValidationError) -> str:

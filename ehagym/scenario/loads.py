@@ -24,7 +24,6 @@ its smallest distance to the Remark-4 bounds (the arm's counterpart is
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Annotated, Any, ClassVar
 
@@ -34,7 +33,7 @@ from pydantic import Field, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics.params import CONFIG, EHAParams
-from ehagym.scenario._specs import spec_from_dict
+from ehagym.scenario._specs import Spec, spec_from_dict
 
 __all__ = [
     "DEFAULT_EHA_LOAD",
@@ -63,15 +62,10 @@ def _loads(values: Any) -> Any:
 
 
 @dataclass(config=CONFIG)
-class Load:
+class Load(Spec):
     """Base class of the load specs (see the module docstring)."""
 
-    kind: ClassVar[str] = ""
-
-    def __init_subclass__(cls, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if cls.kind:
-            _REGISTRY[cls.kind] = cls
+    registry: ClassVar[dict[str, type]] = _REGISTRY
 
     @model_validator(mode="after")
     def _checked(self) -> Load:
@@ -89,20 +83,6 @@ class Load:
     def evaluate(self, t: ArrayLike) -> Array:
         """Force at times ``t`` [s]: shape ``t.shape`` [N] (``(dim,) + t.shape`` for vector loads)."""
         raise NotImplementedError
-
-    def sample(self, rng: np.random.Generator) -> Load:
-        """Return a concrete load for one episode (``self`` unless the spec is random)."""
-        return self
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-dict form ``{"type": kind, field: value, ...}``."""
-        out: dict[str, Any] = {"type": self.kind}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, tuple):
-                v = [x.to_dict() if isinstance(x, Load) else x for x in v]
-            out[f.name] = v
-        return out
 
 
 @dataclass(config=CONFIG)

@@ -43,7 +43,6 @@ unknown type or key.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Annotated, Any, ClassVar, Literal
 
@@ -54,7 +53,7 @@ from pydantic import Field, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics.params import CONFIG
-from ehagym.scenario._specs import spec_from_dict
+from ehagym.scenario._specs import Spec, spec_from_dict
 
 __all__ = [
     "HALF_WINDOW",
@@ -102,7 +101,7 @@ def _as_tuple(values: Any) -> Any:
 
 
 @dataclass(config=CONFIG)
-class Reference:
+class Reference(Spec):
     """Base class of the cylinder-position references (see the module docstring).
 
     Attributes
@@ -111,14 +110,9 @@ class Reference:
         Half-width of the usable stroke window the reference must stay inside [m].
     """
 
-    kind: ClassVar[str] = ""
+    registry: ClassVar[dict[str, type]] = _REGISTRY
     half_window: float = Field(HALF_WINDOW, gt=0.0, allow_inf_nan=False, kw_only=True,
                                description="half-width of the usable stroke window [m]")
-
-    def __init_subclass__(cls, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if cls.kind:
-            _REGISTRY[cls.kind] = cls
 
     @model_validator(mode="after")
     def _inside_the_window(self) -> Reference:
@@ -153,17 +147,6 @@ class Reference:
         """
         raise NotImplementedError
 
-    def sample(self, rng: np.random.Generator) -> Reference:
-        """Return a concrete reference for one episode: ``self`` (random references override this)."""
-        return self
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-dict form ``{"type": kind, field: value, ...}`` (lists for tuples)."""
-        out: dict[str, Any] = {"type": self.kind}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            out[f.name] = list(v) if isinstance(v, tuple) else v
-        return out
 
 
 def _sine_derivs(amp: Array, w: Array, ph: Array, t: Array) -> Array:
