@@ -35,6 +35,20 @@ def test_train_settings_errors_name_the_field_and_range(item, field, allowed):
     assert f"invalid {section}:" in msg and f"  {field}:" in msg and allowed in msg
 
 
+def test_config_algo_and_env_sections_are_checked_by_the_model():
+    from agents.residual.config import from_dict
+
+    with pytest.raises(SpecError, match=r"invalid config:\n  algo: Input should be 'sac', 'td3' or 'ppo'"):
+        load_config(CONFIG_DIR / "residual_sac.yaml", ["algo=dqn"])
+    assert load_config(CONFIG_DIR / "residual_sac.yaml", ["algo=PPO"]).algo == "ppo"
+    with pytest.raises(SpecError, match=r"env: .*unknown key\(s\) \['idd'\]; valid keys are \['id'"):
+        from_dict({"env": {"idd": 1}})
+    cfg = from_dict({})
+    assert cfg.env == {"id": "ehagym/HydraulicArm-v0", "kwargs": {}} and cfg.algo_kwargs == {}
+    with pytest.raises(SpecError, match="algo_kwargs"):
+        from_dict({"algo_kwargs": [1]})
+
+
 def test_settings_are_frozen_pydantic_dataclasses_with_the_old_fields():
     cfg = load_config(CONFIG_DIR / "residual_sac.yaml", ["train.total_timesteps=500"])
     assert cfg.train.total_timesteps == 500 and cfg.policy.net_arch == (64, 64)

@@ -33,7 +33,7 @@ import os
 from collections.abc import Sequence
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import yaml
 from ehagym.configs import ROOT as CONFIG_ROOT
@@ -49,7 +49,7 @@ __all__ = ["ALGOS", "CONFIG_DIR", "ConfigError", "PolicySettings", "TrainConfig"
 
 #: The shipped training configs (``configs/rl/`` in the repository).
 CONFIG_DIR = CONFIG_ROOT / "rl"
-ALGOS = ("sac", "td3", "ppo")
+ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
 SECTIONS = ("algo", "env", "residual", "policy", "algo_kwargs", "train")
 
 
@@ -184,16 +184,38 @@ class PolicySettings:
     action_noise: float = Field(0.1, ge=0.0, allow_inf_nan=False, description="TD3 exploration noise")
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(config=CONFIG)
 class TrainConfig:
     """A validated training config (see the module docstring)."""
 
-    algo: str
+    algo: Literal[ALGOS]
     env: dict[str, Any]
     residual: ResidualSettings
     policy: PolicySettings
     algo_kwargs: dict[str, Any]
     train: TrainSettings
+
+    @field_validator("algo", mode="before")
+    @classmethod
+    def _algo(cls, v: Any) -> Any:
+        return v.lower() if isinstance(v, str) else v
+
+    @field_validator("env", mode="before")
+    @classmethod
+    def _env(cls, v: Any) -> Any:
+        if v is None:
+            v = {}
+        if not isinstance(v, dict):
+            return v  # the type check names it
+        bad = sorted(set(v) - {"id", "kwargs"})
+        if bad:
+            raise ValueError(f"unknown key(s) {bad}; valid keys are ['id', 'kwargs']")
+        return {"id": v.get("id", DEFAULT_ENV_ID), "kwargs": dict(v.get("kwargs") or {})}
+
+    @field_validator("algo_kwargs", mode="before")
+    @classmethod
+    def _algo_kwargs(cls, v: Any) -> Any:
+        return {} if v is None else v
 
     def to_dict(self) -> dict[str, Any]:
         """Plain mapping (what ``config.yaml`` beside the model holds)."""
@@ -240,26 +262,14 @@ def from_dict(data: dict[str, Any]) -> TrainConfig:
     bad = sorted(set(data) - set(SECTIONS))
     if bad:
         raise ConfigError(f"unknown section(s) {bad}; valid sections are {list(SECTIONS)}")
-    algo = str(data.get("algo", "sac")).lower()
-    if algo not in ALGOS:
-        raise ConfigError(f"unknown algo {algo!r}; valid algos are {list(ALGOS)}")
-    env = dict(data.get("env") or {})
-    bad = sorted(set(env) - {"id", "kwargs"})
-    if bad:
-        raise ConfigError(f"unknown key(s) {bad} in section 'env'; valid keys are ['id', 'kwargs']")
-    env.setdefault("id", DEFAULT_ENV_ID)
-    env["kwargs"] = dict(env.get("kwargs") or {})
-    ak = data.get("algo_kwargs") or {}
-    if not isinstance(ak, dict):
-        raise ConfigError(f"section 'algo_kwargs' must be a mapping, got {ak!r}")
-    return TrainConfig(
-        algo=algo,
-        env=env,
-        residual=_section(ResidualSettings, data.get("residual"), "residual"),
-        policy=_section(PolicySettings, data.get("policy"), "policy"),
-        algo_kwargs=dict(ak),
-        train=_section(TrainSettings, data.get("train"), "train"),
-    )
+    return params_from_dict(TrainConfig, {
+        "algo": data.get("algo", "sac"),
+        "env": data.get("env"),
+        "residual": _section(ResidualSettings, data.get("residual"), "residual"),
+        "policy": _section(PolicySettings, data.get("policy"), "policy"),
+        "algo_kwargs": data.get("algo_kwargs"),
+        "train": _section(TrainSettings, data.get("train"), "train"),
+    }, where="config")
 
 
 def apply_sets(data: dict[str, Any], items: Sequence[str]) -> dict[str, Any]:
