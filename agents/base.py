@@ -211,6 +211,48 @@ class MultiActuatorController:
                 out[i, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
         return (out.reshape(self.n_actuators) if obs.ndim == 1 else out), state
 
+    def predict_rows(
+        self, observation: NDArray, envs: NDArray[np.intp], episode_start: NDArray[np.bool_] | None = None
+    ) -> NDArray[np.float32]:
+        """Advance the controllers of the envs ``envs`` only, one observation row each.
+
+        Parameters
+        ----------
+        observation : ndarray
+            ``(len(envs), n_actuators * N_FIELDS)`` observations in the layout's scaling.
+        envs : ndarray of int
+            Env index of each row (the controller copies of the other envs are left as they are).
+        episode_start : ndarray of bool or None
+            Per row: reset that env's controllers before the step.
+
+        Returns
+        -------
+        ndarray
+            ``(len(envs), n_actuators)`` float32 actions ``u / u_max`` in ``[-1, 1]``, the numbers
+            :meth:`predict` gives for the same observations and controller states.
+        """
+        nf = layout.N_FIELDS
+        obs = np.asarray(observation, dtype=np.float64)
+        width = self.n_actuators * nf
+        envs = np.asarray(envs, dtype=np.intp).reshape(-1)
+        if obs.shape != (len(envs), width):
+            raise ValueError(f"observation of shape {obs.shape} does not fit {len(envs)} env(s) x "
+                             f"{self.n_actuators} actuator(s) x {nf} fields")
+        rows = obs.tolist()
+        sc = self._scale
+        out = np.empty((len(rows), self.n_actuators), dtype=np.float32)
+        starts = None if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(-1)
+        for r, (i, row) in enumerate(zip(envs.tolist(), rows, strict=True)):
+            ctrls = self._controllers(i)
+            if starts is not None and starts[r]:
+                for c in ctrls:
+                    c.reset()
+            for j, c in enumerate(ctrls):
+                base = j * nf
+                u = c.compute([row[base + k] * sc[k] for k in range(nf)]) / self._u_max[j]
+                out[r, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+        return out
+
     def log(self) -> dict[str, NDArray[np.float64]]:
         """Return the internal signals of the first env, ``{name: (T, n_actuators) array}``."""
         logs = [a.log() for a in self.actuators]

@@ -82,7 +82,11 @@ class TrainSettings:
     total_timesteps : int
         Policy decisions (wrapper steps, over all envs) to train for.
     n_envs : int
-        Parallel training envs (``DummyVecEnv``: one process, they step in turn).
+        Training envs, stepped together in one process (:func:`agents.residual.vec.make_vec_env`).
+    batched : bool
+        Step the training envs as one batch (one physics and one base-controller call per env step
+        for all of them); False steps them one after the other (``DummyVecEnv``), the same
+        transitions, slower.
     seed : int
         Seed of the run (model, env order, exploration): the same config gives the same run.
     train_seeds : dict or list
@@ -105,6 +109,7 @@ class TrainSettings:
 
     total_timesteps: int = 50_000
     n_envs: int = 4
+    batched: bool = True
     seed: int = 0
     train_seeds: Any = dataclasses.field(default_factory=lambda: {"range": [100_000, 1_100_000]})
     eval_seeds: Any = dataclasses.field(default_factory=lambda: {"range": [50_000, 50_010]})
@@ -122,6 +127,8 @@ class TrainSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"train.{name} must be an int >= 1, got {v!r}")
+        if not isinstance(self.batched, bool):
+            raise ConfigError(f"train.batched must be true or false, got {self.batched!r}")
         tr = seed_set(self.train_seeds, "train.train_seeds")
         ev = seed_set(self.eval_seeds, "train.eval_seeds")
         try:

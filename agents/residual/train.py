@@ -7,7 +7,7 @@ Run folder (``train.out``)::
     best/best_model.zip    best on the held-out eval seeds, with best/vecnormalize.pkl
     checkpoints/           rl_model_<n>_steps.zip + rl_model_vecnormalize_<n>_steps.pkl
                            + rl_model_replay_buffer_<n>_steps.pkl (off-policy), for --resume
-    eval/evaluations.npz   EvalCallback's record     monitor/  Monitor CSVs of the training envs
+    eval/evaluations.npz   EvalCallback's record     monitor/  VecMonitor CSV of the training envs
     tb/                    TensorBoard logs          learning_curve.png, train_info.json
 
 Examples
@@ -29,11 +29,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from agents.residual.config import CONFIG_DIR, ConfigError, TrainConfig, load_config
-from agents.residual.wrapper import ResidualWrapper, check_disjoint
+from agents.residual.vec import make_vec_env
+from agents.residual.wrapper import check_disjoint
 
 __all__ = ["add_arguments", "build_model", "init_residual_policy", "make_vec_envs", "plot_learning_curve",
            "run", "train"]
@@ -48,27 +48,19 @@ def _algo_class(algo: str) -> type:
     return {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
 
 
-def make_env(cfg: TrainConfig, seeds: Any, schedule_seed: int, cycle: bool = False,
-             monitor_file: str | None = None) -> gym.Env:
-    """One training or evaluation env: ``gym.make`` -> :class:`ResidualWrapper` -> ``Monitor``."""
-    from stable_baselines3.common.monitor import Monitor
-
-    import ehagym  # noqa: F401 - registers the ids
-
-    env = gym.make(cfg.env["id"], **cfg.env["kwargs"])
-    env = ResidualWrapper(env, cfg.residual, seeds=seeds, schedule_seed=schedule_seed, cycle=cycle)
-    return Monitor(env, monitor_file, info_keywords=INFO_KEYWORDS)
-
-
 def make_vec_envs(cfg: TrainConfig, out: Path | None) -> tuple[Any, Any]:
-    """Training ``VecNormalize(DummyVecEnv)`` on the training seeds and the eval env on the held-out ones.
+    """``VecNormalize(VecMonitor(make_vec_env))`` on the training seeds; the eval env on the held-out ones.
+
+    Training env ``i`` draws its episodes from the training seeds in an order seeded
+    ``train.seed + i``; the eval env goes through the held-out seeds in order. Both are
+    :func:`agents.residual.vec.make_vec_env` (``train.batched``).
 
     Raises
     ------
     ValueError
         If the training and evaluation seeds overlap.
     """
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     t = cfg.train
     train_seeds, eval_seeds = t.train_seed_set, t.eval_seed_list
@@ -76,18 +68,13 @@ def make_vec_envs(cfg: TrainConfig, out: Path | None) -> tuple[Any, Any]:
     mon = None if out is None else out / "monitor"
     if mon is not None:
         mon.mkdir(parents=True, exist_ok=True)
-
-    def thunk(rank: int) -> Any:
-        def f() -> gym.Env:
-            return make_env(cfg, train_seeds, schedule_seed=t.seed * 10_007 + rank,
-                            monitor_file=None if mon is None else str(mon / f"train_{rank}"))
-        return f
-
-    venv = DummyVecEnv([thunk(i) for i in range(t.n_envs)])
-    venv.seed(t.seed)
+    common = dict(base=cfg.residual.base, env_kwargs=cfg.env["kwargs"], residual_kwargs=cfg.residual)
+    venv = make_vec_env(cfg.env["id"], t.n_envs, seed=t.seed, batched=t.batched, seeds=train_seeds, **common)
+    venv = VecMonitor(venv, None if mon is None else str(mon / "train"), info_keywords=INFO_KEYWORDS)
     venv = VecNormalize(venv, norm_obs=t.normalize_obs, norm_reward=t.normalize_reward,
                         gamma=float(cfg.algo_kwargs.get("gamma", 0.99)))
-    eval_env = DummyVecEnv([lambda: make_env(cfg, eval_seeds, 0, cycle=True)])
+    eval_env = VecMonitor(make_vec_env(cfg.env["id"], 1, seed=0, batched=t.batched, seeds=eval_seeds,
+                                       cycle=True, **common))
     eval_env = VecNormalize(eval_env, training=False, norm_obs=t.normalize_obs, norm_reward=False)
     return venv, eval_env
 
@@ -295,7 +282,9 @@ def train(cfg: TrainConfig, resume: str | Path | None = None, progress: bool = F
     info = {
         "algo": cfg.algo, "num_timesteps": int(model.num_timesteps), "wall_time_s": wall,
         "resumed_from": None if resume is None else str(resume), "torch_threads": cfg.train.torch_threads,
-        "env_steps": int(model.num_timesteps) * int(round(cfg.residual.policy_period / 1e-3)),
+        "env_steps": int(model.num_timesteps) * int(venv.get_attr("n_hold")[0]),
+        "n_envs": cfg.train.n_envs, "batched": cfg.train.batched,
+        "decisions_per_s": int(model.num_timesteps) / wall if wall > 0 else None,
     }
     ev = out / "eval" / "evaluations.npz"
     if ev.is_file():
