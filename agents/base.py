@@ -1,10 +1,12 @@
 """Controller interface, per-actuator wrapping, config loading and the controller registry.
 
-Every analytic controller is written for **one** actuator (:class:`ActuatorController`): it gets
-the measured signals of its actuator as plain floats in SI and returns a valve voltage [V].
-:class:`MultiActuatorController` wraps one instance per actuator behind the SB3 ``PolicyPredictor``
-shape (:class:`Controller`), decodes the flat observation of :mod:`ehagym.envs.layout` and returns
-the normalized action ``u / u_max`` in ``[-1, 1]``.
+Every analytic controller is a law for **one** actuator (:class:`ActuatorController`: its
+constants and initial state from the config and the nominal parameters, and a compiled kernel,
+:mod:`agents.kernels`) that gets the measured signals of its actuator in SI and returns a valve
+voltage [V]. :class:`MultiActuatorController` runs it for every actuator of every env of a batch
+in one kernel call behind the SB3 ``PolicyPredictor`` shape (:class:`Controller`), decoding the
+flat observation of :mod:`ehagym.envs.layout`, and returns the normalized action ``u / u_max`` in
+``[-1, 1]``.
 
 Controllers read only measurements (positions, velocities, chamber pressures, spool position,
 the reference and its derivatives) and the *nominal* actuator parameters; never the true plant.
@@ -12,8 +14,7 @@ the reference and its derivatives) and the *nominal* actuator parameters; never 
 >>> from ehagym.physics.params import EHAParams
 >>> ctrl = build_controller("pi", [EHAParams()], dt=1e-3)
 >>> import numpy as np
->>> from ehagym.configs import ROOT as CONFIG_ROOT
-from ehagym.envs import layout
+>>> from ehagym.envs import layout
 >>> obs = np.zeros(layout.N_FIELDS); obs[layout.index("y_d")] = 1e-3 / 0.02
 >>> action, _ = ctrl.predict(obs)
 >>> round(float(action[0]) * 10.0, 6)  # u = k_p * 1 mm = 0.1 V (+ k_i * 1 mm * dt)
@@ -67,7 +68,12 @@ Meas = list[float]
 
 
 class ActuatorController:
-    """Base class of a single-actuator analytic controller.
+    """Base class of a single-actuator analytic controller: its setup and its compiled law.
+
+    A subclass builds, from its config and the nominal parameters, the law's constants
+    (:meth:`constants`) and initial state (:meth:`initial_state`), and names its compiled kernel
+    (:attr:`kernel`, see :mod:`agents.kernels`); :class:`MultiActuatorController` runs that kernel
+    for every actuator of every env of a batch in one call.
 
     Parameters
     ----------
@@ -82,11 +88,13 @@ class ActuatorController:
     x3bar_bounds : tuple of float or None
         Load-pressure bounds ``(lo, hi)`` [Pa] configured by the env (None: Remark 4 of ``params``).
     log_signals : bool
-        Record the internal signals every step (see :meth:`log`).
+        Record the internal signals every step (see :meth:`MultiActuatorController.log`).
     """
 
     #: names of the internal signals recorded each step
     signals: tuple[str, ...] = ()
+    #: the compiled law (signature in :mod:`agents.kernels`)
+    kernel: Any = None
 
     def __init__(
         self,
@@ -107,67 +115,83 @@ class ActuatorController:
             tuple(float(b) for b in x3bar_bounds) if x3bar_bounds is not None else params.x3bar_bounds
         )
         self.log_signals = log_signals
-        self.reset()
 
-    def reset(self) -> None:
-        """Reset the internal state and clear the log."""
-        self._rows: list[tuple[float, ...]] = []
-
-    def compute(self, m: Meas) -> float:
-        """Valve voltage [V] for the measured signals ``m`` (SI floats, layout order)."""
+    def constants(self) -> NDArray[np.float64]:
+        """The law's constants ``(n_p,)`` (the kernel's ``P`` row of this actuator)."""
         raise NotImplementedError
 
-    def _record(self, values: tuple[float, ...]) -> None:
-        """Append one step's signals, in the order of :attr:`signals`."""
-        if self.log_signals:
-            self._rows.append(values)
+    def initial_state(self) -> NDArray[np.float64]:
+        """The law's state at the start of an episode ``(n_s,)`` (the kernel's ``S0`` row)."""
+        raise NotImplementedError
 
     def _units(self) -> dict[str, float]:
         """Factors from the controller's units to SI of the logged signals (default: all 1)."""
         return {}
 
-    def log(self) -> dict[str, NDArray[np.float64]]:
-        """Per-step internal signals recorded since the last reset, SI, ``{name: (T,) array}``."""
-        f = self._units()
-        arr = np.asarray(self._rows, dtype=float).reshape(len(self._rows), len(self.signals))
-        return {k: arr[:, i] * f.get(k, 1.0) for i, k in enumerate(self.signals)}
-
 
 class MultiActuatorController:
-    """One :class:`ActuatorController` per actuator behind the :class:`Controller` protocol.
+    """One compiled law for every actuator behind the :class:`Controller` protocol.
 
     ``predict`` accepts one flat observation ``(n_actuators * N_FIELDS,)`` or a batch
-    ``(n_envs, n_actuators * N_FIELDS)``; each env of a batch gets its own controller copies
-    (created on first use), and ``episode_start[i]`` resets env ``i``'s controllers.
-    The action is ``u / u_max`` clipped to ``[-1, 1]``, float32, of the observation's batch shape.
+    ``(n_envs, n_actuators * N_FIELDS)`` and runs the law's kernel once for all of them; each env
+    of a batch has its own law state (created on first use), and ``episode_start[i]`` resets env
+    ``i``'s. The action is ``u / u_max`` clipped to ``[-1, 1]``, float32, of the observation's
+    batch shape.
     """
 
     def __init__(self, actuators: Sequence[ActuatorController], name: str = "") -> None:
+        acts = list(actuators)
+        if not acts:
+            raise ValueError("a controller needs at least one actuator")
+        cls = type(acts[0])
+        if any(type(a) is not cls for a in acts) or cls.kernel is None:
+            raise ValueError("every actuator of a controller must use the same compiled law")
         self.name = name
-        self._proto = [copy.deepcopy(a) for a in actuators]
-        self.n_actuators = len(actuators)
-        self._sets: list[list[ActuatorController]] = [list(actuators)]
-        self._u_max = [a.params.u_max for a in actuators]
-        self._scale = layout.SCALE.tolist()
+        self._acts = acts
+        self.n_actuators = len(acts)
+        self._kernel = cls.kernel
+        self._P = np.ascontiguousarray(np.stack([np.asarray(a.constants(), dtype=np.float64) for a in acts]))
+        self._S0 = np.ascontiguousarray(np.stack([np.asarray(a.initial_state(), dtype=np.float64)
+                                                  for a in acts]))
+        self._S = self._S0[None].copy()
+        self.signals = cls.signals
+        nsig = len(cls.signals)
+        self._units_f = np.array([[a._units().get(k, 1.0) for k in cls.signals] for a in acts],
+                                 dtype=np.float64).reshape(self.n_actuators, nsig)
+        self._log = bool(acts[0].log_signals)
+        self._rows: list[NDArray[np.float64]] = []
+        self._width = self.n_actuators * layout.N_FIELDS
+        self._out1 = np.empty((1, self.n_actuators), dtype=np.float32)
+        self._sig1 = np.empty((1, self.n_actuators, nsig), dtype=np.float64)
+        self._env0 = np.zeros(1, dtype=np.int64)
+        self._nostart = np.zeros(1, dtype=np.bool_)
 
     @property
     def actuators(self) -> list[ActuatorController]:
-        """The controllers of the first (or only) env."""
-        return self._sets[0]
+        """The per-actuator setups (parameters and config)."""
+        return self._acts
 
     def reset(self) -> None:
-        """Reset every controller of every env."""
-        for s in self._sets:
-            for a in s:
-                a.reset()
+        """Reset the law state of every env and clear the log."""
+        self._S[:] = self._S0
+        self._rows = []
 
-    def _controllers(self, i: int) -> list[ActuatorController]:
-        while len(self._sets) <= i:
-            s = [copy.deepcopy(a) for a in self._proto]
-            for a in s:
-                a.reset()
-            self._sets.append(s)
-        return self._sets[i]
+    def _grow(self, n: int) -> None:
+        have = self._S.shape[0]
+        if n > have:
+            self._S = np.ascontiguousarray(
+                np.concatenate([self._S, np.broadcast_to(self._S0, (n - have,) + self._S0.shape)]))
+
+    def _run(self, obs: NDArray, envs: NDArray[np.int64], starts: NDArray[np.bool_],
+             out: NDArray[np.float32], sig: NDArray[np.float64]) -> None:
+        self._kernel(obs, envs, starts, self._P, self._S, self._S0, out, sig)
+        if self._log:
+            hit = np.flatnonzero(envs == 0)
+            if len(hit):
+                r = int(hit[0])
+                if starts[r]:
+                    self._rows = []
+                self._rows.append(sig[r].copy())
 
     def predict(
         self,
@@ -176,89 +200,77 @@ class MultiActuatorController:
         episode_start: NDArray | None = None,
         deterministic: bool = True,
     ) -> tuple[NDArray[np.float32], Any]:
-        """Return ``(action, state)``; ``state`` is passed through (the controllers keep their own)."""
-        nf = layout.N_FIELDS
-        if (episode_start is None and isinstance(observation, np.ndarray) and observation.ndim == 1
-                and observation.shape[0] == self.n_actuators * nf):  # fast path: one env
-            row = observation.tolist()
-            sc = self._scale
-            act = []
-            for j, c in enumerate(self._sets[0]):
-                u = c.compute([v * f for v, f in zip(row[j * nf:(j + 1) * nf], sc, strict=True)])
-                u /= self._u_max[j]
-                act.append(1.0 if u > 1.0 else (-1.0 if u < -1.0 else u))
-            return np.array(act, dtype=np.float32), state
-        obs = np.asarray(observation, dtype=np.float64)
-        width = self.n_actuators * nf
-        if obs.shape[-1] != width or obs.ndim > 2:
+        """Return ``(action, state)``; ``state`` is passed through (the law state is kept here)."""
+        if (episode_start is None and type(observation) is np.ndarray and observation.ndim == 1
+                and observation.shape[0] == self._width):  # one env
+            self._kernel(observation.reshape(1, self._width), self._env0, self._nostart, self._P, self._S,
+                         self._S0, self._out1, self._sig1)
+            if self._log:
+                self._rows.append(self._sig1[0].copy())
+            return self._out1[0].copy(), state
+        obs = np.asarray(observation)
+        if obs.dtype != np.float32:
+            obs = obs.astype(np.float64)
+        if obs.shape[-1] != self._width or obs.ndim > 2:
             raise ValueError(
                 f"observation of shape {obs.shape} does not fit {self.n_actuators} actuator(s) "
-                f"x {nf} fields (expected (..., {width}) with at most one batch axis)"
+                f"x {layout.N_FIELDS} fields (expected (..., {self._width}) with at most one batch axis)"
             )
-        rows = obs.reshape(-1, width).tolist()
-        starts = None if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(-1)
-        sc = self._scale
-        out = np.empty((len(rows), self.n_actuators), dtype=np.float32)
-        for i, row in enumerate(rows):
-            ctrls = self._controllers(i)
-            if starts is not None and starts[i]:
-                for c in ctrls:
-                    c.reset()
-            for j, c in enumerate(ctrls):
-                base = j * nf
-                m = [row[base + k] * sc[k] for k in range(nf)]
-                u = c.compute(m) / self._u_max[j]
-                out[i, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+        rows = np.ascontiguousarray(obs.reshape(-1, self._width))
+        n = rows.shape[0]
+        starts = (np.zeros(n, dtype=np.bool_) if episode_start is None
+                  else np.ascontiguousarray(np.asarray(episode_start, dtype=np.bool_).reshape(n)))
+        self._grow(n)
+        out = np.empty((n, self.n_actuators), dtype=np.float32)
+        sig = np.empty((n, self.n_actuators, len(self.signals)), dtype=np.float64)
+        self._run(rows, np.arange(n, dtype=np.int64), starts, out, sig)
         return (out.reshape(self.n_actuators) if obs.ndim == 1 else out), state
 
     def predict_rows(
         self, observation: NDArray, envs: NDArray[np.intp], episode_start: NDArray[np.bool_] | None = None
     ) -> NDArray[np.float32]:
-        """Advance the controllers of the envs ``envs`` only, one observation row each.
+        """Advance the law of the envs ``envs`` only, one observation row each (one kernel call).
 
         Parameters
         ----------
         observation : ndarray
             ``(len(envs), n_actuators * N_FIELDS)`` observations in the layout's scaling.
         envs : ndarray of int
-            Env index of each row (the controller copies of the other envs are left as they are).
+            Env index of each row (distinct; the law state of the other envs is left as it is).
         episode_start : ndarray of bool or None
-            Per row: reset that env's controllers before the step.
+            Per row: reset that env's law state before the step.
 
         Returns
         -------
         ndarray
             ``(len(envs), n_actuators)`` float32 actions ``u / u_max`` in ``[-1, 1]``, the numbers
-            :meth:`predict` gives for the same observations and controller states.
+            :meth:`predict` gives for the same observations and law states.
         """
-        nf = layout.N_FIELDS
-        obs = np.asarray(observation, dtype=np.float64)
-        width = self.n_actuators * nf
-        envs = np.asarray(envs, dtype=np.intp).reshape(-1)
-        if obs.shape != (len(envs), width):
-            raise ValueError(f"observation of shape {obs.shape} does not fit {len(envs)} env(s) x "
-                             f"{self.n_actuators} actuator(s) x {nf} fields")
-        rows = obs.tolist()
-        sc = self._scale
-        out = np.empty((len(rows), self.n_actuators), dtype=np.float32)
-        starts = None if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(-1)
-        for r, (i, row) in enumerate(zip(envs.tolist(), rows, strict=True)):
-            ctrls = self._controllers(i)
-            if starts is not None and starts[r]:
-                for c in ctrls:
-                    c.reset()
-            for j, c in enumerate(ctrls):
-                base = j * nf
-                u = c.compute([row[base + k] * sc[k] for k in range(nf)]) / self._u_max[j]
-                out[r, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+        obs = np.asarray(observation)
+        if obs.dtype != np.float32:
+            obs = obs.astype(np.float64)
+        envs = np.ascontiguousarray(np.asarray(envs, dtype=np.int64).reshape(-1))
+        n = len(envs)
+        if obs.shape != (n, self._width):
+            raise ValueError(f"observation of shape {obs.shape} does not fit {n} env(s) x "
+                             f"{self.n_actuators} actuator(s) x {layout.N_FIELDS} fields")
+        if n and envs.min() < 0:
+            raise ValueError(f"env indices must be >= 0, got {envs.min()}")
+        starts = (np.zeros(n, dtype=np.bool_) if episode_start is None
+                  else np.ascontiguousarray(np.asarray(episode_start, dtype=np.bool_).reshape(n)))
+        if n:
+            self._grow(int(envs.max()) + 1)
+        out = np.empty((n, self.n_actuators), dtype=np.float32)
+        sig = np.empty((n, self.n_actuators, len(self.signals)), dtype=np.float64)
+        self._run(np.ascontiguousarray(obs), envs, starts, out, sig)
         return out
 
     def log(self) -> dict[str, NDArray[np.float64]]:
-        """Return the internal signals of the first env, ``{name: (T, n_actuators) array}``."""
-        logs = [a.log() for a in self.actuators]
-        keys = logs[0].keys()
-        n = min((len(v) for lg in logs for v in lg.values()), default=0)
-        return {k: np.stack([lg[k][:n] for lg in logs], axis=-1) for k in keys}
+        """Return the internal signals of the first env, ``{name: (T, n_actuators) array}`` (SI)."""
+        arr = (np.stack(self._rows) if self._rows
+               else np.zeros((0, self.n_actuators, len(self.signals))))
+        arr = arr * self._units_f
+        return {k: arr[:, :, i] for i, k in enumerate(self.signals)}
 
 
 # ---- configs ------------------------------------------------------------------------------------
@@ -401,6 +413,10 @@ def build_controller(
             x3bar_bounds=xb[i], log_signals=log_signals)
         for i, p in enumerate(params)
     ]
+    if getattr(cls, "kernel", None) is None:
+        from agents._legacy import MultiActuatorController as PythonMulti
+
+        return PythonMulti(acts, name=name)  # type: ignore[return-value]
     return MultiActuatorController(acts, name=name)
 
 

@@ -38,7 +38,8 @@ from typing import Annotated, Literal
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
-from agents.base import CONFIG_CFG, P_A, P_B, U_PREV, X_V, Y_D, YD1, YDOT, ActuatorController, Meas, Y
+from agents._legacy import ActuatorController, Meas
+from agents.base import CONFIG_CFG, P_A, P_B, U_PREV, X_V, Y_D, YD1, YDOT, Y
 from agents.blocks import (
     BacksteppingConfig,
     DisturbanceObserver,

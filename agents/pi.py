@@ -9,12 +9,15 @@ from __future__ import annotations
 
 from typing import Annotated
 
+import numpy as np
+from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
-from agents.base import CONFIG_CFG, Y_D, ActuatorController, Meas, Y
+from agents.base import CONFIG_CFG, Y_D, ActuatorController, Y
+from agents.kernels import NF, SCALE, njit, pmax, pmin
 
-__all__ = ["PIConfig", "PIController"]
+__all__ = ["PIConfig", "PIController", "pi_kernel"]
 
 
 @dataclass(config=CONFIG_CFG)
@@ -36,26 +39,55 @@ class PIConfig:
     anti_windup: bool = True
 
 
+# constants P: k_p, k_i, anti_windup (0/1), dt, u_max; state S: integral [m s]
+_KP, _KI, _AW, _DT, _UMAX = range(5)
+
+
+@njit
+def _pi_law(m: NDArray, p: NDArray, s: NDArray, sg: NDArray) -> float:
+    """One step of one actuator: measurements ``m`` (SI), constants ``p``, state ``s`` (in place)."""
+    e = m[Y_D] - m[Y]  # tracking error y_d - y [m]
+    u_max = p[_UMAX]
+    dt = p[_DT]
+    u = p[_KP] * e + p[_KI] * (s[0] + e * dt)
+    saturated = (u > u_max and e > 0.0) or (u < -u_max and e < 0.0)
+    if not (p[_AW] != 0.0 and saturated):
+        s[0] += e * dt
+    u = p[_KP] * e + p[_KI] * s[0]
+    u = pmin(pmax(u, -u_max), u_max)
+    sg[0] = -e
+    sg[1] = s[0]
+    sg[2] = u
+    return u
+
+
+@njit
+def pi_kernel(obs, envs, starts, P, S, S0, out, sig):  # noqa: ANN001, ANN201 - kernel signature
+    """The PI law over a batch (signature in :mod:`agents.kernels`)."""
+    na = P.shape[0]
+    m = np.empty(NF)
+    for r in range(envs.shape[0]):
+        i = envs[r]
+        if starts[r]:
+            S[i, :, :] = S0
+        for j in range(na):
+            for k in range(NF):
+                m[k] = np.float64(obs[r, j * NF + k]) * SCALE[k]
+            u = _pi_law(m, P[j], S[i, j], sig[r, j]) / P[j, _UMAX]
+            out[r, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+
+
 class PIController(ActuatorController):
     """PI position controller of one actuator (see the module docstring)."""
 
     signals = ("z1", "integral", "u")
+    kernel = pi_kernel
 
-    def reset(self) -> None:
-        """Zero the integrator and clear the log."""
-        super().reset()
-        self.integral = 0.0
-
-    def compute(self, m: Meas) -> float:
-        """Valve voltage [V] for the measurements ``m``."""
+    def constants(self) -> NDArray[np.float64]:
+        """``(k_p, k_i, anti_windup, dt, u_max)``."""
         c = self.config
-        e = m[Y_D] - m[Y]  # tracking error y_d - y [m]
-        u_max = self.params.u_max
-        u = c.k_p * e + c.k_i * (self.integral + e * self.dt)
-        saturated = (u > u_max and e > 0.0) or (u < -u_max and e < 0.0)
-        if not (c.anti_windup and saturated):
-            self.integral += e * self.dt
-        u = c.k_p * e + c.k_i * self.integral
-        u = min(max(u, -u_max), u_max)
-        self._record((-e, self.integral, u))
-        return u
+        return np.array([c.k_p, c.k_i, 1.0 if c.anti_windup else 0.0, self.dt, self.params.u_max])
+
+    def initial_state(self) -> NDArray[np.float64]:
+        """The integral, zero."""
+        return np.zeros(1)

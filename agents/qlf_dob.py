@@ -30,6 +30,7 @@ from typing import Annotated, Literal
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
+from agents._legacy import ActuatorController, Meas
 from agents.base import (
     CONFIG_CFG,
     P_A,
@@ -42,8 +43,6 @@ from agents.base import (
     YD3,
     YD4,
     YDOT,
-    ActuatorController,
-    Meas,
     Y,
 )
 from agents.blocks import (

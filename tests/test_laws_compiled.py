@@ -1,0 +1,98 @@
+"""The compiled laws against their Python reference (tests/reference_laws) over whole randomized episodes."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from reference_laws.base import make_reference
+
+import ehagym  # noqa: F401
+from agents.base import CONTROLLERS, REGISTRY, make_controller
+
+ARM = "ehagym/HydraulicArm-v0"
+#: the registered controllers whose law is compiled (every one, once all are)
+COMPILED = tuple(n for n in CONTROLLERS if getattr(getattr(__import__(REGISTRY[n].module, fromlist=["x"]),
+                                                       REGISTRY[n].controller), "kernel", None) is not None)
+
+
+def assert_close(a, b, what):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape, what
+    if not np.array_equal(a, b, equal_nan=True):
+        rel = np.abs(a - b) / np.maximum(np.abs(b), 1e-300)
+        worst = float(np.nanmax(np.where(a == b, 0.0, rel)))
+        assert worst <= 1e-12, f"{what}: largest relative difference {worst:.3g}"
+
+
+def run_pair(name, env_kwargs, seed):
+    env = gym.make(ARM, **env_kwargs)
+    obs, _ = env.reset(seed=seed)
+    fast = make_controller(name, env, log_signals=True)
+    ref = make_reference(name, env, log_signals=True)
+    n = 0
+    done = False
+    while not done:
+        u, _ = fast.predict(obs)
+        u_ref, _ = ref.predict(obs)
+        assert u.dtype == u_ref.dtype == np.float32
+        assert_close(u, u_ref, f"{name} seed {seed} step {n}: action")
+        obs, _, term, trunc, _ = env.step(u_ref)
+        done = term or trunc
+        n += 1
+    lf, lr = fast.log(), ref.log()
+    assert set(lf) == set(lr)
+    for k in lr:
+        assert_close(lf[k], lr[k], f"{name} seed {seed}: logged {k}")
+    return n
+
+
+@pytest.mark.parametrize("name", COMPILED)
+@pytest.mark.parametrize("randomize", [True, "paper_bounds"])
+def test_compiled_law_equals_reference_over_episodes(name, randomize):
+    steps = 0
+    for seed in (100_001, 100_002, 100_003):
+        steps += run_pair(name, {"randomize": randomize, "episode_length": 1.5}, seed)
+    assert steps >= 3 * 400  # long enough episodes (a failure may end one early)
+
+
+@pytest.mark.parametrize("name", COMPILED)
+def test_compiled_law_equals_reference_with_bench_sensors(name):
+    run_pair(name, {"randomize": True, "sensors": "bench", "episode_length": 1.0}, 100_004)
+
+
+@pytest.mark.parametrize("name", COMPILED)
+def test_batched_predict_equals_reference_per_env_across_resets(name):
+    n = 5
+    vec = gym.make_vec(ARM, num_envs=n, vectorization_mode="vector_entry_point", randomize=True,
+                       episode_length=0.25)
+    probe = gym.make(ARM, randomize=True)
+    fast = make_controller(name, probe, log_signals=False)
+    ref = make_reference(name, probe, log_signals=False)
+    obs, _ = vec.reset(seed=200_000)
+    start, ended = np.ones(n, bool), np.zeros(n, bool)
+    resets = 0
+    for t in range(600):
+        u, _ = fast.predict(obs, episode_start=start)
+        u_ref, _ = ref.predict(obs, episode_start=start)
+        assert u.shape == (n, 2)
+        assert_close(u, u_ref, f"{name} step {t}")
+        # next-step autoreset: the observation after an ended one starts the new episode
+        obs, _, term, trunc, _ = vec.step(u_ref)
+        start, ended = ended, term | trunc
+        resets += int(start.sum())
+    assert resets >= 2 * n
+
+
+def test_predict_rows_advances_only_the_given_envs():
+    env = gym.make(ARM, randomize=True)
+    obs, _ = env.reset(seed=3)
+    a = make_controller("pi", env, log_signals=False)
+    b = make_controller("pi", env, log_signals=False)
+    rows = np.stack([obs, obs * np.float32(0.5), obs * np.float32(2.0)])
+    full, _ = a.predict(rows)
+    part = b.predict_rows(rows[[2, 0]], np.array([2, 0]))
+    assert np.array_equal(part, full[[2, 0]])
+    # env 1 of b has not moved: its next step equals a fresh controller's first
+    c = make_controller("pi", env, log_signals=False)
+    assert np.array_equal(b.predict_rows(rows[[1]], np.array([1])), c.predict(rows[1])[0][None])
