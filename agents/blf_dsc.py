@@ -35,26 +35,46 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
+import numpy as np
+from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
-from agents._legacy import ActuatorController, Meas
-from agents.base import CONFIG_CFG, P_A, P_B, U_PREV, X_V, Y_D, YD1, YDOT, Y
+from agents.base import CONFIG_CFG, P_A, P_B, U_PREV, X_V, Y_D, YD1, YDOT, ActuatorController, Y
 from agents.blocks import (
+    LENGTH_UNITS,
+    PRESSURE_UNITS,
     BacksteppingConfig,
-    DisturbanceObserver,
-    DynamicSurface,
     Pos,
-    ProjectedEstimator,
-    StrictFeedback,
+    model_params,
+    strict_feedback_constants,
+)
+from agents.kernels import (
+    N_SF,
+    NF,
+    SCALE,
+    SF_G2,
+    SF_G4,
+    SF_INV_M,
+    SF_INV_TSV,
+    SF_KM,
+    SF_LS,
+    SF_PS,
+    SF_V,
     blf_asym,
     blf_sym,
-    consistent_theta,
-    model_params,
+    consistent_theta3,
+    njit,
+    observer_update,
+    pmax,
+    pmin,
+    pressure_terms,
+    projected_update,
     reg_inv,
+    surface_update,
 )
 
-__all__ = ["BLFDSCConfig", "BLFDSCController"]
+__all__ = ["BLFDSCConfig", "BLFDSCController", "blf_dsc_kernel"]
 
 NonNeg = Annotated[float, Field(ge=0.0, le=1e12)]
 Big = Annotated[float, Field(gt=0.0, le=1e30)]
@@ -204,6 +224,200 @@ class BLFDSCConfig(BacksteppingConfig):
                 )
 
 
+# ---- the compiled law ----------------------------------------------------------------------------
+# Constants P (after the N_SF model constants of agents.kernels)
+(C_K1, C_K2, C_K3, C_K4, C_W1, C_W3, C_C34, C_KD, C_KC1, C_N1, C_NORM, C_FLOOR, C_PAPER_Z3, C_SIG,
+ C_S1, C_S2, C_S3, C_S4, C_S5, C_EPS1, C_EPS2, C_EPS3, C_TAU2, C_ADAPT, C_KT0, C_KT1, C_KT2, C_KT3,
+ C_UMAX, C_SSGN, C_AW, C_AW_ALL, C_AW_DO, C_AW_A2, C_B3, C_PAST_FB, C_D3_DECAY, C_B3_ALWAYS, C_B3_CAP,
+ C_B3_CLOSED, C_G3R, C_B3LO, C_B3HI, C_KA1, C_KB1, C_LO, C_HI, C_A2LO, C_A2HI, C_KMIN, C_TH_MEAS,
+ C_METRIC_AD, C_RES_TAU, C_TMIN0, C_TMIN1, C_TMIN2, C_TMIN3, C_TMAX0, C_TMAX1, C_TMAX2, C_TMAX3, C_DT,
+ C_L, C_AT_REST, C_E0, C_E1, C_E2, C_B00, C_B01, C_B02, C_B10, C_B11, C_B12, C_TAU0, C_TAU1,
+ C_TAU_S3) = range(N_SF, N_SF + 76)
+N_P = N_SF + 76
+# State S
+(S_FIRST, S_SAT, S_D3, S_UCMD_SET, S_UCMD, S_XI_SET, S_XI, S_DHAT, S_TH0, S_TH1, S_TH2, S_TH3,
+ S_A_SET0, S_A_SET1, S_A_SET2, S_ALPHA0, S_ALPHA1, S_ALPHA2, S_BPREV0, S_BPREV1, S_BPREV2) = range(21)
+N_S = 21
+
+
+@njit
+def _init_theta(p, s, x1, x2, x3, x4, x5):  # noqa: ANN001, ANN201
+    """``theta_init: measured``: zero model load-pressure rate at the first measurement."""
+    a31, a32, a3 = pressure_terms(p, x1, x2, x3, x4, x5)
+    th = np.empty(3)
+    th[0], th[1], th[2] = s[S_TH1], s[S_TH2], s[S_TH3]
+    if p[C_METRIC_AD] != 0.0:
+        g0, g1, g2 = 1.0 / p[C_KT1], 1.0 / p[C_KT2], 1.0 / p[C_KT3]
+    else:
+        g0, g1, g2 = th[0] * th[0], th[1] * th[1], th[2] * th[2]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    lo[0], lo[1], lo[2] = p[C_TMIN1], p[C_TMIN2], p[C_TMIN3]
+    hi[0], hi[1], hi[2] = p[C_TMAX1], p[C_TMAX2], p[C_TMAX3]
+    consistent_theta3(th, a31, a32, a3 * x5, g0, g1, g2, lo, hi)
+    s[S_TH1], s[S_TH2], s[S_TH3] = th[0], th[1], th[2]
+    if p[C_RES_TAU] != 0.0:
+        s[S_D3] = -(th[0] * a31 + th[1] * a32 + th[2] * a3 * x5)
+
+
+@njit
+def _blf_law(m, p, s, sg):  # noqa: ANN001, ANN201
+    """One step of one actuator (the module docstring's law): measurements ``m`` (SI), state ``s``."""
+    LS, PS, v, g2 = p[SF_LS], p[SF_PS], p[SF_V], p[SF_G2]
+    Km, inv_m, inv_Tsv, g4 = p[SF_KM], p[SF_INV_M], p[SF_INV_TSV], p[SF_G4]
+    k1, k2, k3, k4 = p[C_K1], p[C_K2], p[C_K3], p[C_K4]
+    W1, W3, c34, K_d, kc1, n1 = p[C_W1], p[C_W3], p[C_C34], p[C_KD], p[C_KC1], p[C_N1]
+    normalize, floor = p[C_NORM] != 0.0, p[C_FLOOR]
+    s1, s2, s3, s4, s5 = p[C_S1], p[C_S2], p[C_S3], p[C_S4], p[C_S5]
+    u_max, ssgn = p[C_UMAX], p[C_SSGN]
+    aw = p[C_AW] != 0.0
+    x1, x2 = m[Y] * LS, m[YDOT] * LS
+    x3, x4, x5 = m[P_A] * PS, m[P_B] * PS, m[X_V] * LS
+    yd, yd1 = m[Y_D] * LS, m[YD1] * LS
+    x3bar = x3 - v * x4
+    if s[S_FIRST] != 0.0:
+        s[S_FIRST] = 0.0
+        if p[C_TH_MEAS] != 0.0:
+            _init_theta(p, s, x1, x2, x3, x4, x5)
+    th1, th2, th3, th4 = s[S_TH0], s[S_TH1], s[S_TH2], s[S_TH3]
+    f21, f22 = -Km * x1, -inv_m * x2  # eq. (7)
+
+    if aw and s[S_UCMD_SET] != 0.0 and abs(m[U_PREV] * u_max - s[S_UCMD]) > 0.01 * u_max:
+        s[S_SAT] = 1.0  # the applied input was not the command
+    sat_prev = s[S_SAT] != 0.0
+    d_hat = observer_update(s, S_XI_SET, S_XI, S_DHAT, p[C_L], p[C_DT], p[C_AT_REST] != 0.0, x2,
+                            f21 + th1 * f22 + g2 * x3bar, sat_prev and p[C_AW_DO] != 0.0)  # (8)-(9)
+    held = sat_prev
+
+    # step 1: position error and the symmetric BLF, eqs. (11), (17)
+    z1 = x1 - yd
+    phi1 = blf_sym(z1, kc1, floor) / n1
+    beta1 = -k1 * phi1 * z1 + yd1
+    if s1 != 0.0:
+        beta1 -= 0.5 * s1 * phi1 * reg_inv(z1, p[C_EPS1])
+    alpha1, S1, a1dot = surface_update(s, S_A_SET0, S_ALPHA0, S_BPREV0, p[C_E0], p[C_B00], p[C_B10],
+                                       p[C_TAU0], beta1)  # eq. (14)
+    a1dot *= ssgn
+
+    # step 2: velocity error, eq. (17) beta_2
+    z2 = x2 - alpha1
+    r2 = k2 * z2 + W1 * z1 / phi1 + f21 + th1 * f22 + d_hat - a1dot
+    if p[C_SIG] != 0.0:
+        r2 -= 0.5 * (s2 + s3 + K_d * abs(f22) * s4) * reg_inv(z2, p[C_EPS2])
+    beta2 = -r2 / g2
+    lo2, hi2 = p[C_A2LO], p[C_A2HI]
+    clipped = beta2 < lo2 or beta2 > hi2
+    beta2 = lo2 if beta2 < lo2 else (hi2 if beta2 > hi2 else beta2)  # Remark 6
+    surface_update(s, S_A_SET1, S_ALPHA1, S_BPREV1, p[C_E1], p[C_B01], p[C_B11], p[C_TAU1], beta2)
+    s[S_ALPHA1] = pmin(pmax(s[S_ALPHA1], lo2), hi2)
+    alpha2 = s[S_ALPHA1]
+    S2 = alpha2 - beta2
+    a2dot = -ssgn * S2 / p[C_TAU2]
+
+    # step 3: load-pressure error and the asymmetric BLF, eq. (12)
+    z3 = x3bar - alpha2
+    lo, hi = p[C_LO], p[C_HI]
+    if p[C_PAPER_Z3] != 0.0:
+        k_a, k_b = p[C_KA1], p[C_KB1]
+    else:
+        k_a, k_b = alpha2 - lo, hi - alpha2
+        if p[C_KMIN] != 0.0:
+            k_a, k_b = pmax(k_a, p[C_KMIN]), pmax(k_b, p[C_KMIN])
+    d3, kk = blf_asym(z3, k_a, k_b, floor)
+    phi3 = d3 / kk if normalize else d3
+    mu3 = 1.0 / phi3
+    a31, a32, a3 = pressure_terms(p, x1, x2, x3, x4, x5)
+    # past the barrier (phi3 on its floor) the k3 feedback keeps its full weight (past_barrier)
+    fb3 = (1.0 if normalize else kk) if (p[C_PAST_FB] != 0.0 and z3 * z3 >= kk) else phi3
+    r3 = phi3 * g2 * z2 / W3 + th2 * a31 + th3 * a32 - a2dot + k3 * fb3 * z3 + s[S_D3]
+    s[S_D3] *= p[C_D3_DECAY]
+    if s5 != 0.0:
+        r3 -= 0.5 * phi3 * s5 * reg_inv(z3, p[C_EPS3])
+    den3 = th4 * a3
+    beta3 = -r3 / den3
+    clip3 = False
+    g3r, b3lo, b3hi = p[C_G3R], p[C_B3LO], p[C_B3HI]
+    if p[C_B3_ALWAYS] != 0.0:
+        # the model's x3bar rate kept in [gamma (lo - x3bar), gamma (hi - x3bar)] (beta3_bound: rate)
+        ff = th2 * a31 + th3 * a32
+        b_hi = (g3r * (b3hi - x3bar) - ff) / den3
+        b_lo = (g3r * (b3lo - x3bar) - ff) / den3
+        if p[C_B3_CAP] != 0.0 and x3bar >= b3hi and b_hi > 0.0:
+            b_hi = 0.0
+        if p[C_B3_CAP] != 0.0 and x3bar <= b3lo and b_lo < 0.0:
+            b_lo = 0.0
+        if beta3 > b_hi:
+            beta3, clip3 = b_hi, True
+        elif beta3 < b_lo:
+            beta3, clip3 = b_lo, True
+    elif p[C_B3] != 0.0 and not (b3lo < x3bar < b3hi):
+        # past a bound: the spool may not drive x3bar further out (model rate <= gamma (hi - x3bar))
+        ff = th2 * a31 + th3 * a32  # model load-pressure rate with the spool closed
+        if x3bar >= b3hi:
+            b_hi = (g3r * (b3hi - x3bar) - ff) / den3
+            if p[C_B3_CLOSED] != 0.0 and b_hi > 0.0:
+                b_hi = 0.0
+            if beta3 > b_hi:
+                beta3, clip3 = b_hi, True
+        else:
+            b_lo = (g3r * (b3lo - x3bar) - ff) / den3
+            if p[C_B3_CLOSED] != 0.0 and b_lo < 0.0:
+                b_lo = 0.0
+            if beta3 < b_lo:
+                beta3, clip3 = b_lo, True
+    alpha3, S3, a3dot = surface_update(s, S_A_SET2, S_ALPHA2, S_BPREV2, p[C_E2], p[C_B02], p[C_B12],
+                                       p[C_TAU_S3], beta3)
+    a3dot *= ssgn
+
+    # step 4: spool error and the control law, eq. (17)
+    z4 = x5 - alpha3
+    f4 = -inv_Tsv * x5
+    u = -(k4 * z4 + c34 * mu3 * th4 * a3 * z3 + f4 - a3dot) / g4
+    sat = u <= -u_max or u >= u_max
+    u = -u_max if u < -u_max else (u_max if u > u_max else u)
+    if aw:
+        # anti-windup: saturated valve, clipped beta_2 or x3bar outside its bounds
+        now = (sat or (p[C_AW_ALL] != 0.0 and (clipped or clip3 or not (lo < x3bar < hi)))
+               or (p[C_AW_A2] != 0.0 and clipped))
+        s[S_SAT] = 1.0 if now else 0.0
+        s[S_UCMD] = u
+        s[S_UCMD_SET] = 1.0
+        frozen = held or now
+    else:
+        frozen = False
+
+    # adaptive laws (15) with the projection (16), advanced for the next period
+    if p[C_ADAPT] != 0.0 and not frozen:
+        w = W3 * mu3 * z3
+        dt = p[C_DT]
+        s[S_TH0] = projected_update(s[S_TH0], z2 * f22 / p[C_KT0], p[C_TMIN0], p[C_TMAX0], dt)
+        s[S_TH1] = projected_update(s[S_TH1], w * a31 / p[C_KT1], p[C_TMIN1], p[C_TMAX1], dt)
+        s[S_TH2] = projected_update(s[S_TH2], w * a32 / p[C_KT2], p[C_TMIN2], p[C_TMAX2], dt)
+        s[S_TH3] = projected_update(s[S_TH3], w * a3 * x5 / p[C_KT3], p[C_TMIN3], p[C_TMAX3], dt)
+
+    vals = (z1, z2, z3, z4, beta1, beta2, beta3, alpha1, alpha2, alpha3, S1, S2, S3, d_hat,
+            th1, th2, th3, th4, k_a, k_b, u)
+    for q in range(21):
+        sg[q] = vals[q]
+    return u
+
+
+@njit
+def blf_dsc_kernel(obs, envs, starts, P, S, S0, out, sig):  # noqa: ANN001, ANN201 - kernel signature
+    """The BLF-DSC law over a batch (signature in :mod:`agents.kernels`)."""
+    na = P.shape[0]
+    m = np.empty(NF)
+    for r in range(envs.shape[0]):
+        i = envs[r]
+        if starts[r]:
+            S[i, :, :] = S0
+        for j in range(na):
+            for k in range(NF):
+                m[k] = np.float64(obs[r, j * NF + k]) * SCALE[k]
+            u = _blf_law(m, P[j], S[i, j], sig[r, j]) / P[j, C_UMAX]
+            out[r, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+
+
 class BLFDSCController(ActuatorController):
     """BLF-DSC controller of one actuator (see the module docstring)."""
 
@@ -212,209 +426,80 @@ class BLFDSCController(ActuatorController):
         "S1", "S2", "S3", "d_hat", "theta_hat1", "theta_hat2", "theta_hat3", "theta_hat4",
         "k_a", "k_b", "u",
     )
+    kernel = blf_dsc_kernel
 
     def _units(self) -> dict[str, float]:
         """Factors from controller units to SI of each logged signal."""
-        L, P = 1.0 / self.sf.LS, 1.0 / self.sf.PS
+        L, P = 1.0 / LENGTH_UNITS[self.config.length_unit], 1.0 / PRESSURE_UNITS[self.config.pressure_unit]
         return {"z1": L, "z2": L, "z3": P, "z4": L, "beta1": L, "beta2": P, "beta3": L,
                 "alpha1": L, "alpha2": P, "alpha3": L, "S1": L, "S2": P, "S3": L, "d_hat": L,
                 "k_a": P, "k_b": P}
 
-    def __init__(self, params, dt, config, k_c1=None, x3bar_bounds=None, log_signals=True) -> None:  # noqa: D107
-        c: BLFDSCConfig = config
-        self.sf = StrictFeedback(model_params(params, c.m_model), c.length_unit, c.pressure_unit,
-                                 c.tanh_k, c.f32_printed, c.sqrt_floor)
-        self.do = DisturbanceObserver(c.K_d, dt, c.do_init == "rest")
-        self.est = [ProjectedEstimator(c.theta0[i], c.theta_min[i], c.theta_max[i], dt) for i in range(4)]
-        self.dsc = [DynamicSurface(c.tau[i], dt, c.dsc_discretization) for i in range(3)]
-        super().__init__(params, dt, config, k_c1, x3bar_bounds, log_signals)
-        sf, PS = self.sf, self.sf.PS
+    def constants(self) -> NDArray[np.float64]:
+        """The model constants and the law's (layout ``C_*`` of this module)."""
+        c: BLFDSCConfig = self.config
+        params, dt = self.params, self.dt
+        p = np.zeros(N_P)
+        p[:N_SF] = strict_feedback_constants(model_params(params, c.m_model), c.length_unit, c.pressure_unit,
+                                             c.tanh_k, c.f32_printed, c.sqrt_floor)
+        LS, PS = p[SF_LS], p[SF_PS]
         kc = c.k_c1 if c.k_c1 is not None else (self.k_c1_env if self.k_c1_env is not None else 1e-3)
-        self.kc1 = kc * sf.LS
+        kc1 = kc * LS
         v, ps, pr = params.v, params.p_s, params.p_r
-        self.ka1 = ((v + 1.0) * ps - pr) * PS  # eq. (12)
-        self.kb1 = (ps - (v + 1.0) * pr) * PS
-        self.lo, self.hi = self.x3bar_bounds[0] * PS, self.x3bar_bounds[1] * PS
-        m = c.alpha2_margin * (self.hi - self.lo)
+        lo, hi = self.x3bar_bounds[0] * PS, self.x3bar_bounds[1] * PS
+        mg = c.alpha2_margin * (hi - lo)
         if c.alpha2_bound == "paper":
-            self.a2_lo, self.a2_hi = pr * PS, ps * PS  # Remark 6 as printed
+            a2_lo, a2_hi = pr * PS, ps * PS  # Remark 6 as printed
         elif c.alpha2_bound == "bounds":
-            self.a2_lo, self.a2_hi = self.lo + m, self.hi - m
+            a2_lo, a2_hi = lo + mg, hi - mg
         else:
-            self.a2_lo, self.a2_hi = -float("inf"), float("inf")
-        # without Remark 6's bound inside (lo, hi) the moving barriers are kept >= 1 % of the range
-        self._kmin = 0.0 if c.alpha2_bound == "bounds" else 0.01 * (self.hi - self.lo)
+            a2_lo, a2_hi = -math.inf, math.inf
         s1, s2, s3, s4, s5 = c.sigma
-        # constants of compute(), unpacked once per step
-        self._p = (sf.LS, PS, sf.v, sf.g2, sf.Km, sf.inv_m, sf.inv_Tsv, sf.g4, c.k1, c.k2, c.k3, c.k4,
-                   c.W1, c.W3, c.W3 / c.W4, c.K_d, self.kc1,
-                   self.kc1 * self.kc1 if c.normalize_barriers else 1.0, c.normalize_barriers,
-                   c.barrier_floor, c.barrier_z3 == "paper", bool(s2 or s3 or s4), s1, s2, s3, s4, s5,
-                   *c.sigma_eps, c.tau[1], c.adapt, tuple(c.k_theta), params.u_max,
-                   -1.0 if c.s_sign_printed else 1.0)
-        self._aw = c.anti_windup
-        self._aw_all = c.anti_windup_on == "all"
-        self._aw_do = c.anti_windup_on != "adaptation"
-        self._aw_a2 = c.anti_windup_on == "valve_alpha2"
-        self._b3 = c.beta3_bound != "none"
-        self._past_fb = c.past_barrier == "feedback"
-        self._d3_decay = 0.0 if c.residual_tau is None else math.exp(-dt / c.residual_tau)
-        self._b3_always = c.beta3_bound in ("rate", "rate_closed")
-        self._b3_cap = c.beta3_bound == "rate_closed"
-        self._b3_closed = c.beta3_bound == "closed"
-        self._g3r = c.k3 if c.beta3_rate is None else c.beta3_rate
-        mb = c.beta3_margin * (self.hi - self.lo)
-        self._b3lo, self._b3hi = self.lo + mb, self.hi - mb
-
-    def _init_theta(self, x1: float, x2: float, x3: float, x4: float, x5: float) -> None:
-        """``theta_init: measured``: zero model load-pressure rate at the first measurement."""
-        f31, f32, g3 = self.sf.pressure_terms(x1, x2, x3, x4, x5)
-        c, est = self.config, self.est[1:]
-        if c.theta_init_metric == "adaptation":
-            gamma = tuple(1.0 / k for k in c.k_theta[1:])
-        else:
-            gamma = tuple(e.theta * e.theta for e in est)
-        th = consistent_theta([e.theta for e in est], (f31, f32, g3 * x5), gamma,
-                              tuple(c.theta_min[1:]), tuple(c.theta_max[1:]))
-        for e, t in zip(est, th, strict=True):
-            e.theta = t
-        if c.residual_tau is not None:
-            # what the bounded estimates cannot absorb: the model's rate error at the first sample
-            self._d3 = -(th[0] * f31 + th[1] * f32 + th[2] * g3 * x5)
-
-    def reset(self) -> None:
-        """Reset observer, estimates, dynamic surfaces and log."""
-        super().reset()
-        self._first = True
-        self._sat = False
-        self._d3 = 0.0
-        self._u_cmd: float | None = None
-        self.do.reset()
-        for e in self.est:
-            e.reset()
-        for f in self.dsc:
-            f.reset()
-
-    def compute(self, m: Meas) -> float:
-        """Valve voltage [V] for the measurements ``m`` (SI)."""
-        (LS, PS, v, g2, Km, inv_m, inv_Tsv, g4, k1, k2, k3, k4, W1, W3, c34, K_d, kc1, n1, normalize,
-         floor, paper_z3, sig, s1, s2, s3, s4, s5, eps1, eps2, eps3, tau2, adapt, kt, u_max, ssgn) = self._p
-        x1, x2 = m[Y] * LS, m[YDOT] * LS
-        x3, x4, x5 = m[P_A] * PS, m[P_B] * PS, m[X_V] * LS
-        yd, yd1 = m[Y_D] * LS, m[YD1] * LS
-        x3bar = x3 - v * x4
-        est = self.est
-        if self._first:
-            self._first = False
-            if self.config.theta_init == "measured":
-                self._init_theta(x1, x2, x3, x4, x5)
-        th1, th2, th3, th4 = est[0].theta, est[1].theta, est[2].theta, est[3].theta
-        f21, f22 = -Km * x1, -inv_m * x2  # eq. (7)
-
-        if self._aw and self._u_cmd is not None and abs(m[U_PREV] * u_max - self._u_cmd) > 0.01 * u_max:
-            self._sat = True  # the applied input was not the command
-        d_hat = self.do.update(x2, f21 + th1 * f22 + g2 * x3bar, self._sat and self._aw_do)  # (8)-(9)
-        held = self._sat
-
-        # step 1: position error and the symmetric BLF, eqs. (11), (17)
-        z1 = x1 - yd
-        phi1 = blf_sym(z1, kc1, floor) / n1
-        beta1 = -k1 * phi1 * z1 + yd1
-        if s1:
-            beta1 -= 0.5 * s1 * phi1 * reg_inv(z1, eps1)
-        alpha1, S1, a1dot = self.dsc[0].update(beta1)  # eq. (14)
-        a1dot *= ssgn
-
-        # step 2: velocity error, eq. (17) beta_2
-        z2 = x2 - alpha1
-        r2 = k2 * z2 + W1 * z1 / phi1 + f21 + th1 * f22 + d_hat - a1dot
-        if sig:
-            r2 -= 0.5 * (s2 + s3 + K_d * abs(f22) * s4) * reg_inv(z2, eps2)
-        beta2 = -r2 / g2
-        lo2, hi2 = self.a2_lo, self.a2_hi
-        clipped = beta2 < lo2 or beta2 > hi2
-        beta2 = lo2 if beta2 < lo2 else (hi2 if beta2 > hi2 else beta2)  # Remark 6
-        self.dsc[1].update(beta2)
-        alpha2 = self.dsc[1].clamp(lo2, hi2)
-        S2 = alpha2 - beta2
-        a2dot = -ssgn * S2 / tau2
-
-        # step 3: load-pressure error and the asymmetric BLF, eq. (12)
-        z3 = x3bar - alpha2
-        if paper_z3:
-            k_a, k_b = self.ka1, self.kb1
-        else:
-            k_a, k_b = alpha2 - self.lo, self.hi - alpha2
-            if self._kmin:
-                k_a, k_b = max(k_a, self._kmin), max(k_b, self._kmin)
-        d3, kk = blf_asym(z3, k_a, k_b, floor)
-        phi3 = d3 / kk if normalize else d3
-        mu3 = 1.0 / phi3
-        f31, f32, g3 = self.sf.pressure_terms(x1, x2, x3, x4, x5)
-        # past the barrier (phi3 on its floor) the k3 feedback keeps its full weight (past_barrier)
-        fb3 = (1.0 if normalize else kk) if (self._past_fb and z3 * z3 >= kk) else phi3
-        r3 = phi3 * g2 * z2 / W3 + th2 * f31 + th3 * f32 - a2dot + k3 * fb3 * z3 + self._d3
-        self._d3 *= self._d3_decay
-        if s5:
-            r3 -= 0.5 * phi3 * s5 * reg_inv(z3, eps3)
-        den3 = th4 * g3
-        beta3 = -r3 / den3
-        clip3 = False
-        if self._b3_always:
-            # the model's x3bar rate kept in [gamma (lo - x3bar), gamma (hi - x3bar)] (beta3_bound: rate)
-            ff = th2 * f31 + th3 * f32
-            b_hi = (self._g3r * (self._b3hi - x3bar) - ff) / den3
-            b_lo = (self._g3r * (self._b3lo - x3bar) - ff) / den3
-            if self._b3_cap and x3bar >= self._b3hi and b_hi > 0.0:
-                b_hi = 0.0
-            if self._b3_cap and x3bar <= self._b3lo and b_lo < 0.0:
-                b_lo = 0.0
-            if beta3 > b_hi:
-                beta3, clip3 = b_hi, True
-            elif beta3 < b_lo:
-                beta3, clip3 = b_lo, True
-        elif self._b3 and not (self._b3lo < x3bar < self._b3hi):
-            # past a bound: the spool may not drive x3bar further out (model rate <= gamma (hi - x3bar))
-            ff = th2 * f31 + th3 * f32  # model load-pressure rate with the spool closed
-            if x3bar >= self._b3hi:
-                b_hi = (self._g3r * (self._b3hi - x3bar) - ff) / den3
-                if self._b3_closed and b_hi > 0.0:
-                    b_hi = 0.0
-                if beta3 > b_hi:
-                    beta3, clip3 = b_hi, True
+        mb = c.beta3_margin * (hi - lo)
+        vals = {
+            C_K1: c.k1, C_K2: c.k2, C_K3: c.k3, C_K4: c.k4, C_W1: c.W1, C_W3: c.W3, C_C34: c.W3 / c.W4,
+            C_KD: c.K_d, C_KC1: kc1, C_N1: kc1 * kc1 if c.normalize_barriers else 1.0,
+            C_NORM: c.normalize_barriers, C_FLOOR: c.barrier_floor, C_PAPER_Z3: c.barrier_z3 == "paper",
+            C_SIG: bool(s2 or s3 or s4), C_S1: s1, C_S2: s2, C_S3: s3, C_S4: s4, C_S5: s5,
+            C_EPS1: c.sigma_eps[0], C_EPS2: c.sigma_eps[1], C_EPS3: c.sigma_eps[2], C_TAU2: c.tau[1],
+            C_ADAPT: c.adapt, C_KT0: c.k_theta[0], C_KT1: c.k_theta[1], C_KT2: c.k_theta[2],
+            C_KT3: c.k_theta[3], C_UMAX: params.u_max, C_SSGN: -1.0 if c.s_sign_printed else 1.0,
+            C_AW: c.anti_windup, C_AW_ALL: c.anti_windup_on == "all",
+            C_AW_DO: c.anti_windup_on != "adaptation",
+            C_AW_A2: c.anti_windup_on == "valve_alpha2", C_B3: c.beta3_bound != "none",
+            C_PAST_FB: c.past_barrier == "feedback",
+            C_D3_DECAY: 0.0 if c.residual_tau is None else math.exp(-dt / c.residual_tau),
+            C_B3_ALWAYS: c.beta3_bound in ("rate", "rate_closed"), C_B3_CAP: c.beta3_bound == "rate_closed",
+            C_B3_CLOSED: c.beta3_bound == "closed", C_G3R: c.k3 if c.beta3_rate is None else c.beta3_rate,
+            C_B3LO: lo + mb, C_B3HI: hi - mb,
+            C_KA1: ((v + 1.0) * ps - pr) * PS, C_KB1: (ps - (v + 1.0) * pr) * PS,  # eq. (12)
+            C_LO: lo, C_HI: hi, C_A2LO: a2_lo, C_A2HI: a2_hi,
+            # without Remark 6's bound inside (lo, hi) the moving barriers are kept >= 1 % of the range
+            C_KMIN: 0.0 if c.alpha2_bound == "bounds" else 0.01 * (hi - lo),
+            C_TH_MEAS: c.theta_init == "measured", C_METRIC_AD: c.theta_init_metric == "adaptation",
+            C_RES_TAU: c.residual_tau is not None, C_DT: dt,
+            C_L: (1.0 - math.exp(-c.K_d * dt)) / dt if c.K_d > 0.0 else 0.0, C_AT_REST: c.do_init == "rest",
+        }
+        for i in range(4):
+            vals[C_TMIN0 + i] = c.theta_min[i]
+            vals[C_TMAX0 + i] = c.theta_max[i]
+        tau_idx = (C_TAU0, C_TAU1, C_TAU_S3)
+        for i in range(3):
+            tau = c.tau[i]
+            e = math.exp(-dt / tau)
+            if c.dsc_discretization == "zoh":
+                b0, b1 = 0.0, 1.0 - e
             else:
-                b_lo = (self._g3r * (self._b3lo - x3bar) - ff) / den3
-                if self._b3_closed and b_lo < 0.0:
-                    b_lo = 0.0
-                if beta3 < b_lo:
-                    beta3, clip3 = b_lo, True
-        alpha3, S3, a3dot = self.dsc[2].update(beta3)
-        a3dot *= ssgn
+                rr = tau / dt * (1.0 - e)
+                b0, b1 = 1.0 - rr, rr - e
+            vals[C_E0 + i], vals[C_B00 + i], vals[C_B10 + i], vals[tau_idx[i]] = e, b0, b1, tau
+        for k, val in vals.items():
+            p[k] = float(val)
+        return p
 
-        # step 4: spool error and the control law, eq. (17)
-        z4 = x5 - alpha3
-        f4 = -inv_Tsv * x5
-        u = -(k4 * z4 + c34 * mu3 * th4 * g3 * z3 + f4 - a3dot) / g4
-        sat = u <= -u_max or u >= u_max
-        u = -u_max if u < -u_max else (u_max if u > u_max else u)
-        if self._aw:
-            # anti-windup: saturated valve, clipped beta_2 or x3bar outside its bounds
-            self._sat = sat or (self._aw_all and (clipped or clip3 or not (self.lo < x3bar < self.hi))) \
-                or (self._aw_a2 and clipped)
-            self._u_cmd = u
-            frozen = held or self._sat
-        else:
-            frozen = False
-
-        # adaptive laws (15) with the projection (16), advanced for the next period
-        if adapt and not frozen:
-            w = W3 * mu3 * z3
-            est[0].update(z2 * f22 / kt[0])
-            est[1].update(w * f31 / kt[1])
-            est[2].update(w * f32 / kt[2])
-            est[3].update(w * g3 * x5 / kt[3])
-
-        if self.log_signals:
-            self._rows.append((z1, z2, z3, z4, beta1, beta2, beta3, alpha1, alpha2, alpha3, S1, S2, S3,
-                               d_hat, th1, th2, th3, th4, k_a, k_b, u))
-        return u
+    def initial_state(self) -> NDArray[np.float64]:
+        """First-step flag set, observer and surfaces unset, ``theta_hat = theta0``."""
+        s = np.zeros(N_S)
+        s[S_FIRST] = 1.0
+        s[S_TH0:S_TH3 + 1] = self.config.theta0
+        return s

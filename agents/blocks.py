@@ -26,6 +26,7 @@ import dataclasses
 import math
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import Field
 from pydantic.dataclasses import dataclass as pydantic_dataclass
 
@@ -453,3 +454,35 @@ def blf_asym(z: float, k_a: float, k_b: float, floor: float = 1e-3) -> tuple[flo
     k = k_b if z > 0.0 else k_a
     k2 = k * k
     return max(k2 - z * z, floor * k2), k2
+
+
+def strict_feedback_constants(
+    params: EHAParams, length_unit: str = "mm", pressure_unit: str = "MPa", tanh_k: float = 1000.0,
+    f32_printed: bool = False, sqrt_floor: float = 1e4,
+) -> np.ndarray:
+    """The constants of the strict-feedback model, eq. (7), as the kernels read them.
+
+    Layout ``agents.kernels.SF_*`` (:data:`agents.kernels.N_SF` entries); arguments as
+    :class:`StrictFeedback`.
+    """
+    from agents import kernels as K
+
+    p = params
+    LS = LENGTH_UNITS[length_unit]
+    PS = PRESSURE_UNITS[pressure_unit]
+    out = np.empty(K.N_SF)
+    out[K.SF_LS], out[K.SF_PS] = LS, PS
+    out[K.SF_KM] = p.K / p.m
+    out[K.SF_INV_M] = 1.0 / p.m
+    out[K.SF_G2] = p.A_a / p.m * LS / PS
+    out[K.SF_V] = p.v
+    out[K.SF_AA], out[K.SF_AB] = p.A_a, p.A_b
+    out[K.SF_V0A], out[K.SF_V0B] = p.V_0a, p.V_0b
+    out[K.SF_VMIN_A], out[K.SF_VMIN_B] = 0.05 * p.V_0a, 0.05 * p.V_0b
+    out[K.SF_PS_SI], out[K.SF_PR_SI] = p.p_s, p.p_r
+    out[K.SF_K] = tanh_k / LS
+    out[K.SF_VB2] = 1.0 if f32_printed else p.v
+    out[K.SF_FLOOR] = sqrt_floor
+    out[K.SF_G4] = p.K_sv * LS / p.T_sv
+    out[K.SF_INV_TSV] = 1.0 / p.T_sv
+    return out

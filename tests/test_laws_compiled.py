@@ -51,9 +51,49 @@ def run_pair(name, env_kwargs, seed):
 @pytest.mark.parametrize("randomize", [True, "paper_bounds"])
 def test_compiled_law_equals_reference_over_episodes(name, randomize):
     steps = 0
-    for seed in (100_001, 100_002, 100_003):
+    for seed in range(100_001, 100_011):  # whole episodes until 3 s of control are compared
         steps += run_pair(name, {"randomize": randomize, "episode_length": 1.5}, seed)
-    assert steps >= 3 * 400  # long enough episodes (a failure may end one early)
+        if steps >= 3000:
+            break
+    assert steps >= 1500  # printed-gain configs lose some episodes early
+
+
+#: config variants of the laws (every option that changes the arithmetic)
+VARIANTS = {
+    "blf_dsc": [
+        {"beta3_bound": "bounds"}, {"beta3_bound": "closed"}, {"beta3_bound": "rate", "beta3_rate": 30.0},
+        {"beta3_bound": "rate_closed", "beta3_margin": 0.05}, {"anti_windup": True, "anti_windup_on": "all"},
+        {"anti_windup": True, "anti_windup_on": "adaptation"},
+        {"anti_windup": True, "anti_windup_on": "valve_alpha2"},
+        {"past_barrier": "floor"}, {"theta_init": "measured", "residual_tau": 0.02},
+        {"theta_init": "measured", "theta_init_metric": "adaptation"}, {"dsc_discretization": "zoh"},
+        {"s_sign_printed": True}, {"normalize_barriers": True},
+        {"barrier_z3": "bounds", "alpha2_bound": "none"},
+        {"barrier_z3": "bounds", "alpha2_bound": "bounds"}, {"do_init": "rest", "adapt": False},
+        {"length_unit": "m", "pressure_unit": "Pa", "f32_printed": True, "sigma": [0.0, 0.0, 0.0, 0.0, 0.0]},
+    ],
+}
+CASES = [(name, i) for name, vs in VARIANTS.items() if name in COMPILED for i in range(len(vs))]
+
+
+@pytest.mark.parametrize(("name", "i"), CASES)
+def test_config_variants_equal_reference(name, i):
+    cfg = VARIANTS[name][i]
+    for seed in (100_005, 100_006):
+        env = gym.make(ARM, randomize=True, episode_length=0.8)
+        obs, _ = env.reset(seed=seed)
+        fast = make_controller(name, env, config=cfg)
+        ref = make_reference(name, env, config=cfg)
+        done, t = False, 0
+        while not done:
+            u, _ = fast.predict(obs)
+            u_ref, _ = ref.predict(obs)
+            assert_close(u, u_ref, f"{name} {cfg} seed {seed} step {t}")
+            obs, _, term, trunc, _ = env.step(u_ref)
+            done, t = term or trunc, t + 1
+        lf, lr = fast.log(), ref.log()
+        for k in lr:
+            assert_close(lf[k], lr[k], f"{name} {cfg} seed {seed}: logged {k}")
 
 
 @pytest.mark.parametrize("name", COMPILED)
