@@ -413,10 +413,6 @@ def build_controller(
             x3bar_bounds=xb[i], log_signals=log_signals)
         for i, p in enumerate(params)
     ]
-    if getattr(cls, "kernel", None) is None:
-        from agents._legacy import MultiActuatorController as PythonMulti
-
-        return PythonMulti(acts, name=name)  # type: ignore[return-value]
     return MultiActuatorController(acts, name=name)
 
 

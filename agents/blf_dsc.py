@@ -123,7 +123,7 @@ class BLFDSCConfig(BacksteppingConfig):
         ``diag(1 / k_theta)``) so that the model's load-pressure rate at the first measurement is
         zero, ``theta_2 f31 + theta_3 f32 + theta_4 g3 x4bar = 0`` (the plant starts with its
         chamber flows balanced, as ``do_init: rest`` takes its acceleration as zero); see
-        :func:`agents.blocks.consistent_theta`.
+        :func:`agents.kernels.consistent_theta3`.
     theta_init_metric : str
         Metric of that correction: ``"adaptation"``, ``diag(1 / k_theta)``; ``"relative"``,
         ``diag(theta0_i^2)`` (equal relative changes, as QLF-DOB's).
@@ -170,7 +170,7 @@ class BLFDSCConfig(BacksteppingConfig):
     tau : tuple of 3 floats
         Dynamic-surface time constants [s] of (14).
     dsc_discretization : str
-        ``"foh"`` or ``"zoh"`` (see :class:`agents.blocks.DynamicSurface`).
+        ``"foh"`` or ``"zoh"`` (see :func:`agents.kernels.surface_update`).
     s_sign_printed : bool
         Use the ``S_i = beta_i - alpha_i`` line of (17) in the ``+S_i / tau_i`` terms (the sign that
         contradicts (14)): the filter derivatives then enter with the wrong sign.

@@ -135,6 +135,73 @@ def pressure_terms(sf, x1, x2, x3, x4, x5):  # noqa: ANN001, ANN201
     return a31, a32, a3
 
 
+@njit
+def chamber_rates(sf, x1, x2, x3, x4, x5, th2, th3, th4):  # noqa: ANN001, ANN201
+    """Model ``(dx3/dt, dx4/dt)`` [P/s] of eq. (6) with the smoothed sign; ``th2..th4`` of theta (SI)."""
+    va, vb = volumes(sf, x1)
+    t = math.tanh(sf[SF_K] * x5)
+    s1, s2 = 0.5 * (1.0 + t), 0.5 * (1.0 - t)
+    r1, r2, r3, r4 = roots(sf, x3, x4)
+    LS, PS = sf[SF_LS], sf[SF_PS]
+    beta = th2
+    y_dot = x2 / LS
+    xv = x5 / LS
+    leak = th3 / beta * (x3 - x4) / PS  # C_tl (p_a - p_b) [m^3/s]
+    kq = th4 / beta
+    qa = kq * xv * (s1 * r1 + s2 * r3)
+    qb = kq * xv * (s1 * r2 + s2 * r4)
+    dpa = beta / va * (qa - sf[SF_AA] * y_dot - leak)
+    dpb = beta / vb * (sf[SF_AB] * y_dot + leak - qb)
+    return dpa * PS, dpb * PS
+
+
+@njit
+def df31(sf, x1, x2, x1dot, x2dot):  # noqa: ANN001, ANN201
+    """Time derivative of ``f_31`` along ``(x1dot, x2dot)``."""
+    va, vb = volumes(sf, x1)
+    Aa, Ab, v, LS, PS = sf[SF_AA], sf[SF_AB], sf[SF_V], sf[SF_LS], sf[SF_PS]
+    h = Aa / va + v * Ab / vb
+    dh = (-Aa * Aa / (va * va) + v * Ab * Ab / (vb * vb)) / LS
+    return -PS / LS * (dh * x1dot * x2 + h * x2dot)
+
+
+@njit
+def df32(sf, x1, x3, x4, x1dot, x3dot, x4dot):  # noqa: ANN001, ANN201
+    """Time derivative of ``f_32`` along the given state rates."""
+    va, vb = volumes(sf, x1)
+    vb2 = sf[SF_VB2]
+    j = 1.0 / va + vb2 / vb
+    dj = (-sf[SF_AA] / (va * va) + vb2 * sf[SF_AB] / (vb * vb)) / sf[SF_LS]
+    return -(x3dot - x4dot) * j - (x3 - x4) * dj * x1dot
+
+
+@njit
+def dg3(sf, x1, x3, x4, x5, x1dot, x3dot, x4dot, x5dot):  # noqa: ANN001, ANN201
+    """Time derivative of ``g_3`` along the given state rates (floors have zero slope)."""
+    va, vb = volumes(sf, x1)
+    k = sf[SF_K]
+    t = math.tanh(k * x5)
+    s1, s2 = 0.5 * (1.0 + t), 0.5 * (1.0 - t)
+    ds1 = 0.5 * k * (1.0 - t * t) * x5dot
+    r1, r2, r3, r4 = roots(sf, x3, x4)
+    PS, LS, fl = sf[SF_PS], sf[SF_LS], sf[SF_FLOOR]
+    ps, pr = sf[SF_PS_SI], sf[SF_PR_SI]
+    pa, pb = x3 / PS, x4 / PS
+    # d sqrt(q)/dt = qdot / (2 sqrt(q)), zero where the floor is active
+    dpa, dpb = x3dot / PS, x4dot / PS
+    d1 = -dpa / (2.0 * r1) if ps - pa > fl else 0.0
+    d2 = dpb / (2.0 * r2) if pb - pr > fl else 0.0
+    d3 = dpa / (2.0 * r3) if pa - pr > fl else 0.0
+    d4 = -dpb / (2.0 * r4) if ps - pb > fl else 0.0
+    v = sf[SF_V]
+    dva, dvb = sf[SF_AA] * x1dot / LS, -sf[SF_AB] * x1dot / LS
+    a = r1 / va + v * r2 / vb
+    b = r3 / va + v * r4 / vb
+    da = d1 / va - r1 * dva / (va * va) + v * (d2 / vb - r2 * dvb / (vb * vb))
+    db = d3 / va - r3 * dva / (va * va) + v * (d4 / vb - r4 * dvb / (vb * vb))
+    return PS / LS * (ds1 * a + s1 * da - ds1 * b + s2 * db)
+
+
 # ---- law blocks: observer (8)-(9), projection (15)-(16), dynamic surface (14), barriers ------------
 @njit
 def observer_update(s, i_set, i_xi, i_dhat, L, dt, at_rest, x2, a_known, hold):  # noqa: ANN001, ANN201

@@ -25,12 +25,14 @@ cancelling it (``d_hat_sign: printed`` restores it).
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
+import numpy as np
+from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
-from agents._legacy import ActuatorController, Meas
 from agents.base import (
     CONFIG_CFG,
     P_A,
@@ -43,18 +45,44 @@ from agents.base import (
     YD3,
     YD4,
     YDOT,
+    ActuatorController,
     Y,
 )
 from agents.blocks import (
+    LENGTH_UNITS,
+    PRESSURE_UNITS,
     BacksteppingConfig,
-    DisturbanceObserver,
     Pos,
-    StrictFeedback,
-    consistent_theta,
     model_params,
+    strict_feedback_constants,
+)
+from agents.kernels import (
+    N_SF,
+    NF,
+    SCALE,
+    SF_G2,
+    SF_G4,
+    SF_INV_M,
+    SF_INV_TSV,
+    SF_KM,
+    SF_LS,
+    SF_PS,
+    SF_V,
+    chamber_rates,
+    consistent_theta3,
+    df31,
+    df32,
+    dg3,
+    f31,
+    f32,
+    g3,
+    njit,
+    observer_update,
+    pmax,
+    pmin,
 )
 
-__all__ = ["QLFDOBConfig", "QLFDOBController"]
+__all__ = ["QLFDOBConfig", "QLFDOBController", "qlf_dob_kernel"]
 
 
 
@@ -73,7 +101,7 @@ class QLFDOBConfig(BacksteppingConfig):
     K_d : float
         Observer gain [1/s].
     do_init : str
-        Observer start, ``"zero"`` or ``"rest"`` (see :class:`agents.blocks.DisturbanceObserver`).
+        Observer start, ``"zero"`` or ``"rest"`` (see :func:`agents.kernels.observer_update`).
     d_hat_sign : str
         ``"corrected"``: ``-d_hat`` in ``alpha_2`` (cancels the load); ``"printed"``: ``+d_hat``.
     theta : tuple of 4 floats or None
@@ -109,115 +137,137 @@ class QLFDOBConfig(BacksteppingConfig):
     anti_windup: bool = False
 
 
+# ---- the compiled law ----------------------------------------------------------------------------
+# Constants P (after the N_SF model constants of agents.kernels)
+(C_K1, C_K2, C_K3, C_K4, C_W1, C_W3, C_C34, C_SGN, C_UMAX, C_KSV, C_AW, C_LO, C_HI, C_TH_MEAS, C_TMIN1,
+ C_TMIN2, C_TMIN3, C_TMAX1, C_TMAX2, C_TMAX3, C_L, C_DT, C_AT_REST) = range(N_SF, N_SF + 23)
+N_P = N_SF + 23
+# State S
+S_FIRST, S_SAT, S_XI_SET, S_XI, S_DHAT, S_TH0, S_TH1, S_TH2, S_TH3 = range(9)
+N_S = 9
+
+
+@njit
+def _qlf_law(m, p, s, sg):  # noqa: ANN001, ANN201
+    """One step of one actuator (the module docstring's law): measurements ``m`` (SI), state ``s``."""
+    LS, PS = p[SF_LS], p[SF_PS]
+    x1, x2, x3, x4, x5 = m[Y] * LS, m[YDOT] * LS, m[P_A] * PS, m[P_B] * PS, m[X_V] * LS
+    yd, yd1, yd2, yd3, yd4 = m[Y_D] * LS, m[YD1] * LS, m[YD2] * LS, m[YD3] * LS, m[YD4] * LS
+    u_max = p[C_UMAX]
+    u_prev = m[U_PREV] * u_max
+    if s[S_FIRST] != 0.0:
+        s[S_FIRST] = 0.0
+        if p[C_TH_MEAS] != 0.0:
+            th = np.empty(3)
+            th[0], th[1], th[2] = s[S_TH1], s[S_TH2], s[S_TH3]
+            lo = np.empty(3)
+            hi = np.empty(3)
+            lo[0], lo[1], lo[2] = p[C_TMIN1], p[C_TMIN2], p[C_TMIN3]
+            hi[0], hi[1], hi[2] = p[C_TMAX1], p[C_TMAX2], p[C_TMAX3]
+            consistent_theta3(th, f31(p, x1, x2), f32(p, x1, x3, x4), g3(p, x1, x3, x4, x5) * x5,
+                              th[0] * th[0], th[1] * th[1], th[2] * th[2], lo, hi)
+            s[S_TH1], s[S_TH2], s[S_TH3] = th[0], th[1], th[2]
+    th1, th2, th3, th4 = s[S_TH0], s[S_TH1], s[S_TH2], s[S_TH3]
+    g2, Km, im, v = p[SF_G2], p[SF_KM], p[SF_INV_M], p[SF_V]
+    x3bar = x3 - v * x4
+    f21, f22 = -Km * x1, -im * x2
+    d_hat = observer_update(s, S_XI_SET, S_XI, S_DHAT, p[C_L], p[C_DT], p[C_AT_REST] != 0.0, x2,
+                            f21 + th1 * f22 + g2 * x3bar, s[S_SAT] != 0.0)  # (8)-(9)
+    k1, k2, k3, k4, W1, W3 = p[C_K1], p[C_K2], p[C_K3], p[C_K4], p[C_W1], p[C_W3]
+    # model rates along eq. (7), d_hat held
+    a2 = f21 + th1 * f22 + g2 * x3bar + d_hat
+    x3d, x4d = chamber_rates(p, x1, x2, x3, x4, x5, th2, th3, th4)
+    x3bd = x3d - v * x4d
+    x5d = (p[C_KSV] * u_prev - x5) * p[SF_INV_TSV]
+    a2d = -Km * x2 - th1 * im * a2 + g2 * x3bd
+    # step 1
+    z1, z1d, z1dd, z1ddd = x1 - yd, x2 - yd1, a2 - yd2, a2d - yd3
+    al1 = -k1 * z1 + yd1
+    al1d, al1dd, al1ddd = -k1 * z1d + yd2, -k1 * z1dd + yd3, -k1 * z1ddd + yd4
+    # step 2
+    z2, z2d, z2dd = x2 - al1, a2 - al1d, a2d - al1dd
+    al2 = (-k2 * z2 - f21 - th1 * f22 - W1 * z1 + p[C_SGN] * d_hat + al1d) / g2
+    al2d = (-k2 * z2d + Km * x2 + th1 * im * a2 - W1 * z1d + al1dd) / g2
+    al2dd = (-k2 * z2dd + Km * a2 + th1 * im * a2d - W1 * z1dd + al1ddd) / g2
+    # step 3
+    z3, z3d = x3bar - al2, x3bd - al2d
+    a31, a32 = f31(p, x1, x2), f32(p, x1, x3, x4)
+    a3 = g3(p, x1, x3, x4, x5)
+    n = -k3 * z3 - g2 * z2 / W3 - th2 * a31 - th3 * a32 + al2d
+    nd = (-k3 * z3d - g2 * z2d / W3 - th2 * df31(p, x1, x2, x2, a2)
+          - th3 * df32(p, x1, x3, x4, x2, x3d, x4d) + al2dd)
+    den = th4 * a3
+    dden = th4 * dg3(p, x1, x3, x4, x5, x2, x3d, x4d, x5d)
+    al3 = n / den
+    al3d = (nd * den - n * dden) / (den * den)
+    z4 = x5 - al3
+    # step 4
+    f4 = -p[SF_INV_TSV] * x5
+    u = (-k4 * z4 - p[C_C34] * th4 * a3 * z3 - f4 + al3d) / p[SF_G4]
+    if p[C_AW] != 0.0:
+        s[S_SAT] = 1.0 if (u <= -u_max or u >= u_max or not (p[C_LO] < x3bar < p[C_HI])) else 0.0
+    u = pmin(pmax(u, -u_max), u_max)
+    vals = (z1, z2, z3, z4, al1, al2, al3, al1d, al2d, al3d, d_hat, u)
+    for q in range(12):
+        sg[q] = vals[q]
+    return u
+
+
+@njit
+def qlf_dob_kernel(obs, envs, starts, P, S, S0, out, sig):  # noqa: ANN001, ANN201 - kernel signature
+    """The QLF-DOB law over a batch (signature in :mod:`agents.kernels`)."""
+    na = P.shape[0]
+    m = np.empty(NF)
+    for r in range(envs.shape[0]):
+        i = envs[r]
+        if starts[r]:
+            S[i, :, :] = S0
+        for j in range(na):
+            for k in range(NF):
+                m[k] = np.float64(obs[r, j * NF + k]) * SCALE[k]
+            u = _qlf_law(m, P[j], S[i, j], sig[r, j]) / P[j, C_UMAX]
+            out[r, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+
+
 class QLFDOBController(ActuatorController):
     """QLF-DOB controller of one actuator (see the module docstring)."""
 
     signals = ("z1", "z2", "z3", "z4", "alpha1", "alpha2", "alpha3", "alpha1_dot", "alpha2_dot",
                "alpha3_dot", "d_hat", "u")
-
-    def __init__(self, params, dt, config, k_c1=None, x3bar_bounds=None, log_signals=True) -> None:  # noqa: D107
-        c: QLFDOBConfig = config
-        self.sf = StrictFeedback(model_params(params, c.m_model), c.length_unit, c.pressure_unit,
-                                 c.tanh_k, c.f32_printed, c.sqrt_floor)
-        self.theta0 = tuple(c.theta) if c.theta is not None else params.theta
-        self.theta = self.theta0
-        self.do = DisturbanceObserver(c.K_d, dt, c.do_init == "rest")
-        self.Ksv = params.K_sv * self.sf.LS
-        super().__init__(params, dt, config, k_c1, x3bar_bounds, log_signals)
+    kernel = qlf_dob_kernel
 
     def _units(self) -> dict[str, float]:
-        L, P = 1.0 / self.sf.LS, 1.0 / self.sf.PS
+        L, P = 1.0 / LENGTH_UNITS[self.config.length_unit], 1.0 / PRESSURE_UNITS[self.config.pressure_unit]
         return {"z1": L, "z2": L, "z3": P, "z4": L, "alpha1": L, "alpha2": P, "alpha3": L,
                 "alpha1_dot": L, "alpha2_dot": P, "alpha3_dot": L, "d_hat": L}
 
-    def reset(self) -> None:
-        """Reset the observer, ``theta_bar`` and the log."""
-        super().reset()
-        self.theta = self.theta0
-        self._first = True
-        self._sat = False
-        self.do.reset()
+    def constants(self) -> NDArray[np.float64]:
+        """The model constants and the law's (layout ``C_*`` of this module)."""
+        c: QLFDOBConfig = self.config
+        params, dt = self.params, self.dt
+        p = np.zeros(N_P)
+        p[:N_SF] = strict_feedback_constants(model_params(params, c.m_model), c.length_unit, c.pressure_unit,
+                                             c.tanh_k, c.f32_printed, c.sqrt_floor)
+        PS = p[SF_PS]
+        vals = {
+            C_K1: c.k1, C_K2: c.k2, C_K3: c.k3, C_K4: c.k4, C_W1: c.W1, C_W3: c.W3, C_C34: c.W3 / c.W4,
+            C_SGN: -1.0 if c.d_hat_sign == "corrected" else 1.0, C_UMAX: params.u_max,
+            C_KSV: params.K_sv * p[SF_LS], C_AW: c.anti_windup,
+            C_LO: self.x3bar_bounds[0] * PS, C_HI: self.x3bar_bounds[1] * PS,
+            C_TH_MEAS: c.theta_init == "measured", C_DT: dt,
+            C_L: (1.0 - math.exp(-c.K_d * dt)) / dt if c.K_d > 0.0 else 0.0, C_AT_REST: c.do_init == "rest",
+        }
+        for i in range(3):
+            vals[C_TMIN1 + i] = c.theta_min[i + 1]
+            vals[C_TMAX1 + i] = c.theta_max[i + 1]
+        for k, val in vals.items():
+            p[k] = float(val)
+        return p
 
-    def virtual_controls(
-        self, x: tuple[float, float, float, float, float], ref: tuple[float, float, float, float, float],
-        d_hat: float, u_prev: float,
-    ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-        """Errors ``z1..z4``, virtual controls ``alpha_1..3`` and their analytic time derivatives.
-
-        Parameters
-        ----------
-        x : tuple
-            ``(x1, x2, x3, x4, x5)`` in controller units.
-        ref : tuple
-            ``(y_d, y_d', y_d'', y_d''', y_d'''')`` in controller units.
-        d_hat : float
-            Observer estimate [L/s^2].
-        u_prev : float
-            Previous valve command [V] (for the model spool rate).
-        """
-        c, sf = self.config, self.sf
-        x1, x2, x3, x4, x5 = x
-        yd, yd1, yd2, yd3, yd4 = ref
-        th1, th2, th3, th4 = self.theta
-        g2, Km, im, v = sf.g2, sf.Km, sf.inv_m, sf.v
-        x3bar = x3 - v * x4
-        f21, f22 = sf.f21(x1), sf.f22(x2)
-        # model rates along eq. (7), d_hat held
-        a2 = f21 + th1 * f22 + g2 * x3bar + d_hat
-        x3d, x4d = sf.chamber_rates(x1, x2, x3, x4, x5, self.theta)
-        x3bd = x3d - v * x4d
-        x5d = (self.Ksv * u_prev - x5) * sf.inv_Tsv
-        a2d = -Km * x2 - th1 * im * a2 + g2 * x3bd
-        # step 1
-        z1, z1d, z1dd, z1ddd = x1 - yd, x2 - yd1, a2 - yd2, a2d - yd3
-        al1 = -c.k1 * z1 + yd1
-        al1d, al1dd, al1ddd = -c.k1 * z1d + yd2, -c.k1 * z1dd + yd3, -c.k1 * z1ddd + yd4
-        # step 2
-        z2, z2d, z2dd = x2 - al1, a2 - al1d, a2d - al1dd
-        sgn = -1.0 if c.d_hat_sign == "corrected" else 1.0
-        al2 = (-c.k2 * z2 - f21 - th1 * f22 - c.W1 * z1 + sgn * d_hat + al1d) / g2
-        al2d = (-c.k2 * z2d + Km * x2 + th1 * im * a2 - c.W1 * z1d + al1dd) / g2
-        al2dd = (-c.k2 * z2dd + Km * a2 + th1 * im * a2d - c.W1 * z1dd + al1ddd) / g2
-        # step 3
-        z3, z3d = x3bar - al2, x3bd - al2d
-        f31, f32 = sf.f31(x1, x2), sf.f32(x1, x3, x4)
-        g3 = sf.g3(x1, x3, x4, x5)
-        n = -c.k3 * z3 - g2 * z2 / c.W3 - th2 * f31 - th3 * f32 + al2d
-        nd = (-c.k3 * z3d - g2 * z2d / c.W3 - th2 * sf.df31(x1, x2, x2, a2)
-              - th3 * sf.df32(x1, x3, x4, x2, x3d, x4d) + al2dd)
-        den = th4 * g3
-        dden = th4 * sf.dg3(x1, x3, x4, x5, x2, x3d, x4d, x5d)
-        al3 = n / den
-        al3d = (nd * den - n * dden) / (den * den)
-        z4 = x5 - al3
-        return (z1, z2, z3, z4, g3), (al1, al2, al3), (al1d, al2d, al3d)
-
-    def compute(self, m: Meas) -> float:
-        """Valve voltage [V] for the measurements ``m`` (SI)."""
-        c, sf = self.config, self.sf
-        LS, PS = sf.LS, sf.PS
-        x = (m[Y] * LS, m[YDOT] * LS, m[P_A] * PS, m[P_B] * PS, m[X_V] * LS)
-        ref = (m[Y_D] * LS, m[YD1] * LS, m[YD2] * LS, m[YD3] * LS, m[YD4] * LS)
-        u_max = self.params.u_max
-        u_prev = m[U_PREV] * u_max
-        if self._first:
-            self._first = False
-            if c.theta_init == "measured":
-                th = self.theta
-                r = (sf.f31(x[0], x[1]), sf.f32(x[0], x[2], x[3]), sf.g3(x[0], x[2], x[3], x[4]) * x[4])
-                new = consistent_theta(list(th[1:]), r, tuple(t * t for t in th[1:]),
-                                       tuple(c.theta_min[1:]), tuple(c.theta_max[1:]))
-                self.theta = (th[0], *new)
-        th1 = self.theta[0]
-        x3bar = x[2] - sf.v * x[3]
-        d_hat = self.do.update(x[1], sf.f21(x[0]) + th1 * sf.f22(x[1]) + sf.g2 * x3bar, self._sat)  # (8)-(9)
-        (z1, z2, z3, z4, g3), al, ald = self.virtual_controls(x, ref, d_hat, u_prev)
-        f4 = -sf.inv_Tsv * x[4]
-        u = (-c.k4 * z4 - (c.W3 / c.W4) * self.theta[3] * g3 * z3 - f4 + ald[2]) / sf.g4
-        if c.anti_windup:
-            lo, hi = self.x3bar_bounds[0] * PS, self.x3bar_bounds[1] * PS
-            self._sat = u <= -u_max or u >= u_max or not (lo < x3bar < hi)
-        u = min(max(u, -u_max), u_max)
-        if self.log_signals:
-            self._rows.append((z1, z2, z3, z4, al[0], al[1], al[2], ald[0], ald[1], ald[2], d_hat, u))
-        return u
+    def initial_state(self) -> NDArray[np.float64]:
+        """First-step flag set, observer unset, ``theta_bar`` = the config's (or the nominal) theta."""
+        s = np.zeros(N_S)
+        s[S_FIRST] = 1.0
+        c = self.config
+        s[S_TH0:S_TH3 + 1] = tuple(c.theta) if c.theta is not None else self.params.theta
+        return s

@@ -7,9 +7,15 @@ import math
 import numpy as np
 import pytest
 from eha_loop import metrics, run_eha
+from reference_laws.blocks import (
+    DisturbanceObserver,
+    DynamicSurface,
+    ProjectedEstimator,
+    StrictFeedback,
+    project,
+)
 
 from agents.base import CONTROLLERS, Controller, build_controller
-from agents.blocks import DisturbanceObserver, DynamicSurface, ProjectedEstimator, StrictFeedback, project
 from ehagym.physics.params import EHAParams, ParameterError
 
 NOMINAL = EHAParams()
@@ -108,7 +114,10 @@ def test_strict_feedback_units_and_f32_form():
 
 
 def test_qlf_dob_virtual_control_derivatives_match_finite_differences():
-    ctrl = build_controller("qlf_dob", [NOMINAL], 1e-3).actuators[0]
+    # on the reference law (tests/reference_laws), which the compiled kernel equals bit for bit
+    from reference_laws.base import build_reference
+
+    ctrl = build_reference("qlf_dob", [NOMINAL], 1e-3).actuators[0]
     sf, th = ctrl.sf, ctrl.theta
     x = np.array([3.0, 50.0, 2.6, 1.7, 0.05])
     ref = np.array([2.0, 60.0, -300.0, -2000.0, 1e4])
@@ -354,6 +363,7 @@ def test_arm_model_mass_is_the_nominal_reflected_inertia():
     import gymnasium as gym
 
     from agents.base import arm_reflected_masses, make_controller
+    from agents.kernels import SF_INV_M
     from ehagym.physics.coupled import load_arm_plant_params
 
     expect = arm_reflected_masses(load_arm_plant_params())
@@ -363,12 +373,12 @@ def test_arm_model_mass_is_the_nominal_reflected_inertia():
         acts = make_controller(name, env, log_signals=False).actuators
         for a, m in zip(acts, expect, strict=True):
             assert a.config.m_model == pytest.approx(m, rel=1e-4)
-            assert a.sf.inv_m == pytest.approx(1.0 / m, rel=1e-4)
+            assert a.constants()[SF_INV_M] == pytest.approx(1.0 / m, rel=1e-4)
     # the paper's reading stays available: m_model null is eq. (6) with m_1f / m_2f
     acts = make_controller("blf_dsc", env, config={"per_actuator": [{"m_model": None}] * 2}).actuators
     paper = [p.m for p in env.unwrapped.nominal_actuator_params]
-    assert [1.0 / a.sf.inv_m for a in acts] == pytest.approx(paper)
-    assert acts[0].sf.inv_m == pytest.approx(1.0 / 3.511)
+    assert [1.0 / a.constants()[SF_INV_M] for a in acts] == pytest.approx(paper)
+    assert acts[0].constants()[SF_INV_M] == pytest.approx(1.0 / 3.511)
     # single EHA: no override, the actuator's own mass
     single = build_controller("blf_dsc", [NOMINAL], 1e-3).actuators[0]
-    assert single.sf.inv_m == pytest.approx(1.0 / NOMINAL.m)
+    assert single.constants()[SF_INV_M] == pytest.approx(1.0 / NOMINAL.m)

@@ -8,12 +8,11 @@ import pytest
 from reference_laws.base import make_reference
 
 import ehagym  # noqa: F401
-from agents.base import CONTROLLERS, REGISTRY, make_controller
+from agents.base import CONTROLLERS, make_controller
 
 ARM = "ehagym/HydraulicArm-v0"
-#: the registered controllers whose law is compiled (every one, once all are)
-COMPILED = tuple(n for n in CONTROLLERS if getattr(getattr(__import__(REGISTRY[n].module, fromlist=["x"]),
-                                                       REGISTRY[n].controller), "kernel", None) is not None)
+#: every registered controller (each one's law is compiled)
+COMPILED = CONTROLLERS
 
 
 def assert_close(a, b, what):
@@ -71,6 +70,11 @@ VARIANTS = {
         {"barrier_z3": "bounds", "alpha2_bound": "none"},
         {"barrier_z3": "bounds", "alpha2_bound": "bounds"}, {"do_init": "rest", "adapt": False},
         {"length_unit": "m", "pressure_unit": "Pa", "f32_printed": True, "sigma": [0.0, 0.0, 0.0, 0.0, 0.0]},
+    ],
+    "qlf_dob": [
+        {"theta_init": "config"}, {"d_hat_sign": "printed"}, {"do_init": "rest"}, {"anti_windup": True},
+        {"W1": 2.0, "W3": 0.5, "W4": 3.0}, {"K_d": 0.0}, {"theta": [2500.0, 2.5e8, 5.5e-3, 1.2e5]},
+        {"length_unit": "m", "pressure_unit": "bar", "f32_printed": True, "sqrt_floor": 1e5},
     ],
 }
 CASES = [(name, i) for name, vs in VARIANTS.items() if name in COMPILED for i in range(len(vs))]
