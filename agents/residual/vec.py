@@ -41,7 +41,7 @@ from agents.residual.wrapper import ResidualSettings, ResidualWrapper, SeedSched
 from ehagym.envs import layout
 
 # ``ResidualVecEnv`` (the class) is built on first access, so importing this module imports no SB3
-__all__ = ["BASES", "make_vec_env", "unbatch_info"]
+__all__ = ["BASES", "make_vec_env", "unbatch_info", "unbatch_rows"]
 
 #: Base controllers of :func:`make_vec_env` (any name of :data:`agents.base.CONTROLLERS` works).
 BASES = (None, "pi", "qlf_dob", "blf_dsc")
@@ -55,19 +55,33 @@ def unbatch_info(info: dict[str, Any], i: int) -> dict[str, Any]:
     Nested dicts are unbatched too; 1-D rows become Python scalars, other rows are copied;
     Gymnasium's ``_key`` masks are dropped.
     """
+    return unbatch_rows(info, np.array([i]))[0]
+
+
+def _columns(info: dict[str, Any], idx: NDArray[np.intp]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in info.items():
         if k.startswith("_"):
             continue
         if type(v) is dict:
-            out[k] = unbatch_info(v, i)
+            out[k] = _columns(v, idx)
         elif type(v) is np.ndarray and v.ndim == 1 and v.dtype != object:
-            out[k] = v[i].item()
+            out[k] = v[idx].tolist()  # Python scalars, as the single env's unbatched info
         elif type(v) is np.ndarray and v.dtype == object:
-            out[k] = copy.deepcopy(v[i])
+            out[k] = [copy.deepcopy(x) for x in v[idx]]
         else:
-            out[k] = np.array(v[i])
+            out[k] = list(v[idx])  # rows of a fresh copy
     return out
+
+
+def _row(cols: dict[str, Any], r: int) -> dict[str, Any]:
+    return {k: (_row(v, r) if type(v) is dict else v[r]) for k, v in cols.items()}
+
+
+def unbatch_rows(info: dict[str, Any], idx: NDArray[np.intp]) -> list[dict[str, Any]]:
+    """Rows ``idx`` of a batched info dict (see :func:`unbatch_info`), one dict per row."""
+    cols = _columns(info, np.asarray(idx, dtype=np.intp))
+    return [_row(cols, r) for r in range(len(idx))]
 
 
 class _BatchCore:
@@ -245,12 +259,10 @@ def _make_class() -> type:
             self._err_sum[envs] = 0.0
             self._err_n[envs] = 0
             self._decisions_left[envs] = self._n_decisions
-            infos = []
-            for i in envs.tolist():
+            infos = unbatch_rows(info, envs)
+            for i, ri in zip(envs.tolist(), infos, strict=True):
                 self._records[i] = info["episode"][i]
-                ri = unbatch_info(info, i)
                 ri["u_base"] = self.core.u_base[i].copy()
-                infos.append(ri)
             return infos
 
         def _park(self, mask: NDArray[np.bool_]) -> None:
@@ -318,10 +330,11 @@ def _make_class() -> type:
                 self._obs[act] = rows
                 core.observe(rows, act)
                 ended = (te | tr) & active
-                done_now = ended if k < nh - 1 else active
-                for i in np.flatnonzero(done_now).tolist():
-                    last_info[i] = unbatch_info(info, i)
-                    m[i] = k + 1
+                done_now = np.flatnonzero(ended if k < nh - 1 else active)
+                if len(done_now):
+                    for i, row in zip(done_now.tolist(), unbatch_rows(info, done_now), strict=True):
+                        last_info[i] = row
+                        m[i] = k + 1
                 term |= te & active
                 trunc |= tr & active
                 active &= ~ended
