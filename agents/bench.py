@@ -180,22 +180,30 @@ def vecenv_rows(quick: bool = False, n_envs: int = 64, base: str = "blf_dsc") ->
     """Rows of the residual VecEnv, batched and not (module docstring)."""
     from agents.residual import make_vec_env
 
-    decisions = 4 if quick else 20
+    decisions, repeats = (4, 1) if quick else (20, 3)
     kw = {"randomize": True, "episode_length": 4.0}
-    res: dict[bool, tuple[float, float, int]] = {}
+    venvs = {}
     for batched in (True, False):
         venv = make_vec_env(ENV_ID, n_envs, base=base, seed=100_000, env_kwargs=kw, batched=batched,
                             seeds=range(100_000, 1_100_000))
         venv.reset()
-        n_hold = int(venv.get_attr("n_hold")[0])
-        a = np.zeros((n_envs, venv.action_space.shape[0]), np.float32)
+        venvs[batched] = venv
+    n_hold = int(venvs[True].get_attr("n_hold")[0])
+    a = np.zeros((n_envs, venvs[True].action_space.shape[0]), np.float32)
+    for venv in venvs.values():
         venv.step(a)  # compiled and warm
-        t0 = _clock()
-        for _ in range(decisions):
-            venv.step(a)
-        cpu, wall = _since(t0)
+    best = {True: [float("inf"), float("inf")], False: [float("inf"), float("inf")]}
+    for _ in range(repeats):  # the two interleaved, the best of the repeats (a shared machine)
+        for batched, venv in venvs.items():
+            t0 = _clock()
+            for _ in range(decisions):
+                venv.step(a)
+            cpu, wall = _since(t0)
+            best[batched] = [min(best[batched][0], cpu), min(best[batched][1], wall)]
+    for venv in venvs.values():
         venv.close()
-        res[batched] = (cpu, wall, decisions * n_hold * n_envs)
+    n_steps = decisions * n_hold * n_envs
+    res: dict[bool, tuple[float, float, int]] = {b: (c, w, n_steps) for b, (c, w) in best.items()}
     out = []
     for batched in (True, False):
         cpu, wall, n = res[batched]

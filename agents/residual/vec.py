@@ -100,6 +100,8 @@ class _BatchCore:
         self._e_sum = np.zeros((n, n_actuators))
         self._e_n = np.zeros(n, np.int64)
         self._e_hold = np.zeros((n, n_actuators))
+        self._all = np.arange(n, dtype=np.int64)
+        self._e_cols = np.arange(n_actuators) * layout.N_FIELDS + _I["e"]
 
     def reset(self, envs: NDArray[np.intp]) -> None:
         self.a[envs] = 0.0
@@ -118,6 +120,23 @@ class _BatchCore:
         self._e_sum[envs] += per[:, :, _I["e"]]
         self._e_n[envs] += 1
 
+    def observe_all(self, obs: NDArray) -> None:
+        """Env observations of every env (rows in env order): advance every base controller."""
+        if self.base is not None:
+            self.u_base = self.base.predict_rows(obs, self._all)
+        self._e_sum += obs[:, self._e_cols]
+        self._e_n += 1
+
+    def residual(self) -> NDArray[np.float32]:
+        """``scale * a`` of the current decision (normalized)."""
+        return (self.scale * self.a).astype(np.float32)
+
+    def applied(self, res: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The applied command ``clip(u_base + res, -1, 1)`` (``clip(res)`` without a base)."""
+        if self.base is None:
+            return np.clip(res, -1.0, 1.0).astype(np.float32)
+        return np.clip(self.u_base + res, -1.0, 1.0).astype(np.float32)
+
     def decide(self, a: NDArray) -> None:
         a = np.clip(np.asarray(a, dtype=np.float32).reshape(self.N, self.n_actuators), -1.0, 1.0)
         self.a_prev = self.a
@@ -126,12 +145,6 @@ class _BatchCore:
         self._e_hold[have] = self._e_sum[have] / self._e_n[have, None]
         self._e_sum = np.zeros((self.N, self.n_actuators))
         self._e_n = np.zeros(self.N, np.int64)
-
-    def command(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        res = (self.scale * self.a).astype(np.float32)
-        if self.base is None:
-            return np.clip(res, -1.0, 1.0).astype(np.float32), res
-        return np.clip(self.u_base + res, -1.0, 1.0).astype(np.float32), res
 
     def features(self, obs: NDArray, envs: NDArray[np.intp]) -> NDArray[np.float32]:
         per = np.asarray(obs, dtype=np.float64).reshape(len(envs), self.n_actuators, layout.N_FIELDS)
@@ -219,6 +232,7 @@ def _make_class() -> type:
                               [SeedSchedule(seeds, seed + i, cycle) for i in range(self.num_envs)])
             self.seed(seed)
             self._records: list[Any] = [None] * self.num_envs
+            self._all = np.arange(self.num_envs, dtype=np.int64)
             self._obs: NDArray | None = None
             self._feats: NDArray[np.float32] | None = None
             self._actions: NDArray | None = None
@@ -311,25 +325,38 @@ def _make_class() -> type:
             term = np.zeros(n, bool)
             trunc = np.zeros(n, bool)
             active = np.ones(n, bool)
+            all_active = True
             last_info: list[dict[str, Any] | None] = [None] * n
             err_sum, err_n = self._err_sum, self._err_n
+            res_hold = core.residual()  # the residual is held: the same every env step of the hold
             for k in range(nh):
                 ub[k] = core.u_base
-                u, res[k] = core.command()
+                res[k] = res_hold
+                u = core.applied(res_hold)
                 ua[k] = u
-                if not active.all():
+                if not all_active:
                     u = u.copy()
                     u[~active] = 0.0
                 obs, _, te, tr, info = self.vec.step(u)
-                act = np.flatnonzero(active)
-                e = np.asarray(info["e"], dtype=float)
-                track[act] += np.minimum(np.abs(e) / s.error_scale, s.error_clip).mean(axis=1)[act]
-                err_sum[act] += np.abs(e).mean(axis=1)[act]
-                err_n[act] += 1
-                rows = obs[act]
-                self._obs[act] = rows
-                core.observe(rows, act)
-                ended = (te | tr) & active
+                ae = np.abs(np.asarray(info["e"], dtype=float))
+                done = te | tr
+                if all_active:
+                    track += np.minimum(ae / s.error_scale, s.error_clip).mean(axis=1)
+                    err_sum += ae.mean(axis=1)
+                    err_n += 1
+                    self._obs = obs
+                    core.observe_all(obs)
+                    if k < nh - 1 and not done.any():
+                        continue
+                else:
+                    act = np.flatnonzero(active)
+                    track[act] += np.minimum(ae / s.error_scale, s.error_clip).mean(axis=1)[act]
+                    err_sum[act] += ae.mean(axis=1)[act]
+                    err_n[act] += 1
+                    rows = obs[act]
+                    self._obs[act] = rows
+                    core.observe(rows, act)
+                ended = done & active
                 done_now = np.flatnonzero(ended if k < nh - 1 else active)
                 if len(done_now):
                     for i, row in zip(done_now.tolist(), unbatch_rows(info, done_now), strict=True):
@@ -338,33 +365,33 @@ def _make_class() -> type:
                 term |= te & active
                 trunc |= tr & active
                 active &= ~ended
+                all_active = bool(active.all())
                 if not active.any():
                     break
                 if k < nh - 1:
-                    park = ~active & (te | tr)
+                    park = ~active & done
                     if park.any():
                         self._park(park)
             self._decisions_left -= 1
-            envs = np.arange(n)
-            feats = core.features(self._obs, envs)
+            feats = core.features(self._obs, self._all)
             af = a_now.astype(float)
             r_res = -s.residual_weight * (af ** 2).mean(axis=1)
             r_rate = -s.rate_weight * (((af - a_prev) / 2.0) ** 2).mean(axis=1)
+            r_track = -track / m
+            r_term = np.where(term, -s.error_clip * np.maximum(self._decisions_left, 0), 0.0)
+            rewards = (((r_track + r_res) + r_rate) + r_term).astype(np.float32)
+            mean_err = err_sum / np.maximum(err_n, 1) * 1e3
+            cols = zip(m.tolist(), r_track.tolist(), r_res.tolist(), r_rate.tolist(), r_term.tolist(),
+                       mean_err.tolist(), (trunc & ~term).tolist(), strict=True)
             infos: list[dict[str, Any]] = []
-            rewards = np.empty(n, np.float32)
-            for i in range(n):
-                mi = int(m[i])
-                r_track = -float(track[i]) / mi
-                r_term = -s.error_clip * max(int(self._decisions_left[i]), 0) if term[i] else 0.0
-                rr, rt = float(r_res[i]), float(r_rate[i])
-                rewards[i] = r_track + rr + rt + r_term
+            for i, (mi, rk, rr, rt, rm, me, tl) in enumerate(cols):
                 info = last_info[i]
                 info.update(
                     u_base=ub[:mi, i].copy(), residual=res[:mi, i].copy(), u_applied=ua[:mi, i].copy(),
-                    reward_terms={"tracking": r_track, "residual": rr, "rate": rt, "termination": r_term},
-                    mean_abs_error_mm=float(err_sum[i]) / max(int(err_n[i]), 1) * 1e3,
+                    reward_terms={"tracking": rk, "residual": rr, "rate": rt, "termination": rm},
+                    mean_abs_error_mm=me,
                 )
-                info["TimeLimit.truncated"] = bool(trunc[i]) and not bool(term[i])
+                info["TimeLimit.truncated"] = tl
                 infos.append(info)
             dones = term | trunc
             self._feats = feats
