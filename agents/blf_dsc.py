@@ -131,6 +131,14 @@ class BLFDSCConfig(BacksteppingConfig):
         floor, ``phi_3 = barrier_floor``, the ``k3`` feedback of ``beta_3`` included (1/20 of its
         weight at 0.05). ``"feedback"``: the ``k3`` feedback there keeps its full weight
         (``k3 z3`` with ``phi_3 = 1``) while the other barrier terms keep the floor.
+    past_barrier_z1 : str
+        The same choice for the position barrier: ``"floor"`` weights ``k1`` with the floor past
+        ``k_c1``; ``"feedback"`` keeps ``beta_1 = -k1 z1 + yd_dot`` there.
+    beta3_transient : float or None
+        With ``beta3_bound`` set: that bound acts only during this long [s] after the start (and,
+        with ``beta3_transient_on: start_saturation``, after each saturated period); None: always.
+    beta3_transient_on : str
+        ``"start"`` or ``"start_saturation"`` (see ``beta3_transient``).
     residual_tau : float or None
         With ``theta_init: measured``: the part of the first sample's model load-pressure rate
         error the bounded estimates cannot absorb is added to ``beta_3``'s feedforward and decays
@@ -158,7 +166,10 @@ class BLFDSCConfig(BacksteppingConfig):
     f32_printed : bool
         Use ``f32`` with ``(h1 + h2)`` as printed.
     sqrt_floor : float
-        Smallest pressure drop under the square roots of ``g3`` [Pa].
+        Smallest pressure drop under the square roots of ``g3`` [Pa]. The tuned configs set 1 bar:
+        near the model's nominal supply pressure the model's valve gain then does not collapse
+        (the plant's supply is uncertain by +-2 bar), so ``beta_3`` does not open the spool wide
+        as a chamber approaches the nominal supply (docs/controllers.md).
     m_model : float or None
         Moving mass ``m`` [kg] of the controller's eq. (6)/(7) model (``g2 = A_a / m``,
         ``f22 = -x2 / m``, ``K / m``); None takes the nominal actuator parameters' ``m`` (the
@@ -181,6 +192,9 @@ class BLFDSCConfig(BacksteppingConfig):
     anti_windup_on: Literal["all", "input", "adaptation", "valve_alpha2"] = "all"
     beta3_bound: Literal["none", "bounds", "closed", "rate", "rate_closed"] = "none"
     past_barrier: Literal["floor", "feedback"] = "floor"
+    past_barrier_z1: Literal["floor", "feedback"] = "floor"
+    beta3_transient: Annotated[float, Field(gt=0.0, le=1e3)] | None = None
+    beta3_transient_on: Literal["start", "start_saturation"] = "start"
     residual_tau: Annotated[float, Field(gt=0.0, le=1e3)] | None = None
     beta3_rate: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
     beta3_margin: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.0
@@ -257,6 +271,7 @@ class BLFDSCController(ActuatorController):
         self._aw_a2 = c.anti_windup_on == "valve_alpha2"
         self._b3 = c.beta3_bound != "none"
         self._past_fb = c.past_barrier == "feedback"
+        self._past_fb1 = c.past_barrier_z1 == "feedback"
         self._d3_decay = 0.0 if c.residual_tau is None else math.exp(-dt / c.residual_tau)
         self._b3_always = c.beta3_bound in ("rate", "rate_closed")
         self._b3_cap = c.beta3_bound == "rate_closed"
@@ -264,6 +279,9 @@ class BLFDSCController(ActuatorController):
         self._g3r = c.k3 if c.beta3_rate is None else c.beta3_rate
         mb = c.beta3_margin * (self.hi - self.lo)
         self._b3lo, self._b3hi = self.lo + mb, self.hi - mb
+        # beta3_transient: the bound acts only for that many periods after the start or a saturation
+        self._b3_resat = c.beta3_transient_on == "start_saturation"
+        self._b3_win = None if c.beta3_transient is None else int(round(c.beta3_transient / dt))
 
     def _init_theta(self, x1: float, x2: float, x3: float, x4: float, x5: float) -> None:
         """``theta_init: measured``: zero model load-pressure rate at the first measurement."""
@@ -288,6 +306,7 @@ class BLFDSCController(ActuatorController):
         self._sat = False
         self._d3 = 0.0
         self._u_cmd: float | None = None
+        self._since = 0  # periods since the start or the last saturated period
         self.do.reset()
         for e in self.est:
             e.reset()
@@ -318,7 +337,9 @@ class BLFDSCController(ActuatorController):
         # step 1: position error and the symmetric BLF, eqs. (11), (17)
         z1 = x1 - yd
         phi1 = blf_sym(z1, kc1, floor) / n1
-        beta1 = -k1 * phi1 * z1 + yd1
+        # past the barrier (phi1 on its floor) the k1 feedback keeps its full weight (past_barrier_z1)
+        fb1 = ((1.0 if normalize else kc1 * kc1) if (self._past_fb1 and z1 * z1 >= kc1 * kc1) else phi1)
+        beta1 = -k1 * fb1 * z1 + yd1
         if s1:
             beta1 -= 0.5 * s1 * phi1 * reg_inv(z1, eps1)
         alpha1, S1, a1dot = self.dsc[0].update(beta1)  # eq. (14)
@@ -359,7 +380,8 @@ class BLFDSCController(ActuatorController):
         den3 = th4 * g3
         beta3 = -r3 / den3
         clip3 = False
-        if self._b3_always:
+        b3_on = self._b3_win is None or self._since < self._b3_win
+        if b3_on and self._b3_always:
             # the model's x3bar rate kept in [gamma (lo - x3bar), gamma (hi - x3bar)] (beta3_bound: rate)
             ff = th2 * f31 + th3 * f32
             b_hi = (self._g3r * (self._b3hi - x3bar) - ff) / den3
@@ -372,7 +394,7 @@ class BLFDSCController(ActuatorController):
                 beta3, clip3 = b_hi, True
             elif beta3 < b_lo:
                 beta3, clip3 = b_lo, True
-        elif self._b3 and not (self._b3lo < x3bar < self._b3hi):
+        elif b3_on and self._b3 and not (self._b3lo < x3bar < self._b3hi):
             # past a bound: the spool may not drive x3bar further out (model rate <= gamma (hi - x3bar))
             ff = th2 * f31 + th3 * f32  # model load-pressure rate with the spool closed
             if x3bar >= self._b3hi:
@@ -404,6 +426,7 @@ class BLFDSCController(ActuatorController):
             frozen = held or self._sat
         else:
             frozen = False
+        self._since = 0 if (self._b3_resat and (sat or frozen)) else self._since + 1
 
         # adaptive laws (15) with the projection (16), advanced for the next period
         if adapt and not frozen:

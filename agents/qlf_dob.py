@@ -87,8 +87,13 @@ class QLFDOBConfig(BacksteppingConfig):
     theta_min, theta_max : tuple of 4 floats
         Bounds of that correction, SI (the paper's parameter bounds).
     anti_windup : bool
-        Hold the observer's ``d_hat`` in a period after a saturated valve command or with
-        ``x3bar`` outside the load-pressure bounds (as BLF-DSC's ``anti_windup``).
+        Hold the observer's ``d_hat`` in a period after the loop saturated (as BLF-DSC's
+        ``anti_windup``; QLF-DOB has no adaptation to freeze).
+    anti_windup_on : str
+        ``"all"``: a saturated valve command or ``x3bar`` outside the load-pressure bounds;
+        ``"input"`` (BLF-DSC's default trigger): the valve command at ``u_max`` or the applied
+        input (the observation's ``u_prev``) differing from the last command by more than 1 % of
+        ``u_max``.
     tanh_k : float
         Smoothed-sign slope [1/m].
     f32_printed : bool
@@ -108,6 +113,7 @@ class QLFDOBConfig(BacksteppingConfig):
     theta_min: tuple[Pos, Pos, Pos, Pos] = (1500.0, 2e8, 5e-3, 1e5)
     theta_max: tuple[Pos, Pos, Pos, Pos] = (3000.0, 3e8, 6e-3, 2e5)
     anti_windup: bool = False
+    anti_windup_on: Literal["all", "input"] = "all"
 
 
 class QLFDOBController(ActuatorController):
@@ -137,6 +143,7 @@ class QLFDOBController(ActuatorController):
         self.theta = self.theta0
         self._first = True
         self._sat = False
+        self._u_cmd: float | None = None
         self.do.reset()
 
     def virtual_controls(
@@ -211,14 +218,18 @@ class QLFDOBController(ActuatorController):
                 self.theta = (th[0], *new)
         th1 = self.theta[0]
         x3bar = x[2] - sf.v * x[3]
+        if (c.anti_windup and c.anti_windup_on == "input" and self._u_cmd is not None
+                and abs(u_prev - self._u_cmd) > 0.01 * u_max):
+            self._sat = True  # the applied input was not the command
         d_hat = self.do.update(x[1], sf.f21(x[0]) + th1 * sf.f22(x[1]) + sf.g2 * x3bar, self._sat)  # (8)-(9)
         (z1, z2, z3, z4, g3), al, ald = self.virtual_controls(x, ref, d_hat, u_prev)
         f4 = -sf.inv_Tsv * x[4]
         u = (-c.k4 * z4 - (c.W3 / c.W4) * self.theta[3] * g3 * z3 - f4 + ald[2]) / sf.g4
         if c.anti_windup:
             lo, hi = self.x3bar_bounds[0] * PS, self.x3bar_bounds[1] * PS
-            self._sat = u <= -u_max or u >= u_max or not (lo < x3bar < hi)
+            self._sat = u <= -u_max or u >= u_max or (c.anti_windup_on == "all" and not (lo < x3bar < hi))
         u = min(max(u, -u_max), u_max)
+        self._u_cmd = u
         if self.log_signals:
             self._rows.append((z1, z2, z3, z4, al[0], al[1], al[2], ald[0], ald[1], ald[2], d_hat, u))
         return u

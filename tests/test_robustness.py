@@ -38,28 +38,31 @@ def _startup_excursions(name: str, config: dict | None, seeds=range(30000, 30050
     return bad
 
 
-#: blf_dsc with the spool virtual control's rate bound on (docs/controllers.md, "Randomized plants")
-RATE_BOUND = {"beta3_bound": "rate_closed", "beta3_margin": 0.02}
+#: the start-up fixes of the default blf_dsc, each undone alone (docs/controllers.md)
+NO_G3_FLOOR = {"sqrt_floor": 1e4}
+NO_THETA_INIT = {"theta_init": "config"}
 
 
 def test_startup_keeps_the_load_pressure_inside_its_bounds():
-    """No start-up excursion on 50 randomized plants with the rate bound; none without theta_init."""
-    assert _startup_excursions("blf_dsc", RATE_BOUND) == []
-    assert len(_startup_excursions("blf_dsc", {**RATE_BOUND, "theta_init": "config"})) >= 2
+    """Default blf_dsc: no start-up excursion of x3bar on 50 randomized plants (first 50 ms)."""
+    assert _startup_excursions("blf_dsc", None) == []
 
 
-def test_startup_excursions_of_the_default_law_are_rare():
-    """Default blf_dsc (no rate bound): at most a third of blf_dsc_plain's start-up excursions."""
-    default = _startup_excursions("blf_dsc", None)
-    plain = _startup_excursions("blf_dsc_plain", None)
-    assert len(plain) >= 10
-    assert 3 * len(default) <= len(plain)
+@pytest.mark.parametrize("undone", [NO_G3_FLOOR, NO_THETA_INIT], ids=["g3_floor", "theta_init"])
+def test_startup_excursions_return_without_each_fix(undone):
+    """Each start-up fix undone alone: x3bar leaves its bounds on at least two of the 50 plants."""
+    assert len(_startup_excursions("blf_dsc", undone)) >= 2
 
 
-def _windup_run(config: dict, t_cap=(0.5, 0.7), cap=0.1, T=1.2):
+def test_startup_excursions_of_the_plain_law():
+    """blf_dsc_plain leaves the bounds on at least ten of the 50 plants."""
+    assert len(_startup_excursions("blf_dsc_plain", None)) >= 10
+
+
+def _windup_run(config: dict, t_cap=(0.5, 0.7), cap=0.1, T=1.2, name="blf_dsc"):
     """Nominal arm, valve capped at +-cap V over t_cap by a wrapper; (recovery time [s], in bounds)."""
     env = gym.make(ARM, episode_length=T)
-    ctrl = make_controller("blf_dsc", env, config=config or None, log_signals=False)
+    ctrl = make_controller(name, env, config=config or None, log_signals=False)
     obs, _ = env.reset(seed=0)
     lo, hi = env.unwrapped.x3bar_bounds
     u_max = env.unwrapped.nominal_actuator_params[0].u_max
@@ -80,23 +83,16 @@ def _windup_run(config: dict, t_cap=(0.5, 0.7), cap=0.1, T=1.2):
     return recovery, bool(np.all((x3_after > lo) & (x3_after < hi)))
 
 
-def test_anti_windup_recovers_and_keeps_the_pressure_bounds():
-    """Default blf_dsc after 0.2 s of a +-0.1 V valve cap: |e| < 1 mm within 0.3 s and x3bar inside
-    its bounds after the release; without anti-windup the bounds are broken."""
+def test_anti_windup_recovers_sooner_and_keeps_the_pressure_bounds():
+    """Default blf_dsc after 0.2 s of a +-0.1 V valve cap: |e| < 1 mm within 0.3 s, sooner than
+    without anti-windup, and x3bar inside its bounds after the release; without anti-windup the
+    bounds are broken."""
     t_on, ok_on = _windup_run({})
-    _, ok_off = _windup_run({"anti_windup": False})
+    t_off, ok_off = _windup_run({"anti_windup": False})
     assert t_on < 0.3
+    assert t_on < t_off
     assert ok_on
     assert not ok_off
-
-
-def test_wider_anti_windup_trigger_recovers_sooner():
-    """With the trigger widened to beta_2 clipped (valve_alpha2) the recovery is sooner than without
-    anti-windup (0.203 against 0.214 s); the default trigger (input) is not (0.226 s)."""
-    t_wide, ok_wide = _windup_run({"anti_windup_on": "valve_alpha2"})
-    t_off, _ = _windup_run({"anti_windup": False})
-    assert t_wide < t_off < 0.3
-    assert ok_wide
 
 
 @pytest.mark.parametrize("name", ["blf_dsc_plain", "qlf_dob_plain"])

@@ -45,6 +45,7 @@ env_overrides:
   # nominal arm, M_ii / L_i'^2 (agents.base.arm_reflected_masses), instead of m_1f / m_2f;
   # k_theta per actuator (the f22 regressor scales with 1 / m_model).
   ehagym/HydraulicArm-v0:
+    sqrt_floor: 1.0e+5         # g3 floor 1 bar on the arm (supply 38-42 bar drawn): docs/controllers.md, "Start-up and saturation"
     k1: 100.057
     k2: 50
     k3: 344.93

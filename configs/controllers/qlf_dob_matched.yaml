@@ -22,12 +22,14 @@ f32_printed: false
 sqrt_floor: 1.0e+4
 # start-up handling as blf_dsc_tuned.yaml (docs/controllers.md, "Randomized plants"):
 theta_init: measured         # theta_bar_2..4: zero model load-pressure rate at the first sample
-anti_windup: false
+anti_windup: true             # observer held while the valve input saturates (as blf_dsc)
+anti_windup_on: input
 
 env_overrides:
   # the arm tuning of blf_dsc_tuned.yaml, copied (poles matched on the arm as well), with the same
   # arm model mass m_model (reflected inertia at mid-stroke of the nominal arm)
   ehagym/HydraulicArm-v0:
+    sqrt_floor: 1.0e+5         # g3 floor 1 bar on the arm (supply 38-42 bar drawn): docs/controllers.md, "Start-up and saturation"
     k1: 100.057
     k2: 50
     k3: 344.93

@@ -19,12 +19,14 @@ f32_printed: false
 sqrt_floor: 1.0e+4
 # start-up handling as blf_dsc_tuned.yaml (docs/controllers.md, "Randomized plants"):
 theta_init: measured         # theta_bar_2..4: zero model load-pressure rate at the first sample
-anti_windup: false
+anti_windup: true             # observer held while the valve input saturates (as blf_dsc)
+anti_windup_on: input
 
 env_overrides:
   # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md,
   # 60 candidates, results in benchmarks/results/tuning_arm_qlf_dob.json); m_model as blf_dsc_tuned.yaml
   ehagym/HydraulicArm-v0:
+    sqrt_floor: 1.0e+5         # g3 floor 1 bar on the arm (supply 38-42 bar drawn): docs/controllers.md, "Start-up and saturation"
     k1: 88.5648
     k2: 1916.98
     k3: 57.5349
