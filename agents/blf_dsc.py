@@ -152,6 +152,14 @@ class BLFDSCConfig(BacksteppingConfig):
         floor, ``phi_3 = barrier_floor``, the ``k3`` feedback of ``beta_3`` included (1/20 of its
         weight at 0.05). ``"feedback"``: the ``k3`` feedback there keeps its full weight
         (``k3 z3`` with ``phi_3 = 1``) while the other barrier terms keep the floor.
+    past_barrier_z1 : str
+        The same choice for the position barrier: ``"floor"`` weights ``k1`` with the floor past
+        ``k_c1``; ``"feedback"`` keeps ``beta_1 = -k1 z1 + yd_dot`` there.
+    beta3_transient : float or None
+        With ``beta3_bound`` set: that bound acts only during this long [s] after the start (and,
+        with ``beta3_transient_on: start_saturation``, after each saturated period); None: always.
+    beta3_transient_on : str
+        ``"start"`` or ``"start_saturation"`` (see ``beta3_transient``).
     residual_tau : float or None
         With ``theta_init: measured``: the part of the first sample's model load-pressure rate
         error the bounded estimates cannot absorb is added to ``beta_3``'s feedforward and decays
@@ -179,7 +187,10 @@ class BLFDSCConfig(BacksteppingConfig):
     f32_printed : bool
         Use ``f32`` with ``(h1 + h2)`` as printed.
     sqrt_floor : float
-        Smallest pressure drop under the square roots of ``g3`` [Pa].
+        Smallest pressure drop under the square roots of ``g3`` [Pa]. The tuned configs set 1 bar:
+        near the model's nominal supply pressure the model's valve gain then does not collapse
+        (the plant's supply is uncertain by +-2 bar), so ``beta_3`` does not open the spool wide
+        as a chamber approaches the nominal supply (docs/controllers.md).
     m_model : float or None
         Moving mass ``m`` [kg] of the controller's eq. (6)/(7) model (``g2 = A_a / m``,
         ``f22 = -x2 / m``, ``K / m``); None takes the nominal actuator parameters' ``m`` (the
@@ -202,6 +213,9 @@ class BLFDSCConfig(BacksteppingConfig):
     anti_windup_on: Literal["all", "input", "adaptation", "valve_alpha2"] = "all"
     beta3_bound: Literal["none", "bounds", "closed", "rate", "rate_closed"] = "none"
     past_barrier: Literal["floor", "feedback"] = "floor"
+    past_barrier_z1: Literal["floor", "feedback"] = "floor"
+    beta3_transient: Annotated[float, Field(gt=0.0, le=1e3)] | None = None
+    beta3_transient_on: Literal["start", "start_saturation"] = "start"
     residual_tau: Annotated[float, Field(gt=0.0, le=1e3)] | None = None
     beta3_rate: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
     beta3_margin: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.0
@@ -232,12 +246,13 @@ class BLFDSCConfig(BacksteppingConfig):
  C_B3_CLOSED, C_G3R, C_B3LO, C_B3HI, C_KA1, C_KB1, C_LO, C_HI, C_A2LO, C_A2HI, C_KMIN, C_TH_MEAS,
  C_METRIC_AD, C_RES_TAU, C_TMIN0, C_TMIN1, C_TMIN2, C_TMIN3, C_TMAX0, C_TMAX1, C_TMAX2, C_TMAX3, C_DT,
  C_L, C_AT_REST, C_E0, C_E1, C_E2, C_B00, C_B01, C_B02, C_B10, C_B11, C_B12, C_TAU0, C_TAU1,
- C_TAU_S3) = range(N_SF, N_SF + 76)
-N_P = N_SF + 76
+ C_TAU_S3, C_PAST_FB1, C_B3_RESAT, C_B3_WIN) = range(N_SF, N_SF + 79)
+N_P = N_SF + 79
 # State S
 (S_FIRST, S_SAT, S_D3, S_UCMD_SET, S_UCMD, S_XI_SET, S_XI, S_DHAT, S_TH0, S_TH1, S_TH2, S_TH3,
- S_A_SET0, S_A_SET1, S_A_SET2, S_ALPHA0, S_ALPHA1, S_ALPHA2, S_BPREV0, S_BPREV1, S_BPREV2) = range(21)
-N_S = 21
+ S_A_SET0, S_A_SET1, S_A_SET2, S_ALPHA0, S_ALPHA1, S_ALPHA2, S_BPREV0, S_BPREV1, S_BPREV2,
+ S_SINCE) = range(22)
+N_S = 22
 
 
 @njit
@@ -292,7 +307,9 @@ def _blf_law(m, p, s, sg):  # noqa: ANN001, ANN201
     # step 1: position error and the symmetric BLF, eqs. (11), (17)
     z1 = x1 - yd
     phi1 = blf_sym(z1, kc1, floor) / n1
-    beta1 = -k1 * phi1 * z1 + yd1
+    # past the barrier (phi1 on its floor) the k1 feedback keeps its full weight (past_barrier_z1)
+    fb1 = ((1.0 if normalize else kc1 * kc1) if (p[C_PAST_FB1] != 0.0 and z1 * z1 >= kc1 * kc1) else phi1)
+    beta1 = -k1 * fb1 * z1 + yd1
     if s1 != 0.0:
         beta1 -= 0.5 * s1 * phi1 * reg_inv(z1, p[C_EPS1])
     alpha1, S1, a1dot = surface_update(s, S_A_SET0, S_ALPHA0, S_BPREV0, p[C_E0], p[C_B00], p[C_B10],
@@ -337,7 +354,9 @@ def _blf_law(m, p, s, sg):  # noqa: ANN001, ANN201
     beta3 = -r3 / den3
     clip3 = False
     g3r, b3lo, b3hi = p[C_G3R], p[C_B3LO], p[C_B3HI]
-    if p[C_B3_ALWAYS] != 0.0:
+    # beta3_transient: the bound acts only for that many periods after the start or a saturation
+    b3_on = p[C_B3_WIN] < 0.0 or s[S_SINCE] < p[C_B3_WIN]
+    if b3_on and p[C_B3_ALWAYS] != 0.0:
         # the model's x3bar rate kept in [gamma (lo - x3bar), gamma (hi - x3bar)] (beta3_bound: rate)
         ff = th2 * a31 + th3 * a32
         b_hi = (g3r * (b3hi - x3bar) - ff) / den3
@@ -350,7 +369,7 @@ def _blf_law(m, p, s, sg):  # noqa: ANN001, ANN201
             beta3, clip3 = b_hi, True
         elif beta3 < b_lo:
             beta3, clip3 = b_lo, True
-    elif p[C_B3] != 0.0 and not (b3lo < x3bar < b3hi):
+    elif b3_on and p[C_B3] != 0.0 and not (b3lo < x3bar < b3hi):
         # past a bound: the spool may not drive x3bar further out (model rate <= gamma (hi - x3bar))
         ff = th2 * a31 + th3 * a32  # model load-pressure rate with the spool closed
         if x3bar >= b3hi:
@@ -385,6 +404,7 @@ def _blf_law(m, p, s, sg):  # noqa: ANN001, ANN201
         frozen = held or now
     else:
         frozen = False
+    s[S_SINCE] = 0.0 if (p[C_B3_RESAT] != 0.0 and (sat or frozen)) else s[S_SINCE] + 1.0
 
     # adaptive laws (15) with the projection (16), advanced for the next period
     if p[C_ADAPT] != 0.0 and not frozen:
@@ -479,6 +499,9 @@ class BLFDSCController(ActuatorController):
             C_TH_MEAS: c.theta_init == "measured", C_METRIC_AD: c.theta_init_metric == "adaptation",
             C_RES_TAU: c.residual_tau is not None, C_DT: dt,
             C_L: (1.0 - math.exp(-c.K_d * dt)) / dt if c.K_d > 0.0 else 0.0, C_AT_REST: c.do_init == "rest",
+            C_PAST_FB1: c.past_barrier_z1 == "feedback",
+            C_B3_RESAT: c.beta3_transient_on == "start_saturation",
+            C_B3_WIN: -1.0 if c.beta3_transient is None else int(round(c.beta3_transient / dt)),
         }
         for i in range(4):
             vals[C_TMIN0 + i] = c.theta_min[i]

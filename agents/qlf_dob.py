@@ -114,8 +114,13 @@ class QLFDOBConfig(BacksteppingConfig):
     theta_min, theta_max : tuple of 4 floats
         Bounds of that correction, SI (the paper's parameter bounds).
     anti_windup : bool
-        Hold the observer's ``d_hat`` in a period after a saturated valve command or with
-        ``x3bar`` outside the load-pressure bounds (as BLF-DSC's ``anti_windup``).
+        Hold the observer's ``d_hat`` in a period after the loop saturated (as BLF-DSC's
+        ``anti_windup``; QLF-DOB has no adaptation to freeze).
+    anti_windup_on : str
+        ``"all"``: a saturated valve command or ``x3bar`` outside the load-pressure bounds;
+        ``"input"`` (BLF-DSC's default trigger): the valve command at ``u_max`` or the applied
+        input (the observation's ``u_prev``) differing from the last command by more than 1 % of
+        ``u_max``.
     tanh_k : float
         Smoothed-sign slope [1/m].
     f32_printed : bool
@@ -135,16 +140,18 @@ class QLFDOBConfig(BacksteppingConfig):
     theta_min: tuple[Pos, Pos, Pos, Pos] = (1500.0, 2e8, 5e-3, 1e5)
     theta_max: tuple[Pos, Pos, Pos, Pos] = (3000.0, 3e8, 6e-3, 2e5)
     anti_windup: bool = False
+    anti_windup_on: Literal["all", "input"] = "all"
 
 
 # ---- the compiled law ----------------------------------------------------------------------------
 # Constants P (after the N_SF model constants of agents.kernels)
 (C_K1, C_K2, C_K3, C_K4, C_W1, C_W3, C_C34, C_SGN, C_UMAX, C_KSV, C_AW, C_LO, C_HI, C_TH_MEAS, C_TMIN1,
- C_TMIN2, C_TMIN3, C_TMAX1, C_TMAX2, C_TMAX3, C_L, C_DT, C_AT_REST) = range(N_SF, N_SF + 23)
-N_P = N_SF + 23
+ C_TMIN2, C_TMIN3, C_TMAX1, C_TMAX2, C_TMAX3, C_L, C_DT, C_AT_REST, C_AW_ALL,
+ C_AW_INPUT) = range(N_SF, N_SF + 25)
+N_P = N_SF + 25
 # State S
-S_FIRST, S_SAT, S_XI_SET, S_XI, S_DHAT, S_TH0, S_TH1, S_TH2, S_TH3 = range(9)
-N_S = 9
+S_FIRST, S_SAT, S_XI_SET, S_XI, S_DHAT, S_TH0, S_TH1, S_TH2, S_TH3, S_UCMD_SET, S_UCMD = range(11)
+N_S = 11
 
 
 @njit
@@ -171,6 +178,8 @@ def _qlf_law(m, p, s, sg):  # noqa: ANN001, ANN201
     g2, Km, im, v = p[SF_G2], p[SF_KM], p[SF_INV_M], p[SF_V]
     x3bar = x3 - v * x4
     f21, f22 = -Km * x1, -im * x2
+    if p[C_AW_INPUT] != 0.0 and s[S_UCMD_SET] != 0.0 and abs(u_prev - s[S_UCMD]) > 0.01 * u_max:
+        s[S_SAT] = 1.0  # the applied input was not the command
     d_hat = observer_update(s, S_XI_SET, S_XI, S_DHAT, p[C_L], p[C_DT], p[C_AT_REST] != 0.0, x2,
                             f21 + th1 * f22 + g2 * x3bar, s[S_SAT] != 0.0)  # (8)-(9)
     k1, k2, k3, k4, W1, W3 = p[C_K1], p[C_K2], p[C_K3], p[C_K4], p[C_W1], p[C_W3]
@@ -205,8 +214,11 @@ def _qlf_law(m, p, s, sg):  # noqa: ANN001, ANN201
     f4 = -p[SF_INV_TSV] * x5
     u = (-k4 * z4 - p[C_C34] * th4 * a3 * z3 - f4 + al3d) / p[SF_G4]
     if p[C_AW] != 0.0:
-        s[S_SAT] = 1.0 if (u <= -u_max or u >= u_max or not (p[C_LO] < x3bar < p[C_HI])) else 0.0
+        out_b = p[C_AW_ALL] != 0.0 and not (p[C_LO] < x3bar < p[C_HI])
+        s[S_SAT] = 1.0 if (u <= -u_max or u >= u_max or out_b) else 0.0
     u = pmin(pmax(u, -u_max), u_max)
+    s[S_UCMD] = u
+    s[S_UCMD_SET] = 1.0
     vals = (z1, z2, z3, z4, al1, al2, al3, al1d, al2d, al3d, d_hat, u)
     for q in range(12):
         sg[q] = vals[q]
@@ -256,6 +268,7 @@ class QLFDOBController(ActuatorController):
             C_LO: self.x3bar_bounds[0] * PS, C_HI: self.x3bar_bounds[1] * PS,
             C_TH_MEAS: c.theta_init == "measured", C_DT: dt,
             C_L: (1.0 - math.exp(-c.K_d * dt)) / dt if c.K_d > 0.0 else 0.0, C_AT_REST: c.do_init == "rest",
+            C_AW_ALL: c.anti_windup_on == "all", C_AW_INPUT: c.anti_windup and c.anti_windup_on == "input",
         }
         for i in range(3):
             vals[C_TMIN1 + i] = c.theta_min[i + 1]

@@ -113,6 +113,7 @@ class BLFDSCController(ActuatorController):
         self._aw_a2 = c.anti_windup_on == "valve_alpha2"
         self._b3 = c.beta3_bound != "none"
         self._past_fb = c.past_barrier == "feedback"
+        self._past_fb1 = c.past_barrier_z1 == "feedback"
         self._d3_decay = 0.0 if c.residual_tau is None else math.exp(-dt / c.residual_tau)
         self._b3_always = c.beta3_bound in ("rate", "rate_closed")
         self._b3_cap = c.beta3_bound == "rate_closed"
@@ -120,6 +121,9 @@ class BLFDSCController(ActuatorController):
         self._g3r = c.k3 if c.beta3_rate is None else c.beta3_rate
         mb = c.beta3_margin * (self.hi - self.lo)
         self._b3lo, self._b3hi = self.lo + mb, self.hi - mb
+        # beta3_transient: the bound acts only for that many periods after the start or a saturation
+        self._b3_resat = c.beta3_transient_on == "start_saturation"
+        self._b3_win = None if c.beta3_transient is None else int(round(c.beta3_transient / dt))
 
     def _init_theta(self, x1: float, x2: float, x3: float, x4: float, x5: float) -> None:
         """``theta_init: measured``: zero model load-pressure rate at the first measurement."""
@@ -144,6 +148,7 @@ class BLFDSCController(ActuatorController):
         self._sat = False
         self._d3 = 0.0
         self._u_cmd: float | None = None
+        self._since = 0  # periods since the start or the last saturated period
         self.do.reset()
         for e in self.est:
             e.reset()
@@ -174,7 +179,9 @@ class BLFDSCController(ActuatorController):
         # step 1: position error and the symmetric BLF, eqs. (11), (17)
         z1 = x1 - yd
         phi1 = blf_sym(z1, kc1, floor) / n1
-        beta1 = -k1 * phi1 * z1 + yd1
+        # past the barrier (phi1 on its floor) the k1 feedback keeps its full weight (past_barrier_z1)
+        fb1 = ((1.0 if normalize else kc1 * kc1) if (self._past_fb1 and z1 * z1 >= kc1 * kc1) else phi1)
+        beta1 = -k1 * fb1 * z1 + yd1
         if s1:
             beta1 -= 0.5 * s1 * phi1 * reg_inv(z1, eps1)
         alpha1, S1, a1dot = self.dsc[0].update(beta1)  # eq. (14)
@@ -215,7 +222,8 @@ class BLFDSCController(ActuatorController):
         den3 = th4 * g3
         beta3 = -r3 / den3
         clip3 = False
-        if self._b3_always:
+        b3_on = self._b3_win is None or self._since < self._b3_win
+        if b3_on and self._b3_always:
             # the model's x3bar rate kept in [gamma (lo - x3bar), gamma (hi - x3bar)] (beta3_bound: rate)
             ff = th2 * f31 + th3 * f32
             b_hi = (self._g3r * (self._b3hi - x3bar) - ff) / den3
@@ -228,7 +236,7 @@ class BLFDSCController(ActuatorController):
                 beta3, clip3 = b_hi, True
             elif beta3 < b_lo:
                 beta3, clip3 = b_lo, True
-        elif self._b3 and not (self._b3lo < x3bar < self._b3hi):
+        elif b3_on and self._b3 and not (self._b3lo < x3bar < self._b3hi):
             # past a bound: the spool may not drive x3bar further out (model rate <= gamma (hi - x3bar))
             ff = th2 * f31 + th3 * f32  # model load-pressure rate with the spool closed
             if x3bar >= self._b3hi:
@@ -260,6 +268,7 @@ class BLFDSCController(ActuatorController):
             frozen = held or self._sat
         else:
             frozen = False
+        self._since = 0 if (self._b3_resat and (sat or frozen)) else self._since + 1
 
         # adaptive laws (15) with the projection (16), advanced for the next period
         if adapt and not frozen:

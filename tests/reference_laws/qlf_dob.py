@@ -78,6 +78,7 @@ class QLFDOBController(ActuatorController):
         self.theta = self.theta0
         self._first = True
         self._sat = False
+        self._u_cmd: float | None = None
         self.do.reset()
 
     def virtual_controls(
@@ -152,14 +153,18 @@ class QLFDOBController(ActuatorController):
                 self.theta = (th[0], *new)
         th1 = self.theta[0]
         x3bar = x[2] - sf.v * x[3]
+        if (c.anti_windup and c.anti_windup_on == "input" and self._u_cmd is not None
+                and abs(u_prev - self._u_cmd) > 0.01 * u_max):
+            self._sat = True  # the applied input was not the command
         d_hat = self.do.update(x[1], sf.f21(x[0]) + th1 * sf.f22(x[1]) + sf.g2 * x3bar, self._sat)  # (8)-(9)
         (z1, z2, z3, z4, g3), al, ald = self.virtual_controls(x, ref, d_hat, u_prev)
         f4 = -sf.inv_Tsv * x[4]
         u = (-c.k4 * z4 - (c.W3 / c.W4) * self.theta[3] * g3 * z3 - f4 + ald[2]) / sf.g4
         if c.anti_windup:
             lo, hi = self.x3bar_bounds[0] * PS, self.x3bar_bounds[1] * PS
-            self._sat = u <= -u_max or u >= u_max or not (lo < x3bar < hi)
+            self._sat = u <= -u_max or u >= u_max or (c.anti_windup_on == "all" and not (lo < x3bar < hi))
         u = min(max(u, -u_max), u_max)
+        self._u_cmd = u
         if self.log_signals:
             self._rows.append((z1, z2, z3, z4, al[0], al[1], al[2], ald[0], ald[1], ald[2], d_hat, u))
         return u
