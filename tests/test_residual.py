@@ -80,8 +80,9 @@ def test_residual_moves_the_command_and_is_clipped():
     assert np.allclose(info["residual"], [[0.05, -0.05]] * env.n_hold)
     assert np.allclose(info["u_applied"], np.clip(info["u_base"] + info["residual"], -1, 1))
     assert set(info["reward_terms"]) == {"tracking", "residual", "rate", "termination"}
-    with pytest.raises(ValueError, match="finite"):
-        env.step(np.array([np.nan, 0.0], np.float32))
+    assert info["residual_nonfinite"] is False and info["residual_nonfinite_count"] == 0
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3, np.float32))
     with pytest.raises(ValueError, match="multiple"):
         ResidualWrapper(gym.make(ENV, **KW), policy_period=0.0105)
 

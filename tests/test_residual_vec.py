@@ -180,3 +180,56 @@ def test_smoke_training_through_the_vec_env(tmp_path, algo):
     # the VecMonitor saw whole episodes: 256 decisions of 4 envs, 21 decisions per episode
     ep_info = list(model.ep_info_buffer)
     assert len(ep_info) >= 4 and all(e["l"] == 21 for e in ep_info)
+
+
+# ---- safe residual: a non-finite policy output applies the base command ---------------------------
+def test_nonfinite_residual_applies_the_base_command_and_is_counted():
+    import gymnasium as gym
+
+    from agents.residual.wrapper import ResidualWrapper
+
+    env = ResidualWrapper(gym.make(ENV, **KW), base="pi", scale=0.05)
+    env.reset(seed=2)
+    _, _, _, _, info = env.step(np.array([0.5, -0.5], np.float32))
+    assert info["residual_nonfinite"] is False and not np.array_equal(info["u_applied"], info["u_base"])
+    for k, bad in enumerate(([np.nan, 0.3], [0.2, np.inf], [-np.inf, np.nan])):
+        _, r, _, _, info = env.step(np.array(bad, np.float32))
+        assert info["residual_nonfinite"] is True and info["residual_nonfinite_count"] == k + 1
+        assert np.array_equal(info["u_applied"], info["u_base"]) and not info["residual"].any()
+        assert np.isfinite(r)
+    _, _, _, _, info = env.step(np.zeros(2, np.float32))
+    assert info["residual_nonfinite"] is False and info["residual_nonfinite_count"] == 3
+    env.reset()
+    _, _, _, _, info = env.step(np.zeros(2, np.float32))
+    assert info["residual_nonfinite_count"] == 0
+
+
+def test_batched_equals_dummy_with_nonfinite_actions():
+    rng = np.random.default_rng(5)
+    acts = rng.uniform(-1, 1, (400, 3, 2)).astype(np.float32)
+    acts[rng.uniform(size=(400, 3)) < 0.2, 0] = np.nan
+    acts[rng.uniform(size=(400, 3)) < 0.1, 1] = -np.inf
+    run_pair("blf_dsc", 3, {"scale": 0.05}, seed=21, min_ends=2, actions=lambda t: acts[t])
+
+
+def test_harness_counts_nonfinite_residual_outputs(monkeypatch):
+    import stable_baselines3 as sb3
+
+    from ehagym.evaluation.runner import evaluate
+
+    def diverged(self, observation, state=None, episode_start=None, deterministic=False):
+        return np.full((1, 2), np.nan, np.float32), state  # a policy whose weights went non-finite
+
+    monkeypatch.setattr(sb3.SAC, "predict", diverged)
+    kw = {"randomize": True, "episode_length": 0.3}
+    spec = "residual:models/residual_pi_sac"
+    res = evaluate([spec, "pi"], ENV, [6000, 6001], env_kwargs=kw, transient=0.05, workers=1)
+    by = {(e.controller, e.seed): e for e in res.episodes}
+    for seed in (6000, 6001):
+        r, p = by[(spec, seed)], by[("pi", seed)]
+        assert r.status == p.status == "ok", r.reason
+        assert r.controller_counts == {"residual_nonfinite": 30}  # every decision of 0.3 s
+        assert p.controller_counts == {}
+        assert [a.as_dict() for a in r.actuators] == [a.as_dict() for a in p.actuators]  # the base exactly
+    again = type(r).from_dict(r.to_dict())
+    assert again.controller_counts == r.controller_counts

@@ -6,7 +6,9 @@ control rate like any :class:`agents.base.Controller`: every env step it advance
 controller; every ``n_hold`` steps it asks the SB3 policy (deterministic) for a new residual on the
 normalized features, exactly as :class:`agents.residual.wrapper.ResidualWrapper` does in training
 (both use :class:`agents.residual.wrapper.ResidualCore`), and returns
-``clip(u_base + scale * a, -1, 1)``.
+``clip(u_base + scale * a, -1, 1)``. A policy output that is not finite is replaced by zero (the
+base command is applied for that hold) and counted (:meth:`ResidualController.counts`, which the
+harness stores in each episode's ``controller_counts``).
 
 ``PATH`` is a run folder (``model.zip``, ``vecnormalize.pkl``, ``config.yaml``; e.g. a committed
 ``models/...`` folder or a ``train.out``), its ``best/`` folder, or a model zip with its
@@ -106,7 +108,7 @@ class ResidualController:
         """Start of an episode."""
         self.core.reset()
         self._k = 0
-        self._log = {"u_base": [], "residual": [], "u_applied": []}
+        self._log = {"u_base": [], "residual": [], "u_applied": [], "residual_nonfinite": []}
 
     def normalize(self, features: NDArray) -> NDArray:
         """The policy input: features normalized as by the training ``VecNormalize``."""
@@ -128,16 +130,26 @@ class ResidualController:
         if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
             self.reset()
         self.core.observe(obs)
+        bad = False
         if self._k % self.core.n_hold == 0:
             feats = self.normalize(self.core.features(obs)[None, :])
             a, _ = self.model.predict(feats, deterministic=deterministic)
-            self.core.decide(np.asarray(a).reshape(-1))
+            bad = not self.core.decide(np.asarray(a).reshape(-1))  # non-finite: the base command
         self._k += 1
         u, res = self.core.command()
         self._log["u_base"].append(self.core.u_base.copy())
         self._log["residual"].append(res)
         self._log["u_applied"].append(u)
+        self._log["residual_nonfinite"].append(np.full(self.n_actuators, float(bad)))
         return u, state
+
+    def counts(self) -> dict[str, int]:
+        """Events of the episode so far.
+
+        ``residual_nonfinite``: decisions whose policy output was not finite (the base command was
+        applied for their hold).
+        """
+        return {"residual_nonfinite": int(self.core.n_nonfinite)}
 
     @property
     def n_features(self) -> int:

@@ -272,19 +272,20 @@ def train(cfg: TrainConfig, resume: str | Path | None = None, progress: bool = F
         model = build_model(cfg, venv, tb)
         remaining = cfg.train.total_timesteps
         reset = True
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=remaining, callback=_callbacks(cfg, eval_env, out),
                 reset_num_timesteps=reset, tb_log_name=cfg.algo, progress_bar=progress)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     model.save(str(out / "model.zip"))
     venv.save(str(out / "vecnormalize.pkl"))
     curve = plot_learning_curve(out)
     info = {
-        "algo": cfg.algo, "num_timesteps": int(model.num_timesteps), "wall_time_s": wall,
+        "algo": cfg.algo, "num_timesteps": int(model.num_timesteps), "wall_time_s": wall, "cpu_time_s": cpu,
         "resumed_from": None if resume is None else str(resume), "torch_threads": cfg.train.torch_threads,
         "env_steps": int(model.num_timesteps) * int(venv.get_attr("n_hold")[0]),
         "n_envs": cfg.train.n_envs, "batched": cfg.train.batched,
         "decisions_per_s": int(model.num_timesteps) / wall if wall > 0 else None,
+        "decisions_per_cpu_s": int(model.num_timesteps) / cpu if cpu > 0 else None,
     }
     ev = out / "eval" / "evaluations.npz"
     if ev.is_file():

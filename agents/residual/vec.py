@@ -100,6 +100,7 @@ class _BatchCore:
         self._e_sum = np.zeros((n, n_actuators))
         self._e_n = np.zeros(n, np.int64)
         self._e_hold = np.zeros((n, n_actuators))
+        self.n_nonfinite = np.zeros(n, np.int64)
         self._all = np.arange(n, dtype=np.int64)
         self._e_cols = np.arange(n_actuators) * layout.N_FIELDS + _I["e"]
 
@@ -110,6 +111,7 @@ class _BatchCore:
         self._e_sum[envs] = 0.0
         self._e_n[envs] = 0
         self._e_hold[envs] = 0.0
+        self.n_nonfinite[envs] = 0
 
     def observe(self, obs: NDArray, envs: NDArray[np.intp], start: bool = False) -> None:
         """Env observations ``obs`` of ``envs`` (rows): advance their base controllers."""
@@ -137,14 +139,21 @@ class _BatchCore:
             return np.clip(res, -1.0, 1.0).astype(np.float32)
         return np.clip(self.u_base + res, -1.0, 1.0).astype(np.float32)
 
-    def decide(self, a: NDArray) -> None:
-        a = np.clip(np.asarray(a, dtype=np.float32).reshape(self.N, self.n_actuators), -1.0, 1.0)
+    def decide(self, a: NDArray) -> NDArray[np.bool_]:
+        """New residual actions (rows with a non-finite entry become zero); return the finite rows."""
+        a = np.asarray(a, dtype=np.float32).reshape(self.N, self.n_actuators)
+        finite = np.isfinite(a).all(axis=1)
+        if not finite.all():
+            a = np.where(finite[:, None], a, np.float32(0.0))
+            self.n_nonfinite += ~finite
+        a = np.clip(a, -1.0, 1.0)
         self.a_prev = self.a
         self.a = a.astype(np.float32)
         have = self._e_n > 0
         self._e_hold[have] = self._e_sum[have] / self._e_n[have, None]
         self._e_sum = np.zeros((self.N, self.n_actuators))
         self._e_n = np.zeros(self.N, np.int64)
+        return finite
 
     def features(self, obs: NDArray, envs: NDArray[np.intp]) -> NDArray[np.float32]:
         per = np.asarray(obs, dtype=np.float64).reshape(len(envs), self.n_actuators, layout.N_FIELDS)
@@ -310,12 +319,10 @@ def _make_class() -> type:
                 raise RuntimeError("call reset() before step()")
             n, na, nh, s = self.num_envs, self.n_actuators, self.n_hold, self.settings
             a = np.asarray(self._actions, dtype=np.float32)
-            if a.shape != (n, na) or not np.all(np.isfinite(a)):
-                bad = np.flatnonzero(~np.isfinite(a).all(axis=-1)) if a.shape == (n, na) else []
-                raise ValueError(f"residual actions must be finite of shape ({n}, {na}), got shape "
-                                 f"{a.shape}" + (f" with non-finite rows {list(bad)}" if len(bad) else ""))
+            if a.shape != (n, na):
+                raise ValueError(f"residual actions must have shape ({n}, {na}), got {a.shape}")
             core = self.core
-            core.decide(a)
+            finite = core.decide(a)
             a_now, a_prev = core.a, core.a_prev
             ub = np.empty((nh, n, na), np.float32)
             res = np.empty((nh, n, na), np.float32)
@@ -382,14 +389,15 @@ def _make_class() -> type:
             rewards = (((r_track + r_res) + r_rate) + r_term).astype(np.float32)
             mean_err = err_sum / np.maximum(err_n, 1) * 1e3
             cols = zip(m.tolist(), r_track.tolist(), r_res.tolist(), r_rate.tolist(), r_term.tolist(),
-                       mean_err.tolist(), (trunc & ~term).tolist(), strict=True)
+                       mean_err.tolist(), (trunc & ~term).tolist(), (~finite).tolist(),
+                       core.n_nonfinite.tolist(), strict=True)
             infos: list[dict[str, Any]] = []
-            for i, (mi, rk, rr, rt, rm, me, tl) in enumerate(cols):
+            for i, (mi, rk, rr, rt, rm, me, tl, nf, nn) in enumerate(cols):
                 info = last_info[i]
                 info.update(
                     u_base=ub[:mi, i].copy(), residual=res[:mi, i].copy(), u_applied=ua[:mi, i].copy(),
                     reward_terms={"tracking": rk, "residual": rr, "rate": rt, "termination": rm},
-                    mean_abs_error_mm=me,
+                    mean_abs_error_mm=me, residual_nonfinite=nf, residual_nonfinite_count=nn,
                 )
                 info["TimeLimit.truncated"] = tl
                 infos.append(info)

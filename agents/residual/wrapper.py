@@ -30,6 +30,11 @@ with ``include_pressures`` the two chamber pressures (layout scaling).
 ``mean_abs_error_mm`` (mean over actuators and the episode so far of ``|e|``, for
 ``Monitor(info_keywords=...)``), plus the last env step's info (``e``, ``constraints``, ...).
 
+Safe residual: a residual action with a non-finite entry (a diverged policy) is replaced by zero,
+so the base command is applied for that hold (and the residual rate is taken from zero);
+``info["residual_nonfinite"]`` flags the decision and ``info["residual_nonfinite_count"]`` counts
+such decisions in the episode.
+
 >>> import gymnasium as gym
 >>> import ehagym
 >>> env = ResidualWrapper(gym.make("ehagym/HydraulicArm-v0", episode_length=0.1), base="pi")
@@ -182,6 +187,7 @@ class ResidualCore:
         self._e_sum = np.zeros(self.n_actuators)
         self._e_n = 0
         self._e_hold = np.zeros(self.n_actuators)
+        self.n_nonfinite = 0
 
     def observe(self, obs: NDArray) -> NDArray[np.float32]:
         """Take the env's observation after an env step (or the reset): advance the base controller.
@@ -195,9 +201,18 @@ class ResidualCore:
         self._e_n += 1
         return self.u_base
 
-    def decide(self, a: NDArray) -> None:
-        """A new residual action ``a`` in ``[-1, 1]`` (clipped), held for the next ``n_hold`` env steps."""
-        a = np.clip(np.asarray(a, dtype=np.float32).reshape(self.n_actuators), -1.0, 1.0)
+    def decide(self, a: NDArray) -> bool:
+        """A new residual action ``a`` in ``[-1, 1]`` (clipped), held for the next ``n_hold`` env steps.
+
+        A policy output with a non-finite entry is replaced by zero (the base command is applied
+        for the hold) and counted in :attr:`n_nonfinite`; returns whether ``a`` was finite.
+        """
+        a = np.asarray(a, dtype=np.float32).reshape(self.n_actuators)
+        finite = bool(np.isfinite(a).all())
+        if not finite:
+            a = np.zeros(self.n_actuators, dtype=np.float32)
+            self.n_nonfinite += 1
+        a = np.clip(a, -1.0, 1.0)
         self.a_prev = self.a
         self.a = a.astype(np.float32)
         # mean error over the hold that just ended (the last decision's period)
@@ -205,6 +220,7 @@ class ResidualCore:
             self._e_hold = self._e_sum / self._e_n
         self._e_sum = np.zeros(self.n_actuators)
         self._e_n = 0
+        return finite
 
     def command(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """Return ``(u_applied, residual)`` for the next env step (normalized)."""
@@ -378,12 +394,10 @@ class ResidualWrapper(gym.Wrapper):
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float32)
-        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
-            raise ValueError(
-                f"residual action must be finite of shape {self.action_space.shape}, got {action!r}"
-            )
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"residual action must have shape {self.action_space.shape}, got {action!r}")
         s = self.settings
-        self.core.decide(a)
+        finite = self.core.decide(a)
         a_now, a_prev = self.core.a, self.core.a_prev
         n = self.core.n_actuators
         ub = np.empty((self.n_hold, n), np.float32)
@@ -419,5 +433,6 @@ class ResidualWrapper(gym.Wrapper):
             u_base=ub[:m], residual=res[:m], u_applied=ua[:m],
             reward_terms={"tracking": r_track, "residual": r_res, "rate": r_rate, "termination": r_term},
             mean_abs_error_mm=self._err_sum / max(self._err_n, 1) * 1e3,
+            residual_nonfinite=not finite, residual_nonfinite_count=self.core.n_nonfinite,
         )
         return self.core.features(obs), float(reward), bool(terminated), bool(truncated), info

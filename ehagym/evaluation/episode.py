@@ -74,6 +74,9 @@ class EpisodeResult:
         For a failed episode: when, on which actuator, why, and what saturated first before it
         (:mod:`ehagym.evaluation.failures`); ``None`` for a successful one (and in result files
         written before the harness analysed failures).
+    controller_counts : dict of str to int
+        Events the controller counted in the episode (its ``counts()``, when it has one: e.g. a
+        residual policy's non-finite outputs replaced by the base command); empty otherwise.
     """
 
     controller: str
@@ -88,6 +91,7 @@ class EpisodeResult:
     termination_reason: str | None = None
     wall_time_s: float = field(default=0.0, compare=False)
     failure: FailureAnalysis | None = None
+    controller_counts: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping (floats round-trip exactly)."""
@@ -95,6 +99,7 @@ class EpisodeResult:
         d["actuators"] = [_json_floats(a.as_dict()) for a in self.actuators]
         d["feasibility_margin"] = _json_float(self.feasibility_margin)
         d["failure"] = None if self.failure is None else self.failure.as_dict()
+        d["controller_counts"] = dict(self.controller_counts)
         return d
 
     @classmethod
@@ -119,6 +124,7 @@ class EpisodeResult:
             termination_reason=d.get("termination_reason"),
             wall_time_s=float(d.get("wall_time_s", 0.0)),
             failure=None if fa is None else FailureAnalysis.from_dict(fa),
+            controller_counts={str(k): int(v) for k, v in (d.get("controller_counts") or {}).items()},
         )
 
 
@@ -318,6 +324,12 @@ def _rollout(env: Any, ctrl: Any, obs: Any, run: _Run) -> EpisodeOutcome | None:
     return None
 
 
+def _counts(ctrl: Any) -> dict[str, int]:
+    """The controller's own event counts (``ctrl.counts()``), if it keeps any."""
+    fn = getattr(ctrl, "counts", None)
+    return {str(k): int(v) for k, v in fn().items()} if callable(fn) else {}
+
+
 def _trace(infos: list[Mapping[str, Any]], dt: float, v: np.ndarray) -> EpisodeTrace:
     """The recorded signals of an episode, stacked over its steps."""
     return EpisodeTrace(
@@ -363,6 +375,7 @@ def _finish(run: _Run, env: Any, ctrl: Any, v: np.ndarray, dt: float) -> Episode
         run.label, run.seed, status, reason, len(infos), terminated, fm, fm is None or fm >= 0.0, acts,
         termination_reason=term_reason, wall_time_s=time.perf_counter() - run.t0,
         failure=run.analysis(reason, term_reason) if status == "failed" else None,
+        controller_counts=_counts(ctrl),
     )
     log = None
     if task.record:
