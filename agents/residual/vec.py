@@ -58,30 +58,27 @@ def unbatch_info(info: dict[str, Any], i: int) -> dict[str, Any]:
     return unbatch_rows(info, np.array([i]))[0]
 
 
-def _columns(info: dict[str, Any], idx: NDArray[np.intp]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+def _column_rows(info: dict[str, Any], idx: NDArray[np.intp]) -> list[dict[str, Any]]:
+    keys: list[str] = []
+    cols: list[list[Any]] = []
     for k, v in info.items():
         if k.startswith("_"):
             continue
+        keys.append(k)
         if type(v) is dict:
-            out[k] = _columns(v, idx)
+            cols.append(_column_rows(v, idx))
         elif type(v) is np.ndarray and v.ndim == 1 and v.dtype != object:
-            out[k] = v[idx].tolist()  # Python scalars, as the single env's unbatched info
+            cols.append(v[idx].tolist())  # Python scalars, as the single env's unbatched info
         elif type(v) is np.ndarray and v.dtype == object:
-            out[k] = [copy.deepcopy(x) for x in v[idx]]
+            cols.append([copy.deepcopy(x) for x in v[idx]])
         else:
-            out[k] = list(v[idx])  # rows of a fresh copy
-    return out
-
-
-def _row(cols: dict[str, Any], r: int) -> dict[str, Any]:
-    return {k: (_row(v, r) if type(v) is dict else v[r]) for k, v in cols.items()}
+            cols.append(list(v[idx]))  # rows of a fresh copy
+    return [dict(zip(keys, vals, strict=True)) for vals in zip(*cols, strict=True)]
 
 
 def unbatch_rows(info: dict[str, Any], idx: NDArray[np.intp]) -> list[dict[str, Any]]:
     """Rows ``idx`` of a batched info dict (see :func:`unbatch_info`), one dict per row."""
-    cols = _columns(info, np.asarray(idx, dtype=np.intp))
-    return [_row(cols, r) for r in range(len(idx))]
+    return _column_rows(info, np.asarray(idx, dtype=np.intp))
 
 
 class _BatchCore:
