@@ -130,11 +130,12 @@ class _BatchCore:
         """``scale * a`` of the current decision (normalized)."""
         return (self.scale * self.a).astype(np.float32)
 
-    def applied(self, res: NDArray[np.float32]) -> NDArray[np.float32]:
-        """The applied command ``clip(u_base + res, -1, 1)`` (``clip(res)`` without a base)."""
+    def applied(self, res: NDArray[np.float32], out: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The applied command ``clip(u_base + res, -1, 1)`` (``clip(res)`` without a base), into ``out``."""
         if self.base is None:
-            return np.clip(res, -1.0, 1.0).astype(np.float32)
-        return np.clip(self.u_base + res, -1.0, 1.0).astype(np.float32)
+            return np.clip(res, -1.0, 1.0, out=out)
+        np.add(self.u_base, res, out=out)
+        return np.clip(out, -1.0, 1.0, out=out)
 
     def decide(self, a: NDArray) -> NDArray[np.bool_]:
         """New residual actions (rows with a non-finite entry become zero); return the finite rows."""
@@ -333,11 +334,11 @@ def _make_class() -> type:
             last_info: list[dict[str, Any] | None] = [None] * n
             err_sum, err_n = self._err_sum, self._err_n
             res_hold = core.residual()  # the residual is held: the same every env step of the hold
+            res[:] = res_hold
+            inv_na = float(na)  # means over the actuators as np.mean computes them: sum / n
             for k in range(nh):
                 ub[k] = core.u_base
-                res[k] = res_hold
-                u = core.applied(res_hold)
-                ua[k] = u
+                u = core.applied(res_hold, out=ua[k])
                 if not all_active:
                     u = u.copy()
                     u[~active] = 0.0
@@ -345,8 +346,8 @@ def _make_class() -> type:
                 ae = np.abs(np.asarray(info["e"], dtype=float))
                 done = te | tr
                 if all_active:
-                    track += np.minimum(ae / s.error_scale, s.error_clip).mean(axis=1)
-                    err_sum += ae.mean(axis=1)
+                    track += np.add.reduce(np.minimum(ae / s.error_scale, s.error_clip), axis=1) / inv_na
+                    err_sum += np.add.reduce(ae, axis=1) / inv_na
                     err_n += 1
                     self._obs = obs
                     core.observe_all(obs)
@@ -389,10 +390,11 @@ def _make_class() -> type:
                        mean_err.tolist(), (trunc & ~term).tolist(), (~finite).tolist(),
                        core.n_nonfinite.tolist(), strict=True)
             infos: list[dict[str, Any]] = []
+            ubt, rest, uat = (np.ascontiguousarray(x.transpose(1, 0, 2)) for x in (ub, res, ua))
             for i, (mi, rk, rr, rt, rm, me, tl, nf, nn) in enumerate(cols):
                 info = last_info[i]
                 info.update(
-                    u_base=ub[:mi, i].copy(), residual=res[:mi, i].copy(), u_applied=ua[:mi, i].copy(),
+                    u_base=ubt[i, :mi], residual=rest[i, :mi], u_applied=uat[i, :mi],
                     reward_terms={"tracking": rk, "residual": rr, "rate": rt, "termination": rm},
                     mean_abs_error_mm=me, residual_nonfinite=nf, residual_nonfinite_count=nn,
                 )
