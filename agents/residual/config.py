@@ -19,8 +19,8 @@ No torch or SB3 import here.
 >>> try:
 ...     load_config(CONFIG_DIR / "residual_sac.yaml", ["train.total_timestep=5"])
 ... except ConfigError as err:
-...     print(str(err)[:82])
-unknown key 'total_timestep' in section 'train'; valid keys are ['checkpoint_freq'
+...     print(str(err)[:80])
+unknown key 'total_timestep' in --set section 'train'; valid keys are ['batched'
 """
 
 from __future__ import annotations
