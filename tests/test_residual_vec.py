@@ -32,9 +32,10 @@ def same(a, b, where="info"):
         assert a == b, f"{where}: {a!r} vs {b!r}"
 
 
-def run_pair(base, n_envs, residual_kwargs, seed, min_ends, actions, seeds=None, max_steps=400):
-    kw = dict(env_id=ENV, n_envs=n_envs, base=base, seed=seed, env_kwargs=KW, residual_kwargs=residual_kwargs,
-              seeds=seeds)
+def run_pair(base, n_envs, residual_kwargs, seed, min_ends, actions, seeds=None, max_steps=400,
+             env_id=ENV):
+    kw = dict(env_id=env_id, n_envs=n_envs, base=base, seed=seed, env_kwargs=KW,
+              residual_kwargs=residual_kwargs, seeds=seeds)
     vb, vd = make_vec_env(**kw, batched=True), make_vec_env(**kw, batched=False)
     same(vb.reset(), vd.reset(), "reset obs")
     for i in range(n_envs):
@@ -64,11 +65,13 @@ def run_pair(base, n_envs, residual_kwargs, seed, min_ends, actions, seeds=None,
     return ends, n_term
 
 
-@pytest.mark.parametrize("base", ["pi", "blf_dsc"])
-def test_batched_equals_dummy_across_truncations(base):
+@pytest.mark.parametrize(("env_id", "base"), [(ENV, "pi"), (ENV, "blf_dsc"), ("ehagym/EHA-v0", "qlf_dob")])
+def test_batched_equals_dummy_across_truncations(env_id, base):
     rng = np.random.default_rng(1)
-    acts = rng.uniform(-1, 1, (400, 3, 2)).astype(np.float32)
-    ends, _ = run_pair(base, 3, {"scale": 0.05}, seed=11, min_ends=2, actions=lambda t: acts[t])
+    n_act = 2 if env_id == ENV else 1
+    acts = rng.uniform(-1, 1, (400, 3, n_act)).astype(np.float32)
+    ends, _ = run_pair(base, 3, {"scale": 0.05}, seed=11, min_ends=2, actions=lambda t: acts[t],
+                       env_id=env_id)
     assert (ends >= 2).all()
 
 
