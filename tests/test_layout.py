@@ -47,6 +47,8 @@ def test_one_episode_loop_in_the_harness():
 STEP_CALLERS = {
     "ehagym/evaluation/episode.py": "the episode loop",
     "agents/residual/wrapper.py": "the training wrapper's own step (a Gymnasium wrapper)",
+    "agents/residual/vec.py": "the residual VecEnv's own step (an SB3 VecEnv on the vector env)",
+    "agents/bench.py": "controller and residual-VecEnv timings",
     "benchmarks/accuracy.py": "integrator accuracy of the plant step",
     "benchmarks/envs.py": "env step timings",
     "benchmarks/profile_env.py": "env step profile",
@@ -55,6 +57,8 @@ STEP_CALLERS = {
     "tests/test_controllers.py": "env-API check: every controller's actions on both envs",
     "tests/test_envs.py": "env-API checks",
     "tests/test_fast_path.py": "numba and numpy paths step for step",
+    "tests/test_laws_compiled.py": "compiled laws against the reference laws step for step",
+    "tests/test_residual_vec.py": "batched residual VecEnv against a DummyVecEnv step for step",
     "tests/test_residual.py": "training wrapper checks",
     "tests/test_robustness.py": "start-up bound checks and the recorded commands of the *_plain laws",
     "tests/test_sensors.py": "sensor models step for step",

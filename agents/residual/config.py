@@ -21,8 +21,8 @@ No torch or SB3 import here.
 >>> try:
 ...     load_config(CONFIG_DIR / "residual_sac.yaml", ["train.total_timestep=5"])
 ... except ConfigError as err:
-...     print(str(err)[:82])
-unknown key 'total_timestep' in --set section 'train'; valid keys are ['checkpoint
+...     print(str(err)[:80])
+unknown key 'total_timestep' in --set section 'train'; valid keys are ['batched'
 """
 
 from __future__ import annotations
@@ -91,7 +91,11 @@ class TrainSettings:
     total_timesteps : int
         Policy decisions (wrapper steps, over all envs) to train for.
     n_envs : int
-        Parallel training envs (``DummyVecEnv``: one process, they step in turn).
+        Training envs, stepped together in one process (:func:`agents.residual.vec.make_vec_env`).
+    batched : bool
+        Step the training envs as one batch (one physics and one base-controller call per env step
+        for all of them); False steps them one after the other (``DummyVecEnv``), the same
+        transitions, slower.
     seed : int
         Seed of the run (model, env order, exploration): the same config gives the same run.
     train_seeds : dict or list
@@ -114,6 +118,8 @@ class TrainSettings:
 
     total_timesteps: int = Field(50_000, **_COUNT, description="policy decisions to train for")
     n_envs: int = Field(4, **_COUNT, description="parallel training envs")
+    batched: bool = Field(True, strict=True,
+                          description="one batched VecEnv (make_vec_env), not a DummyVecEnv of single envs")
     seed: int = Field(0, strict=True, ge=0, description="seed of the run")
     train_seeds: Any = Field(default_factory=lambda: {"range": [100_000, 1_100_000]},
                              description="episode seeds of the training envs")
