@@ -8,7 +8,7 @@ states and the held inputs (the cases of :mod:`ehagym.physics.validation`); ever
 replays those inputs open loop, and the largest deviation in cylinder position and chamber pressure
 over the run is reported:
 
-* fixed-step RK4 for a list of sub-steps (the compiled mirror of ``integrate.rk4_hold``);
+* fixed-step RK4 for a list of sub-steps (the compiled kernels, ``tol = 0``);
 * error-controlled RODAS4 (``tol > 0`` in ``ehagym.physics.fast``) for a list of tolerances,
   with its average number of attempted steps per control period.
 

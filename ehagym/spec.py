@@ -211,7 +211,7 @@ class IntegrationSpec(_Section):
 
     control_period: float = Field(1e-3, **_POS, description="control period [s]")
     substep: float | None = Field(None, **_POS, description="largest RK4 sub-step [s] (None: 20 us)")
-    backend: Literal[BACKENDS] = Field("auto", description="physics path: auto, numpy or numba")
+    backend: Literal[BACKENDS] = Field("auto", description="physics path: compiled kernels (auto = numba)")
     integrator: Literal[INTEGRATORS] = Field("adaptive", description="adaptive (error-controlled) or rk4")
 
     @property

@@ -7,14 +7,12 @@ an "extra absent" skip whose extra is in fact installed.
 
 An extra is absent when one of its modules is not installed (``importlib.util.find_spec`` finds
 nothing); a module that is installed but fails to import is a broken install, and the test runs
-and fails. ``EHAGYM_DISABLE_NUMBA`` (the package's switch for the numpy-only path) makes the
-``fast`` extra absent.
+and fails.
 """
 
 from __future__ import annotations
 
 import importlib.util
-import os
 import re
 
 import pytest
@@ -45,8 +43,6 @@ def missing(extra: str) -> str:
     gone = [m for m in EXTRAS[extra] if importlib.util.find_spec(m) is None]
     if gone:
         return "no module " + ", ".join(gone)
-    if extra == "fast" and os.environ.get("EHAGYM_DISABLE_NUMBA", "") not in ("", "0"):
-        return "disabled by EHAGYM_DISABLE_NUMBA"
     return ""
 
 

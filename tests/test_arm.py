@@ -7,12 +7,14 @@ import math
 import pickle
 
 import numpy as np
+import oracle
 import pytest
 from scipy.integrate import solve_ivp
 
 from ehagym.physics import arm as A
 from ehagym.physics import coupled as C
-from ehagym.physics.integrate import DEFAULT_SUBSTEP, n_substeps, rk4_hold, rk4_step
+from ehagym.physics import fast
+from ehagym.physics.integrate import DEFAULT_SUBSTEP, n_substeps
 from ehagym.physics.params import EHAParams, ParameterError
 from ehagym.scenario.feasibility import feasibility_report, load_pressure, paper_reference
 
@@ -41,7 +43,7 @@ def test_energy_conserved_without_damping_10s():
     drift = 0.0
     span = 0.0
     for _ in range(10_000):
-        x = rk4_step(A.arm_derivative, x, h, np.zeros(2), ARM, m_rod)
+        x = oracle.rk4_step(A.arm_derivative, x, h, np.zeros(2), ARM, m_rod)
         e = float(A.energy(x[:2], x[2:], ARM, m_rod))
         drift = max(drift, abs(e - e0))
         span = max(span, float(0.5 * x[2:] @ A.mass_matrix(x[:2], ARM, m_rod) @ x[2:]))
@@ -286,7 +288,7 @@ def _radau_agreement(t_end: float, kp: float = 200.0, ki: float = 0.0) -> tuple[
         e = paper_reference(k * dt)[0] - y
         u = kp * e + ki * integral
         integral = integral + e * dt
-        x = rk4_hold(C.derivative, x, dt, n_sub, u, f0, P)
+        x = fast.arm_step(x, u, f0, fast.pack_arm(P), dt, n_sub, 0.0)
         sol = solve_ivp(lambda _t, z, u=u: C.derivative(z.T, u, f0, P).T, (0.0, dt), xr,
                         method="Radau", rtol=1e-9, atol=atol, vectorized=True)
         assert sol.success

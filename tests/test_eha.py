@@ -130,28 +130,25 @@ def test_end_stops_push_back_only():
     # leaving the stop fast never pulls the piston back into it
     assert eha.end_stop_force(half + 1e-6, -1.0, P) == 0.0
     # a piston driven into the stop comes to rest within a fraction of a mm
-    from ehagym.physics.integrate import dopri_hold
+    from ehagym.physics import fast
 
     x = np.array([half - 1e-3, 0.3, 20e5, 20e5, 0.0])
-    h = 1e-4
-    atol = np.array([1e-9, 1e-7, 10.0, 10.0, 1e-9])
+    Pk = fast.pack(dataclasses.replace(P, b=100.0))
     ymax = 0.0
     for _ in range(100):
-        x, h, _n = dopri_hold(eha.derivative, x, 1e-3, h, atol, 0.0, 0.0, dataclasses.replace(P, b=100.0))
+        x = fast.eha_step(x, 0.0, 0.0, Pk, 1e-3, 10, fast.DEFAULT_TOL)
         ymax = max(ymax, x[0])
     assert half < ymax < half + 5e-4
 
 
 def test_cavitation_floor_holds():
     """Pulling a closed chamber apart cannot take its pressure far below p_vap."""
-    from ehagym.physics.integrate import dopri_hold
+    from ehagym.physics import fast
 
     x = np.array([0.0, 0.0, 5e5, 30e5, 0.0])
-    h = 1e-4
-    atol = np.array([1e-9, 1e-7, 10.0, 10.0, 1e-9])
     pmin = np.inf
     for _ in range(50):  # a 1500 N pull, valve closed: chamber a expands
-        x, h, _n = dopri_hold(eha.derivative, x, 1e-3, h, atol, 0.0, -1500.0, P)
+        x = fast.eha_step(x, 0.0, -1500.0, fast.pack(P), 1e-3, 10, fast.DEFAULT_TOL)
         pmin = min(pmin, x[2])
     assert P.p_vap - 0.2e5 < pmin < P.p_cav
     assert np.isfinite(x).all()

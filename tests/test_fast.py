@@ -1,4 +1,8 @@
-"""The compiled (numba) physics core agrees with the numpy reference path."""
+"""The compiled kernels (the package's one implementation of the physics) against the oracle.
+
+``tests/oracle.py`` is the literal numpy transcription of the paper's equations; the kernels must
+agree with it to 1e-9 relative, and run as Python (``NUMBA_DISABLE_JIT=1``) to the same
+trajectories."""
 
 from __future__ import annotations
 
@@ -7,10 +11,11 @@ import subprocess
 import sys
 
 import numpy as np
+import oracle
 import pytest
 from _extras import needs_extra
 
-from ehagym.physics import eha, fast, integrate, validation
+from ehagym.physics import eha, fast, validation
 from ehagym.physics.params import EHAParams
 
 needs_numba = needs_extra("fast")
@@ -40,27 +45,62 @@ def _random_eha_states(rng: np.random.Generator, n: int) -> np.ndarray:
     ])
 
 
-def test_module_imports_and_reports_without_numba() -> None:
+def _trajectories(n_steps: int = 200) -> dict[str, list[list[float]]]:
+    """True states and observations of both envs under seeded random actions (run in two processes)."""
+    import gymnasium as gym
+
+    import ehagym  # noqa: F401
+
+    out: dict[str, list[list[float]]] = {}
+    for env_id in ("ehagym/EHA-v0", "ehagym/HydraulicArm-v0"):
+        env = gym.make(env_id, randomize=True)
+        rng = np.random.default_rng(5)
+        obs, info = env.reset(seed=21)
+        rows = []
+        for k in range(n_steps):
+            scale = 1.5 if k % 40 < 30 else 0.3  # saturating most of the time, gentle in between
+            a = (scale * rng.uniform(-1.0, 1.0, env.action_space.shape)).astype(np.float32)
+            obs, _, term, trunc, info = env.step(a)
+            rows.append([float(v) for v in info["true_state"]] + [float(v) for v in obs])
+            if term or trunc:
+                env.reset()
+        out[env_id] = rows
+    return out
+
+
+def test_disable_jit_gives_the_same_trajectories() -> None:
+    """``NUMBA_DISABLE_JIT=1`` runs the same kernels as Python: 200 steps agree to 1e-9 relative."""
+    import json
+    from pathlib import Path
+
     code = (
-        "import ehagym, ehagym.physics.fast as f\n"
-        "assert not f.AVAILABLE and f.UNAVAILABLE_REASON\n"
-        "try:\n    f.require()\nexcept ImportError as e:\n    print('REASON', e)\n"
-        "else:\n    raise SystemExit(1)\n"
+        "import json, sys; sys.path.insert(0, sys.argv[1]); import test_fast\n"
+        "print('TRAJ' + json.dumps(test_fast._trajectories()))\n"
     )
-    env = dict(os.environ, EHAGYM_DISABLE_NUMBA="1")
-    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert "REASON" in res.stdout and "EHAGYM_DISABLE_NUMBA" in res.stdout
-    # numba not importable at all: the package, the module and an env still work (numpy backend)
-    code = (
-        "import sys; sys.modules['numba'] = None\n"
-        "import gymnasium as gym, ehagym, ehagym.physics.fast as f\n"
-        "assert not f.AVAILABLE and 'not installed' in f.UNAVAILABLE_REASON\n"
-        "env = gym.make('ehagym/EHA-v0'); env.reset(seed=0)\n"
-        "assert env.unwrapped.backend == 'numpy'\n"
-    )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    res = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    py = json.loads(res.stdout.split("TRAJ", 1)[1])
+    compiled = _trajectories()
+    for env_id, rows in compiled.items():
+        a = np.array(py[env_id])
+        b = np.array(rows)
+        assert a.shape == b.shape == (200, b.shape[1])
+        scale = np.abs(b).max(axis=0)  # per component (a velocity crossing zero has no relative error)
+        assert np.all(np.abs(a - b) <= 1e-9 * np.maximum(np.abs(b), 1e-3 * scale)), env_id
+        assert np.ptp(b[:, 0]) > 0.0  # it moved
+
+
+def test_compiled_path_is_the_only_one() -> None:
+    import gymnasium as gym
+
+    from ehagym.envs._stepper import Stepper
+
+    env = gym.make("ehagym/EHA-v0")
+    assert env.unwrapped.backend == "numba"
+    with pytest.raises(ValueError, match="compiled kernels"):
+        Stepper("eha", 1e-3, 50, backend="numpy")
 
 
 def test_pack_layout() -> None:
@@ -75,7 +115,7 @@ def test_pack_layout() -> None:
 
 
 @needs_numba
-def test_eha_rhs_matches_numpy_at_random_states() -> None:
+def test_eha_rhs_matches_oracle_at_random_states() -> None:
     rng = np.random.default_rng(1)
     n = 400
     plants = _random_eha_params(rng, 8)
@@ -85,7 +125,7 @@ def test_eha_rhs_matches_numpy_at_random_states() -> None:
     which = rng.integers(0, len(plants), n)
     P = np.stack([fast.pack(plants[k]) for k in which])
     got = fast.eha_rhs(x, u, f, P)
-    ref = np.stack([eha.derivative(x[i], u[i], f[i], plants[which[i]]) for i in range(n)])
+    ref = np.stack([oracle.derivative(x[i], u[i], f[i], plants[which[i]]) for i in range(n)])
     scale = np.abs(ref) + 1e-300
     assert np.all(np.abs(got - ref) <= 1e-9 * scale + 1e-300)
     # the random states do visit every branch of the extended model
@@ -106,14 +146,14 @@ def test_eha_step_single_and_batch_match_rk4_hold() -> None:
     batch = fast.eha_step_batch(x, u, f, P, DT, 7, parallel=True)
     np.testing.assert_array_equal(batch, fast.eha_step_batch(x, u, f, P, DT, 7, parallel=False))
     for i in range(0, n, 8):
-        ref = integrate.rk4_hold(eha.derivative, x[i], DT, 7, u[i], f[i], plants[i])
+        ref = oracle.rk4_hold(oracle.derivative, x[i], DT, 7, u[i], f[i], plants[i])
         single = fast.eha_step(x[i], u[i], f[i], P[i], DT, 7)
         np.testing.assert_allclose(single, ref, rtol=1e-9, atol=0.0)
         np.testing.assert_allclose(batch[i], ref, rtol=1e-9, atol=0.0)
 
 
 @needs_numba
-def test_eha_trajectory_matches_numpy_over_5s() -> None:
+def test_eha_trajectory_matches_oracle_over_5s() -> None:
     """Closed-loop PI on the paper's sine with a 300 + 100 sin(2 pi t) N load, 5 s, randomized plant.
 
     Four envs share one randomized plant (so that the numpy path runs batched) and differ in their
@@ -138,7 +178,7 @@ def test_eha_trajectory_matches_numpy_over_5s() -> None:
         u_nb = np.clip(k_p * (y_d - x_nb[:, 0]) + 15.0 * i_nb, -10.0, 10.0)
         i_np += (y_d - x_np[:, 0]) * DT
         i_nb += (y_d - x_nb[:, 0]) * DT
-        x_np = integrate.rk4_hold(eha.derivative, x_np, DT, n_sub, u_np, f_l, plant)
+        x_np = oracle.rk4_hold(oracle.derivative, x_np, DT, n_sub, u_np, f_l, plant)
         x_nb = fast.eha_step_batch(x_nb, u_nb, f_l, P, DT, n_sub)
         err_y = max(err_y, float(np.max(np.abs(x_np[:, 0] - x_nb[:, 0]))))
         err_p = max(err_p, float(np.max(np.abs(x_np[:, 2:4] - x_nb[:, 2:4]))))
@@ -175,7 +215,7 @@ def test_eha_jacobian_matches_finite_differences() -> None:
             xp, xm = x[i].copy(), x[i].copy()
             xp[j] += d
             xm[j] -= d
-            num[:, j] = (eha.derivative(xp, u, 0.0, p) - eha.derivative(xm, u, 0.0, p)) / (2.0 * d)
+            num[:, j] = (oracle.derivative(xp, u, 0.0, p) - oracle.derivative(xm, u, 0.0, p)) / (2.0 * d)
         row_scale = np.abs(num).max(axis=1, keepdims=True) + 1e-30
         assert np.all(np.abs(jac - num) <= 1e-5 * row_scale), (i, x[i], u)
 
@@ -251,7 +291,7 @@ def _random_arm_states(rng: np.random.Generator, n: int, p) -> np.ndarray:
 
 
 @needs_numba
-def test_arm_rhs_matches_numpy_at_random_states() -> None:
+def test_arm_rhs_matches_oracle_at_random_states() -> None:
     from ehagym.physics import coupled
 
     rng = np.random.default_rng(11)
@@ -262,7 +302,7 @@ def test_arm_rhs_matches_numpy_at_random_states() -> None:
         u = rng.uniform(-12.0, 12.0, (n, 2))
         f = rng.uniform(-100.0, 100.0, (n, 2))
         got = fast.arm_rhs(x, u, f, fast.pack_arm_batch(p, n))
-        ref = coupled.derivative(x, u, f, p)
+        ref = oracle.arm_plant_derivative(x, u, f, p)
         assert np.all(np.abs(got - ref) <= 1e-9 * np.abs(ref) + 1e-300)
         y = coupled.cylinder_kinematics(x, p)[0]
         assert np.any(y[:, 0] > 0.04) and np.any(y < -0.04)  # the end stops are exercised
@@ -270,7 +310,6 @@ def test_arm_rhs_matches_numpy_at_random_states() -> None:
 
 @needs_numba
 def test_arm_jacobian_matches_finite_differences() -> None:
-    from ehagym.physics import coupled
 
     rng = np.random.default_rng(12)
     p = _random_arm_params(rng, 1)[0]
@@ -286,14 +325,14 @@ def test_arm_jacobian_matches_finite_differences() -> None:
             xp, xm = x[i].copy(), x[i].copy()
             xp[j] += d
             xm[j] -= d
-            num[:, j] = (coupled.derivative(xp, u, f, p) - coupled.derivative(xm, u, f, p)) / (2.0 * d)
+            num[:, j] = (oracle.arm_plant_derivative(xp, u, f, p)
+                          - oracle.arm_plant_derivative(xm, u, f, p)) / (2.0 * d)
         row_scale = np.abs(num).max(axis=1, keepdims=True) + 1e-30
         assert np.all(np.abs(jac - num) <= 1e-5 * row_scale), i
 
 
 @needs_numba
 def test_arm_step_single_and_batch_match_rk4_hold() -> None:
-    from ehagym.physics import coupled
 
     rng = np.random.default_rng(13)
     p = _random_arm_params(rng, 1)[0]
@@ -302,7 +341,7 @@ def test_arm_step_single_and_batch_match_rk4_hold() -> None:
     u = rng.uniform(-10.0, 10.0, (n, 2))
     f = rng.uniform(-50.0, 50.0, (n, 2))
     P = fast.pack_arm_batch(p, n)
-    ref = integrate.rk4_hold(coupled.derivative, x, DT, 40, u, f, p)
+    ref = oracle.rk4_hold(oracle.arm_plant_derivative, x, DT, 40, u, f, p)
     for par in (True, False):
         got = fast.arm_step_batch(x, u, f, P, DT, 40, parallel=par)
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=0)
@@ -332,7 +371,7 @@ def _arm_trajectory(seconds: float) -> None:
         y_d = 0.029 * np.sin(w * k * DT)
         u_np = np.clip(k_p * (y_d - coupled.cylinder_kinematics(x_np, p)[0]), -10.0, 10.0)
         u_nb = np.clip(k_p * (y_d - coupled.cylinder_kinematics(x_nb, p)[0]), -10.0, 10.0)
-        x_np = integrate.rk4_hold(coupled.derivative, x_np, DT, n_sub, u_np, zero, p)
+        x_np = oracle.rk4_hold(oracle.arm_plant_derivative, x_np, DT, n_sub, u_np, zero, p)
         x_nb = fast.arm_step_batch(x_nb, u_nb, zero, P, DT, n_sub)
         y_np, y_nb = coupled.cylinder_kinematics(x_np, p)[0], coupled.cylinder_kinematics(x_nb, p)[0]
         err_y = max(err_y, float(np.max(np.abs(y_np - y_nb))))
@@ -342,13 +381,13 @@ def _arm_trajectory(seconds: float) -> None:
 
 
 @needs_numba
-def test_arm_trajectory_matches_numpy_half_second() -> None:
+def test_arm_trajectory_matches_oracle_half_second() -> None:
     _arm_trajectory(0.5)
 
 
 @needs_numba
 @pytest.mark.slow
-def test_arm_trajectory_matches_numpy_5s() -> None:
+def test_arm_trajectory_matches_oracle_5s() -> None:
     _arm_trajectory(5.0)
 
 
@@ -369,3 +408,58 @@ def test_rodas4_arm_sine_5s_within_bound_of_radau() -> None:
     from ehagym.physics.coupled import ArmPlantParams
 
     _check_within_bound(*validation.arm_sine(ArmPlantParams(), 5000))
+
+
+# ---- the array-level API is the kernels --------------------------------------------------------
+def _close(got, ref, where: str) -> None:
+    got, ref = np.asarray(got), np.asarray(ref)
+    assert got.shape == ref.shape, (where, got.shape, ref.shape)
+    assert np.all(np.abs(got - ref) <= 1e-9 * np.abs(ref) + 1e-300), where
+
+
+def test_eha_array_functions_match_oracle() -> None:
+    rng = np.random.default_rng(31)
+    p = _random_eha_params(rng, 1)[0]
+    x = _random_eha_states(rng, 300).reshape(3, 100, 5)  # leading batch axes broadcast
+    u = rng.uniform(-12.0, 12.0, (3, 100))
+    y, yd, pa, pb, xv = (x[..., i] for i in range(5))
+    _close(eha.derivative(x, u, 250.0, p), oracle.derivative(x, u, 250.0, p), "derivative")
+    flows = zip(eha.valve_flows(xv, pa, pb, p), oracle.valve_flows(xv, pa, pb, p), "ab", strict=True)
+    for a, b, name in flows:
+        _close(a, b, f"valve_flows {name}")
+    for a, b in zip(eha.pressure_rates(y, yd, pa, pb, xv, p), oracle.pressure_rates(y, yd, pa, pb, xv, p),
+                    strict=True):
+        _close(a, b, "pressure_rates")
+    _close(eha.bulk_modulus(pa, p), oracle.bulk_modulus(pa, p), "bulk_modulus")
+    _close(eha.end_stop_force(y, yd, p), oracle.end_stop_force(y, yd, p), "end_stop_force")
+    _close(eha.cylinder_force(pa, pb, yd, p), oracle.cylinder_force(pa, pb, yd, p), "cylinder_force")
+    _close(eha.spool_rate(xv, u, p), oracle.spool_rate(xv, u, p), "spool_rate")
+    _close(eha.regularized_sqrt(pa - pb, p.dp_cr), oracle.regularized_sqrt(pa - pb, p.dp_cr), "rsqrt")
+    assert eha.regularized_sqrt(4.0, 0.0) == 2.0 and eha.regularized_sqrt(4.0, 0.0).shape == ()
+
+
+def test_arm_array_functions_match_oracle() -> None:
+    from ehagym.physics import arm, coupled
+
+    rng = np.random.default_rng(32)
+    p = _random_arm_params(rng, 1)[0]
+    x = _random_arm_states(rng, 200, p)
+    q, qd = x[:, 0:2], x[:, 2:4]
+    tau = rng.uniform(-50.0, 50.0, (200, 2))
+    f = rng.uniform(-100.0, 100.0, (200, 2))
+    a, m_rod = p.arm, p.m_rod
+    for mount, qi in ((a.shoulder, q[:, 0]), (a.elbow, q[:, 1])):
+        for g, r in zip(arm.mount_terms(qi, mount), oracle.mount_terms(qi, mount), strict=True):
+            _close(g, r, "mount_terms")
+    _close(arm.mass_matrix(q, a, m_rod), oracle.mass_matrix(q, a, m_rod), "mass_matrix")
+    _close(arm.gravity_torque(q, a), oracle.gravity_torque(q, a), "gravity_torque")
+    _close(arm.bias_forces(q, qd, a, m_rod), oracle.bias_forces(q, qd, a, m_rod), "bias_forces")
+    _close(arm.forward_dynamics(q, qd, tau, a, m_rod), oracle.forward_dynamics(q, qd, tau, a, m_rod), "fd")
+    _close(arm.inverse_dynamics(q, qd, tau, a, m_rod), oracle.inverse_dynamics(q, qd, tau, a, m_rod), "id")
+    _close(arm.tip_jacobian(q, a), oracle.tip_jacobian(q, a), "tip_jacobian")
+    _close(arm.tip_torque(q, f, a), oracle.tip_torque(q, f, a), "tip_torque")
+    _close(arm.tip_torque(q, (0.0, -9.81), a), oracle.tip_torque(q, (0.0, -9.81), a), "tip_torque bcast")
+    u = rng.uniform(-12.0, 12.0, (200, 2))
+    _close(coupled.derivative(x, u, f, p), oracle.arm_plant_derivative(x, u, f, p), "coupled.derivative")
+    for g, r in zip(coupled.cylinder_kinematics(x, p), oracle.cylinder_kinematics(x, p), strict=True):
+        _close(g, r, "cylinder_kinematics")

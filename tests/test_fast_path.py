@@ -59,14 +59,7 @@ def _rollout(
 
 def _backends(env_id: str) -> list[tuple[str, int, float]]:
     """(backend, steps, episode length [s]) of each run; every run crosses at least two episode ends."""
-    from ehagym.physics import fast
-
-    # the numpy reference path is ~10 ms (EHA) / ~50 ms (arm) a step under saturating actions:
-    # short runs of short episodes there
-    runs = [("numpy", 260, 0.12) if env_id.endswith("EHA-v0") else ("numpy", 25, 0.01)]
-    if fast.AVAILABLE:
-        runs.append(("numba", 600, 0.12))
-    return runs
+    return [("auto", 600, 0.12)]
 
 
 @pytest.mark.parametrize("sensors", [None, "bench"])

@@ -1,4 +1,4 @@
-"""Integrators against a tight Radau reference (1 um in position, 0.1 bar in pressure)."""
+"""The compiled integrators against a tight Radau reference (1 um in position, 0.1 bar in pressure)."""
 
 import dataclasses
 
@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ehagym.physics import eha
-from ehagym.physics.integrate import DEFAULT_RTOL, DEFAULT_SUBSTEP, dopri_hold, n_substeps, rk4_hold
+from ehagym.physics import eha, fast
+from ehagym.physics.integrate import DEFAULT_SUBSTEP, n_substeps
 from ehagym.physics.params import EHAParams
 
 P = EHAParams()
 DT = 1e-3
-ATOL = np.array([1e-9, 1e-7, 10.0, 10.0, 1e-9])
 RADAU_ATOL = np.array([1e-10, 1e-8, 1e-2, 1e-2, 1e-11])
 
 
@@ -35,13 +34,12 @@ def radau(x, u, fl, h):
     return sol.y[:, -1], h
 
 
-def dopri(x, u, fl, h):
-    x, h, _ = dopri_hold(eha.derivative, x, DT, h, ATOL, u, fl, P)
-    return x, h
+def rodas(x, u, fl, h):
+    return fast.eha_step(x, u, fl, fast.pack(P), DT, n_substeps(DT), fast.DEFAULT_TOL), h
 
 
 def rk4(x, u, fl, h):
-    return rk4_hold(eha.derivative, x, DT, n_substeps(DT), u, fl, P), h
+    return fast.eha_step(x, u, fl, fast.pack(P), DT, n_substeps(DT), 0.0), h
 
 
 class PI:
@@ -93,8 +91,8 @@ def test_stress_case_reaches_supply_and_return(references):
 @pytest.mark.parametrize("name", ["sine", "stress"])
 def test_default_stepper_matches_radau(references, name):
     case = {"sine": sine_case, "stress": stress_case}[name]()
-    ey, ep = errors(closed_loop(dopri, *case), references[name])
-    assert ey < 1e-6, f"{name}: position error {ey * 1e6:.3f} um (rtol={DEFAULT_RTOL})"
+    ey, ep = errors(closed_loop(rodas, *case), references[name])
+    assert ey < 1e-6, f"{name}: position error {ey * 1e6:.3f} um (tol={fast.DEFAULT_TOL})"
     assert ep < 0.1e5, f"{name}: pressure error {ep / 1e5:.4f} bar"
 
 
@@ -109,27 +107,28 @@ def test_fixed_rk4_meets_bound_on_sine_only(references):
     assert DEFAULT_SUBSTEP == 2e-5
 
 
-def test_batched_dopri_equals_one_by_one():
+@pytest.mark.parametrize("tol", [fast.DEFAULT_TOL, 0.0])
+def test_batched_step_equals_one_by_one(tol):
     rng = np.random.default_rng(0)
     x = np.stack([eha.equilibrium_state(y, 0.0, P) for y in rng.uniform(-0.02, 0.02, 4)])
     u = np.array([10.0, -10.0, 0.5, 0.0])
-    h0 = np.array([1e-3, 1e-4, 1e-3, 5e-4])
-    xb, hb, nb = dopri_hold(eha.derivative, x, DT, h0, ATOL, u, 0.0, P)
-    for i in range(4):
-        xi, hi, ni = dopri_hold(eha.derivative, x[i], DT, h0[i], ATOL, u[i], 0.0, P)
-        np.testing.assert_array_equal(xb[i], xi)
-        assert hb[i] == hi and nb[i] == ni
+    fl = np.zeros(4)
+    Pb = fast.pack_batch(P, 4)
+    for parallel in (False, True):
+        xb = fast.eha_step_batch(x, u, fl, Pb, DT, 50, tol, parallel=parallel)
+        for i in range(4):
+            np.testing.assert_array_equal(xb[i], fast.eha_step(x[i], u[i], 0.0, Pb[i], DT, 50, tol))
 
 
 def test_transition_pressure_is_negligible_for_tracking():
     """The laminar region (dp_cr = 0.1 bar) changes the paper's sine tracking by < 1 um (of 2.6 mm)."""
     global P
     ctrl, x0, load, n = sine_case()
-    base = closed_loop(dopri, ctrl, x0, load, n)
+    base = closed_loop(rodas, ctrl, x0, load, n)
     saved = P
     try:
         P = dataclasses.replace(saved, dp_cr=10.0)  # 1e3 times sharper
-        sharp = closed_loop(dopri, ctrl, x0, load, n)
+        sharp = closed_loop(rodas, ctrl, x0, load, n)
     finally:
         P = saved
     e_base = base[:, 0] - 0.029 * np.sin(1.4 * np.pi * DT * np.arange(n + 1))

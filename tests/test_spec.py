@@ -145,7 +145,7 @@ BAD = [
                                 r"greater than 0; got -0\.001 \(allowed: gt 0\.0\)"),
     ({"episode_length": float("nan")},
      r"termination\.episode_length \(argument episode_length\): Input should be a finite number"),
-    ({"backend": "gpu"}, r"integration\.backend \(argument backend\): Input should be 'auto', 'numpy' or "
+    ({"backend": "gpu"}, r"integration\.backend \(argument backend\): Input should be 'auto' or "
                          r"'numba'; got 'gpu'"),
     ({"start": "middle"}, r"plant\.start \(argument start\): Input should be 'reference' or 'rest'"),
     ({"sensors": {"encoder_bits": 40}},

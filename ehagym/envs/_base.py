@@ -128,7 +128,7 @@ class HydraulicEnv(EnvAttributes, gym.Env[NDArray[np.float32], NDArray[np.float3
 
     @property
     def backend(self) -> str:
-        """Physics path in use (``"numpy"`` or ``"numba"``)."""
+        """Physics path in use: ``"numba"``, the compiled kernels (the only one)."""
         return self._sim.stepper.backend
 
     # ---- Gymnasium API ---------------------------------------------------------------------------

@@ -197,11 +197,10 @@ class EHAEnv(HydraulicEnv):
     ``y_d = 29 sin(1.4 pi t) mm``). The plant is :func:`ehagym.physics.eha.derivative` (Table I
     parameters, ``docs/physics.md``), with the valve command and the load held over each control
     period (the load sampled at mid-period) and advanced by error-controlled sub-steps
-    (``integrator="adaptive"``: Dormand-Prince 5(4) :func:`ehagym.physics.integrate.dopri_hold` on
-    the numpy path, RODAS4 on the compiled path, both within 1 um / 0.1 bar of Radau) or by fixed
-    RK4 sub-steps of at most ``substep`` (``integrator="rk4"``, default
-    :data:`ehagym.physics.integrate.DEFAULT_SUBSTEP` = 20 us; accurate in smooth tracking only).
-    ``backend="auto"`` uses the numba kernels of :mod:`ehagym.physics.fast` when available.
+    (``integrator="adaptive"``: RODAS4, within 1 um / 0.1 bar of Radau) or by fixed RK4 sub-steps
+    of at most ``substep`` (``integrator="rk4"``, default
+    :data:`ehagym.physics.integrate.DEFAULT_SUBSTEP` = 20 us; accurate in smooth tracking only),
+    both the compiled kernels of :mod:`ehagym.physics.fast`.
 
     ## Action Space
 
@@ -304,7 +303,7 @@ class EHAEnv(HydraulicEnv):
     | `episode_length`      | float           | 10.0          | episode length (s)                  |
     | `substep`             | float or None   | None (20 us)  | largest RK4 sub-step (s)            |
     | `integrator`          | str             | `"adaptive"`  | `adaptive` or `rk4`                 |
-    | `backend`             | str             | `"auto"`      | `auto`, `numpy` or `numba`          |
+    | `backend`             | str             | `"auto"`      | `auto` or `numba` (the same kernels) |
     | `start`               | str             | `"reference"` | `reference` or `rest`               |
     | `k_c1`                | float           | 1e-3          | position-error barrier (m)          |
     | `x3bar_margin`        | float           | 1e5           | margin inside Remark 4 (Pa)         |

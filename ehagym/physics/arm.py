@@ -1,6 +1,8 @@
 """Two-link hydraulic arm in a vertical plane: rigid-body dynamics and triangle mounts.
 
-Pure functions over arrays, batch axis first, SI units. The arm is the bench of the paper's
+Functions over arrays, batch axis first, SI units; the mount geometry and the rigid-body terms
+are computed by the compiled kernels of :mod:`ehagym.physics.fast` (the one implementation of
+the arm's dynamics), which these functions broadcast and call. The arm is the bench of the paper's
 section IV: an upper arm (joint 0, shoulder) and a forearm (joint 1, elbow), each driven by one
 cylinder through a triangle mount, and a payload disc at the forearm tip.
 
@@ -49,6 +51,7 @@ from a cylinder force ``F`` (positive pushes) is ``tau = F L'(q)`` (virtual work
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Annotated, Any
 
@@ -57,6 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, model_validator
 from pydantic.dataclasses import dataclass
 
+from ehagym.physics import fast
 from ehagym.physics.params import CONFIG, ParameterError, params_from_dict
 from ehagym.physics.params import bounded_field as _f
 
@@ -244,20 +248,21 @@ def arm_params_from_dict(data: dict[str, Any] | None, *, where: str = "arm") -> 
 
 
 # ---- triangle mount --------------------------------------------------------------------------
+def _flat(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[Array]]:
+    arrs = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in arrays))
+    return arrs[0].shape, [np.ascontiguousarray(a).reshape(-1) for a in arrs]
+
+
 def mount_terms(q: ArrayLike, m: TriangleMount) -> tuple[Array, Array, Array]:
     """``L(q)`` [m], ``dL/dq`` [m/rad] and ``d^2L/dq^2`` [m/rad^2] of a mount in one pass."""
-    phi = np.asarray(q, dtype=float) + m.offset
-    ab = m.a * m.b
-    s, c = np.sin(phi), np.cos(phi)
-    ell = np.sqrt(m.a * m.a + m.b * m.b + 2.0 * ab * s)
-    lev = ab * c / ell
-    return ell, lev, -(ab * s + lev * lev) / ell
+    shape, (qf,) = _flat(q)
+    ell, lev, curv = fast.v_mount(qf, float(m.a), float(m.b), float(m.offset))
+    return ell.reshape(shape), lev.reshape(shape), curv.reshape(shape)
 
 
 def mount_length(q: ArrayLike, m: TriangleMount) -> Array:
     """Cylinder pivot-to-pivot length ``L(q)`` [m] for joint angle ``q`` [rad]."""
-    phi = np.asarray(q, dtype=float) + m.offset
-    return np.sqrt(m.a * m.a + m.b * m.b + 2.0 * m.a * m.b * np.sin(phi))
+    return mount_terms(q, m)[0]
 
 
 def mount_lever(q: ArrayLike, m: TriangleMount) -> Array:
@@ -332,46 +337,43 @@ def _rod(m_rod: ArrayLike) -> tuple[float, float]:
     return float(r[0]), float(r[1])
 
 
+@functools.lru_cache(maxsize=256)
+def _body_cached(p: ArmParams, m_rod: tuple[float, float]) -> Array:
+    return fast.pack_arm_body(p, m_rod)
+
+
+def _body(p: ArmParams, m_rod: ArrayLike) -> Array:
+    """The kernels' packed arm vector (:func:`ehagym.physics.fast.pack_arm_body`), cached."""
+    return _body_cached(p, _rod(m_rod))
+
+
+def _joint_pairs(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[Array]]:
+    """Broadcast ``(..., 2)`` arrays; return the batch shape and each one's two columns, flat."""
+    arrs = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in arrays))
+    shape = arrs[0].shape[:-1]
+    cols: list[Array] = []
+    for a in arrs:
+        cols.append(np.ascontiguousarray(a[..., 0]).reshape(-1))
+        cols.append(np.ascontiguousarray(a[..., 1]).reshape(-1))
+    return shape, cols
+
+
 def mass_matrix(q: ArrayLike, p: ArmParams, m_rod: ArrayLike = (0.0, 0.0)) -> Array:
     """Mass matrix ``M(q)`` [kg m^2], shape ``(..., 2, 2)``; ``m_rod`` [kg] the cylinders' moving masses."""
-    q = np.asarray(q, dtype=float)
-    mr1, mr2 = _rod(m_rod)
-    q1, q2 = q[..., 0], q[..., 1]
-    lev1 = mount_lever(q1, p.shoulder)
-    lev2 = mount_lever(q2, p.elbow)
-    k = p.l1 * p.s2 * np.cos(q2)
-    out = np.empty(q.shape[:-1] + (2, 2))
-    out[..., 0, 0] = p.J1 + p.J2 + (p.m2 + p.m_payload) * p.l1**2 + 2.0 * k + mr1 * lev1 * lev1
-    out[..., 0, 1] = p.J2 + k
-    out[..., 1, 0] = out[..., 0, 1]
-    out[..., 1, 1] = p.J2 + mr2 * lev2 * lev2
-    return out
+    shape, (q1, q2) = _joint_pairs(q)
+    return fast.v_arm_mass(q1, q2, _body(p, m_rod)).reshape(shape + (2, 2))
 
 
 def gravity_torque(q: ArrayLike, p: ArmParams) -> Array:
     """Gravity term ``g(q)`` [N m], shape ``(..., 2)`` (the torque the joints must supply to hold)."""
-    q = np.asarray(q, dtype=float)
-    c12 = np.cos(q[..., 0] + q[..., 1])
-    out = np.empty(q.shape)
-    out[..., 0] = p.gravity * (p.s1 * np.cos(q[..., 0]) + p.s2 * c12)
-    out[..., 1] = p.gravity * p.s2 * c12
-    return out
+    shape, (q1, q2) = _joint_pairs(q)
+    return fast.v_arm_gravity(q1, q2, _body(p, (0.0, 0.0))).reshape(shape + (2,))
 
 
 def bias_forces(q: ArrayLike, qd: ArrayLike, p: ArmParams, m_rod: ArrayLike = (0.0, 0.0)) -> Array:
     """``C(q, q') q' + g(q)`` [N m], shape ``(..., 2)``."""
-    q = np.asarray(q, dtype=float)
-    qd = np.asarray(qd, dtype=float)
-    mr1, mr2 = _rod(m_rod)
-    q1, q2 = q[..., 0], q[..., 1]
-    w1, w2 = qd[..., 0], qd[..., 1]
-    h = p.l1 * p.s2 * np.sin(q2)
-    c_rod1 = mr1 * mount_lever(q1, p.shoulder) * mount_curvature(q1, p.shoulder)
-    c_rod2 = mr2 * mount_lever(q2, p.elbow) * mount_curvature(q2, p.elbow)
-    out = gravity_torque(q, p)
-    out[..., 0] += -h * (2.0 * w1 * w2 + w2 * w2) + c_rod1 * w1 * w1
-    out[..., 1] += h * w1 * w1 + c_rod2 * w2 * w2
-    return out
+    shape, (q1, q2, w1, w2) = _joint_pairs(q, qd)
+    return fast.v_arm_bias(q1, q2, w1, w2, _body(p, m_rod)).reshape(shape + (2,))
 
 
 def forward_dynamics(
@@ -379,33 +381,11 @@ def forward_dynamics(
 ) -> Array:
     """Joint accelerations ``q'' = M^-1 (tau - C q' - g)`` [rad/s^2], shape ``(..., 2)``.
 
-    Same terms as :func:`mass_matrix` and :func:`bias_forces`, computed in one pass (this is the
-    inner loop of the coupled plant) and solved with the explicit 2x2 inverse.
+    Same terms as :func:`mass_matrix` and :func:`bias_forces`, solved with the explicit 2x2
+    inverse (the arithmetic of the coupled plant's right-hand side).
     """
-    q = np.asarray(q, dtype=float)
-    qd = np.asarray(qd, dtype=float)
-    tau = np.asarray(tau, dtype=float)
-    mr1, mr2 = _rod(m_rod)
-    q1, q2 = q[..., 0], q[..., 1]
-    w1, w2 = qd[..., 0], qd[..., 1]
-    _, lev1, curv1 = mount_terms(q1, p.shoulder)
-    _, lev2, curv2 = mount_terms(q2, p.elbow)
-    k = p.l1 * p.s2
-    c2, s2 = np.cos(q2), np.sin(q2)
-    c12 = np.cos(q1 + q2)
-    j2 = p.J2
-    m11 = p.J1 + j2 + (p.m2 + p.m_payload) * p.l1**2 + 2.0 * k * c2 + mr1 * lev1 * lev1
-    m12 = j2 + k * c2
-    m22 = j2 + mr2 * lev2 * lev2
-    g2 = p.gravity * p.s2 * c12
-    r1 = tau[..., 0] - (p.gravity * p.s1 * np.cos(q1) + g2 - k * s2 * (2.0 * w1 * w2 + w2 * w2)
-                        + mr1 * lev1 * curv1 * w1 * w1)
-    r2 = tau[..., 1] - (g2 + k * s2 * w1 * w1 + mr2 * lev2 * curv2 * w2 * w2)
-    det = m11 * m22 - m12 * m12
-    out = np.empty(np.broadcast_shapes(q.shape, tau.shape))
-    out[..., 0] = (m22 * r1 - m12 * r2) / det
-    out[..., 1] = (m11 * r2 - m12 * r1) / det
-    return out
+    shape, (q1, q2, w1, w2, t0, t1) = _joint_pairs(q, qd, tau)
+    return fast.v_arm_accel(q1, q2, w1, w2, t0, t1, _body(p, m_rod)).reshape(shape + (2,))
 
 
 def inverse_dynamics(
@@ -426,26 +406,14 @@ def tip_position(q: ArrayLike, p: ArmParams) -> Array:
 
 def tip_jacobian(q: ArrayLike, p: ArmParams) -> Array:
     """Jacobian ``d(tip)/dq`` [m/rad], shape ``(..., 2, 2)``; ``tau = J^T f`` for a tip force ``f``."""
-    q = np.asarray(q, dtype=float)
-    q1, q12 = q[..., 0], q[..., 0] + q[..., 1]
-    s12, c12 = p.l2 * np.sin(q12), p.l2 * np.cos(q12)
-    out = np.empty(q.shape[:-1] + (2, 2))
-    out[..., 0, 0] = -p.l1 * np.sin(q1) - s12
-    out[..., 0, 1] = -s12
-    out[..., 1, 0] = p.l1 * np.cos(q1) + c12
-    out[..., 1, 1] = c12
-    return out
+    shape, (q1, q2) = _joint_pairs(q)
+    return fast.v_tip_jac(q1, q2, _body(p, (0.0, 0.0))).reshape(shape + (2, 2))
 
 
 def tip_torque(q: ArrayLike, f_tip: ArrayLike, p: ArmParams) -> Array:
     """Joint torques [N m] of a world-frame force ``f_tip`` [N] on the payload, ``J^T f``."""
-    jac = tip_jacobian(q, p)
-    f = np.asarray(f_tip, dtype=float)
-    return np.stack(
-        [jac[..., 0, 0] * f[..., 0] + jac[..., 1, 0] * f[..., 1],
-         jac[..., 0, 1] * f[..., 0] + jac[..., 1, 1] * f[..., 1]],
-        axis=-1,
-    )
+    shape, (q1, q2, fx, fy) = _joint_pairs(q, f_tip)
+    return fast.v_tip_torque(q1, q2, fx, fy, _body(p, (0.0, 0.0))).reshape(shape + (2,))
 
 
 def energy(q: ArrayLike, qd: ArrayLike, p: ArmParams, m_rod: ArrayLike = (0.0, 0.0)) -> Array:

@@ -30,6 +30,7 @@ True
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 from importlib.resources.abc import Traversable
 from pathlib import Path
@@ -42,6 +43,7 @@ from pydantic.dataclasses import dataclass
 
 from ehagym.physics import arm as _arm
 from ehagym.physics import eha as _eha
+from ehagym.physics import fast as _fast
 from ehagym.physics.arm import ArmParams
 from ehagym.physics.params import CONFIG, PAPER_CONFIG, EHAParams, load_yaml, params_from_dict
 
@@ -54,6 +56,7 @@ __all__ = [
     "derivative",
     "equilibrium_state",
     "load_arm_plant_params",
+    "packed",
     "reflected_masses",
     "required_forces",
     "state_from_cylinder",
@@ -65,7 +68,6 @@ N_STATE = 10
 M_ROD = 0.15
 
 Array = NDArray[np.float64]
-
 
 
 def _default_actuator() -> EHAParams:
@@ -243,7 +245,10 @@ def cylinder_forces(x: ArrayLike, params: ArmPlantParams) -> Array:
 
 # ---- right-hand side -------------------------------------------------------------------------
 def derivative(x: ArrayLike, u: ArrayLike, f_tip: ArrayLike, params: ArmPlantParams) -> Array:
-    """Right-hand side of the coupled plant.
+    """Right-hand side of the coupled plant (the compiled kernel ``ehagym.physics.fast.arm_rhs``).
+
+    Each cylinder's force (eq. (4) without ``K y`` and ``F_L``) drives its joint through the
+    mount; its chambers and spool follow eq. (2), (3) and (5); the rigid body gives ``q''``.
 
     Parameters
     ----------
@@ -265,23 +270,21 @@ def derivative(x: ArrayLike, u: ArrayLike, f_tip: ArrayLike, params: ArmPlantPar
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     f_tip = np.asarray(f_tip, dtype=float)
-    out = np.empty(np.broadcast_shapes(x.shape, u.shape[:-1] + (N_STATE,), f_tip.shape[:-1] + (N_STATE,)))
-    q, qd = x[..., 0:2], x[..., 2:4]
-    tau = _arm.tip_torque(q, f_tip, params.arm)
-    for i, (mount, act) in enumerate(zip(params.arm.mounts, params.actuators, strict=True)):
-        ell, lev, _ = _arm.mount_terms(x[..., i], mount)
-        y = ell - mount.L_mid
-        yd = lev * x[..., 2 + i]
-        p_a, p_b, x_v = x[..., 4 + 3 * i], x[..., 5 + 3 * i], x[..., 6 + 3 * i]
-        force = _eha.cylinder_force(p_a, p_b, yd, act) + _eha.end_stop_force(y, yd, act)  # eq. (4)
-        tau[..., i] += force * lev
-        dp_a, dp_b = _eha.pressure_rates(y, yd, p_a, p_b, x_v, act)  # eq. (2)-(3)
-        out[..., 4 + 3 * i] = dp_a
-        out[..., 5 + 3 * i] = dp_b
-        out[..., 6 + 3 * i] = _eha.spool_rate(x_v, u[..., i], act)  # eq. (5)
-    out[..., 0:2] = qd
-    out[..., 2:4] = _arm.forward_dynamics(q, qd, tau, params.arm, params.m_rod)
-    return out
+    if x.shape[-1:] != (N_STATE,) or u.shape[-1:] != (2,) or f_tip.shape[-1:] != (2,):
+        raise ValueError(f"x, u, f_tip must have shapes (..., {N_STATE}), (..., 2), (..., 2); "
+                         f"got {x.shape}, {u.shape}, {f_tip.shape}")
+    shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1], f_tip.shape[:-1])
+    xs = np.ascontiguousarray(np.broadcast_to(x, shape + (N_STATE,))).reshape(-1, N_STATE)
+    us = np.ascontiguousarray(np.broadcast_to(u, shape + (2,))).reshape(-1, 2)
+    fs = np.ascontiguousarray(np.broadcast_to(f_tip, shape + (2,))).reshape(-1, 2)
+    P = np.ascontiguousarray(np.broadcast_to(packed(params), (xs.shape[0], _fast.N_PARAMS_ARM)))
+    return _fast.arm_rhs(xs, us, fs, P).reshape(shape + (N_STATE,))
+
+
+@functools.lru_cache(maxsize=256)
+def packed(params: ArmPlantParams) -> Array:
+    """The arm kernels' parameter vector of ``params`` (:func:`ehagym.physics.fast.pack_arm`), cached."""
+    return _fast.pack_arm(params)
 
 
 # ---- equilibrium -----------------------------------------------------------------------------

@@ -1,4 +1,8 @@
-"""Single-rod electrohydraulic actuator, eq. (2)-(6) of the paper, as pure functions over arrays.
+"""Single-rod electrohydraulic actuator, eq. (2)-(6) of the paper, as functions over arrays.
+
+Every function here broadcasts its inputs and calls the compiled scalar kernels of
+:mod:`ehagym.physics.fast` (the one implementation of the equations); only the static solutions
+:func:`equilibrium_pressures` and :func:`equilibrium_state` are closed-form numpy.
 
 State ``x = [y, ydot, p_a, p_b, x_v]`` with units ``[m, m/s, Pa, Pa, m]``; the batch axis is
 first (``x`` has shape ``(..., 5)``). ``y = 0`` is mid-stroke, positive ``y`` extends the rod
@@ -25,12 +29,17 @@ eq. (2)-(3) and the ``g_3`` of eq. (7), which agree with each other.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ehagym.physics import fast
+from ehagym.physics.fast import BETA_FLOOR
 from ehagym.physics.params import EHAParams
 
 __all__ = [
+    "BETA_FLOOR",
     "N_STATE",
     "bulk_modulus",
     "chamber_volumes",
@@ -39,6 +48,7 @@ __all__ = [
     "end_stop_force",
     "equilibrium_pressures",
     "equilibrium_state",
+    "packed",
     "pressure_rates",
     "regularized_sqrt",
     "spool_rate",
@@ -46,10 +56,21 @@ __all__ = [
 ]
 
 N_STATE = 5
-#: Smallest fraction of ``beta_e`` kept at the cavitation floor (keeps ``dp/dt`` finite, > 0).
-BETA_FLOOR = 1e-3
 
 Array = NDArray[np.float64]
+
+
+@functools.lru_cache(maxsize=256)
+def packed(p: EHAParams) -> Array:
+    """The kernels' parameter vector of ``p`` (:func:`ehagym.physics.fast.pack`), cached per parameter set."""
+    return fast.pack(p)
+
+
+def _flat(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[Array]]:
+    """Broadcast the arguments; return the common shape and each as a flat contiguous float64 array."""
+    arrs = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in arrays))
+    shape = arrs[0].shape
+    return shape, [np.ascontiguousarray(a).reshape(-1) for a in arrs]
 
 
 def regularized_sqrt(dp: ArrayLike, dp_cr: float) -> Array:
@@ -59,8 +80,8 @@ def regularized_sqrt(dp: ArrayLike, dp_cr: float) -> Array:
     ``|dp| > 7 dp_cr``) and ``dp / sqrt(dp_cr)`` near zero, so its slope is at most
     ``1 / sqrt(dp_cr)``.
     """
-    dp = np.asarray(dp, dtype=float)
-    return dp / np.sqrt(np.sqrt(dp * dp + dp_cr * dp_cr))
+    shape, (d,) = _flat(dp)
+    return fast.v_rsqrt(d, float(dp_cr)).reshape(shape)
 
 
 def valve_flows(x_v: ArrayLike, p_a: ArrayLike, p_b: ArrayLike, p: EHAParams) -> tuple[Array, Array]:
@@ -82,15 +103,9 @@ def valve_flows(x_v: ArrayLike, p_a: ArrayLike, p_b: ArrayLike, p: EHAParams) ->
     Q_b : ndarray
         Flow out of the rod-side chamber [m^3/s] (the paper's sign convention in eq. (3)).
     """
-    x_v = np.clip(x_v, -p.x_vmax, p.x_vmax)
-    xp = np.maximum(x_v, 0.0)
-    xn = np.minimum(x_v, 0.0)
-    kq = p.K_q
-    q_a = kq * (xp * regularized_sqrt(p.p_s - np.asarray(p_a), p.dp_cr)
-                + xn * regularized_sqrt(np.asarray(p_a) - p.p_r, p.dp_cr))
-    q_b = kq * (xp * regularized_sqrt(np.asarray(p_b) - p.p_r, p.dp_cr)
-                + xn * regularized_sqrt(p.p_s - np.asarray(p_b), p.dp_cr))
-    return q_a, q_b
+    shape, (xv, pa, pb) = _flat(x_v, p_a, p_b)
+    qa, qb = fast.v_valve(xv, pa, pb, packed(p))
+    return qa.reshape(shape), qb.reshape(shape)
 
 
 def chamber_volumes(y: ArrayLike, p: EHAParams) -> tuple[Array, Array]:
@@ -105,20 +120,17 @@ def bulk_modulus(p_chamber: ArrayLike, p: EHAParams) -> Array:
     ``beta_e`` at and above ``p_cav``; below it falls linearly to ``BETA_FLOOR * beta_e`` at
     ``p_vap`` and stays there, so a chamber pulled towards vacuum barely drops below ``p_vap``.
     """
-    frac = (np.asarray(p_chamber, dtype=float) - p.p_vap) / (p.p_cav - p.p_vap)
-    return p.beta_e * np.clip(frac, BETA_FLOOR, 1.0)
+    shape, (pc,) = _flat(p_chamber)
+    return fast.v_beta(pc, packed(p)).reshape(shape)
 
 
 def pressure_rates(
     y: ArrayLike, ydot: ArrayLike, p_a: ArrayLike, p_b: ArrayLike, x_v: ArrayLike, p: EHAParams
 ) -> tuple[Array, Array]:
     """Chamber continuity, eq. (3): ``dp_a/dt`` and ``dp_b/dt`` [Pa/s]."""
-    v_a, v_b = chamber_volumes(y, p)
-    q_a, q_b = valve_flows(x_v, p_a, p_b, p)
-    q_leak = p.C_tl * (np.asarray(p_a) - np.asarray(p_b))
-    dp_a = bulk_modulus(p_a, p) / v_a * (q_a - p.A_a * np.asarray(ydot) - q_leak)
-    dp_b = bulk_modulus(p_b, p) / v_b * (p.A_b * np.asarray(ydot) + q_leak - q_b)
-    return dp_a, dp_b
+    shape, (y, yd, pa, pb, xv) = _flat(y, ydot, p_a, p_b, x_v)
+    da, db = fast.v_pressure_rates(y, yd, pa, pb, xv, packed(p))
+    return da.reshape(shape), db.reshape(shape)
 
 
 def end_stop_force(y: ArrayLike, ydot: ArrayLike, p: EHAParams) -> Array:
@@ -127,29 +139,20 @@ def end_stop_force(y: ArrayLike, ydot: ArrayLike, p: EHAParams) -> Array:
     Zero inside the stroke; beyond a stop by ``delta`` it is ``-k_stop delta - c_stop ydot``,
     never pulling the piston into the stop.
     """
-    y = np.asarray(y, dtype=float)
-    ydot = np.asarray(ydot, dtype=float)
-    half = 0.5 * p.stroke
-    over = np.maximum(y - half, 0.0)
-    under = np.minimum(y + half, 0.0)
-    f_hi = np.minimum(-p.k_stop * over - p.c_stop * ydot, 0.0) * (over > 0.0)
-    f_lo = np.maximum(-p.k_stop * under - p.c_stop * ydot, 0.0) * (under < 0.0)
-    return f_hi + f_lo
+    shape, (y, yd) = _flat(y, ydot)
+    return fast.v_stop(y, yd, packed(p)).reshape(shape)
 
 
 def cylinder_force(p_a: ArrayLike, p_b: ArrayLike, ydot: ArrayLike, p: EHAParams) -> Array:
     """Net hydraulic force minus viscous friction, ``p_a A_a - p_b A_b - b ydot`` [N]."""
-    return p.A_a * np.asarray(p_a) - p.A_b * np.asarray(p_b) - p.b * np.asarray(ydot)
+    shape, (pa, pb, yd) = _flat(p_a, p_b, ydot)
+    return fast.v_cyl(pa, pb, yd, packed(p)).reshape(shape)
 
 
 def spool_rate(x_v: ArrayLike, u: ArrayLike, p: EHAParams) -> Array:
     """Spool dynamics, eq. (5), ``dx_v/dt`` [m/s], with input and travel saturation."""
-    x_v = np.asarray(x_v, dtype=float)
-    u = np.clip(np.asarray(u, dtype=float), -p.u_max, p.u_max)
-    rate = (p.K_sv * u - x_v) / p.T_sv
-    at_hi = (x_v >= p.x_vmax) & (rate > 0.0)
-    at_lo = (x_v <= -p.x_vmax) & (rate < 0.0)
-    return np.where(at_hi | at_lo, 0.0, rate)
+    shape, (xv, u) = _flat(x_v, u)
+    return fast.v_spool(xv, u, packed(p)).reshape(shape)
 
 
 def derivative(x: ArrayLike, u: ArrayLike, f_load: ArrayLike, params: EHAParams) -> Array:
@@ -172,18 +175,15 @@ def derivative(x: ArrayLike, u: ArrayLike, f_load: ArrayLike, params: EHAParams)
         ``dx/dt`` in ``[m/s, m/s^2, Pa/s, Pa/s, m/s]``.
     """
     x = np.asarray(x, dtype=float)
-    p = params
-    y, ydot, p_a, p_b, x_v = (x[..., i] for i in range(N_STATE))
-    force = (cylinder_force(p_a, p_b, ydot, p) - p.K * y - np.asarray(f_load)
-             + end_stop_force(y, ydot, p))
-    dp_a, dp_b = pressure_rates(y, ydot, p_a, p_b, x_v, p)
-    out = np.empty(np.broadcast_shapes(x.shape, np.shape(u) + (1,), np.shape(f_load) + (1,)))
-    out[..., 0] = ydot
-    out[..., 1] = force / p.m
-    out[..., 2] = dp_a
-    out[..., 3] = dp_b
-    out[..., 4] = spool_rate(x_v, u, p)
-    return out
+    if x.shape[-1:] != (N_STATE,):
+        raise ValueError(f"x must have shape (..., {N_STATE}), got {x.shape}")
+    u = np.asarray(u, dtype=float)
+    f_load = np.asarray(f_load, dtype=float)
+    shape = np.broadcast_shapes(x.shape[:-1], u.shape, f_load.shape)
+    xs = np.ascontiguousarray(np.broadcast_to(x, shape + (N_STATE,))).reshape(-1, N_STATE)
+    us = np.ascontiguousarray(np.broadcast_to(u, shape)).reshape(-1)
+    fs = np.ascontiguousarray(np.broadcast_to(f_load, shape)).reshape(-1)
+    return fast.v_eha_rhs(xs, us, fs, packed(params)).reshape(shape + (N_STATE,))
 
 
 def equilibrium_pressures(force: ArrayLike, p: EHAParams) -> tuple[Array, Array]:

@@ -1,15 +1,16 @@
-"""Compiled (numba) physics core: scalar kernels and batched sub-stepping loops.
+"""The physics, once: compiled scalar kernels of eq. (2)-(6), the arm and the integrators.
 
-Optional: needs the ``fast`` extra (``pip install ehagym[fast]``, i.e. numba). ``import ehagym``
-and ``import ehagym.physics.fast`` never require numba; check :data:`AVAILABLE` (and
-:data:`UNAVAILABLE_REASON`) or call :func:`require` before choosing this path. Without numba the
-kernels below are still defined, as plain (slow) Python, so that the module imports.
+This module is the one implementation of the plant's equations in the package. Every caller
+(single and vector envs, linearization, feasibility, the controllers' nominal models, the
+benchmarks) reaches them through these kernels, directly or through the array-level functions
+of :mod:`ehagym.physics.eha`, :mod:`ehagym.physics.arm` and :mod:`ehagym.physics.coupled`, which
+only broadcast their inputs and call the kernels below. The readable, literal transcription of
+the paper's equations lives in ``tests/oracle.py``; ``tests/test_fast.py`` checks the kernels
+against it to 1e-9 relative.
 
-The kernels mirror :func:`ehagym.physics.eha.derivative` operation by operation (same
-regularized orifice, cavitation floor, end stops, spool and input saturation) and the RK4
-zero-order-hold loop of :func:`ehagym.physics.integrate.rk4_hold`; they are compiled with
-``fastmath=False`` so that results are reproducible and agree with the numpy reference path to
-rounding (checked in ``tests/test_fast.py``).
+numba is a core dependency. The kernels are compiled with ``fastmath=False`` (IEEE arithmetic in
+source order, so results are reproducible); with ``NUMBA_DISABLE_JIT=1`` the very same functions
+run as Python and give the same trajectories (``tests/test_fast.py`` runs 200 steps both ways).
 
 Parameters are passed as a flat ``float64`` array built by :func:`pack` (one row per env for the
 batched kernels, so every env of a batch may have its own randomized plant).
@@ -25,33 +26,35 @@ Coupled arm (state (10,), ``P`` from :func:`pack_arm` / :func:`pack_arm_batch`):
 ``arm_rhs(x (N, 10), u (N, 2), f_tip (N, 2), P (N, .))``, ``arm_jac(x, u, f_tip, P)``,
 ``arm_step(x, u (2,), f_tip (2,), P, dt, n_sub, tol=0.0)``, ``arm_step_batch(...)``.
 
-Stepping over one control period ``dt`` with the inputs held: ``tol == 0`` gives ``n_sub`` RK4
-sub-steps (the compiled :func:`ehagym.physics.integrate.rk4_hold`); ``tol > 0`` gives
-error-controlled RODAS4 (Hairer & Wanner; linearly implicit, L-stable, order 4 with an embedded
-order-3 estimate; analytic Jacobian in every stiff direction) whose local error stays below ``tol``
-times 1 um / 0.1 bar per step. :data:`DEFAULT_TOL` = 0.1 is the validated setting: within
-0.23 um and 0.011 bar of Radau on the stress steps and the paper's sines of both plants
-(``benchmarks/accuracy.py``, ``tests/test_fast.py``), where RK4 needs a sub-step of 2.5e-6 s.
-Batches below :data:`PARALLEL_MIN` envs run on one thread (``parallel=`` forces either).
+Integrators (one family, one code path): stepping over one control period ``dt`` with the inputs
+held, ``tol > 0`` gives error-controlled RODAS4 (Hairer & Wanner; linearly implicit, L-stable,
+order 4 with an embedded order-3 estimate; analytic Jacobian in every stiff direction) whose local
+error stays below ``tol`` times 1 um / 0.1 bar per step, the default of the environments;
+``tol == 0`` gives ``n_sub`` fixed classical RK4 sub-steps. :data:`DEFAULT_TOL` = 0.1 is the
+validated setting: within 0.23 um and 0.011 bar of Radau on the stress steps and the paper's sines
+of both plants (``benchmarks/accuracy.py``, ``tests/test_fast.py``), where RK4 needs a sub-step
+of 2.5e-6 s. Batches below :data:`PARALLEL_MIN` envs run on one thread (``parallel=`` forces
+either); :func:`set_threads` sets numba's (process-wide) thread count.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from typing import TYPE_CHECKING
 
+import numba as _nb
 import numpy as np
 from numpy.typing import NDArray
 
-from ehagym.physics.eha import BETA_FLOOR
 from ehagym.physics.params import EHAParams
 
 if TYPE_CHECKING:
+    from ehagym.physics.arm import ArmParams
     from ehagym.physics.coupled import ArmPlantParams
 
 __all__ = [
     "AVAILABLE",
+    "BETA_FLOOR",
     "DEFAULT_TOL",
     "N_PARAMS",
     "N_PARAMS_ARM",
@@ -65,41 +68,53 @@ __all__ = [
     "eha_rhs",
     "eha_step",
     "eha_step_batch",
+    "get_threads",
     "pack",
     "pack_arm",
     "pack_arm_batch",
+    "pack_arm_body",
     "pack_batch",
     "require",
+    "set_threads",
 ]
 
-try:  # numba is optional (extra "fast")
-    import numba as _nb
+#: The compiled path is always there (numba is a core dependency); kept for callers that check.
+AVAILABLE: bool = True
+UNAVAILABLE_REASON: str = ""
+#: Smallest fraction of ``beta_e`` kept at the cavitation floor (keeps ``dp/dt`` finite, > 0).
+BETA_FLOOR = 1e-3
 
-    AVAILABLE: bool = os.environ.get("EHAGYM_DISABLE_NUMBA", "") in ("", "0")
-    UNAVAILABLE_REASON: str = "" if AVAILABLE else "disabled by EHAGYM_DISABLE_NUMBA"
-except ImportError as _err:  # pragma: no cover - exercised only without numba
-    _nb = None
-    AVAILABLE = False
-    UNAVAILABLE_REASON = f"numba is not installed ({_err}); install the extra: pip install 'ehagym[fast]'"
+prange = _nb.prange
 
 
 def _njit(parallel: bool = False):  # noqa: ANN202 - decorator factory
-    """``numba.njit(cache=True, fastmath=False)`` when numba is usable, else the identity."""
-    if AVAILABLE:
-        return _nb.njit(cache=True, fastmath=False, parallel=parallel, error_model="numpy")
-    return lambda f: f
-
-
-if AVAILABLE:
-    prange = _nb.prange
-else:  # pragma: no cover
-    prange = range
+    """``numba.njit(cache=True, fastmath=False)`` (plain Python under ``NUMBA_DISABLE_JIT=1``)."""
+    return _nb.njit(cache=True, fastmath=False, parallel=parallel, error_model="numpy")
 
 
 def require() -> None:
-    """Raise :class:`ImportError` with the reason when the compiled path is unavailable."""
-    if not AVAILABLE:
-        raise ImportError(f"ehagym.physics.fast is unavailable: {UNAVAILABLE_REASON}")
+    """Do nothing: the compiled path is always available (numba is a core dependency)."""
+
+
+def set_threads(n: int | None) -> int:
+    """Set numba's thread count for the parallel batch kernels (process-wide); return it.
+
+    ``None`` or ``0`` means every core numba may use (``numba.config.NUMBA_NUM_THREADS``); a
+    value above that is capped. Results do not depend on it (each env is integrated by one thread).
+    """
+    top = int(_nb.config.NUMBA_NUM_THREADS)
+    k = top if not n else max(1, min(int(n), top))
+    if _nb.config.DISABLE_JIT:
+        return k
+    _nb.set_num_threads(k)
+    return k
+
+
+def get_threads() -> int:
+    """Numba's current thread count (1 under ``NUMBA_DISABLE_JIT=1``)."""
+    if _nb.config.DISABLE_JIT:
+        return 1
+    return int(_nb.get_num_threads())
 
 
 # ---- flat parameter layout ---------------------------------------------------------------------
@@ -150,26 +165,21 @@ def pack_batch(params: EHAParams | list[EHAParams] | tuple[EHAParams, ...], n: i
 # ---- scalar right-hand side ----------------------------------------------------------------------
 @_njit()
 def _rsqrt(dp: float, dp_cr: float) -> float:
-    """Regularized signed square root, as :func:`ehagym.physics.eha.regularized_sqrt`."""
+    """Signed square root with a laminar region, ``dp / (dp^2 + dp_cr^2)^(1/4)`` [sqrt(Pa)].
+
+    Equals ``sign(dp) sqrt(|dp|)`` for ``|dp| >> dp_cr`` (Modelica ``regRoot``) and
+    ``dp / sqrt(dp_cr)`` near zero, so its slope is at most ``1 / sqrt(dp_cr)``.
+    """
     return dp / math.sqrt(math.sqrt(dp * dp + dp_cr * dp_cr))
 
 
 @_njit()
-def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
-         o: int) -> tuple[float, float, float, float, float]:
-    """Hydraulic part of one actuator: ``(f_cyl, f_stop, dp_a/dt, dp_b/dt, dx_v/dt)``.
+def _stop(y: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
+    """End-stop force [N] at ``+-stroke/2``: a push-only spring-damper (zero inside the stroke).
 
-    ``f_cyl = p_a A_a - p_b A_b - b ydot`` and ``f_stop`` is the end-stop force [N]; ``P[o:o+N_PARAMS]``
-    holds the actuator's packed parameters. Mirrors ``eha.cylinder_force``, ``end_stop_force``,
-    ``pressure_rates`` and ``spool_rate``.
+    Beyond a stop by ``delta`` it is ``-k_stop delta - c_stop ydot``, never pulling the piston
+    into the stop.
     """
-    x_vmax = P[o + I_XVMAX]
-    p_s = P[o + I_PS]
-    p_r = P[o + I_PR]
-    dp_cr = P[o + I_DPCR]
-    a_a = P[o + I_AA]
-    a_b = P[o + I_AB]
-    # end stops (push-only spring-damper)
     half = P[o + I_HALF]
     over = max(y - half, 0.0)
     under = min(y + half, 0.0)
@@ -178,10 +188,27 @@ def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P:
         f_stop += min(-P[o + I_KSTOP] * over - P[o + I_CSTOP] * ydot, 0.0)
     if under < 0.0:
         f_stop += max(-P[o + I_KSTOP] * under - P[o + I_CSTOP] * ydot, 0.0)
-    f_cyl = a_a * p_a - a_b * p_b - P[o + I_B] * ydot
-    # orifice flows with the spool clipped to its travel
-    # (numpy evaluates both metering edges and multiplies the closed one by 0; skipping it gives
-    # the same value up to the sign of a zero flow)
+    return f_stop
+
+
+@_njit()
+def _cyl(p_a: float, p_b: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
+    """Hydraulic force minus viscous friction, ``p_a A_a - p_b A_b - b ydot`` [N] (eq. (4))."""
+    return P[o + I_AA] * p_a - P[o + I_AB] * p_b - P[o + I_B] * ydot
+
+
+@_njit()
+def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
+    """Orifice flows of eq. (2), ``(Q_a, Q_b)`` [m^3/s], with the spool clipped to its travel.
+
+    ``Q_a`` flows into the cap-side chamber, ``Q_b`` out of the rod-side chamber. The square root
+    is the regularized :func:`_rsqrt`, so the flow reverses when a chamber is above ``p_s`` or
+    below ``p_r``; only the open metering edges are evaluated (a closed edge contributes zero).
+    """
+    x_vmax = P[o + I_XVMAX]
+    p_s = P[o + I_PS]
+    p_r = P[o + I_PR]
+    dp_cr = P[o + I_DPCR]
     xc = min(max(x_v, -x_vmax), x_vmax)
     kq = P[o + I_KQ]
     if xc > 0.0:
@@ -193,37 +220,65 @@ def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P:
     else:
         q_a = 0.0
         q_b = 0.0
-    # chamber continuity with the cavitation floor of the bulk modulus
-    v_a = P[o + I_V0A] + a_a * y
-    v_b = P[o + I_V0B] - a_b * y
+    return q_a, q_b
+
+
+@_njit()
+def _beta(p: float, P: NDArray[np.float64], o: int) -> float:
+    """Effective bulk modulus [Pa] with the cavitation floor.
+
+    ``beta_e`` at and above ``p_cav``; below it falls linearly to ``BETA_FLOOR * beta_e`` at
+    ``p_vap`` and stays there.
+    """
     beta = P[o + I_BETA]
     p_cav = P[o + I_PCAV]
-    beta_a = beta
-    beta_b = beta
-    if p_a < p_cav:  # (p - p_vap) / (p_cav - p_vap) >= 1 exactly when p >= p_cav
+    if p < p_cav:  # (p - p_vap) / (p_cav - p_vap) >= 1 exactly when p >= p_cav
         p_vap = P[o + I_PVAP]
-        beta_a = beta * min(max((p_a - p_vap) / (p_cav - p_vap), BETA_FLOOR), 1.0)
-    if p_b < p_cav:
-        p_vap = P[o + I_PVAP]
-        beta_b = beta * min(max((p_b - p_vap) / (p_cav - p_vap), BETA_FLOOR), 1.0)
-    q_leak = P[o + I_CTL] * (p_a - p_b)
-    dp_a = beta_a / v_a * (q_a - a_a * ydot - q_leak)
-    dp_b = beta_b / v_b * (a_b * ydot + q_leak - q_b)
-    # spool, eq. (5), with input and travel saturation
+        return beta * min(max((p - p_vap) / (p_cav - p_vap), BETA_FLOOR), 1.0)
+    return beta
+
+
+@_njit()
+def _spool(x_v: float, u: float, P: NDArray[np.float64], o: int) -> float:
+    """Spool dynamics, eq. (5), ``dx_v/dt`` [m/s], with input and travel saturation."""
+    x_vmax = P[o + I_XVMAX]
     umax = P[o + I_UMAX]
     uc = min(max(u, -umax), umax)
     rate = (P[o + I_KSV] * uc - x_v) / P[o + I_TSV]
     if (x_v >= x_vmax and rate > 0.0) or (x_v <= -x_vmax and rate < 0.0):
         rate = 0.0
-    return f_cyl, f_stop, dp_a, dp_b, rate
+    return rate
+
+
+@_njit()
+def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
+         o: int) -> tuple[float, float, float, float, float]:
+    """Hydraulic part of one actuator: ``(f_cyl, f_stop, dp_a/dt, dp_b/dt, dx_v/dt)``.
+
+    ``f_cyl = p_a A_a - p_b A_b - b ydot`` and ``f_stop`` is the end-stop force [N] (eq. (4));
+    the chamber rates are eq. (3) with the flows of eq. (2); the spool rate is eq. (5).
+    ``P[o:o+N_PARAMS]`` holds the actuator's packed parameters.
+    """
+    a_a = P[o + I_AA]
+    a_b = P[o + I_AB]
+    f_stop = _stop(y, ydot, P, o)
+    f_cyl = _cyl(p_a, p_b, ydot, P, o)
+    q_a, q_b = _valve(x_v, p_a, p_b, P, o)
+    # chamber continuity, eq. (3), with the cavitation floor of the bulk modulus
+    v_a = P[o + I_V0A] + a_a * y
+    v_b = P[o + I_V0B] - a_b * y
+    q_leak = P[o + I_CTL] * (p_a - p_b)
+    dp_a = _beta(p_a, P, o) / v_a * (q_a - a_a * ydot - q_leak)
+    dp_b = _beta(p_b, P, o) / v_b * (a_b * ydot + q_leak - q_b)
+    return f_cyl, f_stop, dp_a, dp_b, _spool(x_v, u, P, o)
 
 
 @_njit()
 def _eha_f(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, f_load: float,
            P: NDArray[np.float64]) -> tuple[float, float, float, float, float]:
-    """Scalar single-EHA right-hand side, as :func:`ehagym.physics.eha.derivative`."""
+    """Scalar single-EHA right-hand side, eq. (6): ``dx/dt`` for ``x = [y, ydot, p_a, p_b, x_v]``."""
     f_cyl, f_stop, dp_a, dp_b, dx_v = _hyd(y, ydot, p_a, p_b, x_v, u, P, 0)
-    # same order of operations as eha.derivative: (cylinder_force - K y - f_load + end_stop) / m
+    # eq. (4): (cylinder force - K y - F_L + end-stop force) / m
     acc = (f_cyl - P[I_K] * y - f_load + f_stop) / P[I_M]
     return ydot, acc, dp_a, dp_b, dx_v
 
@@ -608,10 +663,9 @@ def eha_step(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
              n_sub: int, tol: float = 0.0) -> NDArray[np.float64]:
     """Advance one actuator by one control period ``dt`` [s], inputs held.
 
-    With ``tol == 0`` (default): ``n_sub`` RK4 sub-steps, exactly as
-    :func:`ehagym.physics.integrate.rk4_hold`. With ``tol > 0``: error-controlled RODAS4 steps
-    (linearly implicit, analytic Jacobian) whose local error stays below ``tol`` times
-    :data:`EHA_ERR_SCALE`; the first trial step is ``dt / n_sub``.
+    With ``tol == 0`` (default): ``n_sub`` classical RK4 sub-steps of ``dt / n_sub``. With
+    ``tol > 0``: error-controlled RODAS4 steps (linearly implicit, analytic Jacobian) whose
+    local error stays below ``tol`` times :data:`EHA_ERR_SCALE`; the first trial step is ``dt / n_sub``.
 
     Parameters
     ----------
@@ -686,7 +740,7 @@ def eha_step_batch(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArr
     return kernel(x, u, f_load, P, float(dt), int(n_sub), float(tol))
 
 
-# ---- coupled arm (two links + two EHAs), mirroring ehagym.physics.coupled ------------------------
+# ---- coupled arm (two links + two EHAs) ----------------------------------------------------------
 # Packed layout: upper actuator [0, N_PARAMS), forearm actuator [N_PARAMS, 2 N_PARAMS), then the arm.
 _AO = 2 * N_PARAMS
 J_L1, J_L2, J_L1S2, J_S1, J_S2, J_M00C, J_J2, J_G, J_MR1, J_MR2 = range(_AO, _AO + 10)
@@ -699,6 +753,28 @@ N_PARAMS_ARM = _AO + 22
 ARM_HYD_ERR_SCALE = np.array([1e4, 1e4, 1e-6])
 
 
+def pack_arm_body(arm: ArmParams, m_rod: tuple[float, float] = (0.0, 0.0)) -> NDArray[np.float64]:
+    """The arm's part of the packed vector, shape ``(N_PARAMS_ARM,)``.
+
+    Links, mounts and the cylinders' moving masses ``m_rod`` [kg] (and the joint error scales).
+
+    The actuator slots are zero: enough for the rigid-body and mount kernels (mass matrix, bias
+    forces, tip torque, mount geometry), which read only the arm's slots.
+    """
+    a = arm
+    out = np.zeros(N_PARAMS_ARM)
+    out[J_L1], out[J_L2], out[J_L1S2], out[J_S1], out[J_S2] = a.l1, a.l2, a.l1 * a.s2, a.s1, a.s2
+    out[J_M00C] = a.J1 + a.J2 + (a.m2 + a.m_payload) * a.l1**2  # M11 = J1 + J2 + (m2 + m_p) l1^2 + ...
+    out[J_J2], out[J_G] = a.J2, a.gravity
+    out[J_MR1], out[J_MR2] = float(m_rod[0]), float(m_rod[1])
+    for base, m in ((J_SA, a.shoulder), (J_EA, a.elbow)):
+        out[base], out[base + 1], out[base + 2], out[base + 3] = m.a, m.b, m.offset, m.L_mid
+    for i, m in enumerate(a.mounts):
+        out[J_ERR + i] = 1e-6 / m.lever_mid
+        out[J_ERR + 2 + i] = 1e-4 / m.lever_mid
+    return out
+
+
 def pack_arm(params: ArmPlantParams) -> NDArray[np.float64]:
     """Flatten an :class:`~ehagym.physics.coupled.ArmPlantParams` into the arm kernels' vector.
 
@@ -707,21 +783,11 @@ def pack_arm(params: ArmPlantParams) -> NDArray[np.float64]:
     ndarray, shape (N_PARAMS_ARM,)
         The two actuators' :func:`pack` vectors followed by the arm's constants (link lengths,
         mass-matrix and gravity coefficients, rod masses, both mounts' ``a, b, offset, L_mid``)
-        and the joint error scales of the error-controlled stepping.
+        and the joint error scales of the error-controlled stepping (:func:`pack_arm_body`).
     """
-    a = params.arm
-    out = np.empty(N_PARAMS_ARM)
+    out = pack_arm_body(params.arm, params.m_rod)
     out[0:N_PARAMS] = pack(params.upper)
     out[N_PARAMS:_AO] = pack(params.fore)
-    out[J_L1], out[J_L2], out[J_L1S2], out[J_S1], out[J_S2] = a.l1, a.l2, a.l1 * a.s2, a.s1, a.s2
-    out[J_M00C] = a.J1 + a.J2 + (a.m2 + a.m_payload) * a.l1**2  # same evaluation order as arm.mass_matrix
-    out[J_J2], out[J_G] = a.J2, a.gravity
-    out[J_MR1], out[J_MR2] = params.m_rod
-    for base, m in ((J_SA, a.shoulder), (J_EA, a.elbow)):
-        out[base], out[base + 1], out[base + 2], out[base + 3] = m.a, m.b, m.offset, m.L_mid
-    for i, m in enumerate(a.mounts):
-        out[J_ERR + i] = 1e-6 / m.lever_mid
-        out[J_ERR + 2 + i] = 1e-4 / m.lever_mid
     return out
 
 
@@ -736,7 +802,11 @@ def pack_arm_batch(params: ArmPlantParams | list | tuple, n: int) -> NDArray[np.
 
 @_njit()
 def _mount(q: float, a: float, b: float, off: float) -> tuple[float, float, float]:
-    """Triangle mount at joint angle ``q``: ``(L, L', L'')`` as in :mod:`ehagym.physics.arm`."""
+    """Triangle mount at joint angle ``q`` [rad]: ``(L, L', L'')`` [m, m/rad, m/rad^2].
+
+    ``phi = q + offset``, ``L = sqrt(a^2 + b^2 + 2 a b sin(phi))`` (law of cosines),
+    ``L' = a b cos(phi) / L`` (the moment arm), ``L'' = -(a b sin(phi) + L'^2) / L``.
+    """
     phi = q + off
     ell = math.sqrt(a * a + b * b + 2.0 * a * b * math.sin(phi))
     lev = a * b * math.cos(phi) / ell
@@ -745,21 +815,77 @@ def _mount(q: float, a: float, b: float, off: float) -> tuple[float, float, floa
 
 
 @_njit()
+def _tip_torque(q1: float, q2: float, fx: float, fy: float, P: NDArray[np.float64]) -> tuple[float, float]:
+    """Joint torques [N m] of a world-frame force ``(fx, fy)`` [N] on the payload, ``J^T f``."""
+    l1 = P[J_L1]
+    l2 = P[J_L2]
+    q12 = q1 + q2
+    s12 = l2 * math.sin(q12)
+    c12 = l2 * math.cos(q12)
+    return (-l1 * math.sin(q1) - s12) * fx + (l1 * math.cos(q1) + c12) * fy, -s12 * fx + c12 * fy
+
+
+@_njit()
+def _tip_jac(q1: float, q2: float, P: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    """Tip Jacobian ``d(tip)/dq`` [m/rad] as ``(J00, J01, J10, J11)``."""
+    l1 = P[J_L1]
+    l2 = P[J_L2]
+    q12 = q1 + q2
+    s12 = l2 * math.sin(q12)
+    c12 = l2 * math.cos(q12)
+    return -l1 * math.sin(q1) - s12, -s12, l1 * math.cos(q1) + c12, c12
+
+
+@_njit()
+def _arm_mass(q2: float, lev1: float, lev2: float, P: NDArray[np.float64]) -> tuple[float, float, float]:
+    """Mass matrix entries ``(M11, M12, M22)`` [kg m^2] (``lev_i`` the mounts' moment arms)."""
+    k = P[J_L1S2] * math.cos(q2)
+    m00 = P[J_M00C] + 2.0 * k + P[J_MR1] * lev1 * lev1
+    m01 = P[J_J2] + k
+    m11 = P[J_J2] + P[J_MR2] * lev2 * lev2
+    return m00, m01, m11
+
+
+@_njit()
+def _arm_gravity(q1: float, q2: float, P: NDArray[np.float64]) -> tuple[float, float]:
+    """Gravity torques ``g(q)`` [N m]."""
+    cq12 = math.cos(q1 + q2)
+    g = P[J_G]
+    return g * (P[J_S1] * math.cos(q1) + P[J_S2] * cq12), g * P[J_S2] * cq12
+
+
+@_njit()
+def _arm_bias(q1: float, q2: float, w1: float, w2: float, lev1: float, curv1: float, lev2: float,
+              curv2: float, P: NDArray[np.float64]) -> tuple[float, float]:
+    """``C(q, q') q' + g(q)`` [N m] (``lev_i``, ``curv_i``: the mounts' ``L'`` and ``L''``)."""
+    h = P[J_L1S2] * math.sin(q2)
+    g0, g1 = _arm_gravity(q1, q2, P)
+    b0 = g0 + (-h * (2.0 * w1 * w2 + w2 * w2) + P[J_MR1] * lev1 * curv1 * w1 * w1)
+    b1 = g1 + (h * w1 * w1 + P[J_MR2] * lev2 * curv2 * w2 * w2)
+    return b0, b1
+
+
+@_njit()
+def _solve2(m00: float, m01: float, m11: float, r0: float, r1: float) -> tuple[float, float]:
+    """``M^-1 r`` for the symmetric 2x2 mass matrix (explicit inverse)."""
+    det = m00 * m11 - m01 * m01
+    return (m11 * r0 - m01 * r1) / det, (m00 * r1 - m01 * r0) / det
+
+
+@_njit()
 def _arm_f(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
            out: NDArray[np.float64]) -> None:
-    """Coupled-plant right-hand side, as :func:`ehagym.physics.coupled.derivative`; writes ``out (10,)``."""
+    """Coupled-plant right-hand side ``dx/dt``, written into ``out (10,)``.
+
+    Each cylinder's force (eq. (4) without ``K y`` and ``F_L``) drives its joint through the mount,
+    ``tau_i = F_i L_i'``; its chambers and spool follow eq. (2), (3), (5); the rigid body gives
+    ``q'' = M^-1 (tau + J^T f_tip - C q' - g)``.
+    """
     q1 = x[0]
     q2 = x[1]
     w1 = x[2]
     w2 = x[3]
-    l1 = P[J_L1]
-    l2 = P[J_L2]
-    # tip force through the tip Jacobian (arm.tip_torque)
-    q12 = q1 + q2
-    s12 = l2 * math.sin(q12)
-    c12 = l2 * math.cos(q12)
-    tau0 = (-l1 * math.sin(q1) - s12) * fx + (l1 * math.cos(q1) + c12) * fy
-    tau1 = -s12 * fx + c12 * fy
+    tau0, tau1 = _tip_torque(q1, q2, fx, fy, P)
     # actuators: cylinder force to joint torque through the mount, chamber and spool rates
     ell1, lev1, curv1 = _mount(q1, P[J_SA], P[J_SB], P[J_SOFF])
     ell2, lev2, curv2 = _mount(q2, P[J_EA], P[J_EB], P[J_EOFF])
@@ -773,26 +899,12 @@ def _arm_f(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P
     f_cyl, f_stop, dpa, dpb, dxv = _hyd(y2, yd2, x[7], x[8], x[9], u1, P, N_PARAMS)
     tau1 += (f_cyl + f_stop) * lev2
     out[7], out[8], out[9] = dpa, dpb, dxv
-    # rigid body (arm.forward_dynamics)
-    mr1 = P[J_MR1]
-    mr2 = P[J_MR2]
-    k = P[J_L1S2] * math.cos(q2)
-    m00 = P[J_M00C] + 2.0 * k + mr1 * lev1 * lev1
-    m01 = P[J_J2] + k
-    m11 = P[J_J2] + mr2 * lev2 * lev2
-    h = P[J_L1S2] * math.sin(q2)
-    cq12 = math.cos(q1 + q2)
-    g = P[J_G]
-    b0 = g * (P[J_S1] * math.cos(q1) + P[J_S2] * cq12) + (-h * (2.0 * w1 * w2 + w2 * w2)
-                                                          + mr1 * lev1 * curv1 * w1 * w1)
-    b1 = g * P[J_S2] * cq12 + (h * w1 * w1 + mr2 * lev2 * curv2 * w2 * w2)
-    r0 = tau0 - b0
-    r1 = tau1 - b1
-    det = m00 * m11 - m01 * m01
+    # rigid body
+    m00, m01, m11 = _arm_mass(q2, lev1, lev2, P)
+    b0, b1 = _arm_bias(q1, q2, w1, w2, lev1, curv1, lev2, curv2, P)
     out[0] = w1
     out[1] = w2
-    out[2] = (m11 * r0 - m01 * r1) / det
-    out[3] = (m00 * r1 - m01 * r0) / det
+    out[2], out[3] = _solve2(m00, m01, m11, tau0 - b0, tau1 - b1)
 
 
 @_njit()
@@ -843,10 +955,7 @@ def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float,
     _, lev2, curv2 = _mount(q2, P[J_EA], P[J_EB], P[J_EOFF])
     mr1 = P[J_MR1]
     mr2 = P[J_MR2]
-    k = P[J_L1S2] * math.cos(q2)
-    m00 = P[J_M00C] + 2.0 * k + mr1 * lev1 * lev1
-    m01 = P[J_J2] + k
-    m11 = P[J_J2] + mr2 * lev2 * lev2
+    m00, m01, m11 = _arm_mass(q2, lev1, lev2, P)
     det = m00 * m11 - m01 * m01
     i00 = m11 / det
     i01 = -m01 / det
@@ -1000,9 +1109,8 @@ def arm_step(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
     P : ndarray, shape (N_PARAMS_ARM,)
         Packed parameters (:func:`pack_arm`).
     dt, n_sub, tol
-        As in :func:`eha_step` (``tol == 0``: RK4 with ``n_sub`` sub-steps, as
-        :func:`ehagym.physics.integrate.rk4_hold` over :func:`ehagym.physics.coupled.derivative`;
-        ``tol > 0``: error-controlled RODAS4).
+        As in :func:`eha_step` (``tol == 0``: RK4 with ``n_sub`` sub-steps; ``tol > 0``:
+        error-controlled RODAS4).
 
     Returns
     -------
@@ -1044,3 +1152,183 @@ def arm_step_batch(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArra
         parallel = x.shape[0] >= PARALLEL_MIN
     kernel = _arm_batch_parallel if parallel else _arm_batch_serial
     return kernel(x, u, f_tip, P, float(dt), int(n_sub), float(tol))
+
+
+# ---- elementwise array kernels (the array-level API of eha.py, arm.py and coupled.py) -------------
+# Inputs are flat, equally long float64 arrays (the callers broadcast and ravel); ``P`` is one packed
+# parameter vector. Each loop calls the scalar kernels above: no arithmetic of its own.
+@_njit()
+def v_rsqrt(dp: NDArray[np.float64], dp_cr: float) -> NDArray[np.float64]:
+    """:func:`_rsqrt` elementwise."""
+    out = np.empty(dp.shape[0])
+    for i in range(dp.shape[0]):
+        out[i] = _rsqrt(dp[i], dp_cr)
+    return out
+
+
+@_njit()
+def v_valve(x_v: NDArray[np.float64], p_a: NDArray[np.float64], p_b: NDArray[np.float64],
+            P: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_valve` elementwise: ``(Q_a, Q_b)``."""
+    n = x_v.shape[0]
+    qa = np.empty(n)
+    qb = np.empty(n)
+    for i in range(n):
+        qa[i], qb[i] = _valve(x_v[i], p_a[i], p_b[i], P, 0)
+    return qa, qb
+
+
+@_njit()
+def v_beta(p: NDArray[np.float64], P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_beta` elementwise."""
+    out = np.empty(p.shape[0])
+    for i in range(p.shape[0]):
+        out[i] = _beta(p[i], P, 0)
+    return out
+
+
+@_njit()
+def v_stop(y: NDArray[np.float64], ydot: NDArray[np.float64], P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_stop` elementwise."""
+    out = np.empty(y.shape[0])
+    for i in range(y.shape[0]):
+        out[i] = _stop(y[i], ydot[i], P, 0)
+    return out
+
+
+@_njit()
+def v_cyl(p_a: NDArray[np.float64], p_b: NDArray[np.float64], ydot: NDArray[np.float64],
+          P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_cyl` elementwise."""
+    out = np.empty(p_a.shape[0])
+    for i in range(p_a.shape[0]):
+        out[i] = _cyl(p_a[i], p_b[i], ydot[i], P, 0)
+    return out
+
+
+@_njit()
+def v_spool(x_v: NDArray[np.float64], u: NDArray[np.float64], P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_spool` elementwise."""
+    out = np.empty(x_v.shape[0])
+    for i in range(x_v.shape[0]):
+        out[i] = _spool(x_v[i], u[i], P, 0)
+    return out
+
+
+@_njit()
+def v_pressure_rates(y: NDArray[np.float64], ydot: NDArray[np.float64], p_a: NDArray[np.float64],
+                     p_b: NDArray[np.float64], x_v: NDArray[np.float64],
+                     P: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Chamber rates of :func:`_hyd` elementwise: ``(dp_a/dt, dp_b/dt)``."""
+    n = y.shape[0]
+    da = np.empty(n)
+    db = np.empty(n)
+    for i in range(n):
+        r = _hyd(y[i], ydot[i], p_a[i], p_b[i], x_v[i], 0.0, P, 0)
+        da[i] = r[2]
+        db[i] = r[3]
+    return da, db
+
+
+@_njit()
+def v_eha_rhs(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArray[np.float64],
+              P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_eha_f` over ``x (n, 5)``, ``u (n,)``, ``f_load (n,)`` with one parameter vector."""
+    n = x.shape[0]
+    out = np.empty((n, 5))
+    for i in range(n):
+        r = _eha_f(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], u[i], f_load[i], P)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4] = r
+    return out
+
+
+@_njit()
+def v_mount(q: NDArray[np.float64], a: float, b: float,
+            off: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_mount` elementwise: ``(L, L', L'')``."""
+    n = q.shape[0]
+    ell = np.empty(n)
+    lev = np.empty(n)
+    curv = np.empty(n)
+    for i in range(n):
+        ell[i], lev[i], curv[i] = _mount(q[i], a, b, off)
+    return ell, lev, curv
+
+
+@_njit()
+def v_arm_mass(q1: NDArray[np.float64], q2: NDArray[np.float64],
+               P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mass matrices ``(n, 2, 2)`` from :func:`_arm_mass` (``P`` from :func:`pack_arm_body`)."""
+    n = q1.shape[0]
+    out = np.empty((n, 2, 2))
+    for i in range(n):
+        lev1 = _mount(q1[i], P[J_SA], P[J_SB], P[J_SOFF])[1]
+        lev2 = _mount(q2[i], P[J_EA], P[J_EB], P[J_EOFF])[1]
+        m00, m01, m11 = _arm_mass(q2[i], lev1, lev2, P)
+        out[i, 0, 0] = m00
+        out[i, 0, 1] = m01
+        out[i, 1, 0] = m01
+        out[i, 1, 1] = m11
+    return out
+
+
+@_njit()
+def v_arm_gravity(q1: NDArray[np.float64], q2: NDArray[np.float64],
+                  P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Gravity torques ``(n, 2)`` from :func:`_arm_gravity`."""
+    n = q1.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        out[i, 0], out[i, 1] = _arm_gravity(q1[i], q2[i], P)
+    return out
+
+
+@_njit()
+def v_arm_bias(q1: NDArray[np.float64], q2: NDArray[np.float64], w1: NDArray[np.float64],
+               w2: NDArray[np.float64], P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``C q' + g`` ``(n, 2)`` from :func:`_arm_bias`."""
+    n = q1.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        _, lev1, curv1 = _mount(q1[i], P[J_SA], P[J_SB], P[J_SOFF])
+        _, lev2, curv2 = _mount(q2[i], P[J_EA], P[J_EB], P[J_EOFF])
+        out[i, 0], out[i, 1] = _arm_bias(q1[i], q2[i], w1[i], w2[i], lev1, curv1, lev2, curv2, P)
+    return out
+
+
+@_njit()
+def v_arm_accel(q1: NDArray[np.float64], q2: NDArray[np.float64], w1: NDArray[np.float64],
+                w2: NDArray[np.float64], t0: NDArray[np.float64], t1: NDArray[np.float64],
+                P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Joint accelerations ``M^-1 (tau - C q' - g)`` ``(n, 2)``, as inside :func:`_arm_f`."""
+    n = q1.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        _, lev1, curv1 = _mount(q1[i], P[J_SA], P[J_SB], P[J_SOFF])
+        _, lev2, curv2 = _mount(q2[i], P[J_EA], P[J_EB], P[J_EOFF])
+        m00, m01, m11 = _arm_mass(q2[i], lev1, lev2, P)
+        b0, b1 = _arm_bias(q1[i], q2[i], w1[i], w2[i], lev1, curv1, lev2, curv2, P)
+        out[i, 0], out[i, 1] = _solve2(m00, m01, m11, t0[i] - b0, t1[i] - b1)
+    return out
+
+
+@_njit()
+def v_tip_torque(q1: NDArray[np.float64], q2: NDArray[np.float64], fx: NDArray[np.float64],
+                 fy: NDArray[np.float64], P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``J^T f`` ``(n, 2)`` from :func:`_tip_torque`."""
+    n = q1.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        out[i, 0], out[i, 1] = _tip_torque(q1[i], q2[i], fx[i], fy[i], P)
+    return out
+
+
+@_njit()
+def v_tip_jac(q1: NDArray[np.float64], q2: NDArray[np.float64],
+              P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Tip Jacobians ``(n, 2, 2)`` from :func:`_tip_jac`."""
+    n = q1.shape[0]
+    out = np.empty((n, 2, 2))
+    for i in range(n):
+        out[i, 0, 0], out[i, 0, 1], out[i, 1, 0], out[i, 1, 1] = _tip_jac(q1[i], q2[i], P)
+    return out
