@@ -1,8 +1,9 @@
-"""The lean single-env step (``BatchSim.step_single``) against the batched path it shortcuts.
+"""The single env is a batch of one: its row-0 info against the batched info + ``unbatch``.
 
-``HydraulicEnv.step`` takes the lean path by default; ``env.unwrapped._sim.lean = False`` forces
-the batched ``BatchSim.step`` + ``unbatch`` (the path the vector env runs). Both must give the same
-trajectories bit for bit: observations, rewards, flags and every info entry, with its type.
+``HydraulicEnv.step`` runs the one compiled step (``BatchSim.step``) on a batch of one and builds its
+info directly from row 0 of the kernel's arrays (``single=True``); the batched info followed by
+``unbatch`` (what the vector env's rows give) must be the same, bit for bit: observations,
+rewards, flags and every info entry, with its type.
 """
 
 from __future__ import annotations
@@ -38,7 +39,21 @@ def _rollout(
     env_id: str, lean: bool, n_steps: int, backend: str, episode_length: float, **kwargs: Any
 ) -> list[tuple]:
     env = gym.make(env_id, backend=backend, episode_length=episode_length, **kwargs)
-    env.unwrapped._sim.lean = lean
+    if not lean:  # the batched info of the same step, unbatched
+        from ehagym.envs._core import unbatch
+
+        sim = env.unwrapped._sim
+        sim_step, sim_observe = sim.step, sim.observe_reset
+
+        def batched_step(actions: np.ndarray, skip: Any = None, single: bool = False) -> tuple:
+            obs, rew, term, trunc, info = sim_step(actions, skip)
+            return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), unbatch(info)
+
+        def batched_observe(envs: np.ndarray, single: bool = False) -> tuple:
+            obs, info = sim_observe(envs)
+            return obs[0], unbatch(info)
+
+        sim.step, sim.observe_reset = batched_step, batched_observe
     rng = np.random.default_rng(3)
     out = []
     obs, info = env.reset(seed=11)
@@ -65,7 +80,7 @@ def _backends(env_id: str) -> list[tuple[str, int, float]]:
 @pytest.mark.parametrize("sensors", [None, "bench"])
 @pytest.mark.parametrize("randomize", [False, True])
 @pytest.mark.parametrize("env_id", IDS)
-def test_lean_step_matches_batched_step(env_id: str, randomize: bool, sensors: str | None) -> None:
+def test_single_env_info_matches_batched_info(env_id: str, randomize: bool, sensors: str | None) -> None:
     for backend, n, episode_length in _backends(env_id):
         kw: dict[str, Any] = {"randomize": randomize}
         if sensors is not None:
@@ -77,20 +92,3 @@ def test_lean_step_matches_batched_step(env_id: str, randomize: bool, sensors: s
             assert len(a) == len(b)
             for j, (x, y) in enumerate(zip(a, b, strict=True)):
                 _same(x, y, f"{backend} step {k} item {j}")
-
-
-def test_lean_step_is_the_default() -> None:
-    env = gym.make("ehagym/EHA-v0")
-    env.reset(seed=0)
-    sim = env.unwrapped._sim
-    assert sim.lean
-    calls = []
-    orig = sim.step_single
-
-    def spy(a: Any) -> Any:
-        calls.append(1)
-        return orig(a)
-
-    sim.step_single = spy
-    env.step(env.action_space.sample())
-    assert calls == [1]

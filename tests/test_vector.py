@@ -85,25 +85,22 @@ def test_spaces_and_attributes(cls: type) -> None:
 
 
 def test_one_physics_call_per_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A vector step is one call of the compiled step kernel over all envs (physics included)."""
+    from ehagym.envs import _kernels
+
     venv = EHAVectorEnv(num_envs=8, randomize=True)
     venv.reset(seed=0)
-    stepper = venv._sim.stepper
     calls = []
-    original = stepper.step
+    original = _kernels.env_step
 
-    def counting(x: np.ndarray, u: np.ndarray, load: np.ndarray) -> np.ndarray:
-        calls.append(x.shape)
-        return original(x, u, load)
+    def counting(parallel: bool, envs: np.ndarray, mode: int, *args: object) -> None:
+        calls.append((len(envs), mode))
+        return original(parallel, envs, mode, *args)
 
-    monkeypatch.setattr(stepper, "step", counting)
+    monkeypatch.setattr(_kernels, "env_step", counting)
     for _ in range(3):
         venv.step(np.zeros((8, 1), np.float32))
-    assert calls == [(8, 5)] * 3
-    # the 8 randomized plants go to the physics as one stacked parameter set
-    if stepper.backend == "numpy":
-        assert np.shape(stepper._stacked.b) == (8,)
-    else:
-        assert stepper._packed.shape[0] == 8 and len(set(stepper._packed[:, 2])) == 8
+    assert calls == [(8, _kernels.STEP)] * 3
 
 
 def test_seeding_options_and_replay() -> None:

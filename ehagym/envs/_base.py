@@ -12,7 +12,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from ehagym.envs import layout
-from ehagym.envs._core import BatchSim, PlantModel, parse_reset_options, unbatch
+from ehagym.envs._core import BatchSim, PlantModel, parse_reset_options
 from ehagym.physics.params import EHAParams
 from ehagym.spec import ScenarioSpec
 
@@ -139,14 +139,13 @@ class HydraulicEnv(EnvAttributes, gym.Env[NDArray[np.float32], NDArray[np.float3
         super().reset(seed=seed)
         opts = parse_reset_options(options)
         ep = self._sim.reset_env(0, self.np_random, opts)
-        obs, info = self._sim.observe_reset(np.array([0]))
-        info = unbatch(info)
+        obs, info = self._sim.observe_reset(np.array([0]), single=True)
         self._episode = ep.record
         info["episode"] = copy.deepcopy(ep.record)
         self._last_info = info
         if self.render_mode == "human":
             self.render()
-        return obs[0], info
+        return obs, info
 
     def step(
         self, action: NDArray[np.float32]
@@ -155,13 +154,7 @@ class HydraulicEnv(EnvAttributes, gym.Env[NDArray[np.float32], NDArray[np.float3
         a = validate_action(action, self.action_space.shape)
         if self._episode is None:
             raise RuntimeError("call reset() before step()")
-        sim = self._sim
-        if sim.lean:
-            obs1, reward1, term1, trunc1, info = sim.step_single(a)
-        else:
-            obs, reward, terminated, truncated, info = sim.step(a[None])
-            info = unbatch(info)
-            obs1, reward1, term1, trunc1 = obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0])
+        obs1, reward1, term1, trunc1, info = self._sim.step(a[None], single=True)
         self._last_info = info
         if self.render_mode == "human":
             self.render()

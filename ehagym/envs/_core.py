@@ -1,11 +1,12 @@
 """Batched simulation core shared by the single and the vectorized environments.
 
-:class:`BatchSim` holds ``N`` episodes of one plant (the single env is ``N = 1``) and does
-everything per batch with arrays: one physics call (:class:`ehagym.envs._stepper.Stepper`) per
-control period, sensors, observation, constraint values, reward and termination. The plant-specific
-parts (episode drawing, initial state, outputs) live in a :class:`PlantModel` (``eha_env`` and
-``arm_env``). Keeping one implementation is what makes the vector env match ``N`` single envs
-step for step.
+:class:`BatchSim` holds ``N`` episodes of one plant (the single env is ``N = 1``). A control
+period is one call of the compiled step (:func:`ehagym.envs._kernels.env_step`): physics,
+outputs, sensors, observation, constraint values, termination flags and reward terms, written into
+arrays; the info dict is then built from views of those arrays (see :meth:`BatchSim.step`). The
+plant-specific parts (episode drawing, initial state) live in a :class:`PlantModel` (``eha_env``
+and ``arm_env``). Keeping one implementation is what makes the vector env match ``N`` single envs
+step for step, bit for bit.
 
 Per-env randomness: each env owns a :class:`numpy.random.Generator` (the single env's
 ``self.np_random``); everything an episode draws comes from it, in a fixed order (plant, load,
@@ -15,15 +16,16 @@ reference, sensor seed).
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ehagym.envs import _kernels as kern
 from ehagym.envs import layout
 from ehagym.envs._stepper import Stepper
+from ehagym.physics import fast
 from ehagym.physics.params import EHAParams, SpecError
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
@@ -133,15 +135,16 @@ class PlantModel:
         raise NotImplementedError
 
     def outputs(self, x: Array) -> dict[str, Array]:
-        """Return ``y, ydot, p_a, p_b, x_v`` each ``(N, n_act)`` and ``q`` (joint angles or ``None``)."""
-        raise NotImplementedError
+        """Return ``y, ydot, p_a, p_b, x_v`` each ``(N, n_act)`` and ``q`` (joint angles or ``None``).
 
-    def outputs1(self, x: list[float]) -> tuple[list[float], ...]:
-        """:meth:`outputs` of one state given as a list: ``y, ydot, p_a, p_b, x_v`` lists, ``q`` or ``None``.
-
-        Must give the same numbers as :meth:`outputs` (the lean single-env step uses it).
+        The compiled :func:`ehagym.envs._kernels.plant_outputs`, the same the step kernel uses.
         """
-        raise NotImplementedError
+        out = kern.plant_outputs(np.ascontiguousarray(x, dtype=float), 0 if self.plant == "eha" else 1,
+                                 sensors_mod.mount_table(self.mounts))
+        names = ("y", "ydot", "p_a", "p_b", "x_v")
+        res: dict[str, Any] = {k: out[:, c] for c, k in enumerate(names)}
+        res["q"] = None if self.plant == "eha" else out[:, 5]
+        return res
 
 
 def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
@@ -200,7 +203,7 @@ class BatchSim:
         na = model.n_actuators
         integ = cfg.integration
         self.dt = integ.control_period
-        self.max_steps = cfg.max_steps
+        self._max_steps = int(cfg.max_steps)
         self.stepper = Stepper(model.plant, self.dt, integ.n_sub, integ.backend, integ.integrator)
         self.sensors = sensors_mod.SensorBank(cfg.sensors, n, na, self.dt, model.mounts)
         nominal = model.nominal_actuator_params
@@ -230,61 +233,94 @@ class BatchSim:
         self._ydot_prev = np.zeros((n, na))
         self._no_reason = np.full(n, "", dtype="<U10")
         self._feas = np.zeros(n)  # feasibility margin of each env's episode
-        self._env0 = np.array([0])
-        self._ideal = self.sensors.config.ideal
-        #: Use the lean single-env step (:meth:`step_single`); ``False`` forces the batched path.
-        self.lean = True
-        self._lean_consts = (
-            self.u_max.tolist(),
-            layout.SCALE.tolist(),
-            layout.HIGH.tolist(),
-            lo.tolist(),
-            hi.tolist(),
-        )
-        self._inv_n = 1.0 / na
-        self._term_stop = "end_stop" in cfg.termination.terminate_on
-        self._term_cav = "cavitation" in cfg.termination.terminate_on
+        self._all = np.arange(n, dtype=np.int64)
+        self._no_skip = np.zeros(n, dtype=bool)
+        self._no_noise = np.zeros((n, 2 * na))
+        self._plant_id = kern.EHA if model.plant == "eha" else kern.ARM
+        self._mounts = sensors_mod.mount_table(model.mounts)
+        self._lo = np.ascontiguousarray(lo, dtype=float)
+        self._hi = np.ascontiguousarray(hi, dtype=float)
+        self._scale = np.ascontiguousarray(layout.SCALE, dtype=float)
+        self._high = np.ascontiguousarray(layout.HIGH, dtype=float)
+        self._max_steps = int(cfg.max_steps)
+        self._C = self._settings()
+        #: Spread the envs over numba's threads (the step kernel's ``prange`` variant); results are
+        #: bit for bit those of the serial loop. Default: batches of at least ``fast.PARALLEL_MIN``.
+        self.parallel = n >= fast.PARALLEL_MIN
         self._dirty: set[int] = set()
         self._synced = False
 
+    @property
+    def max_steps(self) -> int:
+        """Control steps per episode (truncation)."""
+        return self._max_steps
+
+    @max_steps.setter
+    def max_steps(self, value: int) -> None:
+        self._max_steps = int(value)
+        self._C = self._settings()
+
+    def _settings(self) -> Array:
+        """The step kernel's scalar settings ``C`` (layout: ``ehagym.envs._kernels.C_*``)."""
+        cfg = self.cfg
+        w = cfg.reward.weights
+        term = cfg.termination
+        sc = self.sensors.config
+        st = self.stepper
+        C = np.zeros(kern.N_CONST)
+        C[kern.C_MAX_STEPS] = self._max_steps
+        C[kern.C_KC1] = cfg.reward.k_c1
+        C[kern.C_ERR_SCALE] = w.error_scale
+        C[kern.C_W_TRACK], C[kern.C_W_ACTION], C[kern.C_W_SMOOTH] = w.tracking, w.action, w.smoothness
+        C[kern.C_W_CONSTR], C[kern.C_W_BOUND] = w.constraint, w.step_bound
+        C[kern.C_TOL_STOP], C[kern.C_V_IMPACT] = term.end_stop_tolerance, term.impact_speed
+        C[kern.C_P_CAV] = term.cavitation_pressure
+        C[kern.C_TERM_STOP] = float("end_stop" in term.terminate_on)
+        C[kern.C_TERM_CAV] = float("cavitation" in term.terminate_on)
+        C[kern.C_INV_N] = 1.0 / self.model.n_actuators
+        C[kern.C_ALPHA] = self.sensors.alpha
+        C[kern.C_ENCODER] = float(sc.encoder)
+        C[kern.C_RES] = sc.encoder_resolution
+        C[kern.C_VFILTER] = float(sc.velocity_filter)
+        C[kern.C_PNOISE] = float(sc.pressure_noise)
+        C[kern.C_PSTD] = sc.pressure_noise_std
+        C[kern.C_PRES] = sc.pressure_resolution
+        C[kern.C_IDEAL] = float(sc.ideal)
+        C[kern.C_DT], C[kern.C_TOL], C[kern.C_NSUB] = st.dt, st.tol, st.n_sub
+        return C
+
     # ---- tables ------------------------------------------------------------------------------
-    def _refill(self, envs: Array, kind: str) -> None:
-        na = self.model.n_actuators
-        for i in envs:
-            i = int(i)
-            ep = self.episodes[i]
-            assert ep is not None
-            k0 = int(self.k[i])
-            steps = np.arange(k0, k0 + _BLOCK, dtype=float)
-            if kind == "ref":
-                t = steps * self.dt
-                for j in range(na):
-                    self._ref[i, :, :, j] = ep.references[j].evaluate(t).T
-                self._ref_k0[i] = k0
-            else:
-                t = (steps + 0.5) * self.dt  # the load is sampled at mid-period and held
-                self._load[i] = (
-                    np.asarray(ep.load.evaluate(t), dtype=float).reshape(self.model.n_load, _BLOCK).T
-                )
-                self._load_k0[i] = k0
+    # Each env's reference and load look-up tables cover _BLOCK control steps from their first
+    # step (``_ref_k0``, ``_load_k0``); the step kernel reads them and flags an env whose next step
+    # would leave a table, which is then refilled from that step.
+    def _refill_at(self, i: int, k0: int) -> None:
+        """Refill env ``i``'s reference table from step ``k0``."""
+        ep = self.episodes[i]
+        assert ep is not None
+        t = np.arange(k0, k0 + _BLOCK, dtype=float) * self.dt
+        for j in range(self.model.n_actuators):
+            self._ref[i, :, :, j] = ep.references[j].evaluate(t).T
+        self._ref_k0[i] = k0
 
-    def reference(self, envs: Array) -> Array:
-        """Return the reference ``(n, 5, n_act)`` of ``envs`` at their current step."""
-        off = self.k[envs] - self._ref_k0[envs]
+    def _refill_load(self, i: int) -> None:
+        """Refill env ``i``'s load table from its current step (samples at mid-period, held)."""
+        ep = self.episodes[i]
+        assert ep is not None
+        k0 = int(self.k[i])
+        t = (np.arange(k0, k0 + _BLOCK, dtype=float) + 0.5) * self.dt
+        self._load[i] = np.asarray(ep.load.evaluate(t), dtype=float).reshape(self.model.n_load, _BLOCK).T
+        self._load_k0[i] = k0
+
+    def reference(self, envs: Array, ahead: int = 0) -> Array:
+        """Return the reference ``(n, 5, n_act)`` of ``envs`` at their current step plus ``ahead``."""
+        k = self.k[envs] + ahead
+        off = k - self._ref_k0[envs]
         bad = (off < 0) | (off >= _BLOCK)
         if bad.any():
-            self._refill(envs[bad], "ref")
-            off = self.k[envs] - self._ref_k0[envs]
+            for i, kk in zip(envs[bad], k[bad], strict=True):
+                self._refill_at(int(i), int(kk))
+            off = k - self._ref_k0[envs]
         return self._ref[envs, off]
-
-    def load(self, envs: Array) -> Array:
-        """External load ``(n, n_load)`` [N] held over the coming control period of ``envs``."""
-        off = self.k[envs] - self._load_k0[envs]
-        bad = (off < 0) | (off >= _BLOCK)
-        if bad.any():
-            self._refill(envs[bad], "load")
-            off = self.k[envs] - self._load_k0[envs]
-        return self._load[envs, off]
 
     # ---- reset -------------------------------------------------------------------------------
     def reset_env(self, i: int, rng: np.random.Generator, options: dict[str, Any]) -> Episode:
@@ -308,6 +344,7 @@ class BatchSim:
         self._ref_k0[i] = -(10**12)
         self._load_k0[i] = -(10**12)
         ref0 = self.reference(np.array([i]))[0]
+        self._refill_load(i)
         load0 = np.asarray(ep.load.evaluate(np.zeros(1)), dtype=float).reshape(self.model.n_load)
         x0 = self.model.initial_state(ep, ref0, load0, start)
         if x0.shape != (self.model.n_state,) or not np.isfinite(x0).all():
@@ -341,318 +378,168 @@ class BatchSim:
             self._synced = True
         self._dirty.clear()
 
-    # ---- observation and info ----------------------------------------------------------------
-    def _observe(self, envs: Array, advance: bool) -> tuple[Array, dict[str, Any], dict[str, Array]]:
-        """Observation ``(n, n_obs)`` float32, the info arrays and the true outputs of ``envs``."""
-        x = self.x[envs]
-        out = self.model.outputs(x)
-        ref = self.reference(envs)  # (n, 5, na)
-        meas = self.sensors.measure(out["y"], out["ydot"], out["p_a"], out["p_b"], out["q"], envs, advance)
-        y_d = ref[:, 0]
-        raw = np.empty((len(envs), self.model.n_actuators, layout.N_FIELDS))
-        raw[..., 0] = meas["y"]
-        raw[..., 1] = meas["ydot"]
-        raw[..., 2] = meas["p_a"]
-        raw[..., 3] = meas["p_b"]
-        raw[..., 4] = out["x_v"]
-        raw[..., 5:10] = np.moveaxis(ref, 1, 2)
-        raw[..., 10] = meas["y"] - y_d
-        raw[..., 11] = self.a_prev[envs]
-        raw /= self.scale
-        n_clip = np.count_nonzero((np.abs(raw) > self.high).reshape(len(envs), -1), axis=1)
-        np.minimum(np.maximum(raw, -self.high, out=raw), self.high, out=raw)
-        obs = raw.reshape(len(envs), -1).astype(np.float32)
-        e = out["y"] - y_d
-        x3bar = out["p_a"] - self.v[envs] * out["p_b"]
-        info: dict[str, Any] = {
+    # ---- the compiled step and the info built from its arrays --------------------------------
+    def _run(self, mode: int, envs: Array, actions: Array, skip: NDArray[np.bool_]) -> tuple[Any, ...]:
+        """One call of the step kernel for ``envs``; returns its output arrays and the inputs of info."""
+        na = self.model.n_actuators
+        n = len(envs)
+        sens = self.sensors
+        noise = sens.draw_noise(envs) if sens.config.pressure_noise else self._no_noise
+        x_out = np.empty((n, self.model.n_state))
+        u_buf = np.empty((n, na))
+        obs = np.empty((n, na * layout.N_FIELDS), dtype=np.float32)
+        n_clip = np.empty(n, dtype=np.int64)
+        vals = np.empty((kern.N_VALS, n, na))
+        flags = np.zeros((kern.N_FLAGS, n), dtype=bool)
+        rew = np.zeros((kern.N_REW, n))
+        load = np.empty((n, self.model.n_load))
+        ref = np.empty((n, 5, na))
+        refill = np.zeros(n, dtype=np.int64)
+        P = self.stepper._packed
+        if P is None:  # observing before the first step: no physics runs, any array of the type does
+            P = np.zeros((1, 1))
+        kern.env_step(
+            self.parallel and n >= fast.PARALLEL_MIN, envs, mode, self._plant_id, self.x, actions, skip,
+            self._x0, self._load, self._load_k0, P, self._C, self.u_max, self._lo, self._hi, self._scale,
+            self._high, self._mounts, self.v, self.half_stroke, self._ref, self._ref_k0, self.k, self.a_prev,
+            self._y_prev, self._ydot_prev, sens._phase, sens._y_prev, sens._v, noise, x_out, u_buf, obs,
+            n_clip, vals, flags, rew, load, ref, refill,
+        )
+        if mode == kern.STEP and refill.any():
+            for r in np.flatnonzero(refill):
+                i = int(envs[r])
+                if refill[r] & 1:
+                    self._refill_at(i, int(self.k[i]) + 1)
+                if refill[r] & 2:
+                    self._refill_load(i)
+        if mode == kern.OBSERVE:
+            load = self._load0[envs]  # the load at t = 0 (the table holds mid-period samples)
+        return obs, x_out, ref, load, n_clip, vals, flags, rew
+
+    def _info(
+        self, envs: Array, x: Array, ref: Array, load: Array, n_clip: Array, vals: Array, single: bool = False
+    ) -> dict[str, Any]:
+        """The info dict of ``envs``: views of the kernel's arrays (fresh every call, never reused).
+
+        ``single``: the info of a batch of one as the single env returns it (what :func:`unbatch`
+        gives: ``(n_act,)`` rows and Python scalars), built directly from row 0.
+        """
+        V = kern
+        if single:
+            rows = vals[:, 0]
+            return {
+                "t": float(self.k[0]) * self.dt,
+                "true_state": x[0],
+                "y": rows[V.V_Y],
+                "ydot": rows[V.V_YD],
+                "y_d": ref[0, 0],
+                "reference": ref[0],
+                "e": rows[V.V_E],
+                "x3bar": rows[V.V_X3],
+                "measured": {
+                    "y": rows[V.V_YM], "ydot": rows[V.V_YDM], "p_a": rows[V.V_PAM], "p_b": rows[V.V_PBM],
+                },
+                "p_a": rows[V.V_PA],
+                "p_b": rows[V.V_PB],
+                "constraints": {
+                    "z1": rows[V.V_Z1],
+                    "x3bar_upper": rows[V.V_XU],
+                    "x3bar_lower": rows[V.V_XL],
+                    "cavitation": rows[V.V_CAV],
+                    "end_stop": rows[V.V_STOP],
+                },
+                "feasibility_margin": float(self._feas[0]),
+                "n_clipped_obs": int(n_clip[0]),
+                "u": rows[V.V_U],
+                "load_force": load[0],
+            }
+        return {
             "t": self.k[envs] * self.dt,
-            "true_state": x.copy(),
-            "y": out["y"],
-            "ydot": out["ydot"],
-            "y_d": y_d.copy(),
-            "reference": np.ascontiguousarray(ref.copy()),
-            "e": e,
-            "x3bar": x3bar,
-            "measured": meas,
-            "p_a": out["p_a"],
-            "p_b": out["p_b"],
+            "true_state": x,
+            "y": vals[V.V_Y],
+            "ydot": vals[V.V_YD],
+            "y_d": ref[:, 0],
+            "reference": ref,
+            "e": vals[V.V_E],
+            "x3bar": vals[V.V_X3],
+            "measured": {
+                "y": vals[V.V_YM], "ydot": vals[V.V_YDM], "p_a": vals[V.V_PAM], "p_b": vals[V.V_PBM],
+            },
+            "p_a": vals[V.V_PA],
+            "p_b": vals[V.V_PB],
             "constraints": {
-                "z1": np.abs(e) - self.cfg.reward.k_c1,
-                "x3bar_upper": x3bar - self.x3bar_hi,
-                "x3bar_lower": self.x3bar_lo - x3bar,
-                "cavitation": self.cfg.termination.cavitation_pressure - np.minimum(out["p_a"], out["p_b"]),
-                "end_stop": np.abs(out["y"]) - self.half_stroke[envs],
+                "z1": vals[V.V_Z1],
+                "x3bar_upper": vals[V.V_XU],
+                "x3bar_lower": vals[V.V_XL],
+                "cavitation": vals[V.V_CAV],
+                "end_stop": vals[V.V_STOP],
             },
             "feasibility_margin": self._feas[envs],
             "n_clipped_obs": n_clip,
+            "u": vals[V.V_U],
+            "load_force": load,
         }
-        return obs, info, out
 
-    def observe_reset(self, envs: Array) -> tuple[Array, dict[str, Any]]:
-        """Observation and info right after :meth:`reset_env` of ``envs``."""
-        obs, info, _ = self._observe(envs, advance=False)
-        info["u"] = self.a_prev[envs] * self.u_max
-        info["load_force"] = self._load0[envs].copy()
-        return obs, info
+    def observe_reset(self, envs: Array, single: bool = False) -> tuple[Array, dict[str, Any]]:
+        """Observation and info right after :meth:`reset_env` of ``envs`` (``single``: as :meth:`_info`)."""
+        envs = np.ascontiguousarray(envs, dtype=np.int64)
+        obs, x, ref, load, n_clip, vals, _, _ = self._run(kern.OBSERVE, envs, self.a_prev, self._no_skip)
+        if single:
+            return obs[0], self._info(envs, x, ref, load, n_clip, vals, single=True)
+        return obs, self._info(envs, x, ref, load, n_clip, vals)
 
-    # ---- step --------------------------------------------------------------------------------
     def step(
-        self, actions: Array, skip: NDArray[np.bool_] | None = None
-    ) -> tuple[Array, Array, Array, Array, dict[str, Any]]:
+        self, actions: Array, skip: NDArray[np.bool_] | None = None, single: bool = False
+    ) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Advance every env by one control period with normalized actions ``(N, n_act)`` (finite).
 
         Out-of-range actions are clipped to ``[-1, 1]``. Envs flagged in ``skip`` (the vector
         env's autoreset rows, reset right after) go through the physics call from their episode's
         initial state with the valve closed (cheap and harmless: their results are discarded), so
         a failed state is never integrated again. Returns ``obs (N, n_obs) float32, reward (N,),
-        terminated (N,), truncated (N,), info`` (a dict of batched arrays).
+        terminated (N,), truncated (N,), info``: a dict of batched arrays, each entry a view of the
+        step kernel's output arrays (fresh ones every step, so an info dict stays valid). With
+        ``single`` (a batch of one): ``obs (n_obs,), reward, terminated, truncated`` as Python
+        scalars and the info of :func:`unbatch`, the same numbers.
         """
-        self._sync_params()
-        cfg = self.cfg
-        term = cfg.termination
-        envs = np.arange(self.N)
-        a = np.minimum(np.maximum(actions, -1.0), 1.0)  # np.clip for finite actions, without its dispatch
-        u = a * self.u_max
-        load = self.load(envs)
-        x_old = self.x
-        if skip is not None and skip.any():
-            idx = np.flatnonzero(skip)
-            x_in = x_old.copy()
-            x_in[idx] = self._x0[idx]
-            u = u.copy()
-            u[idx] = 0.0
-            self.stepper.reset_envs(idx)
-            x_new = self.stepper.step(x_in, u, load)
-        else:
-            x_new = self.stepper.step(x_old, u, load)
-        bad = ~np.isfinite(x_new).all(axis=1)
-        if bad.any():  # keep the last finite state; the episode ends
-            x_new = np.where(bad[:, None], x_old, x_new)
-        self.x = x_new
-        self.k += 1
-        a_prev = self.a_prev
-        self.a_prev = a
-        obs, info, out = self._observe(envs, advance=True)
-        # termination: end-stop impact, cavitation (each if in terminate_on), non-finite state
-        # (an impact lasts about a millisecond: besides the penetration and the speed at the sample,
-        # the speed towards the stop just before the contact began counts)
-        pen = np.abs(out["y"]) - self.half_stroke
-        into = np.sign(out["y"]) * out["ydot"]
-        into_prev = np.sign(out["y"]) * self._ydot_prev
-        entered = (pen > 0.0) & (np.abs(self._y_prev) <= self.half_stroke)
-        stop = (
-            (pen > term.end_stop_tolerance)
-            | ((pen > 0.0) & (into > term.impact_speed))
-            | (entered & (into_prev > term.impact_speed))
-        ).any(axis=1)
-        self._y_prev = out["y"].copy()
-        self._ydot_prev = out["ydot"].copy()
-        cav = (np.minimum(out["p_a"], out["p_b"]) < term.cavitation_pressure).any(axis=1)
-        if not self._term_stop:
-            stop = np.zeros_like(stop)
-        if not self._term_cav:
-            cav = np.zeros_like(cav)
-        terminated = bad | stop | cav
-        truncated = self.k >= self.max_steps
+        if self._dirty:
+            self._sync_params()
+        a_in = actions if actions.dtype == np.float64 and actions.flags.c_contiguous else (
+            np.ascontiguousarray(actions, dtype=float))
+        obs, x, ref, load, n_clip, vals, flags, rew = self._run(
+            kern.STEP, self._all, a_in,
+            self._no_skip if skip is None else np.ascontiguousarray(skip, dtype=bool),
+        )
+        self.x = x
+        if single:
+            term = bool(flags[3, 0])
+            if term:
+                reason = "non_finite" if flags[0, 0] else "end_stop" if flags[1, 0] else "cavitation"
+            else:
+                reason = ""
+            info = self._info(self._all, x.copy(), ref, load, n_clip, vals, single=True)
+            r = rew[:, 0].tolist()
+            info["reward_terms"] = {
+                "tracking": r[0], "action": r[1], "smoothness": r[2], "constraint": r[3], "termination": r[4],
+            }
+            info["termination_reason"] = reason
+            return obs[0], r[5], term, bool(flags[4, 0]), info
+        info = self._info(self._all, x.copy(), ref, load, n_clip, vals)
+        terminated = flags[3]
         if terminated.any():
+            bad, stop, cav = flags[0], flags[1], flags[2]
             reason = np.where(bad, "non_finite", np.where(stop, "end_stop", np.where(cav, "cavitation", "")))
         else:
             reason = self._no_reason.copy()
-        # reward (each term bounded by its weight, except the termination term); sum / n_act is the mean
-        w = cfg.reward.weights
-        c = info["constraints"]
-        inv_n = self._inv_n
-        n_viol = (c["z1"] > 0.0).astype(float) + (c["x3bar_upper"] > 0.0) + (c["x3bar_lower"] > 0.0)
-        r_track = -w.tracking * (np.minimum(np.abs(info["e"]) / w.error_scale, 1.0).sum(axis=1) * inv_n)
-        r_action = -w.action * ((a * a).sum(axis=1) * inv_n)
-        da = 0.5 * (a - a_prev)
-        r_smooth = -w.smoothness * ((da * da).sum(axis=1) * inv_n)
-        r_constraint = -w.constraint * (n_viol.sum(axis=1) * (inv_n / 3.0))
-        remaining = np.maximum(self.max_steps - self.k, 0)
-        r_term = np.where(terminated, -w.step_bound * remaining, 0.0)
-        reward = r_track + r_action + r_smooth + r_constraint + r_term
-        info["u"] = u
-        info["load_force"] = load.copy()
         info["reward_terms"] = {
-            "tracking": r_track,
-            "action": r_action,
-            "smoothness": r_smooth,
-            "constraint": r_constraint,
-            "termination": r_term,
+            "tracking": rew[0],
+            "action": rew[1],
+            "smoothness": rew[2],
+            "constraint": rew[3],
+            "termination": rew[4],
         }
         info["termination_reason"] = reason
-        return obs, reward, terminated, truncated, info
-
-
-    # ---- lean single-env step ---------------------------------------------------------------
-    def step_single(self, action: Array) -> tuple[Array, float, bool, bool, dict[str, Any]]:
-        """One control period of a batch of one with the action ``(n_act,)`` (finite).
-
-        The same arithmetic as :meth:`step` followed by :func:`unbatch` (the same numbers, bit for
-        bit, and the same info entries and types), done on Python floats and 1-D arrays instead of
-        ``(1, ...)`` batch arrays: a single env's step is dominated by per-call overhead, not by
-        arithmetic. Returns ``obs (n_obs,) float32, reward, terminated, truncated, info``.
-        """
-        if self.N != 1:
-            raise ValueError("step_single needs a batch of one env")
-        if self._dirty:
-            self._sync_params()
-        cfg = self.cfg
-        model = self.model
-        na = model.n_actuators
-        u_max, scale, high, lo, hi = self._lean_consts
-        n_fields = layout.N_FIELDS
-        al = [min(max(v, -1.0), 1.0) for v in action.tolist()]
-        ul = [al[j] * u_max[j] for j in range(na)]
-        a = np.array([al])
-        k = int(self.k[0])
-        off = k - int(self._load_k0[0])
-        if off < 0 or off >= _BLOCK:
-            self._refill(self._env0, "load")
-            off = k - int(self._load_k0[0])
-        load = self._load[0, off].copy()
-        x_old = self.x
-        x_new = self.stepper.step_single(x_old[0], np.array(ul), load)
-        xl = x_new.tolist()
-        bad = not all(map(math.isfinite, xl))
-        if bad:  # keep the last finite state; the episode ends
-            x_new = x_old[0].copy()
-            xl = x_new.tolist()
-        self.x = x_new.reshape(1, -1)
-        k += 1
-        self.k[0] = k
-        a_prev = self.a_prev[0].tolist()
-        self.a_prev = a
-        # observation (as _observe)
-        y, yd, pa, pb, xv, q = model.outputs1(xl)
-        off = k - int(self._ref_k0[0])
-        if off < 0 or off >= _BLOCK:
-            self._refill(self._env0, "ref")
-            off = k - int(self._ref_k0[0])
-        ref = self._ref[0, off].copy()  # (5, na)
-        rl = ref.tolist()
-        y_d = rl[0]
-        if self._ideal:
-            ym, ydm, pam, pbm = y, yd, pa, pb
-        else:
-            m = self.sensors.measure(
-                np.array([y]), np.array([yd]), np.array([pa]), np.array([pb]),
-                None if q is None else np.array([q]), self._env0, True,
-            )
-            ym, ydm, pam, pbm = (m[name][0].tolist() for name in ("y", "ydot", "p_a", "p_b"))
-        # one pass over the actuators: observation, constraint values, termination flags and the
-        # reward sums (left to right from the first actuator, like numpy's sum of a short row)
-        v = self.v[0].tolist()
-        hs = self.half_stroke[0].tolist()
-        y_prev = self._y_prev[0].tolist()
-        yd_prev = self._ydot_prev[0].tolist()
-        w = cfg.reward.weights
-        k_c1, es = cfg.reward.k_c1, w.error_scale
-        term = cfg.termination
-        tol_stop, v_imp, p_cav = term.end_stop_tolerance, term.impact_speed, term.cavitation_pressure
-        r0, r1, r2, r3, r4 = rl
-        vals: list[float] = []
-        e: list[float] = []
-        x3bar: list[float] = []
-        z1: list[float] = []
-        xu: list[float] = []
-        xlo: list[float] = []
-        n_clip = 0
-        stop = cav = False
-        s_trk = s_aa = s_dd = s_viol = 0.0
-        for j in range(na):
-            yj, ydj, paj, pbj, aj = y[j], yd[j], pa[j], pb[j], al[j]
-            ymj = ym[j]
-            row = (ymj, ydm[j], pam[j], pbm[j], xv[j], r0[j], r1[j], r2[j], r3[j], r4[j], ymj - y_d[j], aj)
-            for f in range(n_fields):
-                r = row[f] / scale[f]
-                h = high[f]
-                if r > h:
-                    r = h
-                    n_clip += 1
-                elif r < -h:
-                    r = -h
-                    n_clip += 1
-                vals.append(r)
-            ej = yj - y_d[j]
-            xb = paj - v[j] * pbj
-            zj = abs(ej) - k_c1
-            uj = xb - hi[j]
-            lj = lo[j] - xb
-            e.append(ej)
-            x3bar.append(xb)
-            z1.append(zj)
-            xu.append(uj)
-            xlo.append(lj)
-            # termination (as step)
-            sg = (yj > 0.0) - (yj < 0.0)
-            pen = abs(yj) - hs[j]
-            if (
-                pen > tol_stop
-                or (pen > 0.0 and sg * ydj > v_imp)
-                or (pen > 0.0 and abs(y_prev[j]) <= hs[j] and sg * yd_prev[j] > v_imp)
-            ):
-                stop = True
-            if min(paj, pbj) < p_cav:
-                cav = True
-            # reward terms
-            t_trk = min(abs(ej) / es, 1.0)
-            t_aa = aj * aj
-            dj = 0.5 * (aj - a_prev[j])
-            t_dd = dj * dj
-            t_viol = float(zj > 0.0) + (uj > 0.0) + (lj > 0.0)
-            if j == 0:
-                s_trk, s_aa, s_dd, s_viol = t_trk, t_aa, t_dd, t_viol
-            else:
-                s_trk, s_aa, s_dd, s_viol = s_trk + t_trk, s_aa + t_aa, s_dd + t_dd, s_viol + t_viol
-        obs = np.array(vals, dtype=np.float32)
-        self._y_prev[0] = y
-        self._ydot_prev[0] = yd
-        stop = stop and self._term_stop
-        cav = cav and self._term_cav
-        terminated = bad or stop or cav
-        truncated = k >= self.max_steps
-        reason = "non_finite" if bad else "end_stop" if stop else "cavitation" if cav else ""
-        inv_n = self._inv_n
-        r_track = -w.tracking * (s_trk * inv_n)
-        r_action = -w.action * (s_aa * inv_n)
-        r_smooth = -w.smoothness * (s_dd * inv_n)
-        r_constraint = -w.constraint * (s_viol * (inv_n / 3.0))
-        r_term = -w.step_bound * max(self.max_steps - k, 0) if terminated else 0.0
-        reward = r_track + r_action + r_smooth + r_constraint + r_term
-        # the per-actuator info entries: rows of one array (one allocation instead of twelve)
-        cav_c = [p_cav - min(pa[j], pb[j]) for j in range(na)]
-        stop_c = [abs(y[j]) - hs[j] for j in range(na)]
-        b = np.array([y, yd, e, x3bar, ym, ydm, pam, pbm, z1, xu, xlo, ul, pa, pb, cav_c, stop_c])
-        info: dict[str, Any] = {
-            "t": k * self.dt,
-            "true_state": x_new.copy(),
-            "y": b[0],
-            "ydot": b[1],
-            "y_d": ref[0].copy(),
-            "reference": ref,
-            "e": b[2],
-            "x3bar": b[3],
-            "measured": {"y": b[4], "ydot": b[5], "p_a": b[6], "p_b": b[7]},
-            "p_a": b[12],
-            "p_b": b[13],
-            "constraints": {
-                "z1": b[8], "x3bar_upper": b[9], "x3bar_lower": b[10], "cavitation": b[14], "end_stop": b[15],
-            },
-            "feasibility_margin": float(self._feas[0]),
-            "n_clipped_obs": n_clip,
-            "u": b[11],
-            "load_force": load,
-            "reward_terms": {
-                "tracking": r_track,
-                "action": r_action,
-                "smoothness": r_smooth,
-                "constraint": r_constraint,
-                "termination": r_term,
-            },
-            "termination_reason": reason,
-        }
-        return obs, reward, terminated, truncated, info
+        return obs, rew[5], terminated, flags[4], info
 
 
 def unbatch(info: dict[str, Any], i: int = 0) -> dict[str, Any]:

@@ -123,19 +123,6 @@ class Stepper:
             return fast.arm_step(x[0], u[0], load[0], P[0], dt, n_sub, tol)[None]
         return fast.arm_step_batch(x, u, load, P, dt, n_sub, tol)
 
-    def step_single(self, x: Array, u: Array, load: Array) -> Array:
-        """:meth:`step` of one env: ``x (n_state,)``, ``u (n_act,)``, ``load (n_load,)`` -> ``(n_state,)``."""
-        P = self._packed
-        assert P is not None
-        x = np.ascontiguousarray(x, dtype=float)
-        if self.plant == "eha":
-            return fast.eha_step(x, float(u[0]), float(load[0]), P[0], self.dt, self.n_sub, self.tol)
-        if not (u.flags.c_contiguous and u.dtype == np.float64):
-            u = np.ascontiguousarray(u, dtype=float)
-        if not (load.flags.c_contiguous and load.dtype == np.float64):
-            load = np.ascontiguousarray(load, dtype=float)
-        return fast.arm_step(x, u, load, P[0], self.dt, self.n_sub, self.tol)
-
 
 def default_n_sub(dt: float, substep: float | None = None) -> int:
     """Return the sub-steps per control period ``dt`` [s] (largest sub-step: ``DEFAULT_SUBSTEP``)."""

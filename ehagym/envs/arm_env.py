@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import numpy as np
@@ -224,36 +223,6 @@ class ArmModel(PlantModel):
         if start == "rest":
             yd, ydd = np.zeros(2), np.zeros(2)
         return _coupled.equilibrium_state(y, ep.params, yd, ydd, load0).reshape(self.n_state)
-
-    def outputs(self, x: Array) -> dict[str, Array]:  # noqa: D102
-        y, yd = _coupled.cylinder_kinematics(x, self.base)
-        return {
-            "y": y,
-            "ydot": yd,
-            "p_a": x[:, [4, 7]],
-            "p_b": x[:, [5, 8]],
-            "x_v": x[:, [6, 9]],
-            "q": x[:, 0:2],
-        }
-
-    def outputs1(self, x: list[float]) -> tuple[Any, ...]:  # noqa: D102
-        # the arithmetic of coupled.cylinder_kinematics / arm.mount_terms on floats (sin and cos
-        # through numpy, as there)
-        consts = getattr(self, "_mount_consts", None)
-        if consts is None:
-            consts = self._mount_consts = [
-                (m.offset, m.a * m.a + m.b * m.b, 2.0 * (m.a * m.b), m.a * m.b, m.L_mid)
-                for m in self.base.arm.mounts
-            ]
-        phi = np.array([x[0] + consts[0][0], x[1] + consts[1][0]])
-        s = np.sin(phi).tolist()
-        c = np.cos(phi).tolist()
-        y, yd = [], []
-        for i, (_, aabb, two_ab, ab, l_mid) in enumerate(consts):
-            ell = math.sqrt(aabb + two_ab * s[i])
-            y.append(ell - l_mid)
-            yd.append(ab * c[i] / ell * x[2 + i])
-        return y, yd, [x[4], x[7]], [x[5], x[8]], [x[6], x[9]], [x[0], x[1]]
 
 
 def _plant(spec: ArmPlantParams | dict[str, Any] | None) -> ArmPlantParams:

@@ -158,19 +158,6 @@ class EHAModel(PlantModel):
         p_a, p_b, x_v = _coupled._flow_balanced_pressures(np.array(hyd), np.array(yd0), p)
         return np.array([y0, yd0, float(p_a), float(p_b), float(x_v)])
 
-    def outputs(self, x: Array) -> dict[str, Array]:  # noqa: D102
-        return {
-            "y": x[:, 0:1],
-            "ydot": x[:, 1:2],
-            "p_a": x[:, 2:3],
-            "p_b": x[:, 3:4],
-            "x_v": x[:, 4:5],
-            "q": None,
-        }
-
-    def outputs1(self, x: list[float]) -> tuple[Any, ...]:  # noqa: D102
-        return [x[0]], [x[1]], [x[2]], [x[3]], [x[4]], None
-
 
 def _build(spec: EHASpec) -> EHAModel:
     nominal = spec.plant.params

@@ -43,7 +43,8 @@ from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
-from ehagym.physics.arm import TriangleMount, mount_length
+from ehagym.physics.arm import TriangleMount
+from ehagym.physics.fast import _mount, _njit
 from ehagym.physics.params import CONFIG, params_from_dict
 
 __all__ = ["PRESETS", "SensorBank", "SensorConfig", "sensor_config", "EHA_ENCODER_MOUNT"]
@@ -141,15 +142,40 @@ def sensor_config(spec: None | str | dict[str, Any] | SensorConfig) -> SensorCon
     )
 
 
-def _mount_y(q: Array, mount: TriangleMount) -> Array:
-    return mount_length(q, mount) - mount.L_mid
+@_njit()
+def encoder_position(y: float, q: float, joint: bool, phase: float, res: float, a: float, b: float,
+                     off: float, l_mid: float) -> float:
+    """Measured cylinder position [m] of the encoder model (the one implementation, compiled).
+
+    The joint angle (``q`` [rad] when ``joint``, else the mount's inverse map of ``y`` [m] on its
+    working branch, clipped to the reach) is rounded to the nearest count of the grid of
+    resolution ``res`` [rad] shifted by ``phase`` counts, then mapped back through the mount
+    ``y = L(q) - L(q_mid)`` (mount ``a, b`` [m], ``offset`` [rad], ``L_mid`` [m]).
+    """
+    if joint:
+        qi = q
+    else:
+        ell = l_mid + y
+        s = (ell * ell - a * a - b * b) / (2.0 * a * b)
+        qi = math.asin(min(max(s, -1.0), 1.0)) - off
+    q_meas = res * (np.rint(qi / res + phase) - phase)
+    return _mount(q_meas, a, b, off)[0] - l_mid
 
 
-def _mount_q(y: Array, mount: TriangleMount) -> Array:
-    # inverse of the mount map on its working branch, clipped to the reach (end-stop penetration)
-    ell = mount.L_mid + y
-    s = np.clip((ell * ell - mount.a * mount.a - mount.b * mount.b) / (2.0 * mount.a * mount.b), -1.0, 1.0)
-    return np.arcsin(s) - mount.offset
+@_njit()
+def _positions(y: Array, q: Array, joint: bool, phase: Array, res: float, mounts: Array) -> Array:
+    """:func:`encoder_position` over ``(n, n_act)`` arrays; ``mounts`` rows ``(a, b, offset, L_mid)``."""
+    out = np.empty(y.shape)
+    for i in range(y.shape[0]):
+        for j in range(y.shape[1]):
+            m = mounts[j]
+            out[i, j] = encoder_position(y[i, j], q[i, j], joint, phase[i, j], res, m[0], m[1], m[2], m[3])
+    return out
+
+
+def mount_table(mounts: Sequence[TriangleMount]) -> Array:
+    """Rows ``(a, b, offset, L_mid)`` of each mount, shape ``(n_act, 4)`` (the kernels' layout)."""
+    return np.array([[m.a, m.b, m.offset, m.L_mid] for m in mounts], dtype=float)
 
 
 class SensorBank:
@@ -177,6 +203,8 @@ class SensorBank:
         self.n_actuators = n_actuators
         self.dt = float(dt)
         self.mounts = tuple(mounts)
+        #: The mounts as kernel rows ``(a, b, offset, L_mid)`` (:func:`mount_table`).
+        self.mount_rows = mount_table(self.mounts)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * config.velocity_cutoff * self.dt)
         shape = (n_envs, n_actuators)
         self._rngs: list[np.random.Generator | None] = [None] * n_envs
@@ -203,14 +231,14 @@ class SensorBank:
     def _position(self, y: Array, q: Array | None, envs: Array) -> Array:
         if not self.config.encoder:
             return y.copy()
-        res = self.config.encoder_resolution
-        out = np.empty_like(y)
-        for i, mount in enumerate(self.mounts):
-            qi = _mount_q(y[:, i], mount) if q is None else q[:, i]
-            ph = self._phase[envs, i]
-            q_meas = res * (np.round(qi / res + ph) - ph)
-            out[:, i] = _mount_y(q_meas, mount)
-        return out
+        y = np.ascontiguousarray(y, dtype=float)
+        qq = y if q is None else np.ascontiguousarray(q, dtype=float)
+        return _positions(y, qq, q is not None, np.ascontiguousarray(self._phase[envs]),
+                          float(self.config.encoder_resolution), self.mount_rows)
+
+    def draw_noise(self, envs: Array) -> Array:
+        """The next standard-normal pressure-noise samples of ``envs``, ``(n, 2 n_act)`` (p_a, then p_b)."""
+        return self._draw_noise(envs)
 
     def _draw_noise(self, envs: Array) -> Array:
         idx = self._noise_i[envs]
