@@ -12,7 +12,7 @@ sections:
                           (arm, argument ``tip_load``); ``None``: the default
 ``sensors``               :class:`~ehagym.scenario.sensors.SensorConfig` (or a preset name)
 ``reward``                the weights (argument ``reward_weights``), ``k_c1``, ``x3bar_margin``
-``integration``           ``control_period``, ``substep``, ``backend``, ``integrator``
+``integration``           ``control_period``, ``substep``, ``backend``, ``integrator``, ``threads``
 ``termination``           ``episode_length``, ``end_stop_tolerance``, ``impact_speed``,
                           ``cavitation_pressure``, ``terminate_on``
 ========================  ========================================================================
@@ -213,6 +213,10 @@ class IntegrationSpec(_Section):
     substep: float | None = Field(None, **_POS, description="largest RK4 sub-step [s] (None: 20 us)")
     backend: Literal[BACKENDS] = Field("auto", description="physics path: compiled kernels (auto = numba)")
     integrator: Literal[INTEGRATORS] = Field("adaptive", description="adaptive (error-controlled) or rk4")
+    threads: int | None = Field(
+        None, ge=1, le=4096,
+        description="threads of a vector env's parallel step (None: numba's process setting, all cores)",
+    )
 
     @property
     def n_sub(self) -> int:

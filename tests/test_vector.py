@@ -168,3 +168,53 @@ def test_vector_render_rgb_array() -> None:
     frames = venv.render()
     assert len(frames) == 2 and all(f.shape == (400, 600, 3) and f.dtype == np.uint8 for f in frames)
     venv.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_parallel_step_equals_serial_bit_for_bit(env_id: str) -> None:
+    """The step kernel's ``prange`` variant (2 threads) equals the serial loop (``threads=1``)."""
+    from ehagym.physics import fast
+
+    n = fast.PARALLEL_MIN + 6
+    kw = dict(randomize=True, sensors="bench", reference="random", episode_length=0.02)
+    runs = []
+    for threads in (2, 1):
+        venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", threads=threads,
+                            **kw)
+        assert venv.unwrapped._sim.parallel == (threads > 1)
+        rng = np.random.default_rng(1)
+        out = [venv.reset(seed=7)]
+        for _ in range(30):
+            act = rng.uniform(-1.5, 1.5, (n, venv.single_action_space.shape[0])).astype(np.float32)
+            out.append(venv.step(act))
+        runs.append(out)
+    for a, b in zip(*runs, strict=True):
+        for x, y in zip(a, b, strict=True):
+            if isinstance(x, dict):
+                for key in x:
+                    if key not in ("episode", "new_episode"):
+                        _compare_dicts(x[key], y[key], key)
+            else:
+                assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+
+
+def _compare_dicts(x: object, y: object, where: str) -> None:
+    if isinstance(x, dict):
+        assert isinstance(y, dict) and list(x) == list(y), where
+        for k in x:
+            _compare_dicts(x[k], y[k], f"{where}.{k}")
+    else:
+        assert np.asarray(x).tobytes() == np.asarray(y).tobytes(), where
+
+
+def test_pool_workers_run_one_thread() -> None:
+    from ehagym.evaluation.executors import one_thread
+    from ehagym.physics import fast
+
+    before = fast.get_threads()
+    try:
+        one_thread()
+        assert fast.get_threads() == 1
+    finally:
+        fast.set_threads(before)
+    assert fast.get_threads() == before

@@ -244,9 +244,12 @@ class BatchSim:
         self._high = np.ascontiguousarray(layout.HIGH, dtype=float)
         self._max_steps = int(cfg.max_steps)
         self._C = self._settings()
-        #: Spread the envs over numba's threads (the step kernel's ``prange`` variant); results are
-        #: bit for bit those of the serial loop. Default: batches of at least ``fast.PARALLEL_MIN``.
-        self.parallel = n >= fast.PARALLEL_MIN
+        #: Threads of the parallel step (``integration.threads``; ``None``: numba's process setting).
+        self.threads = integ.threads
+        #: Spread the envs over numba's threads (the step kernel's ``prange`` variant; results are
+        #: bit for bit those of the serial loop): batches of at least ``fast.PARALLEL_MIN`` envs,
+        #: unless ``threads`` is 1.
+        self.parallel = n >= fast.PARALLEL_MIN and self.threads != 1
         self._dirty: set[int] = set()
         self._synced = False
 
@@ -398,8 +401,11 @@ class BatchSim:
         P = self.stepper._packed
         if P is None:  # observing before the first step: no physics runs, any array of the type does
             P = np.zeros((1, 1))
+        parallel = self.parallel and n >= fast.PARALLEL_MIN
+        if parallel and self.threads is not None and fast.get_threads() != self.threads:
+            fast.set_threads(self.threads)
         kern.env_step(
-            self.parallel and n >= fast.PARALLEL_MIN, envs, mode, self._plant_id, self.x, actions, skip,
+            parallel, envs, mode, self._plant_id, self.x, actions, skip,
             self._x0, self._load, self._load_k0, P, self._C, self.u_max, self._lo, self._hi, self._scale,
             self._high, self._mounts, self.v, self.half_stroke, self._ref, self._ref_k0, self.k, self.a_prev,
             self._y_prev, self._ydot_prev, sens._phase, sens._y_prev, sens._v, noise, x_out, u_buf, obs,

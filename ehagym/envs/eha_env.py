@@ -291,6 +291,7 @@ class EHAEnv(HydraulicEnv):
     | `substep`             | float or None   | None (20 us)  | largest RK4 sub-step (s)            |
     | `integrator`          | str             | `"adaptive"`  | `adaptive` or `rk4`                 |
     | `backend`             | str             | `"auto"`      | `auto` or `numba` (the same kernels) |
+    | `threads`             | int or None     | None          | vector env's step threads (None: all) |
     | `start`               | str             | `"reference"` | `reference` or `rest`               |
     | `k_c1`                | float           | 1e-3          | position-error barrier (m)          |
     | `x3bar_margin`        | float           | 1e5           | margin inside Remark 4 (Pa)         |

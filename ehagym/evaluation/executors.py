@@ -3,6 +3,10 @@
 Each executor maps a picklable function over tasks and yields the outcomes as they finish (in any
 order); a result depends only on its task, so every executor gives the same results. On an error
 or an abandoned run the tasks not started yet are cancelled.
+
+Worker processes (local and Ray) run numba's parallel kernels on one thread: the pool already uses
+the cores, and numba's thread count is process-wide (:func:`ehagym.physics.fast.set_threads`).
+Results do not depend on the thread count.
 """
 
 from __future__ import annotations
@@ -13,10 +17,23 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, TypeVar
 
-__all__ = ["iter_local", "iter_ray"]
+__all__ = ["iter_local", "iter_ray", "one_thread"]
 
 T = TypeVar("T")
 R = TypeVar("R")
+
+
+def one_thread() -> None:
+    """Initializer of a worker process: numba's parallel kernels on one thread."""
+    from ehagym.physics import fast
+
+    fast.set_threads(1)
+
+
+def _one_thread_call(fn: Callable[[T], R], task: T) -> R:
+    """``fn(task)`` after :func:`one_thread` (the body of a Ray task)."""
+    one_thread()
+    return fn(task)
 
 
 def iter_local(fn: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterable[R]:
@@ -30,7 +47,7 @@ def iter_local(fn: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterab
             yield fn(t)
         return
     ctx = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx, initializer=one_thread)
     try:
         futs = [pool.submit(fn, t) for t in tasks]
         for f in as_completed(futs):
@@ -57,8 +74,8 @@ def iter_ray(fn: Callable[[T], R], tasks: Sequence[T], address: str | None = Non
         kw = {"include_dashboard": False, "log_to_driver": False}
         kw.update(init_kwargs or {})
         ray.init(address=address, **kw)
-    remote = ray.remote(num_cpus=1)(fn)
-    pending = [remote.remote(t) for t in tasks]
+    remote = ray.remote(num_cpus=1)(_one_thread_call)
+    pending = [remote.remote(fn, t) for t in tasks]
     try:
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
