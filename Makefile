@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv reproduce test test-slow lint bench clean
+.PHONY: venv reproduce test test-slow lint bench bench-peer clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -32,6 +32,11 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
+
+# `ehagym bench` against its speed peer (the bench extra: gym-electric-motor, pinned)
+bench-peer: $(STAMP)
+	$(BIN)/python -m pip install -q -e ".[bench]"
+	$(BIN)/ehagym bench --out benchmarks/results/bench.json --readme benchmarks/README.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -3,7 +3,7 @@
 Measures, for ``ehagym/EHA-v0`` and ``ehagym/HydraulicArm-v0`` at 1 kHz control:
 
 * single env (``gym.make``, default wrappers: order enforcing, passive checker, time limit) steps/s
-  and simulated seconds per wall second, numba and numpy backends, under seeded uniform random
+  and simulated seconds per wall second, under seeded uniform random
   actions (what RL exploration feeds the plant: the valve saturates often, the stiff regime);
 * the same with BLF-DSC in the loop (``agents.make_controller("blf_dsc", env)``), with the
   controller's own share timed separately;
@@ -16,7 +16,7 @@ Rates are per CPU (process) second, which is what a quiet core delivers (the dev
 shared and oversubscribed); ``*_wall_*`` fields give wall-clock rates. The vector env's rates use
 the process time of all threads, i.e. they are per core: multiply by the cores used for the
 machine's total. The default integrator is the validated one (``integrator="adaptive"``: RODAS4 at
-``fast.DEFAULT_TOL`` with numba, Dormand-Prince with the numpy backend).
+``fast.DEFAULT_TOL``, the compiled kernels).
 
 Usage: ``python benchmarks/envs.py [--quick]``.
 """
@@ -195,7 +195,7 @@ def profile_single(env_id: str, backend: str, n_steps: int, top: int = 18) -> li
 def main(quick: bool = False) -> dict:
     from ehagym.physics import fast
 
-    backends = ["numba", "numpy"] if fast.AVAILABLE else ["numpy"]
+    backends = ["numba"]  # the compiled kernels are the only physics path
     n_single = 2000 if quick else 10000
     n_vec = 100_000 if quick else 400_000
     out: dict = {"cpu_count": os.cpu_count(), "loadavg_start": os.getloadavg(), "envs": {}}

@@ -1,4 +1,4 @@
-r"""The ``ehagym`` command line (also ``python -m ehagym``): ``evaluate``, ``reproduce``, ``train``.
+r"""The ``ehagym`` command line (``python -m ehagym``): evaluate, reproduce, tune, train, bench.
 
 Examples
 --------
@@ -48,6 +48,7 @@ __all__ = ["CLIError", "LAZY_SUBCOMMANDS", "apply_overrides", "build_parser", "m
 LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("agents.residual.train", "train a residual RL policy (needs ehagym[rl])"),
     "tune": ("ehagym.evaluation.tune", "tune a controller on Optuna with the shared objective"),
+    "bench": ("ehagym.bench", "speed suite (JSON), gym-electric-motor as the reference in the same run"),
 }
 
 

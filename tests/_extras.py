@@ -23,6 +23,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "fast": ("numba",),
     "ray": ("ray",),
     "render": ("pygame", "imageio"),
+    "bench": ("gym_electric_motor",),
 }
 
 #: how an allowed skip reason reads; the guard recognises it with :data:`REASON_RE`

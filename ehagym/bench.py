@@ -1,0 +1,450 @@
+"""``ehagym bench``: the speed suite as one command printing JSON, with its speed peer in the same run.
+
+The reference is gym-electric-motor (the ``bench`` extra, :data:`PEER_VERSION`, its default
+solver), env :data:`PEER_ID` under uniform random actions through ``gem.make`` (Gymnasium default
+wrappers), timed in the same process, interleaved with ehagym's runs so that a loaded machine
+slows both alike; every ratio is against the peer's median of the same run. All rates are wall
+clock (``time.perf_counter``). Rows (``result["rows"]``, each a dict with ``group`` and ``name``):
+
+``single``
+    ``gym.make`` (default wrappers) of each env and the peer, uniform random actions, resets
+    included: the median of :data:`REPEATS` runs, interleaved peer / arm / EHA.
+``vector``
+    ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` at N = 1, 16, 256, 1024, in
+    tracking (every sub-env under a vectorized P law on its measured error, ``a = -50 V/m e``) and
+    with uniform random actions, on 1 and 2 threads (``threads=``; batches below
+    ``fast.PARALLEL_MIN`` envs run serially either way): env steps per second.
+``kernel``
+    The compiled plant kernel alone (``fast.arm_step_batch`` / ``eha_step_batch``, parallel, 2
+    threads) replaying the states, voltages and loads recorded from the vector env at N = 256 in
+    the same regime: the physics' own batched rate, the ceiling of the vector env's.
+``compile``
+    A fresh interpreter importing ehagym and stepping both envs (single and a parallel vector env):
+    ``cold`` with an empty numba cache (everything compiles), ``warm`` with the cache it left.
+``entry points``
+    Rows from other packages: every entry point of the group ``ehagym.bench_rows`` is a callable
+    returning a list of row dicts (called with ``quick=`` when it accepts it); ehagym never imports
+    those packages itself (the controllers' rows come from ``agents`` this way).
+
+Every rate row has ``steps_per_s`` and ``sim_s_per_wall_s`` (simulated seconds, summed over envs,
+per wall second). ``result["done_when"]`` holds the three speed ratios of the targets.
+``--readme PATH`` rewrites the part of ``PATH`` between ``<!-- bench:begin -->`` and
+``<!-- bench:end -->`` with the tables of :func:`markdown`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ENTRY_POINT_GROUP", "PEER_ID", "PEER_VERSION", "add_arguments", "main", "markdown", "run"]
+
+#: The speed peer: gym-electric-motor's continuous current control of a PMSM.
+PEER_ID = "Cont-CC-PMSM-v0"
+#: The pinned peer version (the ``bench`` extra).
+PEER_VERSION = "3.0.3"
+#: Entry-point group of the rows other packages add.
+ENTRY_POINT_GROUP = "ehagym.bench_rows"
+#: Interleaved repeats of the single-env comparison.
+REPEATS = 5
+IDS = ("ehagym/HydraulicArm-v0", "ehagym/EHA-v0")
+VECTOR_NS = (1, 16, 256, 1024)
+THREADS = (1, 2)
+BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
+
+
+# ---- single envs, interleaved with the peer ---------------------------------------------------
+def _peer() -> tuple[Any, float, str]:
+    try:
+        import gym_electric_motor as gem
+    except ImportError as err:
+        raise ImportError(
+            f"ehagym bench needs gym-electric-motor=={PEER_VERSION} (pip install 'ehagym[bench]'): {err}"
+        ) from err
+    env = gem.make(PEER_ID)
+    ps = env.unwrapped.physical_system
+    solver = type(getattr(ps, "_ode_solver", None)).__name__
+    return env, float(ps.tau), solver
+
+
+def _time_single(env: Any, acts: np.ndarray) -> tuple[float, int]:
+    """Wall seconds of ``len(acts)`` steps of a single env (resets included) and the resets."""
+    env.reset(seed=0)
+    resets = 0
+    step, reset = env.step, env.reset
+    t0 = time.perf_counter()
+    for a in acts:
+        out = step(a)
+        if out[2] or out[3]:
+            reset()
+            resets += 1
+    return time.perf_counter() - t0, resets
+
+
+def single_rows(n_steps: int, repeats: int = REPEATS) -> list[dict[str, Any]]:
+    """The peer and each env, random actions, ``repeats`` interleaved runs; medians and ratios."""
+    import gymnasium as gym
+
+    import ehagym  # noqa: F401  (registers the envs)
+
+    peer, tau, solver = _peer()
+    envs = {"peer": peer}
+    dts = {"peer": tau}
+    for env_id in IDS:
+        envs[env_id] = gym.make(env_id)
+        dts[env_id] = envs[env_id].unwrapped.dt
+    acts = {}
+    for name, env in envs.items():
+        space = env.action_space
+        rng = np.random.default_rng(0)
+        acts[name] = rng.uniform(space.low, space.high, (n_steps,) + space.shape).astype(space.dtype)
+        _time_single(env, acts[name][:200])  # warm-up: compile, caches
+    runs: dict[str, list[float]] = {k: [] for k in envs}
+    resets: dict[str, int] = dict.fromkeys(envs, 0)
+    for _ in range(repeats):
+        for name, env in envs.items():
+            wall, r = _time_single(env, acts[name])
+            runs[name].append(n_steps / wall)
+            resets[name] += r
+    peer_rate = statistics.median(runs["peer"])
+    rows = []
+    for name in envs:
+        rate = statistics.median(runs[name])
+        row = {
+            "group": "single",
+            "name": f"{PEER_ID} (gym-electric-motor {PEER_VERSION}, {solver})" if name == "peer" else name,
+            "env": PEER_ID if name == "peer" else name,
+            "actions": "random",
+            "steps_per_s": rate,
+            "sim_s_per_wall_s": rate * dts[name],
+            "runs_steps_per_s": runs[name],
+            "resets": resets[name],
+            "n_steps": n_steps,
+            "ratio_to_peer": rate / peer_rate,
+        }
+        rows.append(row)
+    for env in envs.values():
+        env.close()
+    return rows
+
+
+# ---- vector envs and the kernels alone ----------------------------------------------------------
+def _actions(venv: Any, obs: np.ndarray, mode: str, rng: np.random.Generator) -> np.ndarray:
+    from ehagym.envs import layout
+
+    n, n_act = venv.num_envs, venv.single_action_space.shape[0]
+    if mode == "random":
+        return rng.uniform(-1.0, 1.0, (n, n_act)).astype(np.float32)
+    e = layout.decode(obs, n_act)["e"]
+    return np.clip(-50.0 * e, -1.0, 1.0).astype(np.float32)
+
+
+def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
+                kernel_too: bool = False) -> tuple[float, float, Any]:
+    """Wall seconds of ``steps`` vector steps; with ``kernel_too`` also the plant kernel's alone.
+
+    The kernel (``fast.arm_step_batch`` / ``eha_step_batch``, parallel, 2 threads) replays the
+    states, voltages and loads the vector env integrated, in chunks of 10 steps interleaved with
+    the vector env's own, so that both see the same machine load.
+    """
+    import gymnasium as gym
+
+    from ehagym.physics import fast
+
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", threads=threads)
+    sim = venv.unwrapped._sim
+    obs, _ = venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # warm-up: compile, caches, thread pool
+        obs, *_ = venv.step(_actions(venv, obs, mode, rng))
+    obs, _ = venv.reset(seed=0)
+    rng = np.random.default_rng(1)
+    st = sim.stepper
+    kernel = fast.arm_step_batch if st.plant == "arm" else fast.eha_step_batch
+    wall = k_wall = 0.0
+    done = 0
+    while done < steps:
+        chunk = min(10, steps - done)
+        rec = []
+        for _ in range(chunk):
+            a = _actions(venv, obs, mode, rng)
+            x = sim.x.copy() if kernel_too else None
+            t0 = time.perf_counter()
+            obs, _, _, _, info = venv.step(a)
+            wall += time.perf_counter() - t0
+            if kernel_too:
+                u, load = info["u"], info["load_force"]
+                if st.plant == "eha":
+                    u, load = u[:, 0], load[:, 0]
+                rec.append((x, np.ascontiguousarray(u), np.ascontiguousarray(load)))
+        done += chunk
+        if kernel_too:
+            fast.set_threads(2)
+            t0 = time.perf_counter()
+            for x, u, load in rec:
+                kernel(x, u, load, st._packed, st.dt, st.n_sub, st.tol, parallel=True)
+            k_wall += time.perf_counter() - t0
+    venv.close()
+    return wall, k_wall, sim
+
+
+def vector_rows(budget: int) -> list[dict[str, Any]]:
+    """Vector env rows (N, regime, threads) and the kernel-alone rows at N = 256.
+
+    ``budget`` env steps per row (at least 10 vector steps).
+    """
+    from ehagym.physics import fast
+
+    rows = []
+    for env_id in IDS:
+        for mode in ("tracking", "random"):
+            for n in VECTOR_NS:
+                steps = max(10, budget // n)
+                for threads in THREADS:
+                    record = n == 256 and threads == 2
+                    wall, k_wall, sim = _vector_run(env_id, n, mode, threads, steps, record)
+                    rate = n * steps / wall
+                    rows.append({
+                        "group": "vector", "name": f"{env_id} N={n} {mode} {threads} thread(s)",
+                        "env": env_id, "n_envs": n, "actions": mode, "threads": threads,
+                        "parallel": bool(sim.parallel and n >= fast.PARALLEL_MIN), "steps": steps,
+                        "steps_per_s": rate, "sim_s_per_wall_s": rate * sim.dt,
+                    })
+                    if record:
+                        k = n * steps / k_wall
+                        rows.append({
+                            "group": "kernel", "name": f"{env_id} kernel alone N={n} {mode} 2 threads",
+                            "env": env_id, "n_envs": n, "actions": mode, "threads": 2, "steps": steps,
+                            "steps_per_s": k, "sim_s_per_wall_s": k * sim.dt,
+                            "vector_env_share_of_kernel_rate": rate / k,
+                        })
+    fast.set_threads(None)
+    return rows
+
+
+# ---- compile time ----------------------------------------------------------------------------
+_COMPILE_CODE = """
+import time
+t0 = time.perf_counter()
+import gymnasium as gym
+import numpy as np
+import ehagym
+for env_id in ("ehagym/HydraulicArm-v0", "ehagym/EHA-v0"):
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.step(np.zeros(env.action_space.shape, np.float32))
+    venv = gym.make_vec(env_id, num_envs=64, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    venv.step(np.zeros(venv.action_space.shape, np.float32))
+print(time.perf_counter() - t0)
+"""
+
+
+def compile_rows() -> list[dict[str, Any]]:
+    """Cold (empty numba cache) and warm (its cache) start of a fresh interpreter, wall seconds."""
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="ehagym-bench-cache-") as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for kind in ("cold", "warm"):
+            t0 = time.perf_counter()
+            res = subprocess.run([sys.executable, "-c", _COMPILE_CODE], env=env, capture_output=True,
+                                 text=True, timeout=1800, check=True)
+            rows.append({"group": "compile", "name": f"{kind} start", "kind": kind,
+                         "process_wall_s": time.perf_counter() - t0,
+                         "import_and_first_steps_s": float(res.stdout.strip().splitlines()[-1])})
+    return rows
+
+
+# ---- rows from other packages -------------------------------------------------------------------
+def entry_point_rows(quick: bool) -> list[dict[str, Any]]:
+    """Rows of every entry point of :data:`ENTRY_POINT_GROUP` (an error becomes a row saying so)."""
+    rows: list[dict[str, Any]] = []
+    for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        try:
+            fn: Callable[..., Any] = ep.load()
+            kwargs = {"quick": quick} if "quick" in inspect.signature(fn).parameters else {}
+            got = fn(**kwargs)
+            if not isinstance(got, list) or not all(isinstance(r, dict) for r in got):
+                raise TypeError(f"returned {type(got).__name__}, not a list of row dicts")
+            for r in got:
+                rows.append({"group": "entry point", "entry_point": ep.name, **r})
+        except Exception as err:  # noqa: BLE001 - one failing plug-in must not lose the run
+            rows.append({"group": "entry point", "entry_point": ep.name, "name": ep.name,
+                         "error": f"{type(err).__name__}: {err}"})
+    return rows
+
+
+# ---- the run ---------------------------------------------------------------------------------
+def main(quick: bool = False, compile_times: bool = True, entry_points: bool = True) -> dict[str, Any]:
+    """Run the suite; return ``{"meta", "rows", "done_when"}`` (see the module docstring)."""
+    meta = {
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "python": sys.version.split()[0], "machine": platform.machine(), "cpus": os.cpu_count(),
+        "loadavg_start": [round(v, 1) for v in os.getloadavg()], "quick": quick,
+        "peer": f"gym-electric-motor {PEER_VERSION} {PEER_ID}", "clock": "wall (time.perf_counter)",
+    }
+    rows = single_rows(1000 if quick else 4000, REPEATS)
+    rows += vector_rows(4000 if quick else 40000)
+    if compile_times:
+        rows += compile_rows()
+    if entry_points:
+        rows += entry_point_rows(quick)
+    meta["loadavg_end"] = [round(v, 1) for v in os.getloadavg()]
+    return {"meta": meta, "rows": rows, "done_when": done_when(rows)}
+
+
+def _find(rows: list[dict[str, Any]], **match: Any) -> dict[str, Any] | None:
+    return next((r for r in rows if all(r.get(k) == v for k, v in match.items())), None)
+
+
+def done_when(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The speed targets, each ``{"value", "target", "held"}``.
+
+    Single arm env >= 4x the peer; arm vector env N = 256 in tracking on 2 threads >= 30x the peer;
+    the same with random actions >= 85 % of the plant kernel's own batched rate.
+    """
+    arm = IDS[0]
+    peer = _find(rows, group="single", env=PEER_ID)
+    single = _find(rows, group="single", env=arm)
+    track = _find(rows, group="vector", env=arm, n_envs=256, actions="tracking", threads=2)
+    rand = _find(rows, group="vector", env=arm, n_envs=256, actions="random", threads=2)
+    kern = _find(rows, group="kernel", env=arm, actions="random")
+    out: dict[str, Any] = {}
+    if peer and single:
+        r = single["steps_per_s"] / peer["steps_per_s"]
+        out["single_arm_over_peer"] = {"value": r, "target": 4.0, "held": r >= 4.0}
+    if peer and track:
+        r = track["steps_per_s"] / peer["steps_per_s"]
+        out["vector256_tracking_2threads_over_peer"] = {"value": r, "target": 30.0, "held": r >= 30.0}
+    if rand and kern:
+        r = rand["steps_per_s"] / kern["steps_per_s"]
+        out["vector256_random_2threads_over_kernel"] = {"value": r, "target": 0.85, "held": r >= 0.85}
+    return out
+
+
+# ---- markdown --------------------------------------------------------------------------------
+def _n(x: float) -> str:
+    return f"{x:,.0f}" if x >= 100 else f"{x:.3g}"
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """Tables of a :func:`main` result (what ``--readme`` writes)."""
+    m = result["meta"]
+    rows = result["rows"]
+    lines = [
+        f"`ehagym bench` run: {m['date']}, {m['machine']}, {m['cpus']} cores, load average "
+        f"{m['loadavg_start']} at start, {m['loadavg_end']} at end; {m['clock']}; peer: {m['peer']} "
+        f"in the same run.{' (quick)' if m.get('quick') else ''}",
+        "",
+        "**Targets**",
+        "",
+        "| target | value | required | held |",
+        "|---|---|---|---|",
+    ]
+    for k, v in result["done_when"].items():
+        lines.append(f"| {k} | {v['value']:.3g} | {v['target']:g} | {'yes' if v['held'] else 'no'} |")
+    lines += ["", "**Single env** (`gym.make`, default wrappers, uniform random actions, median of "
+              f"{REPEATS} runs interleaved with the peer)", "",
+              "| env | steps/s | simulated s / wall s | x peer | runs (steps/s) |", "|---|---|---|---|---|"]
+    for r in rows:
+        if r["group"] == "single":
+            runs = " / ".join(_n(v) for v in r["runs_steps_per_s"])
+            lines.append(f"| {r['name']} | {_n(r['steps_per_s'])} | {r['sim_s_per_wall_s']:.3g} | "
+                         f"{r['ratio_to_peer']:.2f} | {runs} |")
+    peer = _find(rows, group="single", env=PEER_ID)
+    peer_rate = peer["steps_per_s"] if peer else float("nan")
+    lines += ["", "**Vector env** (`gym.make_vec`, vector entry point; env steps/s, wall clock)", "",
+              "| env | actions | threads | " + " | ".join(f"N = {n}" for n in VECTOR_NS)
+              + " | N = 256 x peer |",
+              "|---|---|---|" + "---|" * len(VECTOR_NS) + "---|"]
+    for env_id in IDS:
+        for mode in ("tracking", "random"):
+            for th in THREADS:
+                cells = []
+                for n in VECTOR_NS:
+                    r = _find(rows, group="vector", env=env_id, n_envs=n, actions=mode, threads=th)
+                    cells.append(_n(r["steps_per_s"]) if r else "-")
+                r256 = _find(rows, group="vector", env=env_id, n_envs=256, actions=mode, threads=th)
+                ratio = f"{r256['steps_per_s'] / peer_rate:.1f}" if r256 else "-"
+                lines.append(f"| {env_id} | {mode} | {th} | " + " | ".join(cells) + f" | {ratio} |")
+    lines += ["", "**Kernel alone** (the plant kernel on the inputs recorded from the vector env, N = 256, "
+              "2 threads, interleaved with it)", "",
+              "| env | actions | env steps/s | simulated s / wall s | vector env / kernel |",
+              "|---|---|---|---|---|"]
+    for r in rows:
+        if r["group"] == "kernel":
+            lines.append(f"| {r['env']} | {r['actions']} | {_n(r['steps_per_s'])} | "
+                         f"{r['sim_s_per_wall_s']:.3g} | {r['vector_env_share_of_kernel_rate']:.2f} |")
+    comp = [r for r in rows if r["group"] == "compile"]
+    if comp:
+        lines += ["", "**Start-up** (fresh interpreter: import, both envs single and vector N = 64, one step "
+                  "each)", "", "| numba cache | import + first steps [s] | process [s] |", "|---|---|---|"]
+        for r in comp:
+            lines.append(f"| {r['kind']} | {r['import_and_first_steps_s']:.1f} | {r['process_wall_s']:.1f} |")
+    ext = [r for r in rows if r["group"] == "entry point"]
+    if ext:
+        lines += ["", f"**Rows from `{ENTRY_POINT_GROUP}` entry points**", "",
+                  "| entry point | row | steps/s | simulated s / wall s | note |", "|---|---|---|---|---|"]
+        for r in ext:
+            sps = r.get("steps_per_s")
+            sim = r.get("sim_s_per_wall_s")
+            note = r.get("error") or r.get("note", "")
+            lines.append(f"| {r['entry_point']} | {r.get('name', '')} | {_n(sps) if sps else '-'} | "
+                         f"{f'{sim:.3g}' if sim else '-'} | {note} |")
+    return "\n".join(lines)
+
+
+def write_readme(path: Path, result: dict[str, Any]) -> None:
+    """Replace the bench section of ``path`` (between :data:`BEGIN` and :data:`END`; appended if absent)."""
+    text = path.read_text() if path.exists() else "# Benchmarks\n"
+    if BEGIN not in text:
+        text = text.rstrip("\n") + f"\n\n## `ehagym bench`\n\n{BEGIN}\n{END}\n"
+    head, rest = text.split(BEGIN, 1)
+    tail = rest.split(END, 1)[1] if END in rest else "\n"
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(f"{head}{BEGIN}\n{markdown(result)}\n{END}{tail}")
+    tmp.replace(path)
+
+
+# ---- command ---------------------------------------------------------------------------------
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``ehagym bench``."""
+    p.add_argument("--quick", action="store_true", help="shorter runs")
+    p.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
+    p.add_argument("--readme", type=Path, default=None,
+                   help="rewrite the bench section of this Markdown file (e.g. benchmarks/README.md)")
+    p.add_argument("--from-json", type=Path, default=None,
+                   help="do not measure: render --readme from a JSON file written by --out")
+    p.add_argument("--no-compile", action="store_true", help="skip the cold / warm start rows")
+    p.add_argument("--no-entry-points", action="store_true", help=f"skip the {ENTRY_POINT_GROUP} rows")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``ehagym bench``: print the JSON (and write ``--out``, ``--readme``)."""
+    if args.from_json is not None:
+        result = json.loads(args.from_json.read_text())
+    else:
+        result = main(args.quick, compile_times=not args.no_compile, entry_points=not args.no_entry_points)
+    text = json.dumps(result, indent=1)
+    if args.out is not None and args.from_json is None:
+        tmp = args.out.with_suffix(args.out.suffix + ".tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(args.out)
+    if args.readme is not None:
+        write_readme(args.readme, result)
+    print(text)
+    return 0
