@@ -95,4 +95,8 @@ def test_installed_wheel_runs_from_an_empty_folder(wheel, tmp_path):
     assert (work / "r" / "summary.json").is_file()
     helped = subprocess.run([sys.executable, "-m", "ehagym", "--help"], cwd=work, env=env,
                             capture_output=True, text=True, timeout=120)
-    assert helped.returncode == 0 and "reproduce" in helped.stdout and "bench" not in helped.stdout
+    assert helped.returncode == 0 and "reproduce" in helped.stdout and "bench" in helped.stdout
+    # the speed suite is a real subcommand of the installed package (its module ships in the wheel)
+    helped = subprocess.run([sys.executable, "-m", "ehagym", "bench", "--help"], cwd=work, env=env,
+                            capture_output=True, text=True, timeout=120)
+    assert helped.returncode == 0 and "--readme" in helped.stdout, helped.stderr[-2000:]
