@@ -27,7 +27,9 @@ clock (``time.perf_counter``). Rows (``result["rows"]``, each a dict with ``grou
     those packages itself (the controllers' rows come from ``agents`` this way).
 
 Every rate row has ``steps_per_s`` and ``sim_s_per_wall_s`` (simulated seconds, summed over envs,
-per wall second). ``result["done_when"]`` holds the three speed ratios of the targets.
+per wall second); single and vector rows add ``steps_per_cpu_s`` (per CPU second of this process,
+all threads), which tells how much of the machine the run got on a shared box.
+``result["done_when"]`` holds the three speed ratios of the targets.
 ``--readme PATH`` rewrites the part of ``PATH`` between ``<!-- bench:begin -->`` and
 ``<!-- bench:end -->`` with the tables of :func:`markdown`.
 """
@@ -81,18 +83,19 @@ def _peer() -> tuple[Any, float, str]:
     return env, float(ps.tau), solver
 
 
-def _time_single(env: Any, acts: np.ndarray) -> tuple[float, int]:
-    """Wall seconds of ``len(acts)`` steps of a single env (resets included) and the resets."""
+def _time_single(env: Any, acts: np.ndarray) -> tuple[float, float, int]:
+    """Wall and CPU seconds of ``len(acts)`` steps of a single env (resets included), and the resets."""
     env.reset(seed=0)
     resets = 0
     step, reset = env.step, env.reset
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for a in acts:
         out = step(a)
         if out[2] or out[3]:
             reset()
             resets += 1
-    return time.perf_counter() - t0, resets
+    return time.perf_counter() - t0, time.process_time() - c0, resets
 
 
 def single_rows(n_steps: int, repeats: int = REPEATS) -> list[dict[str, Any]]:
@@ -114,11 +117,13 @@ def single_rows(n_steps: int, repeats: int = REPEATS) -> list[dict[str, Any]]:
         acts[name] = rng.uniform(space.low, space.high, (n_steps,) + space.shape).astype(space.dtype)
         _time_single(env, acts[name][:200])  # warm-up: compile, caches
     runs: dict[str, list[float]] = {k: [] for k in envs}
+    cpu_runs: dict[str, list[float]] = {k: [] for k in envs}
     resets: dict[str, int] = dict.fromkeys(envs, 0)
     for _ in range(repeats):
         for name, env in envs.items():
-            wall, r = _time_single(env, acts[name])
+            wall, cpu, r = _time_single(env, acts[name])
             runs[name].append(n_steps / wall)
+            cpu_runs[name].append(n_steps / cpu)
             resets[name] += r
     peer_rate = statistics.median(runs["peer"])
     rows = []
@@ -132,6 +137,7 @@ def single_rows(n_steps: int, repeats: int = REPEATS) -> list[dict[str, Any]]:
             "steps_per_s": rate,
             "sim_s_per_wall_s": rate * dts[name],
             "runs_steps_per_s": runs[name],
+            "steps_per_cpu_s": statistics.median(cpu_runs[name]),
             "resets": resets[name],
             "n_steps": n_steps,
             "ratio_to_peer": rate / peer_rate,
@@ -154,8 +160,10 @@ def _actions(venv: Any, obs: np.ndarray, mode: str, rng: np.random.Generator) ->
 
 
 def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
-                kernel_too: bool = False) -> tuple[float, float, Any]:
+                kernel_too: bool = False) -> tuple[float, float, Any, float]:
     """Wall seconds of ``steps`` vector steps; with ``kernel_too`` also the plant kernel's alone.
+
+    Also returns the simulation and the CPU seconds of the vector steps (all threads).
 
     The kernel (``fast.arm_step_batch`` / ``eha_step_batch``, parallel, 2 threads) replays the
     states, voltages and loads the vector env integrated, in chunks of 10 steps interleaved with
@@ -175,7 +183,7 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
     rng = np.random.default_rng(1)
     st = sim.stepper
     kernel = fast.arm_step_batch if st.plant == "arm" else fast.eha_step_batch
-    wall = k_wall = 0.0
+    wall = k_wall = cpu = 0.0
     done = 0
     while done < steps:
         chunk = min(10, steps - done)
@@ -183,9 +191,11 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
         for _ in range(chunk):
             a = _actions(venv, obs, mode, rng)
             x = sim.x.copy() if kernel_too else None
+            c0 = time.process_time()
             t0 = time.perf_counter()
             obs, _, _, _, info = venv.step(a)
             wall += time.perf_counter() - t0
+            cpu += time.process_time() - c0
             if kernel_too:
                 u, load = info["u"], info["load_force"]
                 if st.plant == "eha":
@@ -199,7 +209,7 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
                 kernel(x, u, load, st._packed, st.dt, st.n_sub, st.tol, parallel=True)
             k_wall += time.perf_counter() - t0
     venv.close()
-    return wall, k_wall, sim
+    return wall, k_wall, sim, cpu
 
 
 def vector_rows(budget: int) -> list[dict[str, Any]]:
@@ -216,13 +226,14 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
                 steps = max(10, budget // n)
                 for threads in THREADS:
                     record = n == 256 and threads == 2
-                    wall, k_wall, sim = _vector_run(env_id, n, mode, threads, steps, record)
+                    wall, k_wall, sim, cpu = _vector_run(env_id, n, mode, threads, steps, record)
                     rate = n * steps / wall
                     rows.append({
                         "group": "vector", "name": f"{env_id} N={n} {mode} {threads} thread(s)",
                         "env": env_id, "n_envs": n, "actions": mode, "threads": threads,
                         "parallel": bool(sim.parallel and n >= fast.PARALLEL_MIN), "steps": steps,
                         "steps_per_s": rate, "sim_s_per_wall_s": rate * sim.dt,
+                        "steps_per_cpu_s": n * steps / cpu, "cpu_s_per_wall_s": cpu / wall,
                     })
                     if record:
                         k = n * steps / k_wall
@@ -359,12 +370,13 @@ def markdown(result: dict[str, Any]) -> str:
         lines.append(f"| {k} | {v['value']:.3g} | {v['target']:g} | {'yes' if v['held'] else 'no'} |")
     lines += ["", "**Single env** (`gym.make`, default wrappers, uniform random actions, median of "
               f"{REPEATS} runs interleaved with the peer)", "",
-              "| env | steps/s | simulated s / wall s | x peer | runs (steps/s) |", "|---|---|---|---|---|"]
+              "| env | steps/s | simulated s / wall s | x peer | runs (steps/s) | steps per CPU s |",
+              "|---|---|---|---|---|---|"]
     for r in rows:
         if r["group"] == "single":
             runs = " / ".join(_n(v) for v in r["runs_steps_per_s"])
             lines.append(f"| {r['name']} | {_n(r['steps_per_s'])} | {r['sim_s_per_wall_s']:.3g} | "
-                         f"{r['ratio_to_peer']:.2f} | {runs} |")
+                         f"{r['ratio_to_peer']:.2f} | {runs} | {_n(r.get('steps_per_cpu_s', 0.0))} |")
     peer = _find(rows, group="single", env=PEER_ID)
     peer_rate = peer["steps_per_s"] if peer else float("nan")
     lines += ["", "**Vector env** (`gym.make_vec`, vector entry point; env steps/s, wall clock)", "",
