@@ -156,6 +156,57 @@ def derivative(x: ArrayLike, u: ArrayLike, f_load: ArrayLike, params: Any) -> Ar
     return out
 
 
+# ---- steady state of a moving piston ----
+def flow_balanced_pressures(
+    force: Array, yd: Array, act: Any, n_iter: int = 40
+) -> tuple[Array, Array, Array]:
+    """Pressures and spool opening at which both chambers are steady while moving at ``yd``.
+
+    Solves ``p_a A_a - p_b A_b = force`` with ``Q_a = A_a y' + Q_leak`` and
+    ``Q_b = A_b y' + Q_leak`` from one spool opening (eq. (2)-(3) with ``dp/dt = 0``), by bisection
+    on ``p_a`` starting from the static solution (``p_a + p_b = p_s + p_r``); where no
+    such state exists inside ``[p_r, p_s]`` the static pressures are kept and ``x_v`` balances
+    the cap side only.
+    """
+    p_a0 = (force + act.A_b * (act.p_s + act.p_r)) / (act.A_a + act.A_b)
+    p_b0 = act.p_s + act.p_r - p_a0
+
+    def parts(p_a: Array) -> tuple[Array, Array, Array]:
+        p_b = (act.A_a * p_a - force) / act.A_b
+        leak = act.C_tl * (p_a - p_b)
+        dem_a = act.A_a * yd + leak
+        dem_b = act.A_b * yd + leak
+        return p_b, dem_a, dem_b
+
+    def spool(p_a: Array, dem_a: Array) -> Array:
+        drop = np.where(dem_a >= 0.0, act.p_s - p_a, p_a - act.p_r)
+        return dem_a / (act.K_q * regularized_sqrt(drop, act.dp_cr))
+
+    def resid(p_a: Array) -> Array:
+        p_b, dem_a, dem_b = parts(p_a)
+        q_b = valve_flows(spool(p_a, dem_a), p_a, p_b, act)[1]
+        return q_b - dem_b
+
+    lo = np.maximum((force + act.A_b * act.p_r) / act.A_a, act.p_r) + 1.0
+    hi = np.minimum((force + act.A_b * act.p_s) / act.A_a, act.p_s) - 1.0
+    ok = lo < hi
+    lo = np.where(ok, lo, p_a0)
+    hi = np.where(ok, hi, p_a0)
+    r_lo, r_hi = resid(lo), resid(hi)
+    ok &= np.sign(r_lo) * np.sign(r_hi) < 0.0
+    for _ in range(n_iter):
+        mid = 0.5 * (lo + hi)
+        r_mid = resid(mid)
+        left = np.sign(r_mid) == np.sign(r_lo)
+        lo = np.where(left, mid, lo)
+        r_lo = np.where(left, r_mid, r_lo)
+        hi = np.where(left, hi, mid)
+    p_a = np.where(ok, 0.5 * (lo + hi), p_a0)
+    p_b, dem_a, _ = parts(p_a)
+    p_b = np.where(ok, p_b, p_b0)
+    return p_a, p_b, spool(p_a, dem_a)
+
+
 # ---- two-link arm -------------------------------------------------------------------------
 def mount_terms(q: ArrayLike, m: Any) -> tuple[Array, Array, Array]:
     """``L(q)`` [m], ``dL/dq`` [m/rad] and ``d^2L/dq^2`` [m/rad^2] of a mount in one pass."""

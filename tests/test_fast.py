@@ -463,3 +463,19 @@ def test_arm_array_functions_match_oracle() -> None:
     _close(coupled.derivative(x, u, f, p), oracle.arm_plant_derivative(x, u, f, p), "coupled.derivative")
     for g, r in zip(coupled.cylinder_kinematics(x, p), oracle.cylinder_kinematics(x, p), strict=True):
         _close(g, r, "cylinder_kinematics")
+
+
+def test_flow_balance_matches_oracle() -> None:
+    """The compiled steady state of a moving piston (initial states) equals the numpy bisection."""
+    from ehagym.physics import coupled
+
+    rng = np.random.default_rng(33)
+    for p in _random_eha_params(rng, 4):
+        force = rng.uniform(-3000.0, 3000.0, 200)
+        yd = rng.uniform(-0.3, 0.3, 200)
+        with np.errstate(all="ignore"):
+            ref = oracle.flow_balanced_pressures(force, yd, p)
+        got = coupled._flow_balanced_pressures(force, yd, p)
+        for g, r in zip(got, ref, strict=True):
+            np.testing.assert_array_equal(g, r)
+        assert np.isfinite(got[0]).all()

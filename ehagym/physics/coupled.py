@@ -319,44 +319,13 @@ def _flow_balanced_pressures(
     ``Q_b = A_b y' + Q_leak`` from one spool opening (eq. (2)-(3) with ``dp/dt = 0``), by bisection
     on ``p_a`` starting from the static solution of :func:`eha.equilibrium_pressures`; where no
     such state exists inside ``[p_r, p_s]`` the static pressures are kept and ``x_v`` balances
-    the cap side only.
+    the cap side only (the compiled :func:`ehagym.physics.fast.flow_balance`, elementwise).
     """
-    p_a0, p_b0 = _eha.equilibrium_pressures(force, act)
-
-    def parts(p_a: Array) -> tuple[Array, Array, Array]:
-        p_b = (act.A_a * p_a - force) / act.A_b
-        leak = act.C_tl * (p_a - p_b)
-        dem_a = act.A_a * yd + leak
-        dem_b = act.A_b * yd + leak
-        return p_b, dem_a, dem_b
-
-    def spool(p_a: Array, dem_a: Array) -> Array:
-        drop = np.where(dem_a >= 0.0, act.p_s - p_a, p_a - act.p_r)
-        return dem_a / (act.K_q * _eha.regularized_sqrt(drop, act.dp_cr))
-
-    def resid(p_a: Array) -> Array:
-        p_b, dem_a, dem_b = parts(p_a)
-        q_b = _eha.valve_flows(spool(p_a, dem_a), p_a, p_b, act)[1]
-        return q_b - dem_b
-
-    lo = np.maximum((force + act.A_b * act.p_r) / act.A_a, act.p_r) + 1.0
-    hi = np.minimum((force + act.A_b * act.p_s) / act.A_a, act.p_s) - 1.0
-    ok = lo < hi
-    lo = np.where(ok, lo, p_a0)
-    hi = np.where(ok, hi, p_a0)
-    r_lo, r_hi = resid(lo), resid(hi)
-    ok &= np.sign(r_lo) * np.sign(r_hi) < 0.0
-    for _ in range(n_iter):
-        mid = 0.5 * (lo + hi)
-        r_mid = resid(mid)
-        left = np.sign(r_mid) == np.sign(r_lo)
-        lo = np.where(left, mid, lo)
-        r_lo = np.where(left, r_mid, r_lo)
-        hi = np.where(left, hi, mid)
-    p_a = np.where(ok, 0.5 * (lo + hi), p_a0)
-    p_b, dem_a, _ = parts(p_a)
-    p_b = np.where(ok, p_b, p_b0)
-    return p_a, p_b, spool(p_a, dem_a)
+    f, v = np.broadcast_arrays(np.asarray(force, dtype=float), np.asarray(yd, dtype=float))
+    shape = f.shape
+    flat = [np.ascontiguousarray(a).reshape(-1) for a in (f, v)]
+    pa, pb, xv = _fast.v_flow_balance(flat[0], flat[1], _eha.packed(act), int(n_iter))
+    return pa.reshape(shape), pb.reshape(shape), xv.reshape(shape)
 
 
 def equilibrium_state(

@@ -110,8 +110,9 @@ def valve_flows(x_v: ArrayLike, p_a: ArrayLike, p_b: ArrayLike, p: EHAParams) ->
 
 def chamber_volumes(y: ArrayLike, p: EHAParams) -> tuple[Array, Array]:
     """Chamber volumes ``V_0a + A_a y`` and ``V_0b - A_b y`` [m^3] (``y`` in m)."""
-    y = np.asarray(y, dtype=float)
-    return p.V_0a + p.A_a * y, p.V_0b - p.A_b * y
+    shape, (yf,) = _flat(y)
+    va, vb = fast.v_volumes(yf, packed(p))
+    return va.reshape(shape), vb.reshape(shape)
 
 
 def bulk_modulus(p_chamber: ArrayLike, p: EHAParams) -> Array:

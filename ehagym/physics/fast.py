@@ -239,6 +239,12 @@ def _beta(p: float, P: NDArray[np.float64], o: int) -> float:
 
 
 @_njit()
+def _volumes(y: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
+    """Chamber volumes ``(V_0a + A_a y, V_0b - A_b y)`` [m^3] at piston position ``y`` [m]."""
+    return P[o + I_V0A] + P[o + I_AA] * y, P[o + I_V0B] - P[o + I_AB] * y
+
+
+@_njit()
 def _spool(x_v: float, u: float, P: NDArray[np.float64], o: int) -> float:
     """Spool dynamics, eq. (5), ``dx_v/dt`` [m/s], with input and travel saturation."""
     x_vmax = P[o + I_XVMAX]
@@ -265,8 +271,7 @@ def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P:
     f_cyl = _cyl(p_a, p_b, ydot, P, o)
     q_a, q_b = _valve(x_v, p_a, p_b, P, o)
     # chamber continuity, eq. (3), with the cavitation floor of the bulk modulus
-    v_a = P[o + I_V0A] + a_a * y
-    v_b = P[o + I_V0B] - a_b * y
+    v_a, v_b = _volumes(y, P, o)
     q_leak = P[o + I_CTL] * (p_a - p_b)
     dp_a = _beta(p_a, P, o) / v_a * (q_a - a_a * ydot - q_leak)
     dp_b = _beta(p_b, P, o) / v_b * (a_b * ydot + q_leak - q_b)
@@ -384,8 +389,7 @@ def _hyd_jac(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float
         dqb_dpb = -kq * xc * _rsqrt_d(p_s - p_b, dp_cr)
         dqa_dxv = kq * _rsqrt(p_a - p_r, dp_cr) if inside else 0.0
         dqb_dxv = kq * _rsqrt(p_s - p_b, dp_cr) if inside else 0.0
-    v_a = P[o + I_V0A] + a_a * y
-    v_b = P[o + I_V0B] - a_b * y
+    v_a, v_b = _volumes(y, P, o)
     beta = P[o + I_BETA]
     p_vap = P[o + I_PVAP]
     span = P[o + I_PCAV] - p_vap
@@ -1179,6 +1183,17 @@ def v_valve(x_v: NDArray[np.float64], p_a: NDArray[np.float64], p_b: NDArray[np.
 
 
 @_njit()
+def v_volumes(y: NDArray[np.float64],
+              P: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_volumes` elementwise."""
+    va = np.empty(y.shape[0])
+    vb = np.empty(y.shape[0])
+    for i in range(y.shape[0]):
+        va[i], vb[i] = _volumes(y[i], P, 0)
+    return va, vb
+
+
+@_njit()
 def v_beta(p: NDArray[np.float64], P: NDArray[np.float64]) -> NDArray[np.float64]:
     """:func:`_beta` elementwise."""
     out = np.empty(p.shape[0])
@@ -1332,3 +1347,87 @@ def v_tip_jac(q1: NDArray[np.float64], q2: NDArray[np.float64],
     for i in range(n):
         out[i, 0, 0], out[i, 0, 1], out[i, 1, 0], out[i, 1, 1] = _tip_jac(q1[i], q2[i], P)
     return out
+
+
+# ---- steady state: the flow-balanced chamber pressures of a moving piston ---------------------------
+@_njit()
+def _sgn(x: float) -> float:
+    """``numpy.sign`` of a float (NaN stays NaN)."""
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return x  # 0.0, -0.0 or NaN
+
+
+@_njit()
+def _fb_parts(p_a: float, force: float, yd: float, P: NDArray[np.float64]) -> tuple[float, float, float]:
+    """``p_b`` from the force balance and the two chambers' flow demands ``A y' + Q_leak``."""
+    p_b = (P[I_AA] * p_a - force) / P[I_AB]
+    leak = P[I_CTL] * (p_a - p_b)
+    return p_b, P[I_AA] * yd + leak, P[I_AB] * yd + leak
+
+
+@_njit()
+def _fb_spool(p_a: float, dem_a: float, P: NDArray[np.float64]) -> float:
+    """Spool opening whose cap-side metering flow equals the demand ``dem_a``."""
+    drop = P[I_PS] - p_a if dem_a >= 0.0 else p_a - P[I_PR]
+    return dem_a / (P[I_KQ] * _rsqrt(drop, P[I_DPCR]))
+
+
+@_njit()
+def _fb_resid(p_a: float, force: float, yd: float, P: NDArray[np.float64]) -> float:
+    p_b, dem_a, dem_b = _fb_parts(p_a, force, yd, P)
+    return _valve(_fb_spool(p_a, dem_a, P), p_a, p_b, P, 0)[1] - dem_b
+
+
+@_njit()
+def flow_balance(force: float, yd: float, P: NDArray[np.float64], n_iter: int) -> tuple[float, float, float]:
+    """Pressures and spool ``(p_a, p_b, x_v)`` at which both chambers are steady while moving at ``yd``.
+
+    Solves ``p_a A_a - p_b A_b = force`` [N] with ``Q_a = A_a y' + Q_leak`` and ``Q_b = A_b y' +
+    Q_leak`` from one spool opening (eq. (2)-(3) with ``dp/dt = 0``) by ``n_iter`` bisections on
+    ``p_a``, starting from the static solution (leakage balanced by the metering edges,
+    ``p_a + p_b = p_s + p_r``); where no such state exists inside ``[p_r, p_s]`` the static
+    pressures are kept and ``x_v`` balances the cap side only.
+    """
+    a_a, a_b, p_s, p_r = P[I_AA], P[I_AB], P[I_PS], P[I_PR]
+    p_a0 = (force + a_b * (p_s + p_r)) / (a_a + a_b)
+    p_b0 = p_s + p_r - p_a0
+    lo_f = (force + a_b * p_r) / a_a
+    hi_f = (force + a_b * p_s) / a_a
+    lo = (lo_f if (lo_f >= p_r or lo_f != lo_f) else p_r) + 1.0
+    hi = (hi_f if (hi_f <= p_s or hi_f != hi_f) else p_s) - 1.0
+    ok = lo < hi
+    if not ok:
+        lo = p_a0
+        hi = p_a0
+    r_lo = _fb_resid(lo, force, yd, P)
+    r_hi = _fb_resid(hi, force, yd, P)
+    ok = ok and _sgn(r_lo) * _sgn(r_hi) < 0.0
+    for _ in range(n_iter):
+        mid = 0.5 * (lo + hi)
+        r_mid = _fb_resid(mid, force, yd, P)
+        if _sgn(r_mid) == _sgn(r_lo):
+            lo = mid
+            r_lo = r_mid
+        else:
+            hi = mid
+    p_a = 0.5 * (lo + hi) if ok else p_a0
+    p_b, dem_a, _ = _fb_parts(p_a, force, yd, P)
+    if not ok:
+        p_b = p_b0
+    return p_a, p_b, _fb_spool(p_a, dem_a, P)
+
+
+@_njit()
+def v_flow_balance(force: NDArray[np.float64], yd: NDArray[np.float64], P: NDArray[np.float64],
+                   n_iter: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`flow_balance` elementwise."""
+    n = force.shape[0]
+    pa = np.empty(n)
+    pb = np.empty(n)
+    xv = np.empty(n)
+    for i in range(n):
+        pa[i], pb[i], xv[i] = flow_balance(force[i], yd[i], P, n_iter)
+    return pa, pb, xv
