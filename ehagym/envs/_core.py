@@ -236,6 +236,7 @@ class BatchSim:
         self._all = np.arange(n, dtype=np.int64)
         self._no_skip = np.zeros(n, dtype=bool)
         self._no_noise = np.zeros((n, 2 * na))
+        self._scratch: dict[int, tuple[Array, Array]] = {}  # per batch size: voltages held, refill flags
         self._plant_id = kern.EHA if model.plant == "eha" else kern.ARM
         self._mounts = sensors_mod.mount_table(model.mounts)
         self._lo = np.ascontiguousarray(lo, dtype=float)
@@ -388,8 +389,8 @@ class BatchSim:
         n = len(envs)
         sens = self.sensors
         noise = sens.draw_noise(envs) if sens.config.pressure_noise else self._no_noise
+        # what the info dict and the return values expose is fresh every call; the scratch is reused
         x_out = np.empty((n, self.model.n_state))
-        u_buf = np.empty((n, na))
         obs = np.empty((n, na * layout.N_FIELDS), dtype=np.float32)
         n_clip = np.empty(n, dtype=np.int64)
         vals = np.empty((kern.N_VALS, n, na))
@@ -397,7 +398,10 @@ class BatchSim:
         rew = np.zeros((kern.N_REW, n))
         load = np.empty((n, self.model.n_load))
         ref = np.empty((n, 5, na))
-        refill = np.zeros(n, dtype=np.int64)
+        scratch = self._scratch.get(n)
+        if scratch is None:
+            scratch = self._scratch[n] = (np.empty((n, na)), np.zeros(n, dtype=np.int64))
+        u_buf, refill = scratch
         P = self.stepper._packed
         if P is None:  # observing before the first step: no physics runs, any array of the type does
             P = np.zeros((1, 1))
@@ -411,7 +415,7 @@ class BatchSim:
             self._y_prev, self._ydot_prev, sens._phase, sens._y_prev, sens._v, noise, x_out, u_buf, obs,
             n_clip, vals, flags, rew, load, ref, refill,
         )
-        if mode == kern.STEP and refill.any():
+        if mode == kern.STEP and (refill[0] if n == 1 else refill.any()):
             for r in np.flatnonzero(refill):
                 i = int(envs[r])
                 if refill[r] & 1:
