@@ -158,19 +158,6 @@ class EHAModel(PlantModel):
         p_a, p_b, x_v = _coupled._flow_balanced_pressures(np.array(hyd), np.array(yd0), p)
         return np.array([y0, yd0, float(p_a), float(p_b), float(x_v)])
 
-    def outputs(self, x: Array) -> dict[str, Array]:  # noqa: D102
-        return {
-            "y": x[:, 0:1],
-            "ydot": x[:, 1:2],
-            "p_a": x[:, 2:3],
-            "p_b": x[:, 3:4],
-            "x_v": x[:, 4:5],
-            "q": None,
-        }
-
-    def outputs1(self, x: list[float]) -> tuple[Any, ...]:  # noqa: D102
-        return [x[0]], [x[1]], [x[2]], [x[3]], [x[4]], None
-
 
 def _build(spec: EHASpec) -> EHAModel:
     nominal = spec.plant.params
@@ -197,11 +184,10 @@ class EHAEnv(HydraulicEnv):
     ``y_d = 29 sin(1.4 pi t) mm``). The plant is :func:`ehagym.physics.eha.derivative` (Table I
     parameters, ``docs/physics.md``), with the valve command and the load held over each control
     period (the load sampled at mid-period) and advanced by error-controlled sub-steps
-    (``integrator="adaptive"``: Dormand-Prince 5(4) :func:`ehagym.physics.integrate.dopri_hold` on
-    the numpy path, RODAS4 on the compiled path, both within 1 um / 0.1 bar of Radau) or by fixed
-    RK4 sub-steps of at most ``substep`` (``integrator="rk4"``, default
-    :data:`ehagym.physics.integrate.DEFAULT_SUBSTEP` = 20 us; accurate in smooth tracking only).
-    ``backend="auto"`` uses the numba kernels of :mod:`ehagym.physics.fast` when available.
+    (``integrator="adaptive"``: RODAS4, within 1 um / 0.1 bar of Radau) or by fixed RK4 sub-steps
+    of at most ``substep`` (``integrator="rk4"``, default
+    :data:`ehagym.physics.integrate.DEFAULT_SUBSTEP` = 20 us; accurate in smooth tracking only),
+    both the compiled kernels of :mod:`ehagym.physics.fast`.
 
     ## Action Space
 
@@ -304,7 +290,8 @@ class EHAEnv(HydraulicEnv):
     | `episode_length`      | float           | 10.0          | episode length (s)                  |
     | `substep`             | float or None   | None (20 us)  | largest RK4 sub-step (s)            |
     | `integrator`          | str             | `"adaptive"`  | `adaptive` or `rk4`                 |
-    | `backend`             | str             | `"auto"`      | `auto`, `numpy` or `numba`          |
+    | `backend`             | str             | `"auto"`      | `auto` or `numba` (the same kernels) |
+    | `threads`             | int or None     | None          | vector env's step threads (None: all) |
     | `start`               | str             | `"reference"` | `reference` or `rest`               |
     | `k_c1`                | float           | 1e-3          | position-error barrier (m)          |
     | `x3bar_margin`        | float           | 1e5           | margin inside Remark 4 (Pa)         |
