@@ -4,7 +4,7 @@ Usage: ``python benchmarks/robust_study.py [figure|seeds|barrier|qlf ...]``; wri
 ``benchmarks/results/robust_<part>.json`` (atomically) and prints markdown tables.
 
 ``blf_dsc`` runs here with ``anti_windup: false`` (the base of the ablations; the anti-windup has
-its own row and its own test).
+its own row and its own test), except in ``seeds``, which runs the default law.
 
 * ``figure``: seed 1092 of the committed randomized benchmark (``ehagym/HydraulicArm-v0``,
   ``randomize=True``, 3 s), upper arm, ``blf_dsc_plain`` against ``blf_dsc`` over the first 0.3 s:
@@ -46,6 +46,8 @@ BLF_ROWS = {
     "past_barrier: floor (k3 feedback at the floor past the barrier)": {"past_barrier": "floor"},
     "anti_windup on": {"anti_windup": True, "anti_windup_on": "all"},
     "spool rate bound on (rate_closed, 2 %)": {"beta3_bound": "rate_closed", "beta3_margin": 0.02},
+    "g3 floor 1 bar (the arm's sqrt_floor)": {"sqrt_floor": 1e5},
+    "k1 feedback past the z1 barrier (past_barrier_z1: feedback)": {"past_barrier_z1": "feedback"},
 }
 BLF_ROWS = {k: {**_BASE, **v} for k, v in BLF_ROWS.items()}
 
@@ -133,7 +135,7 @@ def part_seeds() -> dict:
     for s in TEN:
         cells = []
         for n in names:
-            _, _, rows, end = _arm_run(n, s, 3.0)
+            _, _, rows, end = _arm_run(n, s, 3.0, config={} if n == "blf_dsc" else None)
             w = np.array([r[1] for r in rows[500:]])
             emax = float(np.abs(w).max() * 1e3) if len(w) else float("nan")
             res[f"{s}/{n}"] = {"end": end, "e_max_window_mm": emax}
@@ -184,7 +186,8 @@ def part_qlf() -> dict:
         "tanh k = 1000 1/m (printed)": {"tanh_k": 1000.0},
         "gains k1..k4 = 5000, 500, 10, 1 (printed)": {"k1": 5000.0, "k2": 500.0, "k3": 10.0, "k4": 1.0},
         "theta_init: config": {"theta_init": "config"},
-        "anti_windup on": {"anti_windup": True},
+        "anti_windup off": {"anti_windup": False},
+        "g3 floor 1 bar (the arm's sqrt_floor)": {"sqrt_floor": 1e5},
     }
     res = {}
     print("| undone alone | plant | e_max (mm) | sigma_e (mm) | mu_e (mm) | x3bar max (bar) "
