@@ -154,10 +154,16 @@ def test_tuning_seeds_are_disjoint_from_evaluation_seeds():
     train = tune.training_plants(n_random=8, episode_length=2.0)
     held = tune.heldout_plants(32, 3.0)
     seeds = [p.seed for p in train] + [p.seed for p in held]
-    assert len(set(seeds)) == len(seeds) == 44
+    assert len(set(seeds)) == len(seeds) == 45
+    assert [p.name for p in train[:5]] == ["nominal", "heavy", "low_Kq", "stiff", "stiff_low_Kq"]
     tune.check_seeds_disjoint(seeds)
     with pytest.raises(ValueError, match="overlap the evaluation seeds of 'randomized_benchmark'"):
         tune.check_seeds_disjoint([*seeds, 1042])
+    with pytest.raises(ValueError, match="overlap the evaluation seeds of 'judging_round'"):
+        tune.check_seeds_disjoint([*seeds, 6000])
+    with pytest.raises(ValueError, match="overlap the evaluation seeds of 'judging_round'"):
+        tune.check_seeds_disjoint([6199])
+    tune.check_seeds_disjoint([6200])
     with pytest.raises(ValueError, match="overlap"):
         tune.check_seeds_disjoint(seeds, {"a_new_benchmark": range(100_000, 100_010)})
 
@@ -245,6 +251,41 @@ def test_resume_accepts_a_study_made_before_a_settings_field_existed(tmp_path):
     tune._open_study(tmp_path / "pi.journal", "pi-ideal", meta, resume=True)
     import dataclasses
 
-    other = tune._meta("pi", "ideal", 0, dataclasses.replace(SETTINGS, warm_start=True), box, {})
+    other = tune._meta("pi", "ideal", 0, dataclasses.replace(SETTINGS, warm_start=False), box, {})
     with pytest.raises(ValueError, match="other settings"):
         tune._open_study(tmp_path / "pi.journal", "pi-ideal", other, resume=True)
+
+
+def test_the_default_config_is_always_re_scored(tmp_path):
+    import dataclasses
+
+    st = dataclasses.replace(SETTINGS, top_k=1)
+    rec = tune.run_study("pi", "ideal", 4, 0, tmp_path, settings=st, progress=False)
+    trials = tune.study_trials(tmp_path, "pi", "ideal")
+    best = min(trials, key=lambda j: (trials[j][1], j))
+    slots = [r["slot"] for r in rec["rescore"]]
+    assert slots == ([0] if best == 0 else [best, 0])
+    assert [r["default"] for r in rec["rescore"]] == [r["slot"] == 0 for r in rec["rescore"]]
+    assert rec["default"]["params"] == {"k_p": 100.0, "k_i": 15.0}
+    assert rec["best_value"] <= rec["default"]["rescore_value"]
+    assert rec["winner_is_default"] == (rec["best_slot"] == 0)
+    assert rec["sampler"]["slot_0"] == "default config"
+
+
+def test_cmaes_study_starts_at_the_default_and_is_reproducible(tmp_path, reference):
+    pytest.importorskip("cmaes")
+    import dataclasses
+
+    st = dataclasses.replace(SETTINGS, sampler="cmaes")
+    rec = tune.run_study("pi", "ideal", 6, 0, tmp_path / "a", settings=st, progress=False)
+    tune.run_study("pi", "ideal", 6, 0, tmp_path / "b", settings=st, progress=False)
+    a = tune.study_trials(tmp_path / "a", "pi", "ideal")
+    assert a == tune.study_trials(tmp_path / "b", "pi", "ideal")
+    assert a[0][0] == {"k_p": 100.0, "k_i": 15.0}
+    assert rec["sampler"]["name"] == "CmaEsSampler"
+    assert len({tuple(sorted(v[0].items())) for v in a.values()}) == 6  # six distinct points
+    assert [a[j] for j in range(4)] != [reference[j] for j in range(4)]  # not the TPE study
+    with pytest.raises(ValueError, match="tune.sampler must be one of"):
+        tune.TuneSettings(sampler="random")
+    with pytest.raises(ValueError, match="needs tune.warm_start=true"):
+        tune.TuneSettings(sampler="cmaes", warm_start=False)
