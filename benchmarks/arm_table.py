@@ -19,7 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-from tune_arm import env_kw, rollout  # noqa: E402
+from arm_rollout import env_kw, rollout  # noqa: E402
 
 NAMES = ["pi", "pi_tuned", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper", "qlf_dob_paper",
          "blf_dsc_bench"]

@@ -14,7 +14,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-from tune_arm import rollout  # noqa: E402
+from arm_rollout import rollout  # noqa: E402
 
 NAMES = ["pi", "qlf_dob", "qlf_dob_matched", "blf_dsc"]
 ENVS = ["ehagym/EHA-v0", "ehagym/HydraulicArm-v0"]

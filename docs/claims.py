@@ -1,8 +1,9 @@
 """Write the README's results tables and comparative sentences from the committed results JSON.
 
 ``python docs/claims.py`` rewrites every block between ``<!-- claims:NAME -->`` and
-``<!-- /claims:NAME -->`` in ``README.md``; ``--check`` writes nothing and exits 1 when the
-README differs from what the data gives (``tests/test_claims.py`` runs it). A sentence that
+``<!-- /claims:NAME -->`` in ``README.md`` and in the documents of :data:`DOCS`
+(``docs/controllers.md``); ``--check`` writes nothing and exits 1 when a document differs from
+what the data gives (``tests/test_claims.py`` runs it). A sentence that
 compares controllers is therefore never typed by hand: it is computed here, and it changes (or
 the test fails) when the data does.
 
@@ -12,7 +13,9 @@ Sources (committed):
   encoder);
 * ``docs/results/<benchmark>/summary.json``: ``ehagym evaluate`` runs of the randomized
   benchmarks listed in :data:`RANDOMIZED` (paired per seed);
-* ``models/benchmark/paired.json``: the residual-RL benchmark.
+* ``models/benchmark/paired.json``: the residual-RL benchmark;
+* ``configs/controllers/tuned/<setting>/<controller>.study.json`` (promoted) and
+  ``benchmarks/results/tuning/<setting>/<controller>.study.json`` (kept as data): ``ehagym tune``.
 
 Rules of the wording: a difference is called *lower* / *higher* with its relative size; on
 paired episodes it is called significant only when the 95 % bootstrap CI of the mean paired
@@ -32,6 +35,8 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+#: other documents with generated blocks: path -> the blocks they hold
+DOCS: dict[Path, tuple[str, ...]] = {ROOT / "docs" / "controllers.md": ("tuning",)}
 TABLE2 = ROOT / "docs" / "results" / "table2.json"
 RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "paired_pi_120k.json"))
 #: randomized benchmarks of the README: block name -> summary.json folder
@@ -57,12 +62,23 @@ NAMES = {
 }
 DESCR = {
     "pi": "(k_p = 100, k_i = 15)",
-    "pi_tuned": "(the same tuning protocol as the other laws)",
-    "qlf_dob": "(eq. (23), tuned)",
+    "pi_tuned": "(faster PI gains)",
+    "qlf_dob": "(eq. (23), default gains)",
     "qlf_dob_matched": "(BLF-DSC's poles)",
-    "blf_dsc": "(proposed, tuned)",
+    "blf_dsc": "(proposed, default gains)",
     "blf_dsc_paper": "(printed gains)",
 }
+#: description of a row whose config is an `ehagym tune` study's winner
+DESCR_TUNED = {"pi_tuned": "(PI, `ehagym tune`)", "qlf_dob": "(eq. (23), `ehagym tune`)",
+               "blf_dsc": "(proposed, `ehagym tune`)"}
+
+
+def _descr(t2: dict[str, Any], setting: str, name: str) -> str:
+    """Row description: from the config source in ``table2.json["configs"]``."""
+    src = (t2.get("configs") or {}).get(setting, {}).get(name, "")
+    if src.startswith("controllers/tuned/") and name in DESCR_TUNED:
+        return DESCR_TUNED[name]
+    return DESCR.get(name, "")
 PAPER_COL = {"pi": "PI", "qlf_dob": "QLFDOB", "blf_dsc": "Proposed"}
 
 
@@ -110,7 +126,7 @@ def reproduction(t2: dict[str, Any]) -> str:
         "|---|---|---|---|---|",
     ]
     for name, row in ideal.items():
-        label = f"`{name}` {DESCR.get(name, '')}".rstrip()
+        label = f"`{name}` {_descr(t2, 'ideal', name)}".rstrip()
         fail = row[ARMS[0]].get("failed")
         pcol = PAPER_COL.get(name)
         ptxt = ""
@@ -284,6 +300,82 @@ def rl(files: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+# ---- tuning studies (ehagym tune, study.json) ------------------------------------------------------
+
+#: settings of the tuning studies, in table order
+TUNE_SETTINGS = ("bench", "encoder8bit", "ideal")
+TUNE_CONTROLLERS = ("pi", "qlf_dob", "blf_dsc")
+TUNED = ROOT / "configs" / "controllers" / "tuned"
+TUNING_DATA = ROOT / "benchmarks" / "results" / "tuning"
+
+
+def tuning_studies() -> list[dict[str, Any]]:
+    """Every committed study: promoted ones (``controllers/tuned``) and those kept as data."""
+    out = []
+    for setting in TUNE_SETTINGS:
+        for name in TUNE_CONTROLLERS:
+            for folder, promoted in ((TUNED / setting, True), (TUNING_DATA / setting, False)):
+                f = folder / f"{name}.study.json"
+                if f.is_file():
+                    rec = json.loads(f.read_text(encoding="utf-8"))
+                    rec["_promoted"] = promoted
+                    rec["_path"] = f.relative_to(ROOT).as_posix()
+                    out.append(rec)
+    return out
+
+
+def _fails(plants: list[str]) -> str:
+    return f", fails {len(plants)}" if plants else ""
+
+
+def tuning(studies: list[dict[str, Any]]) -> str:
+    """Table of the studies (winner beside the default config) and the held-out ranking per setting."""
+    if not studies:
+        return "No tuning study is committed."
+    lines = [
+        "| setting | controller | trials | sampler | J_train: winner (default) | J_held: winner (default) "
+        "| unexplained edge hits | in `configs/controllers/tuned` | wall time |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    n_held = 0
+    for r in studies:
+        d = r.get("default") or {}
+        n_held = len(r.get("heldout_seeds", []))
+        win = next(x for x in r["rescore"] if x["slot"] == r["best_slot"])
+        edges = ", ".join(f"`{e['param']}` {e['edge']}" for e in r["edge_hits"]) or "none"
+        lines.append(
+            f"| {r['setting']} | `{r['controller']}` | {r['n_trials']} | {r['sampler']['name']} | "
+            f"{_f(r['best_train_value'])} ({_f(d.get('train_value'))}) | "
+            f"{_f(r['best_value'])}{_fails(win['failed_plants'])} "
+            f"({_f(d.get('rescore_value'))}{_fails(d.get('failed_plants', []))}) | {edges} | "
+            f"{'yes' if r['_promoted'] else 'no'} | {r['wall_time_s'] / 60:.0f} min |"
+        )
+    lines += ["", f"J: the tuning objective (`docs/evaluation.md`, lower is better) on the training plants "
+              f"and on the {n_held} held-out plants; winner: the best held-out re-score of the 5 best "
+              "trials and the default config."]
+    for setting in TUNE_SETTINGS:
+        rows = [r for r in studies if r["setting"] == setting]
+        if len(rows) < 2:
+            continue
+        objectives = {json.dumps(r["objective"]["settings"], sort_keys=True) for r in rows}
+        if len({r["n_trials"] for r in rows}) != 1 or len(objectives) != 1:
+            lines.append(f"* **{setting}**: the studies differ in budget or objective; no ranking.")
+            continue
+        rows.sort(key=lambda r: r["best_value"])
+        best = rows[0]
+        rest = "; ".join(
+            f"{NAMES[r['controller']]} {_f(r['best_value'])} ({_rel(best['best_value'], r['best_value'])} "
+            f"for {NAMES[best['controller']]})" for r in rows[1:])
+        gain = [f"{NAMES[r['controller']]} {_rel(r['best_value'], r['default']['rescore_value'])}"
+                for r in rows if r.get("default")]
+        lines.append(
+            f"* **{setting}** ({rows[0]['n_trials']} trials each): lowest held-out J "
+            f"{NAMES[best['controller']]} {_f(best['best_value'])}; {rest}. Tuned against default config, "
+            f"held-out J: {', '.join(gain)}."
+        )
+    return "\n".join(lines)
+
+
 # ---- the README ---------------------------------------------------------------------------------
 
 
@@ -294,14 +386,15 @@ def blocks() -> dict[str, Callable[[], str]]:
         "reproduction": lambda: reproduction(t2),
         "verdicts": lambda: verdicts(t2),
         "rl": lambda: rl([json.loads(p.read_text(encoding="utf-8")) for p in RL_PAIRED]),
+        "tuning": lambda: tuning(tuning_studies()),
     }
     for name in RANDOMIZED:
         out[name] = lambda name=name: randomized(name)
     return out
 
 
-def render(text: str) -> str:
-    """Return ``text`` with every generated block rewritten.
+def render(text: str, names: tuple[str, ...] | None = None) -> str:
+    """Return ``text`` with every generated block (or the blocks ``names``) rewritten.
 
     Raises
     ------
@@ -310,6 +403,8 @@ def render(text: str) -> str:
     """
     gen = blocks()
     for name, fn in gen.items():
+        if names is not None and name not in names:
+            continue
         pat = re.compile(rf"(<!-- claims:{name} -->\n)(.*?)(<!-- /claims:{name} -->)", re.S)
         if not pat.search(text):
             raise ValueError(f"README has no block <!-- claims:{name} --> ... <!-- /claims:{name} -->")
@@ -319,26 +414,34 @@ def render(text: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Rewrite (or with ``--check`` verify) the generated blocks of a README."""
+    """Rewrite (or with ``--check`` verify) the generated blocks of the README and of :data:`DOCS`."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--check", action="store_true", help="write nothing; exit 1 if the README differs")
-    p.add_argument("--readme", type=Path, default=README)
+    p.add_argument("--check", action="store_true", help="write nothing; exit 1 if a document differs")
+    p.add_argument("--readme", type=Path, default=None, help="only this README (every README block)")
+    p.add_argument("--doc", type=Path, default=None,
+                   help="only this copy of docs/controllers.md (its blocks, see DOCS)")
     args = p.parse_args(argv)
-    old = args.readme.read_text(encoding="utf-8")
-    new = render(old)
-    if args.check:
-        if new != old:
-            import difflib
+    if args.readme is not None:
+        files: list[tuple[Path, tuple[str, ...] | None]] = [(args.readme, None)]
+    elif args.doc is not None:
+        files = [(args.doc, next(iter(DOCS.values())))]
+    else:
+        files = [(README, None), *DOCS.items()]
+    rc = 0
+    for path, names in files:
+        old = path.read_text(encoding="utf-8")
+        new = render(old, names)
+        if args.check:
+            if new != old:
+                import difflib
 
-            sys.stdout.writelines(
-                difflib.unified_diff(
-                    old.splitlines(True), new.splitlines(True), "README (committed)", "README (from the data)"
-                )
-            )
-            return 1
-        return 0
-    args.readme.write_text(new, encoding="utf-8")
-    return 0
+                sys.stdout.writelines(difflib.unified_diff(
+                    old.splitlines(True), new.splitlines(True), f"{path.name} (committed)",
+                    f"{path.name} (from the data)"))
+                rc = 1
+        else:
+            path.write_text(new, encoding="utf-8")
+    return rc
 
 
 if __name__ == "__main__":

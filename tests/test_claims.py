@@ -39,3 +39,26 @@ def test_the_contradicted_sentences_are_gone():
     for sentence in ("QLF-DOB's e_max is even slightly lower", "BLF-DSC does win on randomized plants",
                      "every working controller\nneeds the same", "every working controller needs the same"):
         assert sentence not in text
+
+
+def test_docs_controllers_tuning_block_is_generated(tmp_path):
+    doc = ROOT / "docs" / "controllers.md"
+    res = subprocess.run([sys.executable, str(CLAIMS), "--check", "--doc", str(doc)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, "run `python docs/claims.py`\n" + res.stdout[-4000:] + res.stderr[-2000:]
+    text = doc.read_text(encoding="utf-8")
+    block = re.search(r"<!-- claims:tuning -->\n(.*?)<!-- /claims:tuning -->", text, re.S)
+    assert block and block.group(1).strip(), "docs/controllers.md has no generated tuning block"
+    edited = tmp_path / "controllers.md"
+    edited.write_text(text.replace(block.group(1), block.group(1) + "BLF-DSC wins.\n"), encoding="utf-8")
+    res = subprocess.run([sys.executable, str(CLAIMS), "--check", "--doc", str(edited)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1
+
+
+def test_the_random_search_scripts_and_their_citations_are_gone():
+    for f in ("tune_arm.py", "tune_controllers.py"):
+        assert not (ROOT / "benchmarks" / f).exists()
+    for doc in ("README.md", "docs/controllers.md", "docs/evaluation.md"):
+        text = (ROOT / doc).read_text(encoding="utf-8")
+        assert "tune_arm" not in text and "tune_controllers" not in text, doc
