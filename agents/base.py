@@ -277,7 +277,7 @@ REGISTRY: dict[str, RegistryEntry] = {
     "pi": RegistryEntry("agents.pi", "PIController", "PIConfig", "pi.yaml",
                         "the paper's PI, k_p = 100, k_i = 15 (SI)"),
     "pi_tuned": RegistryEntry("agents.pi", "PIController", "PIConfig", "pi_tuned.yaml",
-                              "PI through the same tuning protocol as the others"),
+                              "PI with faster gains than the paper's"),
     "qlf_dob": RegistryEntry("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_tuned.yaml",
                              "QLF-DOB baseline, eq. (23), tuned"),
     "qlf_dob_plain": RegistryEntry("agents.qlf_dob", "QLFDOBController", "QLFDOBConfig", "qlf_dob_plain.yaml",

@@ -1,5 +1,5 @@
-"""Paper scenario on ``ehagym/HydraulicArm-v0`` (nominal, 3 s, metrics after 0.5 s), and the ablations
-of the arm's model mass and of the chatter terms of the arm tuning score (docs/controllers.md).
+"""Paper scenario on ``ehagym/HydraulicArm-v0`` (nominal, 3 s, metrics after 0.5 s), and the ablation
+of the arm's model mass with the default gains kept (docs/controllers.md).
 
 TV(u) is the total variation of the valve command per second, ``sum |u_k - u_{k-1}| / T`` [V/s];
 x3bar extremes and the saturation share are over the whole episode. ``blf_dsc_bench`` runs with
@@ -40,23 +40,10 @@ def _paper_mass(cfg_name: str) -> dict:
     return {"per_actuator": per}
 
 
-def _tuned(path: str) -> dict | None:
-    f = ROOT / "results" / path
-    return json.loads(f.read_text())["best_config"] if f.exists() else None
-
-
 def ablations() -> list[tuple[str, str, dict | None]]:
     """(row label, controller, config) of the ablation rows."""
-    rows = []
-    for n in ("blf_dsc", "qlf_dob"):
-        rows.append((f"{n}, m_model = m_1f / m_2f (undone alone, gains kept)", n, _paper_mass(n)))
-        cfg = _tuned(f"tuning_arm_{n}_paper_mass.json")
-        if cfg is not None:
-            rows.append((f"{n}, m_model = m_1f / m_2f, retuned (same J)", n, cfg))
-        cfg = _tuned(f"tuning_arm_{n}_plain_score.json")
-        if cfg is not None:
-            rows.append((f"{n}, J without TV / saturation / bound terms, retuned", n, cfg))
-    return rows
+    return [(f"{n}, m_model = m_1f / m_2f (undone alone, gains kept)", n, _paper_mass(n))
+            for n in ("blf_dsc", "qlf_dob")]
 
 
 def row(label: str, m: dict) -> list[str]:

@@ -1,8 +1,9 @@
 # BLF-DSC for the bench sensors (8-bit joint encoder, velocity by filtered differentiation):
-# blf_dsc_tuned.yaml's structure with the position barrier widened to k_c1 = 3 mm, gains from the
-# chatter-penalized protocol of benchmarks/tune_arm.py run on EHA-v0 with sensors="encoder8bit"
-# (EHAGYM_TUNE_ENV=ehagym/EHA-v0; results in benchmarks/results/tuning_eha_blf_dsc_bench.json).
-# The earlier hand-picked gains (k1 30, k2 200) chattered at ~320 V/s (docs/controllers.md).
+# blf_dsc_tuned.yaml's structure with the position barrier widened to k_c1 = 3 mm and gains
+# for the quantized position (hand-picked k1 30, k2 200 chatter at ~320 V/s, docs/controllers.md).
+# Default gains: a fixed working point at 1 kHz, the starting point (slot 0) of every
+# `ehagym tune` study; the equal-effort tunings are configs/controllers/tuned/<setting>/
+# (docs/evaluation.md, "Tuning").
 length_unit: mm
 pressure_unit: MPa
 k1: 98.8954
@@ -34,9 +35,7 @@ f32_printed: false
 sqrt_floor: 1.0e+4
 
 env_overrides:
-  # tuned on ehagym/HydraulicArm-v0 with sensors="encoder8bit" by benchmarks/tune_arm.py (the arm
-  # protocol of docs/controllers.md, 60 candidates, k_c1 = 3 mm kept; results in
-  # benchmarks/results/tuning_arm_blf_dsc_bench.json); m_model as blf_dsc_tuned.yaml
+  # arm override for sensors="encoder8bit" (k_c1 = 3 mm kept); m_model as blf_dsc_tuned.yaml
   ehagym/HydraulicArm-v0:
     k1: 125.759
     k2: 1158.05

@@ -1,6 +1,8 @@
 # BLF-DSC, the working tuning at the env's 1 kHz control rate (docs/controllers.md).
-# Controller units: mm, MPa, s, V. Gains from the frozen tuning protocol
-# (benchmarks/tune_controllers.py, results in benchmarks/results/tuning_blf_dsc.json).
+# Controller units: mm, MPa, s, V.
+# Default gains: a fixed working point at 1 kHz, the starting point (slot 0) of every
+# `ehagym tune` study; the equal-effort tunings are configs/controllers/tuned/<setting>/
+# (docs/evaluation.md, "Tuning").
 length_unit: mm
 pressure_unit: MPa
 k1: 300
@@ -39,10 +41,8 @@ anti_windup_on: input
 beta3_bound: none            # no rate bound on the spool virtual control (ablation rows measure it)
 
 env_overrides:
-  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md:
-  # 60 candidates, J with the chatter, saturation and load-pressure-bound terms; results in
-  # benchmarks/results/tuning_arm_blf_dsc.json). m_model: the reflected inertia at mid-stroke of the
-  # nominal arm, M_ii / L_i'^2 (agents.base.arm_reflected_masses), instead of m_1f / m_2f;
+  # arm override: m_model the reflected inertia at mid-stroke of the nominal arm, M_ii / L_i'^2
+  # (agents.base.arm_reflected_masses), instead of m_1f / m_2f;
   # k_theta per actuator (the f22 regressor scales with 1 / m_model).
   ehagym/HydraulicArm-v0:
     sqrt_floor: 1.0e+5         # g3 floor 1 bar on the arm (supply 38-42 bar drawn): docs/controllers.md, "Start-up and saturation"

@@ -1,7 +1,9 @@
 # QLF-DOB as tuned, without the start-up and saturation handling of qlf_dob_tuned.yaml
 # (theta_init: config, anti_windup: false): the ablation baseline `qlf_dob_plain`.
-# QLF-DOB, eq. (23), tuned at 1 kHz with the same frozen protocol and budget as BLF-DSC
-# (benchmarks/tune_controllers.py, results in benchmarks/results/tuning_qlf_dob.json).
+# QLF-DOB, eq. (23), with working gains at 1 kHz.
+# Default gains: a fixed working point at 1 kHz, the starting point (slot 0) of every
+# `ehagym tune` study; the equal-effort tunings are configs/controllers/tuned/<setting>/
+# (docs/evaluation.md, "Tuning").
 # Controller units mm, MPa; nominal theta_bar; -d_hat (the printed +d_hat doubles the load).
 length_unit: mm
 pressure_unit: MPa
@@ -23,8 +25,7 @@ theta_init: config
 anti_windup: false
 
 env_overrides:
-  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md,
-  # 60 candidates, results in benchmarks/results/tuning_arm_qlf_dob.json); m_model as blf_dsc_tuned.yaml
+  # arm override; m_model as blf_dsc_tuned.yaml
   ehagym/HydraulicArm-v0:
     k1: 88.5648
     k2: 1916.98

@@ -1,5 +1,7 @@
-# QLF-DOB, eq. (23), tuned at 1 kHz with the same frozen protocol and budget as BLF-DSC
-# (benchmarks/tune_controllers.py, results in benchmarks/results/tuning_qlf_dob.json).
+# QLF-DOB, eq. (23), with working gains at 1 kHz.
+# Default gains: a fixed working point at 1 kHz, the starting point (slot 0) of every
+# `ehagym tune` study; the equal-effort tunings are configs/controllers/tuned/<setting>/
+# (docs/evaluation.md, "Tuning").
 # Controller units mm, MPa; nominal theta_bar; -d_hat (the printed +d_hat doubles the load).
 length_unit: mm
 pressure_unit: MPa
@@ -23,8 +25,7 @@ anti_windup: true             # observer held while the valve input saturates (a
 anti_windup_on: input
 
 env_overrides:
-  # tuned on ehagym/HydraulicArm-v0 by benchmarks/tune_arm.py (the arm protocol of docs/controllers.md,
-  # 60 candidates, results in benchmarks/results/tuning_arm_qlf_dob.json); m_model as blf_dsc_tuned.yaml
+  # arm override; m_model as blf_dsc_tuned.yaml
   ehagym/HydraulicArm-v0:
     sqrt_floor: 1.0e+5         # g3 floor 1 bar on the arm (supply 38-42 bar drawn): docs/controllers.md, "Start-up and saturation"
     k1: 88.5648
