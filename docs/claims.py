@@ -2,8 +2,8 @@
 
 ``python docs/claims.py`` rewrites every block between ``<!-- claims:NAME -->`` and
 ``<!-- /claims:NAME -->`` in ``README.md`` and in the documents of :data:`DOCS`
-(``docs/controllers.md``); ``--check`` writes nothing and exits 1 when a document differs from
-what the data gives (``tests/test_claims.py`` runs it). A sentence that
+(``docs/controllers.md``, ``docs/evaluation.md``); ``--check`` writes nothing and exits 1 when a
+document differs from what the data gives (``tests/test_claims.py`` runs it). A sentence that
 compares controllers is therefore never typed by hand: it is computed here, and it changes (or
 the test fails) when the data does.
 
@@ -36,7 +36,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 #: other documents with generated blocks: path -> the blocks they hold
-DOCS: dict[Path, tuple[str, ...]] = {ROOT / "docs" / "controllers.md": ("tuning",)}
+DOCS: dict[Path, tuple[str, ...]] = {ROOT / "docs" / "controllers.md": ("tuning",),
+                                     ROOT / "docs" / "evaluation.md": ("tuning",)}
 TABLE2 = ROOT / "docs" / "results" / "table2.json"
 RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "paired_pi_120k.json"))
 #: randomized benchmarks of the README: block name -> summary.json folder
@@ -419,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--check", action="store_true", help="write nothing; exit 1 if a document differs")
     p.add_argument("--readme", type=Path, default=None, help="only this README (every README block)")
     p.add_argument("--doc", type=Path, default=None,
-                   help="only this copy of docs/controllers.md (its blocks, see DOCS)")
+                   help="only this document (the blocks of docs/controllers.md, see DOCS)")
     args = p.parse_args(argv)
     if args.readme is not None:
         files: list[tuple[Path, tuple[str, ...] | None]] = [(args.readme, None)]
