@@ -146,7 +146,15 @@ def reproduction(t2: dict[str, Any]) -> str:
                 f"{_cell(row, 'x3bar_max_bar')} | {ptxt} |"
             )
     enc = t2["setting"].get("encoder8bit", {})
-    parts = [f"`{n}` {_cell(r, 'e_max_mm')} mm" for n, r in enc.items() if not r[ARMS[0]].get("failed")]
+    parts = []
+    for n, r in enc.items():
+        fail = r[ARMS[0]].get("failed")
+        m = re.search(r"\((\w+)\) at t = ([0-9.]+) s", fail or "")
+        if not fail:
+            parts.append(f"`{n}` {_cell(r, 'e_max_mm')} mm")
+        else:
+            why = f" ({m.group(1).replace('_', ' ')} at {m.group(2)} s)" if m else ""
+            parts.append(f"`{n}` fails{why}")
     if parts:
         lines += ["", "With the 8-bit encoder (e_max, upper arm \\| forearm): " + ", ".join(parts) + "."]
     return "\n".join(lines)
@@ -334,9 +342,10 @@ def tuning(studies: list[dict[str, Any]]) -> str:
     if not studies:
         return "No tuning study is committed."
     lines = [
-        "| setting | controller | trials | sampler | J_train: winner (default) | J_held: winner (default) "
+        "| setting | controller | trials | sampler | winner | J_train: winner (default) "
+        "| J_held: winner (default) "
         "| unexplained edge hits | in `configs/controllers/tuned` | wall time |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     n_held = 0
     for r in studies:
@@ -344,8 +353,11 @@ def tuning(studies: list[dict[str, Any]]) -> str:
         n_held = len(r.get("heldout_seeds", []))
         win = next(x for x in r["rescore"] if x["slot"] == r["best_slot"])
         edges = ", ".join(f"`{e['param']}` {e['edge']}" for e in r["edge_hits"]) or "none"
+        who = "the default config" if r.get("winner_is_default") else f"slot {r['best_slot']}"
+        if "m_model" in r["best_params"]:
+            who += f", `m_model` {r['best_params']['m_model']}"
         lines.append(
-            f"| {r['setting']} | `{r['controller']}` | {r['n_trials']} | {r['sampler']['name']} | "
+            f"| {r['setting']} | `{r['controller']}` | {r['n_trials']} | {r['sampler']['name']} | {who} | "
             f"{_f(r['best_train_value'])} ({_f(d.get('train_value'))}) | "
             f"{_f(r['best_value'])}{_fails(win['failed_plants'])} "
             f"({_f(d.get('rescore_value'))}{_fails(d.get('failed_plants', []))}) | {edges} | "
@@ -353,7 +365,8 @@ def tuning(studies: list[dict[str, Any]]) -> str:
         )
     lines += ["", f"J: the tuning objective (`docs/evaluation.md`, lower is better) on the training plants "
               f"and on the {n_held} held-out plants; winner: the best held-out re-score of the 5 best "
-              "trials and the default config."]
+              "trials and the default config. A J above 500 means a failed plant (a failed plant costs at "
+              "least 1000); fails N: N held-out plants failed."]
     for setting in TUNE_SETTINGS:
         rows = [r for r in studies if r["setting"] == setting]
         if len(rows) < 2:
