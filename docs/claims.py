@@ -371,21 +371,35 @@ def tuning(studies: list[dict[str, Any]]) -> str:
         rows = [r for r in studies if r["setting"] == setting]
         if len(rows) < 2:
             continue
+        edged = [r for r in rows if r["edge_hits"]]
+        if edged:
+            which = "; ".join(
+                f"{NAMES[r['controller']]} ("
+                + ", ".join(f"`{e['param']}` at its {e['edge']} edge" for e in r["edge_hits"]) + ")"
+                for r in edged)
+            lines.append(f"* **{setting}**: no ranking while a study has an unexplained edge hit: {which}; "
+                         "its box is widened and the study rerun.")
+            continue
         objectives = {json.dumps(r["objective"]["settings"], sort_keys=True) for r in rows}
-        if len({r["n_trials"] for r in rows}) != 1 or len(objectives) != 1:
-            lines.append(f"* **{setting}**: the studies differ in budget or objective; no ranking.")
+        shared = set.intersection(*(set(r["box"]["params"]) for r in rows))
+        boxes = {json.dumps({k: r["box"]["params"][k] for k in sorted(shared)}) for r in rows}
+        if len({r["n_trials"] for r in rows}) != 1 or len(objectives) != 1 or len(boxes) != 1:
+            counts = (("budget", len({r["n_trials"] for r in rows})), ("objective", len(objectives)),
+                      ("box of the shared gains", len(boxes)))
+            differ = [w for w, n in counts if n != 1]
+            lines.append(f"* **{setting}**: the studies differ in {' and '.join(differ)}; no ranking.")
             continue
         rows.sort(key=lambda r: r["best_value"])
         best = rows[0]
         rest = "; ".join(
-            f"{NAMES[r['controller']]} {_f(r['best_value'])} ({_rel(best['best_value'], r['best_value'])} "
-            f"for {NAMES[best['controller']]})" for r in rows[1:])
+            f"{NAMES[r['controller']]} {_f(r['best_value'])} ({NAMES[best['controller']]} "
+            f"{_rel(best['best_value'], r['best_value'])})" for r in rows[1:])
         gain = [f"{NAMES[r['controller']]} {_rel(r['best_value'], r['default']['rescore_value'])}"
                 for r in rows if r.get("default")]
         lines.append(
             f"* **{setting}** ({rows[0]['n_trials']} trials each): lowest held-out J "
-            f"{NAMES[best['controller']]} {_f(best['best_value'])}; {rest}. Tuned against default config, "
-            f"held-out J: {', '.join(gain)}."
+            f"{NAMES[best['controller']]} {_f(best['best_value'])}; {rest}. Winner's held-out J against its "
+            f"default config's: {', '.join(gain)}."
         )
     return "\n".join(lines)
 

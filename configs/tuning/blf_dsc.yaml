@@ -11,7 +11,7 @@ params:
   W1: {low: 1.0e-2, high: 1.0e+6, log: true}
   W3: {low: 1.0e-2, high: 1.0e+11, log: true}
   W4: {low: 1.0e+2, high: 1.0e+15, log: true}
-  K_d: {low: 1.0, high: 2000.0, log: true}
+  K_d: {low: 1.0e-2, high: 2000.0, log: true}
   tau: {low: 2.5e-4, high: 0.1, log: true}
   k_theta_scale: {low: 1.0e-4, high: 1.0e+4, log: true}
   m_model: {choices: [paper, reflected]}

@@ -9,7 +9,7 @@ params:
   W1: {low: 1.0e-2, high: 1.0e+6, log: true}
   W3: {low: 1.0e-2, high: 1.0e+11, log: true}
   W4: {low: 1.0e+2, high: 1.0e+15, log: true}
-  K_d: {low: 1.0, high: 2000.0, log: true}      # disturbance-observer gain [1/s]
+  K_d: {low: 1.0e-2, high: 2000.0, log: true}   # disturbance-observer gain [1/s]
   m_model: {choices: [paper, reflected]}        # m_1f/m_2f of the paper, or the arm's reflected inertia
 # Edges fixed by the sampled-data loop, declared before any study: a first-order error or
 # observer pole k at the 1 ms control period is resolved only for k dt <= 2.

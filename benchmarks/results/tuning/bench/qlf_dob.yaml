@@ -1,0 +1,14 @@
+# qlf_dob tuned by `ehagym tune` (setting bench, 200 trials, seed 0); study in qlf_dob.study.json
+controller: qlf_dob
+k1: 22.362023593395378
+k2: 5.363501429320741
+k3: 605.7852122885249
+k4: 1206.293349107466
+W1: 2313.3242148189784
+W3: 796.3910187284254
+W4: 23173099.392796077
+K_d: 1.1453573270336062
+m_model: null
+per_actuator:
+- m_model: 256.69635487546986
+- m_model: 50.24690512539568
