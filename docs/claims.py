@@ -367,8 +367,9 @@ def tuning(studies: list[dict[str, Any]]) -> str:
               f"and on the {n_held} held-out plants; winner: the best held-out re-score of the 5 best "
               "trials and the default config. A J above 500 means a failed plant (a failed plant costs at "
               "least 1000); fails N: N held-out plants failed."]
+    data = [r for r in studies if not r["_promoted"]]
     for setting in TUNE_SETTINGS:
-        rows = [r for r in studies if r["setting"] == setting]
+        rows = [r for r in studies if r["setting"] == setting and r["_promoted"]]
         if len(rows) < 2:
             continue
         edged = [r for r in rows if r["edge_hits"]]
@@ -381,11 +382,14 @@ def tuning(studies: list[dict[str, Any]]) -> str:
                          "its box is widened and the study rerun.")
             continue
         objectives = {json.dumps(r["objective"]["settings"], sort_keys=True) for r in rows}
-        shared = set.intersection(*(set(r["box"]["params"]) for r in rows))
-        boxes = {json.dumps({k: r["box"]["params"][k] for k in sorted(shared)}) for r in rows}
-        if len({r["n_trials"] for r in rows}) != 1 or len(objectives) != 1 or len(boxes) != 1:
-            counts = (("budget", len({r["n_trials"] for r in rows})), ("objective", len(objectives)),
-                      ("box of the shared gains", len(boxes)))
+        names = {k for r in rows for k in r["box"]["params"]}
+        # one box per parameter across the studies that search it (the dimensions the laws share)
+        specs = {k: {json.dumps(r["box"]["params"][k]) for r in rows if k in r["box"]["params"]}
+                 for k in names}
+        unequal = sorted(k for k, v in specs.items() if len(v) > 1)
+        counts = (("budget", len({r["n_trials"] for r in rows})), ("objective", len(objectives)),
+                  ("box of " + ", ".join(f"`{k}`" for k in unequal), 1 + len(unequal)))
+        if any(n != 1 for _, n in counts):
             differ = [w for w, n in counts if n != 1]
             lines.append(f"* **{setting}**: the studies differ in {' and '.join(differ)}; no ranking.")
             continue
@@ -396,10 +400,17 @@ def tuning(studies: list[dict[str, Any]]) -> str:
             f"{_rel(best['best_value'], r['best_value'])})" for r in rows[1:])
         gain = [f"{NAMES[r['controller']]} {_rel(r['best_value'], r['default']['rescore_value'])}"
                 for r in rows if r.get("default")]
+        # a study kept as data that found a better held-out J: the promoted one has not converged
+        better = [(r, d) for r in rows for d in data if d["setting"] == setting
+                  and d["controller"] == r["controller"] and d["best_value"] < r["best_value"]]
+        caveat = "".join(
+            f" A {NAMES[r['controller']]} study kept as data (`{d['_path']}`) reached J_held "
+            f"{_f(d['best_value'])}, below this one's {_f(r['best_value'])}: the {NAMES[r['controller']]} "
+            "search has not converged, so the ranking is not final." for r, d in better)
         lines.append(
             f"* **{setting}** ({rows[0]['n_trials']} trials each): lowest held-out J "
             f"{NAMES[best['controller']]} {_f(best['best_value'])}; {rest}. Winner's held-out J against its "
-            f"default config's: {', '.join(gain)}."
+            f"default config's: {', '.join(gain)}.{caveat}"
         )
     return "\n".join(lines)
 
