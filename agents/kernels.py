@@ -17,7 +17,7 @@ Every law of :mod:`agents` is one ``numba`` kernel over per-env state arrays, ca
 
 The kernels are compiled with ``fastmath=False`` (IEEE arithmetic in the order written), so they
 give the same numbers as the same law written in Python floats (``tests/reference_laws``).
-Without numba (or with ``EHAGYM_DISABLE_NUMBA=1``) they run as plain Python on the same arrays.
+With ``NUMBA_DISABLE_JIT=1`` they run as plain Python on the same arrays.
 """
 
 from __future__ import annotations

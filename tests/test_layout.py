@@ -68,8 +68,6 @@ STEP_CALLERS = {
     "tests/test_vector.py": "vector env against single envs",
     "tests/test_layout.py": "this check (the string)",
 }
-#: Scripts superseded by ``ehagym tune`` (ehagym/evaluation/tune.py), outside these rules.
-SUPERSEDED = {"benchmarks/tune_arm.py", "benchmarks/tune_controllers.py"}
 #: Formulas of the metrics (sigma_e: ``ddof=1``; TV(u): ``abs(diff(...))``; RMS: ``sqrt(mean(x**2))``).
 METRIC_FORMULAS = re.compile(
     r"ddof\s*=\s*1|np\.abs\(np\.diff\(|np\.sqrt\(np\.mean\(|np\.sqrt\(\(\w+\s*\*\*\s*2\)"
@@ -81,7 +79,7 @@ FORMULA_FILES = {"ehagym/evaluation/metrics.py", "tests/test_evaluation.py", "te
 def _sources() -> list[Path]:
     dirs = [ROOT / "ehagym", ROOT / "agents", ROOT / "benchmarks", ROOT / "tests"]
     return sorted(p for d in dirs for p in d.rglob("*.py")
-                  if ".venv" not in p.parts and p.relative_to(ROOT).as_posix() not in SUPERSEDED)
+                  if ".venv" not in p.parts)
 
 
 def _rel(p: Path) -> str:
