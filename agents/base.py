@@ -37,10 +37,11 @@ from numpy.typing import NDArray
 from ehagym.envs import layout
 from ehagym.physics.coupled import reflected_masses as arm_reflected_masses
 from ehagym.physics.params import CONFIG, EHAParams, ParameterError, load_yaml, params_from_dict
-from ehagym.registry import Controller
+from ehagym.registry import Controller, ControllerScheme
 
 __all__ = [
     "CONFIG_DIR",
+    "CONFIG_SCHEME",
     "CONTROLLERS",
     "REGISTRY",
     "RegistryEntry",
@@ -53,7 +54,9 @@ __all__ = [
     "build_controller",
     "controller_names",
     "load_config",
+    "load_configured",
     "make_controller",
+    "resolve_config_file",
 ]
 
 #: The shipped default controller configs (``configs/controllers/`` in the repository).
@@ -441,3 +444,63 @@ def make_controller(
 def _env_id(env: Any) -> str | None:
     spec = getattr(env, "spec", None) or getattr(env.unwrapped, "spec", None)
     return getattr(spec, "id", None)
+
+
+# ---- saved configs as controllers (the ``config:PATH`` scheme) ----------------------------------
+def resolve_config_file(path: str | Path) -> Path:
+    """The YAML file of a controller config given by ``path``.
+
+    ``path`` is a file on disk or, failing that, a file shipped with the package relative to
+    ``ehagym.configs`` (e.g. ``controllers/tuned/ideal/blf_dsc.yaml``), so shipped configs resolve
+    from any folder after a non-editable install.
+
+    Raises
+    ------
+    FileNotFoundError
+        If neither exists.
+    """
+    p = Path(path)
+    if p.is_file():
+        return p
+    shipped = CONFIG_ROOT.joinpath(*Path(path).parts)
+    if shipped.is_file():
+        return Path(str(shipped))
+    raise FileNotFoundError(f"controller config {str(path)!r}: no such file, neither on disk nor shipped "
+                            "with ehagym (relative to ehagym.configs, e.g. "
+                            "controllers/tuned/ideal/blf_dsc.yaml)")
+
+
+def _configured_name(path: str | Path) -> tuple[str, Path]:
+    """``(controller name, file)`` of a saved config: its ``controller:`` key names the law."""
+    file = resolve_config_file(path)
+    data = load_yaml(file)
+    name = data.get("controller")
+    if name not in REGISTRY:
+        raise ParameterError(f"{file}: key 'controller' must name a registered controller "
+                             f"{list(CONTROLLERS)}, got {name!r}")
+    return str(name), file
+
+
+def load_configured(path: str, env: Any) -> MultiActuatorController:
+    """The controller of spec ``config:PATH``: the law its ``controller:`` key names, with the file's values.
+
+    The file overrides that controller's default config (with the default's ``env_overrides`` for
+    ``env``), as ``make_controller(name, env, config=PATH)`` does; ``ehagym tune`` writes such files
+    (``configs/controllers/tuned/<setting>/<controller>.yaml``).
+    """
+    name, file = _configured_name(path)
+    ctrl = make_controller(name, env, config=file)
+    ctrl.name = f"config:{path}"
+    return ctrl
+
+
+def configured_files(path: str) -> list[Path]:
+    """The files a ``config:PATH`` controller is built from: the saved config and its law's default."""
+    name, file = _configured_name(path)
+    return [file, Path(str(CONFIG_DIR / REGISTRY[name].config_file))]
+
+
+#: The ``config`` scheme of the entry-point group ``ehagym.controller_schemes``.
+CONFIG_SCHEME = ControllerScheme(
+    load_configured, configured_files,
+    doc="a saved controller config (its 'controller:' key names the law), e.g. a tuning result")

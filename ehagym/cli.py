@@ -113,7 +113,9 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controllers", required=True,
                    help=f"comma-separated controllers: registered names ({', '.join(controller_names())}) "
                         f"and/or SCHEME:PATH with a scheme in {scheme_names()}: residual:PATH (a folder "
-                        "made by 'ehagym train'), sb3:[ALGO:]PATH.zip (a stable-baselines3 model)")
+                        "made by 'ehagym train'), sb3:[ALGO:]PATH.zip (a stable-baselines3 model), "
+                        "config:FILE.yaml (a saved config whose 'controller:' key names the law, e.g. "
+                        "config:controllers/tuned/ideal/blf_dsc.yaml, shipped with ehagym)")
     p.add_argument("--episodes", type=int, default=10, help="number of randomized episodes (default 10)")
     p.add_argument("--seed", type=int, default=0,
                    help="first seed; episodes use seed, seed+1, ... (default 0)")

@@ -19,7 +19,7 @@ from ehagym.evaluation.runner import evaluate
 def test_entry_points_are_agents_registry():
     # every law agents knows is registered, and nothing else is (pyproject.toml declares them)
     assert registry.controller_names() == sorted(REGISTRY)
-    assert registry.scheme_names() == ["residual", "sb3"]
+    assert registry.scheme_names() == ["config", "residual", "sb3"]
 
 
 def test_unknown_spec_lists_names_and_schemes():
@@ -89,3 +89,36 @@ def test_named_controller_by_registry_equals_agents():
         b = make_controller(name, env).predict(obs)[0]
         assert np.array_equal(a, b)
     assert Path(registry.__file__).parent.name == "ehagym"
+
+
+def test_config_scheme_runs_a_saved_config(tmp_path, monkeypatch):
+    # config:FILE builds the law its 'controller:' key names with the file's values, exactly as
+    # make_controller(name, env, config=FILE); shipped files resolve from any folder
+    from agents.base import CONFIG_DIR, make_controller
+
+    monkeypatch.chdir(tmp_path)
+    spec = "config:controllers/tuned/ideal/blf_dsc.yaml"
+    env = gym.make("ehagym/HydraulicArm-v0")
+    a, b = registry.make_controller(spec, env), make_controller("blf_dsc", env,
+                                                               config=CONFIG_DIR / "tuned/ideal/blf_dsc.yaml")
+    default = make_controller("blf_dsc", env)
+    obs, _ = env.reset(seed=4)
+    differs = False
+    for _ in range(30):
+        ua, ub, ud = a.predict(obs)[0], b.predict(obs)[0], default.predict(obs)[0]
+        assert np.array_equal(ua, ub)
+        differs |= not np.array_equal(ua, ud)
+        obs = env.step(ua)[0]
+    assert differs  # the tuned values are not the default's
+    assert a.name == spec
+    own = tmp_path / "mine.yaml"
+    own.write_text("controller: pi\nk_p: 50.0\n")
+    fp = registry.fingerprint(f"config:{own}")
+    assert registry.make_controller(f"config:{own}", env).name == f"config:{own}"
+    own.write_text("controller: pi\nk_p: 60.0\n")
+    assert registry.fingerprint(f"config:{own}") != fp
+    (tmp_path / "bad.yaml").write_text("k_p: 50.0\n")
+    with pytest.raises(ValueError, match="'controller' must name a registered controller"):
+        registry.make_controller(f"config:{tmp_path / 'bad.yaml'}", env)
+    with pytest.raises(FileNotFoundError, match="nope.yaml"):
+        registry.make_controller("config:nope.yaml", env)

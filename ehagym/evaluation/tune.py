@@ -90,6 +90,7 @@ EVALUATION_SEEDS: dict[str, range] = {
     "randomized_benchmark": range(1000, 1100),
     "fresh_seeds": range(5000, 5200),
     "judging_round": range(6000, 6200),
+    "tuned_judging": range(7000, 7200),
 }
 #: First seed of the training plants (nominal and corners take the first four).
 TRAIN_SEED_BASE = 100_000
