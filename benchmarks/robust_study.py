@@ -9,7 +9,8 @@ its own row and its own test), except in ``seeds``, which runs the default law.
 * ``figure``: seed 1092 of the committed randomized benchmark (``ehagym/HydraulicArm-v0``,
   ``randomize=True``, 3 s), upper arm, ``blf_dsc_plain`` against ``blf_dsc`` over the first 0.3 s:
   ``docs/img/robust_startup_1092.png``.
-* ``seeds``: the ten seeds BLF-DSC lost in that benchmark, every controller, 3 s.
+* ``seeds``: the ten seeds BLF-DSC lost in that benchmark, every controller (and the ideal-setting
+  tuning results, ``config:controllers/tuned/ideal/<name>.yaml``), 3 s.
 * ``barrier``: the barrier-active single-EHA scenarios of ``controller_study.py barrier`` with each
   start-up / saturation switch of BLF-DSC undone alone, and barrier / virtual-control saturation
   on and off.
@@ -139,7 +140,8 @@ def part_figure() -> dict:
 def part_seeds() -> dict:
     """The ten seeds, every controller, 3 s: how each episode ends and its worst error."""
     res = {}
-    names = ("pi", "qlf_dob_plain", "qlf_dob", "qlf_dob_matched", "blf_dsc_plain", "blf_dsc")
+    names = ("pi", "qlf_dob_plain", "qlf_dob", "qlf_dob_matched", "blf_dsc_plain", "blf_dsc",
+             "config:controllers/tuned/ideal/qlf_dob.yaml", "config:controllers/tuned/ideal/blf_dsc.yaml")
     print("| seed | " + " | ".join(names) + " |\n|---|" + "---|" * len(names))
     for s in TEN:
         cells = []
