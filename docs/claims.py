@@ -46,7 +46,25 @@ RANDOMIZED: dict[str, Path] = {
     "randomized_paper_bounds": ROOT / "docs" / "results" / "randomized_arm_100_paper_bounds",
     "fresh_true": ROOT / "docs" / "results" / "fresh_200_true",
     "fresh_paper_bounds": ROOT / "docs" / "results" / "fresh_200_paper_bounds",
+    "fresh_tuned_true": ROOT / "docs" / "results" / "fresh_tuned_6000_true",
+    "fresh_tuned_paper_bounds": ROOT / "docs" / "results" / "fresh_tuned_6000_paper_bounds",
+    "fresh7000_true": ROOT / "docs" / "results" / "fresh_7000_true",
+    "fresh7000_paper_bounds": ROOT / "docs" / "results" / "fresh_7000_paper_bounds",
 }
+#: the ideal-setting tuning results as ``ehagym evaluate`` labels them (``config:FILE``)
+TUNED_BLF = "config:controllers/tuned/ideal/blf_dsc.yaml"
+TUNED_QLF = "config:controllers/tuned/ideal/qlf_dob.yaml"
+#: per block: the controller judged (paired against the others) and its references, in order
+#: (default: ``blf_dsc`` against ``blf_dsc_plain``, ``qlf_dob``, ``pi`` where present)
+JUDGED: dict[str, tuple[str, tuple[str, ...]]] = {
+    "fresh_tuned_true": (TUNED_BLF, (TUNED_QLF, "pi", "blf_dsc")),
+    "fresh_tuned_paper_bounds": (TUNED_BLF, (TUNED_QLF, "pi", "blf_dsc")),
+    "fresh7000_true": (TUNED_BLF, (TUNED_QLF, "pi", "blf_dsc")),
+    "fresh7000_paper_bounds": (TUNED_BLF, (TUNED_QLF, "pi", "blf_dsc")),
+}
+#: the robustness bounds the judged controller is held to (shares of feasible / finished episodes)
+FAIL_BOUND = 0.01
+Z1_BOUND = 0.01
 
 ARMS = ("upper", "fore")
 ARM_NAME = {"upper": "upper arm", "fore": "forearm"}
@@ -226,8 +244,8 @@ def randomized(name: str) -> str:
         "",
         "| controller | finished feasible / failed / infeasible | failed (share of feasible) | "
         "abs(z1) >= k_c1, 0-0.5 s / t >= 0.5 s (%) | RMS error (mm) | e_max upper arm (mm) | "
-        "e_max forearm (mm) |",
-        "|---|---|---|---|---|---|---|",
+        "e_max forearm (mm) | TV(u) upper arm / forearm (V/s) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for c in raw["controllers"]:
         s = raw["summaries"][c]
@@ -241,17 +259,22 @@ def randomized(name: str) -> str:
                 else f"{_f(e['mean'] * 1e3)} [{_f(e['ci_low'] * 1e3)}, {_f(e['ci_high'] * 1e3)}]"
             )
         cells += ["-"] * (2 - len(cells))
+        tv = [a["u_total_variation"] for a in s["feasible"]["actuators"]]
+        cells.append(" / ".join("-" if not t.get("n") else _f(t["mean"]) for t in tv) or "-")
         rms = h.get("rmse")
         lines.append(
             f"| `{c}` | {h['n_finished_feasible']} / {s['n_failed']} / {s['n_infeasible']} | "
             f"{h['n_failed_feasible']} of {h['n_feasible']} ({100 * h['failed_feasible_share']:.1f} %) | "
             f"{_pct(h.get('z1_violation_fraction_start'))} / {_pct(h.get('z1_violation_fraction'))} | "
-            f"{'-' if rms is None else _f(rms * 1e3)} | {cells[0]} | {cells[1]} |"
+            f"{'-' if rms is None else _f(rms * 1e3)} | {cells[0]} | {cells[1]} | {cells[2]} |"
         )
     res = load_result(folder)
-    refs = [c for c in ("blf_dsc_plain", "qlf_dob", "pi") if c in res.controllers]
-    if "blf_dsc" in res.controllers and refs:
-        rows = paired_table(res, [("blf_dsc", r) for r in refs], metrics=("rmse", "e_max"))
+    judged, wanted = JUDGED.get(name, ("blf_dsc", ("blf_dsc_plain", "qlf_dob", "pi")))
+    refs = [c for c in wanted if c in res.controllers]
+    if judged in res.controllers:
+        lines += ["", _bound_line(judged, raw["summaries"][judged]["headline"])]
+    if judged in res.controllers and refs:
+        rows = paired_table(res, [(judged, r) for r in refs], metrics=("rmse", "e_max"))
         lines.append("")
         for r in refs:
             mine = [x for x in rows if x["reference"] == r]
@@ -267,11 +290,26 @@ def randomized(name: str) -> str:
                     f"({100 * row['rel_change']:+.0f} %, {verdict})"
                 )
             lines.append(
-                f"* Paired, `blf_dsc` minus `{r}` on the {mine[0]['n']} seeds both finish: "
+                f"* Paired, `{judged}` minus `{r}` on the {mine[0]['n']} seeds both finish: "
                 + "; ".join(parts)
                 + "."
             )
     return "\n".join(lines)
+
+
+def _bound_line(name: str, h: dict[str, Any]) -> str:
+    """``name`` against the robustness bounds: failures among the feasible, z1 violations when finished."""
+    share, z1s, z1w = h["failed_feasible_share"], h.get("z1_violation_fraction_start"), h.get(
+        "z1_violation_fraction")
+
+    def held(v: float | None, bound: float) -> str:
+        return "-" if v is None else ("within" if v <= bound else "over")
+
+    return (f"Bounds (`{name}`): {h['n_failed_feasible']} of {h['n_feasible']} feasible episodes lost "
+            f"({100 * share:.2f} %, {held(share, FAIL_BOUND)} the {100 * FAIL_BOUND:.0f} % bound); "
+            f"abs(z1) >= k_c1 in {_pct(z1s)} % of the start and {_pct(z1w)} % of the window of the "
+            f"finished ones ({held(max(z1s or 0.0, z1w or 0.0), Z1_BOUND)} the "
+            f"{100 * Z1_BOUND:.0f} % bound).")
 
 
 # ---- residual RL (models/benchmark/paired.json) ------------------------------------------------
