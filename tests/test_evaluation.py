@@ -191,7 +191,7 @@ def test_model_specs_are_clear_errors(tmp_path):
     from ehagym.evaluation.runner import resolve_controllers
 
     # a bare path is no spec: the error lists the registered names and schemes
-    listed = r"registered controllers are .*'pi'.*scheme in \['residual', 'sb3'\]"
+    listed = r"registered controllers are .*'pi'.*scheme in \['config', 'residual', 'sb3'\]"
     with pytest.raises(ValueError, match=listed):
         resolve_controllers([str(tmp_path / "policy.zip")])
     (entry,) = resolve_controllers([f"sb3:{tmp_path / 'policy.zip'}"])

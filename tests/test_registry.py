@@ -94,23 +94,22 @@ def test_named_controller_by_registry_equals_agents():
 def test_config_scheme_runs_a_saved_config(tmp_path, monkeypatch):
     # config:FILE builds the law its 'controller:' key names with the file's values, exactly as
     # make_controller(name, env, config=FILE); shipped files resolve from any folder
-    from agents.base import CONFIG_DIR, make_controller
+    from agents.base import CONFIG_DIR
+    from ehagym.evaluation.episode import run_controller
 
     monkeypatch.chdir(tmp_path)
     spec = "config:controllers/tuned/ideal/blf_dsc.yaml"
-    env = gym.make("ehagym/HydraulicArm-v0")
-    a, b = registry.make_controller(spec, env), make_controller("blf_dsc", env,
-                                                               config=CONFIG_DIR / "tuned/ideal/blf_dsc.yaml")
-    default = make_controller("blf_dsc", env)
-    obs, _ = env.reset(seed=4)
-    differs = False
-    for _ in range(30):
-        ua, ub, ud = a.predict(obs)[0], b.predict(obs)[0], default.predict(obs)[0]
-        assert np.array_equal(ua, ub)
-        differs |= not np.array_equal(ua, ud)
-        obs = env.step(ua)[0]
-    assert differs  # the tuned values are not the default's
-    assert a.name == spec
+    env_id = "ehagym/HydraulicArm-v0"
+    runs = [run_controller(env_id, spec, seed=4, max_steps=30),
+            run_controller(env_id, "blf_dsc", seed=4, max_steps=30,
+                           config=_yaml(CONFIG_DIR / "tuned/ideal/blf_dsc.yaml")),
+            run_controller(env_id, "blf_dsc", seed=4, max_steps=30)]
+    u = [r.trace.u for r in runs]
+    assert np.array_equal(u[0], u[1])
+    assert not np.array_equal(u[0], u[2])  # the tuned values are not the default's
+    assert runs[0].result.controller == spec
+    env = gym.make(env_id)
+    assert registry.make_controller(spec, env).name == spec
     own = tmp_path / "mine.yaml"
     own.write_text("controller: pi\nk_p: 50.0\n")
     fp = registry.fingerprint(f"config:{own}")
@@ -122,3 +121,10 @@ def test_config_scheme_runs_a_saved_config(tmp_path, monkeypatch):
         registry.make_controller(f"config:{tmp_path / 'bad.yaml'}", env)
     with pytest.raises(FileNotFoundError, match="nope.yaml"):
         registry.make_controller("config:nope.yaml", env)
+
+
+def _yaml(path):
+    """The mapping of a YAML file."""
+    import yaml
+
+    return yaml.safe_load(Path(str(path)).read_text(encoding="utf-8"))
