@@ -75,15 +75,23 @@ def test_batched_equals_dummy_across_truncations(env_id, base):
     assert (ends >= 2).all()
 
 
-def test_batched_equals_dummy_across_terminations_mid_hold():
+@pytest.mark.parametrize("tv_weight", [0.0, 0.01])
+def test_batched_equals_dummy_across_terminations_mid_hold(tv_weight):
     # pure RL with the full valve range and random actions: end-stop and cavitation terminations at
-    # any env step of a hold, beside the truncations, and scheduled episode seeds
+    # any env step of a hold, beside the truncations, and scheduled episode seeds; with the TV(u)
+    # penalty, whose previous command is carried across decisions and restarts with each episode
     rng = np.random.default_rng(2)
     acts = np.sign(rng.uniform(-1, 1, (400, 4, 2))).astype(np.float32)
     acts = np.repeat(acts[::8], 8, axis=0)  # held for 80 ms: the arm runs into its stops
-    ends, n_term = run_pair(None, 4, {"scale": 1.0}, seed=5, min_ends=3, actions=lambda t: acts[t],
-                            seeds=range(20_000, 20_050))
+    ends, n_term = run_pair(None, 4, {"scale": 1.0, "tv_weight": tv_weight}, seed=5, min_ends=3,
+                            actions=lambda t: acts[t], seeds=range(20_000, 20_050))
     assert n_term >= 2, "the run must contain terminations (not only truncations)"
+
+
+def test_batched_equals_dummy_with_the_tv_penalty_on_a_base():
+    rng = np.random.default_rng(7)
+    acts = rng.uniform(-1, 1, (400, 3, 2)).astype(np.float32)
+    run_pair("blf_dsc", 3, {"scale": 0.05, "tv_weight": 0.02}, seed=13, min_ends=2, actions=lambda t: acts[t])
 
 
 def test_vecmonitor_statistics_equal_single_envs():

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.residual.config import TrainConfig, from_dict
-from agents.residual.wrapper import ResidualCore, n_features
+from agents.residual.wrapper import ResidualCore, n_features, resolve_base_config
 from ehagym.registry import ControllerScheme
 
 __all__ = ["PREFIX", "RESIDUAL_SCHEME", "ResidualController", "config_of", "load_residual_controller",
@@ -194,14 +194,16 @@ def config_of(path: str | Path) -> TrainConfig:
 
 
 def model_files(path: str | Path) -> list[Path]:
-    """Every file a ``residual:PATH`` controller is loaded from: model, statistics, config, base config."""
+    """Every file a ``residual:PATH`` controller is loaded from: model, statistics, config, base config(s)."""
     import yaml
 
     from agents.base import CONFIG_DIR, REGISTRY
 
     model, vn, cfg = resolve_paths(path)
-    base = from_dict(yaml.safe_load(cfg.read_text(encoding="utf-8"))).residual.base
-    base_cfg = [CONFIG_DIR / REGISTRY[base].config_file] if base in REGISTRY else []
+    res = from_dict(yaml.safe_load(cfg.read_text(encoding="utf-8"))).residual
+    base_cfg = [CONFIG_DIR / REGISTRY[res.base].config_file] if res.base in REGISTRY else []
+    if isinstance(res.base_config, str):
+        base_cfg.append(resolve_base_config(res.base_config, res.base)[0])
     return [model, *([vn] if vn is not None else []), cfg, *base_cfg]
 
 

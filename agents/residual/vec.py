@@ -227,7 +227,7 @@ def _make_class() -> type:
             else:
                 from agents.base import make_controller
 
-                base = make_controller(settings.base, self.vec, config=settings.base_config,
+                base = make_controller(settings.base, self.vec, config=settings.base_config_mapping(),
                                        log_signals=False)
             self.base = base
             self.render_mode = None
@@ -248,6 +248,9 @@ def _make_class() -> type:
             self._decisions_left = np.zeros(self.num_envs, np.int64)
             self._err_sum = np.zeros(self.num_envs)
             self._err_n = np.zeros(self.num_envs, np.int64)
+            self._u_max = np.array([float(p.u_max) for p in u.nominal_actuator_params], dtype=np.float64)
+            self._u_last = np.zeros((self.num_envs, n), np.float64)  # applied command of the last env step
+            self._fresh = np.ones(self.num_envs, bool)  # no env step yet in the episode
 
         # ---- resets ------------------------------------------------------------------------------
         def _episode_seeds(self, envs: NDArray[np.intp], seeds: list[int | None]) -> list[int | None]:
@@ -279,6 +282,7 @@ def _make_class() -> type:
             self._feats[envs] = self.core.features(rows, envs)
             self._err_sum[envs] = 0.0
             self._err_n[envs] = 0
+            self._fresh[envs] = True
             self._decisions_left[envs] = self._n_decisions
             infos = unbatch_rows(info, envs)
             for i, ri in zip(envs.tolist(), infos, strict=True):
@@ -336,9 +340,22 @@ def _make_class() -> type:
             res_hold = core.residual()  # the residual is held: the same every env step of the hold
             res[:] = res_hold
             inv_na = float(na)  # means over the actuators as np.mean computes them: sum / n
+            tv = np.zeros((n, na))
+            u_last, fresh = self._u_last, self._fresh
             for k in range(nh):
                 ub[k] = core.u_base
                 u = core.applied(res_hold, out=ua[k])
+                u64 = ua[k].astype(np.float64)
+                if k == 0 and fresh.any():
+                    u_last[fresh] = u64[fresh]  # first step of an episode: no jump counted
+                    fresh[:] = False
+                if all_active:
+                    tv += np.abs(u64 - u_last)
+                    u_last[:] = u64
+                else:
+                    act = np.flatnonzero(active)
+                    tv[act] += np.abs(u64[act] - u_last[act])
+                    u_last[act] = u64[act]
                 if not all_active:
                     u = u.copy()
                     u[~active] = 0.0
@@ -383,19 +400,20 @@ def _make_class() -> type:
             r_res = -s.residual_weight * (af ** 2).mean(axis=1)
             r_rate = -s.rate_weight * (((af - a_prev) / 2.0) ** 2).mean(axis=1)
             r_track = -track / m
+            r_tv = -s.tv_weight * (tv * self._u_max / (m * self.dt)[:, None]).mean(axis=1)
             r_term = np.where(term, -s.error_clip * np.maximum(self._decisions_left, 0), 0.0)
-            rewards = (((r_track + r_res) + r_rate) + r_term).astype(np.float32)
+            rewards = ((((r_track + r_res) + r_rate) + r_tv) + r_term).astype(np.float32)
             mean_err = err_sum / np.maximum(err_n, 1) * 1e3
-            cols = zip(m.tolist(), r_track.tolist(), r_res.tolist(), r_rate.tolist(), r_term.tolist(),
-                       mean_err.tolist(), (trunc & ~term).tolist(), (~finite).tolist(),
+            cols = zip(m.tolist(), r_track.tolist(), r_res.tolist(), r_rate.tolist(), r_tv.tolist(),
+                       r_term.tolist(), mean_err.tolist(), (trunc & ~term).tolist(), (~finite).tolist(),
                        core.n_nonfinite.tolist(), strict=True)
             infos: list[dict[str, Any]] = []
             ubt, rest, uat = (np.ascontiguousarray(x.transpose(1, 0, 2)) for x in (ub, res, ua))
-            for i, (mi, rk, rr, rt, rm, me, tl, nf, nn) in enumerate(cols):
+            for i, (mi, rk, rr, rt, rv, rm, me, tl, nf, nn) in enumerate(cols):
                 info = last_info[i]
                 info.update(
                     u_base=ubt[i, :mi], residual=rest[i, :mi], u_applied=uat[i, :mi],
-                    reward_terms={"tracking": rk, "residual": rr, "rate": rt, "termination": rm},
+                    reward_terms={"tracking": rk, "residual": rr, "rate": rt, "tv": rv, "termination": rm},
                     mean_abs_error_mm=me, residual_nonfinite=nf, residual_nonfinite_count=nn,
                 )
                 info["TimeLimit.truncated"] = tl

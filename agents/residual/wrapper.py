@@ -15,6 +15,17 @@ Reward (per env step, then averaged over the hold)::
         - residual_weight * mean_i a_i^2                        residual magnitude
         - rate_weight * mean_i ((a_i - a_prev_i) / 2)^2         residual rate (per decision)
 
+plus, once per decision, the chatter term::
+
+    r_tv = -tv_weight * mean_i TV_i,   TV_i = u_max_i * sum_k |u_k,i - u_k-1,i| / (m * dt)   [V/s]
+
+the total variation of the **applied** command over the hold's ``m`` env steps (``m = n_hold``
+except for a hold cut short by the end of the episode), in volts per second: the unit of the
+harness's ``u_total_variation``, so ``mean`` over an episode of ``TV_i`` is that metric over the
+whole episode. ``u_k-1`` of a hold's first step is the last applied command of the previous
+decision; at the first step of an episode it is that step's own command (no jump is counted
+from before the episode, as ``np.diff`` over the episode's commands counts none),
+
 and, when the plant terminates (end stop, cavitation), ``-error_clip * (decisions left)``, so ending
 an episode early is never cheaper than tracking badly to its end. The terms go into
 ``info["reward_terms"]``.
@@ -50,13 +61,14 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
-from pydantic import Field
+from pydantic import Field, ValidationInfo, field_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.envs import layout
@@ -70,6 +82,7 @@ __all__ = [
     "SeedSchedule",
     "check_disjoint",
     "n_features",
+    "resolve_base_config",
 ]
 
 #: Features per actuator without pressures (see the module docstring), in order.
@@ -92,8 +105,11 @@ class ResidualSettings:
     ----------
     base : str or None
         Base controller name of :func:`agents.make_controller` (``None``: pure RL, ``u = scale * a``).
-    base_config : dict or None
-        Overrides of the base controller's config.
+    base_config : dict or str or None
+        The base controller's config: a mapping of overrides, or a YAML file, named relative to the
+        shipped configs (:data:`ehagym.configs.ROOT`, e.g. ``controllers/tuned/bench/blf_dsc.yaml``)
+        or by a filesystem path; a file's ``controller:`` key must name ``base``
+        (:func:`resolve_base_config`).
     scale : float
         Residual authority, as a fraction of the valve range (``0.02`` = 0.2 V of 10 V), in ``(0, 2]``.
     policy_period : float
@@ -108,10 +124,14 @@ class ResidualSettings:
         Weight of ``a^2``.
     rate_weight : float
         Weight of ``((a - a_prev) / 2)^2``.
+    tv_weight : float
+        Weight of the applied command's total variation over the hold [1/(V/s)] (module docstring);
+        0 leaves the reward without a chatter term.
     """
 
     base: str | None = Field("blf_dsc", description="base controller (None: pure RL)")
-    base_config: dict[str, Any] | None = Field(None, description="overrides of the base controller's config")
+    base_config: dict[str, Any] | str | None = Field(
+        None, description="the base controller's config: overrides, or a shipped or filesystem YAML")
     scale: float = Field(0.02, **_POS, le=2.0, description="residual authority [share of the valve range]")
     policy_period: float = Field(0.01, **_POS, description="time between residual updates [s]")
     include_pressures: bool = Field(True, strict=True, description="chamber pressures in the observation")
@@ -119,11 +139,73 @@ class ResidualSettings:
     error_clip: float = Field(10.0, **_POS, description="saturation of |e| / error_scale [-]")
     residual_weight: float = Field(0.01, **_NONNEG, description="weight of a^2 [-]")
     rate_weight: float = Field(0.01, **_NONNEG, description="weight of ((a - a_prev) / 2)^2 [-]")
+    tv_weight: float = Field(0.0, **_NONNEG, description="weight of the applied command's TV [1/(V/s)]")
+
+    @field_validator("base_config")
+    @classmethod
+    def _base_config(cls, v: Any, info: ValidationInfo) -> Any:
+        if isinstance(v, str):
+            resolve_base_config(v, info.data.get("base"))
+        return v
+
+    def base_config_mapping(self) -> dict[str, Any] | None:
+        """The base controller's config as a mapping (a file's content; ``None``: the default)."""
+        if isinstance(self.base_config, str):
+            return resolve_base_config(self.base_config, self.base)[1]
+        return None if self.base_config is None else dict(self.base_config)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> ResidualSettings:
         """Build from a mapping (errors: :class:`ehagym.spec.SpecError` naming the field and its range)."""
         return params_from_dict(cls, dict(d or {}), where="residual")
+
+
+def resolve_base_config(name: str, base: str | None) -> tuple[Any, dict[str, Any]]:
+    """The file and content of a ``residual.base_config`` given as a string.
+
+    ``name`` is a config shipped with the package, relative to :data:`ehagym.configs.ROOT`
+    (``controllers/tuned/bench/pi.yaml``; found after a non-editable install from any folder), or
+    else a filesystem path. The file's ``controller:`` key must equal ``base``.
+
+    Returns
+    -------
+    (file, mapping)
+        The file (a path or an importlib resource) and its content without ``controller``.
+
+    Raises
+    ------
+    ehagym.spec.SpecError
+        If the file is found neither among the shipped configs nor on disk, is not a mapping, or
+        its ``controller:`` key is missing or names another controller than ``base``.
+    """
+    import yaml
+    from ehagym.configs import ROOT
+
+    from ehagym.spec import SpecError
+
+    if base is None:
+        raise SpecError(f"residual.base_config={name!r}: a config file needs a base controller "
+                        "(residual.base is None)")
+    rel = PurePosixPath(name)
+    shipped = ROOT.joinpath(*rel.parts) if name and not rel.is_absolute() else None
+    if shipped is not None and shipped.is_file():
+        res: Any = shipped
+    elif Path(name).is_file():
+        res = Path(name)
+    else:
+        raise SpecError(f"residual.base_config={name!r} is neither a config shipped with ehagym (relative to "
+                        f"{ROOT}, e.g. 'controllers/tuned/bench/{base}.yaml') nor an existing file")
+    data = yaml.safe_load(res.read_text(encoding="utf-8"))
+    if not isinstance(data, dict):
+        raise SpecError(f"residual.base_config={name!r}: the file must hold a mapping, got "
+                        f"{type(data).__name__}")
+    data = dict(data)
+    ctrl = data.pop("controller", None)
+    if ctrl != base:
+        raise SpecError(f"residual.base_config={name!r} is a config of controller {ctrl!r}, but "
+                        f"residual.base is {base!r}; the file's 'controller:' key must name the base "
+                        "controller")
+    return res, data
 
 
 def n_features(n_actuators: int, include_pressures: bool) -> int:
@@ -163,8 +245,11 @@ class ResidualCore:
         else:
             from agents.base import make_controller
 
-            self.base = make_controller(settings.base, env, config=settings.base_config, log_signals=False)
+            self.base = make_controller(settings.base, env, config=settings.base_config_mapping(),
+                                        log_signals=False)
         self.scale = np.float32(settings.scale)
+        #: valve voltage range per actuator [V] (the applied command times it is in volts)
+        self.u_max = np.array([float(p.u_max) for p in u.nominal_actuator_params], dtype=np.float64)
         self.reset()
 
     def reset(self) -> None:
@@ -372,6 +457,7 @@ class ResidualWrapper(gym.Wrapper):
         self.core.observe(obs)
         self._obs = obs
         self._err_sum, self._err_n = 0.0, 0
+        self._u_last: NDArray[np.float64] | None = None  # applied command of the last env step
         u = self.env.unwrapped
         max_steps = int(getattr(u, "max_steps", 0) or 0)
         self._decisions_left = -(-max_steps // self.n_hold) if max_steps else 0
@@ -398,10 +484,14 @@ class ResidualWrapper(gym.Wrapper):
         terminated = truncated = False
         info: dict[str, Any] = {}
         obs = self._obs
+        tv = np.zeros(n)
         for k in range(self.n_hold):  # noqa: B007 - k is used after the loop
             ub[k] = self.core.u_base
             u, res[k] = self.core.command()
             ua[k] = u
+            u64 = ua[k].astype(np.float64)
+            tv += np.abs(u64 - (u64 if self._u_last is None else self._u_last))
+            self._u_last = u64
             obs, _, terminated, truncated, info = self.env.step(u)
             e = np.asarray(info["e"], dtype=float)
             track += float(np.minimum(np.abs(e) / s.error_scale, s.error_clip).mean())
@@ -416,12 +506,14 @@ class ResidualWrapper(gym.Wrapper):
         r_track = -track / m
         r_res = -s.residual_weight * float(np.mean(a_now.astype(float) ** 2))
         r_rate = -s.rate_weight * float(np.mean(((a_now.astype(float) - a_prev) / 2.0) ** 2))
+        r_tv = -s.tv_weight * float(np.mean(tv * self.core.u_max / (m * self.core.dt)))
         r_term = -s.error_clip * max(self._decisions_left, 0) if terminated else 0.0
-        reward = r_track + r_res + r_rate + r_term
+        reward = r_track + r_res + r_rate + r_tv + r_term
         info = dict(info)
         info.update(
             u_base=ub[:m], residual=res[:m], u_applied=ua[:m],
-            reward_terms={"tracking": r_track, "residual": r_res, "rate": r_rate, "termination": r_term},
+            reward_terms={"tracking": r_track, "residual": r_res, "rate": r_rate, "tv": r_tv,
+                          "termination": r_term},
             mean_abs_error_mm=self._err_sum / max(self._err_n, 1) * 1e3,
             residual_nonfinite=not finite, residual_nonfinite_count=self.core.n_nonfinite,
         )
