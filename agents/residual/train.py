@@ -35,8 +35,8 @@ from agents.residual.config import CONFIG_DIR, ConfigError, TrainConfig, load_co
 from agents.residual.vec import make_vec_env
 from agents.residual.wrapper import check_disjoint
 
-__all__ = ["add_arguments", "build_model", "init_residual_policy", "make_vec_envs", "plot_learning_curve",
-           "run", "train"]
+__all__ = ["add_arguments", "build_model", "check_registry_disjoint", "init_residual_policy", "make_vec_envs",
+           "plot_learning_curve", "run", "train"]
 
 #: Monitor ``info_keywords`` of the training envs (episode mean |e| in mm).
 INFO_KEYWORDS = ("mean_abs_error_mm",)
@@ -65,6 +65,7 @@ def make_vec_envs(cfg: TrainConfig, out: Path | None) -> tuple[Any, Any]:
     t = cfg.train
     train_seeds, eval_seeds = t.train_seed_set, t.eval_seed_list
     check_disjoint(train_seeds=train_seeds, eval_seeds=eval_seeds)
+    check_registry_disjoint(train_seeds, eval_seeds)
     mon = None if out is None else out / "monitor"
     if mon is not None:
         mon.mkdir(parents=True, exist_ok=True)
@@ -77,6 +78,23 @@ def make_vec_envs(cfg: TrainConfig, out: Path | None) -> tuple[Any, Any]:
                                        cycle=True, **common))
     eval_env = VecNormalize(eval_env, training=False, norm_obs=t.normalize_obs, norm_reward=False)
     return venv, eval_env
+
+
+def check_registry_disjoint(train_seeds: Any, validation_seeds: Any = ()) -> None:
+    """Raise :class:`ValueError` if training or validation seeds are evaluation seeds.
+
+    Training seeds must stay out of every entry of
+    :data:`ehagym.evaluation.tune.EVALUATION_SEEDS`; validation seeds (EvalCallback's, and those
+    the committed model is chosen on) out of every entry but
+    :data:`ehagym.evaluation.tune.RL_VALIDATION`.
+    """
+    from ehagym.evaluation.tune import EVALUATION_SEEDS, RL_VALIDATION
+
+    for name, seeds in EVALUATION_SEEDS.items():
+        check_disjoint(**{"training seeds": train_seeds, f"evaluation seeds {name!r}": seeds})
+        if name != RL_VALIDATION and len(validation_seeds):
+            check_disjoint(**{"validation seeds": list(validation_seeds),
+                              f"evaluation seeds {name!r}": seeds})
 
 
 def init_residual_policy(model: Any, cfg: TrainConfig) -> None:

@@ -62,6 +62,7 @@ from ehagym.physics.params import CONFIG, params_from_dict
 __all__ = [
     "ENV_ID",
     "EVALUATION_SEEDS",
+    "RL_VALIDATION",
     "HELDOUT_SEED_BASE",
     "TRAIN_SEED_BASE",
     "Box",
@@ -90,7 +91,12 @@ EVALUATION_SEEDS: dict[str, range] = {
     "randomized_benchmark": range(1000, 1100),
     "fresh_seeds": range(5000, 5200),
     "judging_round": range(6000, 6200),
+    "rl_paired_bench": range(8000, 8100),
+    "rl_validation": range(50_000, 50_100),
 }
+#: The registry entry of the residual-RL validation seeds: ``ehagym train``'s EvalCallback and the
+#: choice of the committed models use them; no training, tuning or other evaluation does.
+RL_VALIDATION = "rl_validation"
 #: First seed of the training plants (nominal and corners take the first four).
 TRAIN_SEED_BASE = 100_000
 #: First seed of the held-out re-score plants.
