@@ -98,15 +98,16 @@ def test_tv_term_is_the_applied_commands_total_variation_in_volts_per_second():
     prev = None
     for r, info in steps:
         u = info["u_applied"].astype(np.float64)
-        first = u[:1] if prev is None else prev[None, :]  # an episode's first step counts no jump
-        tv = np.abs(np.diff(np.vstack([first, u]), axis=0)).sum(axis=0) * u_max / (len(u) * dt)
-        assert info["reward_terms"]["tv"] == pytest.approx(-w * tv.mean(), rel=1e-12, abs=0)
+        jumps = [abs(u[k] - (u[k - 1] if k else (u[0] if prev is None else prev))) for k in range(len(u))]
+        tv_volts_per_s = sum(jumps) * u_max / (len(u) * dt)  # the episode's first step counts no jump
+        assert info["reward_terms"]["tv"] == pytest.approx(-w * tv_volts_per_s.mean(), rel=1e-12, abs=0)
         assert r == pytest.approx(sum(info["reward_terms"].values()), rel=1e-12)
         prev = u[-1]
-    # over the episode, the terms add up to the total variation of all applied commands
+    # over the episode, the terms add up to the total variation of all applied commands [V]
     u_all = np.vstack([info["u_applied"] for _, info in steps]).astype(np.float64)
     total = sum(-info["reward_terms"]["tv"] / w * env.n_hold * dt for _, info in steps)
-    assert total == pytest.approx((np.abs(np.diff(u_all, axis=0)).sum(axis=0) * u_max).mean(), rel=1e-10)
+    volts = sum(abs(u_all[k] - u_all[k - 1]) for k in range(1, len(u_all))) * u_max
+    assert total == pytest.approx(volts.mean(), rel=1e-10)
     assert total > 0
 
 
