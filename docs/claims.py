@@ -13,7 +13,9 @@ Sources (committed):
   encoder);
 * ``docs/results/<benchmark>/summary.json``: ``ehagym evaluate`` runs of the randomized
   benchmarks listed in :data:`RANDOMIZED` (paired per seed);
-* ``models/benchmark/paired.json``: the residual-RL benchmark;
+* ``models/benchmark/paired.json``: the residual-RL benchmark of the earlier models;
+* ``models/benchmark/paired_bench.json``, ``grid_pi_bench.json``, ``vecenv_speed_bench.json`` and
+  ``models/residual_*_bench/train_info.json``: the residual-RL models of the bench setting;
 * ``configs/controllers/tuned/<setting>/<controller>.study.json`` (promoted) and
   ``benchmarks/results/tuning/<setting>/<controller>.study.json`` (kept as data): ``ehagym tune``.
 
@@ -37,9 +39,19 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 #: other documents with generated blocks: path -> the blocks they hold
 DOCS: dict[Path, tuple[str, ...]] = {ROOT / "docs" / "controllers.md": ("tuning",),
-                                     ROOT / "docs" / "evaluation.md": ("tuning",)}
+                                     ROOT / "docs" / "evaluation.md": ("tuning",),
+                                     ROOT / "docs" / "rl.md": ("rl_bench", "rl_grid", "rl_train")}
 TABLE2 = ROOT / "docs" / "results" / "table2.json"
 RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "paired_pi_120k.json"))
+#: the residual-RL benchmark of the bench setting, its PI trade-off grid, the VecEnv speed, the models
+RL_BENCH = ROOT / "models" / "benchmark" / "paired_bench.json"
+RL_GRID = ROOT / "models" / "benchmark" / "grid_pi_bench.json"
+RL_SPEED = ROOT / "models" / "benchmark" / "vecenv_speed_bench.json"
+RL_VALIDATION = ROOT / "models" / "benchmark" / "validation_bench.json"
+#: blocks that only the documents of :data:`DOCS` hold (not the README)
+DOC_ONLY = ("rl_grid",)
+RL_BENCH_MODELS = ("residual_pi_sac_bench", "residual_blf_dsc_sac_bench", "residual_blf_dsc_td3_bench",
+                   "residual_blf_dsc_ppo_bench")
 #: randomized benchmarks of the README: block name -> summary.json folder
 RANDOMIZED: dict[str, Path] = {
     "randomized_true": ROOT / "docs" / "results" / "randomized_arm_100",
@@ -309,6 +321,123 @@ def rl(files: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+# ---- residual RL in the bench setting (models/benchmark/paired_bench.json) --------------------------
+
+
+def _ci(r: dict[str, Any], k: float = 1e3, nd: int = 2) -> str:
+    """``diff [lo, hi] (rel)`` of a paired row, in display units ``k``."""
+    rel = "-" if not math.isfinite(r["rel_change"]) else f"{100 * r['rel_change']:+.0f} %"
+    return (f"{k * r['diff_mean']:+.{nd}f} [{k * r['ci_low']:+.{nd}f}, {k * r['ci_high']:+.{nd}f}] ({rel}"
+            f"{'' if r['significant'] else ', n.s.'})")
+
+
+def _row(rows: list[dict[str, Any]], cand: str, metric: str, i: int) -> dict[str, Any]:
+    return next(r for r in rows if r["candidate"] == cand and r["metric"] == metric and r["actuator"] == i)
+
+
+def _verdict(rows: list[dict[str, Any]], cand: str, metric: str) -> str:
+    """'lowers ... significantly' / 'raises ...' / 'no significant difference', over both actuators."""
+    parts = []
+    for i, arm in enumerate(ARMS):
+        r = _row(rows, cand, metric, i)
+        if not r["significant"]:
+            parts.append(f"no significant change on the {ARM_NAME[arm]}")
+        else:
+            word = "lower" if r["diff_mean"] < 0 else "higher"
+            parts.append(f"significantly {word} on the {ARM_NAME[arm]} ({100 * r['rel_change']:+.0f} %)")
+    return "; ".join(parts)
+
+
+def rl_bench(d: dict[str, Any]) -> str:
+    """The analytic controllers and the residual models on the bench setting's held-out episodes."""
+    rows, fr, summ = d["paired"], d["failure_rates"], d["summary"]
+    lines = [
+        f"Bench setting: `{d['env_id']}` with `{d['env_kwargs']}`, {d['n_episodes']} held-out episodes "
+        f"(seeds {d['seeds'][0]}-{d['seeds'][1]}, never trained, tuned or validated on), metrics for "
+        f"t >= {d['transient_s']:g} s; analytic controllers with their bench-tuned configs "
+        f"(`configs/{d['base_configs']['pi'].rsplit('/', 1)[0]}/`).",
+        "",
+        "| controller | feasible episodes | failed (feasible) | RMS error (mm), upper arm \\| forearm "
+        "| e_max (mm) | TV(u) (V/s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c, s in summ.items():
+        f = fr[c]
+        cells = [SEP.join(_f(1e3 * s[str(i)][m]["mean"]) if m != "u_total_variation"
+                          else _f(s[str(i)][m]["mean"]) for i in (0, 1))
+                 for m in ("rmse", "e_max", "u_total_variation")]
+        lines.append(f"| `{c.split(':', 1)[-1]}` | {f['n_feasible']} | {f['failed_feasible']} "
+                     f"({100 * f['failure_rate_feasible']:.0f} %) | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Means over each controller's finished feasible episodes. Paired against the base, per seed "
+        "(mean difference [95 % bootstrap CI] (relative change); n.s.: the CI contains zero):",
+        "",
+        "| model | base | n | RMS change (mm), upper arm | forearm | e_max change (mm), upper arm | forearm "
+        "| TV(u) change (V/s), upper arm | forearm | failed (feasible), base -> model |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for cand, base in d["pairs"]:
+        r0 = _row(rows, cand, "rmse", 0)
+        cells = [_ci(_row(rows, cand, "rmse", i)) for i in (0, 1)]
+        cells += [_ci(_row(rows, cand, "e_max", i)) for i in (0, 1)]
+        cells += [_ci(_row(rows, cand, "u_total_variation", i), k=1.0, nd=1) for i in (0, 1)]
+        lines.append(f"| `{cand.split(':', 1)[-1]}` | `{base}` | {r0['n']} | " + " | ".join(cells)
+                     + f" | {fr[base]['failed_feasible']} -> {fr[cand]['failed_feasible']} |")
+    lines.append("")
+    for cand, base in d["pairs"]:
+        lines.append(f"- `{cand.split(':', 1)[-1]}` against `{base}`: RMS error "
+                     f"{_verdict(rows, cand, 'rmse')}; TV(u) {_verdict(rows, cand, 'u_total_variation')}.")
+    return "\n".join(lines)
+
+
+def rl_grid(d: dict[str, Any]) -> str:
+    """The PI trade-off grid (validation seeds): RMS change against TV(u) change per point."""
+    lines = [
+        f"Residual SAC on `pi` ({d['points'][0]['decisions']} decisions per point), paired against `pi` on "
+        f"the validation seeds {d['seeds'][0]}-{d['seeds'][1]} (`models/benchmark/grid_pi_bench.json`, "
+        "`docs/img/rl_grid_pi_bench.png`):",
+        "",
+        "| scale | tv_weight (1/(V/s)) | n | RMS change (mm), upper arm | forearm "
+        "| TV(u) change (V/s), upper arm | forearm |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for p in d["points"]:
+        rows = p["paired"]
+        cand = rows[0]["candidate"]
+        cells = [_ci(_row(rows, cand, "rmse", i)) for i in (0, 1)]
+        cells += [_ci(_row(rows, cand, "u_total_variation", i), k=1.0, nd=1) for i in (0, 1)]
+        lines.append(f"| {p['scale']:g} | {p['tv_weight']:g} | {rows[0]['n']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def rl_train() -> str:
+    """Training budget and time of each bench model, and the batched VecEnv's speed-up."""
+    lines = ["| model | algorithm | decisions | env steps | envs | wall time (s) | decisions/s | committed |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name in RL_BENCH_MODELS:
+        info = json.loads((ROOT / "models" / name / "train_info.json").read_text(encoding="utf-8"))
+        lines.append(f"| `models/{name}` | {info['algo'].upper()} | {info['num_timesteps']} "
+                     f"| {info['env_steps']} | {info['n_envs']} | {info['wall_time_s']:.0f} | {info['decisions_per_s']:.0f} "
+                     f"| {info['committed']} |")
+    seeds = json.loads((ROOT / "models" / "residual_blf_dsc_sac_bench" / "seeds.json")
+                       .read_text(encoding="utf-8"))
+    walls = ", ".join(f"{w:.0f}" for w in seeds["wall_time_s"].values())
+    sp = json.loads(RL_SPEED.read_text(encoding="utf-8"))
+    n = sum(r["batched"] for r in sp["runs"])
+    dec = sp["runs"][0]["decisions"]
+    lines += [
+        "",
+        f"The three SAC-on-BLF-DSC training seeds took {walls} s. Wall times are on the shared 2-core "
+        "machine, with other engineers' jobs running. Batched VecEnv against `train.batched: false` "
+        f"(`{sp['config']}`, {sp['n_envs']} envs, {dec} decisions, {n} alternating runs each, "
+        f"`models/benchmark/vecenv_speed_bench.json`): median {sp['median_decisions_per_s']['batched']:.0f} "
+        f"against {sp['median_decisions_per_s']['dummy']:.0f} decisions/s, {sp['speedup_wall']:.2f}x wall "
+        f"clock, {sp['speedup_cpu']:.2f}x per CPU second.",
+    ]
+    return "\n".join(lines)
+
+
 # ---- tuning studies (ehagym tune, study.json) ------------------------------------------------------
 
 #: settings of the tuning studies, in table order
@@ -426,6 +555,9 @@ def blocks() -> dict[str, Callable[[], str]]:
         "verdicts": lambda: verdicts(t2),
         "rl": lambda: rl([json.loads(p.read_text(encoding="utf-8")) for p in RL_PAIRED]),
         "tuning": lambda: tuning(tuning_studies()),
+        "rl_bench": lambda: rl_bench(json.loads(RL_BENCH.read_text(encoding="utf-8"))),
+        "rl_grid": lambda: rl_grid(json.loads(RL_GRID.read_text(encoding="utf-8"))),
+        "rl_train": rl_train,
     }
     for name in RANDOMIZED:
         out[name] = lambda name=name: randomized(name)
@@ -442,7 +574,7 @@ def render(text: str, names: tuple[str, ...] | None = None) -> str:
     """
     gen = blocks()
     for name, fn in gen.items():
-        if names is not None and name not in names:
+        if (names is not None and name not in names) or (names is None and name in DOC_ONLY):
             continue
         pat = re.compile(rf"(<!-- claims:{name} -->\n)(.*?)(<!-- /claims:{name} -->)", re.S)
         if not pat.search(text):
@@ -463,7 +595,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.readme is not None:
         files: list[tuple[Path, tuple[str, ...] | None]] = [(args.readme, None)]
     elif args.doc is not None:
-        files = [(args.doc, next(iter(DOCS.values())))]
+        same = [names for path, names in DOCS.items() if path.name == args.doc.name]
+        files = [(args.doc, same[0] if same else next(iter(DOCS.values())))]
     else:
         files = [(README, None), *DOCS.items()]
     rc = 0

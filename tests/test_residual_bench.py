@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -151,3 +154,37 @@ def test_training_and_validation_seeds_stay_out_of_the_evaluation_registry():
         check_registry_disjoint(range(100_000, 100_010), [6000])
     with pytest.raises(ValueError, match="training seeds and evaluation seeds 'rl_validation' overlap"):
         check_registry_disjoint(range(50_000, 50_010))
+
+
+# ---- the committed bench models -----------------------------------------------------------------
+BENCH_MODELS = ("residual_pi_sac_bench", "residual_blf_dsc_sac_bench", "residual_blf_dsc_td3_bench",
+                "residual_blf_dsc_ppo_bench")
+
+
+@pytest.mark.parametrize("name", BENCH_MODELS)
+def test_bench_model_loads_in_the_harness(name):
+    from _extras import require_extra
+
+    require_extra("rl")
+    from agents.residual.controller import config_of, model_files
+    from ehagym.evaluation.runner import evaluate
+
+    root = Path(__file__).resolve().parents[1]
+    path = root / "models" / name
+    files = ("config.yaml", "model.zip", "vecnormalize.pkl", "learning_curve.png", "train_info.json", "README.md")
+    for f in files:
+        assert (path / f).is_file(), f
+        assert (path / f).stat().st_size < 4_000_000, f
+    cfg = config_of(path)
+    assert cfg.env["kwargs"] == {**BENCH, "episode_length": 3.0}
+    assert cfg.residual.base_config == f"controllers/tuned/bench/{cfg.residual.base}.yaml"
+    assert any(str(f).endswith(cfg.residual.base_config) for f in model_files(path))
+    info = json.loads((path / "train_info.json").read_text(encoding="utf-8"))
+    assert info["num_timesteps"] >= (300_000 if cfg.algo == "ppo" else 100_000)
+    assert info["wall_time_s"] > 0 and info["env_steps"] == info["num_timesteps"] * 10
+    spec = f"residual:{path}"
+    res = evaluate([spec], ENV, [8000], env_kwargs={**BENCH, "episode_length": 0.1}, transient=0.02,
+                   workers=1)
+    ep = res.episodes[0]
+    assert ep.status == "ok", ep.reason
+    assert ep.controller_counts == {"residual_nonfinite": 0}

@@ -39,7 +39,7 @@ train:
   seed: 0
   train_seeds: {range: [100000, 1100000]}
   eval_seeds: {range: [50000, 50010]}   # validation seeds (rl_validation of the evaluation-seed registry)
-  eval_freq: 10000
+  eval_freq: 20000
   eval_episodes: 10
   checkpoint_freq: 50000
   normalize_obs: true
