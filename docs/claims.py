@@ -418,8 +418,8 @@ def rl_train() -> str:
     for name in RL_BENCH_MODELS:
         info = json.loads((ROOT / "models" / name / "train_info.json").read_text(encoding="utf-8"))
         lines.append(f"| `models/{name}` | {info['algo'].upper()} | {info['num_timesteps']} "
-                     f"| {info['env_steps']} | {info['n_envs']} | {info['wall_time_s']:.0f} | {info['decisions_per_s']:.0f} "
-                     f"| {info['committed']} |")
+                     f"| {info['env_steps']} | {info['n_envs']} | {info['wall_time_s']:.0f} "
+                     f"| {info['decisions_per_s']:.0f} | {info['committed']} |")
     seeds = json.loads((ROOT / "models" / "residual_blf_dsc_sac_bench" / "seeds.json")
                        .read_text(encoding="utf-8"))
     walls = ", ".join(f"{w:.0f}" for w in seeds["wall_time_s"].values())

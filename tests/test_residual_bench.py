@@ -171,7 +171,8 @@ def test_bench_model_loads_in_the_harness(name):
 
     root = Path(__file__).resolve().parents[1]
     path = root / "models" / name
-    files = ("config.yaml", "model.zip", "vecnormalize.pkl", "learning_curve.png", "train_info.json", "README.md")
+    files = ("config.yaml", "model.zip", "vecnormalize.pkl", "learning_curve.png", "train_info.json",
+             "README.md")
     for f in files:
         assert (path / f).is_file(), f
         assert (path / f).stat().st_size < 4_000_000, f
