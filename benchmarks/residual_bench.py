@@ -49,13 +49,18 @@ CONFIGS = ROOT / "configs" / "rl" / "bench"
 ENV_ID = "ehagym/HydraulicArm-v0"
 #: committed model -> (training config in configs/rl/bench, training runs in runs/bench)
 GROUPS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "residual_pi_sac_bench": ("residual_pi_sac", ("residual_pi_sac",)),
+    "residual_pi_sac_bench": ("residual_pi_sac", ("residual_pi_sac_300k", "residual_pi_sac")),
     "residual_blf_dsc_sac_bench": (
         "residual_blf_dsc_sac",
         tuple(f"residual_blf_dsc_sac_s{s}" for s in range(3)),
     ),
     "residual_blf_dsc_td3_bench": ("residual_blf_dsc_td3", ("residual_blf_dsc_td3",)),
     "residual_blf_dsc_ppo_bench": ("residual_blf_dsc_ppo", ("residual_blf_dsc_ppo",)),
+}
+#: runs kept as evidence, not as candidates: run -> what they show
+DIAGNOSTICS = {
+    "diag_blf_dsc_sac_tv0.01_s0": "SAC on BLF-DSC with tv_weight 0.01 (the PI config's weight), seed 0, "
+    "100k decisions; scored with tv_weight 2e-4"
 }
 #: validation seeds of the model choice and of the grid (rl_validation, after EvalCallback's ten)
 VALIDATION_SEEDS = range(50_010, 50_030)
@@ -169,9 +174,11 @@ def select(workers: int) -> dict[str, Any]:
     cands = {name: _candidates(runs) for name, (_, runs) in GROUPS.items()}
     check_seeds([lab.split(":", 1)[1] for cs in cands.values() for lab, _ in cs])
     labels = [lab for cs in cands.values() for lab, _ in cs]
+    diag = [f"residual:{_rel(RUNS / r)}" for r in DIAGNOSTICS if (RUNS / r / "train_info.json").is_file()]
+    check_seeds([lab.split(":", 1)[1] for lab in diag])
     bases = sorted({load_config(CONFIGS / f"{c}.yaml").residual.base for c, _ in GROUPS.values()})
     res = _evaluate(
-        [*bases, *labels], VALIDATION_SEEDS, ROOT / "results" / "rl_bench" / "validation", workers
+        [*bases, *labels, *diag], VALIDATION_SEEDS, ROOT / "results" / "rl_bench" / "validation", workers
     )
     report: dict[str, Any] = {
         "seeds": [VALIDATION_SEEDS[0], VALIDATION_SEEDS[-1]],
@@ -187,6 +194,10 @@ def select(workers: int) -> dict[str, Any]:
         src = dict(cands[name])[best["controller"]]
         report["models"][name] = {"candidates": rows, "chosen": best["controller"], "base": cfg.residual.base}
         _copy_model(src, MODELS / name, best["controller"])
+    report["diagnostics"] = {
+        lab: {"note": DIAGNOSTICS[lab.split("/")[-1]], "rows": validation_score(res, [lab], "blf_dsc", 2e-4)}
+        for lab in diag
+    }
     _write_json(BENCH_JSON / "validation_bench.json", report)
     return report
 
@@ -410,9 +421,9 @@ def _summary(res: Any, c: str) -> dict[str, Any]:
     """Per actuator: mean [95 % CI] of RMS, e_max and TV(u) over the feasible episodes it finished."""
     s = res.summaries[c].as_dict()
     out = {}
-    for i, act in enumerate(s["actuators"]):
+    for i, act in enumerate(s["feasible"]["actuators"]):
         out[str(i)] = {
-            m: {k: act["metrics"][m][k] for k in ("mean", "ci_low", "ci_high", "n")}
+            m: {k: act[m][k] for k in ("mean", "ci_low", "ci_high", "n")}
             for m in ("rmse", "e_max", "u_total_variation")
         }
     return out

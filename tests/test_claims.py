@@ -62,3 +62,36 @@ def test_the_random_search_scripts_and_their_citations_are_gone():
     for doc in ("README.md", "docs/controllers.md", "docs/evaluation.md"):
         text = (ROOT / doc).read_text(encoding="utf-8")
         assert "tune_arm" not in text and "tune_controllers" not in text, doc
+
+
+def _doc_check(doc: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(CLAIMS), "--check", "--doc", str(doc)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_rl_bench_table_is_generated_and_a_hand_edit_fails(tmp_path):
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"<!-- claims:rl_bench -->\n(.*?)<!-- /claims:rl_bench -->", text, re.S)
+    assert block, "README has no rl_bench block (models/benchmark/paired_bench.json)"
+    row = re.search(r"\| `models/residual_pi_sac_bench` \| `pi` \| \d+ \| ([+-]\d+\.\d+)", block.group(1))
+    assert row, "the paired table has no row for the residual on PI"
+    at = block.start(1) + row.start(1)
+    edited = text[:at] + ("-" if text[at] == "+" else "+") + text[at + 1:]
+    readme = tmp_path / "README.md"
+    readme.write_text(edited, encoding="utf-8")
+    res = _check(readme)
+    assert res.returncode == 1 and "from the data" in res.stdout
+
+
+def test_docs_rl_blocks_are_generated(tmp_path):
+    doc = ROOT / "docs" / "rl.md"
+    res = _doc_check(doc)
+    assert res.returncode == 0, "run `python docs/claims.py`\n" + res.stdout[-4000:] + res.stderr[-2000:]
+    text = doc.read_text(encoding="utf-8")
+    for name in ("rl_bench", "rl_grid", "rl_train"):
+        block = re.search(rf"<!-- claims:{name} -->\n(.*?)<!-- /claims:{name} -->", text, re.S)
+        assert block and block.group(1).strip(), f"docs/rl.md has no generated {name} block"
+        edited = tmp_path / "rl.md"
+        edited.write_text(text.replace(block.group(1), block.group(1) + "The residual wins.\n"),
+                          encoding="utf-8")
+        assert _doc_check(edited).returncode == 1, name

@@ -1,8 +1,10 @@
 # Residual PPO on BLF-DSC (bench-tuned gains) in the bench setting: 8-bit joint encoder and 0.5 bar
 # pressure noise (sensors: bench) on plants drawn over the paper's bounds (randomize: paper_bounds).
 # u = clip(u_blf_dsc + 0.03 * a, -1, 1): +-0.3 V of residual authority, decided every 10 ms.
-# tv_weight 0.01 /(V/s): 10 V/s of added chatter costs as much as 0.1 mm of mean |e| (error_scale
-# 1 mm), so a residual must buy its chatter with tracking.
+# tv_weight 2e-4 /(V/s): the base's own chatter term is a tenth of its tracking term (BLF-DSC in
+# bench: mean |e| ~0.6 mm against TV(u) ~330 V/s; 0.1 * 0.6 / 330 = 1.8e-4), so 100 V/s of chatter
+# cost as much as 0.02 mm of mean |e|. With 0.01 (the PI configs' weight) the chatter term is five
+# times the tracking term and SAC trades tracking for a smoother command.
 algo: ppo
 env:
   id: ehagym/HydraulicArm-v0
@@ -17,7 +19,7 @@ residual:
   error_clip: 10.0
   residual_weight: 0.01
   rate_weight: 0.01
-  tv_weight: 0.01
+  tv_weight: 2.0e-4
 policy:
   net_arch: [64, 64]
   log_std_init: -2.0

@@ -1,8 +1,9 @@
 # Residual SAC on PI (bench-tuned gains) in the bench setting: 8-bit joint encoder and 0.5 bar
 # pressure noise (sensors: bench) on plants drawn over the paper's bounds (randomize: paper_bounds).
 # u = clip(u_pi + 0.05 * a, -1, 1): +-0.5 V of residual authority, decided every 10 ms.
-# tv_weight 0.01 /(V/s): 10 V/s of added chatter costs as much as 0.1 mm of mean |e| (error_scale
-# 1 mm), so a residual must buy its chatter with tracking.
+# tv_weight 0.01 /(V/s): the base's own chatter term is a tenth of its tracking term (PI in bench:
+# mean |e| ~2.3 mm against TV(u) ~18 V/s; 0.1 * 2.3 / 18 = 0.013), so 10 V/s of added chatter
+# cost as much as 0.1 mm of mean |e|.
 algo: sac
 env:
   id: ehagym/HydraulicArm-v0
@@ -33,7 +34,7 @@ algo_kwargs:
   gradient_steps: 4
   ent_coef: auto_0.01
 train:
-  total_timesteps: 100000
+  total_timesteps: 300000
   n_envs: 16
   batched: true
   seed: 0
@@ -41,8 +42,8 @@ train:
   eval_seeds: {range: [50000, 50010]}
   eval_freq: 20000
   eval_episodes: 10
-  checkpoint_freq: 50000
+  checkpoint_freq: 100000
   normalize_obs: true
   normalize_reward: false
   torch_threads: 1
-  out: runs/bench/residual_pi_sac
+  out: runs/bench/residual_pi_sac_300k
