@@ -232,10 +232,12 @@ def seeds_figure() -> Path:
     for r in runs:
         d = np.load(RUNS / r / "eval" / "evaluations.npz")
         curves.append((d["timesteps"], d["results"].mean(axis=1)))
+    base = _base_return("residual_blf_dsc_sac")
+    # decision 0: the untrained policy outputs a = 0 exactly (zero_init_mean), i.e. the base's return
+    curves = [(np.r_[0, t], np.r_[base, y]) for t, y in curves]
     n = min(len(c[0]) for c in curves)
     t = curves[0][0][:n]
     y = np.array([c[1][:n] for c in curves])
-    base = _base_return("residual_blf_dsc_sac")
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     for r, (tt, yy) in zip(runs, curves, strict=True):
         ax.plot(tt, yy, "-", lw=0.8, alpha=0.6, label=r.rsplit("_", 1)[-1])
@@ -388,6 +390,7 @@ def paired(workers: int) -> dict[str, Any]:
         "pairs": [list(p) for p in pairs],
         "paired": rows,
         "failure_rates": {c: _failures(res, c) for c in ctrls},
+        "failure_change": [_failure_change(res, c, r) for c, r in pairs],
         "summary": {c: _summary(res, c) for c in ctrls},
         "wall_time_s": time.perf_counter() - t0,
     }
@@ -415,6 +418,22 @@ def _failures(res: Any, c: str) -> dict[str, Any]:
         "failure_rate_feasible": (sum(e.status != "ok" for e in feas) / len(feas)) if feas else math.nan,
         "failed_seeds": [e.seed for e in eps if e.status != "ok"],
     }
+
+
+def _failure_change(res: Any, cand: str, ref: str) -> dict[str, Any]:
+    """Paired change of the failure rate over the feasible episodes: mean of ``failed_c - failed_r``
+    per seed, with its 95 % bootstrap CI."""
+    from ehagym.evaluation.metrics import bootstrap_ci
+
+    by = {(e.controller, e.seed): e for e in res.episodes}
+    seeds = [s for s in res.seeds if by[(ref, s)].feasible]
+    d = np.array([float(by[(cand, s)].status != "ok") - float(by[(ref, s)].status != "ok") for s in seeds])
+    lo, hi = bootstrap_ci(d, seed=0) if d.size else (math.nan, math.nan)
+    rate_r = float(np.mean([by[(ref, s)].status != "ok" for s in seeds])) if seeds else math.nan
+    return {"candidate": cand, "reference": ref, "n": len(seeds), "reference_rate": rate_r,
+            "candidate_rate": rate_r + float(d.mean()) if d.size else math.nan,
+            "diff_mean": float(d.mean()) if d.size else math.nan, "ci_low": lo, "ci_high": hi,
+            "significant": bool(d.size > 1 and (lo > 0.0 or hi < 0.0))}
 
 
 def _summary(res: Any, c: str) -> dict[str, Any]:

@@ -374,7 +374,7 @@ def rl_bench(d: dict[str, Any]) -> str:
         "(mean difference [95 % bootstrap CI] (relative change); n.s.: the CI contains zero):",
         "",
         "| model | base | n | RMS change (mm), upper arm | forearm | e_max change (mm), upper arm | forearm "
-        "| TV(u) change (V/s), upper arm | forearm | failed (feasible), base -> model |",
+        "| TV(u) change (V/s), upper arm | forearm | failure rate (feasible), base -> model, change |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cand, base in d["pairs"]:
@@ -382,8 +382,12 @@ def rl_bench(d: dict[str, Any]) -> str:
         cells = [_ci(_row(rows, cand, "rmse", i)) for i in (0, 1)]
         cells += [_ci(_row(rows, cand, "e_max", i)) for i in (0, 1)]
         cells += [_ci(_row(rows, cand, "u_total_variation", i), k=1.0, nd=1) for i in (0, 1)]
+        fc = next(x for x in d["failure_change"] if x["candidate"] == cand)
+        fail = (f"{100 * fc['reference_rate']:.0f} % -> {100 * fc['candidate_rate']:.0f} %, "
+                f"{100 * fc['diff_mean']:+.0f} [{100 * fc['ci_low']:+.0f}, {100 * fc['ci_high']:+.0f}] pts"
+                f"{'' if fc['significant'] else ' (n.s.)'}")
         lines.append(f"| `{cand.split(':', 1)[-1]}` | `{base}` | {r0['n']} | " + " | ".join(cells)
-                     + f" | {fr[base]['failed_feasible']} -> {fr[cand]['failed_feasible']} |")
+                     + f" | {fail} |")
     lines.append("")
     for cand, base in d["pairs"]:
         lines.append(f"- `{cand.split(':', 1)[-1]}` against `{base}`: RMS error "
@@ -435,6 +439,13 @@ def rl_train() -> str:
         f"against {sp['median_decisions_per_s']['dummy']:.0f} decisions/s, {sp['speedup_wall']:.2f}x wall "
         f"clock, {sp['speedup_cpu']:.2f}x per CPU second.",
     ]
+    val = json.loads(RL_VALIDATION.read_text(encoding="utf-8"))
+    for lab, dg in val.get("diagnostics", {}).items():
+        me, base = dg["rows"][0], dg["rows"][-1]
+        lines += ["", f"Diagnostic `{lab.split(':', 1)[-1]}` ({dg['note']}): on the validation seeds "
+                      f"{val['seeds'][0]}-{val['seeds'][1]} RMS error {me['rmse_mm']:.2f} mm against "
+                      f"`{base['controller']}`'s {base['rmse_mm']:.2f} mm, TV(u) {me['tv_V_per_s']:.0f} "
+                      f"against {base['tv_V_per_s']:.0f} V/s (`models/benchmark/validation_bench.json`)."]
     return "\n".join(lines)
 
 
