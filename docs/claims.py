@@ -390,8 +390,18 @@ def rl_bench(d: dict[str, Any]) -> str:
                      + f" | {fail} |")
     lines.append("")
     for cand, base in d["pairs"]:
-        lines.append(f"- `{cand.split(':', 1)[-1]}` against `{base}`: RMS error "
-                     f"{_verdict(rows, cand, 'rmse')}; TV(u) {_verdict(rows, cand, 'u_total_variation')}.")
+        lines.append(f"- `{cand.split(':', 1)[-1]}` against `{base}`: RMS error: "
+                     f"{_verdict(rows, cand, 'rmse')}. TV(u): {_verdict(rows, cand, 'u_total_variation')}.")
+    for base in dict.fromkeys(b for _, b in d["pairs"]):
+        mine = [c for c, b in d["pairs"] if b == base]
+        gain = [c for c in mine if all(_row(rows, c, "rmse", i)["significant"]
+                                       and _row(rows, c, "rmse", i)["diff_mean"] < 0 for i in (0, 1))]
+        worse = [c for c in mine if any(_row(rows, c, "rmse", i)["significant"]
+                                        and _row(rows, c, "rmse", i)["diff_mean"] > 0 for i in (0, 1))]
+        names = ", ".join(f"`{c.split(':', 1)[-1]}`" for c in gain) or "none"
+        lines.append(f"- On `{base}`, {len(mine)} residual model(s): the RMS error is significantly lower on "
+                     f"both actuators for {names}; significantly higher on at least one actuator for "
+                     f"{len(worse)} of them.")
     return "\n".join(lines)
 
 

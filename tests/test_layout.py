@@ -54,6 +54,7 @@ STEP_CALLERS = {
     "benchmarks/envs.py": "env step timings",
     "benchmarks/profile_env.py": "env step profile",
     "benchmarks/vector_ratio.py": "vector env step timings",
+    "benchmarks/residual_bench.py": "the base's training return (residual VecEnv, a = 0) for the seed figure",
     "tests/episode_fixture.py": "pins the env's episodes and rewards bit for bit (no controller)",
     "tests/test_controllers.py": "env-API check: every controller's actions on both envs",
     "tests/test_envs.py": "env-API checks",

@@ -31,7 +31,7 @@ def tiny_config(tmp_path, **over):
     d["policy"]["net_arch"] = [16]
     d["algo_kwargs"].update(buffer_size=2000, batch_size=32, learning_starts=40, gradient_steps=1)
     d["train"].update(total_timesteps=200, n_envs=2, eval_freq=100, eval_episodes=1, checkpoint_freq=100,
-                      out=str(tmp_path / "run"), eval_seeds=[7, 8])
+                      out=str(tmp_path / "run"), eval_seeds=[50_007, 50_008])
     for k, v in over.items():
         sec, key = k.split("__")
         d[sec][key] = v
@@ -79,7 +79,7 @@ def test_residual_moves_the_command_and_is_clipped():
     _, _, _, _, info = env.step(np.array([1.0, -1.0], np.float32))
     assert np.allclose(info["residual"], [[0.05, -0.05]] * env.n_hold)
     assert np.allclose(info["u_applied"], np.clip(info["u_base"] + info["residual"], -1, 1))
-    assert set(info["reward_terms"]) == {"tracking", "residual", "rate", "termination"}
+    assert set(info["reward_terms"]) == {"tracking", "residual", "rate", "tv", "termination"}
     assert info["residual_nonfinite"] is False and info["residual_nonfinite_count"] == 0
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros(3, np.float32))
@@ -200,7 +200,7 @@ def test_seed_sets_must_be_disjoint(tmp_path):
     (run / "model.zip").write_bytes(b"")
     check_benchmark_seeds([str(run)], range(0, 5))
     with pytest.raises(ValueError, match="overlap"):
-        check_benchmark_seeds([str(run)], [7])
+        check_benchmark_seeds([str(run)], [50_007])
     with pytest.raises(ValueError, match="overlap"):
         check_benchmark_seeds([str(run)], [100_000])
 
