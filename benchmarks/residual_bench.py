@@ -57,6 +57,11 @@ GROUPS: dict[str, tuple[str, tuple[str, ...]]] = {
     "residual_blf_dsc_td3_bench": ("residual_blf_dsc_td3", ("residual_blf_dsc_td3",)),
     "residual_blf_dsc_ppo_bench": ("residual_blf_dsc_ppo", ("residual_blf_dsc_ppo",)),
 }
+#: how a candidate run differs from its group's config
+RUN_NOTES = {
+    "residual_pi_sac": "the same config stopped at 100 000 decisions (`--set train.total_timesteps=100000 "
+    "--set train.eval_freq=10000 --set train.checkpoint_freq=50000 --set train.out=runs/bench/residual_pi_sac`)"
+}
 #: runs kept as evidence, not as candidates: run -> what they show
 DIAGNOSTICS = {
     "diag_blf_dsc_sac_tv0.01_s0": "SAC on BLF-DSC with tv_weight 0.01 (the PI config's weight), seed 0, "
@@ -532,7 +537,7 @@ def readmes() -> None:
             "    "
             + " ".join(
                 ["ehagym train --config", f"configs/rl/bench/{cfg_name}.yaml"]
-                + ([f"--set train.seed={cfg['train']['seed']}"] if len(runs) > 1 else [])
+                + ([f"--set train.seed={cfg['train']['seed']}"] if len(GROUPS[name][1]) == 3 else [])
                 + [f"--set train.out={info['run']}"]
             ),
             "",
@@ -556,9 +561,12 @@ def readmes() -> None:
             "",
             f"Validation: {len(range(val['seeds'][0], val['seeds'][1] + 1))} seeds; RMS and TV(u) are "
             "means over actuators and the seeds every candidate and the base finish (feasible); score = "
-            "RMS + tv_weight x 1 mm x TV(u); fewest failures first, then the lowest score.",
+            "RMS + tv_weight x 1 mm x TV(u); fewest failures first, then the lowest score "
+            "(`models/benchmark/validation_bench.json`).",
             "",
         ]
+        lines += [f"Candidate `runs/bench/{r}`: {RUN_NOTES[r]}." for r in runs if r in RUN_NOTES]
+        lines += [""] if any(r in RUN_NOTES for r in runs) else []
         if name == "residual_blf_dsc_sac_bench":
             lines += [
                 "Three training seeds (`learning_curve_seeds.png`, `seeds.json`): the committed model is the "
