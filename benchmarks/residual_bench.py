@@ -60,7 +60,8 @@ GROUPS: dict[str, tuple[str, tuple[str, ...]]] = {
 #: how a candidate run differs from its group's config
 RUN_NOTES = {
     "residual_pi_sac": "the same config stopped at 100 000 decisions (`--set train.total_timesteps=100000 "
-    "--set train.eval_freq=10000 --set train.checkpoint_freq=50000 --set train.out=runs/bench/residual_pi_sac`)"
+    "--set train.eval_freq=10000 --set train.checkpoint_freq=50000 "
+    "--set train.out=runs/bench/residual_pi_sac`)"
 }
 #: runs kept as evidence, not as candidates: run -> what they show
 DIAGNOSTICS = {
