@@ -46,9 +46,14 @@ from agents.residual.config import CONFIG_DIR, load_config
 for p in sorted(CONFIG_DIR.iterdir()):
     if p.name.endswith(".yaml"):
         load_config(p)
+bench = []  # residual.base_config names a shipped file: it resolves from the installed package
+for p in sorted((CONFIG_DIR / "bench").iterdir()):
+    if p.name.endswith(".yaml"):
+        bench.append(sorted(load_config(p).residual.base_config_mapping()))
 rc = main(["evaluate", "--env", "ehagym/EHA-v0", "--controllers", "pi,blf_dsc", "--episodes", "1",
            "--out", "r", "--workers", "1", "--no-plots", "--no-progress", "--set", "env.episode_length=0.05"])
 print(json.dumps({"rc": rc, "built": built, "opened": opened, "configs": str(ehagym.configs.ROOT),
+                  "bench": bench,
                   "agents": agents.__file__}))
 """
 
@@ -92,6 +97,7 @@ def test_installed_wheel_runs_from_an_empty_folder(wheel, tmp_path):
     assert got["opened"] == [], "the installed package read files of the checkout"
     assert got["configs"].startswith(str(site)) and got["agents"].startswith(str(site))
     assert {k.split(":")[-1] for k in got["built"]} >= {"pi", "qlf_dob", "blf_dsc"}
+    assert len(got["bench"]) == 4 and all("k_p" in b or "k1" in b for b in got["bench"])
     assert (work / "r" / "summary.json").is_file()
     helped = subprocess.run([sys.executable, "-m", "ehagym", "--help"], cwd=work, env=env,
                             capture_output=True, text=True, timeout=120)
