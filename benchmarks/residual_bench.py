@@ -196,6 +196,11 @@ def select(workers: int) -> dict[str, Any]:
         rows = validation_score(
             res, [lab for lab, _ in cands[name]], cfg.residual.base, cfg.residual.tv_weight
         )
+        for r in rows[:-1]:
+            run = dict(cands[name])[r["controller"]]
+            run = run.parent if run.name == "best" else run
+            info = json.loads((run / "train_info.json").read_text(encoding="utf-8"))
+            r["decisions"] = info["num_timesteps"]
         best = min(rows[:-1], key=lambda r: (r["n_failed"], r["score_mm"]))
         src = dict(cands[name])[best["controller"]]
         report["models"][name] = {"candidates": rows, "chosen": best["controller"], "base": cfg.residual.base}
@@ -436,10 +441,17 @@ def _failure_change(res: Any, cand: str, ref: str) -> dict[str, Any]:
     d = np.array([float(by[(cand, s)].status != "ok") - float(by[(ref, s)].status != "ok") for s in seeds])
     lo, hi = bootstrap_ci(d, seed=0) if d.size else (math.nan, math.nan)
     rate_r = float(np.mean([by[(ref, s)].status != "ok" for s in seeds])) if seeds else math.nan
-    return {"candidate": cand, "reference": ref, "n": len(seeds), "reference_rate": rate_r,
-            "candidate_rate": rate_r + float(d.mean()) if d.size else math.nan,
-            "diff_mean": float(d.mean()) if d.size else math.nan, "ci_low": lo, "ci_high": hi,
-            "significant": bool(d.size > 1 and (lo > 0.0 or hi < 0.0))}
+    return {
+        "candidate": cand,
+        "reference": ref,
+        "n": len(seeds),
+        "reference_rate": rate_r,
+        "candidate_rate": rate_r + float(d.mean()) if d.size else math.nan,
+        "diff_mean": float(d.mean()) if d.size else math.nan,
+        "ci_low": lo,
+        "ci_high": hi,
+        "significant": bool(d.size > 1 and (lo > 0.0 or hi < 0.0)),
+    }
 
 
 def _summary(res: Any, c: str) -> dict[str, Any]:
@@ -455,8 +467,15 @@ def _summary(res: Any, c: str) -> dict[str, Any]:
 
 
 # ---- speed ----------------------------------------------------------------------------------------
-def speed(decisions: int, repeats: int) -> dict[str, Any]:
-    """``ehagym train`` of the SAC-on-BLF-DSC bench config, batched and not, alternating, same load."""
+#: speed runs: training config -> JSON
+SPEED = {
+    "residual_blf_dsc_sac": "vecenv_speed_bench.json",
+    "residual_blf_dsc_ppo": "vecenv_speed_bench_ppo.json",
+}
+
+
+def speed(decisions: int, repeats: int, config: str = "residual_blf_dsc_sac") -> dict[str, Any]:
+    """``ehagym train`` of a bench config, batched and not, alternating (same machine load)."""
     import os
 
     from agents.residual.train import train
@@ -465,11 +484,11 @@ def speed(decisions: int, repeats: int) -> dict[str, Any]:
     for k in range(repeats):
         for batched in (True, False):
             cfg = load_config(
-                CONFIGS / "residual_blf_dsc_sac.yaml",
+                CONFIGS / f"{config}.yaml",
                 [
                     f"train.total_timesteps={decisions}",
                     f"train.batched={str(batched).lower()}",
-                    f"train.out=runs/bench/speed_{'b' if batched else 'd'}{k}",
+                    f"train.out=runs/bench/speed_{config}_{'b' if batched else 'd'}{k}",
                     f"train.eval_freq={10 * decisions}",
                     f"train.checkpoint_freq={10 * decisions}",
                 ],
@@ -494,8 +513,8 @@ def speed(decisions: int, repeats: int) -> dict[str, Any]:
         return float(np.median([r[k] for r in rows if r["batched"] is b]))
 
     data = {
-        "config": "configs/rl/bench/residual_blf_dsc_sac.yaml",
-        "n_envs": 16,
+        "config": f"configs/rl/bench/{config}.yaml",
+        "n_envs": load_config(CONFIGS / f"{config}.yaml").train.n_envs,
         "runs": rows,
         "median_decisions_per_s": {
             "batched": med(True, "decisions_per_s"),
@@ -510,7 +529,7 @@ def speed(decisions: int, repeats: int) -> dict[str, Any]:
     data["speedup_cpu"] = (
         data["median_decisions_per_cpu_s"]["batched"] / data["median_decisions_per_cpu_s"]["dummy"]
     )
-    _write_json(BENCH_JSON / "vecenv_speed_bench.json", data)
+    _write_json(BENCH_JSON / SPEED[config], data)
     return data
 
 
@@ -595,6 +614,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--decisions", type=int, default=4096, help="speed: decisions per run")
     p.add_argument("--repeats", type=int, default=2, help="speed: batched/dummy pairs")
+    p.add_argument(
+        "--config", default="residual_blf_dsc_sac", choices=sorted(SPEED), help="speed: training config"
+    )
     a = p.parse_args(argv)
     if a.what == "select":
         print(json.dumps(select(a.workers), indent=1, default=float))
@@ -606,7 +628,7 @@ def main(argv: list[str] | None = None) -> int:
         paired(a.workers)
         print((BENCH_JSON / "paired_bench.md").read_text(encoding="utf-8"))
     elif a.what == "speed":
-        print(json.dumps(speed(a.decisions, a.repeats), indent=1))
+        print(json.dumps(speed(a.decisions, a.repeats, a.config), indent=1))
     else:
         readmes()
     return 0

@@ -46,7 +46,8 @@ RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "pa
 #: the residual-RL benchmark of the bench setting, its PI trade-off grid, the VecEnv speed, the models
 RL_BENCH = ROOT / "models" / "benchmark" / "paired_bench.json"
 RL_GRID = ROOT / "models" / "benchmark" / "grid_pi_bench.json"
-RL_SPEED = ROOT / "models" / "benchmark" / "vecenv_speed_bench.json"
+RL_SPEEDS = tuple(ROOT / "models" / "benchmark" / f for f in ("vecenv_speed_bench.json",
+                                                                "vecenv_speed_bench_ppo.json"))
 RL_VALIDATION = ROOT / "models" / "benchmark" / "validation_bench.json"
 #: blocks that only the documents of :data:`DOCS` hold (not the README)
 DOC_ONLY = ("rl_grid",)
@@ -422,6 +423,22 @@ def rl_grid(d: dict[str, Any]) -> str:
         cells = [_ci(_row(rows, cand, "rmse", i)) for i in (0, 1)]
         cells += [_ci(_row(rows, cand, "u_total_variation", i), k=1.0, nd=1) for i in (0, 1)]
         lines.append(f"| {p['scale']:g} | {p['tv_weight']:g} | {rows[0]['n']} | " + " | ".join(cells) + " |")
+    def sig(p: dict[str, Any], sign: float) -> list[bool]:
+        r = [_row(p["paired"], p["paired"][0]["candidate"], "rmse", i) for i in (0, 1)]
+        return [x["significant"] and sign * x["diff_mean"] > 0 for x in r]
+
+    worse = sum(all(sig(p, 1.0)) for p in d["points"])
+    better = sum(any(sig(p, -1.0)) for p in d["points"])
+    lines += ["", f"At this budget {worse} of the {len(d['points'])} points have a significantly higher RMS "
+                  f"error than `pi` on both actuators, and {better} a significantly lower one on either."]
+    val = json.loads(RL_VALIDATION.read_text(encoding="utf-8"))["models"]["residual_pi_sac_bench"]
+    cells = [f"`{r['controller'].split(':', 1)[-1]}` ({r['decisions']} decisions) {r['rmse_mm']:.2f} mm"
+             for r in val["candidates"] if "decisions" in r and not r["controller"].endswith("/best")]
+    base = val["candidates"][-1]
+    lines += ["", "The same config at more decisions, on the validation seeds (RMS error, mean over the "
+                  "actuators and the seeds all finish; `models/benchmark/validation_bench.json`): "
+                  + "; ".join(cells)
+              + f"; `{base['controller']}` {base['rmse_mm']:.2f} mm."]
     return "\n".join(lines)
 
 
@@ -437,18 +454,20 @@ def rl_train() -> str:
     seeds = json.loads((ROOT / "models" / "residual_blf_dsc_sac_bench" / "seeds.json")
                        .read_text(encoding="utf-8"))
     walls = ", ".join(f"{w:.0f}" for w in seeds["wall_time_s"].values())
-    sp = json.loads(RL_SPEED.read_text(encoding="utf-8"))
-    n = sum(r["batched"] for r in sp["runs"])
-    dec = sp["runs"][0]["decisions"]
-    lines += [
-        "",
-        f"The three SAC-on-BLF-DSC training seeds took {walls} s. Wall times are on the shared 2-core "
-        "machine, with other engineers' jobs running. Batched VecEnv against `train.batched: false` "
-        f"(`{sp['config']}`, {sp['n_envs']} envs, {dec} decisions, {n} alternating runs each, "
-        f"`models/benchmark/vecenv_speed_bench.json`): median {sp['median_decisions_per_s']['batched']:.0f} "
-        f"against {sp['median_decisions_per_s']['dummy']:.0f} decisions/s, {sp['speedup_wall']:.2f}x wall "
-        f"clock, {sp['speedup_cpu']:.2f}x per CPU second.",
-    ]
+    lines += ["", f"The three SAC-on-BLF-DSC training seeds took {walls} s. Wall times are on the shared "
+                  "2-core machine, with other engineers' jobs running. Batched VecEnv against "
+                  "`train.batched: false`, alternating runs of the same config:", ""]
+    for path in RL_SPEEDS:
+        if not path.is_file():
+            continue
+        sp = json.loads(path.read_text(encoding="utf-8"))
+        n = sum(r["batched"] for r in sp["runs"])
+        lines.append(
+            f"- `{sp['config']}` ({sp['n_envs']} envs, {sp['runs'][0]['decisions']} decisions, {n} runs "
+            f"each, "
+            f"`models/benchmark/{path.name}`): median {sp['median_decisions_per_s']['batched']:.0f} against "
+            f"{sp['median_decisions_per_s']['dummy']:.0f} decisions/s, {sp['speedup_wall']:.2f}x wall clock, "
+            f"{sp['speedup_cpu']:.2f}x per CPU second.")
     val = json.loads(RL_VALIDATION.read_text(encoding="utf-8"))
     for lab, dg in val.get("diagnostics", {}).items():
         me, base = dg["rows"][0], dg["rows"][-1]
