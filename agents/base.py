@@ -27,7 +27,7 @@ import copy
 import dataclasses
 import importlib
 from collections.abc import Sequence
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -450,24 +450,26 @@ def _env_id(env: Any) -> str | None:
 def resolve_config_file(path: str | Path) -> Path:
     """The YAML file of a controller config given by ``path``.
 
-    ``path`` is a file on disk or, failing that, a file shipped with the package relative to
-    ``ehagym.configs`` (e.g. ``controllers/tuned/ideal/blf_dsc.yaml``), so shipped configs resolve
-    from any folder after a non-editable install.
+    A relative ``path`` naming a file shipped with the package (relative to ``ehagym.configs``,
+    e.g. ``controllers/tuned/ideal/blf_dsc.yaml``) is that file, from any folder and after a
+    non-editable install; any other ``path`` is a file on disk.
 
     Raises
     ------
     FileNotFoundError
         If neither exists.
     """
+    rel = PurePosixPath(str(path))
+    if str(path) and not rel.is_absolute():
+        shipped = CONFIG_ROOT.joinpath(*rel.parts)
+        if shipped.is_file():
+            return Path(str(shipped))
     p = Path(path)
     if p.is_file():
         return p
-    shipped = CONFIG_ROOT.joinpath(*Path(path).parts)
-    if shipped.is_file():
-        return Path(str(shipped))
-    raise FileNotFoundError(f"controller config {str(path)!r}: no such file, neither on disk nor shipped "
-                            "with ehagym (relative to ehagym.configs, e.g. "
-                            "controllers/tuned/ideal/blf_dsc.yaml)")
+    raise FileNotFoundError(f"controller config {str(path)!r}: no such file, neither shipped with ehagym "
+                            "(relative to ehagym.configs, e.g. controllers/tuned/ideal/blf_dsc.yaml) "
+                            "nor on disk")
 
 
 def _configured_name(path: str | Path) -> tuple[str, Path]:
