@@ -266,6 +266,16 @@ def test_rodas4_batch_equals_single() -> None:
     assert np.all(np.isfinite(batch))
 
 
+def test_rodas4_solution_weights_are_the_last_stage_row() -> None:
+    """The update ``y + sum_j m_j K_j`` is computed as ``Y_6 + K_6`` (``fast._ros_accept``).
+
+    That is the same sum in the same order only while ``m_j = a_6j`` (j < 6) and ``m_6 = 1``
+    exactly (RODAS4 is stiffly accurate).
+    """
+    assert fast._R_M.tolist()[:5] == fast._R_A[fast._R_STAGES - 1].tolist()
+    assert fast._R_M[fast._R_STAGES - 1] == 1.0
+
+
 # ---- coupled arm ----------------------------------------------------------------------------------
 def _random_arm_params(rng: np.random.Generator, n: int):
     from ehagym.physics.coupled import ArmPlantParams

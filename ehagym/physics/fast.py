@@ -87,9 +87,29 @@ BETA_FLOOR = 1e-3
 prange = _nb.prange
 
 
-def _njit(parallel: bool = False):  # noqa: ANN202 - decorator factory
-    """``numba.njit(cache=True, fastmath=False)`` (plain Python under ``NUMBA_DISABLE_JIT=1``)."""
-    return _nb.njit(cache=True, fastmath=False, parallel=parallel, error_model="numpy")
+#: The kernels into which numba inlines their helpers (its IR inliner; see :func:`_njit`): the
+#: error-controlled periods, where a call per right-hand side, Jacobian block, LU and stage costs as
+#: much as their arithmetic. Every other caller calls the helpers (shorter compiles).
+_INLINE_INTO = frozenset({"_eha_ros", "_arm_ros"})
+
+
+def _inline_here(expr: object, caller_ir: object, callee_ir: object) -> bool:
+    """Inline a helper into the kernels of :data:`_INLINE_INTO` (numba's inline cost model).
+
+    Calls inside an inlined helper are seen from the same caller, so they are inlined too; every
+    other caller keeps the call.
+    """
+    return caller_ir.func_id.func_name in _INLINE_INTO  # type: ignore[attr-defined]
+
+
+def _njit(parallel: bool = False, inline: bool = False):  # noqa: ANN202 - decorator factory
+    """``numba.njit(cache=True, fastmath=False)`` (plain Python under ``NUMBA_DISABLE_JIT=1``).
+
+    ``inline``: a helper of the error-controlled kernels, inlined into them (:func:`_inline_here`).
+    Inlining moves no arithmetic: the results are bit for bit those of the calls.
+    """
+    return _nb.njit(cache=True, fastmath=False, parallel=parallel, error_model="numpy",
+                    inline=_inline_here if inline else "never")
 
 
 def require() -> None:
@@ -163,7 +183,7 @@ def pack_batch(params: EHAParams | list[EHAParams] | tuple[EHAParams, ...], n: i
 
 
 # ---- scalar right-hand side ----------------------------------------------------------------------
-@_njit()
+@_njit(inline=True)
 def _rsqrt(dp: float, dp_cr: float) -> float:
     """Signed square root with a laminar region, ``dp / (dp^2 + dp_cr^2)^(1/4)`` [sqrt(Pa)].
 
@@ -173,7 +193,7 @@ def _rsqrt(dp: float, dp_cr: float) -> float:
     return dp / math.sqrt(math.sqrt(dp * dp + dp_cr * dp_cr))
 
 
-@_njit()
+@_njit(inline=True)
 def _stop(y: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
     """End-stop force [N] at ``+-stroke/2``: a push-only spring-damper (zero inside the stroke).
 
@@ -191,13 +211,13 @@ def _stop(y: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
     return f_stop
 
 
-@_njit()
+@_njit(inline=True)
 def _cyl(p_a: float, p_b: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
     """Hydraulic force minus viscous friction, ``p_a A_a - p_b A_b - b ydot`` [N] (eq. (4))."""
     return P[o + I_AA] * p_a - P[o + I_AB] * p_b - P[o + I_B] * ydot
 
 
-@_njit()
+@_njit(inline=True)
 def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
     """Orifice flows of eq. (2), ``(Q_a, Q_b)`` [m^3/s], with the spool clipped to its travel.
 
@@ -223,7 +243,7 @@ def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -
     return q_a, q_b
 
 
-@_njit()
+@_njit(inline=True)
 def _beta(p: float, P: NDArray[np.float64], o: int) -> float:
     """Effective bulk modulus [Pa] with the cavitation floor.
 
@@ -238,13 +258,13 @@ def _beta(p: float, P: NDArray[np.float64], o: int) -> float:
     return beta
 
 
-@_njit()
+@_njit(inline=True)
 def _volumes(y: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
     """Chamber volumes ``(V_0a + A_a y, V_0b - A_b y)`` [m^3] at piston position ``y`` [m]."""
     return P[o + I_V0A] + P[o + I_AA] * y, P[o + I_V0B] - P[o + I_AB] * y
 
 
-@_njit()
+@_njit(inline=True)
 def _spool(x_v: float, u: float, P: NDArray[np.float64], o: int) -> float:
     """Spool dynamics, eq. (5), ``dx_v/dt`` [m/s], with input and travel saturation."""
     x_vmax = P[o + I_XVMAX]
@@ -256,7 +276,7 @@ def _spool(x_v: float, u: float, P: NDArray[np.float64], o: int) -> float:
     return rate
 
 
-@_njit()
+@_njit(inline=True)
 def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
          o: int) -> tuple[float, float, float, float, float]:
     """Hydraulic part of one actuator: ``(f_cyl, f_stop, dp_a/dt, dp_b/dt, dx_v/dt)``.
@@ -278,7 +298,7 @@ def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P:
     return f_cyl, f_stop, dp_a, dp_b, _spool(x_v, u, P, o)
 
 
-@_njit()
+@_njit(inline=True)
 def _eha_f(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, f_load: float,
            P: NDArray[np.float64]) -> tuple[float, float, float, float, float]:
     """Scalar single-EHA right-hand side, eq. (6): ``dx/dt`` for ``x = [y, ydot, p_a, p_b, x_v]``."""
@@ -335,14 +355,14 @@ def eha_rhs(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArray[np.f
 
 
 # ---- analytic Jacobian of one actuator's hydraulics ----------------------------------------------
-@_njit()
+@_njit(inline=True)
 def _rsqrt_d(dp: float, dp_cr: float) -> float:
     """Return the derivative of :func:`_rsqrt` with respect to ``dp`` [1/sqrt(Pa)]."""
     s = dp * dp + dp_cr * dp_cr
     return (1.0 - 0.5 * dp * dp / s) / math.sqrt(math.sqrt(s))
 
 
-@_njit()
+@_njit(inline=True)
 def _hyd_jac(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float,
              P: NDArray[np.float64], o: int) -> tuple[float, float, float, float, float, float, float,
                                                       float, float, float, float, float, float]:
@@ -413,7 +433,7 @@ def _hyd_jac(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float
             dxv)
 
 
-@_njit()
+@_njit(inline=True)
 def _eha_jac(x: NDArray[np.float64], u: float, P: NDArray[np.float64], J: NDArray[np.float64]) -> None:
     """Analytic Jacobian ``d(dx/dt)/dx`` of the single EHA at ``x``, written into ``J (5, 5)``."""
     (df_dy, df_dyd, a_y, a_yd, a_pa, a_pb, a_xv,
@@ -470,7 +490,7 @@ DEFAULT_TOL = 0.1
 EHA_ERR_SCALE = np.array([1e-6, 1e-4, 1e4, 1e4, 1e-6])
 
 
-@_njit()
+@_njit(inline=True)
 def _lu(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
     """In-place LU factorization with partial pivoting of a small dense matrix."""
     n = G.shape[0]
@@ -496,7 +516,7 @@ def _lu(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
                     G[i, j] -= g * G[k, j]
 
 
-@_njit()
+@_njit(inline=True)
 def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], b: NDArray[np.float64]) -> None:
     """Solve ``G z = b`` in place with the factors of :func:`_lu`."""
     n = G.shape[0]
@@ -518,7 +538,7 @@ def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], b: NDArray[np.floa
         b[i] = acc / G[i, i]
 
 
-@_njit()
+@_njit(inline=True)
 def _ros_form(G: NDArray[np.float64], J: NDArray[np.float64], h: float, piv: NDArray[np.int64]) -> None:
     """``G = I / (h gamma) - J``, factorized in place."""
     n = J.shape[0]
@@ -530,7 +550,16 @@ def _ros_form(G: NDArray[np.float64], J: NDArray[np.float64], h: float, piv: NDA
     _lu(G, piv)
 
 
-@_njit()
+@_njit(inline=True)
+def _ros_coeffs(h: float, ch: NDArray[np.float64]) -> None:
+    """``ch[s, j] = c_sj / h`` (as ``c_sj * (1 / h)``) for the stages of step size ``h``."""
+    inv_h = 1.0 / h
+    for s in range(1, _R_STAGES):
+        for j in range(s):
+            ch[s, j] = _R_C[s, j] * inv_h
+
+
+@_njit(inline=True)
 def _ros_stage_point(y: NDArray[np.float64], K: NDArray[np.float64], s: int,
                      out: NDArray[np.float64]) -> None:
     """Stage point ``Y_s = y + sum_{j<s} a_sj K_j``."""
@@ -541,20 +570,33 @@ def _ros_stage_point(y: NDArray[np.float64], K: NDArray[np.float64], s: int,
         out[i] = acc
 
 
-@_njit()
-def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, h: float,
+@_njit(inline=True)
+def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, ch: NDArray[np.float64],
                      G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
-    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)``."""
-    inv_h = 1.0 / h
+    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)`` (``ch`` from :func:`_ros_coeffs`)."""
     for i in range(fs.shape[0]):
         acc = fs[i]
         for j in range(s):
-            acc += _R_C[s, j] * inv_h * K[j, i]
+            acc += ch[s, j] * K[j, i]
         K[s, i] = acc
     _lu_solve(G, piv, K[s])
 
 
-@_njit()
+@_njit(inline=True)
+def _ros_work(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Scratch of one error-controlled period of an ``n``-state plant, in three allocations.
+
+    ``fw (_R_STAGES + 2 n + 6, n)``: rows ``K`` (the stages), ``J``, ``G``, then six vectors
+    (``f0``, ``ys``, ``fs`` and three for the plant); ``ch (_R_STAGES + 1, 2 _R_STAGES)``: row
+    ``0 < s < _R_STAGES`` holds the ``c_sj / h`` of :func:`_ros_coeffs`, rows 0 and
+    ``_R_STAGES`` are free for the plant;
+    ``piv (n,)`` int64: the pivots.
+    """
+    return (np.empty((_R_STAGES + 2 * n + 6, n)), np.empty((_R_STAGES + 1, 2 * _R_STAGES)),
+            np.empty(n, np.int64))
+
+
+@_njit(inline=True)
 def _ros_finish(y: NDArray[np.float64], K: NDArray[np.float64], scale: NDArray[np.float64],
                 tol: float) -> float:
     """Scaled local error ``max_i |K_6,i| / (tol scale_i)``; NaN counts as a failed step."""
@@ -567,17 +609,17 @@ def _ros_finish(y: NDArray[np.float64], K: NDArray[np.float64], scale: NDArray[n
     return e
 
 
-@_njit()
-def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64]) -> None:
-    """``y += sum_j m_j K_j``."""
+@_njit(inline=True)
+def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.float64]) -> None:
+    """``y += sum_j m_j K_j``, given the last stage point ``ys`` (stiffly accurate method).
+
+    ``m_j = a_6j`` for ``j < 6`` and ``m_6 = 1``, so the sum in order is ``Y_6 + K_6`` exactly.
+    """
     for i in range(y.shape[0]):
-        acc = y[i]
-        for j in range(_R_STAGES):
-            acc += _R_M[j] * K[j, i]
-        y[i] = acc
+        y[i] = ys[i] + K[_R_STAGES - 1, i]
 
 
-@_njit()
+@_njit(inline=True)
 def _ros_factor(e: float, accepted: bool) -> float:
     """Step-size factor from the scaled error ``e`` (order-4 controller, limited)."""
     if e <= 0.0:
@@ -588,7 +630,7 @@ def _ros_factor(e: float, accepted: bool) -> float:
     return max(_FAC_MIN, min(fac, 0.9))
 
 
-@_njit()
+@_njit(inline=True)
 def _eha_fvec(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64],
               out: NDArray[np.float64]) -> None:
     """Vector form of :func:`_eha_f`."""
@@ -606,38 +648,40 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
     y = out
     for i in range(n):
         y[i] = x[i]
-    K = np.empty((_R_STAGES, n))
-    J = np.empty((n, n))
-    G = np.empty((n, n))
-    piv = np.empty(n, np.int64)
-    f0 = np.empty(n)
-    ys = np.empty(n)
-    fs = np.empty(n)
+    fw, ch, piv = _ros_work(n)
+    K = fw[0:_R_STAGES]
+    J = fw[_R_STAGES:_R_STAGES + n]
+    G = fw[_R_STAGES + n:_R_STAGES + 2 * n]
+    r = _R_STAGES + 2 * n
+    f0, ys, fs = fw[r], fw[r + 1], fw[r + 2]
     t = 0.0
     h = dt / n_sub
     h_min = _H_MIN_FRAC * dt
     tries = 0
     fresh = True
     while dt - t > h_min:
-        if fresh:
-            _eha_fvec(y, u, f_load, P, f0)
-            _eha_jac(y, u, P, J)
-            fresh = False
-        if t + h >= dt - h_min or t + 1.05 * h > dt:
-            h = dt - t
-        _ros_form(G, J, h, piv)
+        # one call site of the right-hand side (inlined: one copy compiles faster): at s = 0 the
+        # fresh f0 at y, then the stage points
         for s in range(_R_STAGES):
+            if s > 0:
+                _ros_stage_point(y, K, s, ys)
+            if s > 0 or fresh:
+                _eha_fvec(ys if s > 0 else y, u, f_load, P, fs if s > 0 else f0)
             if s == 0:
+                if fresh:
+                    _eha_jac(y, u, P, J)
+                    fresh = False
+                if t + h >= dt - h_min or t + 1.05 * h > dt:
+                    h = dt - t
+                _ros_form(G, J, h, piv)
+                _ros_coeffs(h, ch)
                 for i in range(n):
                     fs[i] = f0[i]
-            else:
-                _ros_stage_point(y, K, s, ys)
-                _eha_fvec(ys, u, f_load, P, fs)
-            _ros_stage_solve(fs, K, s, h, G, piv)
+            _ros_stage_solve(fs, K, s, ch, G, piv)
         e = _ros_finish(y, K, EHA_ERR_SCALE, tol)
         tries += 1
         if e <= 1.0 or h <= h_min:
-            _ros_accept(y, K)
+            _ros_accept(y, K, ys)
             t += h
             fresh = True
             h *= _ros_factor(e, True)
@@ -804,7 +848,7 @@ def pack_arm_batch(params: ArmPlantParams | list | tuple, n: int) -> NDArray[np.
     return np.tile(pack_arm(params), (n, 1))
 
 
-@_njit()
+@_njit(inline=True)
 def _mount(q: float, a: float, b: float, off: float) -> tuple[float, float, float]:
     """Triangle mount at joint angle ``q`` [rad]: ``(L, L', L'')`` [m, m/rad, m/rad^2].
 
@@ -818,7 +862,7 @@ def _mount(q: float, a: float, b: float, off: float) -> tuple[float, float, floa
     return ell, lev, curv
 
 
-@_njit()
+@_njit(inline=True)
 def _tip_torque(q1: float, q2: float, fx: float, fy: float, P: NDArray[np.float64]) -> tuple[float, float]:
     """Joint torques [N m] of a world-frame force ``(fx, fy)`` [N] on the payload, ``J^T f``."""
     l1 = P[J_L1]
@@ -840,7 +884,7 @@ def _tip_jac(q1: float, q2: float, P: NDArray[np.float64]) -> tuple[float, float
     return -l1 * math.sin(q1) - s12, -s12, l1 * math.cos(q1) + c12, c12
 
 
-@_njit()
+@_njit(inline=True)
 def _arm_mass(q2: float, lev1: float, lev2: float, P: NDArray[np.float64]) -> tuple[float, float, float]:
     """Mass matrix entries ``(M11, M12, M22)`` [kg m^2] (``lev_i`` the mounts' moment arms)."""
     k = P[J_L1S2] * math.cos(q2)
@@ -850,7 +894,7 @@ def _arm_mass(q2: float, lev1: float, lev2: float, P: NDArray[np.float64]) -> tu
     return m00, m01, m11
 
 
-@_njit()
+@_njit(inline=True)
 def _arm_gravity(q1: float, q2: float, P: NDArray[np.float64]) -> tuple[float, float]:
     """Gravity torques ``g(q)`` [N m]."""
     cq12 = math.cos(q1 + q2)
@@ -858,57 +902,108 @@ def _arm_gravity(q1: float, q2: float, P: NDArray[np.float64]) -> tuple[float, f
     return g * (P[J_S1] * math.cos(q1) + P[J_S2] * cq12), g * P[J_S2] * cq12
 
 
-@_njit()
+@_njit(inline=True)
 def _arm_bias(q1: float, q2: float, w1: float, w2: float, lev1: float, curv1: float, lev2: float,
               curv2: float, P: NDArray[np.float64]) -> tuple[float, float]:
     """``C(q, q') q' + g(q)`` [N m] (``lev_i``, ``curv_i``: the mounts' ``L'`` and ``L''``)."""
-    h = P[J_L1S2] * math.sin(q2)
+    return _arm_bias_h(P[J_L1S2] * math.sin(q2), q1, q2, w1, w2, lev1, curv1, lev2, curv2, P)
+
+
+@_njit(inline=True)
+def _arm_bias_h(h: float, q1: float, q2: float, w1: float, w2: float, lev1: float, curv1: float,
+                lev2: float, curv2: float, P: NDArray[np.float64]) -> tuple[float, float]:
+    """:func:`_arm_bias` given its Coriolis coefficient ``h = l1 s2 sin(q2)`` [kg m^2]."""
     g0, g1 = _arm_gravity(q1, q2, P)
     b0 = g0 + (-h * (2.0 * w1 * w2 + w2 * w2) + P[J_MR1] * lev1 * curv1 * w1 * w1)
     b1 = g1 + (h * w1 * w1 + P[J_MR2] * lev2 * curv2 * w2 * w2)
     return b0, b1
 
 
-@_njit()
+@_njit(inline=True)
 def _solve2(m00: float, m01: float, m11: float, r0: float, r1: float) -> tuple[float, float]:
     """``M^-1 r`` for the symmetric 2x2 mass matrix (explicit inverse)."""
     det = m00 * m11 - m01 * m01
     return (m11 * r0 - m01 * r1) / det, (m00 * r1 - m01 * r0) / det
 
 
-@_njit()
+@_njit(inline=True)
+def _arm_act(q: float, w: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
+             a: int) -> tuple[float, float, float, float, float, float, float]:
+    """Actuator ``a`` (0 shoulder, 1 elbow) of the arm at its joint angle ``q`` and rate ``w``.
+
+    Returns ``(L, L', L'', tau, dp_a/dt, dp_b/dt, dx_v/dt)``: the mount (:func:`_mount`), the
+    joint torque ``tau = (f_cyl + f_stop) L'`` of the cylinder force (eq. (4) without ``K y`` and
+    ``F_L``) and the chamber and spool rates of eq. (2), (3), (5) at ``y = L - L_mid``,
+    ``y' = L' w``.
+    """
+    m = J_SA + 4 * a
+    ell, lev, curv = _mount(q, P[m], P[m + 1], P[m + 2])
+    y = ell - P[m + 3]
+    yd = lev * w
+    f_cyl, f_stop, dpa, dpb, dxv = _hyd(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS)
+    return ell, lev, curv, (f_cyl + f_stop) * lev, dpa, dpb, dxv
+
+
+@_njit(inline=True)
+def _arm_body(q1: float, q2: float, w1: float, w2: float, fx: float, fy: float, lev1: float, curv1: float,
+              t1: float, lev2: float, curv2: float, t2: float,
+              P: NDArray[np.float64]) -> tuple[float, float, float, float, float, float]:
+    """Rigid body: ``q'' = M^-1 (tau + J^T f_tip - C q' - g)`` with the actuator torques ``t1, t2``.
+
+    Returns ``(q1'', q2'', M11, M12, M22, h)`` (``h = l1 s2 sin(q2)``, the Coriolis coefficient).
+    """
+    tau0, tau1 = _tip_torque(q1, q2, fx, fy, P)
+    tau0 += t1
+    tau1 += t2
+    m00, m01, m11 = _arm_mass(q2, lev1, lev2, P)
+    h = P[J_L1S2] * math.sin(q2)
+    b0, b1 = _arm_bias_h(h, q1, q2, w1, w2, lev1, curv1, lev2, curv2, P)
+    acc0, acc1 = _solve2(m00, m01, m11, tau0 - b0, tau1 - b1)
+    return acc0, acc1, m00, m01, m11, h
+
+
+#: Intermediates of :func:`_arm_fk` kept for the Jacobian: both mounts' ``L, L', L''`` and
+#: torques, the mass matrix ``M11, M12, M22`` and the Coriolis coefficient.
+N_KEEP = 12
+
+
+@_njit(inline=True)
+def _arm_fk(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
+            out: NDArray[np.float64], keep: NDArray[np.float64]) -> None:
+    """:func:`_arm_f`, also writing its intermediates into ``keep (N_KEEP,)`` (:func:`_arm_jac` reads them).
+
+    ``keep``: ``L, L', L'', tau`` of the shoulder, then of the elbow, then ``M11, M12, M22, h``.
+    """
+    for a in range(2):
+        (keep[4 * a], keep[4 * a + 1], keep[4 * a + 2], keep[4 * a + 3], out[4 + 3 * a], out[5 + 3 * a],
+         out[6 + 3 * a]) = _arm_act(x[a], x[2 + a], x[4 + 3 * a], x[5 + 3 * a], x[6 + 3 * a],
+                                    u0 if a == 0 else u1, P, a)
+    out[2], out[3], keep[8], keep[9], keep[10], keep[11] = _arm_body(
+        x[0], x[1], x[2], x[3], fx, fy, keep[1], keep[2], keep[3], keep[5], keep[6], keep[7], P)
+    out[0] = x[2]
+    out[1] = x[3]
+
+
+@_njit(inline=True)
 def _arm_f(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
            out: NDArray[np.float64]) -> None:
     """Coupled-plant right-hand side ``dx/dt``, written into ``out (10,)``.
 
     Each cylinder's force (eq. (4) without ``K y`` and ``F_L``) drives its joint through the mount,
     ``tau_i = F_i L_i'``; its chambers and spool follow eq. (2), (3), (5); the rigid body gives
-    ``q'' = M^-1 (tau + J^T f_tip - C q' - g)``.
+    ``q'' = M^-1 (tau + J^T f_tip - C q' - g)`` (:func:`_arm_act`, :func:`_arm_body`).
     """
     q1 = x[0]
     q2 = x[1]
     w1 = x[2]
     w2 = x[3]
-    tau0, tau1 = _tip_torque(q1, q2, fx, fy, P)
-    # actuators: cylinder force to joint torque through the mount, chamber and spool rates
-    ell1, lev1, curv1 = _mount(q1, P[J_SA], P[J_SB], P[J_SOFF])
-    ell2, lev2, curv2 = _mount(q2, P[J_EA], P[J_EB], P[J_EOFF])
-    y1 = ell1 - P[J_SLMID]
-    yd1 = lev1 * w1
-    f_cyl, f_stop, dpa, dpb, dxv = _hyd(y1, yd1, x[4], x[5], x[6], u0, P, 0)
-    tau0 += (f_cyl + f_stop) * lev1
-    out[4], out[5], out[6] = dpa, dpb, dxv
-    y2 = ell2 - P[J_ELMID]
-    yd2 = lev2 * w2
-    f_cyl, f_stop, dpa, dpb, dxv = _hyd(y2, yd2, x[7], x[8], x[9], u1, P, N_PARAMS)
-    tau1 += (f_cyl + f_stop) * lev2
-    out[7], out[8], out[9] = dpa, dpb, dxv
-    # rigid body
-    m00, m01, m11 = _arm_mass(q2, lev1, lev2, P)
-    b0, b1 = _arm_bias(q1, q2, w1, w2, lev1, curv1, lev2, curv2, P)
+    _, lev1, curv1, t1, out[4], out[5], out[6] = _arm_act(q1, w1, x[4], x[5], x[6], u0, P, 0)
+    _, lev2, curv2, t2, out[7], out[8], out[9] = _arm_act(q2, w2, x[7], x[8], x[9], u1, P, 1)
+    acc0, acc1, _, _, _, _ = _arm_body(q1, q2, w1, w2, fx, fy, lev1, curv1, t1, lev2, curv2, t2, P)
     out[0] = w1
     out[1] = w2
-    out[2], out[3] = _solve2(m00, m01, m11, tau0 - b0, tau1 - b1)
+    out[2] = acc0
+    out[3] = acc1
 
 
 @_njit()
@@ -943,34 +1038,38 @@ def _arm_hold(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.
             y[i] = y[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
-@_njit()
+@_njit(inline=True)
 def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
-             f0: NDArray[np.float64], J: NDArray[np.float64], work: NDArray[np.float64]) -> None:
-    """Jacobian of the coupled plant into ``J (10, 10)``; ``f0`` is the right-hand side at ``x``.
+             f0: NDArray[np.float64], keep: NDArray[np.float64], J: NDArray[np.float64],
+             z: NDArray[np.float64], fz: NDArray[np.float64]) -> None:
+    """Jacobian of the coupled plant into ``J (10, 10)``; ``f0``, ``keep``: :func:`_arm_fk` at ``x``.
 
     Analytic in the joint rates, pressures and spools (every stiff coupling); forward differences
-    in the two joint angles (mount geometry, mass matrix, gravity: slow terms).
+    in the two joint angles (mount geometry, mass matrix, gravity: slow terms). A joint angle moves
+    only its own actuator, so each difference re-evaluates that actuator and the rigid body and
+    reuses the other actuator's terms of ``f0`` (the same numbers a full evaluation gives).
+    ``z``, ``fz (10,)`` are scratch.
     """
     J[:, :] = 0.0
     J[0, 2] = 1.0
     J[1, 3] = 1.0
-    q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
-    _, lev1, curv1 = _mount(q1, P[J_SA], P[J_SB], P[J_SOFF])
-    _, lev2, curv2 = _mount(q2, P[J_EA], P[J_EB], P[J_EOFF])
+    w1, w2 = x[2], x[3]
+    lev1, curv1, lev2, curv2 = keep[1], keep[2], keep[5], keep[6]
     mr1 = P[J_MR1]
     mr2 = P[J_MR2]
-    m00, m01, m11 = _arm_mass(q2, lev1, lev2, P)
+    m00, m01, m11 = keep[8], keep[9], keep[10]
     det = m00 * m11 - m01 * m01
     i00 = m11 / det
     i01 = -m01 / det
     i11 = m00 / det
-    h = P[J_L1S2] * math.sin(q2)
+    h = keep[11]
     # d(tau - bias)/d(w1, w2)
-    dr = np.empty((2, 2))
+    dr00 = 0.0
+    dr11 = 0.0
     for a in range(2):
         o = a * N_PARAMS
         lev = lev1 if a == 0 else lev2
-        ell = _mount(x[a], P[J_SA + 4 * a], P[J_SB + 4 * a], P[J_SOFF + 4 * a])[0]
+        ell = keep[4 * a]
         y = ell - P[J_SLMID + 4 * a]
         yd = lev * x[2 + a]
         (df_dy, df_dyd, a_y, a_yd, a_pa, a_pb, a_xv,
@@ -990,24 +1089,35 @@ def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float,
         cb = i01 if a == 0 else i11
         J[2, ia], J[3, ia] = ca * ga, cb * ga
         J[2, ia + 1], J[3, ia + 1] = ca * gb, cb * gb
-        dr[a, a] = df_dyd * lev * lev
-        dr[a, 1 - a] = 0.0
-    dr[0, 0] -= -h * 2.0 * w2 + 2.0 * mr1 * lev1 * curv1 * w1
-    dr[0, 1] -= -h * (2.0 * w1 + 2.0 * w2)
-    dr[1, 0] -= 2.0 * h * w1
-    dr[1, 1] -= 2.0 * mr2 * lev2 * curv2 * w2
-    for c in range(2):
-        J[2, 2 + c] = i00 * dr[0, c] + i01 * dr[1, c]
-        J[3, 2 + c] = i01 * dr[0, c] + i11 * dr[1, c]
+        if a == 0:
+            dr00 = df_dyd * lev * lev
+        else:
+            dr11 = df_dyd * lev * lev
+    dr00 -= -h * 2.0 * w2 + 2.0 * mr1 * lev1 * curv1 * w1
+    dr01 = 0.0 - (-h * (2.0 * w1 + 2.0 * w2))
+    dr10 = 0.0 - 2.0 * h * w1
+    dr11 -= 2.0 * mr2 * lev2 * curv2 * w2
+    J[2, 2] = i00 * dr00 + i01 * dr10
+    J[3, 2] = i01 * dr00 + i11 * dr10
+    J[2, 3] = i00 * dr01 + i01 * dr11
+    J[3, 3] = i01 * dr01 + i11 * dr11
     # joint-angle columns by forward differences
-    z = work[0:10]
-    fz = work[10:20]
     for c in range(2):
         for i in range(10):
             z[i] = x[i]
         d = 1.5e-8 * max(abs(x[c]), 1.0)
         z[c] = x[c] + d
-        _arm_f(z, u0, u1, fx, fy, P, fz)
+        for i in range(10):
+            fz[i] = f0[i]
+        o = 4 + 3 * c
+        _, lv, cv, t, fz[o], fz[o + 1], fz[o + 2] = _arm_act(z[c], z[2 + c], z[o], z[o + 1], z[o + 2],
+                                                            u0 if c == 0 else u1, P, c)
+        fz[2], fz[3], _, _, _, _ = _arm_body(
+            z[0], z[1], z[2], z[3], fx, fy, lv if c == 0 else lev1, cv if c == 0 else curv1,
+            t if c == 0 else keep[3], lev2 if c == 0 else lv, curv2 if c == 0 else cv,
+            keep[7] if c == 0 else t, P)
+        fz[0] = z[2]
+        fz[1] = z[3]
         for i in range(10):
             J[i, c] = (fz[i] - f0[i]) / d
 
@@ -1021,44 +1131,46 @@ def _arm_ros(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
     y = out
     for i in range(n):
         y[i] = x[i]
-    scale = np.empty(n)
+    fw, ch, piv = _ros_work(n)
+    K = fw[0:_R_STAGES]
+    J = fw[_R_STAGES:_R_STAGES + n]
+    G = fw[_R_STAGES + n:_R_STAGES + 2 * n]
+    r = _R_STAGES + 2 * n
+    f0, ys, fs, scale, z, fz = fw[r], fw[r + 1], fw[r + 2], fw[r + 3], fw[r + 4], fw[r + 5]
+    keep = ch[0]  # N_KEEP = 2 _R_STAGES entries; stage 0 has no c_0j
+    spare = ch[_R_STAGES]  # the stage points' intermediates (unused)
     for i in range(4):
         scale[i] = P[J_ERR + i]
     for i in range(6):
         scale[4 + i] = ARM_HYD_ERR_SCALE[i % 3]
-    K = np.empty((_R_STAGES, n))
-    J = np.empty((n, n))
-    G = np.empty((n, n))
-    piv = np.empty(n, np.int64)
-    f0 = np.empty(n)
-    ys = np.empty(n)
-    fs = np.empty(n)
-    work = np.empty(2 * n)
     t = 0.0
     h = dt / n_sub
     h_min = _H_MIN_FRAC * dt
     tries = 0
     fresh = True
     while dt - t > h_min:
-        if fresh:
-            _arm_f(y, u0, u1, fx, fy, P, f0)
-            _arm_jac(y, u0, u1, fx, fy, P, f0, J, work)
-            fresh = False
-        if t + h >= dt - h_min or t + 1.05 * h > dt:
-            h = dt - t
-        _ros_form(G, J, h, piv)
+        # one call site of the right-hand side (each is inlined: one copy compiles faster): at
+        # s = 0 the fresh f0 at y (its intermediates kept for the Jacobian), then the stage points
         for s in range(_R_STAGES):
+            if s > 0:
+                _ros_stage_point(y, K, s, ys)
+            if s > 0 or fresh:
+                _arm_fk(ys if s > 0 else y, u0, u1, fx, fy, P, fs if s > 0 else f0, spare if s > 0 else keep)
             if s == 0:
+                if fresh:
+                    _arm_jac(y, u0, u1, fx, fy, P, f0, keep, J, z, fz)
+                    fresh = False
+                if t + h >= dt - h_min or t + 1.05 * h > dt:
+                    h = dt - t
+                _ros_form(G, J, h, piv)
+                _ros_coeffs(h, ch)
                 for i in range(n):
                     fs[i] = f0[i]
-            else:
-                _ros_stage_point(y, K, s, ys)
-                _arm_f(ys, u0, u1, fx, fy, P, fs)
-            _ros_stage_solve(fs, K, s, h, G, piv)
+            _ros_stage_solve(fs, K, s, ch, G, piv)
         e = _ros_finish(y, K, scale, tol)
         tries += 1
         if e <= 1.0 or h <= h_min:
-            _ros_accept(y, K)
+            _ros_accept(y, K, ys)
             t += h
             fresh = True
             h *= _ros_factor(e, True)
@@ -1091,9 +1203,10 @@ def arm_jac(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.fl
             P: NDArray[np.float64]) -> NDArray[np.float64]:
     """Jacobian ``d(dx/dt)/dx`` of the coupled plant at one state, shape ``(10, 10)``."""
     f0 = np.empty(10)
-    _arm_f(x, u[0], u[1], f_tip[0], f_tip[1], P, f0)
+    keep = np.empty(N_KEEP)
+    _arm_fk(x, u[0], u[1], f_tip[0], f_tip[1], P, f0, keep)
     J = np.empty((10, 10))
-    _arm_jac(x, u[0], u[1], f_tip[0], f_tip[1], P, f0, J, np.empty(20))
+    _arm_jac(x, u[0], u[1], f_tip[0], f_tip[1], P, f0, keep, J, np.empty(10), np.empty(10))
     return J
 
 
