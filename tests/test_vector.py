@@ -218,3 +218,26 @@ def test_pool_workers_run_one_thread() -> None:
     finally:
         fast.set_threads(before)
     assert fast.get_threads() == before
+
+
+def test_pickled_batch_keeps_its_packed_state_linked() -> None:
+    """The step kernel updates the packed per-env state in place; after a pickle round trip (or a
+    deep copy) the attributes must still be views of the packs, so both copies step alike."""
+    import pickle
+
+    venv = HydraulicArmVectorEnv(num_envs=3)
+    venv.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        venv.step(rng.uniform(-1.0, 1.0, (3, 2)).astype(np.float32))
+    twins = [pickle.loads(pickle.dumps(venv)), copy.deepcopy(venv)]
+    for _ in range(10):
+        a = rng.uniform(-1.0, 1.0, (3, 2)).astype(np.float32)
+        ref = venv.step(a)
+        for twin in twins:
+            out = twin.step(a)
+            assert np.array_equal(ref[0], out[0]) and np.array_equal(ref[1], out[1])
+    for twin in twins:
+        sim = twin._sim
+        assert np.shares_memory(sim.k, sim._ik) and np.shares_memory(sim.a_prev, sim._st)
+        assert np.array_equal(sim.k, venv._sim.k)

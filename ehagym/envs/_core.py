@@ -245,6 +245,7 @@ class BatchSim:
         self._high = np.ascontiguousarray(layout.HIGH, dtype=float)
         self._max_steps = int(cfg.max_steps)
         self._C = self._settings()
+        self._pack()
         #: Threads of the parallel step (``integration.threads``; ``None``: numba's process setting).
         self.threads = integ.threads
         #: Spread the envs over numba's threads (the step kernel's ``prange`` variant; results are
@@ -263,6 +264,36 @@ class BatchSim:
     def max_steps(self, value: int) -> None:
         self._max_steps = int(value)
         self._C = self._settings()
+        self._pack()
+
+    # The step kernel takes its inputs packed into a few arrays (each argument of a compiled call
+    # costs dispatch time): the settings ``_cst`` (:func:`ehagym.envs._kernels.pack_settings`), the
+    # per-env float state ``_st (5, N, n_act)`` whose planes are ``v, half_stroke, a_prev,
+    # _y_prev, _ydot_prev`` and the step counters ``_ik (3, N)``: ``k, _ref_k0, _load_k0``. The
+    # attributes are views of the packs (always updated in place), re-linked after unpickling.
+    _ST = ("v", "half_stroke", "a_prev", "_y_prev", "_ydot_prev")
+    _IK = ("k", "_ref_k0", "_load_k0")
+
+    def _pack(self) -> None:
+        """(Re)build the packs from the attributes and make the attributes views of them."""
+        self._cst = kern.pack_settings(self._C, self.u_max, self._lo, self._hi, self._scale, self._high,
+                                       self._mounts)
+        self._st = np.stack([np.asarray(getattr(self, a), dtype=float) for a in self._ST])
+        self._ik = np.stack([np.asarray(getattr(self, a), dtype=np.int64) for a in self._IK])
+        for j, a in enumerate(self._ST):
+            setattr(self, a, self._st[j])
+        for j, a in enumerate(self._IK):
+            setattr(self, a, self._ik[j])
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        for a in ("_cst", "_st", "_ik"):
+            state.pop(a, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._pack()
 
     def _settings(self) -> Array:
         """The step kernel's scalar settings ``C`` (layout: ``ehagym.envs._kernels.C_*``)."""
@@ -409,10 +440,8 @@ class BatchSim:
         if parallel and self.threads is not None and fast.get_threads() != self.threads:
             fast.set_threads(self.threads)
         kern.env_step(
-            parallel, envs, mode, self._plant_id, self.x, actions, skip,
-            self._x0, self._load, self._load_k0, P, self._C, self.u_max, self._lo, self._hi, self._scale,
-            self._high, self._mounts, self.v, self.half_stroke, self._ref, self._ref_k0, self.k, self.a_prev,
-            self._y_prev, self._ydot_prev, sens._phase, sens._y_prev, sens._v, noise, x_out, u_buf, obs,
+            parallel, envs, mode, self._plant_id, self.x, actions, skip, self._x0, self._load, P, self._cst,
+            self._st, self._ik, self._ref, sens._phase, sens._y_prev, sens._v, noise, x_out, u_buf, obs,
             n_clip, vals, flags, rew, load, ref, refill,
         )
         if mode == kern.STEP and (refill[0] if n == 1 else refill.any()):

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from ehagym.physics.fast import _arm_one, _eha_one, _mount, _njit, prange
 from ehagym.scenario.sensors import encoder_position
 
-__all__ = ["FLAGS", "N_CONST", "OBSERVE", "REW", "STEP", "VALS", "env_step", "plant_outputs"]
+__all__ = ["FLAGS", "N_CONST", "OBSERVE", "REW", "STEP", "VALS", "env_step", "pack_settings", "plant_outputs"]
 
 #: Rows of ``vals``.
 VALS = ("y", "ydot", "e", "x3bar", "y_m", "ydot_m", "p_a_m", "p_b_m", "z1", "x3bar_upper",
@@ -270,10 +270,41 @@ def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip:
         rew[5, r] = r_track + r_action + r_smooth + r_constraint + r_term
 
 
+def pack_settings(C: NDArray, u_max: NDArray, lo: NDArray, hi: NDArray, scale: NDArray, high: NDArray,
+                  mounts: NDArray) -> NDArray:
+    """Return the step's settings as one float64 vector (:func:`_settings_views` reads it).
+
+    In this order: ``C (N_CONST,)``, ``u_max, lo, hi (na,)``, ``scale, high (N_FIELDS,)``,
+    ``mounts (na, 4)`` (raveled).
+    """
+    return np.ascontiguousarray(np.concatenate([np.ravel(np.asarray(v, dtype=float)) for v in
+                                                (C, u_max, lo, hi, scale, high, mounts)]))
+
+
 @_njit()
-def _serial(envs, mode, plant, x, a_in, skip, x0, load_tab, load_k0, P, C, u_max, lo, hi, scale, high,  # noqa: ANN001
-            mounts, v, hs, ref_tab, ref_k0, k, a_prev, y_prev, yd_prev, phase, s_y, s_v, noise, x_out, u_buf,
-            obs, n_clip, vals, flags, rew, load, ref, refill) -> None:
+def _settings_views(cst: NDArray, na: int, nf: int) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray,
+                                                             NDArray, NDArray]:
+    """Views ``C, u_max, lo, hi, scale, high, mounts`` of a :func:`pack_settings` vector."""
+    o = N_CONST
+    C = cst[0:o]
+    u_max = cst[o:o + na]
+    lo = cst[o + na:o + 2 * na]
+    hi = cst[o + 2 * na:o + 3 * na]
+    o += 3 * na
+    scale = cst[o:o + nf]
+    high = cst[o + nf:o + 2 * nf]
+    o += 2 * nf
+    mounts = cst[o:o + 4 * na].reshape((na, 4))
+    return C, u_max, lo, hi, scale, high, mounts
+
+
+@_njit()
+def _serial(envs, mode, plant, x, a_in, skip, x0, load_tab, P, cst, st, ik, ref_tab, phase, s_y, s_v,  # noqa: ANN001
+            noise, x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill) -> None:
+    na = a_in.shape[1]
+    C, u_max, lo, hi, scale, high, mounts = _settings_views(cst, na, obs.shape[1] // na)
+    v, hs, a_prev, y_prev, yd_prev = st[0], st[1], st[2], st[3], st[4]
+    k, ref_k0, load_k0 = ik[0], ik[1], ik[2]
     for r in range(envs.shape[0]):
         _one(r, envs[r], mode, plant, x, a_in, skip, x0, load_tab, load_k0, P, C, u_max, lo, hi, scale, high,
              mounts, v, hs, ref_tab, ref_k0, k, a_prev, y_prev, yd_prev, phase, s_y, s_v, noise, x_out, u_buf,
@@ -281,9 +312,12 @@ def _serial(envs, mode, plant, x, a_in, skip, x0, load_tab, load_k0, P, C, u_max
 
 
 @_njit(parallel=True)
-def _parallel(envs, mode, plant, x, a_in, skip, x0, load_tab, load_k0, P, C, u_max, lo, hi, scale, high,  # noqa: ANN001
-              mounts, v, hs, ref_tab, ref_k0, k, a_prev, y_prev, yd_prev, phase, s_y, s_v, noise, x_out,
-              u_buf, obs, n_clip, vals, flags, rew, load, ref, refill) -> None:
+def _parallel(envs, mode, plant, x, a_in, skip, x0, load_tab, P, cst, st, ik, ref_tab, phase, s_y, s_v,  # noqa: ANN001
+              noise, x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill) -> None:
+    na = a_in.shape[1]
+    C, u_max, lo, hi, scale, high, mounts = _settings_views(cst, na, obs.shape[1] // na)
+    v, hs, a_prev, y_prev, yd_prev = st[0], st[1], st[2], st[3], st[4]
+    k, ref_k0, load_k0 = ik[0], ik[1], ik[2]
     for r in prange(envs.shape[0]):
         _one(r, envs[r], mode, plant, x, a_in, skip, x0, load_tab, load_k0, P, C, u_max, lo, hi, scale, high,
              mounts, v, hs, ref_tab, ref_k0, k, a_prev, y_prev, yd_prev, phase, s_y, s_v, noise, x_out, u_buf,
@@ -297,15 +331,15 @@ def env_step(parallel: bool, *args: object) -> None:
     output belongs to env ``envs[r]``), ``mode`` (:data:`STEP` or :data:`OBSERVE`), ``plant`` (0 EHA,
     1 arm), ``x (N, ns)``, ``a_in (N, na)`` normalized actions, ``skip (N,)`` bool (autoreset rows:
     integrated from ``x0`` with the valve closed), ``x0 (N, ns)``, the load table
-    ``(N, block, n_load)`` [N] and its first steps ``(N,)``, ``P (N, .)`` packed plants,
-    ``C (N_CONST,)`` settings, ``u_max, lo, hi (na,)``, ``scale, high (N_FIELDS,)``,
-    ``mounts (na, 4)``, per-env ``v, hs (N, na)``, the reference table ``(N, block, 5, na)`` and its
-    first steps ``(N,)``, state updated in place ``k (N,)``, ``a_prev, y_prev, yd_prev (N, na)``,
-    the sensor bank's ``phase, y_prev, v (N, na)``, ``noise (n, 2 na)``; outputs (rows of
-    ``envs``) ``x_out (n, ns)``, ``u_buf (n, na)``, ``obs (n, na N_FIELDS) float32``,
-    ``n_clip (n,)``, ``vals (N_VALS, n, na)``, ``flags (N_FLAGS, n) bool``, ``rew (N_REW, n)``,
-    the held ``load (n, n_load)``, the ``reference (n, 5, na)`` observed, and ``refill (n,)`` int:
-    which of the env's tables end before its next step (1 reference, 2 load, 3 both; the caller
-    refills them).
+    ``(N, block, n_load)`` [N], ``P (N, .)`` packed plants, the settings ``cst``
+    (:func:`pack_settings`: ``C (N_CONST,)``, ``u_max, lo, hi (na,)``, ``scale, high (N_FIELDS,)``,
+    ``mounts (na, 4)``), the per-env state updated in place ``st (5, N, na)`` (planes ``v, hs``,
+    ``a_prev, y_prev, yd_prev``) and ``ik (3, N)`` int64 (``k``, the reference and the load
+    tables' first steps), the reference table ``(N, block, 5, na)``, the sensor bank's
+    ``phase, y_prev, v (N, na)``, ``noise (n, 2 na)``; outputs (rows of ``envs``) ``x_out (n, ns)``,
+    ``u_buf (n, na)``, ``obs (n, na N_FIELDS) float32``, ``n_clip (n,)``, ``vals (N_VALS, n, na)``,
+    ``flags (N_FLAGS, n) bool``, ``rew (N_REW, n)``, the held ``load (n, n_load)``, the
+    ``reference (n, 5, na)`` observed, and ``refill (n,)`` int: which of the env's tables end before
+    its next step (1 reference, 2 load, 3 both; the caller refills them).
     """
     (_parallel if parallel else _serial)(*args)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import json
 from typing import Any
 
 import numpy as np
@@ -112,6 +114,9 @@ class ArmModel(PlantModel):
         self.randomize = bool(randomize)
         self.randomization = randomization
         self._mount_consts: list[tuple[float, ...]] | None = None
+        # nominal draws by (horizon, references): without randomization every episode of the same
+        # references has the same plant and feasibility margins (a pure function of them)
+        self._nominal: dict[tuple[Any, ...], dict[str, Any]] = {}
 
     @property
     def nominal_actuator_params(self) -> tuple[EHAParams, ...]:
@@ -138,9 +143,17 @@ class ArmModel(PlantModel):
         if self.randomize:
             d = rz.draw(rng, self.randomization, self.base, reference=self._reference_fn(references))
         else:
-            d = rz.nominal_draw(
-                self.base, horizon=self.randomization.horizon, reference=self._reference_fn(references)
-            )
+            key = (self.randomization.horizon,
+                   tuple(json.dumps(r.to_dict(), sort_keys=True) for r in references))
+            d = self._nominal.get(key)
+            if d is None:
+                d = rz.nominal_draw(
+                    self.base, horizon=self.randomization.horizon, reference=self._reference_fn(references)
+                )
+                if len(self._nominal) >= 16:
+                    self._nominal.clear()
+                self._nominal[key] = d
+            d = copy.deepcopy(d)
         plant = {k: d[k] for k in ("upper", "fore", "m_payload", "p_s")}
         load = self.tip_load.sample(rng) if self.tip_load is not None else TipLoad(d["load"])
         sensor_seed = int(rng.integers(0, 2**63 - 1))

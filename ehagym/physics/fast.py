@@ -89,8 +89,13 @@ prange = _nb.prange
 
 #: The kernels into which numba inlines their helpers (its IR inliner; see :func:`_njit`): the
 #: error-controlled periods, where a call per right-hand side, Jacobian block, LU and stage costs as
-#: much as their arithmetic. Every other caller calls the helpers (shorter compiles).
-_INLINE_INTO = frozenset({"_eha_ros", "_arm_ros"})
+#: much as their arithmetic, and the elementwise array kernels (one call per element otherwise).
+#: Every other caller calls the helpers (shorter compiles).
+_INLINE_INTO = frozenset({
+    "_eha_ros", "_arm_ros", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop", "v_cyl", "v_spool",
+    "v_pressure_rates", "v_eha_rhs", "v_mount", "v_arm_mass", "v_arm_gravity", "v_arm_bias", "v_arm_accel",
+    "v_tip_torque", "v_tip_jac", "v_flow_balance",
+})
 
 
 def _inline_here(expr: object, caller_ir: object, callee_ir: object) -> bool:
