@@ -88,13 +88,13 @@ prange = _nb.prange
 
 
 #: The kernels into which numba inlines their helpers (its IR inliner; see :func:`_njit`): the
-#: error-controlled periods, where a call per right-hand side, Jacobian block, LU and stage costs as
+#: periods (RODAS4 and RK4), where a call per right-hand side, Jacobian block, LU and stage costs as
 #: much as their arithmetic, and the elementwise array kernels (one call per element otherwise).
 #: Every other caller calls the helpers (shorter compiles).
 _INLINE_INTO = frozenset({
-    "_eha_ros", "_arm_ros", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop", "v_cyl", "v_spool",
-    "v_pressure_rates", "v_eha_rhs", "v_mount", "v_arm_mass", "v_arm_gravity", "v_arm_bias", "v_arm_accel",
-    "v_tip_torque", "v_tip_jac", "v_flow_balance",
+    "_eha_ros", "_arm_ros", "_eha_hold", "_arm_hold", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop",
+    "v_cyl", "v_spool", "v_pressure_rates", "v_eha_rhs", "v_mount", "v_arm_mass", "v_arm_gravity",
+    "v_arm_bias", "v_arm_accel", "v_tip_torque", "v_tip_jac", "v_flow_balance",
 })
 
 
@@ -1023,24 +1023,18 @@ def _arm_hold(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.
     y = out
     for i in range(n):
         y[i] = x[i]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    z = np.empty(n)
+    kz = np.empty((5, n))  # the four slopes and the stage point
+    z = kz[4]
     for _ in range(n_sub):
-        _arm_f(y, u0, u1, fx, fy, P, k1)
+        # one call site of the right-hand side (inlined: one copy compiles faster)
+        for st in range(4):
+            _arm_f(y if st == 0 else z, u0, u1, fx, fy, P, kz[st])
+            if st < 3:
+                c = h if st == 2 else hh
+                for i in range(n):
+                    z[i] = y[i] + c * kz[st, i]
         for i in range(n):
-            z[i] = y[i] + hh * k1[i]
-        _arm_f(z, u0, u1, fx, fy, P, k2)
-        for i in range(n):
-            z[i] = y[i] + hh * k2[i]
-        _arm_f(z, u0, u1, fx, fy, P, k3)
-        for i in range(n):
-            z[i] = y[i] + h * k3[i]
-        _arm_f(z, u0, u1, fx, fy, P, k4)
-        for i in range(n):
-            y[i] = y[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            y[i] = y[i] + h6 * (kz[0, i] + 2.0 * kz[1, i] + 2.0 * kz[2, i] + kz[3, i])
 
 
 @_njit(inline=True)
