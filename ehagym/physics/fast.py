@@ -870,12 +870,19 @@ def _mount(q: float, a: float, b: float, off: float) -> tuple[float, float, floa
 @_njit(inline=True)
 def _tip_torque(q1: float, q2: float, fx: float, fy: float, P: NDArray[np.float64]) -> tuple[float, float]:
     """Joint torques [N m] of a world-frame force ``(fx, fy)`` [N] on the payload, ``J^T f``."""
+    q12 = q1 + q2
+    return _tip_torque_t(math.sin(q1), math.cos(q1), math.sin(q12), math.cos(q12), fx, fy, P)
+
+
+@_njit(inline=True)
+def _tip_torque_t(s1: float, c1: float, s12: float, c12: float, fx: float, fy: float,
+                  P: NDArray[np.float64]) -> tuple[float, float]:
+    """:func:`_tip_torque` from ``sin``, ``cos`` of ``q1`` and of ``q1 + q2``."""
     l1 = P[J_L1]
     l2 = P[J_L2]
-    q12 = q1 + q2
-    s12 = l2 * math.sin(q12)
-    c12 = l2 * math.cos(q12)
-    return (-l1 * math.sin(q1) - s12) * fx + (l1 * math.cos(q1) + c12) * fy, -s12 * fx + c12 * fy
+    ls12 = l2 * s12
+    lc12 = l2 * c12
+    return (-l1 * s1 - ls12) * fx + (l1 * c1 + lc12) * fy, -ls12 * fx + lc12 * fy
 
 
 @_njit()
@@ -902,23 +909,28 @@ def _arm_mass(q2: float, lev1: float, lev2: float, P: NDArray[np.float64]) -> tu
 @_njit(inline=True)
 def _arm_gravity(q1: float, q2: float, P: NDArray[np.float64]) -> tuple[float, float]:
     """Gravity torques ``g(q)`` [N m]."""
-    cq12 = math.cos(q1 + q2)
+    return _arm_gravity_t(math.cos(q1), math.cos(q1 + q2), P)
+
+
+@_njit(inline=True)
+def _arm_gravity_t(c1: float, c12: float, P: NDArray[np.float64]) -> tuple[float, float]:
+    """:func:`_arm_gravity` from ``cos(q1)`` and ``cos(q1 + q2)``."""
     g = P[J_G]
-    return g * (P[J_S1] * math.cos(q1) + P[J_S2] * cq12), g * P[J_S2] * cq12
+    return g * (P[J_S1] * c1 + P[J_S2] * c12), g * P[J_S2] * c12
 
 
 @_njit(inline=True)
 def _arm_bias(q1: float, q2: float, w1: float, w2: float, lev1: float, curv1: float, lev2: float,
               curv2: float, P: NDArray[np.float64]) -> tuple[float, float]:
     """``C(q, q') q' + g(q)`` [N m] (``lev_i``, ``curv_i``: the mounts' ``L'`` and ``L''``)."""
-    return _arm_bias_h(P[J_L1S2] * math.sin(q2), q1, q2, w1, w2, lev1, curv1, lev2, curv2, P)
+    g0, g1 = _arm_gravity(q1, q2, P)
+    return _arm_bias_hg(P[J_L1S2] * math.sin(q2), g0, g1, w1, w2, lev1, curv1, lev2, curv2, P)
 
 
 @_njit(inline=True)
-def _arm_bias_h(h: float, q1: float, q2: float, w1: float, w2: float, lev1: float, curv1: float,
-                lev2: float, curv2: float, P: NDArray[np.float64]) -> tuple[float, float]:
-    """:func:`_arm_bias` given its Coriolis coefficient ``h = l1 s2 sin(q2)`` [kg m^2]."""
-    g0, g1 = _arm_gravity(q1, q2, P)
+def _arm_bias_hg(h: float, g0: float, g1: float, w1: float, w2: float, lev1: float, curv1: float,
+                 lev2: float, curv2: float, P: NDArray[np.float64]) -> tuple[float, float]:
+    """:func:`_arm_bias` from the Coriolis coefficient ``h = l1 s2 sin(q2)`` [kg m^2] and ``g(q)``."""
     b0 = g0 + (-h * (2.0 * w1 * w2 + w2 * w2) + P[J_MR1] * lev1 * curv1 * w1 * w1)
     b1 = g1 + (h * w1 * w1 + P[J_MR2] * lev2 * curv2 * w2 * w2)
     return b0, b1
@@ -957,12 +969,17 @@ def _arm_body(q1: float, q2: float, w1: float, w2: float, fx: float, fy: float, 
 
     Returns ``(q1'', q2'', M11, M12, M22, h)`` (``h = l1 s2 sin(q2)``, the Coriolis coefficient).
     """
-    tau0, tau1 = _tip_torque(q1, q2, fx, fy, P)
+    # each sine and cosine once (the tip torque and gravity share those of q1 and q1 + q2)
+    q12 = q1 + q2
+    c1 = math.cos(q1)
+    c12 = math.cos(q12)
+    tau0, tau1 = _tip_torque_t(math.sin(q1), c1, math.sin(q12), c12, fx, fy, P)
     tau0 += t1
     tau1 += t2
     m00, m01, m11 = _arm_mass(q2, lev1, lev2, P)
     h = P[J_L1S2] * math.sin(q2)
-    b0, b1 = _arm_bias_h(h, q1, q2, w1, w2, lev1, curv1, lev2, curv2, P)
+    g0, g1 = _arm_gravity_t(c1, c12, P)
+    b0, b1 = _arm_bias_hg(h, g0, g1, w1, w2, lev1, curv1, lev2, curv2, P)
     acc0, acc1 = _solve2(m00, m01, m11, tau0 - b0, tau1 - b1)
     return acc0, acc1, m00, m01, m11, h
 
