@@ -373,7 +373,10 @@ class BatchSim:
         ep.record["start"] = start
         self.episodes[i] = ep
         self._feas[i] = ep.feasibility_margin
-        self._dirty.add(i)
+        if self._synced:  # the stepper holds every env's plant: replace this one's now
+            self.stepper.update_params({i: ep.params})
+        else:
+            self._dirty.add(i)
         self.stepper.reset_envs([i])
         self.k[i] = 0
         self._ref_k0[i] = -(10**12)
@@ -401,7 +404,10 @@ class BatchSim:
         return ep
 
     def _sync_params(self) -> None:
-        """Hand the per-env true parameters of newly reset envs to the stepper (one refresh)."""
+        """Hand every env's true parameters to the stepper once all have an episode (the first step).
+
+        Later resets replace their env's row at reset (:meth:`reset_env`).
+        """
         if not self._dirty:
             return
         if any(ep is None for ep in self.episodes):

@@ -53,7 +53,7 @@ EHA, ARM = 0, 1
 N_CONST = 25
 
 
-@_njit()
+@_njit(inline=True)
 def _out(xn: NDArray, j: int, plant: int, mounts: NDArray) -> tuple[float, float, float, float, float, float]:
     """Outputs of actuator ``j`` of state ``xn``: ``(y, ydot, p_a, p_b, x_v, q)`` [m, m/s, Pa, Pa, m, rad].
 
@@ -80,16 +80,21 @@ def plant_outputs(x: NDArray, plant: int, mounts: NDArray) -> NDArray:
     return out
 
 
-@_njit()
+@_njit(inline=True)
 def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip: NDArray, x0: NDArray,
-         load_tab: NDArray, load_k0: NDArray, P: NDArray, C: NDArray, u_max: NDArray, lo: NDArray,
-         hi: NDArray, scale: NDArray, high: NDArray, mounts: NDArray, v: NDArray, hs: NDArray,
-         ref_tab: NDArray, ref_k0: NDArray, k: NDArray, a_prev: NDArray, y_prev: NDArray, yd_prev: NDArray,
+         load_tab: NDArray, P: NDArray, cst: NDArray, st: NDArray, ik: NDArray, ref_tab: NDArray,
          phase: NDArray, s_y: NDArray, s_v: NDArray, noise: NDArray, x_out: NDArray, u_buf: NDArray,
          obs: NDArray, n_clip: NDArray, vals: NDArray, flags: NDArray, rew: NDArray, load: NDArray,
          ref: NDArray, refill: NDArray) -> None:
-    """Env ``e`` of the batch, written at row ``r`` of the outputs (see :func:`env_step`)."""
-    na = u_max.shape[0]
+    """Env ``e`` of the batch, written at row ``r`` of the outputs (see :func:`env_step`).
+
+    Inlined into the loops over envs (:func:`_serial`, :func:`_parallel`): a call per env with
+    these arrays would cost an atomic reference count update per array and call.
+    """
+    na = a_in.shape[1]
+    C, u_max, lo, hi, scale, high, mounts = _settings_views(cst, na, obs.shape[1] // na)
+    v, hs, a_prev, y_prev, yd_prev = st[0], st[1], st[2], st[3], st[4]
+    k, ref_k0, load_k0 = ik[0], ik[1], ik[2]
     ns = x.shape[1]
     nf = scale.shape[0]
     block = ref_tab.shape[1]
@@ -281,7 +286,7 @@ def pack_settings(C: NDArray, u_max: NDArray, lo: NDArray, hi: NDArray, scale: N
                                                 (C, u_max, lo, hi, scale, high, mounts)]))
 
 
-@_njit()
+@_njit(inline=True)
 def _settings_views(cst: NDArray, na: int, nf: int) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray,
                                                              NDArray, NDArray]:
     """Views ``C, u_max, lo, hi, scale, high, mounts`` of a :func:`pack_settings` vector."""
@@ -301,27 +306,17 @@ def _settings_views(cst: NDArray, na: int, nf: int) -> tuple[NDArray, NDArray, N
 @_njit()
 def _serial(envs, mode, plant, x, a_in, skip, x0, load_tab, P, cst, st, ik, ref_tab, phase, s_y, s_v,  # noqa: ANN001
             noise, x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill) -> None:
-    na = a_in.shape[1]
-    C, u_max, lo, hi, scale, high, mounts = _settings_views(cst, na, obs.shape[1] // na)
-    v, hs, a_prev, y_prev, yd_prev = st[0], st[1], st[2], st[3], st[4]
-    k, ref_k0, load_k0 = ik[0], ik[1], ik[2]
     for r in range(envs.shape[0]):
-        _one(r, envs[r], mode, plant, x, a_in, skip, x0, load_tab, load_k0, P, C, u_max, lo, hi, scale, high,
-             mounts, v, hs, ref_tab, ref_k0, k, a_prev, y_prev, yd_prev, phase, s_y, s_v, noise, x_out, u_buf,
-             obs, n_clip, vals, flags, rew, load, ref, refill)
+        _one(r, envs[r], mode, plant, x, a_in, skip, x0, load_tab, P, cst, st, ik, ref_tab, phase, s_y, s_v,
+             noise, x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill)
 
 
 @_njit(parallel=True)
 def _parallel(envs, mode, plant, x, a_in, skip, x0, load_tab, P, cst, st, ik, ref_tab, phase, s_y, s_v,  # noqa: ANN001
               noise, x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill) -> None:
-    na = a_in.shape[1]
-    C, u_max, lo, hi, scale, high, mounts = _settings_views(cst, na, obs.shape[1] // na)
-    v, hs, a_prev, y_prev, yd_prev = st[0], st[1], st[2], st[3], st[4]
-    k, ref_k0, load_k0 = ik[0], ik[1], ik[2]
     for r in prange(envs.shape[0]):
-        _one(r, envs[r], mode, plant, x, a_in, skip, x0, load_tab, load_k0, P, C, u_max, lo, hi, scale, high,
-             mounts, v, hs, ref_tab, ref_k0, k, a_prev, y_prev, yd_prev, phase, s_y, s_v, noise, x_out, u_buf,
-             obs, n_clip, vals, flags, rew, load, ref, refill)
+        _one(r, envs[r], mode, plant, x, a_in, skip, x0, load_tab, P, cst, st, ik, ref_tab, phase, s_y, s_v,
+             noise, x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill)
 
 
 def env_step(parallel: bool, *args: object) -> None:

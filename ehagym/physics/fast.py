@@ -95,6 +95,8 @@ _INLINE_INTO = frozenset({
     "_eha_ros", "_arm_ros", "_eha_hold", "_arm_hold", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop",
     "v_cyl", "v_spool", "v_pressure_rates", "v_eha_rhs", "v_mount", "v_arm_mass", "v_arm_gravity",
     "v_arm_bias", "v_arm_accel", "v_tip_torque", "v_tip_jac", "v_flow_balance",
+    # the environments' step (ehagym.envs._kernels) and the sensor bank's encoder (scenario.sensors)
+    "_serial", "_parallel", "plant_outputs", "_positions",
 })
 
 

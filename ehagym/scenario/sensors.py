@@ -142,7 +142,7 @@ def sensor_config(spec: None | str | dict[str, Any] | SensorConfig) -> SensorCon
     )
 
 
-@_njit()
+@_njit(inline=True)
 def encoder_position(y: float, q: float, joint: bool, phase: float, res: float, a: float, b: float,
                      off: float, l_mid: float) -> float:
     """Measured cylinder position [m] of the encoder model (the one implementation, compiled).
