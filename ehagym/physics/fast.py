@@ -200,44 +200,55 @@ def _rsqrt(dp: float, dp_cr: float) -> float:
     return dp / math.sqrt(math.sqrt(dp * dp + dp_cr * dp_cr))
 
 
+# Each helper has a scalar form (``*_s``: the arithmetic, on parameter values) and an array form
+# (packed parameters ``P[o:o+N_PARAMS]``) for the elementwise kernels. :func:`_hyd` reads the
+# parameters once and calls the scalar forms: an inlined call that passes an array costs an atomic
+# reference-count update, more than these formulas.
 @_njit(inline=True)
-def _stop(y: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
-    """End-stop force [N] at ``+-stroke/2``: a push-only spring-damper (zero inside the stroke).
+def _stop_s(y: float, ydot: float, half: float, k_stop: float, c_stop: float) -> float:
+    """End-stop force [N] at ``+-half`` (half the stroke): a push-only spring-damper (zero inside).
 
     Beyond a stop by ``delta`` it is ``-k_stop delta - c_stop ydot``, never pulling the piston
     into the stop.
     """
-    half = P[o + I_HALF]
     over = max(y - half, 0.0)
     under = min(y + half, 0.0)
     f_stop = 0.0
     if over > 0.0:
-        f_stop += min(-P[o + I_KSTOP] * over - P[o + I_CSTOP] * ydot, 0.0)
+        f_stop += min(-k_stop * over - c_stop * ydot, 0.0)
     if under < 0.0:
-        f_stop += max(-P[o + I_KSTOP] * under - P[o + I_CSTOP] * ydot, 0.0)
+        f_stop += max(-k_stop * under - c_stop * ydot, 0.0)
     return f_stop
 
 
 @_njit(inline=True)
-def _cyl(p_a: float, p_b: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
-    """Hydraulic force minus viscous friction, ``p_a A_a - p_b A_b - b ydot`` [N] (eq. (4))."""
-    return P[o + I_AA] * p_a - P[o + I_AB] * p_b - P[o + I_B] * ydot
+def _stop(y: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
+    """:func:`_stop_s` with the packed parameters."""
+    return _stop_s(y, ydot, P[o + I_HALF], P[o + I_KSTOP], P[o + I_CSTOP])
 
 
 @_njit(inline=True)
-def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
+def _cyl_s(p_a: float, p_b: float, ydot: float, a_a: float, a_b: float, b: float) -> float:
+    """Hydraulic force minus viscous friction, ``p_a A_a - p_b A_b - b ydot`` [N] (eq. (4))."""
+    return a_a * p_a - a_b * p_b - b * ydot
+
+
+@_njit(inline=True)
+def _cyl(p_a: float, p_b: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
+    """:func:`_cyl_s` with the packed parameters."""
+    return _cyl_s(p_a, p_b, ydot, P[o + I_AA], P[o + I_AB], P[o + I_B])
+
+
+@_njit(inline=True)
+def _valve_s(x_v: float, p_a: float, p_b: float, x_vmax: float, p_s: float, p_r: float, dp_cr: float,
+             kq: float) -> tuple[float, float]:
     """Orifice flows of eq. (2), ``(Q_a, Q_b)`` [m^3/s], with the spool clipped to its travel.
 
     ``Q_a`` flows into the cap-side chamber, ``Q_b`` out of the rod-side chamber. The square root
     is the regularized :func:`_rsqrt`, so the flow reverses when a chamber is above ``p_s`` or
     below ``p_r``; only the open metering edges are evaluated (a closed edge contributes zero).
     """
-    x_vmax = P[o + I_XVMAX]
-    p_s = P[o + I_PS]
-    p_r = P[o + I_PR]
-    dp_cr = P[o + I_DPCR]
     xc = min(max(x_v, -x_vmax), x_vmax)
-    kq = P[o + I_KQ]
     if xc > 0.0:
         q_a = kq * (xc * _rsqrt(p_s - p_a, dp_cr))
         q_b = kq * (xc * _rsqrt(p_b - p_r, dp_cr))
@@ -251,18 +262,27 @@ def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -
 
 
 @_njit(inline=True)
-def _beta(p: float, P: NDArray[np.float64], o: int) -> float:
+def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
+    """:func:`_valve_s` with the packed parameters."""
+    return _valve_s(x_v, p_a, p_b, P[o + I_XVMAX], P[o + I_PS], P[o + I_PR], P[o + I_DPCR], P[o + I_KQ])
+
+
+@_njit(inline=True)
+def _beta_s(p: float, beta: float, p_cav: float, p_vap: float) -> float:
     """Effective bulk modulus [Pa] with the cavitation floor.
 
     ``beta_e`` at and above ``p_cav``; below it falls linearly to ``BETA_FLOOR * beta_e`` at
     ``p_vap`` and stays there.
     """
-    beta = P[o + I_BETA]
-    p_cav = P[o + I_PCAV]
     if p < p_cav:  # (p - p_vap) / (p_cav - p_vap) >= 1 exactly when p >= p_cav
-        p_vap = P[o + I_PVAP]
         return beta * min(max((p - p_vap) / (p_cav - p_vap), BETA_FLOOR), 1.0)
     return beta
+
+
+@_njit(inline=True)
+def _beta(p: float, P: NDArray[np.float64], o: int) -> float:
+    """:func:`_beta_s` with the packed parameters."""
+    return _beta_s(p, P[o + I_BETA], P[o + I_PCAV], P[o + I_PVAP])
 
 
 @_njit(inline=True)
@@ -272,15 +292,19 @@ def _volumes(y: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
 
 
 @_njit(inline=True)
-def _spool(x_v: float, u: float, P: NDArray[np.float64], o: int) -> float:
+def _spool_s(x_v: float, u: float, x_vmax: float, umax: float, k_sv: float, t_sv: float) -> float:
     """Spool dynamics, eq. (5), ``dx_v/dt`` [m/s], with input and travel saturation."""
-    x_vmax = P[o + I_XVMAX]
-    umax = P[o + I_UMAX]
     uc = min(max(u, -umax), umax)
-    rate = (P[o + I_KSV] * uc - x_v) / P[o + I_TSV]
+    rate = (k_sv * uc - x_v) / t_sv
     if (x_v >= x_vmax and rate > 0.0) or (x_v <= -x_vmax and rate < 0.0):
         rate = 0.0
     return rate
+
+
+@_njit(inline=True)
+def _spool(x_v: float, u: float, P: NDArray[np.float64], o: int) -> float:
+    """:func:`_spool_s` with the packed parameters."""
+    return _spool_s(x_v, u, P[o + I_XVMAX], P[o + I_UMAX], P[o + I_KSV], P[o + I_TSV])
 
 
 @_njit(inline=True)
@@ -294,15 +318,20 @@ def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P:
     """
     a_a = P[o + I_AA]
     a_b = P[o + I_AB]
-    f_stop = _stop(y, ydot, P, o)
-    f_cyl = _cyl(p_a, p_b, ydot, P, o)
-    q_a, q_b = _valve(x_v, p_a, p_b, P, o)
+    x_vmax = P[o + I_XVMAX]
+    beta = P[o + I_BETA]
+    p_cav = P[o + I_PCAV]
+    p_vap = P[o + I_PVAP]
+    f_stop = _stop_s(y, ydot, P[o + I_HALF], P[o + I_KSTOP], P[o + I_CSTOP])
+    f_cyl = _cyl_s(p_a, p_b, ydot, a_a, a_b, P[o + I_B])
+    q_a, q_b = _valve_s(x_v, p_a, p_b, x_vmax, P[o + I_PS], P[o + I_PR], P[o + I_DPCR], P[o + I_KQ])
     # chamber continuity, eq. (3), with the cavitation floor of the bulk modulus
-    v_a, v_b = _volumes(y, P, o)
+    v_a = P[o + I_V0A] + a_a * y
+    v_b = P[o + I_V0B] - a_b * y
     q_leak = P[o + I_CTL] * (p_a - p_b)
-    dp_a = _beta(p_a, P, o) / v_a * (q_a - a_a * ydot - q_leak)
-    dp_b = _beta(p_b, P, o) / v_b * (a_b * ydot + q_leak - q_b)
-    return f_cyl, f_stop, dp_a, dp_b, _spool(x_v, u, P, o)
+    dp_a = _beta_s(p_a, beta, p_cav, p_vap) / v_a * (q_a - a_a * ydot - q_leak)
+    dp_b = _beta_s(p_b, beta, p_cav, p_vap) / v_b * (a_b * ydot + q_leak - q_b)
+    return f_cyl, f_stop, dp_a, dp_b, _spool_s(x_v, u, x_vmax, P[o + I_UMAX], P[o + I_KSV], P[o + I_TSV])
 
 
 @_njit(inline=True)
@@ -524,25 +553,28 @@ def _lu(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
 
 
 @_njit(inline=True)
-def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], b: NDArray[np.float64]) -> None:
-    """Solve ``G z = b`` in place with the factors of :func:`_lu`."""
+def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.float64], s: int) -> None:
+    """Solve ``G z = B[s]`` in place (row ``s`` of ``B``) with the factors of :func:`_lu`.
+
+    Indexing the row instead of passing a view of it keeps reference counting out of the stages.
+    """
     n = G.shape[0]
     for k in range(n):
         p = piv[k]
         if p != k:
-            t = b[k]
-            b[k] = b[p]
-            b[p] = t
+            t = B[s, k]
+            B[s, k] = B[s, p]
+            B[s, p] = t
     for i in range(1, n):
-        acc = b[i]
+        acc = B[s, i]
         for j in range(i):
-            acc -= G[i, j] * b[j]
-        b[i] = acc
+            acc -= G[i, j] * B[s, j]
+        B[s, i] = acc
     for i in range(n - 1, -1, -1):
-        acc = b[i]
+        acc = B[s, i]
         for j in range(i + 1, n):
-            acc -= G[i, j] * b[j]
-        b[i] = acc / G[i, i]
+            acc -= G[i, j] * B[s, j]
+        B[s, i] = acc / G[i, i]
 
 
 @_njit(inline=True)
@@ -586,7 +618,7 @@ def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, ch
         for j in range(s):
             acc += ch[s, j] * K[j, i]
         K[s, i] = acc
-    _lu_solve(G, piv, K[s])
+    _lu_solve(G, piv, K, s)
 
 
 @_njit(inline=True)
@@ -667,15 +699,20 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
     tries = 0
     fresh = True
     while dt - t > h_min:
-        # one call site of the right-hand side (inlined: one copy compiles faster): at s = 0 the
-        # fresh f0 at y, then the stage points
+        # one call site of the right-hand side (inlined: one copy compiles faster), always from ys
+        # into fs: at s = 0 the fresh f0 at y (ys = y), then the stage points
         for s in range(_R_STAGES):
             if s > 0:
                 _ros_stage_point(y, K, s, ys)
+            elif fresh:
+                for i in range(n):
+                    ys[i] = y[i]
             if s > 0 or fresh:
-                _eha_fvec(ys if s > 0 else y, u, f_load, P, fs if s > 0 else f0)
+                _eha_fvec(ys, u, f_load, P, fs)
             if s == 0:
                 if fresh:
+                    for i in range(n):
+                        f0[i] = fs[i]
                     _eha_jac(y, u, P, J)
                     fresh = False
                 if t + h >= dt - h_min or t + 1.05 * h > dt:
@@ -1156,7 +1193,6 @@ def _arm_ros(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
     r = _R_STAGES + 2 * n
     f0, ys, fs, scale, z, fz = fw[r], fw[r + 1], fw[r + 2], fw[r + 3], fw[r + 4], fw[r + 5]
     keep = ch[0]  # N_KEEP = 2 _R_STAGES entries; stage 0 has no c_0j
-    spare = ch[_R_STAGES]  # the stage points' intermediates (unused)
     for i in range(4):
         scale[i] = P[J_ERR + i]
     for i in range(6):
@@ -1167,15 +1203,21 @@ def _arm_ros(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
     tries = 0
     fresh = True
     while dt - t > h_min:
-        # one call site of the right-hand side (each is inlined: one copy compiles faster): at
-        # s = 0 the fresh f0 at y (its intermediates kept for the Jacobian), then the stage points
+        # one call site of the right-hand side (each is inlined: one copy compiles faster), always
+        # from ys into fs: at s = 0 the fresh f0 at y (ys = y), then the stage points
         for s in range(_R_STAGES):
             if s > 0:
                 _ros_stage_point(y, K, s, ys)
+            elif fresh:
+                for i in range(n):
+                    ys[i] = y[i]
             if s > 0 or fresh:
-                _arm_fk(ys if s > 0 else y, u0, u1, fx, fy, P, fs if s > 0 else f0, spare if s > 0 else keep)
+                # keep: only the Jacobian reads it, right after the fresh evaluation
+                _arm_fk(ys, u0, u1, fx, fy, P, fs, keep)
             if s == 0:
                 if fresh:
+                    for i in range(n):
+                        f0[i] = fs[i]
                     _arm_jac(y, u0, u1, fx, fy, P, f0, keep, J, z, fz)
                     fresh = False
                 if t + h >= dt - h_min or t + 1.05 * h > dt:
