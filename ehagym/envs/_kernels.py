@@ -57,14 +57,20 @@ N_CONST = 25
 def _out(xn: NDArray, j: int, plant: int, mounts: NDArray) -> tuple[float, float, float, float, float, float]:
     """Outputs of actuator ``j`` of state ``xn``: ``(y, ydot, p_a, p_b, x_v, q)`` [m, m/s, Pa, Pa, m, rad].
 
-    Single EHA: the state itself (``q = 0``). Arm: the cylinder through its mount,
-    ``y = L(q) - L_mid``, ``y' = L'(q) q'``.
+    Single EHA: the state itself (``q = 0``). Arm: the cylinder through its mount (row ``j`` of
+    ``mounts``: ``a, b, offset, L_mid``), ``y = L(q) - L_mid``, ``y' = L'(q) q'``.
     """
+    return _out_m(xn, j, plant, mounts[j, 0], mounts[j, 1], mounts[j, 2], mounts[j, 3])
+
+
+@_njit(inline=True)
+def _out_m(xn: NDArray, j: int, plant: int, a: float, b: float, off: float,
+           l_mid: float) -> tuple[float, float, float, float, float, float]:
+    """:func:`_out` with actuator ``j``'s mount ``a, b, offset, L_mid`` [m, m, rad, m]."""
     if plant == EHA:
         return xn[0], xn[1], xn[2], xn[3], xn[4], 0.0
-    m = mounts[j]
-    ell, lev, _ = _mount(xn[j], m[0], m[1], m[2])
-    return ell - m[3], lev * xn[2 + j], xn[4 + 3 * j], xn[5 + 3 * j], xn[6 + 3 * j], xn[j]
+    ell, lev, _ = _mount(xn[j], a, b, off)
+    return ell - l_mid, lev * xn[2 + j], xn[4 + 3 * j], xn[5 + 3 * j], xn[6 + 3 * j], xn[j]
 
 
 @_njit()
@@ -91,19 +97,25 @@ def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip:
     Inlined into the loops over envs (:func:`_serial`, :func:`_parallel`): a call per env with
     these arrays would cost an atomic reference count update per array and call.
     """
+    # the packs are indexed, never sliced (a view per env would cost reference counting):
+    # cst = C | u_max | lo | hi | scale | high | mounts; st = v | hs | a_prev | y_prev | yd_prev;
+    # ik = k | ref_k0 | load_k0 (pack_settings, BatchSim)
     na = a_in.shape[1]
-    C, u_max, lo, hi, scale, high, mounts = _settings_views(cst, na, obs.shape[1] // na)
-    v, hs, a_prev, y_prev, yd_prev = st[0], st[1], st[2], st[3], st[4]
-    k, ref_k0, load_k0 = ik[0], ik[1], ik[2]
+    nf = obs.shape[1] // na
+    o_u = N_CONST
+    o_lo = o_u + na
+    o_hi = o_lo + na
+    o_sc = o_hi + na
+    o_hg = o_sc + nf
+    o_m = o_hg + nf
     ns = x.shape[1]
-    nf = scale.shape[0]
     block = ref_tab.shape[1]
     # the held load over the coming period (sampled at mid-period) and the reference after it
     ahead = 1 if mode == STEP else 0
-    lo_off = k[e] - load_k0[e]
+    lo_off = ik[0, e] - ik[2, e]
     for c in range(load.shape[1]):
         load[r, c] = load_tab[e, lo_off, c]
-    re_off = k[e] + ahead - ref_k0[e]
+    re_off = ik[0, e] + ahead - ik[1, e]
     for a_ in range(5):
         for j in range(na):
             ref[r, a_, j] = ref_tab[e, re_off, a_, j]
@@ -112,13 +124,13 @@ def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip:
     if mode == STEP:
         for j in range(na):
             a = min(max(a_in[e, j], -1.0), 1.0)
-            vals[V_U, r, j] = a * u_max[j]
+            vals[V_U, r, j] = a * cst[o_u + j]
         xin = x0[e] if skip[e] else x[e]
         for j in range(na):
             u_buf[r, j] = 0.0 if skip[e] else vals[V_U, r, j]
             vals[V_U, r, j] = u_buf[r, j]
         xn = x_out[r]
-        dt, tol, n_sub = C[C_DT], C[C_TOL], int(C[C_NSUB])
+        dt, tol, n_sub = cst[C_DT], cst[C_TOL], int(cst[C_NSUB])
         if plant == EHA:
             _eha_one(xin, u_buf[r, 0], load[r, 0], P[e], dt, n_sub, tol, xn)
         else:
@@ -129,13 +141,13 @@ def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip:
         if bad:  # keep the last finite state; the episode ends
             for i in range(ns):
                 xn[i] = x[e, i]
-        k[e] += 1
+        ik[0, e] += 1
     else:
         xn = x_out[r]
         for i in range(ns):
             xn[i] = x[e, i]
         for j in range(na):
-            vals[V_U, r, j] = a_prev[e, j] * u_max[j]
+            vals[V_U, r, j] = st[2, e, j] * cst[o_u + j]
     # ---- outputs, sensors, observation, constraints, termination, reward terms
     stop = False
     cav = False
@@ -144,36 +156,38 @@ def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip:
     s_dd = 0.0
     s_viol = 0.0
     clipped = 0
-    ideal = C[C_IDEAL] != 0.0
+    ideal = cst[C_IDEAL] != 0.0
     for j in range(na):
-        y, yd, pa, pb, xv, q = _out(xn, j, plant, mounts)
+        om = o_m + 4 * j
+        y, yd, pa, pb, xv, q = _out_m(xn, j, plant, cst[om], cst[om + 1], cst[om + 2], cst[om + 3])
         if mode == STEP:
             a = min(max(a_in[e, j], -1.0), 1.0)
         else:
-            a = a_prev[e, j]
+            a = st[2, e, j]
         # sensors
         if ideal:
             ym, ydm, pam, pbm = y, yd, pa, pb
         else:
-            if C[C_ENCODER] != 0.0:
-                m = mounts[j]
-                ym = encoder_position(y, q, plant == ARM, phase[e, j], C[C_RES], m[0], m[1], m[2], m[3])
+            if cst[C_ENCODER] != 0.0:
+                om = o_m + 4 * j
+                ym = encoder_position(y, q, plant == ARM, phase[e, j], cst[C_RES], cst[om], cst[om + 1],
+                                      cst[om + 2], cst[om + 3])
             else:
                 ym = y
-            if C[C_VFILTER] != 0.0:
+            if cst[C_VFILTER] != 0.0:
                 if mode == STEP:
-                    raw = (ym - s_y[e, j]) / C[C_DT]
-                    s_v[e, j] += C[C_ALPHA] * (raw - s_v[e, j])
+                    raw = (ym - s_y[e, j]) / cst[C_DT]
+                    s_v[e, j] += cst[C_ALPHA] * (raw - s_v[e, j])
                 ydm = s_v[e, j]
             else:
                 ydm = yd
             s_y[e, j] = ym
-            if C[C_PNOISE] != 0.0:
-                pam = pa + noise[r, j] * C[C_PSTD]
-                pbm = pb + noise[r, na + j] * C[C_PSTD]
+            if cst[C_PNOISE] != 0.0:
+                pam = pa + noise[r, j] * cst[C_PSTD]
+                pbm = pb + noise[r, na + j] * cst[C_PSTD]
             else:
                 pam, pbm = pa, pb
-            res = C[C_PRES]
+            res = cst[C_PRES]
             if res > 0.0:
                 pam = res * np.rint(pam / res)
                 pbm = res * np.rint(pbm / res)
@@ -196,18 +210,18 @@ def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip:
                 val = ym - y_d
             else:
                 val = a
-            z = val / scale[f]
-            h = high[f]
+            z = val / cst[o_sc + f]
+            h = cst[o_hg + f]
             if abs(z) > h:
                 clipped += 1
             z = min(max(z, -h), h)
             obs[r, j * nf + f] = z
         # true outputs and constraint values
         err = y - y_d
-        x3 = pa - v[e, j] * pb
-        z1 = abs(err) - C[C_KC1]
-        xu = x3 - hi[j]
-        xl = lo[j] - x3
+        x3 = pa - st[0, e, j] * pb
+        z1 = abs(err) - cst[C_KC1]
+        xu = x3 - cst[o_hi + j]
+        xl = cst[o_lo + j] - x3
         vals[V_Y, r, j] = y
         vals[V_YD, r, j] = yd
         vals[V_E, r, j] = err
@@ -221,25 +235,25 @@ def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip:
         vals[V_XL, r, j] = xl
         vals[V_PA, r, j] = pa
         vals[V_PB, r, j] = pb
-        vals[V_CAV, r, j] = C[C_P_CAV] - min(pa, pb)
-        vals[V_STOP, r, j] = abs(y) - hs[e, j]
+        vals[V_CAV, r, j] = cst[C_P_CAV] - min(pa, pb)
+        vals[V_STOP, r, j] = abs(y) - st[1, e, j]
         vals[V_XV, r, j] = xv
         if mode == STEP:
             # termination: end-stop impact (penetration, speed into the stop now or just before
             # the contact began), cavitation
-            pen = abs(y) - hs[e, j]
+            pen = abs(y) - st[1, e, j]
             sg = 1.0 if y > 0.0 else (-1.0 if y < 0.0 else 0.0)
-            entered = pen > 0.0 and abs(y_prev[e, j]) <= hs[e, j]
-            if (pen > C[C_TOL_STOP] or (pen > 0.0 and sg * yd > C[C_V_IMPACT])
-                    or (entered and sg * yd_prev[e, j] > C[C_V_IMPACT])):
+            entered = pen > 0.0 and abs(st[3, e, j]) <= st[1, e, j]
+            if (pen > cst[C_TOL_STOP] or (pen > 0.0 and sg * yd > cst[C_V_IMPACT])
+                    or (entered and sg * st[4, e, j] > cst[C_V_IMPACT])):
                 stop = True
-            if min(pa, pb) < C[C_P_CAV]:
+            if min(pa, pb) < cst[C_P_CAV]:
                 cav = True
-            y_prev[e, j] = y
-            yd_prev[e, j] = yd
+            st[3, e, j] = y
+            st[4, e, j] = yd
             # reward sums, left to right over the actuators
-            t_trk = min(abs(err) / C[C_ERR_SCALE], 1.0)
-            da = 0.5 * (a - a_prev[e, j])
+            t_trk = min(abs(err) / cst[C_ERR_SCALE], 1.0)
+            da = 0.5 * (a - st[2, e, j])
             t_viol = (1.0 if z1 > 0.0 else 0.0) + (1.0 if xu > 0.0 else 0.0) + (1.0 if xl > 0.0 else 0.0)
             if j == 0:
                 s_trk, s_aa, s_dd, s_viol = t_trk, a * a, da * da, t_viol
@@ -248,25 +262,25 @@ def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip:
     n_clip[r] = clipped
     # the next step's look-ups must stay inside the tables: flag the env for a refill (1: the
     # reference table from step k + 1, 2: the load table from step k; the caller refills)
-    refill[r] = ((1 if k[e] + 1 - ref_k0[e] >= block else 0)
-                 + (2 if k[e] - load_k0[e] >= load_tab.shape[1] else 0))
+    refill[r] = ((1 if ik[0, e] + 1 - ik[1, e] >= block else 0)
+                 + (2 if ik[0, e] - ik[2, e] >= load_tab.shape[1] else 0))
     if mode == STEP:
         for j in range(na):
-            a_prev[e, j] = min(max(a_in[e, j], -1.0), 1.0)
-        stop = stop and C[C_TERM_STOP] != 0.0
-        cav = cav and C[C_TERM_CAV] != 0.0
+            st[2, e, j] = min(max(a_in[e, j], -1.0), 1.0)
+        stop = stop and cst[C_TERM_STOP] != 0.0
+        cav = cav and cst[C_TERM_CAV] != 0.0
         term = bad or stop or cav
         flags[0, r] = bad
         flags[1, r] = stop
         flags[2, r] = cav
         flags[3, r] = term
-        flags[4, r] = k[e] >= C[C_MAX_STEPS]
-        inv_n = C[C_INV_N]
-        r_track = -C[C_W_TRACK] * (s_trk * inv_n)
-        r_action = -C[C_W_ACTION] * (s_aa * inv_n)
-        r_smooth = -C[C_W_SMOOTH] * (s_dd * inv_n)
-        r_constraint = -C[C_W_CONSTR] * (s_viol * (inv_n / 3.0))
-        r_term = -C[C_W_BOUND] * max(C[C_MAX_STEPS] - k[e], 0.0) if term else 0.0
+        flags[4, r] = ik[0, e] >= cst[C_MAX_STEPS]
+        inv_n = cst[C_INV_N]
+        r_track = -cst[C_W_TRACK] * (s_trk * inv_n)
+        r_action = -cst[C_W_ACTION] * (s_aa * inv_n)
+        r_smooth = -cst[C_W_SMOOTH] * (s_dd * inv_n)
+        r_constraint = -cst[C_W_CONSTR] * (s_viol * (inv_n / 3.0))
+        r_term = -cst[C_W_BOUND] * max(cst[C_MAX_STEPS] - ik[0, e], 0.0) if term else 0.0
         rew[0, r] = r_track
         rew[1, r] = r_action
         rew[2, r] = r_smooth
@@ -277,30 +291,13 @@ def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip:
 
 def pack_settings(C: NDArray, u_max: NDArray, lo: NDArray, hi: NDArray, scale: NDArray, high: NDArray,
                   mounts: NDArray) -> NDArray:
-    """Return the step's settings as one float64 vector (:func:`_settings_views` reads it).
+    """Return the step's settings as one float64 vector (the step kernel indexes it by offsets).
 
     In this order: ``C (N_CONST,)``, ``u_max, lo, hi (na,)``, ``scale, high (N_FIELDS,)``,
     ``mounts (na, 4)`` (raveled).
     """
     return np.ascontiguousarray(np.concatenate([np.ravel(np.asarray(v, dtype=float)) for v in
                                                 (C, u_max, lo, hi, scale, high, mounts)]))
-
-
-@_njit(inline=True)
-def _settings_views(cst: NDArray, na: int, nf: int) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray,
-                                                             NDArray, NDArray]:
-    """Views ``C, u_max, lo, hi, scale, high, mounts`` of a :func:`pack_settings` vector."""
-    o = N_CONST
-    C = cst[0:o]
-    u_max = cst[o:o + na]
-    lo = cst[o + na:o + 2 * na]
-    hi = cst[o + 2 * na:o + 3 * na]
-    o += 3 * na
-    scale = cst[o:o + nf]
-    high = cst[o + nf:o + 2 * nf]
-    o += 2 * nf
-    mounts = cst[o:o + 4 * na].reshape((na, 4))
-    return C, u_max, lo, hi, scale, high, mounts
 
 
 @_njit()
