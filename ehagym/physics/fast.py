@@ -87,9 +87,36 @@ BETA_FLOOR = 1e-3
 prange = _nb.prange
 
 
-def _njit(parallel: bool = False):  # noqa: ANN202 - decorator factory
-    """``numba.njit(cache=True, fastmath=False)`` (plain Python under ``NUMBA_DISABLE_JIT=1``)."""
-    return _nb.njit(cache=True, fastmath=False, parallel=parallel, error_model="numpy")
+#: The kernels into which numba inlines their helpers (its IR inliner; see :func:`_njit`): the
+#: periods (RODAS4 and RK4), where a call per right-hand side, Jacobian block, LU and stage costs as
+#: much as their arithmetic, and the elementwise array kernels (one call per element otherwise).
+#: Every other caller calls the helpers (shorter compiles).
+_INLINE_INTO = frozenset({
+    "_eha_ros", "_arm_ros", "_eha_hold", "_arm_hold", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop",
+    "v_cyl", "v_spool", "v_pressure_rates", "v_eha_rhs", "v_mount", "v_arm_mass", "v_arm_gravity",
+    "v_arm_bias", "v_arm_accel", "v_tip_torque", "v_tip_jac", "v_flow_balance",
+    # the environments' step (ehagym.envs._kernels) and the sensor bank's encoder (scenario.sensors)
+    "_serial", "_parallel", "plant_outputs", "_positions",
+})
+
+
+def _inline_here(expr: object, caller_ir: object, callee_ir: object) -> bool:
+    """Inline a helper into the kernels of :data:`_INLINE_INTO` (numba's inline cost model).
+
+    Calls inside an inlined helper are seen from the same caller, so they are inlined too; every
+    other caller keeps the call.
+    """
+    return caller_ir.func_id.func_name in _INLINE_INTO  # type: ignore[attr-defined]
+
+
+def _njit(parallel: bool = False, inline: bool = False):  # noqa: ANN202 - decorator factory
+    """``numba.njit(cache=True, fastmath=False)`` (plain Python under ``NUMBA_DISABLE_JIT=1``).
+
+    ``inline``: a helper of the error-controlled kernels, inlined into them (:func:`_inline_here`).
+    Inlining moves no arithmetic: the results are bit for bit those of the calls.
+    """
+    return _nb.njit(cache=True, fastmath=False, parallel=parallel, error_model="numpy",
+                    inline=_inline_here if inline else "never")
 
 
 def require() -> None:
@@ -163,7 +190,7 @@ def pack_batch(params: EHAParams | list[EHAParams] | tuple[EHAParams, ...], n: i
 
 
 # ---- scalar right-hand side ----------------------------------------------------------------------
-@_njit()
+@_njit(inline=True)
 def _rsqrt(dp: float, dp_cr: float) -> float:
     """Signed square root with a laminar region, ``dp / (dp^2 + dp_cr^2)^(1/4)`` [sqrt(Pa)].
 
@@ -173,44 +200,55 @@ def _rsqrt(dp: float, dp_cr: float) -> float:
     return dp / math.sqrt(math.sqrt(dp * dp + dp_cr * dp_cr))
 
 
-@_njit()
-def _stop(y: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
-    """End-stop force [N] at ``+-stroke/2``: a push-only spring-damper (zero inside the stroke).
+# Each helper has a scalar form (``*_s``: the arithmetic, on parameter values) and an array form
+# (packed parameters ``P[o:o+N_PARAMS]``) for the elementwise kernels. :func:`_hyd` reads the
+# parameters once and calls the scalar forms: an inlined call that passes an array costs an atomic
+# reference-count update, more than these formulas.
+@_njit(inline=True)
+def _stop_s(y: float, ydot: float, half: float, k_stop: float, c_stop: float) -> float:
+    """End-stop force [N] at ``+-half`` (half the stroke): a push-only spring-damper (zero inside).
 
     Beyond a stop by ``delta`` it is ``-k_stop delta - c_stop ydot``, never pulling the piston
     into the stop.
     """
-    half = P[o + I_HALF]
     over = max(y - half, 0.0)
     under = min(y + half, 0.0)
     f_stop = 0.0
     if over > 0.0:
-        f_stop += min(-P[o + I_KSTOP] * over - P[o + I_CSTOP] * ydot, 0.0)
+        f_stop += min(-k_stop * over - c_stop * ydot, 0.0)
     if under < 0.0:
-        f_stop += max(-P[o + I_KSTOP] * under - P[o + I_CSTOP] * ydot, 0.0)
+        f_stop += max(-k_stop * under - c_stop * ydot, 0.0)
     return f_stop
 
 
-@_njit()
-def _cyl(p_a: float, p_b: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
+@_njit(inline=True)
+def _stop(y: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
+    """:func:`_stop_s` with the packed parameters."""
+    return _stop_s(y, ydot, P[o + I_HALF], P[o + I_KSTOP], P[o + I_CSTOP])
+
+
+@_njit(inline=True)
+def _cyl_s(p_a: float, p_b: float, ydot: float, a_a: float, a_b: float, b: float) -> float:
     """Hydraulic force minus viscous friction, ``p_a A_a - p_b A_b - b ydot`` [N] (eq. (4))."""
-    return P[o + I_AA] * p_a - P[o + I_AB] * p_b - P[o + I_B] * ydot
+    return a_a * p_a - a_b * p_b - b * ydot
 
 
-@_njit()
-def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
+@_njit(inline=True)
+def _cyl(p_a: float, p_b: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
+    """:func:`_cyl_s` with the packed parameters."""
+    return _cyl_s(p_a, p_b, ydot, P[o + I_AA], P[o + I_AB], P[o + I_B])
+
+
+@_njit(inline=True)
+def _valve_s(x_v: float, p_a: float, p_b: float, x_vmax: float, p_s: float, p_r: float, dp_cr: float,
+             kq: float) -> tuple[float, float]:
     """Orifice flows of eq. (2), ``(Q_a, Q_b)`` [m^3/s], with the spool clipped to its travel.
 
     ``Q_a`` flows into the cap-side chamber, ``Q_b`` out of the rod-side chamber. The square root
     is the regularized :func:`_rsqrt`, so the flow reverses when a chamber is above ``p_s`` or
     below ``p_r``; only the open metering edges are evaluated (a closed edge contributes zero).
     """
-    x_vmax = P[o + I_XVMAX]
-    p_s = P[o + I_PS]
-    p_r = P[o + I_PR]
-    dp_cr = P[o + I_DPCR]
     xc = min(max(x_v, -x_vmax), x_vmax)
-    kq = P[o + I_KQ]
     if xc > 0.0:
         q_a = kq * (xc * _rsqrt(p_s - p_a, dp_cr))
         q_b = kq * (xc * _rsqrt(p_b - p_r, dp_cr))
@@ -223,40 +261,53 @@ def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -
     return q_a, q_b
 
 
-@_njit()
-def _beta(p: float, P: NDArray[np.float64], o: int) -> float:
+@_njit(inline=True)
+def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
+    """:func:`_valve_s` with the packed parameters."""
+    return _valve_s(x_v, p_a, p_b, P[o + I_XVMAX], P[o + I_PS], P[o + I_PR], P[o + I_DPCR], P[o + I_KQ])
+
+
+@_njit(inline=True)
+def _beta_s(p: float, beta: float, p_cav: float, p_vap: float) -> float:
     """Effective bulk modulus [Pa] with the cavitation floor.
 
     ``beta_e`` at and above ``p_cav``; below it falls linearly to ``BETA_FLOOR * beta_e`` at
     ``p_vap`` and stays there.
     """
-    beta = P[o + I_BETA]
-    p_cav = P[o + I_PCAV]
     if p < p_cav:  # (p - p_vap) / (p_cav - p_vap) >= 1 exactly when p >= p_cav
-        p_vap = P[o + I_PVAP]
         return beta * min(max((p - p_vap) / (p_cav - p_vap), BETA_FLOOR), 1.0)
     return beta
 
 
-@_njit()
+@_njit(inline=True)
+def _beta(p: float, P: NDArray[np.float64], o: int) -> float:
+    """:func:`_beta_s` with the packed parameters."""
+    return _beta_s(p, P[o + I_BETA], P[o + I_PCAV], P[o + I_PVAP])
+
+
+@_njit(inline=True)
 def _volumes(y: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
     """Chamber volumes ``(V_0a + A_a y, V_0b - A_b y)`` [m^3] at piston position ``y`` [m]."""
     return P[o + I_V0A] + P[o + I_AA] * y, P[o + I_V0B] - P[o + I_AB] * y
 
 
-@_njit()
-def _spool(x_v: float, u: float, P: NDArray[np.float64], o: int) -> float:
+@_njit(inline=True)
+def _spool_s(x_v: float, u: float, x_vmax: float, umax: float, k_sv: float, t_sv: float) -> float:
     """Spool dynamics, eq. (5), ``dx_v/dt`` [m/s], with input and travel saturation."""
-    x_vmax = P[o + I_XVMAX]
-    umax = P[o + I_UMAX]
     uc = min(max(u, -umax), umax)
-    rate = (P[o + I_KSV] * uc - x_v) / P[o + I_TSV]
+    rate = (k_sv * uc - x_v) / t_sv
     if (x_v >= x_vmax and rate > 0.0) or (x_v <= -x_vmax and rate < 0.0):
         rate = 0.0
     return rate
 
 
-@_njit()
+@_njit(inline=True)
+def _spool(x_v: float, u: float, P: NDArray[np.float64], o: int) -> float:
+    """:func:`_spool_s` with the packed parameters."""
+    return _spool_s(x_v, u, P[o + I_XVMAX], P[o + I_UMAX], P[o + I_KSV], P[o + I_TSV])
+
+
+@_njit(inline=True)
 def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
          o: int) -> tuple[float, float, float, float, float]:
     """Hydraulic part of one actuator: ``(f_cyl, f_stop, dp_a/dt, dp_b/dt, dx_v/dt)``.
@@ -267,18 +318,23 @@ def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P:
     """
     a_a = P[o + I_AA]
     a_b = P[o + I_AB]
-    f_stop = _stop(y, ydot, P, o)
-    f_cyl = _cyl(p_a, p_b, ydot, P, o)
-    q_a, q_b = _valve(x_v, p_a, p_b, P, o)
+    x_vmax = P[o + I_XVMAX]
+    beta = P[o + I_BETA]
+    p_cav = P[o + I_PCAV]
+    p_vap = P[o + I_PVAP]
+    f_stop = _stop_s(y, ydot, P[o + I_HALF], P[o + I_KSTOP], P[o + I_CSTOP])
+    f_cyl = _cyl_s(p_a, p_b, ydot, a_a, a_b, P[o + I_B])
+    q_a, q_b = _valve_s(x_v, p_a, p_b, x_vmax, P[o + I_PS], P[o + I_PR], P[o + I_DPCR], P[o + I_KQ])
     # chamber continuity, eq. (3), with the cavitation floor of the bulk modulus
-    v_a, v_b = _volumes(y, P, o)
+    v_a = P[o + I_V0A] + a_a * y
+    v_b = P[o + I_V0B] - a_b * y
     q_leak = P[o + I_CTL] * (p_a - p_b)
-    dp_a = _beta(p_a, P, o) / v_a * (q_a - a_a * ydot - q_leak)
-    dp_b = _beta(p_b, P, o) / v_b * (a_b * ydot + q_leak - q_b)
-    return f_cyl, f_stop, dp_a, dp_b, _spool(x_v, u, P, o)
+    dp_a = _beta_s(p_a, beta, p_cav, p_vap) / v_a * (q_a - a_a * ydot - q_leak)
+    dp_b = _beta_s(p_b, beta, p_cav, p_vap) / v_b * (a_b * ydot + q_leak - q_b)
+    return f_cyl, f_stop, dp_a, dp_b, _spool_s(x_v, u, x_vmax, P[o + I_UMAX], P[o + I_KSV], P[o + I_TSV])
 
 
-@_njit()
+@_njit(inline=True)
 def _eha_f(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, f_load: float,
            P: NDArray[np.float64]) -> tuple[float, float, float, float, float]:
     """Scalar single-EHA right-hand side, eq. (6): ``dx/dt`` for ``x = [y, ydot, p_a, p_b, x_v]``."""
@@ -335,14 +391,14 @@ def eha_rhs(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArray[np.f
 
 
 # ---- analytic Jacobian of one actuator's hydraulics ----------------------------------------------
-@_njit()
+@_njit(inline=True)
 def _rsqrt_d(dp: float, dp_cr: float) -> float:
     """Return the derivative of :func:`_rsqrt` with respect to ``dp`` [1/sqrt(Pa)]."""
     s = dp * dp + dp_cr * dp_cr
     return (1.0 - 0.5 * dp * dp / s) / math.sqrt(math.sqrt(s))
 
 
-@_njit()
+@_njit(inline=True)
 def _hyd_jac(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float,
              P: NDArray[np.float64], o: int) -> tuple[float, float, float, float, float, float, float,
                                                       float, float, float, float, float, float]:
@@ -413,7 +469,7 @@ def _hyd_jac(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float
             dxv)
 
 
-@_njit()
+@_njit(inline=True)
 def _eha_jac(x: NDArray[np.float64], u: float, P: NDArray[np.float64], J: NDArray[np.float64]) -> None:
     """Analytic Jacobian ``d(dx/dt)/dx`` of the single EHA at ``x``, written into ``J (5, 5)``."""
     (df_dy, df_dyd, a_y, a_yd, a_pa, a_pb, a_xv,
@@ -470,7 +526,7 @@ DEFAULT_TOL = 0.1
 EHA_ERR_SCALE = np.array([1e-6, 1e-4, 1e4, 1e4, 1e-6])
 
 
-@_njit()
+@_njit(inline=True)
 def _lu(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
     """In-place LU factorization with partial pivoting of a small dense matrix."""
     n = G.shape[0]
@@ -496,29 +552,32 @@ def _lu(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
                     G[i, j] -= g * G[k, j]
 
 
-@_njit()
-def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], b: NDArray[np.float64]) -> None:
-    """Solve ``G z = b`` in place with the factors of :func:`_lu`."""
+@_njit(inline=True)
+def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.float64], s: int) -> None:
+    """Solve ``G z = B[s]`` in place (row ``s`` of ``B``) with the factors of :func:`_lu`.
+
+    Indexing the row instead of passing a view of it keeps reference counting out of the stages.
+    """
     n = G.shape[0]
     for k in range(n):
         p = piv[k]
         if p != k:
-            t = b[k]
-            b[k] = b[p]
-            b[p] = t
+            t = B[s, k]
+            B[s, k] = B[s, p]
+            B[s, p] = t
     for i in range(1, n):
-        acc = b[i]
+        acc = B[s, i]
         for j in range(i):
-            acc -= G[i, j] * b[j]
-        b[i] = acc
+            acc -= G[i, j] * B[s, j]
+        B[s, i] = acc
     for i in range(n - 1, -1, -1):
-        acc = b[i]
+        acc = B[s, i]
         for j in range(i + 1, n):
-            acc -= G[i, j] * b[j]
-        b[i] = acc / G[i, i]
+            acc -= G[i, j] * B[s, j]
+        B[s, i] = acc / G[i, i]
 
 
-@_njit()
+@_njit(inline=True)
 def _ros_form(G: NDArray[np.float64], J: NDArray[np.float64], h: float, piv: NDArray[np.int64]) -> None:
     """``G = I / (h gamma) - J``, factorized in place."""
     n = J.shape[0]
@@ -530,7 +589,16 @@ def _ros_form(G: NDArray[np.float64], J: NDArray[np.float64], h: float, piv: NDA
     _lu(G, piv)
 
 
-@_njit()
+@_njit(inline=True)
+def _ros_coeffs(h: float, ch: NDArray[np.float64]) -> None:
+    """``ch[s, j] = c_sj / h`` (as ``c_sj * (1 / h)``) for the stages of step size ``h``."""
+    inv_h = 1.0 / h
+    for s in range(1, _R_STAGES):
+        for j in range(s):
+            ch[s, j] = _R_C[s, j] * inv_h
+
+
+@_njit(inline=True)
 def _ros_stage_point(y: NDArray[np.float64], K: NDArray[np.float64], s: int,
                      out: NDArray[np.float64]) -> None:
     """Stage point ``Y_s = y + sum_{j<s} a_sj K_j``."""
@@ -541,20 +609,33 @@ def _ros_stage_point(y: NDArray[np.float64], K: NDArray[np.float64], s: int,
         out[i] = acc
 
 
-@_njit()
-def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, h: float,
+@_njit(inline=True)
+def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, ch: NDArray[np.float64],
                      G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
-    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)``."""
-    inv_h = 1.0 / h
+    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)`` (``ch`` from :func:`_ros_coeffs`)."""
     for i in range(fs.shape[0]):
         acc = fs[i]
         for j in range(s):
-            acc += _R_C[s, j] * inv_h * K[j, i]
+            acc += ch[s, j] * K[j, i]
         K[s, i] = acc
-    _lu_solve(G, piv, K[s])
+    _lu_solve(G, piv, K, s)
 
 
-@_njit()
+@_njit(inline=True)
+def _ros_work(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Scratch of one error-controlled period of an ``n``-state plant, in three allocations.
+
+    ``fw (_R_STAGES + 2 n + 6, n)``: rows ``K`` (the stages), ``J``, ``G``, then six vectors
+    (``f0``, ``ys``, ``fs`` and three for the plant); ``ch (_R_STAGES + 1, 2 _R_STAGES)``: row
+    ``0 < s < _R_STAGES`` holds the ``c_sj / h`` of :func:`_ros_coeffs`, rows 0 and
+    ``_R_STAGES`` are free for the plant;
+    ``piv (n,)`` int64: the pivots.
+    """
+    return (np.empty((_R_STAGES + 2 * n + 6, n)), np.empty((_R_STAGES + 1, 2 * _R_STAGES)),
+            np.empty(n, np.int64))
+
+
+@_njit(inline=True)
 def _ros_finish(y: NDArray[np.float64], K: NDArray[np.float64], scale: NDArray[np.float64],
                 tol: float) -> float:
     """Scaled local error ``max_i |K_6,i| / (tol scale_i)``; NaN counts as a failed step."""
@@ -567,17 +648,17 @@ def _ros_finish(y: NDArray[np.float64], K: NDArray[np.float64], scale: NDArray[n
     return e
 
 
-@_njit()
-def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64]) -> None:
-    """``y += sum_j m_j K_j``."""
+@_njit(inline=True)
+def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.float64]) -> None:
+    """``y += sum_j m_j K_j``, given the last stage point ``ys`` (stiffly accurate method).
+
+    ``m_j = a_6j`` for ``j < 6`` and ``m_6 = 1``, so the sum in order is ``Y_6 + K_6`` exactly.
+    """
     for i in range(y.shape[0]):
-        acc = y[i]
-        for j in range(_R_STAGES):
-            acc += _R_M[j] * K[j, i]
-        y[i] = acc
+        y[i] = ys[i] + K[_R_STAGES - 1, i]
 
 
-@_njit()
+@_njit(inline=True)
 def _ros_factor(e: float, accepted: bool) -> float:
     """Step-size factor from the scaled error ``e`` (order-4 controller, limited)."""
     if e <= 0.0:
@@ -588,7 +669,7 @@ def _ros_factor(e: float, accepted: bool) -> float:
     return max(_FAC_MIN, min(fac, 0.9))
 
 
-@_njit()
+@_njit(inline=True)
 def _eha_fvec(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64],
               out: NDArray[np.float64]) -> None:
     """Vector form of :func:`_eha_f`."""
@@ -606,38 +687,45 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
     y = out
     for i in range(n):
         y[i] = x[i]
-    K = np.empty((_R_STAGES, n))
-    J = np.empty((n, n))
-    G = np.empty((n, n))
-    piv = np.empty(n, np.int64)
-    f0 = np.empty(n)
-    ys = np.empty(n)
-    fs = np.empty(n)
+    fw, ch, piv = _ros_work(n)
+    K = fw[0:_R_STAGES]
+    J = fw[_R_STAGES:_R_STAGES + n]
+    G = fw[_R_STAGES + n:_R_STAGES + 2 * n]
+    r = _R_STAGES + 2 * n
+    f0, ys, fs = fw[r], fw[r + 1], fw[r + 2]
     t = 0.0
     h = dt / n_sub
     h_min = _H_MIN_FRAC * dt
     tries = 0
     fresh = True
     while dt - t > h_min:
-        if fresh:
-            _eha_fvec(y, u, f_load, P, f0)
-            _eha_jac(y, u, P, J)
-            fresh = False
-        if t + h >= dt - h_min or t + 1.05 * h > dt:
-            h = dt - t
-        _ros_form(G, J, h, piv)
+        # one call site of the right-hand side (inlined: one copy compiles faster), always from ys
+        # into fs: at s = 0 the fresh f0 at y (ys = y), then the stage points
         for s in range(_R_STAGES):
+            if s > 0:
+                _ros_stage_point(y, K, s, ys)
+            elif fresh:
+                for i in range(n):
+                    ys[i] = y[i]
+            if s > 0 or fresh:
+                _eha_fvec(ys, u, f_load, P, fs)
             if s == 0:
+                if fresh:
+                    for i in range(n):
+                        f0[i] = fs[i]
+                    _eha_jac(y, u, P, J)
+                    fresh = False
+                if t + h >= dt - h_min or t + 1.05 * h > dt:
+                    h = dt - t
+                _ros_form(G, J, h, piv)
+                _ros_coeffs(h, ch)
                 for i in range(n):
                     fs[i] = f0[i]
-            else:
-                _ros_stage_point(y, K, s, ys)
-                _eha_fvec(ys, u, f_load, P, fs)
-            _ros_stage_solve(fs, K, s, h, G, piv)
+            _ros_stage_solve(fs, K, s, ch, G, piv)
         e = _ros_finish(y, K, EHA_ERR_SCALE, tol)
         tries += 1
         if e <= 1.0 or h <= h_min:
-            _ros_accept(y, K)
+            _ros_accept(y, K, ys)
             t += h
             fresh = True
             h *= _ros_factor(e, True)
@@ -804,7 +892,7 @@ def pack_arm_batch(params: ArmPlantParams | list | tuple, n: int) -> NDArray[np.
     return np.tile(pack_arm(params), (n, 1))
 
 
-@_njit()
+@_njit(inline=True)
 def _mount(q: float, a: float, b: float, off: float) -> tuple[float, float, float]:
     """Triangle mount at joint angle ``q`` [rad]: ``(L, L', L'')`` [m, m/rad, m/rad^2].
 
@@ -818,15 +906,22 @@ def _mount(q: float, a: float, b: float, off: float) -> tuple[float, float, floa
     return ell, lev, curv
 
 
-@_njit()
+@_njit(inline=True)
 def _tip_torque(q1: float, q2: float, fx: float, fy: float, P: NDArray[np.float64]) -> tuple[float, float]:
     """Joint torques [N m] of a world-frame force ``(fx, fy)`` [N] on the payload, ``J^T f``."""
+    q12 = q1 + q2
+    return _tip_torque_t(math.sin(q1), math.cos(q1), math.sin(q12), math.cos(q12), fx, fy, P)
+
+
+@_njit(inline=True)
+def _tip_torque_t(s1: float, c1: float, s12: float, c12: float, fx: float, fy: float,
+                  P: NDArray[np.float64]) -> tuple[float, float]:
+    """:func:`_tip_torque` from ``sin``, ``cos`` of ``q1`` and of ``q1 + q2``."""
     l1 = P[J_L1]
     l2 = P[J_L2]
-    q12 = q1 + q2
-    s12 = l2 * math.sin(q12)
-    c12 = l2 * math.cos(q12)
-    return (-l1 * math.sin(q1) - s12) * fx + (l1 * math.cos(q1) + c12) * fy, -s12 * fx + c12 * fy
+    ls12 = l2 * s12
+    lc12 = l2 * c12
+    return (-l1 * s1 - ls12) * fx + (l1 * c1 + lc12) * fy, -ls12 * fx + lc12 * fy
 
 
 @_njit()
@@ -840,7 +935,7 @@ def _tip_jac(q1: float, q2: float, P: NDArray[np.float64]) -> tuple[float, float
     return -l1 * math.sin(q1) - s12, -s12, l1 * math.cos(q1) + c12, c12
 
 
-@_njit()
+@_njit(inline=True)
 def _arm_mass(q2: float, lev1: float, lev2: float, P: NDArray[np.float64]) -> tuple[float, float, float]:
     """Mass matrix entries ``(M11, M12, M22)`` [kg m^2] (``lev_i`` the mounts' moment arms)."""
     k = P[J_L1S2] * math.cos(q2)
@@ -850,65 +945,126 @@ def _arm_mass(q2: float, lev1: float, lev2: float, P: NDArray[np.float64]) -> tu
     return m00, m01, m11
 
 
-@_njit()
+@_njit(inline=True)
 def _arm_gravity(q1: float, q2: float, P: NDArray[np.float64]) -> tuple[float, float]:
     """Gravity torques ``g(q)`` [N m]."""
-    cq12 = math.cos(q1 + q2)
+    return _arm_gravity_t(math.cos(q1), math.cos(q1 + q2), P)
+
+
+@_njit(inline=True)
+def _arm_gravity_t(c1: float, c12: float, P: NDArray[np.float64]) -> tuple[float, float]:
+    """:func:`_arm_gravity` from ``cos(q1)`` and ``cos(q1 + q2)``."""
     g = P[J_G]
-    return g * (P[J_S1] * math.cos(q1) + P[J_S2] * cq12), g * P[J_S2] * cq12
+    return g * (P[J_S1] * c1 + P[J_S2] * c12), g * P[J_S2] * c12
 
 
-@_njit()
+@_njit(inline=True)
 def _arm_bias(q1: float, q2: float, w1: float, w2: float, lev1: float, curv1: float, lev2: float,
               curv2: float, P: NDArray[np.float64]) -> tuple[float, float]:
     """``C(q, q') q' + g(q)`` [N m] (``lev_i``, ``curv_i``: the mounts' ``L'`` and ``L''``)."""
-    h = P[J_L1S2] * math.sin(q2)
     g0, g1 = _arm_gravity(q1, q2, P)
+    return _arm_bias_hg(P[J_L1S2] * math.sin(q2), g0, g1, w1, w2, lev1, curv1, lev2, curv2, P)
+
+
+@_njit(inline=True)
+def _arm_bias_hg(h: float, g0: float, g1: float, w1: float, w2: float, lev1: float, curv1: float,
+                 lev2: float, curv2: float, P: NDArray[np.float64]) -> tuple[float, float]:
+    """:func:`_arm_bias` from the Coriolis coefficient ``h = l1 s2 sin(q2)`` [kg m^2] and ``g(q)``."""
     b0 = g0 + (-h * (2.0 * w1 * w2 + w2 * w2) + P[J_MR1] * lev1 * curv1 * w1 * w1)
     b1 = g1 + (h * w1 * w1 + P[J_MR2] * lev2 * curv2 * w2 * w2)
     return b0, b1
 
 
-@_njit()
+@_njit(inline=True)
 def _solve2(m00: float, m01: float, m11: float, r0: float, r1: float) -> tuple[float, float]:
     """``M^-1 r`` for the symmetric 2x2 mass matrix (explicit inverse)."""
     det = m00 * m11 - m01 * m01
     return (m11 * r0 - m01 * r1) / det, (m00 * r1 - m01 * r0) / det
 
 
-@_njit()
+@_njit(inline=True)
+def _arm_act(q: float, w: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
+             a: int) -> tuple[float, float, float, float, float, float, float]:
+    """Actuator ``a`` (0 shoulder, 1 elbow) of the arm at its joint angle ``q`` and rate ``w``.
+
+    Returns ``(L, L', L'', tau, dp_a/dt, dp_b/dt, dx_v/dt)``: the mount (:func:`_mount`), the
+    joint torque ``tau = (f_cyl + f_stop) L'`` of the cylinder force (eq. (4) without ``K y`` and
+    ``F_L``) and the chamber and spool rates of eq. (2), (3), (5) at ``y = L - L_mid``,
+    ``y' = L' w``.
+    """
+    m = J_SA + 4 * a
+    ell, lev, curv = _mount(q, P[m], P[m + 1], P[m + 2])
+    y = ell - P[m + 3]
+    yd = lev * w
+    f_cyl, f_stop, dpa, dpb, dxv = _hyd(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS)
+    return ell, lev, curv, (f_cyl + f_stop) * lev, dpa, dpb, dxv
+
+
+@_njit(inline=True)
+def _arm_body(q1: float, q2: float, w1: float, w2: float, fx: float, fy: float, lev1: float, curv1: float,
+              t1: float, lev2: float, curv2: float, t2: float,
+              P: NDArray[np.float64]) -> tuple[float, float, float, float, float, float]:
+    """Rigid body: ``q'' = M^-1 (tau + J^T f_tip - C q' - g)`` with the actuator torques ``t1, t2``.
+
+    Returns ``(q1'', q2'', M11, M12, M22, h)`` (``h = l1 s2 sin(q2)``, the Coriolis coefficient).
+    """
+    # each sine and cosine once (the tip torque and gravity share those of q1 and q1 + q2)
+    q12 = q1 + q2
+    c1 = math.cos(q1)
+    c12 = math.cos(q12)
+    tau0, tau1 = _tip_torque_t(math.sin(q1), c1, math.sin(q12), c12, fx, fy, P)
+    tau0 += t1
+    tau1 += t2
+    m00, m01, m11 = _arm_mass(q2, lev1, lev2, P)
+    h = P[J_L1S2] * math.sin(q2)
+    g0, g1 = _arm_gravity_t(c1, c12, P)
+    b0, b1 = _arm_bias_hg(h, g0, g1, w1, w2, lev1, curv1, lev2, curv2, P)
+    acc0, acc1 = _solve2(m00, m01, m11, tau0 - b0, tau1 - b1)
+    return acc0, acc1, m00, m01, m11, h
+
+
+#: Intermediates of :func:`_arm_fk` kept for the Jacobian: both mounts' ``L, L', L''`` and
+#: torques, the mass matrix ``M11, M12, M22`` and the Coriolis coefficient.
+N_KEEP = 12
+
+
+@_njit(inline=True)
+def _arm_fk(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
+            out: NDArray[np.float64], keep: NDArray[np.float64]) -> None:
+    """:func:`_arm_f`, also writing its intermediates into ``keep (N_KEEP,)`` (:func:`_arm_jac` reads them).
+
+    ``keep``: ``L, L', L'', tau`` of the shoulder, then of the elbow, then ``M11, M12, M22, h``.
+    """
+    for a in range(2):
+        (keep[4 * a], keep[4 * a + 1], keep[4 * a + 2], keep[4 * a + 3], out[4 + 3 * a], out[5 + 3 * a],
+         out[6 + 3 * a]) = _arm_act(x[a], x[2 + a], x[4 + 3 * a], x[5 + 3 * a], x[6 + 3 * a],
+                                    u0 if a == 0 else u1, P, a)
+    out[2], out[3], keep[8], keep[9], keep[10], keep[11] = _arm_body(
+        x[0], x[1], x[2], x[3], fx, fy, keep[1], keep[2], keep[3], keep[5], keep[6], keep[7], P)
+    out[0] = x[2]
+    out[1] = x[3]
+
+
+@_njit(inline=True)
 def _arm_f(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
            out: NDArray[np.float64]) -> None:
     """Coupled-plant right-hand side ``dx/dt``, written into ``out (10,)``.
 
     Each cylinder's force (eq. (4) without ``K y`` and ``F_L``) drives its joint through the mount,
     ``tau_i = F_i L_i'``; its chambers and spool follow eq. (2), (3), (5); the rigid body gives
-    ``q'' = M^-1 (tau + J^T f_tip - C q' - g)``.
+    ``q'' = M^-1 (tau + J^T f_tip - C q' - g)`` (:func:`_arm_act`, :func:`_arm_body`).
     """
     q1 = x[0]
     q2 = x[1]
     w1 = x[2]
     w2 = x[3]
-    tau0, tau1 = _tip_torque(q1, q2, fx, fy, P)
-    # actuators: cylinder force to joint torque through the mount, chamber and spool rates
-    ell1, lev1, curv1 = _mount(q1, P[J_SA], P[J_SB], P[J_SOFF])
-    ell2, lev2, curv2 = _mount(q2, P[J_EA], P[J_EB], P[J_EOFF])
-    y1 = ell1 - P[J_SLMID]
-    yd1 = lev1 * w1
-    f_cyl, f_stop, dpa, dpb, dxv = _hyd(y1, yd1, x[4], x[5], x[6], u0, P, 0)
-    tau0 += (f_cyl + f_stop) * lev1
-    out[4], out[5], out[6] = dpa, dpb, dxv
-    y2 = ell2 - P[J_ELMID]
-    yd2 = lev2 * w2
-    f_cyl, f_stop, dpa, dpb, dxv = _hyd(y2, yd2, x[7], x[8], x[9], u1, P, N_PARAMS)
-    tau1 += (f_cyl + f_stop) * lev2
-    out[7], out[8], out[9] = dpa, dpb, dxv
-    # rigid body
-    m00, m01, m11 = _arm_mass(q2, lev1, lev2, P)
-    b0, b1 = _arm_bias(q1, q2, w1, w2, lev1, curv1, lev2, curv2, P)
+    _, lev1, curv1, t1, out[4], out[5], out[6] = _arm_act(q1, w1, x[4], x[5], x[6], u0, P, 0)
+    _, lev2, curv2, t2, out[7], out[8], out[9] = _arm_act(q2, w2, x[7], x[8], x[9], u1, P, 1)
+    acc0, acc1, _, _, _, _ = _arm_body(q1, q2, w1, w2, fx, fy, lev1, curv1, t1, lev2, curv2, t2, P)
     out[0] = w1
     out[1] = w2
-    out[2], out[3] = _solve2(m00, m01, m11, tau0 - b0, tau1 - b1)
+    out[2] = acc0
+    out[3] = acc1
 
 
 @_njit()
@@ -923,54 +1079,52 @@ def _arm_hold(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.
     y = out
     for i in range(n):
         y[i] = x[i]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    z = np.empty(n)
+    kz = np.empty((5, n))  # the four slopes and the stage point
+    z = kz[4]
     for _ in range(n_sub):
-        _arm_f(y, u0, u1, fx, fy, P, k1)
+        # one call site of the right-hand side (inlined: one copy compiles faster)
+        for st in range(4):
+            _arm_f(y if st == 0 else z, u0, u1, fx, fy, P, kz[st])
+            if st < 3:
+                c = h if st == 2 else hh
+                for i in range(n):
+                    z[i] = y[i] + c * kz[st, i]
         for i in range(n):
-            z[i] = y[i] + hh * k1[i]
-        _arm_f(z, u0, u1, fx, fy, P, k2)
-        for i in range(n):
-            z[i] = y[i] + hh * k2[i]
-        _arm_f(z, u0, u1, fx, fy, P, k3)
-        for i in range(n):
-            z[i] = y[i] + h * k3[i]
-        _arm_f(z, u0, u1, fx, fy, P, k4)
-        for i in range(n):
-            y[i] = y[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            y[i] = y[i] + h6 * (kz[0, i] + 2.0 * kz[1, i] + 2.0 * kz[2, i] + kz[3, i])
 
 
-@_njit()
+@_njit(inline=True)
 def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
-             f0: NDArray[np.float64], J: NDArray[np.float64], work: NDArray[np.float64]) -> None:
-    """Jacobian of the coupled plant into ``J (10, 10)``; ``f0`` is the right-hand side at ``x``.
+             f0: NDArray[np.float64], keep: NDArray[np.float64], J: NDArray[np.float64],
+             z: NDArray[np.float64], fz: NDArray[np.float64]) -> None:
+    """Jacobian of the coupled plant into ``J (10, 10)``; ``f0``, ``keep``: :func:`_arm_fk` at ``x``.
 
     Analytic in the joint rates, pressures and spools (every stiff coupling); forward differences
-    in the two joint angles (mount geometry, mass matrix, gravity: slow terms).
+    in the two joint angles (mount geometry, mass matrix, gravity: slow terms). A joint angle moves
+    only its own actuator, so each difference re-evaluates that actuator and the rigid body and
+    reuses the other actuator's terms of ``f0`` (the same numbers a full evaluation gives).
+    ``z``, ``fz (10,)`` are scratch.
     """
     J[:, :] = 0.0
     J[0, 2] = 1.0
     J[1, 3] = 1.0
-    q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
-    _, lev1, curv1 = _mount(q1, P[J_SA], P[J_SB], P[J_SOFF])
-    _, lev2, curv2 = _mount(q2, P[J_EA], P[J_EB], P[J_EOFF])
+    w1, w2 = x[2], x[3]
+    lev1, curv1, lev2, curv2 = keep[1], keep[2], keep[5], keep[6]
     mr1 = P[J_MR1]
     mr2 = P[J_MR2]
-    m00, m01, m11 = _arm_mass(q2, lev1, lev2, P)
+    m00, m01, m11 = keep[8], keep[9], keep[10]
     det = m00 * m11 - m01 * m01
     i00 = m11 / det
     i01 = -m01 / det
     i11 = m00 / det
-    h = P[J_L1S2] * math.sin(q2)
+    h = keep[11]
     # d(tau - bias)/d(w1, w2)
-    dr = np.empty((2, 2))
+    dr00 = 0.0
+    dr11 = 0.0
     for a in range(2):
         o = a * N_PARAMS
         lev = lev1 if a == 0 else lev2
-        ell = _mount(x[a], P[J_SA + 4 * a], P[J_SB + 4 * a], P[J_SOFF + 4 * a])[0]
+        ell = keep[4 * a]
         y = ell - P[J_SLMID + 4 * a]
         yd = lev * x[2 + a]
         (df_dy, df_dyd, a_y, a_yd, a_pa, a_pb, a_xv,
@@ -990,24 +1144,35 @@ def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float,
         cb = i01 if a == 0 else i11
         J[2, ia], J[3, ia] = ca * ga, cb * ga
         J[2, ia + 1], J[3, ia + 1] = ca * gb, cb * gb
-        dr[a, a] = df_dyd * lev * lev
-        dr[a, 1 - a] = 0.0
-    dr[0, 0] -= -h * 2.0 * w2 + 2.0 * mr1 * lev1 * curv1 * w1
-    dr[0, 1] -= -h * (2.0 * w1 + 2.0 * w2)
-    dr[1, 0] -= 2.0 * h * w1
-    dr[1, 1] -= 2.0 * mr2 * lev2 * curv2 * w2
-    for c in range(2):
-        J[2, 2 + c] = i00 * dr[0, c] + i01 * dr[1, c]
-        J[3, 2 + c] = i01 * dr[0, c] + i11 * dr[1, c]
+        if a == 0:
+            dr00 = df_dyd * lev * lev
+        else:
+            dr11 = df_dyd * lev * lev
+    dr00 -= -h * 2.0 * w2 + 2.0 * mr1 * lev1 * curv1 * w1
+    dr01 = 0.0 - (-h * (2.0 * w1 + 2.0 * w2))
+    dr10 = 0.0 - 2.0 * h * w1
+    dr11 -= 2.0 * mr2 * lev2 * curv2 * w2
+    J[2, 2] = i00 * dr00 + i01 * dr10
+    J[3, 2] = i01 * dr00 + i11 * dr10
+    J[2, 3] = i00 * dr01 + i01 * dr11
+    J[3, 3] = i01 * dr01 + i11 * dr11
     # joint-angle columns by forward differences
-    z = work[0:10]
-    fz = work[10:20]
     for c in range(2):
         for i in range(10):
             z[i] = x[i]
         d = 1.5e-8 * max(abs(x[c]), 1.0)
         z[c] = x[c] + d
-        _arm_f(z, u0, u1, fx, fy, P, fz)
+        for i in range(10):
+            fz[i] = f0[i]
+        o = 4 + 3 * c
+        _, lv, cv, t, fz[o], fz[o + 1], fz[o + 2] = _arm_act(z[c], z[2 + c], z[o], z[o + 1], z[o + 2],
+                                                            u0 if c == 0 else u1, P, c)
+        fz[2], fz[3], _, _, _, _ = _arm_body(
+            z[0], z[1], z[2], z[3], fx, fy, lv if c == 0 else lev1, cv if c == 0 else curv1,
+            t if c == 0 else keep[3], lev2 if c == 0 else lv, curv2 if c == 0 else cv,
+            keep[7] if c == 0 else t, P)
+        fz[0] = z[2]
+        fz[1] = z[3]
         for i in range(10):
             J[i, c] = (fz[i] - f0[i]) / d
 
@@ -1021,44 +1186,51 @@ def _arm_ros(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
     y = out
     for i in range(n):
         y[i] = x[i]
-    scale = np.empty(n)
+    fw, ch, piv = _ros_work(n)
+    K = fw[0:_R_STAGES]
+    J = fw[_R_STAGES:_R_STAGES + n]
+    G = fw[_R_STAGES + n:_R_STAGES + 2 * n]
+    r = _R_STAGES + 2 * n
+    f0, ys, fs, scale, z, fz = fw[r], fw[r + 1], fw[r + 2], fw[r + 3], fw[r + 4], fw[r + 5]
+    keep = ch[0]  # N_KEEP = 2 _R_STAGES entries; stage 0 has no c_0j
     for i in range(4):
         scale[i] = P[J_ERR + i]
     for i in range(6):
         scale[4 + i] = ARM_HYD_ERR_SCALE[i % 3]
-    K = np.empty((_R_STAGES, n))
-    J = np.empty((n, n))
-    G = np.empty((n, n))
-    piv = np.empty(n, np.int64)
-    f0 = np.empty(n)
-    ys = np.empty(n)
-    fs = np.empty(n)
-    work = np.empty(2 * n)
     t = 0.0
     h = dt / n_sub
     h_min = _H_MIN_FRAC * dt
     tries = 0
     fresh = True
     while dt - t > h_min:
-        if fresh:
-            _arm_f(y, u0, u1, fx, fy, P, f0)
-            _arm_jac(y, u0, u1, fx, fy, P, f0, J, work)
-            fresh = False
-        if t + h >= dt - h_min or t + 1.05 * h > dt:
-            h = dt - t
-        _ros_form(G, J, h, piv)
+        # one call site of the right-hand side (each is inlined: one copy compiles faster), always
+        # from ys into fs: at s = 0 the fresh f0 at y (ys = y), then the stage points
         for s in range(_R_STAGES):
+            if s > 0:
+                _ros_stage_point(y, K, s, ys)
+            elif fresh:
+                for i in range(n):
+                    ys[i] = y[i]
+            if s > 0 or fresh:
+                # keep: only the Jacobian reads it, right after the fresh evaluation
+                _arm_fk(ys, u0, u1, fx, fy, P, fs, keep)
             if s == 0:
+                if fresh:
+                    for i in range(n):
+                        f0[i] = fs[i]
+                    _arm_jac(y, u0, u1, fx, fy, P, f0, keep, J, z, fz)
+                    fresh = False
+                if t + h >= dt - h_min or t + 1.05 * h > dt:
+                    h = dt - t
+                _ros_form(G, J, h, piv)
+                _ros_coeffs(h, ch)
                 for i in range(n):
                     fs[i] = f0[i]
-            else:
-                _ros_stage_point(y, K, s, ys)
-                _arm_f(ys, u0, u1, fx, fy, P, fs)
-            _ros_stage_solve(fs, K, s, h, G, piv)
+            _ros_stage_solve(fs, K, s, ch, G, piv)
         e = _ros_finish(y, K, scale, tol)
         tries += 1
         if e <= 1.0 or h <= h_min:
-            _ros_accept(y, K)
+            _ros_accept(y, K, ys)
             t += h
             fresh = True
             h *= _ros_factor(e, True)
@@ -1091,9 +1263,10 @@ def arm_jac(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.fl
             P: NDArray[np.float64]) -> NDArray[np.float64]:
     """Jacobian ``d(dx/dt)/dx`` of the coupled plant at one state, shape ``(10, 10)``."""
     f0 = np.empty(10)
-    _arm_f(x, u[0], u[1], f_tip[0], f_tip[1], P, f0)
+    keep = np.empty(N_KEEP)
+    _arm_fk(x, u[0], u[1], f_tip[0], f_tip[1], P, f0, keep)
     J = np.empty((10, 10))
-    _arm_jac(x, u[0], u[1], f_tip[0], f_tip[1], P, f0, J, np.empty(20))
+    _arm_jac(x, u[0], u[1], f_tip[0], f_tip[1], P, f0, keep, J, np.empty(10), np.empty(10))
     return J
 
 
