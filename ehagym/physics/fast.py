@@ -88,11 +88,14 @@ prange = _nb.prange
 
 
 #: The kernels into which numba inlines their helpers (its IR inliner; see :func:`_njit`): the
-#: periods (RODAS4 and RK4), where a call per right-hand side, Jacobian block, LU and stage costs as
-#: much as their arithmetic, and the elementwise array kernels (one call per element otherwise).
-#: Every other caller calls the helpers (shorter compiles).
+#: RODAS4 periods and the arm's RK4 period, where a call per right-hand side, Jacobian block, LU and
+#: stage that passes arrays costs as much as its arithmetic (an atomic reference count per array),
+#: and the elementwise array kernels (one call per element otherwise). Every other caller (the
+#: single EHA's RK4 period among them) calls the helpers; helpers of plain numbers (``_valve_s``,
+#: ``_rsqrt``, ``_solve2``, ...) are never IR-inlined: LLVM inlines those calls, and the IR
+#: inliner's compile time (it types each inlined copy again) goes to the array helpers only.
 _INLINE_INTO = frozenset({
-    "_eha_ros", "_arm_ros", "_eha_hold", "_arm_hold", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop",
+    "_eha_ros", "_arm_ros", "_arm_hold", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop",
     "v_cyl", "v_spool", "v_pressure_rates", "v_eha_rhs", "v_mount", "v_arm_mass", "v_arm_gravity",
     "v_arm_bias", "v_arm_accel", "v_tip_torque", "v_tip_jac", "v_flow_balance",
     # the environments' step (ehagym.envs._kernels) and the sensor bank's encoder (scenario.sensors)
@@ -190,7 +193,7 @@ def pack_batch(params: EHAParams | list[EHAParams] | tuple[EHAParams, ...], n: i
 
 
 # ---- scalar right-hand side ----------------------------------------------------------------------
-@_njit(inline=True)
+@_njit()
 def _rsqrt(dp: float, dp_cr: float) -> float:
     """Signed square root with a laminar region, ``dp / (dp^2 + dp_cr^2)^(1/4)`` [sqrt(Pa)].
 
@@ -204,7 +207,7 @@ def _rsqrt(dp: float, dp_cr: float) -> float:
 # (packed parameters ``P[o:o+N_PARAMS]``) for the elementwise kernels. :func:`_hyd` reads the
 # parameters once and calls the scalar forms: an inlined call that passes an array costs an atomic
 # reference-count update, more than these formulas.
-@_njit(inline=True)
+@_njit()
 def _stop_s(y: float, ydot: float, half: float, k_stop: float, c_stop: float) -> float:
     """End-stop force [N] at ``+-half`` (half the stroke): a push-only spring-damper (zero inside).
 
@@ -227,7 +230,7 @@ def _stop(y: float, ydot: float, P: NDArray[np.float64], o: int) -> float:
     return _stop_s(y, ydot, P[o + I_HALF], P[o + I_KSTOP], P[o + I_CSTOP])
 
 
-@_njit(inline=True)
+@_njit()
 def _cyl_s(p_a: float, p_b: float, ydot: float, a_a: float, a_b: float, b: float) -> float:
     """Hydraulic force minus viscous friction, ``p_a A_a - p_b A_b - b ydot`` [N] (eq. (4))."""
     return a_a * p_a - a_b * p_b - b * ydot
@@ -239,7 +242,7 @@ def _cyl(p_a: float, p_b: float, ydot: float, P: NDArray[np.float64], o: int) ->
     return _cyl_s(p_a, p_b, ydot, P[o + I_AA], P[o + I_AB], P[o + I_B])
 
 
-@_njit(inline=True)
+@_njit()
 def _valve_s(x_v: float, p_a: float, p_b: float, x_vmax: float, p_s: float, p_r: float, dp_cr: float,
              kq: float) -> tuple[float, float]:
     """Orifice flows of eq. (2), ``(Q_a, Q_b)`` [m^3/s], with the spool clipped to its travel.
@@ -267,7 +270,7 @@ def _valve(x_v: float, p_a: float, p_b: float, P: NDArray[np.float64], o: int) -
     return _valve_s(x_v, p_a, p_b, P[o + I_XVMAX], P[o + I_PS], P[o + I_PR], P[o + I_DPCR], P[o + I_KQ])
 
 
-@_njit(inline=True)
+@_njit()
 def _beta_s(p: float, beta: float, p_cav: float, p_vap: float) -> float:
     """Effective bulk modulus [Pa] with the cavitation floor.
 
@@ -291,7 +294,7 @@ def _volumes(y: float, P: NDArray[np.float64], o: int) -> tuple[float, float]:
     return P[o + I_V0A] + P[o + I_AA] * y, P[o + I_V0B] - P[o + I_AB] * y
 
 
-@_njit(inline=True)
+@_njit()
 def _spool_s(x_v: float, u: float, x_vmax: float, umax: float, k_sv: float, t_sv: float) -> float:
     """Spool dynamics, eq. (5), ``dx_v/dt`` [m/s], with input and travel saturation."""
     uc = min(max(u, -umax), umax)
@@ -391,7 +394,7 @@ def eha_rhs(x: NDArray[np.float64], u: NDArray[np.float64], f_load: NDArray[np.f
 
 
 # ---- analytic Jacobian of one actuator's hydraulics ----------------------------------------------
-@_njit(inline=True)
+@_njit()
 def _rsqrt_d(dp: float, dp_cr: float) -> float:
     """Return the derivative of :func:`_rsqrt` with respect to ``dp`` [1/sqrt(Pa)]."""
     s = dp * dp + dp_cr * dp_cr
@@ -658,7 +661,7 @@ def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.f
         y[i] = ys[i] + K[_R_STAGES - 1, i]
 
 
-@_njit(inline=True)
+@_njit()
 def _ros_factor(e: float, accepted: bool) -> float:
     """Step-size factor from the scaled error ``e`` (order-4 controller, limited)."""
     if e <= 0.0:
@@ -892,7 +895,7 @@ def pack_arm_batch(params: ArmPlantParams | list | tuple, n: int) -> NDArray[np.
     return np.tile(pack_arm(params), (n, 1))
 
 
-@_njit(inline=True)
+@_njit()
 def _mount(q: float, a: float, b: float, off: float) -> tuple[float, float, float]:
     """Triangle mount at joint angle ``q`` [rad]: ``(L, L', L'')`` [m, m/rad, m/rad^2].
 
@@ -975,7 +978,7 @@ def _arm_bias_hg(h: float, g0: float, g1: float, w1: float, w2: float, lev1: flo
     return b0, b1
 
 
-@_njit(inline=True)
+@_njit()
 def _solve2(m00: float, m01: float, m11: float, r0: float, r1: float) -> tuple[float, float]:
     """``M^-1 r`` for the symmetric 2x2 mass matrix (explicit inverse)."""
     det = m00 * m11 - m01 * m01
