@@ -109,7 +109,16 @@ def _time_single(name: str, obs: np.ndarray, log: bool, repeats: int) -> tuple[f
     from agents.base import make_controller
 
     ctrl = make_controller(name, gym.make(ENV_ID, randomize=True), log_signals=log)
-    ctrl.predict(obs[0])  # compiled (or loaded from the cache) before timing
+    best_c, best_w = _best_of(ctrl, obs, repeats)
+    return best_c / len(obs) * 1e6, best_w / len(obs) * 1e6
+
+
+def _best_of(ctrl: Any, obs: np.ndarray, repeats: int) -> tuple[float, float]:
+    """Best CPU and wall seconds of ``repeats`` passes of ``ctrl.predict`` over ``obs`` (each from a reset).
+
+    The controller is called once first, so it is compiled (or loaded from the cache) before timing.
+    """
+    ctrl.predict(obs[0])
     best_c = best_w = float("inf")
     for _ in range(repeats):
         ctrl.reset()
@@ -118,7 +127,7 @@ def _time_single(name: str, obs: np.ndarray, log: bool, repeats: int) -> tuple[f
             ctrl.predict(o)
         c, w = _since(t0)
         best_c, best_w = min(best_c, c), min(best_w, w)
-    return best_c / len(obs) * 1e6, best_w / len(obs) * 1e6
+    return best_c, best_w
 
 
 def _time_batch(name: str, obs: np.ndarray, repeats: int) -> tuple[float, float]:
@@ -128,16 +137,8 @@ def _time_batch(name: str, obs: np.ndarray, repeats: int) -> tuple[float, float]
     from agents.base import make_controller
 
     ctrl = make_controller(name, gym.make(ENV_ID, randomize=True), log_signals=False)
-    ctrl.predict(obs[0])
     n = obs.shape[0] * obs.shape[1]
-    best_c = best_w = float("inf")
-    for _ in range(repeats):
-        ctrl.reset()
-        t0 = _clock()
-        for o in obs:
-            ctrl.predict(o)
-        c, w = _since(t0)
-        best_c, best_w = min(best_c, c), min(best_w, w)
+    best_c, best_w = _best_of(ctrl, obs, repeats)
     return best_c / n * 1e6, best_w / n * 1e6
 
 

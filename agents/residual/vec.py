@@ -37,7 +37,14 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from agents.residual.wrapper import ResidualSettings, ResidualWrapper, SeedSchedule, n_features
+from agents.residual.wrapper import (
+    ResidualSettings,
+    ResidualWrapper,
+    SeedSchedule,
+    hold_steps,
+    make_base,
+    n_features,
+)
 from ehagym.envs import layout
 
 # ``ResidualVecEnv`` (the class) is built on first access, so importing this module imports no SB3
@@ -215,21 +222,8 @@ def _make_class() -> type:
             u = self.vec.unwrapped
             self.n_actuators = n = int(u.n_actuators)
             self.dt = float(u.dt)
-            ratio = settings.policy_period / self.dt
-            self.n_hold = int(round(ratio))
-            if self.n_hold < 1 or abs(ratio - self.n_hold) > 1e-6 * max(1.0, ratio):
-                raise ValueError(
-                    f"residual.policy_period={settings.policy_period} s is not a positive multiple of the "
-                    f"env's control period dt={self.dt} s"
-                )
-            if settings.base is None:
-                base = None
-            else:
-                from agents.base import make_controller
-
-                base = make_controller(settings.base, self.vec, config=settings.base_config_mapping(),
-                                       log_signals=False)
-            self.base = base
+            self.n_hold = hold_steps(settings.policy_period, self.dt)
+            self.base = base = make_base(settings, self.vec)
             self.render_mode = None
             obs_space = spaces.Box(-np.inf, np.inf, (n_features(n, settings.include_pressures),), np.float32)
             act_space = spaces.Box(-1.0, 1.0, (n,), np.float32)

@@ -209,6 +209,33 @@ def n_features(n_actuators: int, include_pressures: bool) -> int:
     return n_actuators * (len(FEATURES) + (len(PRESSURE_FEATURES) if include_pressures else 0))
 
 
+def hold_steps(policy_period: float, dt: float) -> int:
+    """Env steps per residual decision: ``policy_period / dt``, which must be a positive integer.
+
+    Raises
+    ------
+    ValueError
+        If ``policy_period`` [s] is not a positive multiple of the control period ``dt`` [s].
+    """
+    ratio = policy_period / dt
+    n_hold = int(round(ratio))
+    if n_hold < 1 or abs(ratio - n_hold) > 1e-6 * max(1.0, ratio):
+        raise ValueError(
+            f"residual.policy_period={policy_period} s is not a positive multiple of the env's "
+            f"control period dt={dt} s"
+        )
+    return n_hold
+
+
+def make_base(settings: ResidualSettings, env: Any) -> Any:
+    """The base controller of ``settings`` for ``env`` (a single or a vector env), or ``None`` (pure RL)."""
+    if settings.base is None:
+        return None
+    from agents.base import make_controller
+
+    return make_controller(settings.base, env, config=settings.base_config_mapping(), log_signals=False)
+
+
 class ResidualCore:
     """The shared mechanics of the wrapper and of the harness controller (one env, no policy).
 
@@ -229,20 +256,8 @@ class ResidualCore:
         self.settings = settings
         self.n_actuators = int(u.n_actuators)
         self.dt = float(u.dt)
-        ratio = settings.policy_period / self.dt
-        self.n_hold = int(round(ratio))
-        if self.n_hold < 1 or abs(ratio - self.n_hold) > 1e-6 * max(1.0, ratio):
-            raise ValueError(
-                f"residual.policy_period={settings.policy_period} s is not a positive multiple of the env's "
-                f"control period dt={self.dt} s"
-            )
-        if settings.base is None:
-            self.base = None
-        else:
-            from agents.base import make_controller
-
-            self.base = make_controller(settings.base, env, config=settings.base_config_mapping(),
-                                        log_signals=False)
+        self.n_hold = hold_steps(settings.policy_period, self.dt)
+        self.base = make_base(settings, env)
         self.scale = np.float32(settings.scale)
         #: valve voltage range per actuator [V] (the applied command times it is in volts)
         self.u_max = np.array([float(p.u_max) for p in u.nominal_actuator_params], dtype=np.float64)
