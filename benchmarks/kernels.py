@@ -138,7 +138,7 @@ def plant_bench(plant: str, n: int, env_steps: int) -> dict:
 
         def step_fn(n_sub, tol):
             return lambda x, u, f: fast.arm_step(x, u, f, P, DT, n_sub, tol)
-        batch, ros, scalar = fast.arm_step_batch, fast._arm_ros, False
+        batch, ros, scalar = fast.arm_step_batch, fast._arm_one, False
     res: dict = {}
     for regime, (x0, us, fs) in seqs.items():
         r = {"rk4_2e-5_us": _time_single(step_fn(50, 0.0), x0, us, fs),

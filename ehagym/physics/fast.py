@@ -88,14 +88,16 @@ prange = _nb.prange
 
 
 #: The kernels into which numba inlines their helpers (its IR inliner; see :func:`_njit`): the
-#: RODAS4 periods and the arm's RK4 period, where a call per right-hand side, Jacobian block, LU and
-#: stage that passes arrays costs as much as its arithmetic (an atomic reference count per array),
-#: and the elementwise array kernels (one call per element otherwise). Every other caller (the
-#: single EHA's RK4 period among them) calls the helpers; helpers of plain numbers (``_valve_s``,
-#: ``_rsqrt``, ``_solve2``, ...) are never IR-inlined: LLVM inlines those calls, and the IR
-#: inliner's compile time (it types each inlined copy again) goes to the array helpers only.
+#: period kernels (RODAS4 of the EHA; RODAS4 and RK4 of the arm), where a call per right-hand side,
+#: Jacobian block, LU and stage that passes arrays costs as much as its arithmetic (an atomic
+#: reference count per array), and the elementwise array kernels (one call per element otherwise).
+#: Every other caller (the single EHA's RK4 period among them) calls the helpers; helpers of plain
+#: numbers (``_valve_s``, ``_rsqrt``, ``_solve2``, ...) are never IR-inlined: LLVM inlines those
+#: calls. Each inlined copy is typed, lowered and optimized again, so a period kernel holds one call
+#: site of its plant's right-hand side and one of its Jacobian, and the public right-hand side and
+#: Jacobian kernels run the period kernel's first stage (``dt == 0``) instead of a copy of their own.
 _INLINE_INTO = frozenset({
-    "_eha_ros", "_arm_ros", "_arm_hold", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop",
+    "_eha_ros", "_arm_one", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop",
     "v_cyl", "v_spool", "v_pressure_rates", "v_eha_rhs", "v_mount", "v_arm_mass", "v_arm_gravity",
     "v_arm_bias", "v_arm_accel", "v_tip_torque", "v_tip_jac", "v_flow_balance",
     # the environments' step (ehagym.envs._kernels) and the sensor bank's encoder (scenario.sensors)
@@ -491,10 +493,13 @@ def _eha_jac(x: NDArray[np.float64], u: float, P: NDArray[np.float64], J: NDArra
 
 @_njit()
 def eha_jac(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Analytic Jacobian ``d(dx/dt)/dx`` of the single EHA, shape ``(5, 5)`` (``f_load`` is additive)."""
-    J = np.empty((5, 5))
-    _eha_jac(x, u, P, J)
-    return J
+    """Analytic Jacobian ``d(dx/dt)/dx`` of the single EHA, shape ``(5, 5)`` (``f_load`` is additive).
+
+    The Jacobian the integrator forms (:func:`_eha_ros` with ``dt == 0``), compiled once.
+    """
+    probe = np.empty(30)
+    _eha_ros(x, u, f_load, P, 0.0, np.int64(1), 1.0, probe)
+    return probe[5:].reshape((5, 5))
 
 
 # ---- linearly implicit stepping: RODAS4 with error control ---------------------------------------
@@ -629,7 +634,7 @@ def _ros_work(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray
     """Scratch of one error-controlled period of an ``n``-state plant, in three allocations.
 
     ``fw (_R_STAGES + 2 n + 6, n)``: rows ``K`` (the stages), ``J``, ``G``, then six vectors
-    (``f0``, ``ys``, ``fs`` and three for the plant); ``ch (_R_STAGES + 1, 2 _R_STAGES)``: row
+    (``f0``, ``ys``, ``fs`` and three the plant may use); ``ch (_R_STAGES + 1, 2 _R_STAGES)``: row
     ``0 < s < _R_STAGES`` holds the ``c_sj / h`` of :func:`_ros_coeffs`, rows 0 and
     ``_R_STAGES`` are free for the plant;
     ``piv (n,)`` int64: the pivots.
@@ -684,9 +689,12 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
              n_sub: int, tol: float, out: NDArray[np.float64]) -> int:
     """One control period with error-controlled RODAS4 steps (first trial step ``dt / n_sub``).
 
-    Writes the final state into ``out (5,)`` and returns the number of attempted steps.
+    Writes the final state into ``out[:5]`` and returns the number of attempted steps. With
+    ``dt == 0`` no step is taken: ``out (30,)`` receives ``f(x)`` and then the Jacobian at ``x``
+    (row-major), the evaluations the first stage makes (:func:`eha_jac`).
     """
     n = 5
+    probe = dt == 0.0
     y = out
     for i in range(n):
         y[i] = x[i]
@@ -701,9 +709,10 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
     h_min = _H_MIN_FRAC * dt
     tries = 0
     fresh = True
-    while dt - t > h_min:
-        # one call site of the right-hand side (inlined: one copy compiles faster), always from ys
-        # into fs: at s = 0 the fresh f0 at y (ys = y), then the stage points
+    while dt - t > h_min or (probe and fresh):  # probe: one pass, to the Jacobian
+        # one call site of the right-hand side and one of the Jacobian (each inlined: one copy
+        # compiles faster), the right-hand side always from ys into fs: at s = 0 the fresh f0 at y
+        # (ys = y), then the stage points
         for s in range(_R_STAGES):
             if s > 0:
                 _ros_stage_point(y, K, s, ys)
@@ -718,6 +727,8 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
                         f0[i] = fs[i]
                     _eha_jac(y, u, P, J)
                     fresh = False
+                if probe:
+                    break
                 if t + h >= dt - h_min or t + 1.05 * h > dt:
                     h = dt - t
                 _ros_form(G, J, h, piv)
@@ -725,6 +736,8 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
                 for i in range(n):
                     fs[i] = f0[i]
             _ros_stage_solve(fs, K, s, ch, G, piv)
+        if probe:
+            continue
         e = _ros_finish(y, K, EHA_ERR_SCALE, tol)
         tries += 1
         if e <= 1.0 or h <= h_min:
@@ -734,6 +747,12 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
             h *= _ros_factor(e, True)
         else:
             h *= _ros_factor(e, False)
+    if probe:
+        for i in range(n):
+            for j in range(n):
+                out[n + n * i + j] = J[i, j]
+        for i in range(n):
+            out[i] = f0[i]
     return tries
 
 
@@ -1032,13 +1051,22 @@ N_KEEP = 12
 
 
 @_njit(inline=True)
-def _arm_fk(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
-            out: NDArray[np.float64], keep: NDArray[np.float64]) -> None:
-    """:func:`_arm_f`, also writing its intermediates into ``keep (N_KEEP,)`` (:func:`_arm_jac` reads them).
+def _arm_fk(x: NDArray[np.float64], lo: int, hi: int, u0: float, u1: float, fx: float, fy: float,
+            P: NDArray[np.float64], out: NDArray[np.float64], keep: NDArray[np.float64]) -> None:
+    """Coupled-plant right-hand side ``dx/dt`` into ``out (10,)``, its intermediates into ``keep``.
 
-    ``keep``: ``L, L', L'', tau`` of the shoulder, then of the elbow, then ``M11, M12, M22, h``.
+    Each cylinder's force (eq. (4) without ``K y`` and ``F_L``) drives its joint through the mount,
+    ``tau_i = F_i L_i'``; its chambers and spool follow eq. (2), (3), (5); the rigid body gives
+    ``q'' = M^-1 (tau + J^T f_tip - C q' - g)`` (:func:`_arm_act`, :func:`_arm_body`).
+    ``keep (N_KEEP,)``: ``L, L', L'', tau`` of the shoulder, then of the elbow, then
+    ``M11, M12, M22, h`` (the Jacobian reads them).
+
+    Only the actuators ``lo <= a < hi`` are evaluated (``0, 2``: the whole plant); the others'
+    entries of ``out`` and ``keep`` are read as they are. A joint-angle difference of the Jacobian
+    moves one actuator, so it re-evaluates that one and the rigid body: the numbers a whole
+    evaluation gives.
     """
-    for a in range(2):
+    for a in range(lo, hi):
         (keep[4 * a], keep[4 * a + 1], keep[4 * a + 2], keep[4 * a + 3], out[4 + 3 * a], out[5 + 3 * a],
          out[6 + 3 * a]) = _arm_act(x[a], x[2 + a], x[4 + 3 * a], x[5 + 3 * a], x[6 + 3 * a],
                                     u0 if a == 0 else u1, P, a)
@@ -1049,64 +1077,13 @@ def _arm_fk(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, 
 
 
 @_njit(inline=True)
-def _arm_f(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
-           out: NDArray[np.float64]) -> None:
-    """Coupled-plant right-hand side ``dx/dt``, written into ``out (10,)``.
+def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, P: NDArray[np.float64], keep: NDArray[np.float64],
+             J: NDArray[np.float64]) -> None:
+    """Jacobian of the coupled plant into ``J (10, 10)`` but its two joint-angle columns.
 
-    Each cylinder's force (eq. (4) without ``K y`` and ``F_L``) drives its joint through the mount,
-    ``tau_i = F_i L_i'``; its chambers and spool follow eq. (2), (3), (5); the rigid body gives
-    ``q'' = M^-1 (tau + J^T f_tip - C q' - g)`` (:func:`_arm_act`, :func:`_arm_body`).
-    """
-    q1 = x[0]
-    q2 = x[1]
-    w1 = x[2]
-    w2 = x[3]
-    _, lev1, curv1, t1, out[4], out[5], out[6] = _arm_act(q1, w1, x[4], x[5], x[6], u0, P, 0)
-    _, lev2, curv2, t2, out[7], out[8], out[9] = _arm_act(q2, w2, x[7], x[8], x[9], u1, P, 1)
-    acc0, acc1, _, _, _, _ = _arm_body(q1, q2, w1, w2, fx, fy, lev1, curv1, t1, lev2, curv2, t2, P)
-    out[0] = w1
-    out[1] = w2
-    out[2] = acc0
-    out[3] = acc1
-
-
-@_njit()
-def _arm_hold(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
-              P: NDArray[np.float64], dt: float, n_sub: int, out: NDArray[np.float64]) -> None:
-    """``n_sub`` RK4 sub-steps of the coupled plant with ``u (2,)``, ``f_tip (2,)`` held."""
-    n = 10
-    h = dt / n_sub
-    hh = 0.5 * h
-    h6 = h / 6.0
-    u0, u1, fx, fy = u[0], u[1], f_tip[0], f_tip[1]
-    y = out
-    for i in range(n):
-        y[i] = x[i]
-    kz = np.empty((5, n))  # the four slopes and the stage point
-    z = kz[4]
-    for _ in range(n_sub):
-        # one call site of the right-hand side (inlined: one copy compiles faster)
-        for st in range(4):
-            _arm_f(y if st == 0 else z, u0, u1, fx, fy, P, kz[st])
-            if st < 3:
-                c = h if st == 2 else hh
-                for i in range(n):
-                    z[i] = y[i] + c * kz[st, i]
-        for i in range(n):
-            y[i] = y[i] + h6 * (kz[0, i] + 2.0 * kz[1, i] + 2.0 * kz[2, i] + kz[3, i])
-
-
-@_njit(inline=True)
-def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float, P: NDArray[np.float64],
-             f0: NDArray[np.float64], keep: NDArray[np.float64], J: NDArray[np.float64],
-             z: NDArray[np.float64], fz: NDArray[np.float64]) -> None:
-    """Jacobian of the coupled plant into ``J (10, 10)``; ``f0``, ``keep``: :func:`_arm_fk` at ``x``.
-
-    Analytic in the joint rates, pressures and spools (every stiff coupling); forward differences
-    in the two joint angles (mount geometry, mass matrix, gravity: slow terms). A joint angle moves
-    only its own actuator, so each difference re-evaluates that actuator and the rigid body and
-    reuses the other actuator's terms of ``f0`` (the same numbers a full evaluation gives).
-    ``z``, ``fz (10,)`` are scratch.
+    ``keep``: :func:`_arm_fk` at ``x``. Analytic in the joint rates, pressures and spools (every
+    stiff coupling); the joint-angle columns (mount geometry, mass matrix, gravity: slow terms) are
+    forward differences (:func:`_arm_fd_point`, :func:`_arm_fd_column`).
     """
     J[:, :] = 0.0
     J[0, 2] = 1.0
@@ -1159,70 +1136,125 @@ def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, fx: float, fy: float,
     J[3, 2] = i01 * dr00 + i11 * dr10
     J[2, 3] = i00 * dr01 + i01 * dr11
     J[3, 3] = i01 * dr01 + i11 * dr11
-    # joint-angle columns by forward differences
-    for c in range(2):
-        for i in range(10):
-            z[i] = x[i]
-        d = 1.5e-8 * max(abs(x[c]), 1.0)
-        z[c] = x[c] + d
-        for i in range(10):
-            fz[i] = f0[i]
-        o = 4 + 3 * c
-        _, lv, cv, t, fz[o], fz[o + 1], fz[o + 2] = _arm_act(z[c], z[2 + c], z[o], z[o + 1], z[o + 2],
-                                                            u0 if c == 0 else u1, P, c)
-        fz[2], fz[3], _, _, _, _ = _arm_body(
-            z[0], z[1], z[2], z[3], fx, fy, lv if c == 0 else lev1, cv if c == 0 else curv1,
-            t if c == 0 else keep[3], lev2 if c == 0 else lv, curv2 if c == 0 else cv,
-            keep[7] if c == 0 else t, P)
-        fz[0] = z[2]
-        fz[1] = z[3]
-        for i in range(10):
-            J[i, c] = (fz[i] - f0[i]) / d
+
+
+@_njit(inline=True)
+def _arm_fd_point(y: NDArray[np.float64], c: int, keep0: NDArray[np.float64], z: NDArray[np.float64],
+                  fz: NDArray[np.float64], f0: NDArray[np.float64], keep: NDArray[np.float64]) -> float:
+    """Set up the forward difference in joint angle ``c`` at ``y``; return its step [rad].
+
+    ``z = y`` with ``z[c]`` moved by the step; ``fz``, ``keep`` start from ``f0`` and ``keep0``
+    (:func:`_arm_fk` at ``y``), so re-evaluating actuator ``c`` and the rigid body into them
+    (``_arm_fk(z, c, c + 1, ...)``) completes ``f(z)``.
+    """
+    for i in range(10):
+        z[i] = y[i]
+        fz[i] = f0[i]
+    for i in range(N_KEEP):
+        keep[i] = keep0[i]
+    d = 1.5e-8 * max(abs(y[c]), 1.0)
+    z[c] = y[c] + d
+    return d
+
+
+@_njit(inline=True)
+def _arm_fd_column(J: NDArray[np.float64], c: int, fz: NDArray[np.float64], f0: NDArray[np.float64],
+                   d: float) -> None:
+    """Column ``c`` of the Jacobian, ``(f(z) - f(y)) / d`` (:func:`_arm_fd_point`)."""
+    for i in range(10):
+        J[i, c] = (fz[i] - f0[i]) / d
 
 
 @_njit()
-def _arm_ros(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
              P: NDArray[np.float64], dt: float, n_sub: int, tol: float, out: NDArray[np.float64]) -> int:
-    """One control period of the coupled plant with error-controlled RODAS4 (as :func:`_eha_ros`)."""
+    """One control period of the coupled plant, inputs held; returns the steps attempted.
+
+    ``tol > 0``: error-controlled RODAS4 (as :func:`_eha_ros`); otherwise ``n_sub`` RK4 sub-steps
+    of ``dt / n_sub``. The new state goes into ``out[:10]``. With ``dt == 0`` no step is taken:
+    ``out (110,)`` receives ``f(x)`` and then the Jacobian at ``x`` (row-major), the evaluations
+    the first RODAS4 stage makes (:func:`arm_rhs`, :func:`arm_jac`).
+
+    Both schemes and the probe share one call site of the right-hand side and one of the Jacobian
+    (each inlined: the plant's equations compile once).
+    """
     n = 10
     u0, u1, fx, fy = u[0], u[1], f_tip[0], f_tip[1]
+    probe = dt == 0.0
+    rk4 = not tol > 0.0 and not probe
     y = out
     for i in range(n):
         y[i] = x[i]
     fw, ch, piv = _ros_work(n)
-    K = fw[0:_R_STAGES]
+    K = fw[0:_R_STAGES]  # RK4: its four slopes
     J = fw[_R_STAGES:_R_STAGES + n]
     G = fw[_R_STAGES + n:_R_STAGES + 2 * n]
     r = _R_STAGES + 2 * n
-    f0, ys, fs, scale, z, fz = fw[r], fw[r + 1], fw[r + 2], fw[r + 3], fw[r + 4], fw[r + 5]
+    f0, ys, fs, scale = fw[r], fw[r + 1], fw[r + 2], fw[r + 3]
     keep = ch[0]  # N_KEEP = 2 _R_STAGES entries; stage 0 has no c_0j
+    keep0 = ch[_R_STAGES]  # keep at the fresh point, while the angle differences move it
+    d = 0.0
     for i in range(4):
         scale[i] = P[J_ERR + i]
     for i in range(6):
         scale[4 + i] = ARM_HYD_ERR_SCALE[i % 3]
     t = 0.0
     h = dt / n_sub
+    hh = 0.5 * h
+    h6 = h / 6.0
     h_min = _H_MIN_FRAC * dt
     tries = 0
     fresh = True
-    while dt - t > h_min:
-        # one call site of the right-hand side (each is inlined: one copy compiles faster), always
-        # from ys into fs: at s = 0 the fresh f0 at y (ys = y), then the stage points
-        for s in range(_R_STAGES):
-            if s > 0:
+    n_stages = 4 if rk4 else _R_STAGES
+    while (tries < n_sub) if rk4 else (dt - t > h_min or (probe and fresh)):
+        # the right-hand side always from ys into fs: RODAS4 at s = 0 the fresh f0 at y (ys = y),
+        # then the stage points; RK4 its four stage points
+        for s in range(n_stages):
+            if rk4:
+                if s == 0:
+                    for i in range(n):
+                        ys[i] = y[i]
+                else:
+                    c = h if s == 3 else hh
+                    for i in range(n):
+                        ys[i] = y[i] + c * K[s - 1, i]
+            elif s > 0:
                 _ros_stage_point(y, K, s, ys)
             elif fresh:
                 for i in range(n):
                     ys[i] = y[i]
-            if s > 0 or fresh:
-                # keep: only the Jacobian reads it, right after the fresh evaluation
-                _arm_fk(ys, u0, u1, fx, fy, P, fs, keep)
+            if rk4 or s > 0 or fresh:
+                # ev 0: the point; a fresh RODAS4 step then also evaluates the Jacobian's two
+                # joint-angle differences (ev 1, 2: actuator ev - 1 and the rigid body again)
+                lo = 0
+                hi = 2
+                ev = 0
+                while True:
+                    _arm_fk(ys, lo, hi, u0, u1, fx, fy, P, fs, keep)
+                    if rk4 or s > 0:
+                        break
+                    if ev == 0:
+                        for i in range(n):
+                            f0[i] = fs[i]
+                        for i in range(N_KEEP):
+                            keep0[i] = keep[i]
+                        _arm_jac(y, u0, u1, P, keep, J)
+                    else:
+                        _arm_fd_column(J, ev - 1, fs, f0, d)
+                    if ev == 2:
+                        break
+                    d = _arm_fd_point(y, ev, keep0, ys, fs, f0, keep)
+                    lo = ev
+                    hi = ev + 1
+                    ev += 1
+            if rk4:
+                for i in range(n):
+                    K[s, i] = fs[i]
+                continue
             if s == 0:
-                if fresh:
-                    for i in range(n):
-                        f0[i] = fs[i]
-                    _arm_jac(y, u0, u1, fx, fy, P, f0, keep, J, z, fz)
-                    fresh = False
+                fresh = False
+                if probe:
+                    break
                 if t + h >= dt - h_min or t + 1.05 * h > dt:
                     h = dt - t
                 _ros_form(G, J, h, piv)
@@ -1230,8 +1262,14 @@ def _arm_ros(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
                 for i in range(n):
                     fs[i] = f0[i]
             _ros_stage_solve(fs, K, s, ch, G, piv)
-        e = _ros_finish(y, K, scale, tol)
+        if probe:
+            continue
         tries += 1
+        if rk4:
+            for i in range(n):
+                y[i] = y[i] + h6 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
+            continue
+        e = _ros_finish(y, K, scale, tol)
         if e <= 1.0 or h <= h_min:
             _ros_accept(y, K, ys)
             t += h
@@ -1239,38 +1277,43 @@ def _arm_ros(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
             h *= _ros_factor(e, True)
         else:
             h *= _ros_factor(e, False)
+    if probe:
+        for i in range(n):
+            for j in range(n):
+                out[n + n * i + j] = J[i, j]
+        for i in range(n):
+            out[i] = f0[i]
     return tries
-
-
-@_njit()
-def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
-             P: NDArray[np.float64], dt: float, n_sub: int, tol: float, out: NDArray[np.float64]) -> None:
-    if tol > 0.0:
-        _arm_ros(x, u, f_tip, P, dt, n_sub, tol, out)
-    else:
-        _arm_hold(x, u, f_tip, P, dt, n_sub, out)
 
 
 @_njit()
 def arm_rhs(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
             P: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Batched coupled-plant right-hand side: ``x (N, 10)``, ``u (N, 2)``, ``f_tip (N, 2)``, ``P (N, .)``."""
+    """Batched coupled-plant right-hand side: ``x (N, 10)``, ``u (N, 2)``, ``f_tip (N, 2)``, ``P (N, .)``.
+
+    Each row is the first RODAS4 stage of :func:`_arm_one` (``dt == 0``): the integrator's own
+    evaluation, compiled once (it also forms the Jacobian, about two right-hand sides more).
+    """
     out = np.empty((x.shape[0], 10))
+    probe = np.empty(110)
     for i in range(x.shape[0]):
-        _arm_f(x[i], u[i, 0], u[i, 1], f_tip[i, 0], f_tip[i, 1], P[i], out[i])
+        _arm_one(x[i], u[i], f_tip[i], P[i], 0.0, np.int64(1), 1.0, probe)
+        for j in range(10):
+            out[i, j] = probe[j]
     return out
 
 
 @_njit()
 def arm_jac(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
             P: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Jacobian ``d(dx/dt)/dx`` of the coupled plant at one state, shape ``(10, 10)``."""
-    f0 = np.empty(10)
-    keep = np.empty(N_KEEP)
-    _arm_fk(x, u[0], u[1], f_tip[0], f_tip[1], P, f0, keep)
-    J = np.empty((10, 10))
-    _arm_jac(x, u[0], u[1], f_tip[0], f_tip[1], P, f0, keep, J, np.empty(10), np.empty(10))
-    return J
+    """Jacobian ``d(dx/dt)/dx`` of the coupled plant at one state, shape ``(10, 10)``.
+
+    The Jacobian the integrator forms (:func:`_arm_one` with ``dt == 0``): analytic in the rates,
+    pressures and spools, forward differences in the two joint angles.
+    """
+    probe = np.empty(110)
+    _arm_one(x, u, f_tip, P, 0.0, np.int64(1), 1.0, probe)
+    return probe[10:].reshape((10, 10))
 
 
 @_njit()
@@ -1491,7 +1534,7 @@ def v_arm_bias(q1: NDArray[np.float64], q2: NDArray[np.float64], w1: NDArray[np.
 def v_arm_accel(q1: NDArray[np.float64], q2: NDArray[np.float64], w1: NDArray[np.float64],
                 w2: NDArray[np.float64], t0: NDArray[np.float64], t1: NDArray[np.float64],
                 P: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Joint accelerations ``M^-1 (tau - C q' - g)`` ``(n, 2)``, as inside :func:`_arm_f`."""
+    """Joint accelerations ``M^-1 (tau - C q' - g)`` ``(n, 2)``, as inside :func:`_arm_fk`."""
     n = q1.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
