@@ -491,14 +491,13 @@ def _eha_jac(x: NDArray[np.float64], u: float, P: NDArray[np.float64], J: NDArra
     J[4, 4] = dxv
 
 
-@_njit()
 def eha_jac(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64]) -> NDArray[np.float64]:
     """Analytic Jacobian ``d(dx/dt)/dx`` of the single EHA, shape ``(5, 5)`` (``f_load`` is additive).
 
-    The Jacobian the integrator forms (:func:`_eha_ros` with ``dt == 0``), compiled once.
+    The Jacobian the integrator forms (:func:`_eha_ros` with ``dt == 0``): its compiled code.
     """
     probe = np.empty(30)
-    _eha_ros(x, u, f_load, P, 0.0, np.int64(1), 1.0, probe)
+    _eha_ros(x, float(u), float(f_load), P, 0.0, 1, 1.0, probe)
     return probe[5:].reshape((5, 5))
 
 
@@ -1286,24 +1285,22 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
     return tries
 
 
-@_njit()
 def arm_rhs(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
             P: NDArray[np.float64]) -> NDArray[np.float64]:
     """Batched coupled-plant right-hand side: ``x (N, 10)``, ``u (N, 2)``, ``f_tip (N, 2)``, ``P (N, .)``.
 
-    Each row is the first RODAS4 stage of :func:`_arm_one` (``dt == 0``): the integrator's own
-    evaluation, compiled once (it also forms the Jacobian, about two right-hand sides more).
+    Each row is the first RODAS4 stage of :func:`_arm_one` with ``dt == 0``: the integrator's own
+    evaluation and compiled code, called once per row (it also forms the Jacobian, about two
+    right-hand sides more). C-contiguous float64 rows reuse the period kernel's compiled signature.
     """
     out = np.empty((x.shape[0], 10))
     probe = np.empty(110)
     for i in range(x.shape[0]):
-        _arm_one(x[i], u[i], f_tip[i], P[i], 0.0, np.int64(1), 1.0, probe)
-        for j in range(10):
-            out[i, j] = probe[j]
+        _arm_one(x[i], u[i], f_tip[i], P[i], 0.0, 1, 1.0, probe)
+        out[i] = probe[:10]
     return out
 
 
-@_njit()
 def arm_jac(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
             P: NDArray[np.float64]) -> NDArray[np.float64]:
     """Jacobian ``d(dx/dt)/dx`` of the coupled plant at one state, shape ``(10, 10)``.
@@ -1312,7 +1309,7 @@ def arm_jac(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.fl
     pressures and spools, forward differences in the two joint angles.
     """
     probe = np.empty(110)
-    _arm_one(x, u, f_tip, P, 0.0, np.int64(1), 1.0, probe)
+    _arm_one(x, u, f_tip, P, 0.0, 1, 1.0, probe)
     return probe[10:].reshape((10, 10))
 
 
