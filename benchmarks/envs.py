@@ -13,7 +13,8 @@ Measures, for ``ehagym/EHA-v0`` and ``ehagym/HydraulicArm-v0`` at 1 kHz control:
 * a cProfile of the single-env step (where the time goes).
 
 Rates are per CPU (process) second, which is what a quiet core delivers (the development box is
-shared and oversubscribed); ``*_wall_*`` fields give wall-clock rates. The vector env's rates use
+shared and oversubscribed), each the best of three runs (the numpy backend's single env: one);
+``*_wall_*`` fields give wall-clock rates. The vector env's rates use
 the process time of all threads, i.e. they are per core: multiply by the cores used for the
 machine's total. The default integrator is the validated one (``integrator="adaptive"``: RODAS4 at
 ``fast.DEFAULT_TOL``, the compiled kernels).
@@ -74,7 +75,7 @@ def single_env(env_id: str, backend: str, n_steps: int, repeats: int = 3) -> dic
             "backend": env.unwrapped.backend, "policy": "uniform random actions"}
 
 
-def with_controller(env_id: str, backend: str, n_steps: int, name: str = "blf_dsc") -> dict:
+def with_controller(env_id: str, backend: str, n_steps: int, name: str = "blf_dsc", repeats: int = 3) -> dict:
     import agents
 
     env = gym.make(env_id, backend=backend)
@@ -84,21 +85,24 @@ def with_controller(env_id: str, backend: str, n_steps: int, name: str = "blf_ds
     # warm-up
     a, _ = ctrl.predict(obs)
     env.step(a)
-    obs, _ = env.reset(seed=0)
-    ctrl.reset()
-    t_ctrl = 0.0
-    ends = 0
-    t0 = time.process_time()
-    for _ in range(n_steps):
-        c0 = time.process_time()
-        a, _ = ctrl.predict(obs)
-        t_ctrl += time.process_time() - c0
-        obs, _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            ends += 1
-            obs, _ = env.reset()
-            ctrl.reset()
-    total = time.process_time() - t0
+    best = (float("inf"), 0.0, 0)
+    for _ in range(repeats):
+        obs, _ = env.reset(seed=0)
+        ctrl.reset()
+        t_ctrl = 0.0
+        ends = 0
+        t0 = time.process_time()
+        for _ in range(n_steps):
+            c0 = time.process_time()
+            a, _ = ctrl.predict(obs)
+            t_ctrl += time.process_time() - c0
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                ends += 1
+                obs, _ = env.reset()
+                ctrl.reset()
+        best = min(best, (time.process_time() - t0, t_ctrl, ends))
+    total, t_ctrl, ends = best
     dt = env.unwrapped.dt
     env.close()
     return {"controller": name, "steps_per_s": n_steps / total, "sim_s_per_wall_s": n_steps * dt / total,
@@ -106,16 +110,19 @@ def with_controller(env_id: str, backend: str, n_steps: int, name: str = "blf_ds
             "us_per_step_env": (total - t_ctrl) / n_steps * 1e6, "episode_ends": ends, "n_steps": n_steps}
 
 
-def vector_env(env_id: str, backend: str, n_envs: int, env_steps: int, min_steps: int = 20) -> dict:
+def vector_env(env_id: str, backend: str, n_envs: int, env_steps: int, min_steps: int = 20,
+               repeats: int = 3) -> dict:
     env = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", backend=backend)
     env.reset(seed=0)
     n_steps = max(min_steps, env_steps // n_envs)
     acts = _actions(n_steps, env.action_space.shape)
     env.step(acts[0])
-    t0, c0 = time.perf_counter(), time.process_time()
-    for a in acts:
-        env.step(a)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall = cpu = float("inf")
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        for a in acts:
+            env.step(a)
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
     env.close()
     return {"num_envs": n_envs, "env_steps_per_s": n_envs * n_steps / cpu,
             "env_steps_per_wall_s": n_envs * n_steps / wall,
@@ -123,27 +130,29 @@ def vector_env(env_id: str, backend: str, n_envs: int, env_steps: int, min_steps
             "n_steps": n_steps}
 
 
-def reset_cost(env_id: str, backend: str, n: int = 200) -> dict:
+def _best_reset(env, seeds, repeats: int) -> float:
+    """Seconds of CPU per ``reset`` (best of ``repeats`` passes over ``seeds``)."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.process_time()
+        for s in seeds:
+            env.reset(seed=s)
+        best = min(best, time.process_time() - t0)
+    return best / len(seeds)
+
+
+def reset_cost(env_id: str, backend: str, n: int = 200, repeats: int = 3) -> dict:
     env = gym.make(env_id, backend=backend)
     env.reset(seed=0)
-    t0 = time.process_time()
-    for s in range(n):
-        env.reset(seed=s)
-    plain = (time.process_time() - t0) / n
+    plain = _best_reset(env, range(n), repeats)
     env.close()
     env = gym.make(env_id, backend=backend, randomize=True)
     env.reset(seed=0)
-    t0 = time.process_time()
-    for s in range(n):
-        env.reset(seed=s)
-    rand = (time.process_time() - t0) / n
+    rand = _best_reset(env, range(n), repeats)
     env.close()
     venv = gym.make_vec(env_id, num_envs=256, vectorization_mode="vector_entry_point", backend=backend)
     venv.reset(seed=0)
-    t0 = time.process_time()
-    for s in range(5):
-        venv.reset(seed=s)
-    vec = (time.process_time() - t0) / 5
+    vec = _best_reset(venv, range(5), repeats)
     venv.close()
     return {"single_reset_us": plain * 1e6, "single_reset_randomized_us": rand * 1e6,
             "vector256_reset_ms": vec * 1e3, "vector256_reset_us_per_env": vec / 256 * 1e6}

@@ -46,6 +46,7 @@ RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "pa
 #: the residual-RL benchmark of the bench setting, its PI trade-off grid, the VecEnv speed, the models
 RL_BENCH = ROOT / "models" / "benchmark" / "paired_bench.json"
 RL_GRID = ROOT / "models" / "benchmark" / "grid_pi_bench.json"
+BENCH = ROOT / "benchmarks" / "results" / "bench.json"
 RL_SPEEDS = tuple(ROOT / "models" / "benchmark" / f for f in ("vecenv_speed_bench.json",
                                                                 "vecenv_speed_bench_ppo.json"))
 RL_VALIDATION = ROOT / "models" / "benchmark" / "validation_bench.json"
@@ -622,6 +623,64 @@ def tuning(studies: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+# ---- speed ----------------------------------------------------------------------------------------
+def _bench_row(rows: list[dict[str, Any]], **match: Any) -> dict[str, Any]:
+    return next(r for r in rows if all(r.get(k) == v for k, v in match.items()))
+
+
+def speed(d: dict[str, Any]) -> str:
+    """The speed table of one ``ehagym bench`` run, its targets and its start-up and controller rows."""
+    rows = d["rows"]
+    arm, eha = "ehagym/HydraulicArm-v0", "ehagym/EHA-v0"
+    peer = next(r for r in rows if r["group"] == "single" and r["env"] not in (arm, eha))
+    single = _bench_row(rows, group="single", env=arm)
+    single_eha = _bench_row(rows, group="single", env=eha)
+    p = peer["steps_per_s"]
+
+    def num(x: float) -> str:
+        return f"{x:,.0f}"
+
+    out = [f"One run, {d['meta']['date']} (load average {d['meta']['loadavg_start']} at its start):", "",
+           "| | steps/s (wall) | x peer |", "|---|---|---|",
+           f"| peer, `Cont-CC-PMSM-v0`, random actions | {num(p)} | 1 |",
+           f"| `ehagym/HydraulicArm-v0` single env, random actions, `gym.make` "
+           f"| {num(single['steps_per_s'])} | {single['steps_per_s'] / p:.2f} |",
+           f"| `ehagym/EHA-v0` single env, random actions "
+           f"| {num(single_eha['steps_per_s'])} | {single_eha['steps_per_s'] / p:.2f} |"]
+    vec = {}
+    for mode, label in (("tracking", "tracking"), ("random", "random actions")):
+        v = vec[mode] = _bench_row(rows, group="vector", env=arm, n_envs=256, actions=mode, threads=2)
+        k = _bench_row(rows, group="kernel", env=arm, actions=mode)
+        runs = ", ".join(num(x) for x in v.get("runs_steps_per_s", [v["steps_per_s"]]))
+        out.append(f"| arm vector env N = 256, {label}, 2 threads (env steps/s; median of {runs}) "
+                   f"| {num(v['steps_per_s'])} ({v['steps_per_s'] / k['steps_per_s']:.2f} of the kernel "
+                   f"alone, {num(k['steps_per_s'])}) | {v['steps_per_s'] / p:.1f} |")
+    one = _bench_row(rows, group="vector", env=arm, n_envs=256, actions="tracking", threads=1)
+    targets = {"single_arm_over_peer": "single arm env {t:g}x the peer",
+               "vector256_tracking_2threads_over_peer": "N = 256 tracking on 2 threads {t:g}x the peer",
+               "vector256_random_2threads_over_kernel": "N = 256 random actions {t:.0%} of the kernel's rate"}
+    held = [f"{targets[k].format(t=v['target'])}: {v['value']:.3g}, {'held' if v['held'] else 'NOT held'}"
+            for k, v in d["done_when"].items()]
+    ctrl = [r for r in rows
+            if r["group"] == "controllers" and r.get("controller") and not r.get("log_signals")]
+    lone = [r["value"] for r in ctrl if r["batch"] == 1]
+    batch = [r["value"] for r in ctrl if r["batch"] > 1]
+    plant = next(r for r in rows
+                 if r["group"] == "controllers" and r.get("controller") is None and r["batch"] == 1)
+    cold = _bench_row(rows, group="compile", kind="cold")
+    warm = _bench_row(rows, group="compile", kind="warm")
+    gain = vec["tracking"]["steps_per_s"] / one["steps_per_s"]
+    out += ["", "Targets in this run: " + "; ".join(held) + ". "
+            f"The N = 256 tracking row on one thread: {num(one['steps_per_s'])} env steps/s, so the second "
+            f"thread gave {gain:.2f}x; on this shared 2-core box that gain moves with what the neighbours "
+            "run. The single-arm runs: "
+            f"{', '.join(num(x) for x in single['runs_steps_per_s'])} steps/s (the median is reported). "
+            f"Controllers cost {min(lone):.1f}-{max(lone):.1f} us per arm step "
+            f"({min(batch):.2f}-{max(batch):.2f} us per env in a batch of 256) against the plant's "
+            f"{plant['value']:.0f} us in tracking. A cold start (numba compiles every kernel both envs use) "
+            f"takes {cold['process_wall_s']:.0f} s, a start from the cache {warm['process_wall_s']:.1f} s."]
+    return "\n".join(out)
+
 # ---- the README ---------------------------------------------------------------------------------
 
 
@@ -636,6 +695,7 @@ def blocks() -> dict[str, Callable[[], str]]:
         "rl_bench": lambda: rl_bench(json.loads(RL_BENCH.read_text(encoding="utf-8"))),
         "rl_grid": lambda: rl_grid(json.loads(RL_GRID.read_text(encoding="utf-8"))),
         "rl_train": rl_train,
+        "speed": lambda: speed(json.loads(BENCH.read_text(encoding="utf-8"))),
     }
     for name in RANDOMIZED:
         out[name] = lambda name=name: randomized(name)

@@ -13,11 +13,13 @@ clock (``time.perf_counter``). Rows (``result["rows"]``, each a dict with ``grou
     ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` at N = 1, 16, 256, 1024, in
     tracking (every sub-env under a vectorized P law on its measured error, ``a = -50 V/m e``) and
     with uniform random actions, on 1 and 2 threads (``threads=``; batches below
-    ``fast.PARALLEL_MIN`` envs run serially either way): env steps per second.
+    ``fast.PARALLEL_MIN`` envs run serially either way): env steps per second, the median of
+    :data:`VECTOR_REPEATS` runs (all of them in ``runs_steps_per_s``).
 ``kernel``
     The compiled plant kernel alone (``fast.arm_step_batch`` / ``eha_step_batch``, parallel, 2
     threads) replaying the states, voltages and loads recorded from the vector env at N = 256 in
-    the same regime: the physics' own batched rate, the ceiling of the vector env's.
+    the same regime, in the vector env's median run: the physics' own batched rate, the ceiling of
+    the vector env's.
 ``compile``
     A fresh interpreter importing ehagym and stepping both envs (single and a parallel vector env):
     ``cold`` with an empty numba cache (everything compiles), ``warm`` with the cache it left.
@@ -63,6 +65,8 @@ PEER_VERSION = "3.0.3"
 ENTRY_POINT_GROUP = "ehagym.bench_rows"
 #: Interleaved repeats of the single-env comparison.
 REPEATS = 5
+#: Repeats of each vector-env row (its median run is reported).
+VECTOR_REPEATS = 3
 IDS = ("ehagym/HydraulicArm-v0", "ehagym/EHA-v0")
 VECTOR_NS = (1, 16, 256, 1024)
 THREADS = (1, 2)
@@ -215,7 +219,8 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
 def vector_rows(budget: int) -> list[dict[str, Any]]:
     """Vector env rows (N, regime, threads) and the kernel-alone rows at N = 256.
 
-    ``budget`` env steps per row (at least 10 vector steps).
+    ``budget`` env steps per run (at least 10 vector steps); each row is the median of
+    :data:`VECTOR_REPEATS` runs by rate, with the kernel alone timed inside that same run.
     """
     from ehagym.physics import fast
 
@@ -226,7 +231,9 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
                 steps = max(10, budget // n)
                 for threads in THREADS:
                     record = n == 256 and threads == 2
-                    wall, k_wall, sim, cpu = _vector_run(env_id, n, mode, threads, steps, record)
+                    runs = sorted((_vector_run(env_id, n, mode, threads, steps, record)
+                                   for _ in range(VECTOR_REPEATS)), key=lambda r: r[0])
+                    wall, k_wall, sim, cpu = runs[len(runs) // 2]
                     rate = n * steps / wall
                     rows.append({
                         "group": "vector", "name": f"{env_id} N={n} {mode} {threads} thread(s)",
@@ -234,6 +241,7 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
                         "parallel": bool(sim.parallel and n >= fast.PARALLEL_MIN), "steps": steps,
                         "steps_per_s": rate, "sim_s_per_wall_s": rate * sim.dt,
                         "steps_per_cpu_s": n * steps / cpu, "cpu_s_per_wall_s": cpu / wall,
+                        "runs_steps_per_s": [n * steps / r[0] for r in runs],
                     })
                     if record:
                         k = n * steps / k_wall
