@@ -665,6 +665,17 @@ def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.f
         y[i] = ys[i] + K[_R_STAGES - 1, i]
 
 
+@_njit(inline=True)
+def _ros_probe_out(f0: NDArray[np.float64], J: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """A period kernel's answer with ``dt == 0``: ``f0`` into ``out[:n]``, then ``J`` row-major."""
+    n = f0.shape[0]
+    for i in range(n):
+        for j in range(n):
+            out[n + n * i + j] = J[i, j]
+    for i in range(n):
+        out[i] = f0[i]
+
+
 @_njit()
 def _ros_factor(e: float, accepted: bool) -> float:
     """Step-size factor from the scaled error ``e`` (order-4 controller, limited)."""
@@ -747,11 +758,7 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
         else:
             h *= _ros_factor(e, False)
     if probe:
-        for i in range(n):
-            for j in range(n):
-                out[n + n * i + j] = J[i, j]
-        for i in range(n):
-            out[i] = f0[i]
+        _ros_probe_out(f0, J, out)
     return tries
 
 
@@ -1277,11 +1284,7 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
         else:
             h *= _ros_factor(e, False)
     if probe:
-        for i in range(n):
-            for j in range(n):
-                out[n + n * i + j] = J[i, j]
-        for i in range(n):
-            out[i] = f0[i]
+        _ros_probe_out(f0, J, out)
     return tries
 
 
