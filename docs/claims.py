@@ -47,6 +47,7 @@ RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "pa
 RL_BENCH = ROOT / "models" / "benchmark" / "paired_bench.json"
 RL_GRID = ROOT / "models" / "benchmark" / "grid_pi_bench.json"
 BENCH = ROOT / "benchmarks" / "results" / "bench.json"
+BENCH_RUNS = ROOT / "benchmarks" / "results" / "bench_runs"
 RL_SPEEDS = tuple(ROOT / "models" / "benchmark" / f for f in ("vecenv_speed_bench.json",
                                                                 "vecenv_speed_bench_ppo.json"))
 RL_VALIDATION = ROOT / "models" / "benchmark" / "validation_bench.json"
@@ -628,8 +629,11 @@ def _bench_row(rows: list[dict[str, Any]], **match: Any) -> dict[str, Any]:
     return next(r for r in rows if all(r.get(k) == v for k, v in match.items()))
 
 
-def speed(d: dict[str, Any]) -> str:
-    """The speed table of one ``ehagym bench`` run, its targets and its start-up and controller rows."""
+def speed(d: dict[str, Any], runs: list[dict[str, Any]] | None = None) -> str:
+    """The speed table of one ``ehagym bench`` run, its targets and its start-up and controller rows.
+
+    ``runs``: every kept run of the same code (:func:`bench_runs`), summarized below the table.
+    """
     rows = d["rows"]
     arm, eha = "ehagym/HydraulicArm-v0", "ehagym/EHA-v0"
     peer = next(r for r in rows if r["group"] == "single" and r["env"] not in (arm, eha))
@@ -651,8 +655,8 @@ def speed(d: dict[str, Any]) -> str:
     for mode, label in (("tracking", "tracking"), ("random", "random actions")):
         v = vec[mode] = _bench_row(rows, group="vector", env=arm, n_envs=256, actions=mode, threads=2)
         k = _bench_row(rows, group="kernel", env=arm, actions=mode)
-        runs = ", ".join(num(x) for x in v.get("runs_steps_per_s", [v["steps_per_s"]]))
-        out.append(f"| arm vector env N = 256, {label}, 2 threads (env steps/s; median of {runs}) "
+        each = ", ".join(num(x) for x in v.get("runs_steps_per_s", [v["steps_per_s"]]))
+        out.append(f"| arm vector env N = 256, {label}, 2 threads (env steps/s; median of {each}) "
                    f"| {num(v['steps_per_s'])} ({v['steps_per_s'] / k['steps_per_s']:.2f} of the kernel "
                    f"alone, {num(k['steps_per_s'])}) | {v['steps_per_s'] / p:.1f} |")
     one = _bench_row(rows, group="vector", env=arm, n_envs=256, actions="tracking", threads=1)
@@ -679,7 +683,27 @@ def speed(d: dict[str, Any]) -> str:
             f"({min(batch):.2f}-{max(batch):.2f} us per env in a batch of 256) against the plant's "
             f"{plant['value']:.0f} us in tracking. A cold start (numba compiles every kernel both envs use) "
             f"takes {cold['process_wall_s']:.0f} s, a start from the cache {warm['process_wall_s']:.1f} s."]
+    if runs:
+        out += ["", bench_runs(runs)]
     return "\n".join(out)
+
+
+def bench_runs(runs: list[dict[str, Any]]) -> str:
+    """How the targets fared over every kept ``ehagym bench`` run of the same code."""
+    names = {"single_arm_over_peer": "single arm env / peer",
+             "vector256_tracking_2threads_over_peer": "N = 256 tracking on 2 threads / peer",
+             "vector256_random_2threads_over_kernel": "N = 256 random actions / kernel"}
+    parts = []
+    for key, label in names.items():
+        vals = [r["done_when"][key] for r in runs if key in r["done_when"]]
+        held = sum(v["held"] for v in vals)
+        parts.append(f"{label} {min(v['value'] for v in vals):.2f}-{max(v['value'] for v in vals):.2f} "
+                     f"(target {vals[0]['target']:g}; held in {held} of {len(vals)})")
+    every = sum(all(v["held"] for v in r["done_when"].values()) for r in runs)
+    dates = sorted(r["meta"]["date"] for r in runs)
+    return (f"Every kept run of this code (`benchmarks/results/bench_runs/`, {len(runs)} runs, "
+            f"{dates[0]} to {dates[-1]}): " + "; ".join(parts) + f". All three targets held together "
+            f"in {every} of {len(runs)} runs; the run above is the last one.")
 
 # ---- the README ---------------------------------------------------------------------------------
 
@@ -695,7 +719,9 @@ def blocks() -> dict[str, Callable[[], str]]:
         "rl_bench": lambda: rl_bench(json.loads(RL_BENCH.read_text(encoding="utf-8"))),
         "rl_grid": lambda: rl_grid(json.loads(RL_GRID.read_text(encoding="utf-8"))),
         "rl_train": rl_train,
-        "speed": lambda: speed(json.loads(BENCH.read_text(encoding="utf-8"))),
+        "speed": lambda: speed(json.loads(BENCH.read_text(encoding="utf-8")),
+                               [json.loads(p.read_text(encoding="utf-8"))
+                                for p in sorted(BENCH_RUNS.glob("*.json"))]),
     }
     for name in RANDOMIZED:
         out[name] = lambda name=name: randomized(name)
