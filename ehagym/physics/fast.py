@@ -666,6 +666,38 @@ def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.f
 
 
 @_njit(inline=True)
+def _ros_start(G: NDArray[np.float64], J: NDArray[np.float64], ch: NDArray[np.float64],
+               piv: NDArray[np.int64], fs: NDArray[np.float64], f0: NDArray[np.float64], t: float, h: float,
+               dt: float, h_min: float) -> float:
+    """Stage 0 of an attempt at ``t`` [s]: the step size (the period's last step ends on ``dt``).
+
+    Forms ``G`` (:func:`_ros_form`) and the ``c_sj / h`` (:func:`_ros_coeffs`) for it and sets
+    ``fs = f0``, the first stage's right-hand side; returns the step size [s].
+    """
+    if t + h >= dt - h_min or t + 1.05 * h > dt:
+        h = dt - t
+    _ros_form(G, J, h, piv)
+    _ros_coeffs(h, ch)
+    for i in range(f0.shape[0]):
+        fs[i] = f0[i]
+    return h
+
+
+@_njit(inline=True)
+def _ros_control(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.float64], e: float,
+                 t: float, h: float, h_min: float) -> tuple[float, float, bool]:
+    """Accept the attempt (``y`` advanced, :func:`_ros_accept`) or reject it, given its error ``e``.
+
+    Returns the time reached [s], the next step size [s] and whether the step was accepted (the
+    next attempt then starts from a fresh right-hand side and Jacobian).
+    """
+    if e <= 1.0 or h <= h_min:
+        _ros_accept(y, K, ys)
+        return t + h, h * _ros_factor(e, True), True
+    return t, h * _ros_factor(e, False), False
+
+
+@_njit(inline=True)
 def _ros_probe_out(f0: NDArray[np.float64], J: NDArray[np.float64], out: NDArray[np.float64]) -> None:
     """A period kernel's answer with ``dt == 0``: ``f0`` into ``out[:n]``, then ``J`` row-major."""
     n = f0.shape[0]
@@ -739,24 +771,13 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
                     fresh = False
                 if probe:
                     break
-                if t + h >= dt - h_min or t + 1.05 * h > dt:
-                    h = dt - t
-                _ros_form(G, J, h, piv)
-                _ros_coeffs(h, ch)
-                for i in range(n):
-                    fs[i] = f0[i]
+                h = _ros_start(G, J, ch, piv, fs, f0, t, h, dt, h_min)
             _ros_stage_solve(fs, K, s, ch, G, piv)
         if probe:
             continue
         e = _ros_finish(y, K, EHA_ERR_SCALE, tol)
         tries += 1
-        if e <= 1.0 or h <= h_min:
-            _ros_accept(y, K, ys)
-            t += h
-            fresh = True
-            h *= _ros_factor(e, True)
-        else:
-            h *= _ros_factor(e, False)
+        t, h, fresh = _ros_control(y, K, ys, e, t, h, h_min)
     if probe:
         _ros_probe_out(f0, J, out)
     return tries
@@ -1261,12 +1282,7 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
                 fresh = False
                 if probe:
                     break
-                if t + h >= dt - h_min or t + 1.05 * h > dt:
-                    h = dt - t
-                _ros_form(G, J, h, piv)
-                _ros_coeffs(h, ch)
-                for i in range(n):
-                    fs[i] = f0[i]
+                h = _ros_start(G, J, ch, piv, fs, f0, t, h, dt, h_min)
             _ros_stage_solve(fs, K, s, ch, G, piv)
         if probe:
             continue
@@ -1276,13 +1292,7 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
                 y[i] = y[i] + h6 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
             continue
         e = _ros_finish(y, K, scale, tol)
-        if e <= 1.0 or h <= h_min:
-            _ros_accept(y, K, ys)
-            t += h
-            fresh = True
-            h *= _ros_factor(e, True)
-        else:
-            h *= _ros_factor(e, False)
+        t, h, fresh = _ros_control(y, K, ys, e, t, h, h_min)
     if probe:
         _ros_probe_out(f0, J, out)
     return tries
