@@ -163,6 +163,14 @@ def _actions(venv: Any, obs: np.ndarray, mode: str, rng: np.random.Generator) ->
     return np.clip(-50.0 * e, -1.0, 1.0).astype(np.float32)
 
 
+def _kernel_inputs(plant: str, x: np.ndarray, info: dict[str, Any]) -> tuple[np.ndarray, ...]:
+    """The plant kernel's ``(x, u, load)`` for the vector step that started from ``x``."""
+    u, load = info["u"], info["load_force"]
+    if plant == "eha":
+        u, load = u[:, 0], load[:, 0]
+    return x, np.ascontiguousarray(u), np.ascontiguousarray(load)
+
+
 def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
                 kernel_too: bool = False) -> tuple[float, float, Any, float]:
     """Wall seconds of ``steps`` vector steps; with ``kernel_too`` also the plant kernel's alone.
@@ -171,7 +179,8 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
 
     The kernel (``fast.arm_step_batch`` / ``eha_step_batch``, parallel, 2 threads) replays the
     states, voltages and loads the vector env integrated, in chunks of 10 steps interleaved with
-    the vector env's own, so that both see the same machine load.
+    the vector env's own, so that both see the same machine load. Both are warmed up before they
+    are timed (a first call compiles, or loads from numba's cache, and starts the thread pool).
     """
     import gymnasium as gym
 
@@ -181,12 +190,16 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
     sim = venv.unwrapped._sim
     obs, _ = venv.reset(seed=0)
     rng = np.random.default_rng(0)
-    for _ in range(3):  # warm-up: compile, caches, thread pool
-        obs, *_ = venv.step(_actions(venv, obs, mode, rng))
-    obs, _ = venv.reset(seed=0)
-    rng = np.random.default_rng(1)
     st = sim.stepper
     kernel = fast.arm_step_batch if st.plant == "arm" else fast.eha_step_batch
+    for _ in range(3):  # warm-up: compile, caches, thread pool
+        x = sim.x.copy()
+        obs, _, _, _, info = venv.step(_actions(venv, obs, mode, rng))
+    if kernel_too:  # the kernel alone too: its first call may compile or load it from the cache
+        fast.set_threads(2)
+        kernel(*_kernel_inputs(st.plant, x, info), st._packed, st.dt, st.n_sub, st.tol, parallel=True)
+    obs, _ = venv.reset(seed=0)
+    rng = np.random.default_rng(1)
     wall = k_wall = cpu = 0.0
     done = 0
     while done < steps:
@@ -201,10 +214,7 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
             wall += time.perf_counter() - t0
             cpu += time.process_time() - c0
             if kernel_too:
-                u, load = info["u"], info["load_force"]
-                if st.plant == "eha":
-                    u, load = u[:, 0], load[:, 0]
-                rec.append((x, np.ascontiguousarray(u), np.ascontiguousarray(load)))
+                rec.append(_kernel_inputs(st.plant, x, info))
         done += chunk
         if kernel_too:
             fast.set_threads(2)
