@@ -689,21 +689,40 @@ def speed(d: dict[str, Any], runs: list[dict[str, Any]] | None = None) -> str:
 
 
 def bench_runs(runs: list[dict[str, Any]]) -> str:
-    """How the targets fared over every kept ``ehagym bench`` run of the same code."""
+    """How the targets fared over every kept ``ehagym bench`` run of the same code, day by day.
+
+    Runs of different days ran on different machines of the same kind (the peer's own rate tells
+    them apart), so each day is summarized on its own.
+    """
     names = {"single_arm_over_peer": "single arm env / peer",
              "vector256_tracking_2threads_over_peer": "N = 256 tracking on 2 threads / peer",
              "vector256_random_2threads_over_kernel": "N = 256 random actions / kernel"}
-    parts = []
-    for key, label in names.items():
-        vals = [r["done_when"][key] for r in runs if key in r["done_when"]]
-        held = sum(v["held"] for v in vals)
-        parts.append(f"{label} {min(v['value'] for v in vals):.2f}-{max(v['value'] for v in vals):.2f} "
-                     f"(target {vals[0]['target']:g}; held in {held} of {len(vals)})")
-    every = sum(all(v["held"] for v in r["done_when"].values()) for r in runs)
-    dates = sorted(r["meta"]["date"] for r in runs)
-    return (f"Every kept run of this code (`benchmarks/results/bench_runs/`, {len(runs)} runs, "
-            f"{dates[0]} to {dates[-1]}): " + "; ".join(parts) + f". All three targets held together "
-            f"in {every} of {len(runs)} runs; the run above is the last one.")
+    days: dict[str, list[dict[str, Any]]] = {}
+    for r in sorted(runs, key=lambda r: r["meta"]["date"]):
+        days.setdefault(r["meta"]["date"].split()[0], []).append(r)
+    out = []
+    for day, group in days.items():
+        peer = [next(r["steps_per_s"] for r in g["rows"] if r["group"] == "single"
+                     and r["env"] not in ("ehagym/HydraulicArm-v0", "ehagym/EHA-v0")) for g in group]
+        track = [next(r["steps_per_s"] for r in g["rows"] if r["group"] == "vector"
+                      and r["env"] == "ehagym/HydraulicArm-v0" and r["n_envs"] == 256
+                      and r["actions"] == "tracking" and r["threads"] == 2) for g in group]
+        parts = []
+        for key, label in names.items():
+            vals = [g["done_when"][key] for g in group if key in g["done_when"]]
+            held = sum(v["held"] for v in vals)
+            parts.append(f"{label} {min(v['value'] for v in vals):.2f}-{max(v['value'] for v in vals):.2f} "
+                         f"(target {vals[0]['target']:g}; held in {held} of {len(vals)})")
+        every = sum(all(v["held"] for v in g["done_when"].values()) for g in group)
+        out.append(f"{day}, {len(group)} runs, the peer at {min(peer):,.0f}-{max(peer):,.0f} steps/s and "
+                   f"the arm's N = 256 tracking row on 2 threads at {min(track):,.0f}-{max(track):,.0f} "
+                   "env steps/s: "
+                   + "; ".join(parts) + f"; all three targets held together in {every} of {len(group)}.")
+    return (f"Every kept run of this code (`benchmarks/results/bench_runs/`, {len(runs)} runs on "
+            f"{len(days)} days; the run above is the last one). Runs of different days ran on different "
+            "machines of the same 2-core kind; a ratio moves with the peer's rate on the machine as much "
+            "as with ours:"
+            "\n\n" + "\n".join(f"- {o}" for o in out))
 
 # ---- the README ---------------------------------------------------------------------------------
 
