@@ -528,15 +528,25 @@ TUNING_DATA = ROOT / "benchmarks" / "results" / "tuning"
 
 
 def tuning_studies() -> list[dict[str, Any]]:
-    """Every committed study: promoted ones (``controllers/tuned``) and those kept as data."""
+    """Every committed study: promoted ones (``controllers/tuned``) and those kept as data.
+
+    A data folder ``<setting>_<trials>`` (e.g. ``bench_400``) holds the promoted studies of that
+    setting resumed to a larger budget, all with the same one: ``_budget`` names that group.
+    """
     out = []
     for setting in TUNE_SETTINGS:
+        tail = len(setting) + 1
+        extended = sorted((int(p.name[tail:]), p) for p in TUNING_DATA.glob(f"{setting}_*")
+                          if p.name[tail:].isdigit())
         for name in TUNE_CONTROLLERS:
-            for folder, promoted in ((TUNED / setting, True), (TUNING_DATA / setting, False)):
+            folders = [(TUNED / setting, True, None), (TUNING_DATA / setting, False, None)]
+            folders += [(p, False, budget) for budget, p in extended]
+            for folder, promoted, budget in folders:
                 f = folder / f"{name}.study.json"
                 if f.is_file():
                     rec = json.loads(f.read_text(encoding="utf-8"))
                     rec["_promoted"] = promoted
+                    rec["_budget"] = budget
                     rec["_path"] = f.relative_to(ROOT).as_posix()
                     out.append(rec)
     return out
@@ -544,6 +554,50 @@ def tuning_studies() -> list[dict[str, Any]]:
 
 def _fails(plants: list[str]) -> str:
     return f", fails {len(plants)}" if plants else ""
+
+
+def _ranking(setting: str, rows: list[dict[str, Any]], data: list[dict[str, Any]], label: str) -> str:
+    """The held-out ranking of one setting's studies, or why there is none (edge hit, unequal effort).
+
+    ``data``: studies kept as data; one of them that found a lower held-out J than a ranked study
+    means that search has not converged, and the sentence says so.
+    """
+    edged = [r for r in rows if r["edge_hits"]]
+    if edged:
+        which = "; ".join(
+            f"{NAMES[r['controller']]} ("
+            + ", ".join(f"`{e['param']}` at its {e['edge']} edge" for e in r["edge_hits"]) + ")"
+            for r in edged)
+        return (f"* **{setting}** ({label}): no ranking while a study has an unexplained edge hit: {which}; "
+                "its box is widened and the study rerun.")
+    objectives = {json.dumps(r["objective"]["settings"], sort_keys=True) for r in rows}
+    names = {k for r in rows for k in r["box"]["params"]}
+    # one box per parameter across the studies that search it (the dimensions the laws share)
+    specs = {k: {json.dumps(r["box"]["params"][k]) for r in rows if k in r["box"]["params"]}
+             for k in names}
+    unequal = sorted(k for k, v in specs.items() if len(v) > 1)
+    counts = (("budget", len({r["n_trials"] for r in rows})), ("objective", len(objectives)),
+              ("box of " + ", ".join(f"`{k}`" for k in unequal), 1 + len(unequal)))
+    if any(n != 1 for _, n in counts):
+        differ = [w for w, n in counts if n != 1]
+        return f"* **{setting}** ({label}): the studies differ in {' and '.join(differ)}; no ranking."
+    rows = sorted(rows, key=lambda r: r["best_value"])
+    best = rows[0]
+    rest = "; ".join(
+        f"{NAMES[r['controller']]} {_f(r['best_value'])} ({NAMES[best['controller']]} "
+        f"{_rel(best['best_value'], r['best_value'])})" for r in rows[1:])
+    gain = [f"{NAMES[r['controller']]} {_rel(r['best_value'], r['default']['rescore_value'])}"
+            for r in rows if r.get("default")]
+    # a study kept as data that found a better held-out J: the ranked one has not converged
+    better = [(r, d) for r in rows for d in data if d["setting"] == setting
+              and d["controller"] == r["controller"] and d["best_value"] < r["best_value"]]
+    caveat = "".join(
+        f" A {NAMES[r['controller']]} study kept as data (`{d['_path']}`) reached J_held "
+        f"{_f(d['best_value'])}, below this one's {_f(r['best_value'])}: the {NAMES[r['controller']]} "
+        "search has not converged, so the ranking is not final." for r, d in better)
+    return (f"* **{setting}** ({label}): lowest held-out J "
+            f"{NAMES[best['controller']]} {_f(best['best_value'])}; {rest}. Winner's held-out J against its "
+            f"default config's: {', '.join(gain)}.{caveat}")
 
 
 def tuning(studies: list[dict[str, Any]]) -> str:
@@ -576,51 +630,36 @@ def tuning(studies: list[dict[str, Any]]) -> str:
               f"and on the {n_held} held-out plants; winner: the best held-out re-score of the 5 best "
               "trials and the default config. A J above 500 means a failed plant (a failed plant costs at "
               "least 1000); fails N: N held-out plants failed."]
-    data = [r for r in studies if not r["_promoted"]]
+    data = [r for r in studies if not r["_promoted"] and r["_budget"] is None]
     for setting in TUNE_SETTINGS:
         rows = [r for r in studies if r["setting"] == setting and r["_promoted"]]
         if len(rows) < 2:
             continue
-        edged = [r for r in rows if r["edge_hits"]]
-        if edged:
-            which = "; ".join(
-                f"{NAMES[r['controller']]} ("
-                + ", ".join(f"`{e['param']}` at its {e['edge']} edge" for e in r["edge_hits"]) + ")"
-                for r in edged)
-            lines.append(f"* **{setting}**: no ranking while a study has an unexplained edge hit: {which}; "
-                         "its box is widened and the study rerun.")
-            continue
-        objectives = {json.dumps(r["objective"]["settings"], sort_keys=True) for r in rows}
-        names = {k for r in rows for k in r["box"]["params"]}
-        # one box per parameter across the studies that search it (the dimensions the laws share)
-        specs = {k: {json.dumps(r["box"]["params"][k]) for r in rows if k in r["box"]["params"]}
-                 for k in names}
-        unequal = sorted(k for k, v in specs.items() if len(v) > 1)
-        counts = (("budget", len({r["n_trials"] for r in rows})), ("objective", len(objectives)),
-                  ("box of " + ", ".join(f"`{k}`" for k in unequal), 1 + len(unequal)))
-        if any(n != 1 for _, n in counts):
-            differ = [w for w, n in counts if n != 1]
-            lines.append(f"* **{setting}**: the studies differ in {' and '.join(differ)}; no ranking.")
-            continue
-        rows.sort(key=lambda r: r["best_value"])
-        best = rows[0]
-        rest = "; ".join(
-            f"{NAMES[r['controller']]} {_f(r['best_value'])} ({NAMES[best['controller']]} "
-            f"{_rel(best['best_value'], r['best_value'])})" for r in rows[1:])
-        gain = [f"{NAMES[r['controller']]} {_rel(r['best_value'], r['default']['rescore_value'])}"
-                for r in rows if r.get("default")]
-        # a study kept as data that found a better held-out J: the promoted one has not converged
-        better = [(r, d) for r in rows for d in data if d["setting"] == setting
-                  and d["controller"] == r["controller"] and d["best_value"] < r["best_value"]]
-        caveat = "".join(
-            f" A {NAMES[r['controller']]} study kept as data (`{d['_path']}`) reached J_held "
-            f"{_f(d['best_value'])}, below this one's {_f(r['best_value'])}: the {NAMES[r['controller']]} "
-            "search has not converged, so the ranking is not final." for r, d in better)
-        lines.append(
-            f"* **{setting}** ({rows[0]['n_trials']} trials each): lowest held-out J "
-            f"{NAMES[best['controller']]} {_f(best['best_value'])}; {rest}. Winner's held-out J against its "
-            f"default config's: {', '.join(gain)}.{caveat}"
-        )
+        lines.append(_ranking(setting, rows, data, f"{rows[0]['n_trials']} trials each"))
+        for budget in sorted({r["_budget"] for r in studies if r["setting"] == setting and r["_budget"]}):
+            more = [r for r in studies if r["setting"] == setting and r["_budget"] == budget]
+            if len(more) < 2:
+                continue
+            folder = more[0]["_path"].rsplit("/", 1)[0]
+            short = [r["_path"] for r in more if r["n_trials"] != budget]
+            if short:
+                raise ValueError(f"{folder}/ holds studies of {budget} trials, but {short} has fewer: "
+                                 "resume them to the folder's budget")
+            text = _ranking(setting, more, data, f"the same studies resumed to {budget} trials each, "
+                                                 f"kept as data in `{folder}/`")
+            before = {r["controller"]: r["best_value"] for r in rows}
+            moved = ", ".join(f"{NAMES[r['controller']]} {_f(before[r['controller']])} -> "
+                              f"{_f(r['best_value'])}" for r in more if r["controller"] in before)
+            order = [r["controller"] for r in sorted(rows, key=lambda r: r["best_value"])
+                     if r["controller"] in {m["controller"] for m in more}]
+            new_order = [r["controller"] for r in sorted(more, key=lambda r: r["best_value"])]
+            same = "the same order" if order == new_order else (
+                f"a different order than at {rows[0]['n_trials']}: " + " < ".join(NAMES[c] for c in order)
+                + " there, " + " < ".join(NAMES[c] for c in new_order) + " here")
+            lines.append(text + f" Held-out J from {rows[0]['n_trials']} to {budget} trials: {moved}; "
+                         f"{same}. "
+                         f"The promoted configs (`configs/controllers/tuned/{setting}/`) are the "
+                         f"{rows[0]['n_trials']}-trial winners.")
     return "\n".join(lines)
 
 

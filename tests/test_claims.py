@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 CLAIMS = ROOT / "docs" / "claims.py"
 
@@ -95,3 +97,43 @@ def test_docs_rl_blocks_are_generated(tmp_path):
         edited.write_text(text.replace(block.group(1), block.group(1) + "The residual wins.\n"),
                           encoding="utf-8")
         assert _doc_check(edited).returncode == 1, name
+
+
+def _claims_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("claims_under_test", CLAIMS)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _study(controller: str, j_held: float, trials: int, budget: int | None, promoted: bool) -> dict:
+    folder = "configs/controllers/tuned/bench" if promoted else f"benchmarks/results/tuning/bench_{budget}"
+    return {"setting": "bench", "controller": controller, "n_trials": trials,
+            "sampler": {"name": "TPESampler"}, "best_params": {"k": 1.0}, "best_slot": 7,
+            "rescore": [{"slot": 7, "failed_plants": []}],
+            "edge_hits": [], "best_train_value": j_held, "best_value": j_held, "winner_is_default": False,
+            "default": {"train_value": 20.0, "rescore_value": 20.0, "failed_plants": []},
+            "objective": {"settings": {"w": 1}}, "box": {"params": {"k": {"low": 1.0, "high": 2.0}}},
+            "wall_time_s": 60.0, "heldout_seeds": [1, 2], "_promoted": promoted, "_budget": budget,
+            "_path": f"{folder}/{controller}.study.json"}
+
+
+def test_a_larger_equal_budget_gets_its_own_ranking_and_says_whether_the_order_moved():
+    claims = _claims_module()
+    promoted = [_study("pi", 10.0, 200, None, True), _study("qlf_dob", 15.0, 200, None, True),
+                _study("blf_dsc", 2.0, 200, None, True)]
+    moved = [_study("pi", 10.0, 400, 400, False), _study("qlf_dob", 5.0, 400, 400, False),
+             _study("blf_dsc", 1.9, 400, 400, False)]
+    text = claims.tuning(promoted + moved)
+    assert "* **bench** (200 trials each): lowest held-out J BLF-DSC 2.00; PI 10.0" in text
+    assert "resumed to 400 trials each" in text and "QLF-DOB 15.0 -> 5.00" in text
+    assert "a different order than at 200: BLF-DSC < PI < QLF-DOB there, BLF-DSC < QLF-DOB < PI here" in text
+    same = [_study("pi", 9.0, 400, 400, False), _study("qlf_dob", 14.0, 400, 400, False),
+            _study("blf_dsc", 1.9, 400, 400, False)]
+    assert "; the same order." in claims.tuning(promoted + same)
+    # an unfinished resume is an error, not a ranking at the folder's budget
+    short = [_study("pi", 9.0, 400, 400, False), _study("qlf_dob", 14.0, 310, 400, False)]
+    with pytest.raises(ValueError, match="fewer"):
+        claims.tuning(promoted + short)

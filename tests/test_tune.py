@@ -289,3 +289,23 @@ def test_cmaes_study_starts_at_the_default_and_is_reproducible(tmp_path, referen
         tune.TuneSettings(sampler="random")
     with pytest.raises(ValueError, match="needs tune.warm_start=true"):
         tune.TuneSettings(sampler="cmaes", warm_start=False)
+
+
+def test_resume_compares_the_batch_the_slots_were_asked_in(tmp_path):
+    """A study made with ``batch=2`` resumes with ``batch=0`` and 2 workers, and back; others refused."""
+    import dataclasses
+
+    box = tune.load_box("pi")
+
+    def meta(batch_setting: int, batch: int) -> dict:
+        m = tune._meta("pi", "ideal", 0, dataclasses.replace(SETTINGS, batch=batch_setting), box, {})
+        m["batch"] = batch
+        return m
+
+    tune._open_study(tmp_path / "pi.journal", "pi-ideal", meta(2, 2), resume=False)
+    tune._open_study(tmp_path / "pi.journal", "pi-ideal", meta(0, 2), resume=True)
+    tune._open_study(tmp_path / "pi.journal", "pi-ideal", meta(2, 2), resume=True)
+    with pytest.raises(ValueError, match="other settings"):
+        tune._open_study(tmp_path / "pi.journal", "pi-ideal", meta(0, 1), resume=True)
+    tune._open_study(tmp_path / "zero.journal", "pi-ideal", meta(0, 2), resume=False)
+    tune._open_study(tmp_path / "zero.journal", "pi-ideal", meta(2, 2), resume=True)

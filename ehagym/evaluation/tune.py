@@ -638,6 +638,10 @@ def _open_study(path: Path, name: str, meta: Mapping[str, Any], resume: bool) ->
         for k in set(new["settings"]) - set(old.get("settings", {})):
             if new["settings"][k] == defaults[k]:
                 del new["settings"][k]
+        # batch 0 means "the workers": what counts is the batch the slots were asked in
+        for m in (old, new):
+            if m.get("settings", {}).get("batch") == 0 and "batch" in m:
+                m["settings"]["batch"] = m["batch"]
         if old != new:
             raise ValueError(f"--resume: the study in {path} was made with other settings "
                              f"({old}); this run has {dict(meta)}")
