@@ -527,26 +527,36 @@ TUNED = ROOT / "configs" / "controllers" / "tuned"
 TUNING_DATA = ROOT / "benchmarks" / "results" / "tuning"
 
 
+def _data_group(suffix: str) -> tuple[str, int] | None:
+    """``"400"`` -> ``("budget", 400)``; ``"seed1"`` -> ``("seed", 1)``; anything else None."""
+    if suffix.isdigit():
+        return "budget", int(suffix)
+    if suffix.startswith("seed") and suffix[4:].isdigit():
+        return "seed", int(suffix[4:])
+    return None
+
+
 def tuning_studies() -> list[dict[str, Any]]:
     """Every committed study: promoted ones (``controllers/tuned``) and those kept as data.
 
-    A data folder ``<setting>_<trials>`` (e.g. ``bench_400``) holds the promoted studies of that
-    setting resumed to a larger budget, all with the same one: ``_budget`` names that group.
+    Data folders that repeat a setting's promoted studies with one thing changed, all three alike,
+    form a group (``_group``): ``<setting>_<trials>`` (e.g. ``bench_400``) holds them resumed to a
+    larger budget, ``<setting>_seed<k>`` the same procedure with sampler seed ``k``.
     """
     out = []
     for setting in TUNE_SETTINGS:
         tail = len(setting) + 1
-        extended = sorted((int(p.name[tail:]), p) for p in TUNING_DATA.glob(f"{setting}_*")
-                          if p.name[tail:].isdigit())
+        groups = sorted((g, p) for p in TUNING_DATA.glob(f"{setting}_*")
+                        if (g := _data_group(p.name[tail:])) is not None)
         for name in TUNE_CONTROLLERS:
             folders = [(TUNED / setting, True, None), (TUNING_DATA / setting, False, None)]
-            folders += [(p, False, budget) for budget, p in extended]
-            for folder, promoted, budget in folders:
+            folders += [(p, False, g) for g, p in groups]
+            for folder, promoted, group in folders:
                 f = folder / f"{name}.study.json"
                 if f.is_file():
                     rec = json.loads(f.read_text(encoding="utf-8"))
                     rec["_promoted"] = promoted
-                    rec["_budget"] = budget
+                    rec["_group"] = group
                     rec["_path"] = f.relative_to(ROOT).as_posix()
                     out.append(rec)
     return out
@@ -630,37 +640,49 @@ def tuning(studies: list[dict[str, Any]]) -> str:
               f"and on the {n_held} held-out plants; winner: the best held-out re-score of the 5 best "
               "trials and the default config. A J above 500 means a failed plant (a failed plant costs at "
               "least 1000); fails N: N held-out plants failed."]
-    data = [r for r in studies if not r["_promoted"] and r["_budget"] is None]
+    data = [r for r in studies if not r["_promoted"] and r["_group"] is None]
     for setting in TUNE_SETTINGS:
         rows = [r for r in studies if r["setting"] == setting and r["_promoted"]]
         if len(rows) < 2:
             continue
-        lines.append(_ranking(setting, rows, data, f"{rows[0]['n_trials']} trials each"))
-        for budget in sorted({r["_budget"] for r in studies if r["setting"] == setting and r["_budget"]}):
-            more = [r for r in studies if r["setting"] == setting and r["_budget"] == budget]
+        n = rows[0]["n_trials"]
+        lines.append(_ranking(setting, rows, data, f"{n} trials each"))
+        for group in sorted({r["_group"] for r in studies if r["setting"] == setting and r["_group"]}):
+            more = [r for r in studies if r["setting"] == setting and r["_group"] == group]
             if len(more) < 2:
                 continue
-            folder = more[0]["_path"].rsplit("/", 1)[0]
-            short = [r["_path"] for r in more if r["n_trials"] != budget]
-            if short:
-                raise ValueError(f"{folder}/ holds studies of {budget} trials, but {short} has fewer: "
-                                 "resume them to the folder's budget")
-            text = _ranking(setting, more, data, f"the same studies resumed to {budget} trials each, "
-                                                 f"kept as data in `{folder}/`")
-            before = {r["controller"]: r["best_value"] for r in rows}
-            moved = ", ".join(f"{NAMES[r['controller']]} {_f(before[r['controller']])} -> "
-                              f"{_f(r['best_value'])}" for r in more if r["controller"] in before)
-            order = [r["controller"] for r in sorted(rows, key=lambda r: r["best_value"])
-                     if r["controller"] in {m["controller"] for m in more}]
-            new_order = [r["controller"] for r in sorted(more, key=lambda r: r["best_value"])]
-            same = "the same order" if order == new_order else (
-                f"a different order than at {rows[0]['n_trials']}: " + " < ".join(NAMES[c] for c in order)
-                + " there, " + " < ".join(NAMES[c] for c in new_order) + " here")
-            lines.append(text + f" Held-out J from {rows[0]['n_trials']} to {budget} trials: {moved}; "
-                         f"{same}. "
-                         f"The promoted configs (`configs/controllers/tuned/{setting}/`) are the "
-                         f"{rows[0]['n_trials']}-trial winners.")
+            lines.append(_group_ranking(setting, group, rows, more, data))
     return "\n".join(lines)
+
+
+def _group_ranking(setting: str, group: tuple[str, int], rows: list[dict[str, Any]],
+                   more: list[dict[str, Any]], data: list[dict[str, Any]]) -> str:
+    """The ranking of a group of repeated studies, and how each controller moved from ``rows``."""
+    kind, value = group
+    n, seed = rows[0]["n_trials"], rows[0]["seed"]
+    folder = more[0]["_path"].rsplit("/", 1)[0]
+    want = (value, seed) if kind == "budget" else (n, value)
+    off = [r["_path"] for r in more if (r["n_trials"], r["seed"]) != want]
+    if off:
+        raise ValueError(f"{folder}/ should hold studies of {want[0]} trials with sampler seed {want[1]}, "
+                         f"but {off} do not: finish or rerun them")
+    if kind == "budget":
+        label = f"the same studies resumed to {value} trials each, kept as data in `{folder}/`"
+        step, there = f"from {n} to {value} trials", f"at {n} trials"
+    else:
+        label = f"the same procedure with sampler seed {value}, {n} trials each, kept as data in `{folder}/`"
+        step, there = f"with sampler seed {seed} -> {value}", f"with seed {seed}"
+    before = {r["controller"]: r["best_value"] for r in rows}
+    moved = ", ".join(f"{NAMES[r['controller']]} {_f(before[r['controller']])} -> {_f(r['best_value'])}"
+                      for r in more if r["controller"] in before)
+    order = [r["controller"] for r in sorted(rows, key=lambda r: r["best_value"])
+             if r["controller"] in {m["controller"] for m in more}]
+    new_order = [r["controller"] for r in sorted(more, key=lambda r: r["best_value"])]
+    same = "the same order" if order == new_order else (
+        f"a different order than {there}: " + " < ".join(NAMES[c] for c in order)
+        + " there, " + " < ".join(NAMES[c] for c in new_order) + " here")
+    return (_ranking(setting, more, data, label) + f" Held-out J {step}: {moved}; {same}. The promoted "
+            f"configs (`configs/controllers/tuned/{setting}/`) are the {n}-trial, seed-{seed} winners.")
 
 
 # ---- speed ----------------------------------------------------------------------------------------

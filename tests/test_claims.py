@@ -108,32 +108,43 @@ def _claims_module():
     return mod
 
 
-def _study(controller: str, j_held: float, trials: int, budget: int | None, promoted: bool) -> dict:
-    folder = "configs/controllers/tuned/bench" if promoted else f"benchmarks/results/tuning/bench_{budget}"
-    return {"setting": "bench", "controller": controller, "n_trials": trials,
+def _study(controller: str, j_held: float, trials: int, group: tuple | None, promoted: bool,
+           seed: int = 0) -> dict:
+    folder = "configs/controllers/tuned/bench" if promoted else "benchmarks/results/tuning/bench_x"
+    return {"setting": "bench", "controller": controller, "n_trials": trials, "seed": seed,
             "sampler": {"name": "TPESampler"}, "best_params": {"k": 1.0}, "best_slot": 7,
             "rescore": [{"slot": 7, "failed_plants": []}],
             "edge_hits": [], "best_train_value": j_held, "best_value": j_held, "winner_is_default": False,
             "default": {"train_value": 20.0, "rescore_value": 20.0, "failed_plants": []},
             "objective": {"settings": {"w": 1}}, "box": {"params": {"k": {"low": 1.0, "high": 2.0}}},
-            "wall_time_s": 60.0, "heldout_seeds": [1, 2], "_promoted": promoted, "_budget": budget,
+            "wall_time_s": 60.0, "heldout_seeds": [1, 2], "_promoted": promoted, "_group": group,
             "_path": f"{folder}/{controller}.study.json"}
 
 
-def test_a_larger_equal_budget_gets_its_own_ranking_and_says_whether_the_order_moved():
+def test_repeated_studies_get_their_own_ranking_and_say_whether_the_order_moved():
+    """Studies resumed to a larger budget, or rerun with another sampler seed, all three alike."""
     claims = _claims_module()
     promoted = [_study("pi", 10.0, 200, None, True), _study("qlf_dob", 15.0, 200, None, True),
                 _study("blf_dsc", 2.0, 200, None, True)]
-    moved = [_study("pi", 10.0, 400, 400, False), _study("qlf_dob", 5.0, 400, 400, False),
-             _study("blf_dsc", 1.9, 400, 400, False)]
+    b400 = ("budget", 400)
+    moved = [_study("pi", 10.0, 400, b400, False), _study("qlf_dob", 5.0, 400, b400, False),
+             _study("blf_dsc", 1.9, 400, b400, False)]
     text = claims.tuning(promoted + moved)
     assert "* **bench** (200 trials each): lowest held-out J BLF-DSC 2.00; PI 10.0" in text
-    assert "resumed to 400 trials each" in text and "QLF-DOB 15.0 -> 5.00" in text
-    assert "a different order than at 200: BLF-DSC < PI < QLF-DOB there, BLF-DSC < QLF-DOB < PI here" in text
-    same = [_study("pi", 9.0, 400, 400, False), _study("qlf_dob", 14.0, 400, 400, False),
-            _study("blf_dsc", 1.9, 400, 400, False)]
-    assert "; the same order." in claims.tuning(promoted + same)
-    # an unfinished resume is an error, not a ranking at the folder's budget
-    short = [_study("pi", 9.0, 400, 400, False), _study("qlf_dob", 14.0, 310, 400, False)]
-    with pytest.raises(ValueError, match="fewer"):
+    assert "resumed to 400 trials each" in text
+    assert "from 200 to 400 trials: PI 10.0 -> 10.0, QLF-DOB 15.0 -> 5.00" in text
+    assert ("a different order than at 200 trials: BLF-DSC < PI < QLF-DOB there, "
+            "BLF-DSC < QLF-DOB < PI here") in text
+    s1 = ("seed", 1)
+    same = [_study(c, j, 200, s1, False, seed=1)
+            for c, j in (("pi", 9.0), ("qlf_dob", 14.0), ("blf_dsc", 1.9))]
+    text = claims.tuning(promoted + same)
+    assert "sampler seed 1, 200 trials each" in text and "with sampler seed 0 -> 1: PI 10.0 -> 9.00" in text
+    assert "; the same order." in text
+    # an unfinished resume, or a rerun with another budget, is an error, not a ranking
+    short = [_study("pi", 9.0, 400, b400, False), _study("qlf_dob", 14.0, 310, b400, False)]
+    with pytest.raises(ValueError, match="should hold studies of 400 trials"):
         claims.tuning(promoted + short)
+    with pytest.raises(ValueError, match="with sampler seed 1"):
+        claims.tuning(promoted + [_study("pi", 9.0, 200, s1, False, seed=1),
+                                  _study("qlf_dob", 9.0, 200, s1, False)])

@@ -1,0 +1,14 @@
+# qlf_dob tuned by `ehagym tune` (setting bench, 400 trials, seed 0); study in qlf_dob.study.json
+controller: qlf_dob
+k1: 292.65041816921064
+k2: 7.603187904320123
+k3: 184.24898774453837
+k4: 32.58777406345071
+W1: 0.15589799212377312
+W3: 277338463.799274
+W4: 7623543.220818869
+K_d: 0.14847864003851854
+m_model: null
+per_actuator:
+- m_model: 256.69635487546986
+- m_model: 50.24690512539568
