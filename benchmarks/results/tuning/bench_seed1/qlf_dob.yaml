@@ -1,0 +1,14 @@
+# qlf_dob tuned by `ehagym tune` (setting bench, 200 trials, seed 1); study in qlf_dob.study.json
+controller: qlf_dob
+k1: 71.90668557865713
+k2: 105.31389310123572
+k3: 195.76217667827467
+k4: 59.60230057049005
+W1: 666.5695679807877
+W3: 43195690298.55019
+W4: 295448.0839082347
+K_d: 119.39602979997528
+m_model: null
+per_actuator:
+- m_model: 256.69635487546986
+- m_model: 50.24690512539568
