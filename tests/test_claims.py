@@ -148,3 +148,15 @@ def test_repeated_studies_get_their_own_ranking_and_say_whether_the_order_moved(
     with pytest.raises(ValueError, match="with sampler seed 1"):
         claims.tuning(promoted + [_study("pi", 9.0, 200, s1, False, seed=1),
                                   _study("qlf_dob", 9.0, 200, s1, False)])
+
+
+def test_the_bench_order_sentence_holds_in_every_committed_repeat():
+    """docs/evaluation.md says the bench order holds across the equal-effort repeats: check it on the data."""
+    text = (ROOT / "docs" / "evaluation.md").read_text(encoding="utf-8")
+    assert "`bench` order holds" in text
+    studies = [r for r in _claims_module().tuning_studies() if r["setting"] == "bench"]
+    groups = {None if r["_promoted"] else r["_group"] for r in studies if r["_promoted"] or r["_group"]}
+    assert {("budget", 400), ("seed", 1)} <= groups
+    orders = {g: [r["controller"] for r in sorted(studies, key=lambda r: r["best_value"])
+                  if (r["_promoted"] if g is None else r["_group"] == g)] for g in groups}
+    assert all(o == ["blf_dsc", "pi", "qlf_dob"] for o in orders.values()), orders
