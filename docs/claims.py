@@ -690,6 +690,12 @@ def _bench_row(rows: list[dict[str, Any]], **match: Any) -> dict[str, Any]:
     return next(r for r in rows if all(r.get(k) == v for k, v in match.items()))
 
 
+def _peer_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The single-env row of the speed peer (the one single row that is not an ehagym env)."""
+    return next(r for r in rows if r["group"] == "single"
+                and r["env"] not in ("ehagym/HydraulicArm-v0", "ehagym/EHA-v0"))
+
+
 def speed(d: dict[str, Any], runs: list[dict[str, Any]] | None = None) -> str:
     """The speed table of one ``ehagym bench`` run, its targets and its start-up and controller rows.
 
@@ -697,7 +703,7 @@ def speed(d: dict[str, Any], runs: list[dict[str, Any]] | None = None) -> str:
     """
     rows = d["rows"]
     arm, eha = "ehagym/HydraulicArm-v0", "ehagym/EHA-v0"
-    peer = next(r for r in rows if r["group"] == "single" and r["env"] not in (arm, eha))
+    peer = _peer_row(rows)
     single = _bench_row(rows, group="single", env=arm)
     single_eha = _bench_row(rows, group="single", env=eha)
     p = peer["steps_per_s"]
@@ -763,11 +769,9 @@ def bench_runs(runs: list[dict[str, Any]]) -> str:
         days.setdefault(r["meta"]["date"].split()[0], []).append(r)
     out = []
     for day, group in days.items():
-        peer = [next(r["steps_per_s"] for r in g["rows"] if r["group"] == "single"
-                     and r["env"] not in ("ehagym/HydraulicArm-v0", "ehagym/EHA-v0")) for g in group]
-        track = [next(r["steps_per_s"] for r in g["rows"] if r["group"] == "vector"
-                      and r["env"] == "ehagym/HydraulicArm-v0" and r["n_envs"] == 256
-                      and r["actions"] == "tracking" and r["threads"] == 2) for g in group]
+        peer = [_peer_row(g["rows"])["steps_per_s"] for g in group]
+        track = [_bench_row(g["rows"], group="vector", env="ehagym/HydraulicArm-v0", n_envs=256,
+                            actions="tracking", threads=2)["steps_per_s"] for g in group]
         parts = []
         for key, label in names.items():
             vals = [g["done_when"][key] for g in group if key in g["done_when"]]
