@@ -153,10 +153,14 @@ class MultiActuatorController:
         self._acts = acts
         self.n_actuators = len(acts)
         self._kernel = cls.kernel
-        self._P = np.ascontiguousarray(np.stack([np.asarray(a.constants(), dtype=np.float64) for a in acts]))
-        self._S0 = np.ascontiguousarray(np.stack([np.asarray(a.initial_state(), dtype=np.float64)
-                                                  for a in acts]))
-        self._S = self._S0[None].copy()
+        # the law's constants and initial state of one env (n_actuators rows), and their per-env
+        # copies (the kernel's P and S0, one block per env, grown with the batch)
+        self._P1 = np.ascontiguousarray(np.stack([np.asarray(a.constants(), dtype=np.float64) for a in acts]))
+        self._S01 = np.ascontiguousarray(np.stack([np.asarray(a.initial_state(), dtype=np.float64)
+                                                   for a in acts]))
+        self._P = self._P1[None].copy()
+        self._S0 = self._S01[None].copy()
+        self._S = self._S0.copy()
         self.signals = cls.signals
         nsig = len(cls.signals)
         self._units_f = np.array([[a._units().get(k, 1.0) for k in cls.signals] for a in acts],
@@ -168,6 +172,38 @@ class MultiActuatorController:
         self._sig1 = np.empty((1, self.n_actuators, nsig), dtype=np.float64)
         self._env0 = np.zeros(1, dtype=np.int64)
         self._nostart = np.zeros(1, dtype=np.bool_)
+
+    @classmethod
+    def concat(cls, controllers: Sequence[MultiActuatorController],
+               counts: Sequence[int]) -> MultiActuatorController:
+        """One controller driving ``counts[0]`` envs of ``controllers[0]``, then ``counts[1]`` of the next...
+
+        The laws must share one compiled kernel and actuator count; each env keeps its own
+        controller's constants and initial state (the kernel's per-env ``P`` and ``S0``), so one
+        kernel call advances envs of different gains (e.g. the trials of a tuning batch) and every
+        env gets the numbers its own controller gives it. Logging is off (the batched episode loop
+        records the signals of every env itself, :meth:`act_rows`).
+        """
+        ctrls = list(controllers)
+        if not ctrls or len(ctrls) != len(counts) or any(int(c) < 1 for c in counts):
+            raise ValueError("concat needs one positive env count per controller")
+        first = ctrls[0]
+        for c in ctrls[1:]:
+            if (c._kernel is not first._kernel or c._P1.shape != first._P1.shape
+                    or c._S01.shape != first._S01.shape or c.signals != first.signals):
+                raise ValueError("controllers concatenated into one batch must share their compiled law")
+        out = copy.copy(first)
+        reps = [int(n) for n in counts]
+        out._P = np.ascontiguousarray(np.concatenate([np.broadcast_to(c._P1, (n,) + c._P1.shape)
+                                                      for c, n in zip(ctrls, reps, strict=True)]))
+        out._S0 = np.ascontiguousarray(np.concatenate([np.broadcast_to(c._S01, (n,) + c._S01.shape)
+                                                       for c, n in zip(ctrls, reps, strict=True)]))
+        out._S = out._S0.copy()
+        out._P1, out._S01 = out._P[0].copy(), out._S0[0].copy()
+        out._fixed = True
+        out._log = False
+        out._rows = []
+        return out
 
     @property
     def actuators(self) -> list[ActuatorController]:
@@ -182,8 +218,14 @@ class MultiActuatorController:
     def _grow(self, n: int) -> None:
         have = self._S.shape[0]
         if n > have:
-            self._S = np.ascontiguousarray(
-                np.concatenate([self._S, np.broadcast_to(self._S0, (n - have,) + self._S0.shape)]))
+            if getattr(self, "_fixed", False):
+                raise ValueError(f"this batch controller drives {have} envs; got env index {n - 1}")
+            extra = (n - have,)
+            self._P = np.ascontiguousarray(
+                np.concatenate([self._P, np.broadcast_to(self._P1, extra + self._P1.shape)]))
+            self._S0 = np.ascontiguousarray(
+                np.concatenate([self._S0, np.broadcast_to(self._S01, extra + self._S01.shape)]))
+            self._S = np.ascontiguousarray(np.concatenate([self._S, self._S0[have:]]))
 
     def _run(self, obs: NDArray, envs: NDArray[np.int64], starts: NDArray[np.bool_],
              out: NDArray[np.float32], sig: NDArray[np.float64]) -> None:
@@ -195,6 +237,25 @@ class MultiActuatorController:
                 if starts[r]:
                     self._rows = []
                 self._rows.append(sig[r].copy())
+
+    def act_rows(self, obs: NDArray, envs: NDArray[np.int64], starts: NDArray[np.bool_],
+                 out: NDArray[np.float32], sig: NDArray[np.float64]) -> None:
+        """One kernel call for the rows ``envs``: actions into ``out`` ``(k, n_act)``, signals into ``sig``.
+
+        The batched episode loop's call: ``obs`` ``(k, width)`` float32 C-contiguous, ``envs``
+        int64 and ``starts`` bool ``(k,)``, no checks and no log (the loop records ``sig`` itself).
+        """
+        self._kernel(obs, envs, starts, self._P, self._S, self._S0, out, sig)
+
+    @property
+    def kernel(self) -> Any:
+        """The compiled law (controllers of one kernel can share a batch, :meth:`concat`)."""
+        return self._kernel
+
+    @property
+    def signal_units(self) -> NDArray[np.float64]:
+        """Factors from the kernel's signals to SI, ``(n_actuators, n_signals)`` (as :meth:`log` applies)."""
+        return self._units_f
 
     def predict(
         self,

@@ -425,16 +425,16 @@ def _blf_law(m, p, s, sg):  # noqa: ANN001, ANN201
 @njit
 def blf_dsc_kernel(obs, envs, starts, P, S, S0, out, sig):  # noqa: ANN001, ANN201 - kernel signature
     """The BLF-DSC law over a batch (signature in :mod:`agents.kernels`)."""
-    na = P.shape[0]
+    na = P.shape[1]
     m = np.empty(NF)
     for r in range(envs.shape[0]):
         i = envs[r]
         if starts[r]:
-            S[i, :, :] = S0
+            S[i, :, :] = S0[i]
         for j in range(na):
             for k in range(NF):
                 m[k] = np.float64(obs[r, j * NF + k]) * SCALE[k]
-            u = _blf_law(m, P[j], S[i, j], sig[r, j]) / P[j, C_UMAX]
+            u = _blf_law(m, P[i, j], S[i, j], sig[r, j]) / P[i, j, C_UMAX]
             out[r, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
 
 

@@ -7,11 +7,12 @@ Every law of :mod:`agents` is one ``numba`` kernel over per-env state arrays, ca
 
 * ``obs`` ``(k, n_actuators * N_FIELDS)`` float32: observations in the layout's scaling
   (:mod:`ehagym.envs.layout`), one row per env of ``envs`` ``(k,)`` int64;
-* ``starts`` ``(k,)`` bool: reset that env's state (``S[env] = S0``) before its step;
-* ``P`` ``(n_actuators, n_p)`` float64: the per-actuator constants of the law (built once from the
-  config and the nominal parameters);
+* ``starts`` ``(k,)`` bool: reset that env's state (``S[env] = S0[env]``) before its step;
+* ``P`` ``(n_envs, n_actuators, n_p)`` float64: the per-env, per-actuator constants of the law
+  (built once from the config and the nominal parameters; envs with different gains, e.g. the
+  trials of a tuning batch, share one call);
 * ``S`` ``(n_envs, n_actuators, n_s)`` float64: the per-env, per-actuator law state, advanced in
-  place; ``S0`` ``(n_actuators, n_s)``: its initial value;
+  place; ``S0`` ``(n_envs, n_actuators, n_s)``: its initial value per env;
 * ``out`` ``(k, n_actuators)`` float32: ``u / u_max`` clipped to ``[-1, 1]``;
 * ``sig`` ``(k, n_actuators, n_signals)`` float64: the law's internal signals of the step.
 

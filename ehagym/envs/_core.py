@@ -220,6 +220,7 @@ class BatchSim:
         self.x = np.zeros((n, model.n_state))
         self.k = np.zeros(n, dtype=np.int64)
         self.a_prev = np.zeros((n, na))
+        self._a_rows = np.zeros((n, na))  # step_rows' actions, scattered to their envs' rows
         self.episodes: list[Episode | None] = [None] * n
         self.v = np.ones((n, na))  # true area ratio per env/actuator
         self.half_stroke = np.ones((n, na))
@@ -532,6 +533,30 @@ class BatchSim:
         if single:
             return obs[0], self._info(envs, x, ref, load, n_clip, vals, single=True)
         return obs, self._info(envs, x, ref, load, n_clip, vals)
+
+    def step_rows(self, actions: Array, envs: NDArray[np.int64]) -> tuple[Array, Array, Array, Array]:
+        """Advance only the envs ``envs`` by one control period; the others are not integrated.
+
+        ``actions`` ``(len(envs), n_act)`` float64 C-contiguous, one row per env of ``envs`` (distinct,
+        int64). Every env of ``envs`` gets the numbers :meth:`step` gives it (the kernel treats each
+        env on its own). Returns the step kernel's output arrays for those rows, without building an
+        info dict: ``obs (n, n_obs) float32``, ``vals (N_VALS, n, n_act)`` (rows
+        :data:`ehagym.envs._kernels.VALS`), ``flags (N_FLAGS, n)`` bool and the observed
+        ``reference (n, 5, n_act)``.
+        """
+        if self._dirty:
+            self._sync_params()
+        if len(envs) == self.N:
+            a_full = actions
+        else:
+            a_full = self._a_rows  # the kernel reads the action of env e at row e
+            a_full[envs] = actions
+        obs, x, ref, _load, _n_clip, vals, flags, _rew = self._run(kern.STEP, envs, a_full, self._no_skip)
+        if len(envs) == self.N:
+            self.x = x
+        else:
+            self.x[envs] = x
+        return obs, vals, flags, ref
 
     def step(
         self, actions: Array, skip: NDArray[np.bool_] | None = None, single: bool = False

@@ -209,6 +209,47 @@ class HydraulicVectorEnv(EnvAttributes, VectorEnv):
         self._last_info = info
         return obs.copy(), reward, terminated, truncated, info
 
+    def step_arrays(
+        self, actions: NDArray[np.float64], envs: NDArray[np.int64]
+    ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
+        """Step only the sub-envs ``envs``, returning the step kernel's arrays (the batched harness's call).
+
+        The other sub-envs are not integrated (an evaluation's finished episodes cost no physics
+        while the others go on) and nothing autoresets: a sub-env that ended stays as it ended
+        until :meth:`reset` (``options["reset_mask"]``), and :meth:`step` resets it on its next
+        call as usual. Each stepped sub-env gets the numbers :meth:`step` gives it, bit for bit.
+
+        Parameters
+        ----------
+        actions : ndarray
+            ``(len(envs), n_actuators)`` float64 normalized actions, finite (clipped to [-1, 1]).
+        envs : ndarray of int64
+            Distinct sub-env indices, one per row of ``actions``.
+
+        Returns
+        -------
+        obs : ndarray
+            ``(len(envs), n_obs)`` float32 observations.
+        vals : ndarray
+            ``(N_VALS, len(envs), n_actuators)`` float64: the true outputs, measured signals,
+            constraint values and applied voltage, rows :data:`ehagym.envs._kernels.VALS` (SI).
+        flags : ndarray
+            ``(N_FLAGS, len(envs))`` bool, rows :data:`ehagym.envs._kernels.FLAGS` (``terminated``
+            row 3 and ``truncated`` row 4).
+        reference : ndarray
+            ``(len(envs), 5, n_actuators)``: the reference and its four derivatives after the step.
+        """
+        if self._rngs is None:
+            raise RuntimeError("call reset() before step_arrays()")
+        envs = np.ascontiguousarray(envs, dtype=np.int64)
+        a = np.ascontiguousarray(actions, dtype=np.float64)
+        if a.shape != (len(envs), self.single_action_space.shape[0]):
+            raise ValueError(f"actions of shape {a.shape} do not match {len(envs)} env(s) x "
+                             f"{self.single_action_space.shape[0]} actuator(s)")
+        obs, vals, flags, ref = self._sim.step_rows(a, envs)
+        self._prev_done[envs] = flags[3] | flags[4]
+        return obs, vals, flags, ref
+
     def render(self) -> tuple[NDArray[np.uint8], ...] | None:
         """One ``rgb_array`` frame per sub-env."""
         if self.render_mode is None:

@@ -1,18 +1,36 @@
-"""The episode loop: one controller on one seed's episode, and its metrics.
+"""The episode loop, batched: N episodes as one vector env, one ``predict`` per control step.
 
-:func:`run_episode` rolls a controller out against an env made and checked by
-:func:`ehagym.spec.make_env` (like SB3's ``evaluate_policy``): :func:`ehagym.evaluation.runner.evaluate`,
-``ehagym reproduce`` and the tuning studies (:mod:`ehagym.evaluation.tune`) run every episode
-through it and compute their indices with :mod:`ehagym.evaluation.metrics`. Its unit of work is a picklable
-:class:`EpisodeTask`, so it runs the same in this process, in a worker process or on Ray.
+:func:`run_batch` rolls out a batch of :class:`EpisodeTask` (any mix of plants, seeds and
+controllers of one scenario) as one vector env of the task's env (``gymnasium.make_vec``, the
+env's ``vector_entry_point``): every episode is drawn with ``reset(seed=task.seed)`` of its own
+env settings and replayed in the vector env from its record (``reset(options={"episode": ...})``,
+the replay of :func:`ehagym.spec.make_env`'s env, bit for bit), every control step is one
+``predict`` call per compiled law for all its envs (the laws' constants and initial state per env,
+:meth:`agents.base.MultiActuatorController.concat`, so trials of different gains share a call)
+and one call of the step kernel for the envs still running
+(:meth:`ehagym.envs.vector.HydraulicVectorEnv.step_arrays`: an episode that ended costs no physics
+while the others go on). A controller without a compiled batch law (a third party's Python law, a
+``residual:`` policy) runs one instance per episode in the same loop. The signals the metrics,
+the failure analysis and the recording need (:data:`PLANES`, 12 doubles per env, actuator and step)
+are written into preallocated arrays and reduced by :mod:`ehagym.evaluation.metrics` and
+:mod:`ehagym.evaluation.failures` exactly as for one episode, so the number of episodes per batch
+changes no number. :func:`run_episode` is a batch of one.
+
+:func:`ehagym.evaluation.runner.evaluate`, ``ehagym reproduce`` and the tuning studies
+(:mod:`ehagym.evaluation.tune`) group their tasks with :func:`make_batches` and run the batches on
+one persistent pool (:mod:`ehagym.evaluation.executors`). A batch is a picklable list of tasks, so
+it runs the same in this process, in a worker process or on Ray.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import json
 import math
 import time
 import traceback
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -31,15 +49,28 @@ from ehagym.evaluation.metrics import (
 from ehagym.spec import _import_envs, available_envs, make_env
 
 __all__ = [
+    "MAX_BATCH_BYTES",
+    "PLANES",
     "EpisodeOutcome",
     "EpisodeResult",
     "EpisodeTask",
     "available_envs",
+    "batch_key",
+    "make_batches",
     "make_env",
+    "run_batch",
     "run_controller",
     "run_episode",
 ]
 
+#: The signals recorded per env, actuator and step, in the order of the recording buffer:
+#: ``z1 .. end_stop`` are the step kernel's rows ``V_Z1 .. V_STOP`` (contiguous), then the true
+#: position, error and load pressure, and the reference ``y_d`` [SI].
+PLANES = ("z1", "x3bar_upper", "x3bar_lower", "u", "p_a", "p_b", "cavitation", "end_stop", "y", "e",
+          "x3bar", "y_d")
+#: Memory cap of one batch's recording buffers [bytes]: the batch size is at most
+#: ``MAX_BATCH_BYTES / (8 len(PLANES) n_actuators n_steps)`` episodes.
+MAX_BATCH_BYTES = 256 * 2**20
 
 @dataclass(frozen=True)
 class EpisodeResult:
@@ -169,21 +200,6 @@ def _actuator_v(env: Any, n_act: int) -> np.ndarray:
     return np.array([float(p.A_b / p.A_a) for p in params][:n_act])
 
 
-def _collect(infos: list[Mapping[str, Any]], key: str, sub: str | None = None) -> np.ndarray | None:
-    """Stack ``info[key]`` (or ``info[key][sub]``) over steps; ``None`` if absent."""
-    rows = []
-    for info in infos:
-        v = info.get(key)
-        if sub is not None:
-            v = None if v is None else v.get(sub)
-        if v is None:
-            return None
-        rows.append(np.asarray(v, dtype=float).reshape(-1))
-    if not rows:
-        return None
-    return np.stack(rows)
-
-
 def _log_arrays(log: Any) -> dict[str, Any]:
     """Convert a controller log to numpy arrays where possible."""
     if not isinstance(log, Mapping):
@@ -197,48 +213,638 @@ def _log_arrays(log: Any) -> dict[str, Any]:
     return out
 
 
-def _failure_context(
-    uw: Any, episode: Any, info0: Mapping[str, Any], n_act: int, dt: float
-) -> dict[str, Any]:
-    """What the failure analysis compares against: ``u_max``, the true ``p_s``, ``p_r`` (None: unknown)."""
-    params = list(getattr(uw, "nominal_actuator_params", ()) or ())[:n_act]
-    u_max = np.array([float(getattr(p, "u_max", np.inf)) for p in params]) if params else None
-    p_r = None
-    if params and all(hasattr(p, "p_r") for p in params):
-        p_r = np.array([float(p.p_r) for p in params])
-    plant = episode.get("plant") if isinstance(episode, Mapping) else None
-    p_s = plant.get("p_s") if isinstance(plant, Mapping) else None
-    fm = info0.get("feasibility_margin")
-    try:
-        fm = None if fm is None else float(np.min(np.asarray(fm, dtype=float)))
-    except (TypeError, ValueError):
-        fm = None
-    return {"dt": dt, "u_max": u_max, "p_s": None if p_s is None else float(p_s), "p_r": p_r, "fm": fm}
+def _counts(ctrl: Any) -> dict[str, int]:
+    """The controller's own event counts (``ctrl.counts()``), if it keeps any."""
+    fn = getattr(ctrl, "counts", None)
+    return {str(k): int(v) for k, v in fn().items()} if callable(fn) else {}
 
 
-def _analyze(infos: Sequence[Mapping[str, Any]], ctx: Mapping[str, Any], reason: str) -> FailureAnalysis:
-    """:func:`ehagym.evaluation.failures.analyze_failure` on the recorded infos of an episode."""
-    tr = FailureTrace(
-        dt=float(ctx["dt"]),
-        u=_collect(infos, "u"),
-        x3bar_upper=_collect(infos, "constraints", "x3bar_upper"),
-        x3bar_lower=_collect(infos, "constraints", "x3bar_lower"),
-        p_a=_collect(infos, "p_a"),
-        p_b=_collect(infos, "p_b"),
-        cavitation=_collect(infos, "constraints", "cavitation"),
-        end_stop=_collect(infos, "constraints", "end_stop"),
-    )
+# ---- batches ------------------------------------------------------------------------------------
+
+#: Env settings that only decide how an episode is drawn: episodes of settings that differ only in
+#: these replay in one vector env (their records carry the drawn plant, load and reference).
+DRAW_KEYS = ("randomize", "randomization")
+
+
+def _canonical(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, default=repr)
+
+
+def batch_key(task: EpisodeTask) -> str:
+    """The scenario of a task: tasks with the same key can share one vector env.
+
+    The env id and every env setting except :data:`DRAW_KEYS` (which plant is drawn travels in
+    the episode record).
+    """
+    kw = {k: v for k, v in task.env_kwargs.items() if k not in DRAW_KEYS}
+    return _canonical([task.env_id, kw])
+
+
+def _n_steps_hint(task: EpisodeTask) -> int:
+    """Control steps the task's episode runs at most, as far as its env says (buffers grow past it)."""
+    env = _Cache.env(task.env_id, task.env_kwargs)
+    limit = getattr(env.unwrapped, "max_steps", None)
+    spec = getattr(env, "spec", None)
+    if spec is not None and spec.max_episode_steps is not None:
+        limit = spec.max_episode_steps if limit is None else min(int(limit), int(spec.max_episode_steps))
+    if limit is None:
+        limit = 1024
+    return max(1, min(int(limit), int(task.max_steps)))
+
+
+def make_batches(tasks: Sequence[EpisodeTask], n_workers: int = 1,
+                 max_envs: int | None = None) -> list[list[EpisodeTask]]:
+    """Group ``tasks`` into batches of one scenario each (:func:`batch_key`), as evenly as the workers need.
+
+    Tasks of one scenario are ordered by seed (so the controllers of a seed share its drawn
+    episode in one batch) and cut into ``max(n_workers, ceil(n / cap))`` batches of nearly equal
+    size, ``cap`` the smaller of ``max_envs`` and the memory cap :data:`MAX_BATCH_BYTES`. Which
+    batch an episode runs in changes none of its numbers.
+
+    Raises
+    ------
+    ValueError
+        If ``n_workers`` or ``max_envs`` is below 1.
+    """
+    if n_workers < 1:
+        raise ValueError(f"n_workers must be >= 1, got {n_workers}")
+    if max_envs is not None and max_envs < 1:
+        raise ValueError(f"max_envs must be >= 1, got {max_envs}")
+    _import_envs()
+    groups: dict[str, list[EpisodeTask]] = {}
+    for t in tasks:
+        groups.setdefault(batch_key(t), []).append(t)
+    out: list[list[EpisodeTask]] = []
+    n_groups = len(groups)
+    for group in groups.values():
+        group = sorted(group, key=lambda t: t.seed)
+        env = _Cache.env(group[0].env_id, group[0].env_kwargs)
+        n_act = int(getattr(env.unwrapped, "n_actuators", 1))
+        steps = max(_n_steps_hint(t) for t in group)
+        cap = max(1, MAX_BATCH_BYTES // (8 * len(PLANES) * n_act * steps))
+        if max_envs is not None:
+            cap = min(cap, max_envs)
+        want = max(1, -(-n_workers // n_groups))  # batches this scenario should give the workers
+        n_b = max(min(want, len(group)), -(-len(group) // cap))
+        size = -(-len(group) // n_b)
+        out += [group[i:i + size] for i in range(0, len(group), size)]
+    return out
+
+
+class _Cache:
+    """What a process keeps between batches: single envs, vector envs and drawn episode records.
+
+    A single env per env setting (to draw records and build controllers), a vector env per
+    scenario and batch size (reset from records at every batch, so nothing of the last batch
+    carries over), and the record of every (setting, seed) drawn (a tuning study replays its
+    plants at every trial).
+    """
+
+    _envs: OrderedDict[str, Any] = OrderedDict()
+    _venvs: OrderedDict[tuple[str, int], Any] = OrderedDict()
+    _records: OrderedDict[tuple[str, int], dict[str, Any]] = OrderedDict()
+    MAX_ENVS, MAX_VENVS, MAX_RECORDS = 32, 4, 20_000
+
+    @classmethod
+    def _put(cls, d: OrderedDict[Any, Any], key: Any, value: Any, cap: int) -> Any:
+        d[key] = value
+        while len(d) > cap:
+            _, old = d.popitem(last=False)
+            close = getattr(old, "close", None)
+            if callable(close) and not isinstance(old, dict):
+                close()
+        return value
+
+    @classmethod
+    def env(cls, env_id: str, env_kwargs: Mapping[str, Any]) -> Any:
+        key = _canonical([env_id, dict(env_kwargs)])
+        if key in cls._envs:
+            cls._envs.move_to_end(key)
+            return cls._envs[key]
+        return cls._put(cls._envs, key, make_env(env_id, env_kwargs), cls.MAX_ENVS)
+
+    @classmethod
+    def vector_env(cls, task: EpisodeTask, n: int) -> Any:
+        import gymnasium as gym
+
+        key = (batch_key(task), n)
+        if key in cls._venvs:
+            cls._venvs.move_to_end(key)
+            return cls._venvs[key]
+        env = cls.env(task.env_id, task.env_kwargs)
+        spec = env.spec
+        venv = gym.make_vec(spec.id, num_envs=n, vectorization_mode="vector_entry_point",
+                            max_episode_steps=spec.max_episode_steps, **dict(task.env_kwargs))
+        if not callable(getattr(venv, "step_arrays", None)):
+            raise TypeError(f"{task.env_id}: the batched episode loop needs ehagym's vector env "
+                            "(HydraulicVectorEnv.step_arrays)")
+        return cls._put(cls._venvs, key, venv, cls.MAX_VENVS)
+
+    @classmethod
+    def record(cls, task: EpisodeTask) -> dict[str, Any]:
+        """The episode record ``reset(seed=task.seed)`` draws in the task's own env settings."""
+        key = (_canonical([task.env_id, task.env_kwargs]), int(task.seed))
+        rec = cls._records.get(key)
+        if rec is None:
+            env = cls.env(task.env_id, task.env_kwargs)
+            _, info = env.reset(seed=int(task.seed))
+            rec = cls._put(cls._records, key, copy.deepcopy(info["episode"]), cls.MAX_RECORDS)
+        return copy.deepcopy(rec)
+
+    @classmethod
+    def clear(cls) -> None:
+        for d in (cls._envs, cls._venvs):
+            for v in d.values():
+                v.close()
+            d.clear()
+        cls._records.clear()
+
+
+# ---- the batched loop ---------------------------------------------------------------------------
+
+def _is_batch_law(ctrl: Any) -> bool:
+    """A compiled law that runs many envs in one call (:class:`agents.base.MultiActuatorController`)."""
+    return callable(getattr(ctrl, "act_rows", None)) and callable(getattr(type(ctrl), "concat", None))
+
+
+def _entry_key(entry: ControllerEntry) -> str:
+    spec = entry.spec if entry.kind == "spec" else f"object:{id(entry.spec)}"
+    return _canonical([entry.label, entry.kind, spec, entry.config])
+
+
+class _Episode:
+    """One env of a batch: its task, what it has recorded, and how it ended."""
+
+    def __init__(self, b: int, task: EpisodeTask, record: Mapping[str, Any]) -> None:
+        self.b, self.task = b, task
+        self.label, self.seed = task.entry.label, int(task.seed)
+        self.record = record
+        self.n = 0  # steps recorded
+        self.ctx: dict[str, Any] = {"dt": 0.0, "u_max": None, "p_s": None, "p_r": None, "fm": None}
+        self.terminated = False
+        self.term_reason: str | None = None
+        self.failed_reason: str | None = None
+        self.failed_steps = 0
+        self.ctrl: Any = None  # the controller of this episode alone (not a batch law)
+        self.state: Any = None
+        self.build_error: str | None = None
+
+
+class _Batch:
+    """The recording buffers of a batch and the reduction of one env's rows to its outcome.
+
+    ``buf (n_steps, len(PLANES), n_envs, n_act)``; a plane an env does not report (an env of
+    another package) is marked missing and reads as absent, as it would from its info dicts.
+    """
+
+    def __init__(self, n_steps: int, n_envs: int, n_act: int, dt: float, v: np.ndarray) -> None:
+        self.buf = np.empty((n_steps, len(PLANES), n_envs, n_act))
+        self.dt, self.v = dt, v
+        self.missing = np.zeros((n_envs, len(PLANES)), dtype=bool)
+        self.fm: Any = None  # feasibility margin rows of an env: (n_envs,) constant, or lists per step
+        self.sig: dict[int, np.ndarray] = {}  # recorded law signals (n_steps, n_act, n_sig) per env
+
+    def ensure(self, k: int) -> None:
+        """Room for step ``k`` (the buffers double when an episode runs longer than announced)."""
+        if k < self.buf.shape[0]:
+            return
+        grow = self.buf.shape[0]
+        self.buf = np.concatenate([self.buf, np.empty_like(self.buf[:grow])])
+        for b, arr in self.sig.items():
+            self.sig[b] = np.concatenate([arr, np.empty_like(arr[:grow])])
+
+    def series(self, ep: _Episode, name: str, n: int | None = None) -> np.ndarray | None:
+        n = ep.n if n is None else n
+        i = PLANES.index(name)
+        if n == 0 or self.missing[ep.b, i]:
+            return None
+        return np.ascontiguousarray(self.buf[:n, i, ep.b, :])
+
+    def failure_trace(self, ep: _Episode, n: int | None = None) -> FailureTrace:
+        s = self.series
+        return FailureTrace(dt=self.dt, u=s(ep, "u", n), x3bar_upper=s(ep, "x3bar_upper", n),
+                            x3bar_lower=s(ep, "x3bar_lower", n), p_a=s(ep, "p_a", n), p_b=s(ep, "p_b", n),
+                            cavitation=s(ep, "cavitation", n), end_stop=s(ep, "end_stop", n))
+
+    def fm_series(self, ep: _Episode) -> np.ndarray | None:
+        if ep.n == 0:
+            return None
+        if isinstance(self.fm, np.ndarray):
+            return np.full((ep.n, 1), self.fm[ep.b])
+        rows = self.fm[ep.b][:ep.n]
+        return None if any(r is None for r in rows) else np.stack(rows)
+
+    def trace(self, ep: _Episode) -> EpisodeTrace:
+        s = self.series
+        return EpisodeTrace(
+            dt=self.dt, e=s(ep, "e"), x3bar=s(ep, "x3bar"), u=s(ep, "u"), v=self.v, z1=s(ep, "z1"),
+            x3bar_upper=s(ep, "x3bar_upper"), x3bar_lower=s(ep, "x3bar_lower"),
+            feasibility_margin=self.fm_series(ep), y=s(ep, "y"), y_d=s(ep, "y_d"),
+            cavitation=s(ep, "cavitation"),
+        )
+
+
+class _VectorSim:
+    """The batch as one of ehagym's vector envs (the fast path: one step kernel call per step)."""
+
+    def __init__(self, tasks: Sequence[EpisodeTask], records: Sequence[Mapping[str, Any]]) -> None:
+        n = len(tasks)
+        self.venv = venv = _Cache.vector_env(tasks[0], n)
+        self.obs, info0 = venv.reset(options={"episode": [copy.deepcopy(r) for r in records]})
+        self.n_act = int(venv.n_actuators)
+        self.dt = float(venv.dt)
+        self.nominal = list(venv.nominal_actuator_params)[:self.n_act]
+        self.v = _actuator_v(venv, self.n_act)
+        self.act_shape = venv.single_action_space.shape
+        fm = np.asarray(info0["feasibility_margin"], dtype=float).reshape(n, -1)
+        self.fm0: list[float | None] = [float(np.min(r)) for r in fm]
+        self.n = n
+
+    def start(self, batch: _Batch) -> None:
+        batch.fm = np.array(self.fm0, dtype=float)
+
+    def step(self, actions: np.ndarray, idx: np.ndarray, batch: _Batch, k: int) -> tuple[Any, ...]:
+        """Step the envs ``idx``, their signals into row ``k``; ``(finite, term, trunc, reason)``."""
+        buf = batch.buf
+        if len(idx) == self.n:
+            o, vals, flags, ref = self.venv.step_arrays(actions.astype(np.float64), idx)
+            buf[k, 0:8] = vals[8:16]
+            buf[k, 8] = vals[0]
+            buf[k, 9:11] = vals[2:4]
+            buf[k, 11] = ref[:, 0]
+            self.obs = o
+        else:
+            o, vals, flags, ref = self.venv.step_arrays(actions[idx].astype(np.float64), idx)
+            buf[k, 0:8, idx] = vals[8:16].transpose(1, 0, 2)
+            buf[k, 8, idx] = vals[0]
+            buf[k, 9:11, idx] = vals[2:4].transpose(1, 0, 2)
+            buf[k, 11, idx] = ref[:, 0]
+            self.obs = self.obs.copy()
+            self.obs[idx] = o
+        finite = np.isfinite(o).all(axis=1) & np.isfinite(vals[2]).all(axis=1)
+
+        def reason(r: int) -> str:
+            return "non_finite" if flags[0, r] else "end_stop" if flags[1, r] else "cavitation"
+
+        return finite, flags[3], flags[4], reason
+
+
+#: Where each plane of the buffer is in an env's step info (``(key, sub-key)``).
+_INFO_PLACES = (("constraints", "z1"), ("constraints", "x3bar_upper"), ("constraints", "x3bar_lower"),
+                ("u", None), ("p_a", None), ("p_b", None), ("constraints", "cavitation"),
+                ("constraints", "end_stop"), ("y", None), ("e", None), ("x3bar", None), ("y_d", None))
+
+
+class _EnvsSim:
+    """The batch as single envs stepped one by one (an env of another package obeying the env contract).
+
+    Each episode gets its own env (``make_env``), drawn with ``reset(seed=...)`` and replayed from
+    its record; the signals are read from the step infos (a signal the env does not report is
+    absent, as in its info).
+    """
+
+    def __init__(self, tasks: Sequence[EpisodeTask]) -> None:
+        self.envs = []
+        self.obs_rows = []
+        self.records: list[Any] = []
+        fms: list[float | None] = []
+        for t in tasks:
+            env = make_env(t.env_id, t.env_kwargs)
+            _, info = env.reset(seed=int(t.seed))
+            rec = info["episode"]
+            self.records.append(rec)
+            o, info = env.reset(options={"episode": rec})
+            self.envs.append(env)
+            self.obs_rows.append(o)
+            fm = info.get("feasibility_margin")
+            try:
+                fms.append(None if fm is None else float(np.min(np.asarray(fm, dtype=float))))
+            except (TypeError, ValueError):
+                fms.append(None)
+        self.fm0 = fms
+        uw = self.envs[0].unwrapped
+        self.n_act = int(uw.n_actuators)
+        self.dt = float(uw.dt)
+        self.nominal = list(getattr(uw, "nominal_actuator_params", ()) or ())[:self.n_act]
+        self.v = _actuator_v(self.envs[0], self.n_act)
+        self.act_shape = self.envs[0].action_space.shape
+        self.dtype = self.envs[0].action_space.dtype
+        self.obs = np.stack([np.asarray(o) for o in self.obs_rows])
+        self.reasons: dict[int, str] = {}
+
+    def start(self, batch: _Batch) -> None:
+        batch.fm = [[] for _ in self.envs]
+
+    def step(self, actions: np.ndarray, idx: np.ndarray, batch: _Batch, k: int) -> tuple[Any, ...]:
+        finite = np.ones(len(idx), dtype=bool)
+        term = np.zeros(len(idx), dtype=bool)
+        trunc = np.zeros(len(idx), dtype=bool)
+        for r, b in enumerate(idx):
+            o, _, te, tr, info = self.envs[b].step(actions[b].astype(self.dtype))
+            self.obs[b] = o
+            for i, (key, sub) in enumerate(_INFO_PLACES):
+                val = info.get(key)
+                if sub is not None:
+                    val = None if val is None else val.get(sub)
+                if val is None:
+                    batch.missing[b, i] = True
+                else:
+                    batch.buf[k, i, b] = np.asarray(val, dtype=float).reshape(-1)
+            fm = info.get("feasibility_margin")
+            batch.fm[b].append(None if fm is None else np.asarray(fm, dtype=float).reshape(-1))
+            e = np.asarray(info["e"], dtype=float)
+            finite[r] = bool(np.all(np.isfinite(o)) and np.all(np.isfinite(e)))
+            term[r], tr_ = bool(te), bool(tr)
+            trunc[r] = tr_
+            if te:
+                self.reasons[int(b)] = str(info.get("termination_reason") or "terminated")
+        rows = list(idx)
+
+        def reason(r: int) -> str:
+            return self.reasons[int(rows[r])]
+
+        return finite, term, trunc, reason
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def _analysis(batch: _Batch, ep: _Episode, reason: str | None, term_reason: str | None,
+              n: int | None = None) -> FailureAnalysis:
+    ctx = ep.ctx
     u_max = ctx["u_max"] if ctx["u_max"] is not None else np.full(1, np.inf)
-    return analyze_failure(tr, reason, u_max=u_max, p_s=ctx["p_s"], p_r=ctx["p_r"])
+    return analyze_failure(batch.failure_trace(ep, n), failure_reason(reason, term_reason), u_max=u_max,
+                           p_s=ctx["p_s"], p_r=ctx["p_r"])
+
+
+def _failed(batch: _Batch, ep: _Episode, reason: str, n_steps: int, wall: float,
+            fm: float | None = None) -> EpisodeOutcome:
+    fm = fm if fm is not None else ep.ctx["fm"]
+    res = EpisodeResult(ep.label, ep.seed, "failed", reason, n_steps, False, fm, fm is None or fm >= 0.0,
+                        wall_time_s=wall, failure=_analysis(batch, ep, reason, None, n_steps))
+    return EpisodeOutcome(res)
+
+
+def _finish(batch: _Batch, ep: _Episode, log: dict[str, Any] | None, wall: float) -> EpisodeOutcome:
+    """Metrics of a finished (truncated or terminated) episode, and its outcome."""
+    task = ep.task
+    if ep.failed_reason is not None:
+        return _failed(batch, ep, ep.failed_reason, ep.failed_steps, wall)
+    trace = batch.trace(ep)
+    fm = episode_feasibility_margin(trace)
+    status: Literal["ok", "failed"] = "ok"
+    reason: str | None = None
+    if ep.terminated:
+        # a physical failure (end stop, cavitation): the metrics of the part that ran are kept
+        # for inspection but, like every failed episode, never aggregated
+        status = "failed"
+        reason = f"the plant terminated ({ep.term_reason}) at t = {ep.n * batch.dt:.3f} s"
+    try:
+        acts: tuple[ActuatorMetrics, ...] = tuple(actuator_metrics(trace, task.transient, task.t_end))
+    except ValueError as err:
+        acts = ()
+        status = "failed"
+        reason = (f"{reason}, before the metric window t >= {task.transient} s" if ep.terminated
+                  else f"no metrics: {err}")
+    bad = [f"{name}[{i}]" for i, a in enumerate(acts) for name in ("e_max", "x3bar_max")
+           if not math.isfinite(getattr(a, name))]
+    if bad:
+        return _failed(batch, ep, f"non-finite metrics {bad}", ep.n, wall, fm)
+    res = EpisodeResult(
+        ep.label, ep.seed, status, reason, ep.n, ep.terminated, fm, fm is None or fm >= 0.0, acts,
+        termination_reason=ep.term_reason, wall_time_s=wall,
+        failure=_analysis(batch, ep, reason, ep.term_reason) if status == "failed" else None,
+        controller_counts=_counts(ep.ctrl) if ep.ctrl is not None else {},
+    )
+    return EpisodeOutcome(res, trace if task.record else None, log if task.record else None)
+
+
+class _LawGroup:
+    """Envs of a batch driven by one compiled law: one kernel call per step for all of them."""
+
+    def __init__(self, law: Any, rows: np.ndarray, n_act: int) -> None:
+        self.law = law
+        self.rows = rows  # batch env of each law env
+        self.n_act = n_act
+        self.n_sig = len(law.signals)
+
+    def act(self, running: np.ndarray, obs: np.ndarray, start: bool,
+            actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance the law of the running envs; their actions into ``actions``; ``(rows, local, sig)``."""
+        keep = running[self.rows]
+        local = np.flatnonzero(keep).astype(np.int64) if not keep.all() else self._all
+        rows = self.rows[local]
+        k = len(local)
+        out = np.empty((k, self.n_act), dtype=np.float32)
+        sig = np.empty((k, self.n_act, self.n_sig))
+        starts = np.full(k, start, dtype=np.bool_)
+        self.law.act_rows(np.ascontiguousarray(obs[rows]), local, starts, out, sig)
+        actions[rows] = out
+        return rows, local, sig
+
+    @property
+    def _all(self) -> np.ndarray:
+        a = getattr(self, "_all_cache", None)
+        if a is None:
+            a = self._all_cache = np.arange(len(self.rows), dtype=np.int64)
+        return a
+
+
+def _is_vector_env(task: EpisodeTask) -> bool:
+    """Whether the task's env has ehagym's batched vector env (``step_arrays``)."""
+    env = _Cache.env(task.env_id, task.env_kwargs)
+    spec = getattr(env, "spec", None)
+    entry = getattr(spec, "vector_entry_point", None) if spec is not None else None
+    return isinstance(entry, str) and entry.startswith("ehagym.envs.vector:")
+
+
+def run_batch(tasks: Sequence[EpisodeTask]) -> list[EpisodeOutcome]:
+    """Run a batch of episodes of one scenario (:func:`batch_key`) and compute their metrics.
+
+    Each episode gives the numbers it gives alone: drawn with ``reset(seed=task.seed)`` in its own
+    env settings, replayed from its record, its controller built for its env (a compiled law
+    shares one kernel call with the other envs of its law, with its own constants and state). A
+    controller that raises or returns a non-finite action, or a plant signal that turns
+    non-finite, fails that episode (with the reason) and the others go on; errors in building the
+    env itself propagate (they would fail every episode).
+
+    Parameters
+    ----------
+    tasks : sequence of EpisodeTask
+        The batch (one scenario; at least one task).
+
+    Returns
+    -------
+    list of EpisodeOutcome
+        In the order of ``tasks``; the trace and the controller's log where ``task.record``.
+
+    Raises
+    ------
+    ValueError
+        If the tasks are not of one scenario.
+    """
+    t0 = time.perf_counter()
+    tasks = list(tasks)
+    if not tasks:
+        return []
+    _import_envs()
+    keys = {batch_key(t) for t in tasks}
+    if len(keys) != 1:
+        raise ValueError(f"a batch holds the episodes of one scenario; got {len(keys)} (use make_batches)")
+    fast = _is_vector_env(tasks[0])
+    eps = [_Episode(b, t, _Cache.record(t) if fast else None) for b, t in enumerate(tasks)]
+    sim: Any = _VectorSim(tasks, [ep.record for ep in eps]) if fast else _EnvsSim(tasks)
+    if not fast:
+        for ep, rec in zip(eps, sim.records, strict=True):
+            ep.record = rec
+    try:
+        return _rollout(sim, eps, t0)
+    finally:
+        if not fast:
+            sim.close()
+
+
+def _rollout(sim: Any, eps: Sequence[_Episode], t0: float) -> list[EpisodeOutcome]:
+    """Step every episode of ``sim`` to its end: one predict per law and step, one physics call per step."""
+    n = len(eps)
+    na, dt = sim.n_act, sim.dt
+    u_max = np.array([float(getattr(p, "u_max", np.inf)) for p in sim.nominal]) if sim.nominal else None
+    p_r = (np.array([float(p.p_r) for p in sim.nominal])
+           if sim.nominal and all(hasattr(p, "p_r") for p in sim.nominal) else None)
+    limits = np.array([int(ep.task.max_steps) for ep in eps], dtype=np.int64)
+    batch = _Batch(max(_n_steps_hint(ep.task) for ep in eps), n, na, dt, sim.v)
+    sim.start(batch)
+    for ep in eps:
+        plant = ep.record.get("plant") if isinstance(ep.record, Mapping) else None
+        p_s = plant.get("p_s") if isinstance(plant, Mapping) else None
+        ep.ctx.update(dt=dt, u_max=u_max, p_s=None if p_s is None else float(p_s), p_r=p_r, fm=sim.fm0[ep.b])
+    groups = _build_controllers(eps)
+    running = np.ones(n, dtype=bool)
+    for ep in eps:
+        if ep.build_error is not None:
+            ep.failed_reason, ep.failed_steps = ep.build_error, 0
+            running[ep.b] = False
+    singles = [ep for ep in eps if ep.ctrl is not None and running[ep.b]]
+    for g in groups:
+        for b in g.rows:
+            if eps[b].task.record:
+                batch.sig[int(b)] = np.empty((batch.buf.shape[0], na, g.n_sig))
+    act_shape = sim.act_shape
+    actions = np.zeros((n, na), dtype=np.float32)
+    idx = np.flatnonzero(running).astype(np.int64)
+    k = 0
+    while len(idx):
+        batch.ensure(k)
+        start = k == 0
+        obs = sim.obs
+        # ---- predict: one kernel call per compiled law, one call per episode of the others
+        for g in groups:
+            rows, _, sig = g.act(running, obs, start, actions)
+            if batch.sig:
+                for r, b in enumerate(rows):
+                    if int(b) in batch.sig:
+                        batch.sig[int(b)][k] = sig[r]
+        for ep in singles:
+            if not running[ep.b]:
+                continue
+            try:
+                a, ep.state = ep.ctrl.predict(obs[ep.b], state=ep.state,
+                                              episode_start=np.full((1,), start, dtype=bool),
+                                              deterministic=True)
+            except Exception as err:  # noqa: BLE001 - reported as the episode's failure
+                tb = traceback.format_exception_only(type(err), err)[-1].strip()
+                ep.failed_reason, ep.failed_steps = f"controller raised at step {k}: {tb}", k
+                running[ep.b] = False
+                continue
+            a = np.asarray(a, dtype=float).reshape(act_shape)
+            if not np.all(np.isfinite(a)):
+                ep.failed_reason = f"controller returned a non-finite action {a.tolist()} at step {k}"
+                ep.failed_steps = k
+                running[ep.b] = False
+                continue
+            actions[ep.b] = np.clip(a, -1.0, 1.0).astype(np.float32)
+        if groups:
+            bad = ~np.isfinite(actions[idx]).all(axis=1) & running[idx]
+            for b in idx[bad]:
+                ep = eps[b]
+                a = actions[b].astype(float).tolist()
+                ep.failed_reason = f"controller returned a non-finite action {a} at step {k}"
+                ep.failed_steps = k
+                running[b] = False
+        idx = np.flatnonzero(running).astype(np.int64)
+        if len(idx) == 0:
+            break
+        # ---- one physics step for the episodes still running
+        finite, term, trunc, reason = sim.step(actions, idx, batch, k)
+        ended = ~finite | term | trunc | (k + 1 >= limits[idx])
+        for r in np.flatnonzero(ended):
+            ep = eps[int(idx[r])]
+            ep.n = k + 1
+            running[ep.b] = False
+            if not finite[r]:
+                ep.failed_reason = f"non-finite plant signal at step {k} (the plant diverged)"
+                ep.failed_steps = k + 1
+            elif term[r]:
+                ep.terminated = True
+                ep.term_reason = reason(int(r))
+        if ended.any():
+            idx = np.flatnonzero(running).astype(np.int64)
+        k += 1
+    wall = (time.perf_counter() - t0) / n
+    return [_finish(batch, ep, _batch_log(batch, ep, groups) if ep.task.record else None, wall) for ep in eps]
+
+
+def _batch_log(batch: _Batch, ep: _Episode, groups: Sequence[_LawGroup]) -> dict[str, Any]:
+    """The controller's ``log()`` of one episode: its own (single controller) or the recorded law signals."""
+    if ep.ctrl is not None:
+        return _log_arrays(ep.ctrl.log()) if callable(getattr(ep.ctrl, "log", None)) else {}
+    for g in groups:
+        if ep.b in g.rows and ep.b in batch.sig:
+            arr = batch.sig[ep.b][:ep.n] * g.law.signal_units
+            return _log_arrays({name: arr[:, :, i] for i, name in enumerate(g.law.signals)})
+    return {}
+
+
+def _build_controllers(eps: Sequence[_Episode]) -> list[_LawGroup]:
+    """Build each episode's controller; compiled laws of one kernel become one :class:`_LawGroup`."""
+    built: dict[str, Any] = {}
+    laws: dict[Any, list[tuple[Any, _Episode]]] = {}
+    for ep in eps:
+        task = ep.task
+        key = _entry_key(task.entry) + _canonical(task.env_kwargs)
+        if key not in built:
+            try:
+                env = _Cache.env(task.env_id, task.env_kwargs)
+                built[key] = build_controller(task.entry, env)
+            except Exception as err:  # noqa: BLE001 - reported as the episode's failure
+                built[key] = err
+        ctrl = built[key]
+        if isinstance(ctrl, Exception):
+            ep.build_error = f"controller could not be built: {type(ctrl).__name__}: {ctrl}"
+            continue
+        if _is_batch_law(ctrl) and task.entry.kind == "spec":
+            laws.setdefault((type(ctrl), ctrl.kernel), []).append((ctrl, ep))
+        else:
+            mine = copy.deepcopy(ctrl)  # state of its own, like an episode alone
+            try:
+                if hasattr(mine, "reset"):  # SB3 models and bare predict objects keep no episode state
+                    mine.reset()
+            except Exception as err:  # noqa: BLE001 - reported as the episode's failure
+                ep.build_error = f"controller could not be built: {type(err).__name__}: {err}"
+                continue
+            ep.ctrl = mine
+    groups = []
+    for members in laws.values():
+        ctrls = [c for c, _ in members]
+        law = type(ctrls[0]).concat(ctrls, [1] * len(ctrls))
+        rows = np.array([ep.b for _, ep in members], dtype=np.int64)
+        groups.append(_LawGroup(law, rows, ctrls[0].n_actuators))
+    return groups
 
 
 def run_episode(task: EpisodeTask) -> EpisodeOutcome:
-    """Run one controller on one seed's episode and compute its metrics.
-
-    The episode is drawn with ``reset(seed=task.seed)`` and replayed with
-    ``reset(options={"episode": info["episode"]})``. Any exception raised by the controller, a
-    non-finite action, or a non-finite plant signal gives a ``failed`` result with the reason;
-    errors in building the env itself propagate (they would fail every episode).
+    """Run one controller on one seed's episode and compute its metrics: a batch of one (:func:`run_batch`).
 
     Parameters
     ----------
@@ -250,29 +856,7 @@ def run_episode(task: EpisodeTask) -> EpisodeOutcome:
     EpisodeOutcome
         The result, plus the trace and the controller's ``log()`` if ``task.record``.
     """
-    t0 = time.perf_counter()
-    _import_envs()
-    env = make_env(task.env_id, task.env_kwargs)
-    run = _Run(task, t0)
-    try:
-        _, info0 = env.reset(seed=run.seed)
-        episode = info0["episode"]
-        obs, info0 = env.reset(options={"episode": episode})
-        uw = env.unwrapped
-        n_act = int(uw.n_actuators)
-        run.ctx.update(_failure_context(uw, episode, info0, n_act, float(uw.dt)))
-        try:
-            ctrl = build_controller(task.entry, env)
-            if hasattr(ctrl, "reset"):  # SB3 models and bare predict objects keep no episode state
-                ctrl.reset()
-        except Exception as err:  # noqa: BLE001 - reported as the episode's failure
-            return run.failed(f"controller could not be built: {type(err).__name__}: {err}")
-        early = _rollout(env, ctrl, obs, run)
-        if early is not None:
-            return early
-        return _finish(run, env, ctrl, _actuator_v(env, n_act), float(uw.dt))
-    finally:
-        env.close()
+    return run_batch([task])[0]
 
 
 def run_controller(
@@ -327,111 +911,3 @@ def run_controller(
     return run_episode(task)
 
 
-class _Run:
-    """What one episode accumulates: the step infos, the failure context, the end of the episode."""
-
-    def __init__(self, task: EpisodeTask, t0: float) -> None:
-        self.task, self.t0 = task, t0
-        self.label, self.seed = task.entry.label, int(task.seed)
-        self.infos: list[Mapping[str, Any]] = []
-        self.ctx: dict[str, Any] = {"dt": 0.0, "u_max": None, "p_s": None, "p_r": None, "fm": None}
-        self.terminated = False
-        self.term_reason: str | None = None
-
-    def analysis(self, reason: str | None, term_reason: str | None) -> FailureAnalysis:
-        return _analyze(self.infos, self.ctx, failure_reason(reason, term_reason))
-
-    def failed(self, reason: str, n_steps: int = 0, fm: float | None = None) -> EpisodeOutcome:
-        fm = fm if fm is not None else self.ctx["fm"]
-        res = EpisodeResult(
-            self.label, self.seed, "failed", reason, n_steps, False, fm, fm is None or fm >= 0.0,
-            wall_time_s=time.perf_counter() - self.t0, failure=self.analysis(reason, None),
-        )
-        return EpisodeOutcome(res)
-
-
-def _rollout(env: Any, ctrl: Any, obs: Any, run: _Run) -> EpisodeOutcome | None:
-    """Step ``ctrl`` on ``env`` to the episode's end; a failed outcome if the controller or plant broke."""
-    state = None
-    episode_start = np.ones((1,), dtype=bool)
-    act_shape = env.action_space.shape
-    for k in range(run.task.max_steps):
-        try:
-            action, state = ctrl.predict(obs, state=state, episode_start=episode_start, deterministic=True)
-        except Exception as err:  # noqa: BLE001 - reported as the episode's failure
-            tb = traceback.format_exception_only(type(err), err)[-1].strip()
-            return run.failed(f"controller raised at step {k}: {tb}", k)
-        episode_start = np.zeros((1,), dtype=bool)
-        a = np.asarray(action, dtype=float).reshape(act_shape)
-        if not np.all(np.isfinite(a)):
-            return run.failed(f"controller returned a non-finite action {a.tolist()} at step {k}", k)
-        a = np.clip(a, -1.0, 1.0).astype(env.action_space.dtype)
-        obs, _, term, trunc, info = env.step(a)
-        run.infos.append(info)
-        if not (np.all(np.isfinite(obs)) and np.all(np.isfinite(np.asarray(info["e"], dtype=float)))):
-            return run.failed(f"non-finite plant signal at step {k} (the plant diverged)", k + 1)
-        if term or trunc:
-            run.terminated = bool(term)
-            if run.terminated:
-                run.term_reason = str(info.get("termination_reason") or "terminated")
-            break
-    return None
-
-
-def _counts(ctrl: Any) -> dict[str, int]:
-    """The controller's own event counts (``ctrl.counts()``), if it keeps any."""
-    fn = getattr(ctrl, "counts", None)
-    return {str(k): int(v) for k, v in fn().items()} if callable(fn) else {}
-
-
-def _trace(infos: list[Mapping[str, Any]], dt: float, v: np.ndarray) -> EpisodeTrace:
-    """The recorded signals of an episode, stacked over its steps."""
-    return EpisodeTrace(
-        dt=dt,
-        e=_collect(infos, "e"),
-        x3bar=_collect(infos, "x3bar"),
-        u=_collect(infos, "u"),
-        v=v,
-        z1=_collect(infos, "constraints", "z1"),
-        x3bar_upper=_collect(infos, "constraints", "x3bar_upper"),
-        x3bar_lower=_collect(infos, "constraints", "x3bar_lower"),
-        feasibility_margin=_collect(infos, "feasibility_margin"),
-        y=_collect(infos, "y"),
-        y_d=_collect(infos, "y_d"),
-        cavitation=_collect(infos, "constraints", "cavitation"),
-    )
-
-
-def _finish(run: _Run, env: Any, ctrl: Any, v: np.ndarray, dt: float) -> EpisodeOutcome:
-    """Metrics of a finished (truncated or terminated) episode, and its outcome."""
-    task, infos, terminated, term_reason = run.task, run.infos, run.terminated, run.term_reason
-    trace = _trace(infos, dt, v)
-    fm = episode_feasibility_margin(trace)
-    status: Literal["ok", "failed"] = "ok"
-    reason: str | None = None
-    if terminated:
-        # a physical failure (end stop, cavitation): the metrics of the part that ran are kept
-        # for inspection but, like every failed episode, never aggregated
-        status = "failed"
-        reason = f"the plant terminated ({term_reason}) at t = {len(infos) * dt:.3f} s"
-    try:
-        acts: tuple[ActuatorMetrics, ...] = tuple(actuator_metrics(trace, task.transient, task.t_end))
-    except ValueError as err:
-        acts = ()
-        status = "failed"
-        reason = (f"{reason}, before the metric window t >= {task.transient} s" if terminated
-                  else f"no metrics: {err}")
-    bad = [f"{name}[{i}]" for i, a in enumerate(acts) for name in ("e_max", "x3bar_max")
-           if not math.isfinite(getattr(a, name))]
-    if bad:
-        return run.failed(f"non-finite metrics {bad}", len(infos), fm)
-    res = EpisodeResult(
-        run.label, run.seed, status, reason, len(infos), terminated, fm, fm is None or fm >= 0.0, acts,
-        termination_reason=term_reason, wall_time_s=time.perf_counter() - run.t0,
-        failure=run.analysis(reason, term_reason) if status == "failed" else None,
-        controller_counts=_counts(ctrl),
-    )
-    log = None
-    if task.record:
-        log = _log_arrays(ctrl.log()) if callable(getattr(ctrl, "log", None)) else {}
-    return EpisodeOutcome(res, trace if task.record else None, log)

@@ -1,30 +1,65 @@
-"""Where the episodes of a run execute: this process, local ``spawn`` worker processes, or Ray.
+"""Where the batches of a run execute: this process, one persistent pool of ``spawn`` workers, or Ray.
 
-Each executor maps a picklable function over tasks and yields the outcomes as they finish (in any
-order); a result depends only on its task, so every executor gives the same results. On an error
-or an abandoned run the tasks not started yet are cancelled.
+A command opens one :class:`Executor` (:func:`open_executor`) and every batch it runs (an
+evaluation's episodes, a study's ask/tell batches and re-scores, reproduce's settings) goes to
+it: the worker processes are spawned once, on the first map that needs them, and reused until
+the executor closes. :meth:`Executor.map` yields the outcomes as they finish (in any order); a
+result depends only on its task, so every executor gives the same results. On an error or an
+abandoned map the tasks not started yet are cancelled.
 
-Worker processes (local and Ray) run numba's parallel kernels on one thread: the pool already uses
-the cores, and numba's thread count is process-wide (:func:`ehagym.physics.fast.set_threads`).
+Worker processes (local and Ray) run numba's parallel kernels on one thread: the pool already
+uses the cores, and numba's thread count is process-wide (:func:`ehagym.physics.fast.set_threads`).
+In this process (``workers=1``) the vector env of a batch spreads its envs over numba's threads.
 Results do not depend on the thread count.
+
+A local worker dies with the process that started it (Linux: ``PR_SET_PDEATHSIG``), so a killed
+command leaves no worker behind, and with them goes the ``multiprocessing`` resource tracker
+(it exits when the last process holding its pipe is gone).
 """
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import multiprocessing
+import os
+import signal
+import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, TypeVar
 
-__all__ = ["iter_local", "iter_ray", "one_thread"]
+__all__ = ["Executor", "iter_local", "iter_ray", "one_thread", "open_executor", "pool_starts"]
 
 T = TypeVar("T")
 R = TypeVar("R")
 
+#: Local process pools started in this process (:func:`pool_starts`).
+_POOL_STARTS = 0
+
+
+def pool_starts() -> int:
+    """The number of local worker pools this process has started (one per command run)."""
+    return _POOL_STARTS
+
+
+def _die_with_parent() -> None:
+    """Ask the kernel to kill this process when its parent dies (Linux; elsewhere nothing)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - no prctl
+        return
+    if os.getppid() == 1:  # the parent died before the call
+        os._exit(1)
+
 
 def one_thread() -> None:
-    """Initializer of a worker process: numba's parallel kernels on one thread."""
+    """Initializer of a worker process: numba's parallel kernels on one thread; die with the parent."""
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
     from ehagym.physics import fast
 
     fast.set_threads(1)
@@ -32,29 +67,110 @@ def one_thread() -> None:
 
 def _one_thread_call(fn: Callable[[T], R], task: T) -> R:
     """``fn(task)`` after :func:`one_thread` (the body of a Ray task)."""
-    one_thread()
+    from ehagym.physics import fast
+
+    fast.set_threads(1)
     return fn(task)
 
 
-def iter_local(fn: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterable[R]:
-    """Yield ``fn(task)`` for every task: in this process (``workers <= 1``) or on ``spawn`` workers.
+class Executor:
+    """One command's executor: this process, a persistent local pool, or Ray (see the module docstring).
 
-    Spawned workers are fresh interpreters (no inherited threads or state), with the same imports
-    as Ray workers. Outcomes come in completion order.
+    Parameters
+    ----------
+    workers : int
+        Local worker processes (1: this process). Ray ignores it.
+    backend : {"local", "ray"}
+        Where tasks run.
+    ray_address : str or None
+        ``ray.init(address=...)`` (``None``: a local Ray unless one is initialized).
+    ray_init_kwargs : mapping, optional
+        Extra ``ray.init`` arguments.
+
+    Raises
+    ------
+    ValueError
+        On ``workers < 1`` or an unknown backend.
     """
-    if workers <= 1 or len(tasks) <= 1:
-        for t in tasks:
-            yield fn(t)
-        return
-    ctx = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx, initializer=one_thread)
-    try:
-        futs = [pool.submit(fn, t) for t in tasks]
-        for f in as_completed(futs):
-            yield f.result()
-    finally:
-        # on an error or an abandoned run, drop the tasks not started yet instead of running them
-        pool.shutdown(wait=True, cancel_futures=True)
+
+    def __init__(self, workers: int = 1, backend: str = "local", ray_address: str | None = None,
+                 ray_init_kwargs: Mapping[str, Any] | None = None) -> None:
+        if backend not in ("local", "ray"):
+            raise ValueError(f"unknown backend {backend!r}; valid backends are ['local', 'ray']")
+        if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+            raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+        self.workers = int(workers)
+        self.backend = backend
+        self.ray_address = ray_address
+        self.ray_init_kwargs = dict(ray_init_kwargs or {})
+        self._pool: ProcessPoolExecutor | None = None
+
+    @property
+    def parallel(self) -> int:
+        """How many tasks run at once (the batches a map should be cut into, at least)."""
+        if self.backend == "ray":
+            ray = importlib.import_module("ray")
+            if ray.is_initialized():
+                return max(1, int(ray.cluster_resources().get("CPU", 1)))
+            return os.cpu_count() or 1
+        return self.workers
+
+    def _local_pool(self) -> ProcessPoolExecutor:
+        global _POOL_STARTS
+        if self._pool is None:
+            ctx = multiprocessing.get_context("spawn")
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=one_thread)
+            _POOL_STARTS += 1
+        return self._pool
+
+    def map(self, fn: Callable[[T], R], tasks: Sequence[T]) -> Iterable[R]:
+        """Yield ``fn(task)`` for every task, in completion order."""
+        tasks = list(tasks)
+        if self.backend == "ray":
+            yield from iter_ray(fn, tasks, self.ray_address, self.ray_init_kwargs)
+            return
+        if self.workers <= 1 or len(tasks) <= 1 and self._pool is None:
+            for t in tasks:
+                yield fn(t)
+            return
+        pool = self._local_pool()
+        futs: set[Future[R]] = {pool.submit(fn, t) for t in tasks}
+        try:
+            while futs:
+                done, futs = wait(futs, return_when=FIRST_COMPLETED)
+                for f in done:
+                    yield f.result()
+        finally:
+            for f in futs:  # an error or an abandoned map: drop the tasks not started yet
+                f.cancel()
+
+    def close(self) -> None:
+        """Stop the worker processes (the tasks not started are cancelled)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_executor(workers: int | None = None, backend: str = "local", ray_address: str | None = None,
+                  ray_init_kwargs: Mapping[str, Any] | None = None) -> Executor:
+    """The executor of one command run (``workers=None``: one per CPU); use it as a context manager."""
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    return Executor(n, backend, ray_address, ray_init_kwargs)
+
+
+def iter_local(fn: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterable[R]:
+    """Yield ``fn(task)`` for every task on a pool of its own (in this process for ``workers <= 1``).
+
+    Prefer one :class:`Executor` per command: this starts a pool per call.
+    """
+    with Executor(max(1, workers)) as ex:
+        yield from ex.map(fn, tasks)
 
 
 def iter_ray(fn: Callable[[T], R], tasks: Sequence[T], address: str | None = None,

@@ -57,7 +57,9 @@ from ehagym.evaluation.episode import (
     EpisodeTask,
     _import_envs,
     available_envs,
+    make_batches,
     make_env,
+    run_batch,
     run_episode,
 )
 from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, EPISODE_METRICS, EpisodeTrace
@@ -117,6 +119,8 @@ def evaluate(
     bootstrap_seed: int = 0,
     max_steps: int = 10_000_000,
     on_episode: Callable[[EpisodeResult], None] | None = None,
+    executor: executors.Executor | None = None,
+    max_batch: int | None = None,
 ) -> EvaluationResult:
     """Evaluate controllers on the same randomized episodes, one per seed.
 
@@ -160,6 +164,13 @@ def evaluate(
         Safety cap on steps per episode.
     on_episode : callable, optional
         Called with each finished :class:`EpisodeResult` (after it is written).
+    executor : Executor, optional
+        Run the batches on this executor (a command's persistent pool,
+        :func:`ehagym.evaluation.executors.open_executor`) instead of one opened for this call
+        (``workers``, ``backend``).
+    max_batch : int or None
+        Most episodes per vector env (``None``: as the memory cap and the workers give,
+        :func:`ehagym.evaluation.episode.make_batches`); changes no number.
 
     Returns
     -------
@@ -181,6 +192,9 @@ def evaluate(
     env_kwargs = dict(env_kwargs or {})
     entries = resolve_controllers(controllers, controller_configs)
     n_act = _dry_run(env_id, env_kwargs, entries, seeds[0])
+    own = executor is None
+    ex = executor if executor is not None else executors.open_executor(workers, backend, ray_address,
+                                                                     ray_init_kwargs)
     keys = {e.label: cache.run_key(env_id, env_kwargs, e, transient, t_end) for e in entries}
     out_path = Path(out) if out is not None else None
     done = _prepare_out(out_path, resume, entries, seeds, keys,
@@ -191,12 +205,13 @@ def evaluate(
         EpisodeTask(env_id, env_kwargs, e, s, transient, t_end, record, max_steps)
         for e in entries for s in seeds if (e.label, s) not in done
     ]
-    if backend == "ray":
-        stream = executors.iter_ray(run_episode, tasks, ray_address, ray_init_kwargs)
-    else:
-        n_workers = workers if workers is not None else (os.cpu_count() or 1)
-        stream = executors.iter_local(run_episode, tasks, n_workers)
-    traces = _consume(stream, len(tasks), done, out_path, keys, record, on_episode, progress)
+    try:
+        batches = make_batches(tasks, ex.parallel, max_batch)
+        traces = _consume(ex.map(run_batch, batches), len(tasks), done, out_path, keys, record, on_episode,
+                          progress)
+    finally:
+        if own:
+            ex.close()
     episodes = [done[(e.label, s)] for e in entries for s in seeds]
     summaries = {
         e.label: summarize_controller(e.label, [x for x in episodes if x.controller == e.label], n_act,
@@ -253,11 +268,11 @@ def _prepare_out(out: Path | None, resume: bool, entries: Sequence[ControllerEnt
     return done
 
 
-def _consume(stream: Iterable[EpisodeOutcome], n_tasks: int, done: dict[tuple[str, int], EpisodeResult],
+def _consume(stream: Iterable[list[EpisodeOutcome]], n_tasks: int, done: dict[tuple[str, int], EpisodeResult],
              out: Path | None, keys: Mapping[str, str], record: bool,
              on_episode: Callable[[EpisodeResult], None] | None,
              progress: bool) -> dict[tuple[str, int], tuple[EpisodeTrace, dict[str, Any]]]:
-    """Store each finished episode (in ``done``, atomically under ``out``); return the traces."""
+    """Store each finished batch's episodes (in ``done``, atomically under ``out``); return the traces."""
     traces: dict[tuple[str, int], tuple[EpisodeTrace, dict[str, Any]]] = {}
     bar = None
     if progress:
@@ -265,7 +280,7 @@ def _consume(stream: Iterable[EpisodeOutcome], n_tasks: int, done: dict[tuple[st
 
         bar = tqdm(total=n_tasks, desc="episodes", unit="ep", disable=None)
     try:
-        for outcome in stream:
+        for outcome in (o for batch in stream for o in batch):
             r = outcome.result
             done[(r.controller, r.seed)] = r
             if out is not None:

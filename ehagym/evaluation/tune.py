@@ -5,9 +5,11 @@ Every controller is tuned by the same procedure for a sensor setting: one object
 ``ehagym/HydraulicArm-v0`` (:func:`training_plants`), one seeded sampler (Optuna's TPE), a
 log-uniform box per controller shipped in ``configs/tuning/<controller>.yaml``, the same trial
 budget, and a re-score of the best trials on held-out plants (:func:`heldout_plants`) from which
-the winner is taken. Every episode runs through the harness's one episode loop
-(:func:`ehagym.evaluation.runner.run_episode`) and its metrics
-(:mod:`ehagym.evaluation.metrics`), on its executors (local ``spawn`` processes or Ray).
+the winner is taken. Every episode runs through the harness's one episode loop, batched
+(:func:`ehagym.evaluation.episode.run_batch`: each ask/tell batch's trials x training plants, and
+each re-score, as vector envs whose compiled laws carry every trial's gains per env) and its
+metrics (:mod:`ehagym.evaluation.metrics`), on one executor per study (a persistent pool of local
+``spawn`` processes, or Ray).
 
 Reproducibility
 ---------------
@@ -49,13 +51,13 @@ from pydantic.dataclasses import dataclass
 
 from ehagym import registry
 from ehagym.evaluation import executors
+from ehagym.evaluation.episode import make_batches, run_batch
 from ehagym.evaluation.runner import (
     ControllerEntry,
     EpisodeResult,
     EpisodeTask,
     atomic_write_text,
     make_env,
-    run_episode,
 )
 from ehagym.physics.params import CONFIG, params_from_dict
 
@@ -527,7 +529,7 @@ def _objective_doc(settings: TuneSettings) -> str:
 
 
 class _Evaluator:
-    """Runs labelled configs on a plant set through the harness's executors."""
+    """Runs labelled configs on a plant set as batched episodes on the study's one executor."""
 
     def __init__(self, controller: str, setting: str, settings: TuneSettings, workers: int,
                  backend: str, ray_address: str | None, env_overrides: Mapping[str, Any]) -> None:
@@ -537,6 +539,12 @@ class _Evaluator:
         env = make_env(ENV_ID, {**self.env_overrides})
         self.dt = float(env.unwrapped.dt)
         env.close()
+        #: the study's one pool (spawned on the first batch that needs it, reused by every batch)
+        self.executor = executors.open_executor(workers, backend, ray_address)
+
+    def close(self) -> None:
+        """Stop the study's worker processes."""
+        self.executor.close()
 
     def env_kwargs(self, plant: Plant, length: float) -> dict[str, Any]:
         return {**plant.env_kwargs, "sensors": self.setting, "episode_length": float(length),
@@ -544,18 +552,16 @@ class _Evaluator:
 
     def run(self, configs: Mapping[str, dict[str, Any]], plants: Sequence[Plant],
             length: float) -> dict[str, float]:
-        """``{label: score}`` of each config on ``plants`` (episodes of ``length`` s)."""
+        """``{label: score}`` of each config on ``plants`` (episodes of ``length`` s), all in batches."""
         tasks = [
             EpisodeTask(ENV_ID, self.env_kwargs(p, length),
                         ControllerEntry(label, "spec", self.controller, cfg), p.seed,
                         self.settings.transient, None)
             for label, cfg in configs.items() for p in plants
         ]
-        if self.backend == "ray":
-            stream = executors.iter_ray(run_episode, tasks, self.ray_address, None)
-        else:
-            stream = executors.iter_local(run_episode, tasks, self.workers)
-        got = {(o.result.controller, o.result.seed): o.result for o in stream}
+        batches = make_batches(tasks, self.executor.parallel)
+        got = {(o.result.controller, o.result.seed): o.result
+               for batch in self.executor.map(run_batch, batches) for o in batch}
         n_total = int(round(length / self.dt))
         self.last_costs = {
             label: plant_costs([got[(label, p.seed)] for p in plants], self.settings, n_total)
@@ -760,25 +766,28 @@ def run_study(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ev = _Evaluator(controller, setting, settings, workers, backend, ray_address, env_overrides)
-    train, held = _prepare_plants(ev, box)
+    try:
+        train, held = _prepare_plants(ev, box)
 
-    meta = _meta(controller, setting, seed, settings, box, env_overrides)
-    meta["batch"] = batch
-    storage_path = out / f"{controller}.journal"
-    study = _open_study(storage_path, f"{controller}-{setting}", meta, resume)
-    done = _run_trials(study, ev, box, train, n_trials, seed, batch, progress)
+        meta = _meta(controller, setting, seed, settings, box, env_overrides)
+        meta["batch"] = batch
+        storage_path = out / f"{controller}.journal"
+        study = _open_study(storage_path, f"{controller}-{setting}", meta, resume)
+        done = _run_trials(study, ev, box, train, n_trials, seed, batch, progress)
 
-    t_rescore = time.perf_counter()
-    top = sorted((t for s, t in done.items() if s < n_trials),
-                 key=lambda t: (t.value, t.user_attrs["slot"]))[: settings.top_k]
-    if settings.warm_start and 0 in done and all(t.user_attrs["slot"] != 0 for t in top):
-        top.append(done[0])  # the default config is always a candidate
-    rescore = _rescore(ev, top, held)
-    for r in rescore:
-        r["default"] = bool(settings.warm_start and r["slot"] == 0)
-    winner = min(rescore, key=lambda r: (r["rescore_value"], r["slot"]))
-    checks = _check_edges(ev, box, winner, held)
-    rescore_wall = time.perf_counter() - t_rescore
+        t_rescore = time.perf_counter()
+        top = sorted((t for s, t in done.items() if s < n_trials),
+                     key=lambda t: (t.value, t.user_attrs["slot"]))[: settings.top_k]
+        if settings.warm_start and 0 in done and all(t.user_attrs["slot"] != 0 for t in top):
+            top.append(done[0])  # the default config is always a candidate
+        rescore = _rescore(ev, top, held)
+        for r in rescore:
+            r["default"] = bool(settings.warm_start and r["slot"] == 0)
+        winner = min(rescore, key=lambda r: (r["rescore_value"], r["slot"]))
+        checks = _check_edges(ev, box, winner, held)
+        rescore_wall = time.perf_counter() - t_rescore
+    finally:
+        ev.close()
 
     trials_wall = float(study.user_attrs.get("wall_time_s", 0.0))
     record = {
