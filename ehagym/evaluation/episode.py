@@ -258,8 +258,9 @@ def make_batches(tasks: Sequence[EpisodeTask], n_workers: int = 1,
 
     Tasks of one scenario are ordered by seed (so the controllers of a seed share its drawn
     episode in one batch) and cut into ``max(n_workers, ceil(n / cap))`` batches of nearly equal
-    size, ``cap`` the smaller of ``max_envs`` and the memory cap :data:`MAX_BATCH_BYTES`. Which
-    batch an episode runs in changes none of its numbers.
+    size, ``cap`` the smaller of ``max_envs`` and the memory cap :data:`MAX_BATCH_BYTES` (1 for an
+    env without ehagym's vector env: its episodes step one by one anyway, and each finished batch
+    is saved). Which batch an episode runs in changes none of its numbers.
 
     Raises
     ------
@@ -282,6 +283,8 @@ def make_batches(tasks: Sequence[EpisodeTask], n_workers: int = 1,
         n_act = int(getattr(env.unwrapped, "n_actuators", 1))
         steps = max(_n_steps_hint(t) for t in group)
         cap = max(1, MAX_BATCH_BYTES // (8 * len(PLANES) * n_act * steps))
+        if not _is_vector_env(group[0]):
+            cap = 1  # an env without ehagym's vector env steps one episode at a time anyway
         if max_envs is not None:
             cap = min(cap, max_envs)
         want = max(1, -(-n_workers // n_groups))  # batches this scenario should give the workers
@@ -719,59 +722,14 @@ def _rollout(sim: Any, eps: Sequence[_Episode], t0: float) -> list[EpisodeOutcom
         plant = ep.record.get("plant") if isinstance(ep.record, Mapping) else None
         p_s = plant.get("p_s") if isinstance(plant, Mapping) else None
         ep.ctx.update(dt=dt, u_max=u_max, p_s=None if p_s is None else float(p_s), p_r=p_r, fm=sim.fm0[ep.b])
-    groups = _build_controllers(eps)
-    running = np.ones(n, dtype=bool)
-    for ep in eps:
-        if ep.build_error is not None:
-            ep.failed_reason, ep.failed_steps = ep.build_error, 0
-            running[ep.b] = False
-    singles = [ep for ep in eps if ep.ctrl is not None and running[ep.b]]
-    for g in groups:
-        for b in g.rows:
-            if eps[b].task.record:
-                batch.sig[int(b)] = np.empty((batch.buf.shape[0], na, g.n_sig))
+    groups, singles, running = _start_controllers(eps, batch, na)
     act_shape = sim.act_shape
     actions = np.zeros((n, na), dtype=np.float32)
     idx = np.flatnonzero(running).astype(np.int64)
     k = 0
     while len(idx):
         batch.ensure(k)
-        start = k == 0
-        obs = sim.obs
-        # ---- predict: one kernel call per compiled law, one call per episode of the others
-        for g in groups:
-            rows, _, sig = g.act(running, obs, start, actions)
-            if batch.sig:
-                for r, b in enumerate(rows):
-                    if int(b) in batch.sig:
-                        batch.sig[int(b)][k] = sig[r]
-        for ep in singles:
-            if not running[ep.b]:
-                continue
-            try:
-                a, ep.state = ep.ctrl.predict(obs[ep.b], state=ep.state,
-                                              episode_start=np.full((1,), start, dtype=bool),
-                                              deterministic=True)
-            except Exception as err:  # noqa: BLE001 - reported as the episode's failure
-                tb = traceback.format_exception_only(type(err), err)[-1].strip()
-                ep.failed_reason, ep.failed_steps = f"controller raised at step {k}: {tb}", k
-                running[ep.b] = False
-                continue
-            a = np.asarray(a, dtype=float).reshape(act_shape)
-            if not np.all(np.isfinite(a)):
-                ep.failed_reason = f"controller returned a non-finite action {a.tolist()} at step {k}"
-                ep.failed_steps = k
-                running[ep.b] = False
-                continue
-            actions[ep.b] = np.clip(a, -1.0, 1.0).astype(np.float32)
-        if groups:
-            bad = ~np.isfinite(actions[idx]).all(axis=1) & running[idx]
-            for b in idx[bad]:
-                ep = eps[b]
-                a = actions[b].astype(float).tolist()
-                ep.failed_reason = f"controller returned a non-finite action {a} at step {k}"
-                ep.failed_steps = k
-                running[b] = False
+        _predict(groups, singles, eps, sim.obs, k, running, actions, batch, act_shape)
         idx = np.flatnonzero(running).astype(np.int64)
         if len(idx) == 0:
             break
@@ -793,6 +751,67 @@ def _rollout(sim: Any, eps: Sequence[_Episode], t0: float) -> list[EpisodeOutcom
         k += 1
     wall = (time.perf_counter() - t0) / n
     return [_finish(batch, ep, _batch_log(batch, ep, groups) if ep.task.record else None, wall) for ep in eps]
+
+
+def _start_controllers(eps: Sequence[_Episode], batch: _Batch,
+                       na: int) -> tuple[list[_LawGroup], list[_Episode], np.ndarray]:
+    """Build the controllers (:func:`_build_controllers`); ``(law groups, single episodes, running mask)``."""
+    groups = _build_controllers(eps)
+    running = np.ones(len(eps), dtype=bool)
+    for ep in eps:
+        if ep.build_error is not None:
+            ep.failed_reason, ep.failed_steps = ep.build_error, 0
+            running[ep.b] = False
+    singles = [ep for ep in eps if ep.ctrl is not None and running[ep.b]]
+    for g in groups:
+        for b in g.rows:
+            if eps[b].task.record:
+                batch.sig[int(b)] = np.empty((batch.buf.shape[0], na, g.n_sig))
+    return groups, singles, running
+
+
+def _predict(groups: Sequence[_LawGroup], singles: Sequence[_Episode], eps: Sequence[_Episode],
+             obs: np.ndarray, k: int, running: np.ndarray, actions: np.ndarray, batch: _Batch,
+             act_shape: tuple[int, ...]) -> None:
+    """Step ``k``'s actions of the running episodes into ``actions`` (a broken controller fails its episode).
+
+    One kernel call per compiled law for all its envs, one ``predict`` per episode of the others
+    (as an episode alone: its action checked finite, clipped to [-1, 1], cast to float32).
+    """
+    start = k == 0
+    idx = np.flatnonzero(running)
+    for g in groups:
+        rows, _, sig = g.act(running, obs, start, actions)
+        if batch.sig:
+            for r, b in enumerate(rows):
+                if int(b) in batch.sig:
+                    batch.sig[int(b)][k] = sig[r]
+    for ep in singles:
+        if not running[ep.b]:
+            continue
+        try:
+            a, ep.state = ep.ctrl.predict(obs[ep.b], state=ep.state,
+                                          episode_start=np.full((1,), start, dtype=bool), deterministic=True)
+        except Exception as err:  # noqa: BLE001 - reported as the episode's failure
+            tb = traceback.format_exception_only(type(err), err)[-1].strip()
+            ep.failed_reason, ep.failed_steps = f"controller raised at step {k}: {tb}", k
+            running[ep.b] = False
+            continue
+        a = np.asarray(a, dtype=float).reshape(act_shape)
+        if not np.all(np.isfinite(a)):
+            ep.failed_reason = f"controller returned a non-finite action {a.tolist()} at step {k}"
+            ep.failed_steps = k
+            running[ep.b] = False
+            continue
+        actions[ep.b] = np.clip(a, -1.0, 1.0).astype(np.float32)
+    if groups:
+        bad = ~np.isfinite(actions[idx]).all(axis=1) & running[idx]
+        for b in idx[bad]:
+            ep = eps[b]
+            a = actions[b].astype(float).tolist()
+            ep.failed_reason = f"controller returned a non-finite action {a} at step {k}"
+            ep.failed_steps = k
+            running[b] = False
 
 
 def _batch_log(batch: _Batch, ep: _Episode, groups: Sequence[_LawGroup]) -> dict[str, Any]:

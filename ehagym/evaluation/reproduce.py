@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from ehagym.evaluation import executors
 from ehagym.evaluation.metrics import METRICS
 from ehagym.evaluation.runner import EvaluationResult, atomic_write_text, evaluate
 
@@ -379,22 +380,11 @@ def reproduce(
     files: dict[str, Any] = {}
     env_kwargs_all: dict[str, Any] = {}
     sources: dict[str, dict[str, str]] = {}
-    for setting in settings:
-        base = BASE_ENV_KWARGS if base_env_kwargs is None else base_env_kwargs
-        env_kwargs = {**base, **SETTINGS[setting], **dict(env_overrides or {})}
-        env_kwargs_all[setting] = env_kwargs
-        names = list(controllers)
-        if tuple(controllers) == CONTROLLERS:
-            names += [c for c in SETTING_EXTRA_CONTROLLERS.get(setting, ()) if c not in names]
-        cfgs, sources[setting] = setting_configs(setting, names, controller_configs)
-        res = evaluate(names, env_id, [SEED], env_kwargs=env_kwargs,
-                       controller_configs=cfgs, transient=transient, workers=workers,
-                       backend=backend, ray_address=ray_address, record=True, progress=progress)
-        tables[setting] = table2(res)
-        atomic_write_text(out / f"summary_{setting}.json", json.dumps(res.to_dict(), indent=1))
-        if figures is True or (not isinstance(figures, bool) and setting in figures):
-            for k, p in draw_figures(res, out / "figures" / setting).items():
-                files[f"{setting}_{k}"] = p
+    with executors.open_executor(workers, backend, ray_address) as ex:  # one pool for every setting
+        for setting in settings:
+            _reproduce_setting(setting, ex, out, controllers, env_id, base_env_kwargs, env_overrides,
+                               controller_configs, transient, figures, progress, tables, files,
+                               env_kwargs_all, sources)
     wall = time.perf_counter() - t0
     meta = {"env_id": env_id, "payload": _episode_record(env_id, env_kwargs_all[settings[0]]).get(
                 "plant", {}).get("m_payload"),
@@ -410,3 +400,27 @@ def reproduce(
     atomic_write_text(out / "table2.md", markdown(tables, meta))
     return {"table2": out / "table2.json", "markdown": out / "table2.md", "table": doc, **files}
 
+
+def _reproduce_setting(setting: str, ex: executors.Executor, out: Path, controllers: Sequence[str],
+                       env_id: str,
+                       base_env_kwargs: Mapping[str, Any] | None, env_overrides: Mapping[str, Any] | None,
+                       controller_configs: Mapping[str, Mapping[str, Any]] | None, transient: float,
+                       figures: bool | Sequence[str], progress: bool, tables: dict[str, Any],
+                       files: dict[str, Any], env_kwargs_all: dict[str, Any],
+                       sources: dict[str, dict[str, str]]) -> None:
+    """One setting of :func:`reproduce` on the command's executor: its table, summary and figures."""
+    base = BASE_ENV_KWARGS if base_env_kwargs is None else base_env_kwargs
+    env_kwargs = {**base, **SETTINGS[setting], **dict(env_overrides or {})}
+    env_kwargs_all[setting] = env_kwargs
+    names = list(controllers)
+    if tuple(controllers) == CONTROLLERS:
+        names += [c for c in SETTING_EXTRA_CONTROLLERS.get(setting, ()) if c not in names]
+    cfgs, sources[setting] = setting_configs(setting, names, controller_configs)
+    res = evaluate(names, env_id, [SEED], env_kwargs=env_kwargs,
+                   controller_configs=cfgs, transient=transient, record=True, progress=progress,
+                   executor=ex)
+    tables[setting] = table2(res)
+    atomic_write_text(out / f"summary_{setting}.json", json.dumps(res.to_dict(), indent=1))
+    if figures is True or (not isinstance(figures, bool) and setting in figures):
+        for k, p in draw_figures(res, out / "figures" / setting).items():
+            files[f"{setting}_{k}"] = p

@@ -768,23 +768,13 @@ def run_study(
     ev = _Evaluator(controller, setting, settings, workers, backend, ray_address, env_overrides)
     try:
         train, held = _prepare_plants(ev, box)
-
         meta = _meta(controller, setting, seed, settings, box, env_overrides)
         meta["batch"] = batch
         storage_path = out / f"{controller}.journal"
         study = _open_study(storage_path, f"{controller}-{setting}", meta, resume)
         done = _run_trials(study, ev, box, train, n_trials, seed, batch, progress)
-
         t_rescore = time.perf_counter()
-        top = sorted((t for s, t in done.items() if s < n_trials),
-                     key=lambda t: (t.value, t.user_attrs["slot"]))[: settings.top_k]
-        if settings.warm_start and 0 in done and all(t.user_attrs["slot"] != 0 for t in top):
-            top.append(done[0])  # the default config is always a candidate
-        rescore = _rescore(ev, top, held)
-        for r in rescore:
-            r["default"] = bool(settings.warm_start and r["slot"] == 0)
-        winner = min(rescore, key=lambda r: (r["rescore_value"], r["slot"]))
-        checks = _check_edges(ev, box, winner, held)
+        rescore, winner, checks = _select(ev, box, done, n_trials, held)
         rescore_wall = time.perf_counter() - t_rescore
     finally:
         ev.close()
@@ -823,6 +813,21 @@ def run_study(
     }
     _write_outputs(out, controller, record, config_from_params(controller, winner["params"]))
     return record
+
+
+def _select(ev: _Evaluator, box: Box, done: Mapping[int, Any], n_trials: int,
+            held: Sequence[Plant]) -> tuple[list[dict[str, Any]], dict[str, Any], list[dict[str, Any]]]:
+    """Re-score the top trials (and the default) on the held-out plants: ``(rescore, winner, edges)``."""
+    settings = ev.settings
+    top = sorted((t for s, t in done.items() if s < n_trials),
+                 key=lambda t: (t.value, t.user_attrs["slot"]))[: settings.top_k]
+    if settings.warm_start and 0 in done and all(t.user_attrs["slot"] != 0 for t in top):
+        top.append(done[0])  # the default config is always a candidate
+    rescore = _rescore(ev, top, held)
+    for r in rescore:
+        r["default"] = bool(settings.warm_start and r["slot"] == 0)
+    winner = min(rescore, key=lambda r: (r["rescore_value"], r["slot"]))
+    return rescore, winner, _check_edges(ev, box, winner, held)
 
 
 def _sampler_doc(settings: TuneSettings, batch: int) -> dict[str, Any]:
