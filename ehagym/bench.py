@@ -20,6 +20,14 @@ clock (``time.perf_counter``). Rows (``result["rows"]``, each a dict with ``grou
     threads) replaying the states, voltages and loads recorded from the vector env at N = 256 in
     the same regime, in the vector env's median run: the physics' own batched rate, the ceiling of
     the vector env's.
+``harness``
+    The evaluation harness as users run it, each as env steps per wall second and as the ratio to
+    the arm vector env's tracking rate (N = 256, 2 threads) measured in the same run: ``evaluate``,
+    the command :data:`EVALUATE_ARGS` in a fresh interpreter (default workers, numba's cache
+    warm), timed from start to exit; ``tune``, a study of :data:`TUNE_TRIALS` trials of
+    :data:`TUNE_PLANTS` training plants each (``ehagym tune``'s :func:`ehagym.evaluation.tune.
+    run_study`, default workers, no re-score: ``top_k`` 1 on 1 plant), its trials' env steps over
+    their wall time (``wall_time_trials_s``).
 ``compile``
     A fresh interpreter importing ehagym and stepping both envs (single and a parallel vector env):
     ``cold`` with an empty numba cache (everything compiles), ``warm`` with the cache it left.
@@ -31,7 +39,7 @@ clock (``time.perf_counter``). Rows (``result["rows"]``, each a dict with ``grou
 Every rate row has ``steps_per_s`` and ``sim_s_per_wall_s`` (simulated seconds, summed over envs,
 per wall second); single and vector rows add ``steps_per_cpu_s`` (per CPU second of this process,
 all threads), which tells how much of the machine the run got on a shared box.
-``result["done_when"]`` holds the three speed ratios of the targets.
+``result["done_when"]`` holds the speed ratios of the targets.
 ``--readme PATH`` rewrites the part of ``PATH`` between ``<!-- bench:begin -->`` and
 ``<!-- bench:end -->`` with the tables of :func:`markdown`.
 """
@@ -71,6 +79,12 @@ IDS = ("ehagym/HydraulicArm-v0", "ehagym/EHA-v0")
 VECTOR_NS = (1, 16, 256, 1024)
 THREADS = (1, 2)
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
+#: The evaluate workload of the harness rows (``ehagym evaluate`` arguments).
+EVALUATE_ARGS = ("--env", "ehagym/HydraulicArm-v0", "--controllers", "pi,qlf_dob,blf_dsc", "--episodes",
+                 "100", "--seed", "940000", "--set", "env.randomize=paper_bounds", "--set",
+                 "env.episode_length=3.0")
+#: The tuning workload of the harness rows: trials, and training plants per trial.
+TUNE_TRIALS, TUNE_PLANTS = 10, 32
 
 
 # ---- single envs, interleaved with the peer ---------------------------------------------------
@@ -265,6 +279,55 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
     return rows
 
 
+# ---- the harness ---------------------------------------------------------------------------
+def _evaluate_row(quick: bool) -> dict[str, Any]:
+    """``ehagym evaluate`` (:data:`EVALUATE_ARGS`) in a fresh interpreter, timed from start to exit."""
+    args = list(EVALUATE_ARGS)
+    if quick:
+        args[args.index("--episodes") + 1] = "10"
+    with tempfile.TemporaryDirectory(prefix="ehagym-bench-eval-") as tmp:
+        cmd = [sys.executable, "-m", "ehagym", "evaluate", *args, "--out", tmp, "--no-progress"]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        data = json.loads((Path(tmp) / "summary.json").read_text())
+    steps = sum(int(e["n_steps"]) for e in data["episodes"])
+    return {"group": "harness", "name": "evaluate " + " ".join(args), "workload": "evaluate",
+            "command": "ehagym evaluate " + " ".join(args), "episodes": len(data["episodes"]), "steps": steps,
+            "wall_s": wall, "steps_per_s": steps / wall, "sim_s_per_wall_s": steps * 1e-3 / wall}
+
+
+def _tune_row(quick: bool) -> dict[str, Any]:
+    """A :data:`TUNE_TRIALS`-trial study of :data:`TUNE_PLANTS` training plants (default workers)."""
+    from ehagym.evaluation import tune
+
+    n_trials = 2 if quick else TUNE_TRIALS
+    settings = tune.TuneSettings(n_random=TUNE_PLANTS - 1 - len(tune.CORNERS), rescore_plants=1, top_k=1,
+                                 rescore_length=1.0)
+    workers = os.cpu_count() or 1
+    with tempfile.TemporaryDirectory(prefix="ehagym-bench-tune-") as tmp:
+        rec = tune.run_study("blf_dsc", "ideal", n_trials, 0, tmp, workers=workers, settings=settings,
+                             progress=False)
+    n_plants = len(rec["train_seeds"])
+    steps = n_trials * n_plants * round(settings.episode_length / 1e-3)
+    wall = float(rec["wall_time_trials_s"])
+    return {"group": "harness", "name": f"tune blf_dsc ideal, {n_trials} trials x {n_plants} plants x "
+            f"{settings.episode_length:g} s, {workers} workers", "workload": "tune", "trials": n_trials,
+            "plants": n_plants, "workers": workers, "steps": steps, "wall_s": wall,
+            "steps_per_s": steps / wall, "sim_s_per_wall_s": steps * 1e-3 / wall}
+
+
+def harness_rows(rows: list[dict[str, Any]], quick: bool = False) -> list[dict[str, Any]]:
+    """The evaluate and tune workloads, each with its ratio to this run's arm vector-env tracking row."""
+    track = _find(rows, group="vector", env=IDS[0], n_envs=256, actions="tracking", threads=2)
+    out = [_evaluate_row(quick), _tune_row(quick)]
+    for r in out:
+        if track is not None:
+            r["vector_env_rate"] = track["steps_per_s"]
+            r["ratio_to_vector_env"] = r["steps_per_s"] / track["steps_per_s"]
+    return out
+
+
 # ---- compile time ----------------------------------------------------------------------------
 _COMPILE_CODE = """
 import time
@@ -328,6 +391,7 @@ def main(quick: bool = False, compile_times: bool = True, entry_points: bool = T
     }
     rows = single_rows(1000 if quick else 4000, REPEATS)
     rows += vector_rows(4000 if quick else 40000)
+    rows += harness_rows(rows, quick)
     if compile_times:
         rows += compile_rows()
     if entry_points:
@@ -362,6 +426,12 @@ def done_when(rows: list[dict[str, Any]]) -> dict[str, Any]:
     if rand and kern:
         r = rand["steps_per_s"] / kern["steps_per_s"]
         out["vector256_random_2threads_over_kernel"] = {"value": r, "target": 0.85, "held": r >= 0.85}
+    for workload, target in (("evaluate", 0.5), ("tune", 0.3)):
+        h = _find(rows, group="harness", workload=workload)
+        if h and "ratio_to_vector_env" in h:
+            r = h["ratio_to_vector_env"]
+            out[f"harness_{workload}_over_vector256_tracking"] = {"value": r, "target": target,
+                                                                   "held": r >= target}
     return out
 
 
@@ -419,6 +489,17 @@ def markdown(result: dict[str, Any]) -> str:
         if r["group"] == "kernel":
             lines.append(f"| {r['env']} | {r['actions']} | {_n(r['steps_per_s'])} | "
                          f"{r['sim_s_per_wall_s']:.3g} | {r['vector_env_share_of_kernel_rate']:.2f} |")
+    harness = [r for r in rows if r["group"] == "harness"]
+    if harness:
+        lines += ["", "**Harness** (the evaluate command as a user runs it, fresh interpreter, default "
+                  "workers; a tuning study's trials; ratio to the arm vector env N = 256 tracking, 2 "
+                  "threads, "
+                  "this run)", "", "| workload | env steps | wall [s] | env steps/s | / vector env |",
+                  "|---|---|---|---|---|"]
+        for r in harness:
+            ratio = f"{r['ratio_to_vector_env']:.2f}" if "ratio_to_vector_env" in r else "-"
+            lines.append(f"| {r['name']} | {r['steps']:,} | {r['wall_s']:.1f} | {_n(r['steps_per_s'])} | "
+                         f"{ratio} |")
     comp = [r for r in rows if r["group"] == "compile"]
     if comp:
         lines += ["", "**Start-up** (fresh interpreter: import, both envs single and vector N = 64, one step "

@@ -38,6 +38,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
@@ -180,8 +181,16 @@ class ControllerScheme:
         return file_digest(self.files(path))
 
 
+_GROUPS: dict[tuple[str, tuple[str, ...]], dict[str, EntryPoint]] = {}
+
+
 def _group(group: str) -> dict[str, EntryPoint]:
-    return {ep.name: ep for ep in entry_points(group=group)}
+    """The entry points of ``group``, read once per ``sys.path`` (a read scans every installed package)."""
+    key = (group, tuple(sys.path))
+    eps = _GROUPS.get(key)
+    if eps is None:
+        eps = _GROUPS[key] = {ep.name: ep for ep in entry_points(group=group)}
+    return eps
 
 
 def controller_names() -> list[str]:

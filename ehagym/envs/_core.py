@@ -15,7 +15,10 @@ reference, sensor seed).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import json
+from collections import OrderedDict
 from collections.abc import Sequence
 from typing import Any
 
@@ -48,6 +51,11 @@ RESET_OPTION_KEYS = ("episode", "start")
 _BLOCK = 256
 #: Version of the episode record layout.
 EPISODE_VERSION = 1
+#: Episode records replayed in this process, kept with the episode and initial state they rebuild
+#: (the harness replays every seed once per controller and every training plant once per trial;
+#: an episode is a pure function of its record, its plant model and the env settings).
+REPLAY_CACHE = 4096
+_REPLAYS: OrderedDict[tuple[str, str, str], tuple[Episode, NDArray[np.float64]]] = OrderedDict()
 
 
 def record_references_and_seed(record: dict[str, Any], n: int) -> tuple[tuple[refs_mod.Reference, ...], int]:
@@ -367,8 +375,15 @@ class BatchSim:
         start = options.get("start", start0 if record is None else record.get("start", start0))
         if start not in START_MODES:
             raise ValueError(f"options['episode']['start'] must be one of {START_MODES}, got {start!r}")
+        cached = None
         if record is not None:
-            ep = self.model.episode_from_record(record, cfg)
+            key = (self._replay_scope(), json.dumps(record, sort_keys=True, default=repr), start)
+            cached = _REPLAYS.get(key)
+            if cached is None:
+                ep = self.model.episode_from_record(record, cfg)
+            else:
+                _REPLAYS.move_to_end(key)
+                ep = dataclasses.replace(cached[0], record=copy.deepcopy(cached[0].record))
         else:
             ep = self.model.draw_episode(rng, cfg)
         ep.record["start"] = start
@@ -385,11 +400,18 @@ class BatchSim:
         ref0 = self.reference(np.array([i]))[0]
         self._refill_load(i)
         load0 = np.asarray(ep.load.evaluate(np.zeros(1)), dtype=float).reshape(self.model.n_load)
-        x0 = self.model.initial_state(ep, ref0, load0, start)
-        if x0.shape != (self.model.n_state,) or not np.isfinite(x0).all():
-            raise RuntimeError(
-                f"initial state of {self.model.name} is not a finite ({self.model.n_state},) array"
-            )
+        if cached is not None:
+            x0 = cached[1].copy()
+        else:
+            x0 = self.model.initial_state(ep, ref0, load0, start)
+            if x0.shape != (self.model.n_state,) or not np.isfinite(x0).all():
+                raise RuntimeError(
+                    f"initial state of {self.model.name} is not a finite ({self.model.n_state},) array"
+                )
+            if record is not None:
+                _REPLAYS[key] = (dataclasses.replace(ep, record=copy.deepcopy(ep.record)), x0.copy())
+                while len(_REPLAYS) > REPLAY_CACHE:
+                    _REPLAYS.popitem(last=False)
         self.x[i] = x0
         self._x0[i] = x0
         self.v[i] = [a.v for a in ep.actuators]
@@ -403,6 +425,13 @@ class BatchSim:
         q = None if out["q"] is None else out["q"][0]
         self.sensors.reset(i, ep.sensor_seed, out["y"][0], out["ydot"][0], q)
         return ep
+
+    def _replay_scope(self) -> str:
+        """What a replayed episode depends on besides its record: the plant model and the settings."""
+        scope = getattr(self, "_scope", None)
+        if scope is None:
+            scope = self._scope = f"{self.model.name}:{self.cfg.model_dump_json()}"
+        return scope
 
     def _sync_params(self) -> None:
         """Hand every env's true parameters to the stepper once all have an episode (the first step).

@@ -831,7 +831,7 @@ def _build_controllers(eps: Sequence[_Episode]) -> list[_LawGroup]:
     laws: dict[Any, list[tuple[Any, _Episode]]] = {}
     for ep in eps:
         task = ep.task
-        key = _entry_key(task.entry) + _canonical(task.env_kwargs)
+        key = _entry_key(task.entry)  # a controller reads the nominal plant: one build per batch
         if key not in built:
             try:
                 env = _Cache.env(task.env_id, task.env_kwargs)

@@ -265,7 +265,8 @@ def params_from_dict(cls: type, data: dict[str, Any] | None, *, where: str = "")
 def load_yaml(path: str | Path | Traversable) -> dict[str, Any]:
     """Read a YAML mapping from ``path``, a file path or a shipped config (a clear error if not a mapping)."""
     res = Path(path) if isinstance(path, str | os.PathLike) else path
-    data = yaml.safe_load(res.read_text(encoding="utf-8"))
+    # libyaml's parser where it is built in (the same safe constructor, several times faster)
+    data = yaml.load(res.read_text(encoding="utf-8"), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     if data is None:
         return {}
     if not isinstance(data, dict):

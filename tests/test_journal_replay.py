@@ -1,0 +1,64 @@
+"""Slots of every committed study journal, replayed through the batched harness, give their stored values."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import warnings
+from pathlib import Path
+
+import pytest
+
+from ehagym.evaluation import tune
+
+ROOT = Path(__file__).resolve().parents[1]
+_FOUND = [*ROOT.glob("configs/**/*.journal"), *ROOT.glob("benchmarks/results/**/*.journal")]
+JOURNALS = sorted(p for p in _FOUND
+                  if p.with_suffix(".study.json").is_file())
+
+
+#: Journals recorded before a later change of their law's code (the QLF-DOB and BLF-DSC kernels):
+#: slot 0, the law's default config, scores differently under the code of today, with the harness
+#: before the batched loop as with it, while the PI studies of the same folders replay. Kept as the
+#: history they document; strict, so a journal that replays again must leave this list.
+EARLIER_LAWS = {f"benchmarks/results/tuning/{p}.journal" for p in (
+    "ideal_cold/qlf_dob", "ideal_cold/blf_dsc", "ideal_warm/qlf_dob", "ideal_warm/blf_dsc",
+    "sampler_comparison/cmaes/blf_dsc", "sampler_comparison/tpe/blf_dsc")}
+PARAMS = [pytest.param(p, id=str(p.relative_to(ROOT)),
+                       marks=[pytest.mark.xfail(strict=True, reason="recorded under an earlier law")]
+                       if str(p.relative_to(ROOT)) in EARLIER_LAWS else [])
+          for p in JOURNALS]
+
+
+def test_every_journal_is_replayed():
+    assert len(JOURNALS) >= 20
+    assert EARLIER_LAWS <= {str(p.relative_to(ROOT)) for p in JOURNALS}
+    assert all("configs/" not in p for p in EARLIER_LAWS)  # every promoted study replays
+
+
+@pytest.mark.parametrize("journal", PARAMS)
+def test_journal_slots_replay_to_their_stored_values(journal, tmp_path):
+    import optuna
+
+    rec = json.loads(journal.with_suffix(".study.json").read_text())
+    copy = tmp_path / journal.name  # Optuna's journal backend may take a lock beside the file
+    shutil.copy(journal, copy)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    study = optuna.load_study(study_name=f"{rec['controller']}-{rec['setting']}", storage=tune._storage(copy))
+    trials = {int(t.user_attrs["slot"]): t for t in study.get_trials(deepcopy=False)
+              if t.state.name == "COMPLETE"}
+    best = min(trials, key=lambda s: (trials[s].value, s))
+    slots = sorted({min(trials), best, sorted(trials)[len(trials) // 2]})
+    obj = rec["objective"]
+    settings = tune.TuneSettings.from_dict(obj["settings"])
+    plants = [tune.Plant(p["name"], p["env_kwargs"], int(p["seed"])) for p in obj["train_plants"]]
+    ev = tune._Evaluator(rec["controller"], rec["setting"], settings, 1, "local", None, obj["env_overrides"])
+    try:
+        configs = {f"slot_{s}": tune.config_from_params(rec["controller"], trials[s].params) for s in slots}
+        values = ev.run(configs, plants, settings.episode_length)
+    finally:
+        ev.close()
+    for s in slots:
+        t = trials[s]
+        assert values[f"slot_{s}"] == t.value, (s, values[f"slot_{s}"], t.value)
+        assert [round(c["cost"], 9) for c in ev.last_costs[f"slot_{s}"]] == t.user_attrs["plant_costs"]
