@@ -494,7 +494,7 @@ def speed(decisions: int, repeats: int, config: str = "residual_blf_dsc_sac") ->
                 ],
             )
             load = os.getloadavg()[0]
-            r = train(cfg)
+            r = train(cfg, overwrite=True)  # the speed runs' folders are scratch
             rows.append(
                 {
                     "batched": batched,
