@@ -132,7 +132,7 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
 
 def _run_evaluate(args: argparse.Namespace) -> int:
     from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, check_metric_names
-    from ehagym.evaluation.runner import evaluate, resolve_controllers
+    from ehagym.evaluation.runner import resolve_controllers
 
     specs = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if args.episodes < 1:
@@ -141,14 +141,25 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     labels = [e.label for e in resolve_controllers(specs)]
     env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, labels, args.env)
     transient = ev.get("transient", args.transient if args.transient is not None else DEFAULT_TRANSIENT)
+    args.t_end = ev.get("t_end")
+    from ehagym.evaluation.lock import folder_lock
+
+    with folder_lock(args.out, "ehagym evaluate"):  # the episodes, the summary and the plots: one run
+        return _evaluate_into(args, specs, metrics, env_kwargs, ctrl_cfg, float(transient))
+
+
+def _evaluate_into(args: argparse.Namespace, specs: list[str], metrics: list[str] | None,
+                   env_kwargs: dict[str, Any], ctrl_cfg: dict[str, dict[str, Any]], transient: float) -> int:
+    from ehagym.evaluation.runner import evaluate
+
     result = evaluate(
         specs,
         args.env,
         range(args.seed, args.seed + args.episodes),
         env_kwargs=env_kwargs,
         controller_configs=ctrl_cfg,
-        transient=float(transient),
-        t_end=ev.get("t_end"),
+        transient=transient,
+        t_end=args.t_end,
         workers=args.workers,
         backend=args.backend,
         ray_address=args.ray_address,
@@ -275,10 +286,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = build_parser(argv)
     args = parser.parse_args(argv)
+    from ehagym.evaluation.lock import FolderBusyError
+
     try:
         return int(args._run(args) or 0)
-    except (ValueError, ImportError, FileNotFoundError) as err:
-        # user errors: unknown controller / env / metric / key, missing optional dependency
+    except (ValueError, ImportError, FileNotFoundError, FolderBusyError) as err:
+        # user errors: unknown controller / env / metric / key, missing optional dependency, busy folder
         print(f"ehagym {args.command}: error: {err}", file=sys.stderr)
         return 2
 

@@ -11,7 +11,9 @@ Run folder (``train.out``)::
     eval/evaluations.npz   EvalCallback's record     monitor/  VecMonitor CSV of the training envs
     tb/                    TensorBoard logs          learning_curve.png, train_info.json
 
-A fresh run refuses a folder that already holds a run (``--overwrite`` deletes that run first).
+One run at a time per folder (:func:`ehagym.evaluation.lock.folder_lock`: a second ``train`` on a
+busy folder is refused and names the holder). A fresh run refuses a folder that already holds a
+run (``--overwrite`` deletes that run first).
 ``--resume CHECKPOINT`` reads and checks the checkpoint, its VecNormalize statistics and (off-policy)
 its replay buffer, the monitor CSV and ``eval/evaluations.npz`` before it writes anything; a missing
 statistics or buffer file is an error unless ``--allow-missing-stats``. The resumed run continues
@@ -50,6 +52,7 @@ import numpy as np
 from agents.residual.config import CONFIG_DIR, ConfigError, TrainConfig, load_config
 from agents.residual.vec import make_vec_env
 from agents.residual.wrapper import check_disjoint
+from ehagym.evaluation.lock import folder_lock
 from ehagym.evaluation.results import atomic_write_text
 
 __all__ = ["add_arguments", "build_model", "check_registry_disjoint", "init_residual_policy", "make_vec_envs",
@@ -596,65 +599,68 @@ def train(cfg: TrainConfig, resume: str | Path | None = None, progress: bool = F
     _check_out(out, ckpt is not None, overwrite)
     if ckpt is not None:
         _checkpoint_files(ckpt, cfg.algo != "ppo", allow_missing_stats)
-    th.set_num_threads(cfg.train.torch_threads)
-    venv, eval_env = make_vec_envs(cfg, None)
-    try:
-        tb = str(out / "tb")
-        if ckpt is not None:
-            model, venv, history = _load_resume(cfg, out, ckpt, allow_missing_stats, venv, tb)
-        else:
-            model, history = build_model(cfg, venv, tb), _History()
-        # everything is read and checked: from here on the run folder is written
-        for name in [] if ckpt is not None else _run_items(out):
-            item = out / name
-            shutil.rmtree(item) if item.is_dir() else item.unlink()
-        out.mkdir(parents=True, exist_ok=True)
-        cfg.dump(out / "config.yaml")
-        _open_monitor(venv, out, cfg, history)
-        if history.eval_dropped:
-            h = history
-            _save_atomic(lambda p: np.savez(p, timesteps=h.eval_timesteps, results=h.eval_results,
-                                            ep_lengths=h.eval_lengths), out / "eval" / "evaluations.npz")
-        clock = _Clock(history)
-        callbacks = _callbacks(cfg, eval_env, out, history, clock)
-        model.learn(total_timesteps=cfg.train.total_timesteps - history.start, callback=callbacks,
-                    reset_num_timesteps=ckpt is None, tb_log_name=cfg.algo, progress_bar=progress)
-        wall, cpu = clock.this_run()
-        whole_wall, whole_cpu = clock.whole_run()
-        _save_atomic(model.save, out / "model.zip")
-        vn = model.get_vec_normalize_env()
-        assert isinstance(vn, VecNormalize)
-        _save_atomic(vn.save, out / "vecnormalize.pkl")
-        curve = plot_learning_curve(out)
-        n = int(model.num_timesteps)
-        n_run = n - history.start
-        best = callbacks[0].best_mean_reward
-        info: dict[str, Any] = {
-            "algo": cfg.algo, "num_timesteps": n, "wall_time_s": whole_wall, "cpu_time_s": whole_cpu,
-            "resumed_from": None if resume is None else str(resume), "torch_threads": cfg.train.torch_threads,
-            "env_steps": n * int(venv.get_attr("n_hold")[0]),
-            "n_envs": cfg.train.n_envs, "batched": cfg.train.batched,
-            "decisions_per_s": _rate(n, whole_wall), "decisions_per_cpu_s": _rate(n, whole_cpu),
-            "this_run": {"start_timesteps": history.start, "decisions": n_run, "wall_time_s": wall,
-                         "cpu_time_s": cpu, "decisions_per_s": _rate(n_run, wall),
-                         "decisions_per_cpu_s": _rate(n_run, cpu),
-                         "dropped_after_checkpoint": {"evaluations": history.eval_dropped,
-                                                      "monitor_rows": history.monitor_dropped}},
-            "whole_run": {"decisions": n, "wall_time_s": whole_wall, "cpu_time_s": whole_cpu,
-                          "decisions_per_s": _rate(n, whole_wall),
-                          "decisions_per_cpu_s": _rate(n, whole_cpu)},
-            "best": {"mean_return": None if not np.isfinite(best) else float(best),
-                     "replaced_this_run": bool(best > history.best_mean_reward)},
-        }
-        ev = out / "eval" / "evaluations.npz"
-        if ev.is_file():
-            with np.load(ev) as d:
-                info["eval"] = {"timesteps": d["timesteps"].tolist(),
-                                "mean_return": d["results"].mean(1).tolist()}
-        atomic_write_text(out / "train_info.json", json.dumps(info, indent=1))
-    finally:
-        venv.close()
-        eval_env.close()
+    with folder_lock(out, "ehagym train"):
+        _check_out(out, ckpt is not None, overwrite)  # again, now that no other run can change it
+        th.set_num_threads(cfg.train.torch_threads)
+        venv, eval_env = make_vec_envs(cfg, None)
+        try:
+            tb = str(out / "tb")
+            if ckpt is not None:
+                model, venv, history = _load_resume(cfg, out, ckpt, allow_missing_stats, venv, tb)
+            else:
+                model, history = build_model(cfg, venv, tb), _History()
+            # everything is read and checked: from here on the run folder is written
+            for name in [] if ckpt is not None else _run_items(out):
+                item = out / name
+                shutil.rmtree(item) if item.is_dir() else item.unlink()
+            out.mkdir(parents=True, exist_ok=True)
+            cfg.dump(out / "config.yaml")
+            _open_monitor(venv, out, cfg, history)
+            if history.eval_dropped:
+                h = history
+                _save_atomic(lambda p: np.savez(p, timesteps=h.eval_timesteps, results=h.eval_results,
+                                                ep_lengths=h.eval_lengths), out / "eval" / "evaluations.npz")
+            clock = _Clock(history)
+            callbacks = _callbacks(cfg, eval_env, out, history, clock)
+            model.learn(total_timesteps=cfg.train.total_timesteps - history.start, callback=callbacks,
+                        reset_num_timesteps=ckpt is None, tb_log_name=cfg.algo, progress_bar=progress)
+            wall, cpu = clock.this_run()
+            whole_wall, whole_cpu = clock.whole_run()
+            _save_atomic(model.save, out / "model.zip")
+            vn = model.get_vec_normalize_env()
+            assert isinstance(vn, VecNormalize)
+            _save_atomic(vn.save, out / "vecnormalize.pkl")
+            curve = plot_learning_curve(out)
+            n = int(model.num_timesteps)
+            n_run = n - history.start
+            best = callbacks[0].best_mean_reward
+            info: dict[str, Any] = {
+                "algo": cfg.algo, "num_timesteps": n, "wall_time_s": whole_wall, "cpu_time_s": whole_cpu,
+                "resumed_from": None if resume is None else str(resume),
+                "torch_threads": cfg.train.torch_threads,
+                "env_steps": n * int(venv.get_attr("n_hold")[0]),
+                "n_envs": cfg.train.n_envs, "batched": cfg.train.batched,
+                "decisions_per_s": _rate(n, whole_wall), "decisions_per_cpu_s": _rate(n, whole_cpu),
+                "this_run": {"start_timesteps": history.start, "decisions": n_run, "wall_time_s": wall,
+                             "cpu_time_s": cpu, "decisions_per_s": _rate(n_run, wall),
+                             "decisions_per_cpu_s": _rate(n_run, cpu),
+                             "dropped_after_checkpoint": {"evaluations": history.eval_dropped,
+                                                          "monitor_rows": history.monitor_dropped}},
+                "whole_run": {"decisions": n, "wall_time_s": whole_wall, "cpu_time_s": whole_cpu,
+                              "decisions_per_s": _rate(n, whole_wall),
+                              "decisions_per_cpu_s": _rate(n, whole_cpu)},
+                "best": {"mean_return": None if not np.isfinite(best) else float(best),
+                         "replaced_this_run": bool(best > history.best_mean_reward)},
+            }
+            ev = out / "eval" / "evaluations.npz"
+            if ev.is_file():
+                with np.load(ev) as d:
+                    info["eval"] = {"timesteps": d["timesteps"].tolist(),
+                                    "mean_return": d["results"].mean(1).tolist()}
+            atomic_write_text(out / "train_info.json", json.dumps(info, indent=1))
+        finally:
+            venv.close()
+            eval_env.close()
     return {"out": str(out), "model": str(out / "model.zip"), "vecnormalize": str(out / "vecnormalize.pkl"),
             "learning_curve": None if curve is None else str(curve), **info}
 

@@ -60,6 +60,7 @@ from ehagym.evaluation.episode import (
     make_env,
     run_episode,
 )
+from ehagym.evaluation.lock import locks_folder
 from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, EPISODE_METRICS, EpisodeTrace
 from ehagym.evaluation.results import (
     FORMAT_VERSION,
@@ -97,6 +98,7 @@ __all__ = [
 Backend = Literal["local", "ray"]
 
 
+@locks_folder("out", "evaluate")
 def evaluate(
     controllers: Sequence[Any] | Mapping[str, Any],
     env_id: str,
@@ -147,7 +149,8 @@ def evaluate(
     ray_init_kwargs : mapping, optional
         Extra arguments to ``ray.init``.
     out : path, optional
-        Folder for the per-episode files (written atomically as each episode finishes).
+        Folder for the per-episode files (written atomically as each episode finishes); held with
+        :func:`ehagym.evaluation.lock.folder_lock` for the call (one run at a time per folder).
     resume : bool
         Reuse the episode files in ``out`` made by the same configuration; compute only the rest.
     record : bool
@@ -170,6 +173,8 @@ def evaluate(
     ------
     ValueError
         On an unknown env id, env option, controller or backend (the valid choices are listed).
+    ehagym.evaluation.lock.FolderBusyError
+        If another process is running on ``out``.
     """
     if backend not in ("local", "ray"):
         raise ValueError(f"unknown backend {backend!r}; valid backends are ['local', 'ray']")

@@ -25,6 +25,9 @@ slot -> (parameters, value) as an uninterrupted one, bit for bit on the same mac
 trial numbers differ (the FAIL trials keep theirs). This holds wherever the kill lands (asking,
 evaluating or telling a batch), since all slots of a batch are asked before any is told.
 
+One run at a time per ``out`` folder (:func:`ehagym.evaluation.lock.folder_lock`): a second
+``tune`` on a folder whose study is running, ``--resume`` included, is refused and names the holder.
+
 Output in ``out``: ``<controller>.journal`` (the Optuna journal storage: a later run with
 ``resume`` extends it), ``<controller>.yaml`` (the winner, loadable with
 ``ehagym.registry.make_controller(name, env, config=path)``) and ``<controller>.study.json``.
@@ -49,6 +52,7 @@ from pydantic.dataclasses import dataclass
 
 from ehagym import registry
 from ehagym.evaluation import executors
+from ehagym.evaluation.lock import locks_folder
 from ehagym.evaluation.runner import (
     ControllerEntry,
     EpisodeResult,
@@ -704,6 +708,7 @@ def _write_outputs(out: Path, controller: str, record: dict[str, Any], config: d
     atomic_write_text(out / f"{controller}.study.json", json.dumps(record, indent=1, allow_nan=False) + "\n")
 
 
+@locks_folder("out", "ehagym tune")
 def run_study(
     controller: str,
     setting: str,
