@@ -68,8 +68,31 @@ def test_resume_re_asks_stale_trials_with_their_parameters(tmp_path, reference, 
     trials = optuna.load_study(study_name="pi-ideal", storage=tune._storage(tmp_path / "pi.journal")).trials
     stale = [t for t in trials if t.user_attrs.get("stale")]
     assert len(stale) == asked and all(t.state.name == "FAIL" for t in stale)
-    assert rec["n_failed_trials"] == asked
+    assert rec["n_failed_trials"] == 0 and rec["n_stale_trials"] == asked  # redone slots are not failures
     assert tune.study_trials(tmp_path, "pi", "ideal") == reference
+
+
+@pytest.mark.parametrize("cut", ["torn", "not json"])
+def test_a_torn_last_journal_record_is_dropped_and_the_study_goes_on(tmp_path, reference, cut):
+    """A kill while a record was appended: half of the journal's last line is left."""
+    _study(tmp_path, 4)
+    journal = tmp_path / "pi.journal"
+    data = journal.read_bytes()
+    start = data.rfind(b"\n", 0, len(data) - 1) + 1
+    half = data[: start + (len(data) - start) // 2]
+    journal.write_bytes(half if cut == "torn" else half + b"\n")
+    with pytest.warns(UserWarning, match="torn last record"):
+        _study(tmp_path, 5, resume=True)  # a new trial is appended after the cut
+    trials = tune.study_trials(tmp_path, "pi", "ideal")
+    assert sorted(trials) == [0, 1, 2, 3, 4] and {s: trials[s] for s in reference} == reference
+    assert journal.read_bytes().startswith(data[:start])
+
+
+def test_resume_needs_a_study(tmp_path, capsys):
+    cmd = ["tune", "--controller", "pi", "--setting", "ideal", "--trials", "1", "--no-progress", "--resume"]
+    assert main([*cmd, "--out", str(tmp_path / "empty")]) == 2
+    assert "no study to continue" in capsys.readouterr().err
+    assert not (tmp_path / "empty").exists()
 
 
 def test_resume_after_kill_9_continues_the_same_study(tmp_path):

@@ -23,7 +23,11 @@ FAIL (user attribute ``stale``); their slots are asked again with the parameters
 at ask time), and the slots never asked are drawn as above. The resumed study then holds the same
 slot -> (parameters, value) as an uninterrupted one, bit for bit on the same machine; only Optuna's
 trial numbers differ (the FAIL trials keep theirs). This holds wherever the kill lands (asking,
-evaluating or telling a batch), since all slots of a batch are asked before any is told.
+evaluating or telling a batch), since all slots of a batch are asked before any is told. A kill
+while a record was being appended leaves a torn last line in the journal: it is dropped (with a
+warning) before the study is opened, and the trial it belonged to is asked again as above.
+``study.json`` counts the trials that failed (``n_failed_trials``) apart from the stale slots a
+resume asked again (``n_stale_trials``).
 
 One run at a time per ``out`` folder (:func:`ehagym.evaluation.lock.folder_lock`): a second
 ``tune`` on a folder whose study is running, ``--resume`` included, is refused and names the holder.
@@ -627,14 +631,47 @@ def _meta(controller: str, setting: str, seed: int, settings: TuneSettings, box:
             "env_overrides": dict(env_overrides)}
 
 
+def _drop_torn_record(path: Path) -> None:
+    """Cut a torn last record (no line end, or not JSON) off the journal ``path``, with a warning.
+
+    Only the run that holds the folder's lock may call this (a live writer's record is not torn).
+    """
+    if not path.is_file():
+        return
+    data = path.read_bytes()
+    end = len(data)
+    if not data.endswith(b"\n"):
+        end = data.rfind(b"\n") + 1
+    else:
+        start = data.rfind(b"\n", 0, end - 1) + 1
+        try:
+            json.loads(data[start:end])
+        except ValueError:
+            end = start
+    if end == len(data):
+        return
+    warnings.warn(f"{path}: dropped a torn last record ({len(data) - end} bytes, left by a run killed while "
+                  "writing it); the study goes on without it", stacklevel=2)
+    with open(path, "r+b") as fh:
+        fh.truncate(end)
+
+
 def _open_study(path: Path, name: str, meta: Mapping[str, Any], resume: bool) -> Any:
     import optuna
 
     if path.exists() and not resume:
         raise ValueError(f"{path} exists: pass --resume to continue that study, or choose another --out")
+    if resume and not path.is_file():
+        raise ValueError(f"--resume: there is no study to continue in {path.parent} ({path.name} does not "
+                         "exist); run without --resume to start one")
+    _drop_torn_record(path)
     storage = _storage(path)
     if resume and path.exists():
-        study = optuna.load_study(study_name=name, storage=storage)
+        try:
+            study = optuna.load_study(study_name=name, storage=storage)
+        except KeyError:
+            raise ValueError(f"--resume: {path} holds no study named {name!r}; run without --resume (and "
+                             "another --out) to start one") from None
         old = json.loads(json.dumps(study.user_attrs.get("meta")))
         new = json.loads(json.dumps(meta))
         # a settings field added since the study was made matches when it keeps its default
@@ -810,7 +847,9 @@ def run_study(
         "train_seeds": [p.seed for p in train],
         "heldout_seeds": [p.seed for p in held],
         "rescore": rescore,
-        "n_failed_trials": sum(1 for t in study.get_trials(deepcopy=False) if t.state.name == "FAIL"),
+        "n_failed_trials": sum(1 for t in study.get_trials(deepcopy=False)
+                               if t.state.name == "FAIL" and not t.user_attrs.get("stale")),
+        "n_stale_trials": sum(1 for t in study.get_trials(deepcopy=False) if t.user_attrs.get("stale")),
         "wall_time_s": trials_wall + rescore_wall,
         "wall_time_trials_s": trials_wall,
         "wall_time_rescore_s": rescore_wall,
