@@ -50,3 +50,46 @@ def test_overwritten_model_is_recomputed_on_resume(tmp_path):
     # the normalization statistics are part of the controller too
     shutil.copyfile(ROOT / "models" / "residual_pi_sac_120k" / "vecnormalize.pkl", model / "vecnormalize.pkl")
     assert _eval(spec, out)[:2] == (1, 0)
+
+
+def test_episode_files_that_do_not_match_their_path_or_checksum_are_recomputed(tmp_path):
+    import json
+
+    from ehagym.evaluation import cache
+
+    out = tmp_path / "out"
+    _, _, first = _eval("pi", out)
+    path = cache.episode_path(out, "pi", 0)
+    good = path.read_text(encoding="utf-8")
+    assert _eval("pi", out)[:2] == (0, 1)
+
+    def tampered(edit) -> str:
+        d = json.loads(good)
+        edit(d)
+        return json.dumps(d)
+
+    def scale_e_max(d):
+        d["result"]["actuators"][0]["e_max"] *= 100
+
+    def other_seed(d):
+        d["result"]["seed"] = 1
+
+    def other_label(d):
+        d["result"]["controller"] = "blf_dsc"
+
+    def old_format(d):
+        del d["sha256"]
+
+    def rehashed_seed(d):  # a consistent file, but for another seed than its path's
+        d["result"]["seed"] = 1
+        d["sha256"] = cache.checksum(d["run_key"], d["result"])
+
+    edits = (scale_e_max, other_seed, other_label, old_format, rehashed_seed)
+    for text in ("[1, 2]", "{}", "not json", *(tampered(e) for e in edits)):
+        path.write_text(text, encoding="utf-8")
+        computed, reused, again = _eval("pi", out)
+        assert (computed, reused) == (1, 0), text[:80]
+        assert again == first
+        d = json.loads(path.read_text(encoding="utf-8"))  # rewritten whole (its wall time is new)
+        assert d["sha256"] == cache.checksum(d["run_key"], d["result"])
+        assert d["result"] | {"wall_time_s": 0} == json.loads(good)["result"] | {"wall_time_s": 0}

@@ -1,9 +1,13 @@
 """Per-episode result files and their content keys (what ``resume`` may reuse).
 
-Each finished episode is written atomically to ``OUT/episodes/<controller>/seed_<s>.json`` with a
-key hashing the controller's content (its config and every file it is built from:
-:meth:`~ehagym.evaluation.controllers.ControllerEntry.fingerprint`), the env settings, the metric
-window, the seed and the package version; a file is reused only when its key matches.
+Each finished episode is written atomically (:func:`write_episode`) to
+``OUT/episodes/<controller>/seed_<s>.json`` with a key hashing the controller's content (its config
+and every file it is built from: :meth:`~ehagym.evaluation.controllers.ControllerEntry.fingerprint`),
+the env settings, the metric window, the seed and the package version, and with a SHA-256 checksum
+of the key and the result. :func:`load_episode` reuses a file only when its key matches, its
+checksum matches its content, and the controller label and seed it stores are those of its path;
+any other file (edited values, a file copied to another seed, a file without a checksum, not an
+episode at all) is recomputed.
 """
 
 from __future__ import annotations
@@ -16,8 +20,10 @@ from typing import Any
 
 from ehagym.evaluation.controllers import ControllerEntry
 from ehagym.evaluation.episode import EpisodeResult
+from ehagym.evaluation.results import _clean_json, atomic_write_text
 
-__all__ = ["CACHE_VERSION", "episode_key", "episode_path", "load_episode", "run_key"]
+__all__ = ["CACHE_VERSION", "checksum", "episode_key", "episode_path", "load_episode", "run_key",
+           "write_episode"]
 
 #: Version of the cache keys of episode files (a new key scheme never reuses old files).
 CACHE_VERSION = 2
@@ -51,15 +57,45 @@ def episode_path(out: Path, label: str, seed: int) -> Path:
     return out / "episodes" / safe / f"seed_{seed}.json"
 
 
-def load_episode(path: Path, key: str) -> EpisodeResult | None:
-    """The episode stored at ``path`` if it was written with ``key``, else ``None`` (also if unreadable)."""
+def checksum(key: str, result: Mapping[str, Any]) -> str:
+    """SHA-256 of an episode file's key and result (canonical JSON: sorted keys, no spaces)."""
+    blob = json.dumps({"run_key": key, "result": result}, sort_keys=True, separators=(",", ":"),
+                      allow_nan=False)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def write_episode(out: Path, run_key: str, result: EpisodeResult) -> Path:
+    """Write ``result`` atomically to its :func:`episode_path`, with its key and checksum; return the path."""
+    key = episode_key(run_key, result.seed)
+    data = _clean_json(result.to_dict())
+    path = episode_path(out, result.controller, result.seed)
+    atomic_write_text(path, json.dumps({"run_key": key, "result": data, "sha256": checksum(key, data)},
+                                       allow_nan=False))
+    return path
+
+
+def load_episode(path: Path, key: str, label: str | None = None, seed: int | None = None
+                 ) -> EpisodeResult | None:
+    """The episode stored at ``path`` if it is the one asked for, else ``None``.
+
+    It is the one asked for when the file was written with ``key``, its checksum matches its
+    content, and the controller label and seed it stores give back ``path`` (and are ``label`` and
+    ``seed`` when given). An unreadable file, or one that is not an episode file, is ``None`` too.
+    """
     try:
         d = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    if d.get("run_key") != key:
+    if not isinstance(d, dict) or d.get("run_key") != key or not isinstance(d.get("result"), dict):
         return None
     try:
-        return EpisodeResult.from_dict(d["result"])
-    except (KeyError, TypeError, ValueError):
+        if d.get("sha256") != checksum(key, d["result"]):
+            return None
+        r = EpisodeResult.from_dict(d["result"])
+    except (KeyError, TypeError, ValueError, AttributeError):
         return None
+    if (label is not None and r.controller != label) or (seed is not None and r.seed != seed):
+        return None
+    if episode_path(path.parents[2], r.controller, r.seed) != path:
+        return None
+    return r

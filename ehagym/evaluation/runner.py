@@ -66,7 +66,6 @@ from ehagym.evaluation.results import (
     FORMAT_VERSION,
     ControllerSummary,
     EvaluationResult,
-    _clean_json,
     atomic_write_text,
     failure_clusters,
     headline,
@@ -245,7 +244,7 @@ def _prepare_out(out: Path | None, resume: bool, entries: Sequence[ControllerEnt
         for e in entries:
             for s in seeds:
                 path = cache.episode_path(out, e.label, s)
-                r = cache.load_episode(path, cache.episode_key(keys[e.label], s))
+                r = cache.load_episode(path, cache.episode_key(keys[e.label], s), e.label, s)
                 if r is not None:
                     done[(e.label, s)] = r
     elif (out / "episodes").exists():
@@ -274,9 +273,7 @@ def _consume(stream: Iterable[EpisodeOutcome], n_tasks: int, done: dict[tuple[st
             r = outcome.result
             done[(r.controller, r.seed)] = r
             if out is not None:
-                payload = {"run_key": cache.episode_key(keys[r.controller], r.seed), "result": r.to_dict()}
-                atomic_write_text(cache.episode_path(out, r.controller, r.seed),
-                                  json.dumps(_clean_json(payload), allow_nan=False))
+                cache.write_episode(out, keys[r.controller], r)
             if record and outcome.trace is not None:
                 traces[(r.controller, r.seed)] = (outcome.trace, outcome.log or {})
             if on_episode is not None:
