@@ -130,18 +130,57 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
     _add_common(p)
 
 
+def _check_common(args: argparse.Namespace) -> None:
+    """Refuse bad ``--workers`` and an ``--out`` that is a file (before anything is written)."""
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers must be >= 1 (or left out: one per CPU), got {args.workers}")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise CLIError(f"--out {args.out!r} is a file; give a folder")
+
+
+def _check_env(env_id: str, env_kwargs: dict[str, Any], transient: float, t_end: float | None) -> None:
+    """Refuse an env the harness cannot drive and a metric window outside the episode.
+
+    The env must be an ehagym env (or one with its interface: ``n_actuators``); the window
+    ``transient <= t < t_end`` must be non-empty and start inside the episode.
+    """
+    from ehagym.spec import available_envs, make_env
+
+    if not transient >= 0.0:
+        raise CLIError(f"--transient must be >= 0 s, got {transient}")
+    env = make_env(env_id, env_kwargs)
+    try:
+        u = env.unwrapped
+        if not hasattr(u, "n_actuators"):
+            raise CLIError(f"--env {env_id!r} is not an ehagym environment (the controllers drive "
+                           f"electrohydraulic actuators); valid ids are {available_envs()}")
+        cfg = getattr(u, "config", None)
+        length = cfg.termination.episode_length if cfg is not None else getattr(u, "episode_length", None)
+    finally:
+        env.close()
+    end = length if t_end is None else (t_end if length is None else min(t_end, length))
+    if end is not None and not transient < end:
+        what = f"eval.t_end = {t_end} s" if t_end is not None and end == t_end else \
+            f"the episode (env.episode_length = {length} s)"
+        raise CLIError(f"--transient {transient} s leaves no metric window: it must be shorter than {what}")
+
+
 def _run_evaluate(args: argparse.Namespace) -> int:
     from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, check_metric_names
     from ehagym.evaluation.runner import resolve_controllers
 
     specs = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if args.episodes < 1:
-        raise CLIError("--episodes must be >= 1")
+        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise CLIError(f"--seed must be >= 0 (episode seeds are non-negative), got {args.seed}")
+    _check_common(args)
     metrics = check_metric_names([m.strip() for m in args.metrics.split(",")]) if args.metrics else None
     labels = [e.label for e in resolve_controllers(specs)]
     env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, labels, args.env)
-    transient = ev.get("transient", args.transient if args.transient is not None else DEFAULT_TRANSIENT)
+    transient = float(ev.get("transient", DEFAULT_TRANSIENT if args.transient is None else args.transient))
     args.t_end = ev.get("t_end")
+    _check_env(args.env, env_kwargs, transient, args.t_end)
     from ehagym.evaluation.lock import folder_lock
 
     with folder_lock(args.out, "ehagym evaluate"):  # the episodes, the summary and the plots: one run
@@ -195,6 +234,7 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     from ehagym.evaluation import reproduce as rep
 
     settings = [s.strip() for s in args.settings.split(",") if s.strip()]
+    _check_common(args)
     env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, list(rep.CONTROLLERS), rep.ENV_ID)
     out = rep.reproduce(
         args.out,
@@ -291,8 +331,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except (ValueError, ImportError, FileNotFoundError, FolderBusyError) as err:
-        # user errors: unknown controller / env / metric / key, missing optional dependency, busy folder
-        print(f"ehagym {args.command}: error: {err}", file=sys.stderr)
+        # user errors: unknown controller / env / metric / key, missing optional dependency, busy folder;
+        # one line (a settings error lists its fields on indented lines: they are joined)
+        text = "; ".join(line.strip() for line in str(err).splitlines() if line.strip())
+        print(f"ehagym {args.command}: error: {text.replace(':; ', ': ')}", file=sys.stderr)
         return 2
 
 

@@ -41,11 +41,11 @@ from pydantic import Field, ValidationInfo, field_validator
 from pydantic.dataclasses import dataclass
 
 from agents.residual.wrapper import ResidualSettings, check_disjoint
-from ehagym.physics.params import CONFIG, params_from_dict
+from ehagym.physics.params import CONFIG, load_yaml, params_from_dict
 from ehagym.spec import SpecError, env_kwarg_names, parse_overrides, parse_value
 
-__all__ = ["ALGOS", "CONFIG_DIR", "ConfigError", "PolicySettings", "TrainConfig", "TrainSettings",
-           "load_config", "seed_set"]
+__all__ = ["ALGOS", "CONFIG_DIR", "RL_MODULES", "ConfigError", "PolicySettings", "TrainConfig",
+           "TrainSettings", "describe_error", "load_config", "require_rl", "seed_set"]
 
 #: The shipped training configs (``configs/rl/`` in the repository).
 CONFIG_DIR = CONFIG_ROOT / "rl"
@@ -58,6 +58,26 @@ SECTIONS = ("algo", "env", "residual", "policy", "algo_kwargs", "train")
 ConfigError = SpecError
 #: Env of a config that names none.
 DEFAULT_ENV_ID = "ehagym/HydraulicArm-v0"
+#: The modules of the ``rl`` extra (``pip install 'ehagym[rl]'``).
+RL_MODULES = ("torch", "stable_baselines3")
+
+
+def require_rl(what: str) -> None:
+    """Import the modules of the ``rl`` extra; an :class:`ImportError` names the extra and its install."""
+    import importlib
+
+    for name in RL_MODULES:
+        try:
+            importlib.import_module(name)
+        except ImportError as err:
+            raise ImportError(f"{what} needs the optional extra 'rl' ({err}): "
+                              "pip install 'ehagym[rl]'") from err
+
+
+def describe_error(err: BaseException) -> str:
+    """``"Type: first line of the message"``, for one-line errors about a file that cannot be read."""
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
 
 
 def seed_set(spec: Any, what: str) -> range | list[int]:
@@ -305,5 +325,4 @@ def load_config(path: str | Path | Traversable, sets: Sequence[str] = ()) -> Tra
     path = Path(path) if isinstance(path, str | os.PathLike) else path
     if not path.is_file():
         raise FileNotFoundError(f"training config {str(path)!r} does not exist")
-    data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    return from_dict(apply_sets(data, sets))
+    return from_dict(apply_sets(load_yaml(path), sets))

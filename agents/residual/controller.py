@@ -27,8 +27,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.residual.config import TrainConfig, from_dict
+from agents.residual.config import TrainConfig, describe_error, from_dict, require_rl
 from agents.residual.wrapper import ResidualCore, n_features, resolve_base_config
+from ehagym.physics.params import load_yaml
 from ehagym.registry import ControllerScheme
 
 __all__ = ["PREFIX", "RESIDUAL_SCHEME", "ResidualController", "config_of", "load_residual_controller",
@@ -69,11 +70,15 @@ def _load_obs_rms(path: Path | None) -> tuple[NDArray | None, NDArray | None, fl
     """``(mean, var, clip_obs, epsilon)`` of a saved ``VecNormalize`` (``None`` arrays: no normalization)."""
     if path is None:
         return None, None, np.inf, 0.0
-    with open(path, "rb") as fh:
-        vn = pickle.load(fh)  # noqa: S301 - our own training output
-    if not getattr(vn, "norm_obs", True):
-        return None, None, np.inf, 0.0
-    return (np.asarray(vn.obs_rms.mean), np.asarray(vn.obs_rms.var), float(vn.clip_obs), float(vn.epsilon))
+    try:
+        with open(path, "rb") as fh:
+            vn = pickle.load(fh)  # noqa: S301 - our own training output
+        if not getattr(vn, "norm_obs", True):
+            return None, None, np.inf, 0.0
+        return (np.asarray(vn.obs_rms.mean), np.asarray(vn.obs_rms.var), float(vn.clip_obs),
+                float(vn.epsilon))
+    except Exception as err:
+        raise ValueError(f"{path}: not readable VecNormalize statistics ({describe_error(err)})") from err
 
 
 class ResidualController:
@@ -166,19 +171,27 @@ def load_residual_controller(path: str | Path, env: Any) -> ResidualController:
 
     Raises
     ------
+    ImportError
+        If the ``rl`` extra (torch, SB3) is not installed.
     ValueError
-        If the env's control period or actuator count does not match the model.
+        If the env's control period or actuator count does not match the model, or the model or
+        its statistics cannot be read (the file is named).
     """
+    require_rl(f"controller 'residual:{path}'")
     import torch as th
-    import yaml
 
     from agents.residual.train import _algo_class
 
     th.set_num_threads(1)
     model_path, vn_path, cfg_path = resolve_paths(path)
-    cfg = from_dict(yaml.safe_load(cfg_path.read_text(encoding="utf-8")))
-    model = _algo_class(cfg.algo).load(str(model_path), device="cpu")
-    ctrl = ResidualController(model, cfg, env, _load_obs_rms(vn_path), name=f"{PREFIX}:{path}")
+    cfg = from_dict(load_yaml(cfg_path))
+    obs_rms = _load_obs_rms(vn_path)
+    try:
+        model = _algo_class(cfg.algo).load(str(model_path), device="cpu")
+    except Exception as err:
+        raise ValueError(f"residual:{path}: {model_path} is not a readable {cfg.algo.upper()} model "
+                         f"({describe_error(err)})") from err
+    ctrl = ResidualController(model, cfg, env, obs_rms, name=f"{PREFIX}:{path}")
     want = model.observation_space.shape
     if want != (ctrl.n_features,):
         raise ValueError(f"residual:{path} expects {want[0]} features; this env gives "
@@ -188,19 +201,15 @@ def load_residual_controller(path: str | Path, env: Any) -> ResidualController:
 
 def config_of(path: str | Path) -> TrainConfig:
     """The training config of a ``residual:PATH`` (for seed checks), without loading the model."""
-    import yaml
-
-    return from_dict(yaml.safe_load(resolve_paths(path)[2].read_text(encoding="utf-8")))
+    return from_dict(load_yaml(resolve_paths(path)[2]))
 
 
 def model_files(path: str | Path) -> list[Path]:
     """Every file a ``residual:PATH`` controller is loaded from: model, statistics, config, base config(s)."""
-    import yaml
-
     from agents.base import CONFIG_DIR, REGISTRY
 
     model, vn, cfg = resolve_paths(path)
-    res = from_dict(yaml.safe_load(cfg.read_text(encoding="utf-8"))).residual
+    res = from_dict(load_yaml(cfg)).residual
     base_cfg = [CONFIG_DIR / REGISTRY[res.base].config_file] if res.base in REGISTRY else []
     if isinstance(res.base_config, str):
         base_cfg.append(resolve_base_config(res.base_config, res.base)[0])

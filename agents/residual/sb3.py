@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from agents.residual.config import describe_error, require_rl
 from ehagym.registry import ControllerScheme
 
 __all__ = ["SB3_ALGOS", "SB3_SCHEME", "guess_algo", "load_sb3_model", "split_spec"]
@@ -44,8 +45,12 @@ def guess_algo(data: Mapping[str, Any]) -> str | None:
 
 
 def _files(path: str) -> list[Path]:
-    _, p = split_spec(path)
+    algo, p = split_spec(path)
     if not p.is_file():
+        head, sep, rest = path.partition(":")
+        if algo is None and sep and Path(rest).is_file():
+            raise ValueError(f"sb3:{path}: unknown SB3 algorithm {head!r}; valid algorithms are "
+                             f"{list(SB3_ALGOS)} (or none: sb3:PATH reads it from the zip)")
         raise FileNotFoundError(f"SB3 model file {os.fspath(p)!r} does not exist")
     return [p]
 
@@ -60,23 +65,26 @@ def load_sb3_model(path: str, env: Any = None) -> Any:
     ImportError
         If stable-baselines3 is not installed.
     ValueError
-        If the algorithm is not named and cannot be read from the zip.
+        If the algorithm is not named and cannot be read from the zip, or the zip is not a readable
+        SB3 model (the file is named).
     """
     algo, p = split_spec(path)
     _files(path)
+    require_rl(f"controller 'sb3:{path}'")
+    import stable_baselines3 as sb3
+
     try:
-        import stable_baselines3 as sb3
-    except ImportError as err:
-        raise ImportError(
-            f"controller 'sb3:{path}' needs stable-baselines3: pip install 'ehagym[rl]'"
-        ) from err
-    if algo is None:
-        with zipfile.ZipFile(p) as zf:
-            algo = guess_algo(json.loads(zf.read("data").decode()))
         if algo is None:
-            raise ValueError(f"{p}: cannot tell the SB3 algorithm from the saved data; use 'sb3:ALGO:{p}' "
-                             f"with ALGO one of {list(SB3_ALGOS)}")
-    return getattr(sb3, algo).load(str(p), device="cpu")
+            with zipfile.ZipFile(p) as zf:
+                algo = guess_algo(json.loads(zf.read("data").decode()))
+            if algo is None:
+                raise ValueError(f"{p}: cannot tell the SB3 algorithm from the saved data; use "
+                                 f"'sb3:ALGO:{p}' with ALGO one of {list(SB3_ALGOS)}")
+        return getattr(sb3, algo).load(str(p), device="cpu")
+    except ValueError:
+        raise
+    except Exception as err:
+        raise ValueError(f"sb3:{path}: {p} is not a readable SB3 model ({describe_error(err)})") from err
 
 
 #: The ``sb3`` scheme of the entry-point group ``ehagym.controller_schemes``.

@@ -49,7 +49,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.residual.config import CONFIG_DIR, ConfigError, TrainConfig, load_config
+from agents.residual.config import (
+    CONFIG_DIR,
+    ConfigError,
+    TrainConfig,
+    describe_error,
+    load_config,
+    require_rl,
+)
 from agents.residual.vec import make_vec_env
 from agents.residual.wrapper import check_disjoint
 from ehagym.evaluation.lock import folder_lock
@@ -351,11 +358,6 @@ def plot_learning_curve(out: Path) -> Path | None:
     return path
 
 
-def _why(err: BaseException) -> str:
-    text = str(err).strip().splitlines()
-    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
-
-
 def _checkpoint_files(ckpt: Path, off_policy: bool, allow_missing: bool
                       ) -> tuple[Path | None, Path | None, Path | None]:
     """VecNormalize, replay buffer and times files of checkpoint ``ckpt``.
@@ -408,7 +410,8 @@ def _read_times(path: Path | None, out: Path, start: int) -> tuple[float | None,
         wall, cpu = d["wall_time_s"], d["cpu_time_s"]
         return (None if wall is None else float(wall)), (None if cpu is None else float(cpu))
     except (ValueError, KeyError, TypeError) as err:
-        raise ValueError(f"{source}: not a readable record of the run's time ({_why(err)})") from err
+        raise ValueError(f"{source}: not a readable record of the run's time "
+                         f"({describe_error(err)})") from err
 
 
 def _read_evaluations(path: Path, h: _History, n_episodes: int, has_best: bool) -> None:
@@ -419,7 +422,7 @@ def _read_evaluations(path: Path, h: _History, n_episodes: int, has_best: bool) 
         with np.load(path) as d:
             ts, res, lens = (np.asarray(d[k]) for k in ("timesteps", "results", "ep_lengths"))
     except Exception as err:
-        raise ValueError(f"{path}: not a readable evaluations file ({_why(err)})") from err
+        raise ValueError(f"{path}: not a readable evaluations file ({describe_error(err)})") from err
     if not (ts.ndim == 1 and res.ndim == 2 and len(res) == len(ts) and lens.shape == res.shape):
         raise ValueError(f"{path}: not an evaluations file (timesteps {ts.shape}, results {res.shape}, "
                          f"ep_lengths {lens.shape})")
@@ -449,7 +452,7 @@ def _read_monitor(path: Path, h: _History) -> None:
         h.monitor_t_start = float(json.loads(lines[0][1:])["t_start"])
         head = lines[1].rstrip("\r\n").split(",")
     except (IndexError, ValueError, KeyError, TypeError) as err:
-        raise ValueError(f"{path}: not a monitor CSV ({_why(err)})") from err
+        raise ValueError(f"{path}: not a monitor CSV ({describe_error(err)})") from err
     want = ["r", "l", "t", *INFO_KEYWORDS]
     rows = lines[2:]
     if rows and not rows[-1].endswith("\n"):  # torn by a kill
@@ -497,17 +500,17 @@ def _load_resume(cfg: TrainConfig, out: Path, ckpt: Path, allow_missing: bool, v
             venv = VecNormalize.load(str(vn), venv.venv)
         except Exception as err:
             raise ValueError(f"{vn}: not readable VecNormalize statistics for this env "
-                             f"({_why(err)})") from err
+                             f"({describe_error(err)})") from err
     try:
         model = _algo_class(cfg.algo).load(str(ckpt), env=venv, device="cpu", tensorboard_log=tb)
     except Exception as err:
         raise ValueError(f"{ckpt}: not a readable {cfg.algo.upper()} checkpoint for this env "
-                         f"({_why(err)})") from err
+                         f"({describe_error(err)})") from err
     if rb is not None:
         try:
             model.load_replay_buffer(str(rb))
         except Exception as err:
-            raise ValueError(f"{rb}: not a readable replay buffer ({_why(err)})") from err
+            raise ValueError(f"{rb}: not a readable replay buffer ({describe_error(err)})") from err
     h = _History(start=int(model.num_timesteps))
     if h.start >= cfg.train.total_timesteps:
         raise ValueError(f"checkpoint {ckpt} is at {h.start} steps, already >= "
@@ -591,6 +594,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None, progress: bool = F
         ``train.out`` is a file or (fresh, without ``overwrite``) holds a run; a resume file that cannot
         be read (named); a checkpoint already at ``train.total_timesteps``.
     """
+    require_rl("ehagym train")
     import torch as th
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -687,6 +691,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``ehagym train``."""
+    require_rl("ehagym train")
     config = args.config
     if args.resume is not None and not Path(args.resume).is_file():
         raise FileNotFoundError(f"checkpoint {args.resume!r} does not exist")

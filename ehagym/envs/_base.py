@@ -22,12 +22,18 @@ __all__ = ["HydraulicEnv", "validate_action"]
 def validate_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
     """Return ``action`` as a float64 array of ``shape``; raise :class:`ValueError` if not one or not finite.
 
+    An action of complex or object dtype is refused (it is not a valve command).
+
     Values outside ``[-1, 1]`` are accepted here and clipped by the environment.
     """
     try:
-        a = np.asarray(action, dtype=np.float64)
+        raw = np.asarray(action)
     except (TypeError, ValueError) as err:
         raise ValueError(f"action must be a numeric array of shape {shape}, got {action!r}") from err
+    if raw.dtype.kind not in "biuf":  # complex parts would be dropped, objects converted silently
+        raise ValueError(f"action must be real numbers (a float array of shape {shape}), got dtype "
+                         f"{raw.dtype}: {action!r}")
+    a = raw.astype(np.float64, copy=False)
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got shape {a.shape}: {action!r}")
     if not (all(map(math.isfinite, a.tolist())) if a.ndim == 1 and a.size <= 16 else np.isfinite(a).all()):

@@ -84,7 +84,7 @@ def folder_lock(path: str | os.PathLike[str], what: str) -> Iterator[Path]:
     """
     folder = Path(path)
     if folder.exists() and not folder.is_dir():
-        raise ValueError(f"{what}: output folder {str(folder)!r} is a file")
+        raise ValueError(f"output folder {str(folder)!r} is a file; give a folder")
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     lock = filelock.FileLock(folder / LOCK_FILE, timeout=0, is_singleton=True, thread_local=False)

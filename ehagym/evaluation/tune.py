@@ -65,7 +65,7 @@ from ehagym.evaluation.runner import (
     make_env,
     run_episode,
 )
-from ehagym.physics.params import CONFIG, params_from_dict
+from ehagym.physics.params import CONFIG, load_yaml, params_from_dict
 
 __all__ = [
     "ENV_ID",
@@ -371,7 +371,7 @@ def load_box(controller: str, path: str | Path | None = None) -> Box:
     if not p.is_file():
         avail = sorted(f.stem for f in box_dir().glob("*.yaml"))
         raise ValueError(f"no search box for controller {controller!r} ({p}); boxes exist for {avail}")
-    data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    data = load_yaml(p)
     params = dict(data.get("params") or {})
     for name, spec in params.items():
         if "choices" in spec:
@@ -796,7 +796,7 @@ def run_study(
     t_start = time.perf_counter()
     settings = settings or TuneSettings()
     env_overrides = dict(env_overrides or {})
-    _check_args(controller, setting, n_trials, workers, backend)
+    _check_args(controller, setting, n_trials, workers, backend, seed)
     box = load_box(controller, box_path)
     batch = settings.batch or workers
     out = Path(out)
@@ -871,7 +871,10 @@ def _sampler_doc(settings: TuneSettings, batch: int) -> dict[str, Any]:
             "n_startup_trials": settings.n_startup, **common}
 
 
-def _check_args(controller: str, setting: str, n_trials: int, workers: int, backend: str) -> None:
+def _check_args(controller: str, setting: str, n_trials: int, workers: int, backend: str,
+                seed: int = 0) -> None:
+    if seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {seed}")
     if controller not in registry.controller_names():
         raise ValueError(f"unknown controller {controller!r}; valid names are {registry.controller_names()}")
     if setting not in SETTINGS:

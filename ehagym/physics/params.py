@@ -68,6 +68,33 @@ def bounded_field(
 _f = bounded_field
 
 
+def field_bounds(cls: type, name: str) -> tuple[float, float, bool, bool]:
+    """``(low, high, low_open, high_open)``: the allowed range of field ``name`` of the class ``cls``."""
+    lo, hi, lo_open, hi_open = -math.inf, math.inf, True, True
+    for m in cls.__pydantic_fields__[name].metadata:  # type: ignore[attr-defined]
+        if hasattr(m, "gt") or hasattr(m, "ge"):
+            lo, lo_open = float(getattr(m, "gt", getattr(m, "ge", lo))), hasattr(m, "gt")
+        if hasattr(m, "lt") or hasattr(m, "le"):
+            hi, hi_open = float(getattr(m, "lt", getattr(m, "le", hi))), hasattr(m, "lt")
+    return lo, hi, lo_open, hi_open
+
+
+def valid_range(cls: type, name: str) -> str:
+    """The allowed range of the field ``name`` of ``cls`` as text (:func:`field_bounds`).
+
+    >>> valid_range(EHAParams, "p_s")
+    '(0.0, 100000000.0]'
+    """
+    lo, hi, lo_open, hi_open = field_bounds(cls, name)
+    return f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+
+
+def in_range(cls: type, name: str, value: float) -> bool:
+    """Whether ``value`` lies in the allowed range of the field ``name`` of ``cls``."""
+    lo, hi, lo_open, hi_open = field_bounds(cls, name)
+    return (lo < value if lo_open else lo <= value) and (value < hi if hi_open else value <= hi)
+
+
 @dataclass(config=CONFIG)
 class EHAParams:
     """Parameters of one single-rod electrohydraulic actuator, eq. (6), Table I defaults (SI).
@@ -224,10 +251,11 @@ def _format_validation_error(cls_name: str, err: ValidationError) -> str:
     lines = [f"invalid {cls_name}:"]
     for e in err.errors():
         loc = ".".join(str(p) for p in e["loc"]) or "(model)"
-        ctx = e.get("ctx") or {}
-        rng = ""
-        if ctx:
-            rng = " (allowed: " + ", ".join(f"{k} {v}" for k, v in ctx.items() if k != "error") + ")"
+        if e["type"] == "value_error":  # a validator's own message names the value and its range
+            lines.append(f"  {loc}: {e['msg'].removeprefix('Value error, ')}")
+            continue
+        ctx = {k: v for k, v in (e.get("ctx") or {}).items() if k != "error"}
+        rng = " (allowed: " + ", ".join(f"{k} {v}" for k, v in ctx.items()) + ")" if ctx else ""
         lines.append(f"  {loc}: {e['msg']}; got {e.get('input')!r}{rng}")
     return "\n".join(lines)
 
@@ -262,10 +290,27 @@ def params_from_dict(cls: type, data: dict[str, Any] | None, *, where: str = "")
         raise ParameterError(_format_validation_error(where or cls.__name__, err)) from None
 
 
+def yaml_error(path: Any, err: yaml.YAMLError) -> ParameterError:
+    """The one-line error of a malformed YAML file: the file, the line and column, what is wrong."""
+    mark = getattr(err, "problem_mark", None)
+    where = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
+    what = getattr(err, "problem", None) or str(err).splitlines()[0]
+    return ParameterError(f"{path}{where}: not valid YAML ({what})")
+
+
 def load_yaml(path: str | Path | Traversable) -> dict[str, Any]:
-    """Read a YAML mapping from ``path``, a file path or a shipped config (a clear error if not a mapping)."""
+    """Read a YAML mapping from ``path``, a file path or a shipped config (a clear error if not a mapping).
+
+    Raises
+    ------
+    ParameterError
+        If the file is not valid YAML (:func:`yaml_error`) or its top level is not a mapping.
+    """
     res = Path(path) if isinstance(path, str | os.PathLike) else path
-    data = yaml.safe_load(res.read_text(encoding="utf-8"))
+    try:
+        data = yaml.safe_load(res.read_text(encoding="utf-8"))
+    except yaml.YAMLError as err:
+        raise yaml_error(path, err) from None
     if data is None:
         return {}
     if not isinstance(data, dict):

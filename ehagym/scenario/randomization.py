@@ -38,8 +38,18 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, model_validator
 from pydantic.dataclasses import dataclass
 
+from ehagym.physics.arm import ArmParams
 from ehagym.physics.coupled import ArmPlantParams, load_arm_plant_params
-from ehagym.physics.params import CONFIG, PAPER_CONFIG, ParameterError, load_yaml, params_from_dict
+from ehagym.physics.params import (
+    CONFIG,
+    PAPER_CONFIG,
+    EHAParams,
+    ParameterError,
+    in_range,
+    load_yaml,
+    params_from_dict,
+    valid_range,
+)
 from ehagym.scenario.feasibility import PAPER_PERIOD, ReferenceLike, feasibility_report, paper_reference
 
 __all__ = [
@@ -65,6 +75,13 @@ PAPER_THETA_BOUNDS: dict[str, Range] = {
     "beta_e": (2e8, 3e8),
     "beta_e_C_tl": (5e-3, 6e-3),
     "beta_e_K_q": (1e5, 2e5),
+}
+#: The plant parameter each drawn range is checked against at construction (its valid range).
+_PLANT_FIELDS: dict[str, tuple[type, str]] = {
+    "b": (EHAParams, "b"),
+    "beta_e": (EHAParams, "beta_e"),
+    "m_payload": (ArmParams, "m_payload"),
+    "p_s": (EHAParams, "p_s"),
 }
 #: Tip-load kinds, in the order of :attr:`RandomizationConfig.load_weights`.
 LOAD_KINDS = ("none", "constant", "step", "sinusoid", "smooth_random")
@@ -127,8 +144,13 @@ class RandomizationConfig:
             lo, hi = getattr(self, name)
             if lo < plo or hi > phi:
                 raise ValueError(f"{name}: range ({lo}, {hi}) leaves the paper's bounds ({plo}, {phi})")
-        if self.m_payload[0] < 0.0 or self.p_s[0] <= 0.0 or self.load_frequency[0] <= 0.0:
-            raise ValueError("m_payload must be >= 0, p_s and load_frequency > 0")
+        for name, (cls, field) in _PLANT_FIELDS.items():
+            lo, hi = getattr(self, name)
+            if not (in_range(cls, field, lo) and in_range(cls, field, hi)):
+                raise ValueError(f"{name}: range ({lo}, {hi}) leaves the valid range "
+                                 f"{valid_range(cls, field)} of {cls.__name__}.{field}")
+        if self.load_frequency[0] <= 0.0:
+            raise ValueError("load_frequency must be > 0")
         w = self.load_weights
         if min(w) < 0.0 or sum(w) <= 0.0:
             raise ValueError(f"load_weights must be >= 0 with a positive sum (got {w})")
