@@ -1,6 +1,7 @@
 """Every bad input is a one-line error naming the file, field or allowed range, before any output is touched.
 
-Each case runs through the command line (``ehagym.cli.main``) with ``--out`` at a folder that
+Complex and object actions are refused by the envs' ``step`` (``tests/test_envs.py``). Each case
+runs through the command line (``ehagym.cli.main``) with ``--out`` at a folder that
 holds the results of an earlier run; the error must name the problem, carry no traceback, and
 leave every file of that folder as it was.
 """
@@ -13,8 +14,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import gymnasium as gym
-import numpy as np
 import pytest
 from _extras import needs_extra
 from _folder import digest
@@ -125,22 +124,6 @@ def test_without_the_rl_extra_the_extra_is_named(files, argv):
     assert "optional extra 'rl'" in proc.stderr and "pip install 'ehagym[rl]'" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert digest(files["results"]) == before
-
-
-@pytest.mark.parametrize("env_id", [EHA, ARM])
-@pytest.mark.parametrize("action", [np.array([0.1 + 1j]), np.array([object()], dtype=object)],
-                         ids=["complex", "object"])
-def test_complex_and_object_actions_are_refused(env_id, action):
-    env = gym.make(env_id, episode_length=0.1)
-    env.reset(seed=0)
-    n = env.action_space.shape[0]
-    bad = np.resize(action, n)
-    with pytest.raises(ValueError, match=f"real numbers.*dtype {bad.dtype}"):
-        env.step(bad)
-    venv = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", episode_length=0.1)
-    venv.reset(seed=0)
-    with pytest.raises(ValueError, match="real numbers"):
-        venv.step(np.resize(action, (2, n)))
 
 
 def test_randomization_ranges_are_checked_against_the_valid_range_at_construction():

@@ -704,3 +704,19 @@ def test_terminate_on_from_the_command_line() -> None:
     for text, want in (("[]", ()), ("[cavitation]", ("cavitation",)), ("end_stop", ("end_stop",))):
         env_kw, _, _ = apply_overrides([f"env.terminate_on={text}"], ["pi"])
         assert make_env("ehagym/HydraulicArm-v0", env_kw).unwrapped.config.termination.terminate_on == want
+
+
+@pytest.mark.parametrize("env_id", ["ehagym/EHA-v0", "ehagym/HydraulicArm-v0"])
+@pytest.mark.parametrize("action", [np.array([0.1 + 1j]), np.array([object()], dtype=object)],
+                         ids=["complex", "object"])
+def test_complex_and_object_actions_are_refused(env_id, action):
+    env = gym.make(env_id, episode_length=0.1)
+    env.reset(seed=0)
+    n = env.action_space.shape[0]
+    bad = np.resize(action, n)
+    with pytest.raises(ValueError, match=f"real numbers.*dtype {bad.dtype}"):
+        env.step(bad)
+    venv = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", episode_length=0.1)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="real numbers"):
+        venv.step(np.resize(action, (2, n)))

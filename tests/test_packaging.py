@@ -51,7 +51,8 @@ for p in sorted((CONFIG_DIR / "bench").iterdir()):
     if p.name.endswith(".yaml"):
         bench.append(sorted(load_config(p).residual.base_config_mapping()))
 rc = main(["evaluate", "--env", "ehagym/EHA-v0", "--controllers", "pi,blf_dsc", "--episodes", "1",
-           "--out", "r", "--workers", "1", "--no-plots", "--no-progress", "--set", "env.episode_length=0.05"])
+           "--out", "r", "--workers", "1", "--no-plots", "--no-progress", "--set", "env.episode_length=0.05",
+           "--transient", "0.01"])
 print(json.dumps({"rc": rc, "built": built, "opened": opened, "configs": str(ehagym.configs.ROOT),
                   "bench": bench,
                   "agents": agents.__file__}))

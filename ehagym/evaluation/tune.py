@@ -847,9 +847,7 @@ def run_study(
         "train_seeds": [p.seed for p in train],
         "heldout_seeds": [p.seed for p in held],
         "rescore": rescore,
-        "n_failed_trials": sum(1 for t in study.get_trials(deepcopy=False)
-                               if t.state.name == "FAIL" and not t.user_attrs.get("stale")),
-        "n_stale_trials": sum(1 for t in study.get_trials(deepcopy=False) if t.user_attrs.get("stale")),
+        **_trial_counts(study),
         "wall_time_s": trials_wall + rescore_wall,
         "wall_time_trials_s": trials_wall,
         "wall_time_rescore_s": rescore_wall,
@@ -858,6 +856,14 @@ def run_study(
     }
     _write_outputs(out, controller, record, config_from_params(controller, winner["params"]))
     return record
+
+
+def _trial_counts(study: Any) -> dict[str, int]:
+    """``n_failed_trials`` (trials that failed) and ``n_stale_trials`` (a killed run's slots, asked again)."""
+    trials = study.get_trials(deepcopy=False)
+    stale = [bool(t.user_attrs.get("stale")) for t in trials]
+    failed = sum(t.state.name == "FAIL" and not s for t, s in zip(trials, stale, strict=True))
+    return {"n_failed_trials": failed, "n_stale_trials": sum(stale)}
 
 
 def _sampler_doc(settings: TuneSettings, batch: int) -> dict[str, Any]:
