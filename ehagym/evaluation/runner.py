@@ -62,12 +62,12 @@ from ehagym.evaluation.episode import (
     run_batch,
     run_episode,
 )
+from ehagym.evaluation.lock import locks_folder
 from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, EPISODE_METRICS, EpisodeTrace
 from ehagym.evaluation.results import (
     FORMAT_VERSION,
     ControllerSummary,
     EvaluationResult,
-    _clean_json,
     atomic_write_text,
     failure_clusters,
     headline,
@@ -99,6 +99,7 @@ __all__ = [
 Backend = Literal["local", "ray"]
 
 
+@locks_folder("out", "evaluate")
 def evaluate(
     controllers: Sequence[Any] | Mapping[str, Any],
     env_id: str,
@@ -151,7 +152,8 @@ def evaluate(
     ray_init_kwargs : mapping, optional
         Extra arguments to ``ray.init``.
     out : path, optional
-        Folder for the per-episode files (written atomically as each episode finishes).
+        Folder for the per-episode files (written atomically as each episode finishes); held with
+        :func:`ehagym.evaluation.lock.folder_lock` for the call (one run at a time per folder).
     resume : bool
         Reuse the episode files in ``out`` made by the same configuration; compute only the rest.
     record : bool
@@ -181,6 +183,8 @@ def evaluate(
     ------
     ValueError
         On an unknown env id, env option, controller or backend (the valid choices are listed).
+    ehagym.evaluation.lock.FolderBusyError
+        If another process is running on ``out``.
     """
     if backend not in ("local", "ray"):
         raise ValueError(f"unknown backend {backend!r}; valid backends are ['local', 'ray']")
@@ -255,7 +259,7 @@ def _prepare_out(out: Path | None, resume: bool, entries: Sequence[ControllerEnt
         for e in entries:
             for s in seeds:
                 path = cache.episode_path(out, e.label, s)
-                r = cache.load_episode(path, cache.episode_key(keys[e.label], s))
+                r = cache.load_episode(path, cache.episode_key(keys[e.label], s), e.label, s)
                 if r is not None:
                     done[(e.label, s)] = r
     elif (out / "episodes").exists():
@@ -284,9 +288,7 @@ def _consume(stream: Iterable[list[EpisodeOutcome]], n_tasks: int, done: dict[tu
             r = outcome.result
             done[(r.controller, r.seed)] = r
             if out is not None:
-                payload = {"run_key": cache.episode_key(keys[r.controller], r.seed), "result": r.to_dict()}
-                atomic_write_text(cache.episode_path(out, r.controller, r.seed),
-                                  json.dumps(_clean_json(payload), allow_nan=False))
+                cache.write_episode(out, keys[r.controller], r)
             if record and outcome.trace is not None:
                 traces[(r.controller, r.seed)] = (outcome.trace, outcome.log or {})
             if on_episode is not None:

@@ -25,7 +25,14 @@ FAIL (user attribute ``stale``); their slots are asked again with the parameters
 at ask time), and the slots never asked are drawn as above. The resumed study then holds the same
 slot -> (parameters, value) as an uninterrupted one, bit for bit on the same machine; only Optuna's
 trial numbers differ (the FAIL trials keep theirs). This holds wherever the kill lands (asking,
-evaluating or telling a batch), since all slots of a batch are asked before any is told.
+evaluating or telling a batch), since all slots of a batch are asked before any is told. A kill
+while a record was being appended leaves a torn last line in the journal: it is dropped (with a
+warning) before the study is opened, and the trial it belonged to is asked again as above.
+``study.json`` counts the trials that failed (``n_failed_trials``) apart from the stale slots a
+resume asked again (``n_stale_trials``).
+
+One run at a time per ``out`` folder (:func:`ehagym.evaluation.lock.folder_lock`): a second
+``tune`` on a folder whose study is running, ``--resume`` included, is refused and names the holder.
 
 Output in ``out``: ``<controller>.journal`` (the Optuna journal storage: a later run with
 ``resume`` extends it), ``<controller>.yaml`` (the winner, loadable with
@@ -52,6 +59,7 @@ from pydantic.dataclasses import dataclass
 from ehagym import registry
 from ehagym.evaluation import executors
 from ehagym.evaluation.episode import make_batches, run_batch
+from ehagym.evaluation.lock import locks_folder
 from ehagym.evaluation.runner import (
     ControllerEntry,
     EpisodeResult,
@@ -59,7 +67,7 @@ from ehagym.evaluation.runner import (
     atomic_write_text,
     make_env,
 )
-from ehagym.physics.params import CONFIG, params_from_dict
+from ehagym.physics.params import CONFIG, load_yaml, params_from_dict
 
 __all__ = [
     "ENV_ID",
@@ -365,7 +373,7 @@ def load_box(controller: str, path: str | Path | None = None) -> Box:
     if not p.is_file():
         avail = sorted(f.stem for f in box_dir().glob("*.yaml"))
         raise ValueError(f"no search box for controller {controller!r} ({p}); boxes exist for {avail}")
-    data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    data = load_yaml(p)
     params = dict(data.get("params") or {})
     for name, spec in params.items():
         if "choices" in spec:
@@ -629,14 +637,47 @@ def _meta(controller: str, setting: str, seed: int, settings: TuneSettings, box:
             "env_overrides": dict(env_overrides)}
 
 
+def _drop_torn_record(path: Path) -> None:
+    """Cut a torn last record (no line end, or not JSON) off the journal ``path``, with a warning.
+
+    Only the run that holds the folder's lock may call this (a live writer's record is not torn).
+    """
+    if not path.is_file():
+        return
+    data = path.read_bytes()
+    end = len(data)
+    if not data.endswith(b"\n"):
+        end = data.rfind(b"\n") + 1
+    else:
+        start = data.rfind(b"\n", 0, end - 1) + 1
+        try:
+            json.loads(data[start:end])
+        except ValueError:
+            end = start
+    if end == len(data):
+        return
+    warnings.warn(f"{path}: dropped a torn last record ({len(data) - end} bytes, left by a run killed while "
+                  "writing it); the study goes on without it", stacklevel=2)
+    with open(path, "r+b") as fh:
+        fh.truncate(end)
+
+
 def _open_study(path: Path, name: str, meta: Mapping[str, Any], resume: bool) -> Any:
     import optuna
 
     if path.exists() and not resume:
         raise ValueError(f"{path} exists: pass --resume to continue that study, or choose another --out")
+    if resume and not path.is_file():
+        raise ValueError(f"--resume: there is no study to continue in {path.parent} ({path.name} does not "
+                         "exist); run without --resume to start one")
+    _drop_torn_record(path)
     storage = _storage(path)
     if resume and path.exists():
-        study = optuna.load_study(study_name=name, storage=storage)
+        try:
+            study = optuna.load_study(study_name=name, storage=storage)
+        except KeyError:
+            raise ValueError(f"--resume: {path} holds no study named {name!r}; run without --resume (and "
+                             "another --out) to start one") from None
         old = json.loads(json.dumps(study.user_attrs.get("meta")))
         new = json.loads(json.dumps(meta))
         # a settings field added since the study was made matches when it keeps its default
@@ -710,6 +751,7 @@ def _write_outputs(out: Path, controller: str, record: dict[str, Any], config: d
     atomic_write_text(out / f"{controller}.study.json", json.dumps(record, indent=1, allow_nan=False) + "\n")
 
 
+@locks_folder("out", "ehagym tune")
 def run_study(
     controller: str,
     setting: str,
@@ -760,7 +802,7 @@ def run_study(
     t_start = time.perf_counter()
     settings = settings or TuneSettings()
     env_overrides = dict(env_overrides or {})
-    _check_args(controller, setting, n_trials, workers, backend)
+    _check_args(controller, setting, n_trials, workers, backend, seed)
     box = load_box(controller, box_path)
     batch = settings.batch or workers
     out = Path(out)
@@ -804,7 +846,7 @@ def run_study(
         "train_seeds": [p.seed for p in train],
         "heldout_seeds": [p.seed for p in held],
         "rescore": rescore,
-        "n_failed_trials": sum(1 for t in study.get_trials(deepcopy=False) if t.state.name == "FAIL"),
+        **_trial_counts(study),
         "wall_time_s": trials_wall + rescore_wall,
         "wall_time_trials_s": trials_wall,
         "wall_time_rescore_s": rescore_wall,
@@ -830,6 +872,14 @@ def _select(ev: _Evaluator, box: Box, done: Mapping[int, Any], n_trials: int,
     return rescore, winner, _check_edges(ev, box, winner, held)
 
 
+def _trial_counts(study: Any) -> dict[str, int]:
+    """``n_failed_trials`` (trials that failed) and ``n_stale_trials`` (a killed run's slots, asked again)."""
+    trials = study.get_trials(deepcopy=False)
+    stale = [bool(t.user_attrs.get("stale")) for t in trials]
+    failed = sum(t.state.name == "FAIL" and not s for t, s in zip(trials, stale, strict=True))
+    return {"n_failed_trials": failed, "n_stale_trials": sum(stale)}
+
+
 def _sampler_doc(settings: TuneSettings, batch: int) -> dict[str, Any]:
     common = {"seed_per_slot": "SeedSequence([seed, slot])", "batch": batch,
               "slot_0": "default config" if settings.warm_start else "drawn"}
@@ -841,7 +891,10 @@ def _sampler_doc(settings: TuneSettings, batch: int) -> dict[str, Any]:
             "n_startup_trials": settings.n_startup, **common}
 
 
-def _check_args(controller: str, setting: str, n_trials: int, workers: int, backend: str) -> None:
+def _check_args(controller: str, setting: str, n_trials: int, workers: int, backend: str,
+                seed: int = 0) -> None:
+    if seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {seed}")
     if controller not in registry.controller_names():
         raise ValueError(f"unknown controller {controller!r}; valid names are {registry.controller_names()}")
     if setting not in SETTINGS:
