@@ -389,6 +389,8 @@ class _Episode:
         self.failed_reason: str | None = None
         self.failed_steps = 0
         self.ctrl: Any = None  # the controller of this episode alone (not a batch law)
+        self.group: _RowGroup | None = None  # or the batched Python law it shares
+        self.local = 0
         self.state: Any = None
         self.build_error: str | None = None
 
@@ -618,7 +620,9 @@ def _finish(batch: _Batch, ep: _Episode, log: dict[str, Any] | None, wall: float
         ep.label, ep.seed, status, reason, ep.n, ep.terminated, fm, fm is None or fm >= 0.0, acts,
         termination_reason=ep.term_reason, wall_time_s=wall,
         failure=_analysis(batch, ep, reason, ep.term_reason) if status == "failed" else None,
-        controller_counts=_counts(ep.ctrl) if ep.ctrl is not None else {},
+        controller_counts=(_counts(ep.ctrl) if ep.ctrl is not None else
+                           {str(k): int(v) for k, v in ep.group.per_episode(ep, "counts").items()}
+                           if ep.group is not None else {}),
     )
     return EpisodeOutcome(res, trace if task.record else None, log if task.record else None)
 
@@ -652,6 +656,55 @@ class _LawGroup:
         if a is None:
             a = self._all_cache = np.arange(len(self.rows), dtype=np.int64)
         return a
+
+
+class _RowGroup:
+    """Episodes of a batch driven by one controller with ``predict_rows`` (a batched Python law).
+
+    The controller keeps a state per row (env ``i`` of its rows is ``envs == i``):
+    ``predict_rows(observation (k, n_obs), envs (k,) int64, episode_start (k,) bool) -> actions
+    (k, n_act)``; optionally ``counts(env=i)`` and ``log(env=i)`` per episode. It must give every
+    row the numbers its own instance would give that episode alone.
+    """
+
+    def __init__(self, ctrl: Any, members: Sequence[_Episode]) -> None:
+        self.ctrl = ctrl
+        self.rows = np.array([ep.b for ep in members], dtype=np.int64)
+        for i, ep in enumerate(members):
+            ep.group, ep.local = self, i
+
+    def act(self, running: np.ndarray, obs: np.ndarray, start: bool, actions: np.ndarray,
+            eps: Sequence[_Episode], k: int, act_shape: tuple[int, ...]) -> None:
+        local = np.flatnonzero(running[self.rows]).astype(np.int64)
+        if not len(local):
+            return
+        rows = self.rows[local]
+        try:
+            a = self.ctrl.predict_rows(np.ascontiguousarray(obs[rows]), local,
+                                       episode_start=np.full(len(local), start, dtype=bool))
+        except Exception as err:  # noqa: BLE001 - reported as the episodes' failure
+            tb = traceback.format_exception_only(type(err), err)[-1].strip()
+            for b in rows:
+                eps[b].failed_reason, eps[b].failed_steps = f"controller raised at step {k}: {tb}", k
+                running[b] = False
+            return
+        a = np.asarray(a, dtype=float).reshape((len(local),) + act_shape)
+        for r, b in enumerate(rows):
+            if not np.all(np.isfinite(a[r])):
+                eps[b].failed_reason = f"controller returned a non-finite action {a[r].tolist()} at step {k}"
+                eps[b].failed_steps = k
+                running[b] = False
+            else:
+                actions[b] = np.clip(a[r], -1.0, 1.0).astype(np.float32)
+
+    def per_episode(self, ep: _Episode, what: str) -> Any:
+        fn = getattr(self.ctrl, what, None)
+        if not callable(fn):
+            return {}
+        try:
+            return fn(env=ep.local)
+        except TypeError:
+            return {}
 
 
 def _is_vector_env(task: EpisodeTask) -> bool:
@@ -754,16 +807,18 @@ def _rollout(sim: Any, eps: Sequence[_Episode], t0: float) -> list[EpisodeOutcom
 
 
 def _start_controllers(eps: Sequence[_Episode], batch: _Batch,
-                       na: int) -> tuple[list[_LawGroup], list[_Episode], np.ndarray]:
-    """Build the controllers (:func:`_build_controllers`); ``(law groups, single episodes, running mask)``."""
-    groups = _build_controllers(eps)
+                       na: int) -> tuple[list[Any], list[_Episode], np.ndarray]:
+    """Build the controllers (:func:`_build_controllers`); ``(groups, single episodes, running mask)``."""
+    groups: list[Any] = list(_build_controllers(eps))
     running = np.ones(len(eps), dtype=bool)
     for ep in eps:
         if ep.build_error is not None:
             ep.failed_reason, ep.failed_steps = ep.build_error, 0
             running[ep.b] = False
     singles = [ep for ep in eps if ep.ctrl is not None and running[ep.b]]
-    for g in groups:
+    laws = list(groups)
+    groups += list({id(ep.group): ep.group for ep in eps if ep.group is not None}.values())
+    for g in laws:
         for b in g.rows:
             if eps[b].task.record:
                 batch.sig[int(b)] = np.empty((batch.buf.shape[0], na, g.n_sig))
@@ -781,6 +836,9 @@ def _predict(groups: Sequence[_LawGroup], singles: Sequence[_Episode], eps: Sequ
     start = k == 0
     idx = np.flatnonzero(running)
     for g in groups:
+        if isinstance(g, _RowGroup):
+            g.act(running, obs, start, actions, eps, k, act_shape)
+            continue
         rows, _, sig = g.act(running, obs, start, actions)
         if batch.sig:
             for r, b in enumerate(rows):
@@ -804,7 +862,7 @@ def _predict(groups: Sequence[_LawGroup], singles: Sequence[_Episode], eps: Sequ
             running[ep.b] = False
             continue
         actions[ep.b] = np.clip(a, -1.0, 1.0).astype(np.float32)
-    if groups:
+    if any(isinstance(g, _LawGroup) for g in groups):
         bad = ~np.isfinite(actions[idx]).all(axis=1) & running[idx]
         for b in idx[bad]:
             ep = eps[b]
@@ -818,7 +876,11 @@ def _batch_log(batch: _Batch, ep: _Episode, groups: Sequence[_LawGroup]) -> dict
     """The controller's ``log()`` of one episode: its own (single controller) or the recorded law signals."""
     if ep.ctrl is not None:
         return _log_arrays(ep.ctrl.log()) if callable(getattr(ep.ctrl, "log", None)) else {}
+    if ep.group is not None:
+        return _log_arrays(ep.group.per_episode(ep, "log"))
     for g in groups:
+        if not isinstance(g, _LawGroup):
+            continue
         if ep.b in g.rows and ep.b in batch.sig:
             arr = batch.sig[ep.b][:ep.n] * g.law.signal_units
             return _log_arrays({name: arr[:, :, i] for i, name in enumerate(g.law.signals)})
@@ -826,9 +888,14 @@ def _batch_log(batch: _Batch, ep: _Episode, groups: Sequence[_LawGroup]) -> dict
 
 
 def _build_controllers(eps: Sequence[_Episode]) -> list[_LawGroup]:
-    """Build each episode's controller; compiled laws of one kernel become one :class:`_LawGroup`."""
+    """Build each episode's controller, one build per controller of the batch.
+
+    A compiled law's envs become one :class:`_LawGroup` per kernel, a controller with
+    ``predict_rows`` one :class:`_RowGroup`, any other controller one instance per episode.
+    """
     built: dict[str, Any] = {}
     laws: dict[Any, list[tuple[Any, _Episode]]] = {}
+    rowed: dict[str, list[_Episode]] = {}
     for ep in eps:
         task = ep.task
         key = _entry_key(task.entry)  # a controller reads the nominal plant: one build per batch
@@ -844,6 +911,8 @@ def _build_controllers(eps: Sequence[_Episode]) -> list[_LawGroup]:
             continue
         if _is_batch_law(ctrl) and task.entry.kind == "spec":
             laws.setdefault((type(ctrl), ctrl.kernel), []).append((ctrl, ep))
+        elif callable(getattr(ctrl, "predict_rows", None)) and task.entry.kind == "spec":
+            rowed.setdefault(key, []).append(ep)
         else:
             mine = copy.deepcopy(ctrl)  # state of its own, like an episode alone
             try:
@@ -859,6 +928,16 @@ def _build_controllers(eps: Sequence[_Episode]) -> list[_LawGroup]:
         law = type(ctrls[0]).concat(ctrls, [1] * len(ctrls))
         rows = np.array([ep.b for _, ep in members], dtype=np.int64)
         groups.append(_LawGroup(law, rows, ctrls[0].n_actuators))
+    for key, members in rowed.items():
+        mine = copy.deepcopy(built[key])
+        try:
+            if hasattr(mine, "reset"):
+                mine.reset()
+        except Exception as err:  # noqa: BLE001 - reported as the episodes' failure
+            for ep in members:
+                ep.build_error = f"controller could not be built: {type(err).__name__}: {err}"
+            continue
+        _RowGroup(mine, members)
     return groups
 
 
