@@ -20,14 +20,11 @@ JOURNALS = sorted(p for p in _FOUND
 #: Journals recorded before a later change of their law's code (the QLF-DOB and BLF-DSC kernels):
 #: slot 0, the law's default config, scores differently under the code of today, with the harness
 #: before the batched loop as with it, while the PI studies of the same folders replay. Kept as the
-#: history they document; strict, so a journal that replays again must leave this list.
+#: history they document; checked not to replay, so a journal that replays again leaves this list.
 EARLIER_LAWS = {f"benchmarks/results/tuning/{p}.journal" for p in (
     "ideal_cold/qlf_dob", "ideal_cold/blf_dsc", "ideal_warm/qlf_dob", "ideal_warm/blf_dsc",
     "sampler_comparison/cmaes/blf_dsc", "sampler_comparison/tpe/blf_dsc")}
-PARAMS = [pytest.param(p, id=str(p.relative_to(ROOT)),
-                       marks=[pytest.mark.xfail(strict=True, reason="recorded under an earlier law")]
-                       if str(p.relative_to(ROOT)) in EARLIER_LAWS else [])
-          for p in JOURNALS]
+PARAMS = [pytest.param(p, id=str(p.relative_to(ROOT))) for p in JOURNALS]
 
 
 def test_every_journal_is_replayed():
@@ -58,7 +55,9 @@ def test_journal_slots_replay_to_their_stored_values(journal, tmp_path):
         values = ev.run(configs, plants, settings.episode_length)
     finally:
         ev.close()
-    for s in slots:
-        t = trials[s]
-        assert values[f"slot_{s}"] == t.value, (s, values[f"slot_{s}"], t.value)
-        assert [round(c["cost"], 9) for c in ev.last_costs[f"slot_{s}"]] == t.user_attrs["plant_costs"]
+    got = {s: (values[f"slot_{s}"], [round(c["cost"], 9) for c in ev.last_costs[f"slot_{s}"]]) for s in slots}
+    stored = {s: (trials[s].value, trials[s].user_attrs["plant_costs"]) for s in slots}
+    if str(journal.relative_to(ROOT)) in EARLIER_LAWS:
+        assert got[min(trials)] != stored[min(trials)]  # the default config of the law scores otherwise now
+    else:
+        assert got == stored

@@ -408,6 +408,7 @@ class _Batch:
         self.missing = np.zeros((n_envs, len(PLANES)), dtype=bool)
         self.fm: Any = None  # feasibility margin rows of an env: (n_envs,) constant, or lists per step
         self.sig: dict[int, np.ndarray] = {}  # recorded law signals (n_steps, n_act, n_sig) per env
+        self.u_max: np.ndarray | None = None  # nominal valve voltage limit per actuator [V]
 
     def ensure(self, k: int) -> None:
         """Room for step ``k`` (the buffers double when an episode runs longer than announced)."""
@@ -445,7 +446,7 @@ class _Batch:
             dt=self.dt, e=s(ep, "e"), x3bar=s(ep, "x3bar"), u=s(ep, "u"), v=self.v, z1=s(ep, "z1"),
             x3bar_upper=s(ep, "x3bar_upper"), x3bar_lower=s(ep, "x3bar_lower"),
             feasibility_margin=self.fm_series(ep), y=s(ep, "y"), y_d=s(ep, "y_d"),
-            cavitation=s(ep, "cavitation"),
+            cavitation=s(ep, "cavitation"), u_max=self.u_max,
         )
 
 
@@ -770,6 +771,7 @@ def _rollout(sim: Any, eps: Sequence[_Episode], t0: float) -> list[EpisodeOutcom
            if sim.nominal and all(hasattr(p, "p_r") for p in sim.nominal) else None)
     limits = np.array([int(ep.task.max_steps) for ep in eps], dtype=np.int64)
     batch = _Batch(max(_n_steps_hint(ep.task) for ep in eps), n, na, dt, sim.v)
+    batch.u_max = u_max
     sim.start(batch)
     for ep in eps:
         plant = ep.record.get("plant") if isinstance(ep.record, Mapping) else None

@@ -36,6 +36,9 @@ Metrics per actuator (SI units; :data:`METRICS` lists them with units and worst-
 ``u_rms``        control effort, RMS of the applied valve voltage [V]
 ``u_total_variation``  ``sum |u_k - u_{k-1}|`` over the window, divided by the window length
                  [V/s]: the chatter rate (independent of episode length)
+``saturation_share``  share of window samples with the valve command at its limit,
+                 ``|u| >= SATURATION_LEVEL u_max`` (:data:`SATURATION_LEVEL` = 0.99; NaN when the
+                 trace carries no ``u_max``): how much of the time the law is a relay
 
 Per episode: ``feasibility_margin`` [Pa], the minimum over the whole episode of
 ``info["feasibility_margin"]``: the smallest distance of the load pressure the reference needs to
@@ -63,6 +66,7 @@ from numpy.typing import NDArray
 __all__ = [
     "DEFAULT_TRANSIENT",
     "METRICS",
+    "SATURATION_LEVEL",
     "ActuatorMetrics",
     "EpisodeTrace",
     "MetricSpec",
@@ -81,6 +85,8 @@ __all__ = [
 
 #: Default initial transient excluded from the metrics [s].
 DEFAULT_TRANSIENT = 0.5
+#: Share of ``u_max`` at which the valve command counts as saturated (``saturation_share``) [-].
+SATURATION_LEVEL = 0.99
 
 Worst = Literal["max", "min", "absmax"]
 
@@ -132,6 +138,9 @@ METRICS: dict[str, MetricSpec] = {
     "u_total_variation": MetricSpec("V/s", "total variation of u per second (chatter)", "max", "V/s", 1.0),
     "cavitation_fraction": MetricSpec(
         "-", "share of time with a chamber below the cavitation pressure", "max", "-", 1.0, False
+    ),
+    "saturation_share": MetricSpec(
+        "-", "share of time with the valve command at its limit (|u| >= 0.99 u_max)", "max", "-", 1.0, False
     ),
     "z1_violation_fraction_start": MetricSpec(
         "-", "share of the start (t < transient) with |z_1| >= k_c1", "max", "-", 1.0, False
@@ -219,6 +228,8 @@ class EpisodeTrace:
         True position and reference [m] (for plots).
     cavitation : ndarray, shape (n, n_act) or None
         Signed cavitation constraint (``> 0``: a chamber below the cavitation pressure) [Pa].
+    u_max : ndarray, shape (n_act,) or None
+        Valve voltage limit of each actuator [V] (for ``saturation_share``).
     """
 
     dt: float
@@ -233,6 +244,7 @@ class EpisodeTrace:
     y: NDArray[np.float64] | None = None
     y_d: NDArray[np.float64] | None = None
     cavitation: NDArray[np.float64] | None = None
+    u_max: NDArray[np.float64] | None = None
 
     @property
     def n_steps(self) -> int:
@@ -268,6 +280,7 @@ class ActuatorMetrics:
     z1_violation_fraction_start: float = float("nan")
     x3bar_violation_fraction_start: float = float("nan")
     cavitation_fraction_start: float = float("nan")
+    saturation_share: float = float("nan")
 
     def as_dict(self) -> dict[str, float]:
         """Plain ``{metric: value}`` mapping."""
@@ -388,6 +401,11 @@ def actuator_metrics(
         return float(frac[i] if frac.size == n_act else np.nan)
 
     duration = e.shape[0] * trace.dt
+    if trace.u_max is not None:
+        lim = SATURATION_LEVEL * np.asarray(trace.u_max, dtype=float)
+        sat = (np.abs(u) >= lim).mean(axis=0)
+    else:
+        sat = np.full(n_act, np.nan)
     mu = e.mean(axis=0)
     sigma = e.std(axis=0, ddof=1)
     x3_max = x3.max(axis=0)
@@ -410,6 +428,7 @@ def actuator_metrics(
                 z1_violation_fraction_start=_at(z1_s, i),
                 x3bar_violation_fraction_start=_at(x3_s, i),
                 cavitation_fraction_start=_at(cav_s, i),
+                saturation_share=float(sat[i]),
             )
         )
     return out

@@ -60,6 +60,7 @@ from ehagym import registry
 from ehagym.evaluation import executors
 from ehagym.evaluation.episode import make_batches, run_batch
 from ehagym.evaluation.lock import locks_folder
+from ehagym.evaluation.metrics import SATURATION_LEVEL
 from ehagym.evaluation.runner import (
     ControllerEntry,
     EpisodeResult,
@@ -104,6 +105,7 @@ EVALUATION_SEEDS: dict[str, range] = {
     "tuned_judging": range(7000, 7200),
     "rl_paired_bench": range(8000, 8100),
     "rl_validation": range(50_000, 50_100),
+    "protocol_final": range(3_000_000, 3_010_000),
 }
 #: The registry entry of the residual-RL validation seeds: ``ehagym train``'s EvalCallback and the
 #: choice of the committed models use them; no training, tuning or other evaluation does.
@@ -114,6 +116,22 @@ TRAIN_SEED_BASE = 100_000
 HELDOUT_SEED_BASE = 200_000
 
 SETTINGS = ("ideal", "encoder8bit", "bench")
+
+
+def _tv_limit() -> float:
+    from ehagym.physics.params import EHAParams
+
+    p = EHAParams()
+    return 4.0 * p.u_max / (2.0 * math.pi * p.T_sv)
+
+
+#: Chatter limit of the search [V/s]: ``4 u_max / (2 pi T_sv)`` = 530.5 V/s at Table I's valve
+#: (``u_max`` = 10 V, ``T_sv`` = 12 ms). A command reversing between ``+-u_max`` at ``f`` Hz has a
+#: total variation of ``4 u_max f`` per second; the spool, a first-order lag of ``T_sv``, follows a
+#: command only up to its corner ``1 / (2 pi T_sv)`` = 13.3 Hz and averages what is faster. A law
+#: whose TV(u) exceeds full-stroke reversals at the valve's corner is a relay the valve filters,
+#: not a command it executes (docs/evaluation.md).
+TV_LIMIT = _tv_limit()
 SAMPLERS = ("tpe", "cmaes")
 _BOX_DIR = "tuning"
 
@@ -283,6 +301,17 @@ class TuneSettings:
     warm_start : bool
         Slot 0 is the controller's default config (:func:`default_params`) instead of a draw, and
         it is always among the re-scored candidates.
+    limits : bool
+        The actuator limits are constraints of the search, not penalties (:func:`constraints`):
+        a trial whose command, on any training plant and any actuator, sits at the valve limit
+        (``saturation_share``) more than ``saturation_limit`` of the window, or whose total
+        variation ``u_total_variation`` exceeds ``tv_limit``, is infeasible. The sampler learns the
+        infeasible region (Optuna's ``constraints_func``) and candidates and winners are feasible
+        trials only.
+    saturation_limit : float
+        Largest share of the metric window with ``|u| >= 0.99 u_max`` [-].
+    tv_limit : float
+        Largest window TV(u) of an actuator [V/s]; default :data:`TV_LIMIT`.
     """
 
     episode_length: float = Field(2.0, **_POS, description="training episode length [s]")
@@ -304,6 +333,10 @@ class TuneSettings:
     flat_tol: float = Field(0.02, **_NONNEG, description="flat edge-hit tolerance [-]")
     warm_start: bool = Field(True, strict=True, description="slot 0 is the default config")
     sampler: str = Field("tpe", description="Optuna sampler of every study (SAMPLERS)")
+    limits: bool = Field(True, strict=True, description="actuator limits are constraints of the search")
+    saturation_limit: float = Field(0.05, ge=0.0, le=1.0, allow_inf_nan=False,
+                                    description="largest share of the window with |u| >= 0.99 u_max [-]")
+    tv_limit: float = Field(TV_LIMIT, **_POS, description="largest TV(u) of an actuator [V/s]")
 
     @field_validator("rescore_length")
     @classmethod
@@ -503,12 +536,56 @@ def plant_costs(
             xv = [a.x3bar_violation_fraction for a in r.actuators]
             pv = float(np.mean([0.0 if not math.isfinite(x) else x for x in xv]))
             cap = math.nextafter(settings.fail_cost, 0.0)
-            out.append({"seed": r.seed, "failed": False, "cost": min(c, cap), "tv": tv, "pressure": pv})
+            sat = [a.saturation_share for a in r.actuators]
+            out.append({"seed": r.seed, "failed": False, "cost": min(c, cap), "tv": tv, "pressure": pv,
+                        "tv_max": float(max(a.u_total_variation for a in r.actuators)),
+                        "saturation": float(max(0.0 if not math.isfinite(x) else x for x in sat))})
         else:
             frac = min(1.0, r.n_steps / max(n_total, 1))
             out.append({"seed": r.seed, "failed": True, "cost": settings.fail_cost * (2.0 - frac),
-                        "tv": 0.0, "pressure": 0.0, "reason": r.reason})
+                        "tv": 0.0, "pressure": 0.0, "tv_max": 0.0, "saturation": 0.0, "reason": r.reason})
     return out
+
+
+def constraints(costs: Sequence[Mapping[str, Any]], settings: TuneSettings) -> list[float]:
+    """The search's constraints, each feasible at ``<= 0``: ``[saturation - limit, TV - limit]``.
+
+    The largest saturation share [-] and the largest TV(u) [V/s] over the finished plants and
+    their actuators, less ``settings.saturation_limit`` and ``settings.tv_limit`` (plants that
+    failed carry no metrics; their cost is the objective's).
+    """
+    fin = [x for x in costs if not x["failed"]]
+    sat = max((x["saturation"] for x in fin), default=0.0)
+    tv = max((x["tv_max"] for x in fin), default=0.0)
+    return [float(sat - settings.saturation_limit), float(tv - settings.tv_limit)]
+
+
+def is_feasible(trial: Any) -> bool:
+    """A complete trial within the actuator limits (a trial without constraints counts as within)."""
+    c = trial.user_attrs.get("constraints")
+    return c is None or all(v <= 0.0 for v in c)
+
+
+def _trial_constraints(trial: Any) -> list[float]:
+    """Optuna's ``constraints_func`` (Optuna < 5): the constraints stored with the trial at tell time."""
+    return list(trial.user_attrs.get("constraints", [0.0, 0.0]))
+
+
+def _set_constraints(trial: Any, values: Sequence[float]) -> None:
+    """Give a trial its constraints before it is told (``Trial.set_constraint`` where Optuna has it)."""
+    trial.set_user_attr("constraints", [float(v) for v in values])
+    if hasattr(trial, "set_constraint"):
+        for name, v in zip(("saturation", "tv"), values, strict=True):
+            trial.set_constraint(name, float(v))
+
+
+def _constraints_func(settings: TuneSettings) -> Any:
+    """The TPE sampler's ``constraints_func``: needed only where trials carry no constraints of their own."""
+    import optuna
+
+    if not settings.limits or hasattr(optuna.trial.Trial, "set_constraint"):
+        return None
+    return _trial_constraints
 
 
 def score(costs: Sequence[Mapping[str, Any]], settings: TuneSettings) -> float:
@@ -608,7 +685,8 @@ def _sampler(seed: int, slot: int, settings: TuneSettings, fixed: Mapping[str, A
                 warn_independent_sampling=False)
     else:
         base = optuna.samplers.TPESampler(seed=slot_seed, n_startup_trials=settings.n_startup,
-                                          multivariate=True, constant_liar=True)
+                                          multivariate=True, constant_liar=True,
+                                          constraints_func=_constraints_func(settings))
     if fixed:
         return optuna.samplers.PartialFixedSampler(dict(fixed), base)
     return base
@@ -680,10 +758,16 @@ def _open_study(path: Path, name: str, meta: Mapping[str, Any], resume: bool) ->
                              "another --out) to start one") from None
         old = json.loads(json.dumps(study.user_attrs.get("meta")))
         new = json.loads(json.dumps(meta))
-        # a settings field added since the study was made matches when it keeps its default
+        if "limits" not in old.get("settings", {"limits": None}) and new["settings"].get("limits"):
+            raise ValueError(f"--resume: the study in {path} was made without actuator limits; continue it "
+                             "with --set tune.limits=false")
+        # a settings field added since the study was made matches when it keeps its default, or the
+        # value that reproduces the study's procedure (no limits: the limits' values do not matter)
         defaults = dataclasses.asdict(TuneSettings())
+        legacy = {"limits": False}
         for k in set(new["settings"]) - set(old.get("settings", {})):
-            if new["settings"][k] == defaults[k]:
+            unused = k in ("saturation_limit", "tv_limit") and not new["settings"].get("limits")
+            if unused or new["settings"][k] == defaults[k] or legacy.get(k, object()) == new["settings"][k]:
                 del new["settings"][k]
         # batch 0 means "the workers": what counts is the batch the slots were asked in
         for m in (old, new):
@@ -847,6 +931,9 @@ def run_study(
         "heldout_seeds": [p.seed for p in held],
         "rescore": rescore,
         **_trial_counts(study),
+        "n_feasible_trials": sum(1 for sl, t in done.items() if sl < n_trials and is_feasible(t)),
+        "limits": {"enabled": settings.limits, "saturation_share": settings.saturation_limit,
+                   "saturation_level": SATURATION_LEVEL, "tv_V_per_s": settings.tv_limit},
         "wall_time_s": trials_wall + rescore_wall,
         "wall_time_trials_s": trials_wall,
         "wall_time_rescore_s": rescore_wall,
@@ -861,10 +948,15 @@ def _select(ev: _Evaluator, box: Box, done: Mapping[int, Any], n_trials: int,
             held: Sequence[Plant]) -> tuple[list[dict[str, Any]], dict[str, Any], list[dict[str, Any]]]:
     """Re-score the top trials (and the default) on the held-out plants: ``(rescore, winner, edges)``."""
     settings = ev.settings
-    top = sorted((t for s, t in done.items() if s < n_trials),
-                 key=lambda t: (t.value, t.user_attrs["slot"]))[: settings.top_k]
-    if settings.warm_start and 0 in done and all(t.user_attrs["slot"] != 0 for t in top):
-        top.append(done[0])  # the default config is always a candidate
+    pool = [t for s, t in done.items() if s < n_trials]
+    feasible = [t for t in pool if is_feasible(t)]
+    if not feasible:
+        warnings.warn(f"{ev.controller} ({ev.setting}): no trial within the actuator limits; the candidates "
+                      "are the best infeasible ones (the record says so)", stacklevel=2)
+    top = sorted(feasible or pool, key=lambda t: (t.value, t.user_attrs["slot"]))[: settings.top_k]
+    if (settings.warm_start and 0 in done and all(t.user_attrs["slot"] != 0 for t in top)
+            and (is_feasible(done[0]) or not feasible)):
+        top.append(done[0])  # the default config is a candidate wherever it is within the limits
     rescore = _rescore(ev, top, held)
     for r in rescore:
         r["default"] = bool(settings.warm_start and r["slot"] == 0)
@@ -965,6 +1057,8 @@ def _run_trials(study: Any, ev: _Evaluator, box: Box, train: Sequence[Plant], n_
                 t.set_user_attr("plant_costs", [round(c["cost"], 9) for c in costs])
                 t.set_user_attr("failed_plants", [p.name for p, c in zip(train, costs, strict=True)
                                                   if c["failed"]])
+                if ev.settings.limits:
+                    _set_constraints(t, constraints(costs, ev.settings))
                 done[j] = study.tell(t, values[f"slot_{j}"])
             study.set_user_attr("wall_time_s", float(study.user_attrs.get("wall_time_s", 0.0))
                                 + time.perf_counter() - t_batch)
@@ -984,6 +1078,8 @@ def _rescore(ev: _Evaluator, top: Sequence[Any], held: Sequence[Plant]) -> list[
                  held, ev.settings.rescore_length)
     return [{"slot": int(t.user_attrs["slot"]), "train_value": float(t.value), "rescore_value": float(res[k]),
              "failed_plants": [p.name for p, c in zip(held, ev.last_costs[k], strict=True) if c["failed"]],
+             "train_feasible": is_feasible(t),
+             "rescore_constraints": constraints(ev.last_costs[k], ev.settings),
              "params": dict(t.params)} for k, t in labels.items()]
 
 
