@@ -37,6 +37,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import yaml
+
 from ehagym.evaluation import tune
 from ehagym.evaluation.lock import folder_lock
 from ehagym.evaluation.runner import atomic_write_text
@@ -50,8 +53,11 @@ __all__ = [
     "PROTOCOL_SETTINGS",
     "SELECTION_SEED_BASE",
     "add_arguments",
+    "per_plant_cost",
     "plant_sets",
     "run",
+    "run_final",
+    "run_selection",
     "run_studies",
 ]
 
@@ -153,6 +159,149 @@ def run_studies(setting: str, out: str | Path, *, controllers: Sequence[str] = C
     return doc
 
 
+def _load_trials(journal: Path, controller: str, setting: str) -> dict[int, Any]:
+    import warnings
+
+    import optuna
+
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.load_study(study_name=f"{controller}-{setting}", storage=tune._storage(journal))
+    return {int(t.user_attrs["slot"]): t for t in study.get_trials(deepcopy=False)
+            if t.state.name == "COMPLETE"}
+
+
+def per_plant_cost(c: Mapping[str, Any], st: tune.TuneSettings) -> float:
+    """One plant's share of J: ``c_p + w_tv TV_p + w_pressure P_p`` (the objective's terms of a plant)."""
+    return float(c["cost"] + st.w_tv * c["tv"] + st.w_pressure * c["pressure"])
+
+
+def run_selection(setting: str, out: str | Path, *, controllers: Sequence[str] = CONTROLLERS,
+                  restarts: int = RESTARTS, n_trials: int = TRIALS, workers: int = 1,
+                  overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Stage ``select``: each restart's best ``top_k`` feasible trials re-scored on the selection set.
+
+    A restart's winner is its best candidate there, the controller's winner the best restart
+    winner; the winner's config goes to ``<controller>/winner.yaml``. Writes ``selection.json``.
+
+    Raises
+    ------
+    ValueError
+        If a restart is not complete (``n_trials`` trials).
+    """
+    out = Path(out)
+    st = settings(overrides)
+    sets = plant_sets(st)
+    select = sets["selection"]
+    doc: dict[str, Any] = {"setting": setting, "selection_seeds": [p.seed for p in select], "controllers": {}}
+    for controller in controllers:
+        cands: dict[str, tuple[int, Any]] = {}
+        for r in range(restarts):
+            journal = _restart_dir(out, controller, r) / f"{controller}.journal"
+            trials = _load_trials(journal, controller, setting)
+            missing = [s for s in range(n_trials) if s not in trials]
+            if missing:
+                raise ValueError(f"{controller} restart {r}: {len(missing)} of {n_trials} trials missing; "
+                                 "run the studies stage first")
+            pool = [trials[s] for s in range(n_trials)]
+            feasible = [t for t in pool if tune.is_feasible(t)]
+            for t in sorted(feasible or pool, key=lambda t: (t.value, t.user_attrs["slot"]))[: st.top_k]:
+                cands[f"r{r}_slot_{t.user_attrs['slot']}"] = (r, t)
+        ev = tune._Evaluator(controller, setting, st, workers, "local", None, {})
+        try:
+            configs = {k: tune.config_from_params(controller, t.params) for k, (_, t) in cands.items()}
+            scores = ev.run(configs, select, st.rescore_length)
+            rows = []
+            for r in range(restarts):
+                mine = [(k, t) for k, (rr, t) in cands.items() if rr == r]
+                entries = [{"slot": int(t.user_attrs["slot"]), "train_J": float(t.value),
+                            "train_feasible": tune.is_feasible(t), "selection_J": float(scores[k]),
+                            "selection_constraints": tune.constraints(ev.last_costs[k], st),
+                            "selection_failed": sum(c["failed"] for c in ev.last_costs[k]),
+                            "params": dict(t.params)} for k, t in mine]
+                best = min(entries, key=lambda e: (e["selection_J"], e["slot"]))
+                rows.append({"seed": r, **best, "candidates": entries})
+        finally:
+            ev.close()
+        win = min(rows, key=lambda e: (e["selection_J"], e["seed"]))
+        cfg = tune.config_from_params(controller, win["params"])
+        head = (f"# {controller}: the verdict protocol's winner in setting {setting} (restart {win['seed']}, "
+                f"slot {win['slot']}; {restarts} restarts x {n_trials} trials; selection J "
+                f"{win['selection_J']:.6g} on {len(select)} plants)\n")
+        atomic_write_text(out / controller / "winner.yaml",
+                          head + yaml.safe_dump({"controller": controller, **cfg}, sort_keys=False))
+        winner = {"seed": win["seed"], "slot": win["slot"], "params": win["params"]}
+        doc["controllers"][controller] = {"restarts": rows, "winner": winner}
+        print(f"{setting} {controller}: selection J of the restart winners "
+              f"{[round(r['selection_J'], 4) for r in rows]}", flush=True)
+    atomic_write_text(out / "selection.json", json.dumps(doc, indent=1) + "\n")
+    return doc
+
+
+#: Per-actuator values of the per-plant files: their key and the :class:`ActuatorMetrics` field.
+_FINAL_KEYS = {"rmse": "rmse", "e_max": "e_max", "sigma_e": "sigma_e", "saturation_share": "saturation_share",
+               "tv": "u_total_variation", "x3bar_violation_share": "x3bar_violation_fraction"}
+
+
+def _row(r: Any, key: str, n_act: int = 2) -> list[float]:
+    """One plant's values of ``key`` per actuator (NaN where the episode failed)."""
+    if r.status != "ok" or not r.actuators:
+        return [float("nan")] * n_act
+    return [float(getattr(a, key)) for a in r.actuators]
+
+
+def run_final(setting: str, out: str | Path, verdict_dir: str | Path, *,
+              controllers: Sequence[str] = CONTROLLERS, workers: int = 1,
+              overrides: Mapping[str, Any] | None = None, n_final: int = N_FINAL,
+              resample_seed: int = 0) -> dict[str, Any]:
+    """Stage ``final``: the winners on the final test, their per-plant values and the verdict file."""
+    from ehagym.evaluation import verdicts
+
+    out, verdict_dir = Path(out), Path(verdict_dir)
+    st = settings(overrides)
+    sets = plant_sets(st, n_final)
+    final = sets["final"]
+    sel = json.loads((out / "selection.json").read_text())
+    per_plant: dict[str, verdicts.PerPlant] = {}
+    ctrls: dict[str, Any] = {}
+    for controller in controllers:
+        rec = sel["controllers"][controller]
+        ev = tune._Evaluator(controller, setting, st, workers, "local", None, {})
+        try:
+            ev.run({"final": tune.config_from_params(controller, rec["winner"]["params"])}, final,
+                   st.rescore_length)
+        finally:
+            ev.close()
+        costs, results = ev.last_costs["final"], ev.last_results["final"]
+        pp = verdicts.PerPlant(
+            seeds=np.array([p.seed for p in final], dtype=np.int64), feasible=np.ones(len(final), dtype=bool),
+            failed=np.array([r.status != "ok" for r in results]),
+            J=np.array([per_plant_cost(c, st) for c in costs]),
+            actuator={k: np.array([_row(r, m) for r in results]) for k, m in _FINAL_KEYS.items()},
+            controller=controller, setting=setting)
+        per_plant[controller] = pp
+        path = verdict_dir / setting / f"{controller}.json"
+        verdicts.save_per_plant(pp, path)
+        ctrls[controller] = {"config": f"config:{out / controller / 'winner.yaml'}",
+                             "restarts": [{"seed": r["seed"], "selection_J": r["selection_J"],
+                                           "slot": r["slot"], "train_J": r["train_J"]}
+                                          for r in rec["restarts"]],
+                             "per_plant": str(path), "final_J_of_set": float(tune.score(costs, st)),
+                             "failed_reasons": sorted({str(c.get("reason")) for c in costs if c["failed"]})}
+    protocol = {"restarts": len(next(iter(ctrls.values()))["restarts"]),
+                "trials_per_restart": json.loads((out / "studies.json").read_text())["trials_per_restart"]
+                if (out / "studies.json").is_file() else None,
+                "batch": st.batch, "train_seeds": [p.seed for p in sets["train"]],
+                "selection_seeds": [p.seed for p in sets["selection"]],
+                "final_seeds": [p.seed for p in final],
+                "limits": {"saturation_share": st.saturation_limit, "saturation_level": 0.99,
+                           "tv_V_per_s": st.tv_limit},
+                "objective": tune._objective_doc(st), "per_plant_J": "c_p + w_tv TV_p + w_pressure P_p"}
+    doc = verdicts.build_verdict(setting, protocol, ctrls, per_plant, seed=resample_seed)
+    verdicts.save_verdict(doc, verdict_dir / f"{setting}.json")
+    return doc
+
+
 # ---- command line -------------------------------------------------------------------------------
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -165,6 +314,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per CPU)")
     p.add_argument("--out", type=Path, default=None,
                    help="folder of the studies (default benchmarks/results/protocol/<setting>)")
+    p.add_argument("--verdicts", type=Path, default=Path("docs/results/verdicts"),
+                   help="folder of the verdict files and their per-plant values")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -178,4 +329,9 @@ def run(args: argparse.Namespace) -> int:
     if args.stage in ("studies", "all"):
         run_studies(args.setting, out, controllers=ctrls, restarts=args.restarts, n_trials=args.trials,
                     workers=workers, progress=not args.no_progress)
+    if args.stage in ("select", "all"):
+        run_selection(args.setting, out, controllers=ctrls, restarts=args.restarts, n_trials=args.trials,
+                      workers=workers)
+    if args.stage in ("final", "all"):
+        run_final(args.setting, out, args.verdicts, controllers=ctrls, workers=workers)
     return 0

@@ -647,6 +647,7 @@ class _Evaluator:
         batches = make_batches(tasks, self.executor.parallel)
         got = {(o.result.controller, o.result.seed): o.result
                for batch in self.executor.map(run_batch, batches) for o in batch}
+        self.last_results = {label: [got[(label, p.seed)] for p in plants] for label in configs}
         n_total = int(round(length / self.dt))
         self.last_costs = {
             label: plant_costs([got[(label, p.seed)] for p in plants], self.settings, n_total)
