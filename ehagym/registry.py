@@ -59,6 +59,7 @@ __all__ = [
     "UnknownControllerError",
     "config_files",
     "controller_names",
+    "factory",
     "file_digest",
     "fingerprint",
     "make_controller",
@@ -135,11 +136,19 @@ class ControllerFactory:
         content enters :meth:`fingerprint`.
     doc : str
         One-line description (listed by ``ehagym evaluate --help``).
+    box : path or None
+        The law's search box for ``ehagym tune`` (YAML, the layout of ``configs/tuning/*.yaml``);
+        ``None``: ``configs/tuning/<name>.yaml`` or ``--box``.
+    knobs : callable or None
+        ``knobs(params) -> config``: the config of one point of the box (``None``: the box's
+        names are config keys).
     """
 
     build: Callable[..., Controller]
     files: tuple[str | os.PathLike[str] | Traversable, ...] = ()
     doc: str = ""
+    box: str | os.PathLike[str] | Traversable | None = None
+    knobs: Callable[[Mapping[str, Any]], dict[str, Any]] | None = None
 
     def __call__(self, env: Any, config: ConfigLike = None) -> Controller:
         """Build the controller for ``env``."""
@@ -273,6 +282,19 @@ def config_files(name: str) -> tuple[Path, ...]:
     if name not in _group(CONTROLLER_GROUP):
         raise _unknown(name)
     return tuple(Path(str(f)) for f in _load(CONTROLLER_GROUP, name, ControllerFactory).files)
+
+
+def factory(name: str) -> ControllerFactory:
+    """The :class:`ControllerFactory` of a registered name (its declaration: build, files, box, knobs).
+
+    Raises
+    ------
+    UnknownControllerError
+        On an unregistered name.
+    """
+    if name not in _group(CONTROLLER_GROUP):
+        raise _unknown(name)
+    return _load(CONTROLLER_GROUP, name, ControllerFactory)
 
 
 def fingerprint(spec: str, config: ConfigLike = None) -> str:

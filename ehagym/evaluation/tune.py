@@ -402,7 +402,11 @@ def load_box(controller: str, path: str | Path | None = None) -> Box:
     ValueError
         No box for ``controller`` (the available ones are listed), or a malformed entry.
     """
-    p = Path(path) if path is not None else box_dir() / f"{controller}.yaml"
+    declared = None
+    if path is None and controller in registry.controller_names():
+        declared = registry.factory(controller).box
+    p = Path(path) if path is not None else Path(str(declared)) if declared is not None else (
+        box_dir() / f"{controller}.yaml")
     if not p.is_file():
         avail = sorted(f.stem for f in box_dir().glob("*.yaml"))
         raise ValueError(f"no search box for controller {controller!r} ({p}); boxes exist for {avail}")
@@ -456,9 +460,12 @@ def default_params(controller: str, box: Box) -> dict[str, Any]:
     """
     env = make_env(ENV_ID, {})
     try:  # the configs the controller is built with on the nominal arm (per actuator)
-        per = [a.config for a in registry.make_controller(controller, env).actuators[:2]]
+        ctrl = registry.make_controller(controller, env)
     finally:
         env.close()
+    if not hasattr(ctrl, "actuators"):  # a law of another package: its config holds the box's names
+        return _plain_defaults(controller, ctrl, box)
+    per = [a.config for a in ctrl.actuators[:2]]
     base = per[0]
     out: dict[str, Any] = {}
     for name, spec in box.params.items():
@@ -485,14 +492,32 @@ def default_params(controller: str, box: Box) -> dict[str, Any]:
     return out
 
 
+def _plain_defaults(controller: str, ctrl: Any, box: Box) -> dict[str, Any]:
+    """The warm start of a law whose box names are its config keys: the built controller's ``config``."""
+    cfg = getattr(ctrl, "config", None)
+    out: dict[str, Any] = {}
+    for name in box.params:
+        v = cfg.get(name) if isinstance(cfg, Mapping) else getattr(cfg, name, None)
+        if v is None:
+            raise ValueError(f"{controller}: the warm start needs the default of {name!r} (a 'config' "
+                             "attribute of the built controller); or pass --set tune.warm_start=false")
+        out[name] = v if isinstance(v, str) else float(v)
+    return out
+
+
 def config_from_params(controller: str, params: Mapping[str, Any]) -> dict[str, Any]:
     """Controller config (for :func:`ehagym.registry.make_controller`) of one point of the box.
 
     ``m_model``: ``"paper"`` (the paper's ``m_1f, m_2f``: the env's nominal masses) or
     ``"reflected"`` (:func:`ehagym.physics.coupled.reflected_masses` of the nominal arm), per actuator;
     ``tau`` sets the three filter constants; ``k_theta_scale`` multiplies the default per-actuator
-    ``k_theta``. Other names are config keys.
+    ``k_theta``. Other names are config keys. A law that declares ``knobs``
+    (:class:`ehagym.registry.ControllerFactory`) maps its points itself.
     """
+    if controller in registry.controller_names():
+        knobs = registry.factory(controller).knobs
+        if knobs is not None:
+            return dict(knobs(dict(params)))
     cfg: dict[str, Any] = {}
     per: list[dict[str, Any]] = [{}, {}]
     for name, v in params.items():
