@@ -193,6 +193,12 @@ def _evaluate_into(args: argparse.Namespace, specs: list[str], metrics: list[str
                    env_kwargs: dict[str, Any], ctrl_cfg: dict[str, dict[str, Any]], transient: float) -> int:
     from ehagym.evaluation.runner import evaluate
 
+    if not args.no_plots:  # matplotlib loads while the episodes run (this process mostly waits then)
+        import threading
+
+        from ehagym.evaluation import plots
+
+        threading.Thread(target=plots._plt, daemon=True).start()
     result = evaluate(
         specs,
         args.env,

@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, TypeVar
 
-__all__ = ["Executor", "iter_local", "iter_ray", "one_thread", "open_executor", "pool_starts"]
+__all__ = ["Executor", "iter_local", "iter_ray", "one_thread", "open_executor", "pool_starts", "warm_up"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -63,6 +63,26 @@ def one_thread() -> None:
     from ehagym.physics import fast
 
     fast.set_threads(1)
+
+
+def warm_up(env_id: str | None = None) -> None:
+    """Load ehagym and the step kernels of ``env_id`` (one vector step), as a worker's first task."""
+    if env_id is None:
+        return
+    import gymnasium as gym
+    import numpy as np
+
+    import ehagym  # noqa: F401 - registers the envs
+
+    try:
+        venv = gym.make_vec(env_id, num_envs=1, vectorization_mode="vector_entry_point")
+        venv.reset(seed=0)
+        step = getattr(venv, "step_arrays", None)
+        if callable(step):
+            step(np.zeros((1, venv.single_action_space.shape[0])), np.zeros(1, dtype=np.int64))
+        venv.close()
+    except Exception:  # noqa: BLE001 - a warm-up only; the batches report real errors
+        return
 
 
 def _one_thread_call(fn: Callable[[T], R], task: T) -> R:
@@ -122,6 +142,17 @@ class Executor:
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=one_thread)
             _POOL_STARTS += 1
         return self._pool
+
+    def start(self, env_id: str | None = None) -> None:
+        """Spawn the local workers now and let each load what a batch needs (numba's cached kernels).
+
+        The workers then start up while this process prepares the run (the warm-up is a task like
+        any other; the first batches queue behind it). Nothing happens in this process or on Ray.
+        """
+        if self.backend != "local" or self.workers <= 1 or self._pool is not None:
+            return
+        pool = self._local_pool()
+        self._warm = [pool.submit(warm_up, env_id) for _ in range(self.workers)]
 
     def map(self, fn: Callable[[T], R], tasks: Sequence[T]) -> Iterable[R]:
         """Yield ``fn(task)`` for every task, in completion order."""

@@ -89,8 +89,10 @@ def boxplots(
                 ax.set_title(names[i], fontsize=9)
     n = len(result.seeds)
     fig.suptitle(f"{result.env_id}: {n} seeds, t >= {result.transient} s (successful feasible episodes; "
-                 "n per box)", fontsize=9)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.98))
+                 "n per box)", fontsize=9, y=1.0 - 0.1 / fig.get_figheight(), va="top")
+    # a fixed layout for this grid (tight_layout measures every label and costs seconds)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=1.0 - 0.7 / fig.get_figheight(),
+                        wspace=0.3, hspace=0.8)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -195,21 +195,23 @@ def evaluate(
         raise ValueError("no seeds given")
     env_kwargs = dict(env_kwargs or {})
     entries = resolve_controllers(controllers, controller_configs)
-    n_act = _dry_run(env_id, env_kwargs, entries, seeds[0])
     own = executor is None
     ex = executor if executor is not None else executors.open_executor(workers, backend, ray_address,
                                                                      ray_init_kwargs)
-    keys = {e.label: cache.run_key(env_id, env_kwargs, e, transient, t_end) for e in entries}
-    out_path = Path(out) if out is not None else None
-    done = _prepare_out(out_path, resume, entries, seeds, keys,
-                        {"env_id": env_id, "env_kwargs": env_kwargs, "seeds": seeds, "transient": transient,
-                         "t_end": t_end})
-    n_reused = len(done)
-    tasks = [
-        EpisodeTask(env_id, env_kwargs, e, s, transient, t_end, record, max_steps)
-        for e in entries for s in seeds if (e.label, s) not in done
-    ]
     try:
+        if own and not resume and len(entries) * len(seeds) >= 4 * ex.workers:
+            ex.start(env_id)  # the workers start up while this process checks the run
+        n_act = _dry_run(env_id, env_kwargs, entries, seeds[0])
+        keys = {e.label: cache.run_key(env_id, env_kwargs, e, transient, t_end) for e in entries}
+        out_path = Path(out) if out is not None else None
+        done = _prepare_out(out_path, resume, entries, seeds, keys,
+                            {"env_id": env_id, "env_kwargs": env_kwargs, "seeds": seeds,
+                             "transient": transient, "t_end": t_end})
+        n_reused = len(done)
+        tasks = [
+            EpisodeTask(env_id, env_kwargs, e, s, transient, t_end, record, max_steps)
+            for e in entries for s in seeds if (e.label, s) not in done
+        ]
         batches = make_batches(tasks, ex.parallel, max_batch)
         traces = _consume(ex.map(run_batch, batches), len(tasks), done, out_path, keys, record, on_episode,
                           progress)
