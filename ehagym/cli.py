@@ -191,7 +191,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 def _evaluate_into(args: argparse.Namespace, specs: list[str], metrics: list[str] | None,
                    env_kwargs: dict[str, Any], ctrl_cfg: dict[str, dict[str, Any]], transient: float) -> int:
-    from ehagym.evaluation.runner import evaluate
+    from ehagym.evaluation.runner import commit_run, evaluate, staging_dir
 
     if not args.no_plots:  # matplotlib loads while the episodes run (this process mostly waits then)
         import threading
@@ -213,13 +213,19 @@ def _evaluate_into(args: argparse.Namespace, specs: list[str], metrics: list[str
         out=args.out,
         resume=args.resume,
         progress=not args.no_progress,
+        commit=False,
     )
-    files = result.save(args.out, metrics)
+    # the summary and plots are staged beside the episodes; the run replaces the results of --out
+    # only once all of it is written (a failure here leaves them as they were)
+    stage = staging_dir(args.out)
+    staged = result.save(stage, metrics)
     if not args.no_plots:
         from ehagym.evaluation.plots import BOX_METRICS, boxplots
 
         box = [m for m in (metrics or BOX_METRICS) if m != "feasibility_margin"]
-        files["boxplots"] = boxplots(result, Path(args.out) / "boxplots.png", box)
+        staged["boxplots"] = boxplots(result, stage / "boxplots.png", box)
+    commit_run(args.out)
+    files = {k: Path(args.out) / p.name for k, p in staged.items()}
     print(result.to_markdown(metrics))
     print(f"episodes: {result.n_computed} computed, {result.n_reused} reused")
     for name, path in files.items():

@@ -128,7 +128,7 @@ def _spawn(out: Path, *extra: str) -> subprocess.Popen:
 
 def test_resume_after_sigkill(tmp_path):
     out = tmp_path / "killed"
-    ep_dir = out / "episodes" / "pi"
+    ep_dir = out / ".staging" / "episodes" / "pi"  # a run's episodes are staged until it finishes
     proc = _spawn(out)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -151,7 +151,10 @@ def test_resume_after_sigkill(tmp_path):
     assert proc.returncode == 0, stderr
     n_done = len(finished)
     assert f"episodes: {12 - n_done} computed, {n_done} reused" in stdout
-    assert {f.name: f.stat().st_mtime_ns for f in finished} == stamps, "finished episodes not recomputed"
+    committed = out / "episodes" / "pi"
+    assert {f.name: (committed / f.name).stat().st_mtime_ns for f in finished} == stamps, \
+        "finished episodes not recomputed"
+    assert not (out / ".staging").exists()
     data = json.loads((out / "summary.json").read_text())
     assert len(data["episodes"]) == 12 and data["n_reused"] == n_done
 

@@ -284,13 +284,15 @@ def test_results_written_and_resume_recomputes_only_missing(tmp_path):
     kw = dict(env_kwargs={"episode_length": 0.3}, transient=0.05, workers=1, out=out)
     with pytest.raises(Crash):
         evaluate(["pi"], TOY, range(6), on_episode=crash_after_three, **kw)
-    files = sorted((out / "episodes" / "pi").glob("seed_*.json"))
+    assert not (out / "episodes").exists()  # a failed run replaces no result ...
+    files = sorted((out / ".staging" / "episodes" / "pi").glob("seed_*.json"))  # ... and keeps its episodes
     assert len(files) == 3
     assert not list(out.rglob(".*.tmp*")), "no temporary file left behind"
     stamps = {f.name: f.stat().st_mtime_ns for f in files}
     res = evaluate(["pi"], TOY, range(6), resume=True, **kw)
     assert (res.n_reused, res.n_computed) == (3, 3)
-    assert {f.name: f.stat().st_mtime_ns for f in files} == stamps
+    assert {f.name: (out / "episodes" / "pi" / f.name).stat().st_mtime_ns for f in files} == stamps
+    assert not (out / ".staging").exists()
     full = evaluate(["pi"], TOY, range(6), env_kwargs={"episode_length": 0.3}, transient=0.05, workers=1)
     assert res.episodes == full.episodes
     # a different configuration does not reuse the files

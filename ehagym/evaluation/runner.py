@@ -83,8 +83,10 @@ __all__ = [
     "EpisodeResult",
     "EpisodeTask",
     "EvaluationResult",
+    "STAGING",
     "atomic_write_text",
     "available_controllers",
+    "commit_run",
     "available_envs",
     "build_controller",
     "evaluate",
@@ -93,6 +95,7 @@ __all__ = [
     "make_env",
     "resolve_controllers",
     "run_episode",
+    "staging_dir",
     "summarize_controller",
 ]
 
@@ -122,6 +125,7 @@ def evaluate(
     on_episode: Callable[[EpisodeResult], None] | None = None,
     executor: executors.Executor | None = None,
     max_batch: int | None = None,
+    commit: bool = True,
 ) -> EvaluationResult:
     """Evaluate controllers on the same randomized episodes, one per seed.
 
@@ -173,6 +177,10 @@ def evaluate(
     max_batch : int or None
         Most episodes per vector env (``None``: as the memory cap and the workers give,
         :func:`ehagym.evaluation.episode.make_batches`); changes no number.
+    commit : bool
+        With ``out``: replace the results of ``out`` by this run's when it has finished
+        (:func:`commit_run`). ``False`` leaves them staged in ``out/.staging`` (the caller adds its
+        files there and commits), so that a failed or killed run leaves ``out`` as it was.
 
     Returns
     -------
@@ -218,6 +226,8 @@ def evaluate(
     finally:
         if own:
             ex.close()
+    if out_path is not None and commit:
+        commit_run(out_path)
     episodes = [done[(e.label, s)] for e in entries for s in seeds]
     summaries = {
         e.label: summarize_controller(e.label, [x for x in episodes if x.controller == e.label], n_act,
@@ -251,23 +261,88 @@ def _dry_run(env_id: str, env_kwargs: Mapping[str, Any], entries: Sequence[Contr
         env.close()
 
 
+#: Where a run computes inside its ``out`` folder; its content replaces the results only when the
+#: run has finished (:func:`commit_run`).
+STAGING = ".staging"
+#: The result files and folders of a run (what :func:`commit_run` replaces or removes).
+RESULT_NAMES = ("episodes", "run.json", "summary.json", "summary.md", "summary.csv", "episodes.csv",
+                "boxplots.png")
+
+
+def staging_dir(out: str | os.PathLike[str]) -> Path:
+    """The staging folder of a run into ``out`` (kept after a kill, for ``--resume``)."""
+    return Path(out) / STAGING
+
+
+def commit_run(out: str | os.PathLike[str]) -> list[str]:
+    """Replace the results of ``out`` by its staged run's (each entry by one rename); return the names.
+
+    A result the staged run did not produce (e.g. an old ``boxplots.png`` beside a run without
+    plots) is removed, so ``out`` holds one run's results. The previous results stay whole until
+    each of their entries is replaced (a crash in between leaves some entries of each run, never a
+    torn file); the staging folder is removed last.
+    """
+    out = Path(out)
+    stage = staging_dir(out)
+    names = sorted(p.name for p in stage.iterdir()) if stage.is_dir() else []
+    for name in RESULT_NAMES:
+        src, dst = stage / name, out / name
+        if src.is_dir():
+            old = out / f".old-{name}"
+            if old.exists():
+                shutil.rmtree(old)
+            if dst.exists():
+                os.replace(dst, old)
+            os.replace(src, dst)
+            if old.exists():
+                shutil.rmtree(old)
+        elif src.exists():
+            os.replace(src, dst)
+        elif dst.is_dir():
+            shutil.rmtree(dst)
+        elif dst.exists():
+            dst.unlink()
+    shutil.rmtree(stage, ignore_errors=True)
+    return names
+
+
 def _prepare_out(out: Path | None, resume: bool, entries: Sequence[ControllerEntry], seeds: Sequence[int],
                  keys: Mapping[str, str], run: Mapping[str, Any]) -> dict[tuple[str, int], EpisodeResult]:
-    """Reuse the matching episode files of ``out`` (``resume``) or clear them; write ``run.json``."""
+    """Reuse the matching episode files; start the staging folder and its ``run.json``.
+
+    With ``resume`` the episodes of a killed run's staging folder and of the results of ``out``
+    that match this run's content are reused: the staging folder keeps its matching files and gets
+    copies of the results' (file times kept), everything else in it is removed. Without it the
+    staging folder starts empty. The results of ``out`` are never touched here.
+    """
     done: dict[tuple[str, int], EpisodeResult] = {}
     if out is None:
         return done
+    stage = staging_dir(out)
+    if not resume and stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True, exist_ok=True)
     if resume:
-        for e in entries:
-            for s in seeds:
-                path = cache.episode_path(out, e.label, s)
-                r = cache.load_episode(path, cache.episode_key(keys[e.label], s), e.label, s)
-                if r is not None:
-                    done[(e.label, s)] = r
-    elif (out / "episodes").exists():
-        shutil.rmtree(out / "episodes")
+        keep: set[Path] = set()
+        for folder in (stage, out):
+            for e in entries:
+                for s in seeds:
+                    if (e.label, s) in done:
+                        continue
+                    path = cache.episode_path(folder, e.label, s)
+                    r = cache.load_episode(path, cache.episode_key(keys[e.label], s), e.label, s)
+                    if r is not None:
+                        done[(e.label, s)] = r
+                        staged = cache.episode_path(stage, e.label, s)
+                        if folder is out:
+                            staged.parent.mkdir(parents=True, exist_ok=True)
+                            shutil.copy2(path, staged)
+                        keep.add(staged)
+        for f in (stage / "episodes").rglob("*") if (stage / "episodes").is_dir() else ():
+            if f.is_file() and f not in keep:
+                f.unlink()
     atomic_write_text(
-        out / "run.json",
+        stage / "run.json",
         json.dumps({**run, "controllers": [e.key() for e in entries], "run_keys": dict(keys)},
                    indent=1, default=repr),
     )
@@ -290,7 +365,7 @@ def _consume(stream: Iterable[list[EpisodeOutcome]], n_tasks: int, done: dict[tu
             r = outcome.result
             done[(r.controller, r.seed)] = r
             if out is not None:
-                cache.write_episode(out, keys[r.controller], r)
+                cache.write_episode(staging_dir(out), keys[r.controller], r)
             if record and outcome.trace is not None:
                 traces[(r.controller, r.seed)] = (outcome.trace, outcome.log or {})
             if on_episode is not None:
