@@ -48,7 +48,7 @@ from agents.residual.wrapper import (
 from ehagym.envs import layout
 
 # ``ResidualVecEnv`` (the class) is built on first access, so importing this module imports no SB3
-__all__ = ["BASES", "make_vec_env", "unbatch_info", "unbatch_rows"]
+__all__ = ["BASES", "ResidualBatchCore", "make_vec_env", "unbatch_info", "unbatch_rows"]
 
 #: Base controllers of :func:`make_vec_env` (any name of :data:`agents.base.CONTROLLERS` works).
 BASES = (None, "pi", "qlf_dob", "blf_dsc")
@@ -88,27 +88,48 @@ def unbatch_rows(info: dict[str, Any], idx: NDArray[np.intp]) -> list[dict[str, 
     return _column_rows(info, np.asarray(idx, dtype=np.intp))
 
 
-class _BatchCore:
-    """The residual mechanics of :class:`agents.residual.wrapper.ResidualCore` over ``N`` envs.
+class ResidualBatchCore:
+    """The residual mechanics of :class:`agents.residual.wrapper.ResidualCore` over ``N`` envs (rows).
 
     The same float arithmetic, row by row, as the single-env core (what makes the batched and the
-    ``DummyVecEnv`` transitions equal bit for bit).
+    ``DummyVecEnv`` transitions equal bit for bit). :class:`ResidualVecEnv` drives all ``N`` rows
+    at once; the harness controller (:class:`agents.residual.controller.ResidualController`) drives
+    any subset of rows per call (``envs``), its episodes running side by side, and grows the rows
+    with the batch (:meth:`grow`).
     """
 
     def __init__(self, n: int, n_actuators: int, settings: ResidualSettings, base: Any) -> None:
-        self.N, self.n_actuators, self.settings, self.base = n, n_actuators, settings, base
+        self.N, self.n_actuators, self.settings, self.base = 0, n_actuators, settings, base
         self.scale = np.float32(settings.scale)
-        self.a = np.zeros((n, n_actuators), np.float32)
-        self.a_prev = np.zeros((n, n_actuators), np.float32)
-        self.u_base = np.zeros((n, n_actuators), np.float32)
-        self._e_sum = np.zeros((n, n_actuators))
-        self._e_n = np.zeros(n, np.int64)
-        self._e_hold = np.zeros((n, n_actuators))
-        self.n_nonfinite = np.zeros(n, np.int64)
-        self._all = np.arange(n, dtype=np.int64)
+        na = n_actuators
+        self.a = np.zeros((0, na), np.float32)
+        self.a_prev = np.zeros((0, na), np.float32)
+        self.u_base = np.zeros((0, na), np.float32)
+        self._e_sum = np.zeros((0, na))
+        self._e_n = np.zeros(0, np.int64)
+        self._e_hold = np.zeros((0, na))
+        self.n_nonfinite = np.zeros(0, np.int64)
         self._e_cols = np.arange(n_actuators) * layout.N_FIELDS + _I["e"]
+        self.grow(n)
+
+    def grow(self, n: int) -> None:
+        """At least ``n`` rows (new rows start as :meth:`reset` leaves them)."""
+        extra = n - self.N
+        if extra <= 0:
+            return
+        na = self.n_actuators
+        self.a = np.concatenate([self.a, np.zeros((extra, na), np.float32)])
+        self.a_prev = np.concatenate([self.a_prev, np.zeros((extra, na), np.float32)])
+        self.u_base = np.concatenate([self.u_base, np.zeros((extra, na), np.float32)])
+        self._e_sum = np.concatenate([self._e_sum, np.zeros((extra, na))])
+        self._e_n = np.concatenate([self._e_n, np.zeros(extra, np.int64)])
+        self._e_hold = np.concatenate([self._e_hold, np.zeros((extra, na))])
+        self.n_nonfinite = np.concatenate([self.n_nonfinite, np.zeros(extra, np.int64)])
+        self.N = n
+        self._all = np.arange(n, dtype=np.int64)
 
     def reset(self, envs: NDArray[np.intp]) -> None:
+        """Start of an episode in the rows ``envs``: zero residual, error sums and counts."""
         self.a[envs] = 0.0
         self.a_prev[envs] = 0.0
         self.u_base[envs] = 0.0
@@ -117,10 +138,17 @@ class _BatchCore:
         self._e_hold[envs] = 0.0
         self.n_nonfinite[envs] = 0
 
-    def observe(self, obs: NDArray, envs: NDArray[np.intp], start: bool = False) -> None:
-        """Env observations ``obs`` of ``envs`` (rows): advance their base controllers."""
+    def observe(self, obs: NDArray, envs: NDArray[np.intp], start: bool | NDArray[np.bool_] = False) -> None:
+        """Env observations ``obs`` of ``envs`` (rows): advance their base controllers.
+
+        ``start`` (one flag, or one per row) marks a row's first observation of an episode: its
+        base controller starts from its initial state.
+        """
         if self.base is not None and len(envs):
-            starts = np.ones(len(envs), bool) if start else None
+            if isinstance(start, np.ndarray):
+                starts = start
+            else:
+                starts = np.ones(len(envs), bool) if start else None
             self.u_base[envs] = self.base.predict_rows(obs, envs, starts)
         per = np.asarray(obs, dtype=np.float64).reshape(len(envs), self.n_actuators, layout.N_FIELDS)
         self._e_sum[envs] += per[:, :, _I["e"]]
@@ -133,34 +161,48 @@ class _BatchCore:
         self._e_sum += obs[:, self._e_cols]
         self._e_n += 1
 
-    def residual(self) -> NDArray[np.float32]:
-        """``scale * a`` of the current decision (normalized)."""
-        return (self.scale * self.a).astype(np.float32)
+    def residual(self, envs: NDArray[np.intp] | None = None) -> NDArray[np.float32]:
+        """``scale * a`` of the current decision (normalized), of every row or of the rows ``envs``."""
+        return (self.scale * (self.a if envs is None else self.a[envs])).astype(np.float32)
 
-    def applied(self, res: NDArray[np.float32], out: NDArray[np.float32]) -> NDArray[np.float32]:
-        """The applied command ``clip(u_base + res, -1, 1)`` (``clip(res)`` without a base), into ``out``."""
+    def applied(self, res: NDArray[np.float32], out: NDArray[np.float32],
+                envs: NDArray[np.intp] | None = None) -> NDArray[np.float32]:
+        """The applied command ``clip(u_base + res, -1, 1)`` (``clip(res)`` without a base), into ``out``.
+
+        ``res`` and ``out`` are of every row, or of the rows ``envs``.
+        """
         if self.base is None:
             return np.clip(res, -1.0, 1.0, out=out)
-        np.add(self.u_base, res, out=out)
+        np.add(self.u_base if envs is None else self.u_base[envs], res, out=out)
         return np.clip(out, -1.0, 1.0, out=out)
 
-    def decide(self, a: NDArray) -> NDArray[np.bool_]:
-        """New residual actions (rows with a non-finite entry become zero); return the finite rows."""
-        a = np.asarray(a, dtype=np.float32).reshape(self.N, self.n_actuators)
+    def decide(self, a: NDArray, envs: NDArray[np.intp] | None = None) -> NDArray[np.bool_]:
+        """New residual actions of every row or of the rows ``envs``; return which rows were finite.
+
+        A row with a non-finite entry becomes zero (the base command is applied for its hold) and
+        is counted in :attr:`n_nonfinite`.
+        """
+        rows = self._all if envs is None else np.asarray(envs, dtype=np.int64)
+        a = np.asarray(a, dtype=np.float32).reshape(len(rows), self.n_actuators)
         finite = np.isfinite(a).all(axis=1)
         if not finite.all():
             a = np.where(finite[:, None], a, np.float32(0.0))
-            self.n_nonfinite += ~finite
-        a = np.clip(a, -1.0, 1.0)
-        self.a_prev = self.a
-        self.a = a.astype(np.float32)
-        have = self._e_n > 0
+            self.n_nonfinite[rows] += ~finite
+        a = np.clip(a, -1.0, 1.0).astype(np.float32)
+        if envs is None:
+            self.a_prev, self.a = self.a, a
+        else:
+            self.a_prev[rows] = self.a[rows]
+            self.a[rows] = a
+        # mean error over the hold that just ended (the last decision's period)
+        have = rows[self._e_n[rows] > 0]
         self._e_hold[have] = self._e_sum[have] / self._e_n[have, None]
-        self._e_sum = np.zeros((self.N, self.n_actuators))
-        self._e_n = np.zeros(self.N, np.int64)
+        self._e_sum[rows] = 0.0
+        self._e_n[rows] = 0
         return finite
 
     def features(self, obs: NDArray, envs: NDArray[np.intp]) -> NDArray[np.float32]:
+        """Residual observations ``(len(envs), n_features)`` for the env observations of the rows ``envs``."""
         per = np.asarray(obs, dtype=np.float64).reshape(len(envs), self.n_actuators, layout.N_FIELDS)
         sc = layout.SCALE
         e = per[..., _I["e"]] * sc[_I["e"]]
@@ -228,7 +270,7 @@ def _make_class() -> type:
             obs_space = spaces.Box(-np.inf, np.inf, (n_features(n, settings.include_pressures),), np.float32)
             act_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
             super().__init__(int(n_envs), obs_space, act_space)
-            self.core = _BatchCore(self.num_envs, n, settings, base)
+            self.core = ResidualBatchCore(self.num_envs, n, settings, base)
             self.schedules = (None if seeds is None else
                               [SeedSchedule(seeds, seed + i, cycle) for i in range(self.num_envs)])
             self.seed(seed)
