@@ -9,8 +9,10 @@ the replay of :func:`ehagym.spec.make_env`'s env, bit for bit), every control st
 :meth:`agents.base.MultiActuatorController.concat`, so trials of different gains share a call)
 and one call of the step kernel for the envs still running
 (:meth:`ehagym.envs.vector.HydraulicVectorEnv.step_arrays`: an episode that ended costs no physics
-while the others go on). A controller without a compiled batch law (a third party's Python law, a
-``residual:`` policy) runs one instance per episode in the same loop. The signals the metrics,
+while the others go on). A controller with ``predict_rows`` (a ``residual:`` or ``sb3:`` policy)
+drives all its episodes of the batch with one instance, one call per step (:class:`_RowGroup`);
+any other controller without a compiled batch law (a third party's Python law) runs one instance
+per episode in the same loop. The signals the metrics,
 the failure analysis and the recording need (:data:`PLANES`, 12 doubles per env, actuator and step)
 are written into preallocated arrays and reduced by :mod:`ehagym.evaluation.metrics` and
 :mod:`ehagym.evaluation.failures` exactly as for one episode, so the number of episodes per batch
