@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 #: other documents with generated blocks: path -> the blocks they hold
 DOCS: dict[Path, tuple[str, ...]] = {ROOT / "docs" / "controllers.md": ("tuning",),
-                                     ROOT / "docs" / "evaluation.md": ("tuning",),
+                                     ROOT / "docs" / "evaluation.md": ("tuning", "protocol"),
                                      ROOT / "docs" / "rl.md": ("rl_bench", "rl_grid", "rl_train")}
 TABLE2 = ROOT / "docs" / "results" / "table2.json"
 RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "paired_pi_120k.json"))
@@ -729,7 +729,10 @@ def speed(d: dict[str, Any], runs: list[dict[str, Any]] | None = None) -> str:
     one = _bench_row(rows, group="vector", env=arm, n_envs=256, actions="tracking", threads=1)
     targets = {"single_arm_over_peer": "single arm env {t:g}x the peer",
                "vector256_tracking_2threads_over_peer": "N = 256 tracking on 2 threads {t:g}x the peer",
-               "vector256_random_2threads_over_kernel": "N = 256 random actions {t:.0%} of the kernel's rate"}
+               "vector256_random_2threads_over_kernel": "N = 256 random actions {t:.0%} of the kernel's rate",
+               "harness_evaluate_over_vector256_tracking":
+                   "the evaluate command {t:g} of the N = 256 tracking rate",
+               "harness_tune_over_vector256_tracking": "a study's trials {t:g} of the N = 256 tracking rate"}
     held = [f"{targets[k].format(t=v['target'])}: {v['value']:.3g}, {'held' if v['held'] else 'NOT held'}"
             for k, v in d["done_when"].items()]
     ctrl = [r for r in rows
@@ -750,6 +753,14 @@ def speed(d: dict[str, Any], runs: list[dict[str, Any]] | None = None) -> str:
             f"({min(batch):.2f}-{max(batch):.2f} us per env in a batch of 256) against the plant's "
             f"{plant['value']:.0f} us in tracking. A cold start (numba compiles every kernel both envs use) "
             f"takes {cold['process_wall_s']:.0f} s, a start from the cache {warm['process_wall_s']:.1f} s."]
+    harness = [r for r in rows if r["group"] == "harness"]
+    if harness:
+        out += ["", "The harness as users run it, in the same run (env steps per wall second, and against "
+                "the N = 256 tracking row):", "", "| workload | env steps | wall [s] | env steps/s | "
+                "/ vector env |", "|---|---|---|---|---|"]
+        for r in harness:
+            out.append(f"| {r['name']} | {r['steps']:,} | {r['wall_s']:.1f} | {num(r['steps_per_s'])} | "
+                       f"{r['ratio_to_vector_env']:.2f} |")
     if runs:
         out += ["", bench_runs(runs)]
     return "\n".join(out)
@@ -778,7 +789,7 @@ def bench_runs(runs: list[dict[str, Any]]) -> str:
             held = sum(v["held"] for v in vals)
             parts.append(f"{label} {min(v['value'] for v in vals):.2f}-{max(v['value'] for v in vals):.2f} "
                          f"(target {vals[0]['target']:g}; held in {held} of {len(vals)})")
-        every = sum(all(v["held"] for v in g["done_when"].values()) for g in group)
+        every = sum(all(g["done_when"][k]["held"] for k in names if k in g["done_when"]) for g in group)
         out.append(f"{day}, {len(group)} runs, the peer at {min(peer):,.0f}-{max(peer):,.0f} steps/s and "
                    f"the arm's N = 256 tracking row on 2 threads at {min(track):,.0f}-{max(track):,.0f} "
                    "env steps/s: "
@@ -788,6 +799,66 @@ def bench_runs(runs: list[dict[str, Any]]) -> str:
             "machines of the same 2-core kind; a ratio moves with the peer's rate on the machine as much "
             "as with ours:"
             "\n\n" + "\n".join(f"- {o}" for o in out))
+
+# ---- the verdict protocol -----------------------------------------------------------------------
+
+VERDICTS = ROOT / "docs" / "results" / "verdicts"
+PROTOCOL_SETTINGS = ("ideal", "encoder8bit", "bench")
+
+
+def _mm(x: float | None) -> str:
+    return "-" if x is None else f"{1e3 * x:.3g}"
+
+
+def protocol(files: dict[str, dict[str, Any]]) -> str:
+    """The verdicts of the protocol per setting: each winner on the final test, and every pair's verdict."""
+    if not files:
+        return ("No verdict file yet (`docs/results/verdicts/<setting>.json`, written by `ehagym protocol`): "
+                "no controller is ranked above another.")
+    out = []
+    for setting in [s for s in PROTOCOL_SETTINGS if s in files]:
+        v = files[setting]
+        p = v["protocol"]
+        out += [f"**{setting}** ({p['restarts']} restarts x {p['trials_per_restart']} trials per controller, "
+                f"selection on {len(p['selection_seeds'])} plants, final test on {len(p['final_seeds'])} "
+                f"plants from seed {min(p['final_seeds'])}; {p['resamples']:,} paired resamples, Holm over "
+                f"{p['correction']['family_size']} comparisons; `docs/results/verdicts/{setting}.json`):", "",
+                "| controller | restart winners' selection J | final J | RMS (mm), upper \\| fore | "
+                "e_max (mm) | failed | saturation share | TV(u) (V/s) |", "|---|---|---|---|---|---|---|---|"]
+        for name, c in v["controllers"].items():
+            f = c["final"]
+            sel = ", ".join(f"{r['selection_J']:.3g}" for r in c["restarts"])
+            out.append(f"| `{name}` | {sel} | {f['J']:.3g} | {_mm(f['rmse'][0])} \\| {_mm(f['rmse'][1])} | "
+                       f"{_mm(f['e_max'][0])} \\| {_mm(f['e_max'][1])} | {f['failed_share']:.1%} | "
+                       f"{f['saturation_share'][0]:.3f} \\| {f['saturation_share'][1]:.3f} | "
+                       f"{f['tv'][0]:.0f} \\| {f['tv'][1]:.0f} |")
+        out += ["", "| pair | metric | B - A [Holm CI] | restarts separated | verdict |",
+                "|---|---|---|---|---|"]
+        for q in v["pairs"]:
+            arm = "" if q["actuator"] is None else (" (upper arm)" if q["actuator"] == 0 else " (forearm)")
+            scale = 1e3 if q["metric"] in ("rmse", "e_max", "sigma_e") else 1.0
+            unit = " mm" if scale == 1e3 else ""
+            ci = q["ci"]
+            d = q["diff_b_minus_a"]
+            diff = "-" if d is None else f"{scale * d:+.3g}{unit}"
+            rng = "" if ci is None or ci[0] is None else f" [{scale * ci[0]:+.3g}, {scale * ci[1]:+.3g}]"
+            verdict = (q["verdict"] if q["verdict"] == "not separated"
+                       else f"`{q[q['verdict']]}` ranked higher")
+            out.append(f"| `{q['a']}` vs `{q['b']}` | {q['metric']}{arm} | {diff}{rng} | "
+                       f"{'yes' if q['restarts_separated'] else 'no'} | {verdict} |")
+        sep = [q for q in v["pairs"] if q["verdict"] != "not separated"]
+        out += ["", f"{len(sep)} of {len(v['pairs'])} comparisons separated by the rule in `{setting}`; "
+                "the others are not separated.", ""]
+    missing = [s for s in PROTOCOL_SETTINGS if s not in files]
+    if missing:
+        out.append(f"No verdict yet for {', '.join(f'`{m}`' for m in missing)}: not separated, by the rule.")
+    return "\n".join(out).rstrip()
+
+
+def verdict_files() -> dict[str, dict[str, Any]]:
+    """The committed verdict files by setting."""
+    return {p.stem: json.loads(p.read_text(encoding="utf-8")) for p in sorted(VERDICTS.glob("*.json"))}
+
 
 # ---- the README ---------------------------------------------------------------------------------
 
@@ -803,6 +874,7 @@ def blocks() -> dict[str, Callable[[], str]]:
         "rl_bench": lambda: rl_bench(json.loads(RL_BENCH.read_text(encoding="utf-8"))),
         "rl_grid": lambda: rl_grid(json.loads(RL_GRID.read_text(encoding="utf-8"))),
         "rl_train": rl_train,
+        "protocol": lambda: protocol(verdict_files()),
         "speed": lambda: speed(json.loads(BENCH.read_text(encoding="utf-8")),
                                [json.loads(p.read_text(encoding="utf-8"))
                                 for p in sorted(BENCH_RUNS.glob("*.json"))]),

@@ -340,15 +340,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     parser = build_parser(argv)
     args = parser.parse_args(argv)
+    import errno
+    import signal
+
     from ehagym.evaluation.lock import FolderBusyError
 
+    stopped = {"code": 130}
+
+    def _stop(signum: int, frame: Any) -> None:  # SIGTERM ends the command like Ctrl-C (workers stop)
+        stopped["code"] = 128 + signum
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _stop)
     try:
         return int(args._run(args) or 0)
+    except KeyboardInterrupt:
+        # the finished work stays (staged episodes, the study's journal) for --resume
+        print(f"ehagym {args.command}: stopped; what finished is kept, rerun with --resume", file=sys.stderr)
+        return stopped["code"]
     except (ValueError, ImportError, FileNotFoundError, FolderBusyError) as err:
         # user errors: unknown controller / env / metric / key, missing optional dependency, busy folder;
         # one line (a settings error lists its fields on indented lines: they are joined)
         text = "; ".join(line.strip() for line in str(err).splitlines() if line.strip())
         print(f"ehagym {args.command}: error: {text.replace(':; ', ': ')}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a full disk, a read-only or forbidden folder: nothing was replaced
+        if err.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EROFS):
+            raise
+        where = f" ({err.filename})" if err.filename else ""
+        print(f"ehagym {args.command}: error: {err.strerror or err}{where}; the previous results are "
+              "as they were", file=sys.stderr)
         return 2
 
 

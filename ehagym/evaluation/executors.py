@@ -175,17 +175,25 @@ class Executor:
             for f in futs:  # an error or an abandoned map: drop the tasks not started yet
                 f.cancel()
 
-    def close(self) -> None:
-        """Stop the worker processes (the tasks not started are cancelled)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+    def close(self, terminate: bool = False) -> None:
+        """Stop the worker processes: after their running tasks, or at once with ``terminate``.
+
+        The tasks not started are cancelled either way; ``terminate`` (an error, Ctrl-C, SIGTERM)
+        kills the workers instead of waiting for the batches they are running.
+        """
+        if self._pool is None:
+            return
+        pool, self._pool = self._pool, None
+        if terminate:
+            for p in list(getattr(pool, "_processes", {}).values()):
+                p.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
 
     def __enter__(self) -> Executor:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(terminate=exc_type is not None)
 
 
 def open_executor(workers: int | None = None, backend: str = "local", ray_address: str | None = None,

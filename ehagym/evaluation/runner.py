@@ -3,16 +3,17 @@
 :func:`evaluate` runs every controller on exactly the same episodes: for each seed ``s`` the
 environment draws its plant, payload, load, reference and sensor seed with ``reset(seed=s)``, and
 each controller then runs on that draw replayed with ``reset(options={"episode": info["episode"]})``.
-A unit of work is one (controller, seed) pair; it builds its own environment and controller, so
-its result depends only on the pair and not on which process runs it, in which order, or with
-how many workers. On one machine the results are therefore identical bit for bit with
-``workers=1`` (in this process), ``workers=N`` (local processes, ``spawn`` start method) and
-``backend="ray"`` (tested). Across machines, numpy's elementwise float64 operations are IEEE
-exact, but vectorized libm calls (``exp``, ``sqrt`` via SIMD paths) and numba-compiled kernels may
-differ in the last bits between CPUs, and the error-controlled sub-stepping (rtol 1e-6) can turn
-such a difference into a different step size: expect metric agreement to about the integrator
-tolerance (1e-6 relative) for tracking controllers, and larger differences where a controller
-switches bang-bang.
+The (controller, seed) episodes run in batches through the one batched episode loop
+(:func:`ehagym.evaluation.episode.run_batch`, grouped by :func:`~ehagym.evaluation.episode.make_batches`)
+on one executor per call (:mod:`ehagym.evaluation.executors`); an episode's result depends only on
+its pair, not on its batch, the number of workers or the backend: on one machine the results are
+identical bit for bit with ``workers=1`` (in this process), ``workers=N`` (local processes,
+``spawn`` start method) and ``backend="ray"`` (tested). Across machines, numpy's elementwise
+float64 operations are IEEE exact, but vectorized libm calls (``exp``, ``sqrt`` via SIMD paths) and
+numba-compiled kernels may differ in the last bits between CPUs, and the error-controlled
+sub-stepping (rtol 1e-6) can turn such a difference into a different step size: expect metric
+agreement to about the integrator tolerance (1e-6 relative) for tracking controllers, and larger
+differences where a controller switches bang-bang.
 
 Controllers are given as specs of the controller registry (:mod:`ehagym.registry`):
 
@@ -28,11 +29,14 @@ non-finite state, or makes the env terminate it (end stop, cavitation) is marked
 the reason, and the run goes on; failed episodes are never aggregated, and infeasible ones
 (negative feasibility margin) are aggregated apart. Each failed episode carries a
 :class:`~ehagym.evaluation.failures.FailureAnalysis` (when, which actuator, why, and what saturated
-first before it), listed with the failure clusters in ``summary.md``. With ``out=DIR`` each
-finished episode is written atomically (temporary file + :func:`os.replace`) to
-``DIR/episodes/<controller>/seed_<s>.json``; ``resume=True`` reuses those files when they were
-produced by the same content (the controller's config and every file it is built from, the env
-settings, the seed, the metric window and the package version) and recomputes the rest.
+first before it), listed with the failure clusters in ``summary.md``. With ``out=DIR`` the run
+computes into ``DIR/.staging``: each finished episode is written atomically (temporary file +
+:func:`os.replace`) to ``.staging/episodes/<controller>/seed_<s>.json``, and the staged run replaces
+the results of ``DIR`` only when it has finished (:func:`commit_run`), so a failed or killed run
+leaves them as they were; ``resume=True`` reuses the staged files of a killed run and the results'
+files when they were produced by the same content (the controller's config and every file it is
+built from, the env settings, the seed, the metric window and the package version) and recomputes
+the rest.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -225,7 +230,7 @@ def evaluate(
                           progress)
     finally:
         if own:
-            ex.close()
+            ex.close(terminate=sys.exc_info()[0] is not None)
     if out_path is not None and commit:
         commit_run(out_path)
     episodes = [done[(e.label, s)] for e in entries for s in seeds]

@@ -653,8 +653,10 @@ class _Evaluator:
         self.executor = executors.open_executor(workers, backend, ray_address)
 
     def close(self) -> None:
-        """Stop the study's worker processes."""
-        self.executor.close()
+        """Stop the study's worker processes (at once when an error or a stop is in flight)."""
+        import sys
+
+        self.executor.close(terminate=sys.exc_info()[0] is not None)
 
     def env_kwargs(self, plant: Plant, length: float) -> dict[str, Any]:
         return {**plant.env_kwargs, "sensors": self.setting, "episode_length": float(length),
