@@ -790,10 +790,11 @@ def bench_runs(runs: list[dict[str, Any]]) -> str:
             parts.append(f"{label} {min(v['value'] for v in vals):.2f}-{max(v['value'] for v in vals):.2f} "
                          f"(target {vals[0]['target']:g}; held in {held} of {len(vals)})")
         every = sum(all(g["done_when"][k]["held"] for k in names if k in g["done_when"]) for g in group)
-        out.append(f"{day}, {len(group)} runs, the peer at {min(peer):,.0f}-{max(peer):,.0f} steps/s and "
+        runs_n = f"{len(group)} run{'s' if len(group) > 1 else ''}"
+        out.append(f"{day}, {runs_n}, the peer at {min(peer):,.0f}-{max(peer):,.0f} steps/s and "
                    f"the arm's N = 256 tracking row on 2 threads at {min(track):,.0f}-{max(track):,.0f} "
                    "env steps/s: "
-                   + "; ".join(parts) + f"; all three targets held together in {every} of {len(group)}.")
+                   + "; ".join(parts) + f"; these three targets held together in {every} of {len(group)}.")
     return (f"Every kept run of this code (`benchmarks/results/bench_runs/`, {len(runs)} runs on "
             f"{len(days)} days; the run above is the last one). Runs of different days ran on different "
             "machines of the same 2-core kind; a ratio moves with the peer's rate on the machine as much "
