@@ -72,6 +72,11 @@ def _wait_for(proc: subprocess.Popen, cond, timeout: float = 90.0) -> None:  # n
 def _kill9_and_check_no_orphans(proc: subprocess.Popen) -> None:
     os.kill(proc.pid, signal.SIGKILL)  # the main process only: its workers must follow it
     proc.wait(timeout=10)
+    _check_group_gone(proc)
+
+
+def _check_group_gone(proc: subprocess.Popen) -> None:
+    """No process of the command's group is alive 5 s after it ended."""
     deadline = time.monotonic() + 5.0
     while time.monotonic() < deadline:
         try:
@@ -164,7 +169,7 @@ def test_failed_and_killed_runs_leave_the_previous_results_byte_identical(tmp_pa
                  out=out, controller_configs={"pi": {"k_p": 60.0}}, on_episode=boom)
     assert _digest(out) == before
     # a bad input is refused before anything is touched
-    res = subprocess.run(_evaluate_cmd(out, "--transient", "-1"), env=_env(tmp_path), capture_output=True,
+    res = subprocess.run(_evaluate_cmd(out, "--workers", "0"), env=_env(tmp_path), capture_output=True,
                          text=True)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert _digest(out) == before
@@ -193,17 +198,33 @@ def test_sigterm_stops_the_workers_and_keeps_what_finished(tmp_path):
     assert proc.returncode == 143, err
     assert "--resume" in err and "Traceback" not in err
     assert len(list(staged.glob("seed_*.json"))) >= 2
-    with pytest.raises(ProcessLookupError):
-        os.killpg(proc.pid, 0)
+    _check_group_gone(proc)
 
 
-def test_kill_9_of_a_study_with_workers_leaves_no_process(tmp_path):
+def test_kill_9_of_a_study_with_workers_leaves_no_process_and_resumes_exactly(tmp_path):
+    from ehagym.evaluation import tune
+
     sets = ("tune.episode_length=0.6", "tune.transient=0.1", "tune.n_random=1", "tune.corners=false",
-            "tune.rescore_plants=1", "tune.rescore_length=0.6", "tune.batch=2")
-    cmd = [sys.executable, "-m", "ehagym.cli", "tune", "--controller", "pi", "--setting", "ideal",
-           "--trials", "40", "--workers", "2", "--no-progress", "--out", str(tmp_path / "study"),
-           *(f for s in sets for f in ("--set", s))]
-    proc = _spawn(cmd, _env(tmp_path))
-    journal = tmp_path / "study" / "pi.journal"
-    _wait_for(proc, lambda: journal.exists() and journal.stat().st_size > 4000, timeout=120)
+            "tune.rescore_plants=1", "tune.rescore_length=0.6", "tune.batch=2", "tune.n_startup=4")
+
+    def cmd(out: Path, *extra: str) -> list[str]:
+        return [sys.executable, "-m", "ehagym.cli", "tune", "--controller", "pi", "--setting", "ideal",
+                "--trials", "24", "--workers", "2", "--no-progress", "--out", str(out),
+                *(f for s in sets for f in ("--set", s)), *extra]
+
+    out = tmp_path / "study"
+    proc = _spawn(cmd(out), _env(tmp_path))
+    journal = out / "pi.journal"
+
+    def some_trials() -> bool:
+        try:
+            return journal.exists() and len(tune.study_trials(out, "pi", "ideal")) >= 4
+        except (KeyError, ValueError, OSError):  # the study is being created
+            return False
+
+    _wait_for(proc, some_trials, timeout=120)
     _kill9_and_check_no_orphans(proc)
+    assert len(tune.study_trials(out, "pi", "ideal")) < 24
+    subprocess.run(cmd(out, "--resume"), env=_env(tmp_path), check=True, capture_output=True, timeout=300)
+    subprocess.run(cmd(tmp_path / "full"), env=_env(tmp_path), check=True, capture_output=True, timeout=300)
+    assert tune.study_trials(out, "pi", "ideal") == tune.study_trials(tmp_path / "full", "pi", "ideal")

@@ -57,6 +57,7 @@ STEP_CALLERS = {
     "benchmarks/residual_bench.py": "the base's training return (residual VecEnv, a = 0) for the seed figure",
     "tests/episode_fixture.py": "pins the env's episodes and rewards bit for bit (no controller)",
     "tests/test_controllers.py": "env-API check: every controller's actions on both envs",
+    "tests/test_residual_rows.py": "rows of one residual controller against one controller per env",
     "tests/test_envs.py": "env-API checks",
     "tests/test_fast_path.py": "numba and numpy paths step for step",
     "tests/test_fast.py": "compiled and NUMBA_DISABLE_JIT trajectories step for step",

@@ -7,10 +7,11 @@ the executor closes. :meth:`Executor.map` yields the outcomes as they finish (in
 result depends only on its task, so every executor gives the same results. On an error or an
 abandoned map the tasks not started yet are cancelled.
 
-Worker processes (local and Ray) run numba's parallel kernels on one thread: the pool already
-uses the cores, and numba's thread count is process-wide (:func:`ehagym.physics.fast.set_threads`).
-In this process (``workers=1``) the vector env of a batch spreads its envs over numba's threads.
-Results do not depend on the thread count.
+A local worker runs numba's parallel kernels on ``cpu_count // workers`` threads (one when the pool
+already uses every core; numba's thread count is process-wide,
+:func:`ehagym.physics.fast.set_threads`), a Ray task on one; in this process (``workers=1``) the
+vector env of a batch spreads its envs over numba's threads. Results do not depend on the thread
+count.
 
 A local worker dies with the process that started it (Linux: ``PR_SET_PDEATHSIG``), so a killed
 command leaves no worker behind, and with them goes the ``multiprocessing`` resource tracker
@@ -56,13 +57,13 @@ def _die_with_parent() -> None:
         os._exit(1)
 
 
-def one_thread() -> None:
-    """Initializer of a worker process: numba's parallel kernels on one thread; die with the parent."""
+def one_thread(threads: int = 1) -> None:
+    """Initializer of a worker process: numba's kernels on ``threads`` threads; die with the parent."""
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
     from ehagym.physics import fast
 
-    fast.set_threads(1)
+    fast.set_threads(max(1, int(threads)))
 
 
 def warm_up(env_id: str | None = None) -> None:
@@ -139,7 +140,10 @@ class Executor:
         global _POOL_STARTS
         if self._pool is None:
             ctx = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=one_thread)
+            # fewer workers than cores: each worker spreads its batch's envs over the cores it has
+            threads = max(1, (os.cpu_count() or 1) // self.workers)
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=one_thread,
+                                             initargs=(threads,))
             _POOL_STARTS += 1
         return self._pool
 
