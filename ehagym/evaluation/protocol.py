@@ -250,6 +250,17 @@ def _row(r: Any, key: str, n_act: int = 2) -> list[float]:
     return [float(getattr(a, key)) for a in r.actuators]
 
 
+def _limits_on(pp: Any, st: tune.TuneSettings) -> dict[str, Any]:
+    """The winner's largest saturation share and TV(u) on the final plants it finished, and the limits'."""
+    fin = ~pp.failed
+    sat_p, tv_p = pp.actuator["saturation_share"][fin], pp.actuator["tv"][fin]
+    sat = float(np.max(sat_p)) if fin.any() else 0.0
+    tv = float(np.max(tv_p)) if fin.any() else 0.0
+    above = (sat_p > st.saturation_limit).any(axis=1) | (tv_p > st.tv_limit).any(axis=1)
+    return {"max_saturation_share": sat, "max_tv_V_per_s": tv, "plants_above": int(np.sum(above)),
+            "within": bool(sat <= st.saturation_limit and tv <= st.tv_limit)}
+
+
 def run_final(setting: str, out: str | Path, verdict_dir: str | Path, *,
               controllers: Sequence[str] = CONTROLLERS, workers: int = 1,
               overrides: Mapping[str, Any] | None = None, n_final: int = N_FINAL,
@@ -287,6 +298,7 @@ def run_final(setting: str, out: str | Path, verdict_dir: str | Path, *,
                                            "slot": r["slot"], "train_J": r["train_J"]}
                                           for r in rec["restarts"]],
                              "per_plant": str(path), "final_J_of_set": float(tune.score(costs, st)),
+                             "limits_on_final": _limits_on(pp, st),
                              "failed_reasons": sorted({str(c.get("reason")) for c in costs if c["failed"]})}
     protocol = {"restarts": len(next(iter(ctrls.values()))["restarts"]),
                 "trials_per_restart": json.loads((out / "studies.json").read_text())["trials_per_restart"]
