@@ -201,30 +201,70 @@ def test_sigterm_stops_the_workers_and_keeps_what_finished(tmp_path):
     _check_group_gone(proc)
 
 
-def test_kill_9_of_a_study_with_workers_leaves_no_process_and_resumes_exactly(tmp_path):
+#: Delays the final write of a study (its winner and study.json) by 3 s.
+SLOW_STUDY_WRITE = """
+import time
+import ehagym.evaluation.tune as _t
+_write = _t._write_outputs
+def _slow(*a, **k):
+    time.sleep(3.0)
+    return _write(*a, **k)
+_t._write_outputs = _slow
+"""
+TUNE_SETS = ("tune.episode_length=0.6", "tune.transient=0.1", "tune.n_random=1", "tune.corners=false",
+             "tune.rescore_plants=1", "tune.rescore_length=0.6", "tune.batch=2", "tune.n_startup=4")
+
+
+def _tune_cmd(out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "ehagym.cli", "tune", "--controller", "pi", "--setting", "ideal",
+            "--trials", "12", "--workers", "2", "--no-progress", "--out", str(out),
+            *(f for s in TUNE_SETS for f in ("--set", s)), *extra]
+
+
+@pytest.fixture(scope="module")
+def full_study(tmp_path_factory) -> tuple[dict, dict]:
     from ehagym.evaluation import tune
 
-    sets = ("tune.episode_length=0.6", "tune.transient=0.1", "tune.n_random=1", "tune.corners=false",
-            "tune.rescore_plants=1", "tune.rescore_length=0.6", "tune.batch=2", "tune.n_startup=4")
+    out = tmp_path_factory.mktemp("full_study") / "study"
+    subprocess.run(_tune_cmd(out), env=_env(out.parent), check=True, capture_output=True, timeout=300)
+    rec = json.loads((out / "pi.study.json").read_text())
+    winner = {k: rec[k] for k in ("best_params", "best_value", "best_slot")}
+    return tune.study_trials(out, "pi", "ideal"), winner
 
-    def cmd(out: Path, *extra: str) -> list[str]:
-        return [sys.executable, "-m", "ehagym.cli", "tune", "--controller", "pi", "--setting", "ideal",
-                "--trials", "24", "--workers", "2", "--no-progress", "--out", str(out),
-                *(f for s in sets for f in ("--set", s)), *extra]
+
+@pytest.mark.parametrize("phase", ["before the first output", "mid-compute", "during the final write"])
+def test_kill_9_of_a_study_with_workers_leaves_no_process_and_resumes_exactly(tmp_path, full_study, phase):
+    from ehagym.evaluation import tune
 
     out = tmp_path / "study"
-    proc = _spawn(cmd(out), _env(tmp_path))
+    if phase == "during the final write":
+        hook = tmp_path / "hook"
+        hook.mkdir()
+        (hook / "sitecustomize.py").write_text(SLOW_STUDY_WRITE)
+        env = _env(tmp_path)
+        env["PYTHONPATH"] = os.pathsep.join([str(hook), env["PYTHONPATH"]])
+    else:
+        env = _env(tmp_path)
+    proc = _spawn(_tune_cmd(out), env)
     journal = out / "pi.journal"
 
-    def some_trials() -> bool:
+    def n_trials() -> int:
         try:
-            return journal.exists() and len(tune.study_trials(out, "pi", "ideal")) >= 4
+            return len(tune.study_trials(out, "pi", "ideal")) if journal.exists() else 0
         except (KeyError, ValueError, OSError):  # the study is being created
-            return False
+            return 0
 
-    _wait_for(proc, some_trials, timeout=120)
+    if phase == "before the first output":
+        _wait_for(proc, lambda: out.exists())
+    elif phase == "mid-compute":
+        _wait_for(proc, lambda: n_trials() >= 2, timeout=120)
+    else:
+        _wait_for(proc, lambda: n_trials() == 12, timeout=120)
     _kill9_and_check_no_orphans(proc)
-    assert len(tune.study_trials(out, "pi", "ideal")) < 24
-    subprocess.run(cmd(out, "--resume"), env=_env(tmp_path), check=True, capture_output=True, timeout=300)
-    subprocess.run(cmd(tmp_path / "full"), env=_env(tmp_path), check=True, capture_output=True, timeout=300)
-    assert tune.study_trials(out, "pi", "ideal") == tune.study_trials(tmp_path / "full", "pi", "ideal")
+    assert not (out / "pi.study.json").exists()
+    resume = ("--resume",) if journal.exists() else ()  # nothing written yet: the user starts it again
+    subprocess.run(_tune_cmd(out, *resume), env=_env(tmp_path), check=True, capture_output=True, timeout=300)
+    trials, winner = full_study
+    assert tune.study_trials(out, "pi", "ideal") == trials
+    rec = json.loads((out / "pi.study.json").read_text())
+    assert {k: rec[k] for k in winner} == winner
