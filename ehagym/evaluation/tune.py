@@ -306,8 +306,8 @@ class TuneSettings:
         a trial whose command, on any training plant and any actuator, sits at the valve limit
         (``saturation_share``) more than ``saturation_limit`` of the window, or whose total
         variation ``u_total_variation`` exceeds ``tv_limit``, is infeasible. The sampler learns the
-        infeasible region (Optuna's ``constraints_func``) and candidates and winners are feasible
-        trials only.
+        infeasible region (Optuna's trial constraints; CMA-ES does not use them in its search and
+        Optuna warns so) and candidates and winners are feasible trials only.
     saturation_limit : float
         Largest share of the metric window with ``|u| >= 0.99 u_max`` [-].
     tv_limit : float
