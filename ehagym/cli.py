@@ -177,20 +177,31 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise CLIError(f"--seed must be >= 0 (episode seeds are non-negative), got {args.seed}")
     _check_common(args)
-    metrics = check_metric_names([m.strip() for m in args.metrics.split(",")]) if args.metrics else None
-    labels = [e.label for e in resolve_controllers(specs)]
-    env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, labels, args.env)
-    transient = float(ev.get("transient", DEFAULT_TRANSIENT if args.transient is None else args.transient))
-    args.t_end = ev.get("t_end")
-    _check_env(args.env, env_kwargs, transient, args.t_end)
-    from ehagym.evaluation.lock import folder_lock
+    from ehagym.evaluation import executors
 
-    with folder_lock(args.out, "ehagym evaluate"):  # the episodes, the summary and the plots: one run
-        return _evaluate_into(args, specs, metrics, env_kwargs, ctrl_cfg, float(transient))
+    # the worker processes start up while this process checks the run (nothing is computed before)
+    ex = executors.open_executor(args.workers, args.backend, args.ray_address)
+    try:
+        if not args.resume and len(specs) * args.episodes >= 4 * ex.workers:
+            ex.start(args.env)
+        metrics = check_metric_names([m.strip() for m in args.metrics.split(",")]) if args.metrics else None
+        labels = [e.label for e in resolve_controllers(specs)]
+        env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, labels, args.env)
+        default = DEFAULT_TRANSIENT if args.transient is None else args.transient
+        transient = float(ev.get("transient", default))
+        args.t_end = ev.get("t_end")
+        _check_env(args.env, env_kwargs, transient, args.t_end)
+        from ehagym.evaluation.lock import folder_lock
+
+        with folder_lock(args.out, "ehagym evaluate"):  # the episodes, the summary and the plots: one run
+            return _evaluate_into(args, specs, metrics, env_kwargs, ctrl_cfg, float(transient), ex)
+    finally:
+        ex.close(terminate=sys.exc_info()[0] is not None)
 
 
 def _evaluate_into(args: argparse.Namespace, specs: list[str], metrics: list[str] | None,
-                   env_kwargs: dict[str, Any], ctrl_cfg: dict[str, dict[str, Any]], transient: float) -> int:
+                   env_kwargs: dict[str, Any], ctrl_cfg: dict[str, dict[str, Any]], transient: float,
+                   executor: Any = None) -> int:
     from ehagym.evaluation.runner import commit_run, evaluate, staging_dir
 
     if not args.no_plots:  # matplotlib loads while the episodes run (this process mostly waits then)
@@ -214,6 +225,7 @@ def _evaluate_into(args: argparse.Namespace, specs: list[str], metrics: list[str
         resume=args.resume,
         progress=not args.no_progress,
         commit=False,
+        executor=executor,
     )
     # the summary and plots are staged beside the episodes; the run replaces the results of --out
     # only once all of it is written (a failure here leaves them as they were)
