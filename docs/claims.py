@@ -849,7 +849,23 @@ def protocol(files: dict[str, dict[str, Any]]) -> str:
                        f"{'yes' if q['restarts_separated'] else 'no'} | {verdict} |")
         sep = [q for q in v["pairs"] if q["verdict"] != "not separated"]
         out += ["", f"{len(sep)} of {len(v['pairs'])} comparisons separated by the rule in `{setting}`; "
-                "the others are not separated.", ""]
+                "the others are not separated. Per pair:", ""]
+        pairs: dict[tuple[str, str], list[dict[str, Any]]] = {}
+        for q in v["pairs"]:
+            pairs.setdefault((q["a"], q["b"]), []).append(q)
+        for (a, b), qs in pairs.items():
+            won = {w: sum(q["verdict"] == w for q in qs) for w in ("a", "b")}
+            n = len(qs)
+            ci_only = sum(q["verdict"] == "not separated" and q["ci"] is not None and q["ci"][0] is not None
+                          and (q["ci"][0] > 0 or q["ci"][1] < 0) and not q["restarts_separated"] for q in qs)
+            parts = [f"`{x}` ranked higher on {won[k]} of {n} metrics"
+                     for k, x in (("a", a), ("b", b)) if won[k]]
+            line = "; ".join(parts) if parts else f"not separated on any of the {n} metrics"
+            if ci_only:
+                line += (f" ({ci_only} of them with a final-test CI that excludes zero, but the restarts "
+                         "overlap on the selection set)")
+            out.append(f"- `{a}` vs `{b}`: {line}.")
+        out.append("")
     missing = [s for s in PROTOCOL_SETTINGS if s not in files]
     if missing:
         out.append(f"No verdict yet for {', '.join(f'`{m}`' for m in missing)}: not separated, by the rule.")
