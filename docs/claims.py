@@ -833,7 +833,7 @@ def protocol(files: dict[str, dict[str, Any]]) -> str:
                        f"{_mm(f['e_max'][0])} \\| {_mm(f['e_max'][1])} | {f['failed_share']:.1%} | "
                        f"{f['saturation_share'][0]:.3f} \\| {f['saturation_share'][1]:.3f} | "
                        f"{f['tv'][0]:.0f} \\| {f['tv'][1]:.0f} |")
-        out += ["", "| pair | metric | B - A [Holm CI] | restarts separated | verdict |",
+        out += ["", "| pair | metric | B - A [Holm CI] | restarts separated (the better) | verdict |",
                 "|---|---|---|---|---|"]
         for q in v["pairs"]:
             arm = "" if q["actuator"] is None else (" (upper arm)" if q["actuator"] == 0 else " (forearm)")
@@ -845,8 +845,11 @@ def protocol(files: dict[str, dict[str, Any]]) -> str:
             rng = "" if ci is None or ci[0] is None else f" [{scale * ci[0]:+.3g}, {scale * ci[1]:+.3g}]"
             verdict = (q["verdict"] if q["verdict"] == "not separated"
                        else f"`{q[q['verdict']]}` ranked higher")
-            out.append(f"| `{q['a']}` vs `{q['b']}` | {q['metric']}{arm} | {diff}{rng} | "
-                       f"{'yes' if q['restarts_separated'] else 'no'} | {verdict} |")
+            rw = q.get("restarts_winner")
+            restarts = f"yes, `{q[rw]}`" if q["restarts_separated"] and rw in ("a", "b") else (
+                "yes" if q["restarts_separated"] else "no")
+            out.append(f"| `{q['a']}` vs `{q['b']}` | {q['metric']}{arm} | {diff}{rng} | {restarts} | "
+                       f"{verdict} |")
         sep = [q for q in v["pairs"] if q["verdict"] != "not separated"]
         out += ["", f"{len(sep)} of {len(v['pairs'])} comparisons separated by the rule in `{setting}`; "
                 "the others are not separated. Per pair:", ""]
