@@ -567,9 +567,9 @@ def _fails(plants: list[str]) -> str:
 
 
 def _ranking(setting: str, rows: list[dict[str, Any]], data: list[dict[str, Any]], label: str) -> str:
-    """The held-out ranking of one setting's studies, or why there is none (edge hit, unequal effort).
+    """The re-score ranking of one setting's studies, or why there is none (edge hit, unequal effort).
 
-    ``data``: studies kept as data; one of them that found a lower held-out J than a ranked study
+    ``data``: studies kept as data; one of them that found a lower re-score J than a ranked study
     means that search has not converged, and the sentence says so.
     """
     edged = [r for r in rows if r["edge_hits"]]
@@ -598,25 +598,25 @@ def _ranking(setting: str, rows: list[dict[str, Any]], data: list[dict[str, Any]
         f"{_rel(best['best_value'], r['best_value'])})" for r in rows[1:])
     gain = [f"{NAMES[r['controller']]} {_rel(r['best_value'], r['default']['rescore_value'])}"
             for r in rows if r.get("default")]
-    # a study kept as data that found a better held-out J: the ranked one has not converged
+    # a study kept as data that found a better re-score J: the ranked one has not converged
     better = [(r, d) for r in rows for d in data if d["setting"] == setting
               and d["controller"] == r["controller"] and d["best_value"] < r["best_value"]]
     caveat = "".join(
-        f" A {NAMES[r['controller']]} study kept as data (`{d['_path']}`) reached J_held "
+        f" A {NAMES[r['controller']]} study kept as data (`{d['_path']}`) reached J_rescore "
         f"{_f(d['best_value'])}, below this one's {_f(r['best_value'])}: the {NAMES[r['controller']]} "
         "search has not converged, so the ranking is not final." for r, d in better)
-    return (f"* **{setting}** ({label}): lowest held-out J "
-            f"{NAMES[best['controller']]} {_f(best['best_value'])}; {rest}. Winner's held-out J against its "
+    return (f"* **{setting}** ({label}): lowest re-score J "
+            f"{NAMES[best['controller']]} {_f(best['best_value'])}; {rest}. Winner's re-score J against its "
             f"default config's: {', '.join(gain)}.{caveat}")
 
 
 def tuning(studies: list[dict[str, Any]]) -> str:
-    """Table of the studies (winner beside the default config) and the held-out ranking per setting."""
+    """Table of the studies (winner beside the default config) and the re-score ranking per setting."""
     if not studies:
         return "No tuning study is committed."
     lines = [
         "| setting | controller | trials | sampler | winner | J_train: winner (default) "
-        "| J_held: winner (default) "
+        "| J_rescore: winner (default) "
         "| unexplained edge hits | in `configs/controllers/tuned` | wall time |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -637,9 +637,10 @@ def tuning(studies: list[dict[str, Any]]) -> str:
             f"{'yes' if r['_promoted'] else 'no'} | {r['wall_time_s'] / 60:.0f} min |"
         )
     lines += ["", f"J: the tuning objective (`docs/evaluation.md`, lower is better) on the training plants "
-              f"and on the {n_held} held-out plants; winner: the best held-out re-score of the 5 best "
+              f"and on the {n_held} re-score plants (the same plants pick the winner and report it: not a "
+              "held-out test); winner: the best re-score of the 5 best "
               "trials and the default config. A J above 500 means a failed plant (a failed plant costs at "
-              "least 1000); fails N: N held-out plants failed."]
+              "least 1000); fails N: N re-score plants failed."]
     data = [r for r in studies if not r["_promoted"] and r["_group"] is None]
     for setting in TUNE_SETTINGS:
         rows = [r for r in studies if r["setting"] == setting and r["_promoted"]]
@@ -681,7 +682,7 @@ def _group_ranking(setting: str, group: tuple[str, int], rows: list[dict[str, An
     same = "the same order" if order == new_order else (
         f"a different order than {there}: " + " < ".join(NAMES[c] for c in order)
         + " there, " + " < ".join(NAMES[c] for c in new_order) + " here")
-    return (_ranking(setting, more, data, label) + f" Held-out J {step}: {moved}; {same}. The promoted "
+    return (_ranking(setting, more, data, label) + f" Re-score J {step}: {moved}; {same}. The promoted "
             f"configs (`configs/controllers/tuned/{setting}/`) are the {n}-trial, seed-{seed} winners.")
 
 

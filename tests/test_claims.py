@@ -130,7 +130,7 @@ def test_repeated_studies_get_their_own_ranking_and_say_whether_the_order_moved(
     moved = [_study("pi", 10.0, 400, b400, False), _study("qlf_dob", 5.0, 400, b400, False),
              _study("blf_dsc", 1.9, 400, b400, False)]
     text = claims.tuning(promoted + moved)
-    assert "* **bench** (200 trials each): lowest held-out J BLF-DSC 2.00; PI 10.0" in text
+    assert "* **bench** (200 trials each): lowest re-score J BLF-DSC 2.00; PI 10.0" in text
     assert "resumed to 400 trials each" in text
     assert "from 200 to 400 trials: PI 10.0 -> 10.0, QLF-DOB 15.0 -> 5.00" in text
     assert ("a different order than at 200 trials: BLF-DSC < PI < QLF-DOB there, "
