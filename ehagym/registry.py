@@ -279,9 +279,7 @@ def config_files(name: str) -> tuple[Path, ...]:
     UnknownControllerError
         On an unregistered name.
     """
-    if name not in _group(CONTROLLER_GROUP):
-        raise _unknown(name)
-    return tuple(Path(str(f)) for f in _load(CONTROLLER_GROUP, name, ControllerFactory).files)
+    return tuple(Path(str(f)) for f in factory(name).files)
 
 
 def factory(name: str) -> ControllerFactory:

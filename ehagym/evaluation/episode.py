@@ -638,6 +638,7 @@ class _LawGroup:
         self.rows = rows  # batch env of each law env
         self.n_act = n_act
         self.n_sig = len(law.signals)
+        self._all = np.arange(len(rows), dtype=np.int64)
 
     def act(self, running: np.ndarray, obs: np.ndarray, start: bool,
             actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -652,13 +653,6 @@ class _LawGroup:
         self.law.act_rows(np.ascontiguousarray(obs[rows]), local, starts, out, sig)
         actions[rows] = out
         return rows, local, sig
-
-    @property
-    def _all(self) -> np.ndarray:
-        a = getattr(self, "_all_cache", None)
-        if a is None:
-            a = self._all_cache = np.arange(len(self.rows), dtype=np.int64)
-        return a
 
 
 class _RowGroup:

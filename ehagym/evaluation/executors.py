@@ -30,7 +30,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, TypeVar
 
-__all__ = ["Executor", "iter_local", "iter_ray", "one_thread", "open_executor", "pool_starts", "warm_up"]
+__all__ = ["Executor", "iter_ray", "one_thread", "open_executor", "pool_starts", "warm_up"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -205,15 +205,6 @@ def open_executor(workers: int | None = None, backend: str = "local", ray_addres
     """The executor of one command run (``workers=None``: one per CPU); use it as a context manager."""
     n = workers if workers is not None else (os.cpu_count() or 1)
     return Executor(n, backend, ray_address, ray_init_kwargs)
-
-
-def iter_local(fn: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterable[R]:
-    """Yield ``fn(task)`` for every task on a pool of its own (in this process for ``workers <= 1``).
-
-    Prefer one :class:`Executor` per command: this starts a pool per call.
-    """
-    with Executor(max(1, workers)) as ex:
-        yield from ex.map(fn, tasks)
 
 
 def iter_ray(fn: Callable[[T], R], tasks: Sequence[T], address: str | None = None,
