@@ -38,8 +38,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 #: other documents with generated blocks: path -> the blocks they hold
-DOCS: dict[Path, tuple[str, ...]] = {ROOT / "docs" / "controllers.md": ("tuning",),
-                                     ROOT / "docs" / "evaluation.md": ("tuning", "protocol"),
+DOCS: dict[Path, tuple[str, ...]] = {ROOT / "docs" / "evaluation.md": ("tuning", "protocol"),
                                      ROOT / "docs" / "rl.md": ("rl_bench", "rl_grid", "rl_train")}
 TABLE2 = ROOT / "docs" / "results" / "table2.json"
 RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "paired_pi_120k.json"))
@@ -52,7 +51,7 @@ RL_SPEEDS = tuple(ROOT / "models" / "benchmark" / f for f in ("vecenv_speed_benc
                                                                 "vecenv_speed_bench_ppo.json"))
 RL_VALIDATION = ROOT / "models" / "benchmark" / "validation_bench.json"
 #: blocks that only the documents of :data:`DOCS` hold (not the README)
-DOC_ONLY = ("rl_grid",)
+DOC_ONLY = ("rl_grid", "tuning")
 RL_BENCH_MODELS = ("residual_pi_sac_bench", "residual_blf_dsc_sac_bench", "residual_blf_dsc_td3_bench",
                    "residual_blf_dsc_ppo_bench")
 #: randomized benchmarks of the README: block name -> summary.json folder
@@ -523,101 +522,34 @@ def rl_train() -> str:
 #: settings of the tuning studies, in table order
 TUNE_SETTINGS = ("bench", "encoder8bit", "ideal")
 TUNE_CONTROLLERS = ("pi", "qlf_dob", "blf_dsc")
-TUNED = ROOT / "configs" / "controllers" / "tuned"
+#: single studies kept as data (``<folder>/<controller>.study.json``); the protocol's restarts are
+#: under ``benchmarks/results/protocol`` and are reported by the verdict files
 TUNING_DATA = ROOT / "benchmarks" / "results" / "tuning"
 
 
-def _data_group(suffix: str) -> tuple[str, int] | None:
-    """``"400"`` -> ``("budget", 400)``; ``"seed1"`` -> ``("seed", 1)``; anything else None."""
-    if suffix.isdigit():
-        return "budget", int(suffix)
-    if suffix.startswith("seed") and suffix[4:].isdigit():
-        return "seed", int(suffix[4:])
-    return None
-
-
 def tuning_studies() -> list[dict[str, Any]]:
-    """Every committed study: promoted ones (``controllers/tuned``) and those kept as data.
-
-    Data folders that repeat a setting's promoted studies with one thing changed, all three alike,
-    form a group (``_group``): ``<setting>_<trials>`` (e.g. ``bench_400``) holds them resumed to a
-    larger budget, ``<setting>_seed<k>`` the same procedure with sampler seed ``k``.
-    """
+    """Every single study kept as data under ``benchmarks/results/tuning``, in table order."""
     out = []
-    for setting in TUNE_SETTINGS:
-        tail = len(setting) + 1
-        groups = sorted((g, p) for p in TUNING_DATA.glob(f"{setting}_*")
-                        if (g := _data_group(p.name[tail:])) is not None)
-        for name in TUNE_CONTROLLERS:
-            folders = [(TUNED / setting, True, None), (TUNING_DATA / setting, False, None)]
-            folders += [(p, False, g) for g, p in groups]
-            for folder, promoted, group in folders:
-                f = folder / f"{name}.study.json"
-                if f.is_file():
-                    rec = json.loads(f.read_text(encoding="utf-8"))
-                    rec["_promoted"] = promoted
-                    rec["_group"] = group
-                    rec["_path"] = f.relative_to(ROOT).as_posix()
-                    out.append(rec)
-    return out
+    for f in sorted(TUNING_DATA.glob("**/*.study.json")):
+        rec = json.loads(f.read_text(encoding="utf-8"))
+        if rec.get("setting") in TUNE_SETTINGS and rec.get("controller") in TUNE_CONTROLLERS:
+            rec["_path"] = f.relative_to(ROOT).as_posix()
+            out.append(rec)
+    key = {(s, c): i for i, (s, c) in enumerate((s, c) for s in TUNE_SETTINGS for c in TUNE_CONTROLLERS)}
+    return sorted(out, key=lambda r: (key[r["setting"], r["controller"]], r["_path"]))
 
 
 def _fails(plants: list[str]) -> str:
     return f", fails {len(plants)}" if plants else ""
 
 
-def _ranking(setting: str, rows: list[dict[str, Any]], data: list[dict[str, Any]], label: str) -> str:
-    """The re-score ranking of one setting's studies, or why there is none (edge hit, unequal effort).
-
-    ``data``: studies kept as data; one of them that found a lower re-score J than a ranked study
-    means that search has not converged, and the sentence says so.
-    """
-    edged = [r for r in rows if r["edge_hits"]]
-    if edged:
-        which = "; ".join(
-            f"{NAMES[r['controller']]} ("
-            + ", ".join(f"`{e['param']}` at its {e['edge']} edge" for e in r["edge_hits"]) + ")"
-            for r in edged)
-        return (f"* **{setting}** ({label}): no ranking while a study has an unexplained edge hit: {which}; "
-                "its box is widened and the study rerun.")
-    objectives = {json.dumps(r["objective"]["settings"], sort_keys=True) for r in rows}
-    names = {k for r in rows for k in r["box"]["params"]}
-    # one box per parameter across the studies that search it (the dimensions the laws share)
-    specs = {k: {json.dumps(r["box"]["params"][k]) for r in rows if k in r["box"]["params"]}
-             for k in names}
-    unequal = sorted(k for k, v in specs.items() if len(v) > 1)
-    counts = (("budget", len({r["n_trials"] for r in rows})), ("objective", len(objectives)),
-              ("box of " + ", ".join(f"`{k}`" for k in unequal), 1 + len(unequal)))
-    if any(n != 1 for _, n in counts):
-        differ = [w for w, n in counts if n != 1]
-        return f"* **{setting}** ({label}): the studies differ in {' and '.join(differ)}; no ranking."
-    rows = sorted(rows, key=lambda r: r["best_value"])
-    best = rows[0]
-    rest = "; ".join(
-        f"{NAMES[r['controller']]} {_f(r['best_value'])} ({NAMES[best['controller']]} "
-        f"{_rel(best['best_value'], r['best_value'])})" for r in rows[1:])
-    gain = [f"{NAMES[r['controller']]} {_rel(r['best_value'], r['default']['rescore_value'])}"
-            for r in rows if r.get("default")]
-    # a study kept as data that found a better re-score J: the ranked one has not converged
-    better = [(r, d) for r in rows for d in data if d["setting"] == setting
-              and d["controller"] == r["controller"] and d["best_value"] < r["best_value"]]
-    caveat = "".join(
-        f" A {NAMES[r['controller']]} study kept as data (`{d['_path']}`) reached J_rescore "
-        f"{_f(d['best_value'])}, below this one's {_f(r['best_value'])}: the {NAMES[r['controller']]} "
-        "search has not converged, so the ranking is not final." for r, d in better)
-    return (f"* **{setting}** ({label}): lowest re-score J "
-            f"{NAMES[best['controller']]} {_f(best['best_value'])}; {rest}. Winner's re-score J against its "
-            f"default config's: {', '.join(gain)}.{caveat}")
-
-
 def tuning(studies: list[dict[str, Any]]) -> str:
-    """Table of the studies (winner beside the default config) and the re-score ranking per setting."""
+    """Table of the single studies kept as data (winner beside the default config); no ranking."""
     if not studies:
-        return "No tuning study is committed."
+        return "No single tuning study is kept as data."
     lines = [
-        "| setting | controller | trials | sampler | winner | J_train: winner (default) "
-        "| J_rescore: winner (default) "
-        "| unexplained edge hits | in `configs/controllers/tuned` | wall time |",
+        "| setting | controller | trials | sampler seed | winner | J_train: winner (default) "
+        "| J_rescore: winner (default) | unexplained edge hits | study | wall time |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     n_held = 0
@@ -630,60 +562,19 @@ def tuning(studies: list[dict[str, Any]]) -> str:
         if "m_model" in r["best_params"]:
             who += f", `m_model` {r['best_params']['m_model']}"
         lines.append(
-            f"| {r['setting']} | `{r['controller']}` | {r['n_trials']} | {r['sampler']['name']} | {who} | "
+            f"| {r['setting']} | `{r['controller']}` | {r['n_trials']} | {r['seed']} | {who} | "
             f"{_f(r['best_train_value'])} ({_f(d.get('train_value'))}) | "
             f"{_f(r['best_value'])}{_fails(win['failed_plants'])} "
             f"({_f(d.get('rescore_value'))}{_fails(d.get('failed_plants', []))}) | {edges} | "
-            f"{'yes' if r['_promoted'] else 'no'} | {r['wall_time_s'] / 60:.0f} min |"
+            f"`{r['_path'].rsplit('/', 1)[0]}/` | {r['wall_time_s'] / 60:.0f} min |"
         )
-    lines += ["", f"J: the tuning objective (`docs/evaluation.md`, lower is better) on the training plants "
-              f"and on the {n_held} re-score plants (the same plants pick the winner and report it: not a "
-              "held-out test); winner: the best re-score of the 5 best "
-              "trials and the default config. A J above 500 means a failed plant (a failed plant costs at "
-              "least 1000); fails N: N re-score plants failed."]
-    data = [r for r in studies if not r["_promoted"] and r["_group"] is None]
-    for setting in TUNE_SETTINGS:
-        rows = [r for r in studies if r["setting"] == setting and r["_promoted"]]
-        if len(rows) < 2:
-            continue
-        n = rows[0]["n_trials"]
-        lines.append(_ranking(setting, rows, data, f"{n} trials each"))
-        for group in sorted({r["_group"] for r in studies if r["setting"] == setting and r["_group"]}):
-            more = [r for r in studies if r["setting"] == setting and r["_group"] == group]
-            if len(more) < 2:
-                continue
-            lines.append(_group_ranking(setting, group, rows, more, data))
+    lines += ["", f"J: the tuning objective (`docs/evaluation.md`) on the training plants and on the "
+              f"{n_held} re-score plants, which both pick the winner and report it, so J_rescore is not a "
+              "held-out score; one study per row, limits as penalties. A J above 500 means a failed plant "
+              "(at least 1000 each); fails N: N re-score plants failed. No ranking is drawn from these "
+              "rows: the verdicts are the protocol's (restarts, a selection set, a final test and the "
+              "ranking rule)."]
     return "\n".join(lines)
-
-
-def _group_ranking(setting: str, group: tuple[str, int], rows: list[dict[str, Any]],
-                   more: list[dict[str, Any]], data: list[dict[str, Any]]) -> str:
-    """The ranking of a group of repeated studies, and how each controller moved from ``rows``."""
-    kind, value = group
-    n, seed = rows[0]["n_trials"], rows[0]["seed"]
-    folder = more[0]["_path"].rsplit("/", 1)[0]
-    want = (value, seed) if kind == "budget" else (n, value)
-    off = [r["_path"] for r in more if (r["n_trials"], r["seed"]) != want]
-    if off:
-        raise ValueError(f"{folder}/ should hold studies of {want[0]} trials with sampler seed {want[1]}, "
-                         f"but {off} do not: finish or rerun them")
-    if kind == "budget":
-        label = f"the same studies resumed to {value} trials each, kept as data in `{folder}/`"
-        step, there = f"from {n} to {value} trials", f"at {n} trials"
-    else:
-        label = f"the same procedure with sampler seed {value}, {n} trials each, kept as data in `{folder}/`"
-        step, there = f"with sampler seed {seed} -> {value}", f"with seed {seed}"
-    before = {r["controller"]: r["best_value"] for r in rows}
-    moved = ", ".join(f"{NAMES[r['controller']]} {_f(before[r['controller']])} -> {_f(r['best_value'])}"
-                      for r in more if r["controller"] in before)
-    order = [r["controller"] for r in sorted(rows, key=lambda r: r["best_value"])
-             if r["controller"] in {m["controller"] for m in more}]
-    new_order = [r["controller"] for r in sorted(more, key=lambda r: r["best_value"])]
-    same = "the same order" if order == new_order else (
-        f"a different order than {there}: " + " < ".join(NAMES[c] for c in order)
-        + " there, " + " < ".join(NAMES[c] for c in new_order) + " here")
-    return (_ranking(setting, more, data, label) + f" Re-score J {step}: {moved}; {same}. The promoted "
-            f"configs (`configs/controllers/tuned/{setting}/`) are the {n}-trial, seed-{seed} winners.")
 
 
 # ---- speed ----------------------------------------------------------------------------------------
@@ -812,6 +703,15 @@ def _mm(x: float | None) -> str:
     return "-" if x is None else f"{1e3 * x:.3g}"
 
 
+def _shipped(c: dict[str, Any]) -> str:
+    """Where a protocol winner ships, or why it does not."""
+    if c.get("promoted"):
+        return f"`{c['promoted'].removeprefix('config:')}`"
+    if c.get("not_promoted"):
+        return f"none: {c['not_promoted']}"
+    return "not promoted yet"
+
+
 def protocol(files: dict[str, dict[str, Any]]) -> str:
     """The verdicts of the protocol per setting: each winner on the final test, and every pair's verdict."""
     if not files:
@@ -826,14 +726,15 @@ def protocol(files: dict[str, dict[str, Any]]) -> str:
                 f"plants from seed {min(p['final_seeds'])}; {p['resamples']:,} paired resamples, Holm over "
                 f"{p['correction']['family_size']} comparisons; `docs/results/verdicts/{setting}.json`):", "",
                 "| controller | restart winners' selection J | final J | RMS (mm), upper \\| fore | "
-                "e_max (mm) | failed | saturation share | TV(u) (V/s) |", "|---|---|---|---|---|---|---|---|"]
+                "e_max (mm) | failed | saturation share | TV(u) (V/s) | shipped config |",
+                "|---|---|---|---|---|---|---|---|---|"]
         for name, c in v["controllers"].items():
             f = c["final"]
             sel = ", ".join(f"{r['selection_J']:.3g}" for r in c["restarts"])
             out.append(f"| `{name}` | {sel} | {f['J']:.3g} | {_mm(f['rmse'][0])} \\| {_mm(f['rmse'][1])} | "
                        f"{_mm(f['e_max'][0])} \\| {_mm(f['e_max'][1])} | {f['failed_share']:.1%} | "
                        f"{f['saturation_share'][0]:.3f} \\| {f['saturation_share'][1]:.3f} | "
-                       f"{f['tv'][0]:.0f} \\| {f['tv'][1]:.0f} |")
+                       f"{f['tv'][0]:.0f} \\| {f['tv'][1]:.0f} | {_shipped(c)} |")
         out += ["", "| pair | metric | B - A [Holm CI] | restarts separated (the better) | verdict |",
                 "|---|---|---|---|---|"]
         for q in v["pairs"]:

@@ -45,6 +45,39 @@ def _meets_the_protocol(v: dict) -> None:
         assert lim == protocol._limits_on(pp, tune.TuneSettings()), name
 
 
+def test_the_shipped_tuned_configs_are_the_winners_within_the_limits_and_only_those():
+    """configs/controllers/tuned/<setting>/ holds exactly the protocol winners within the limits."""
+    shipped = {p.relative_to(ROOT / "configs").as_posix()
+               for p in (ROOT / "configs" / "controllers" / "tuned").glob("**/*.yaml")}
+    want = set()
+    for path in FILES:
+        v = json.loads(path.read_text())
+        for name, c in v["controllers"].items():
+            within = c["limits_on_final"]["within"] and c["limits_on_final"]["plants_above"] == 0
+            assert bool(c.get("promoted")) == within and bool(c.get("not_promoted")) != within, name
+            if within:
+                rel = c["promoted"].removeprefix("config:")
+                assert rel == f"controllers/tuned/{v['setting']}/{name}.yaml"
+                winner = ROOT / c["config"].removeprefix("config:")
+                assert (ROOT / "configs" / rel).read_text() == winner.read_text(), rel
+                want.add(rel)
+    assert shipped == want
+
+
+def test_promote_writes_the_winners_within_the_limits_and_removes_a_stale_config(tmp_path):
+    src = ROOT / "docs" / "results" / "verdicts" / "bench.json"
+    (tmp_path / "v").mkdir()
+    (tmp_path / "v" / "bench.json").write_text(src.read_text())
+    to = tmp_path / "tuned"
+    to.mkdir()
+    (to / "qlf_dob.yaml").write_text("controller: qlf_dob\n")  # a relay left by an earlier run
+    doc = protocol.run_promote("bench", ROOT / "benchmarks" / "results" / "protocol" / "bench",
+                               tmp_path / "v", to)
+    assert sorted(p.name for p in to.iterdir()) == ["blf_dsc.yaml", "pi.yaml"]
+    assert "not_promoted" in doc["controllers"]["qlf_dob"] and "promoted" not in doc["controllers"]["qlf_dob"]
+    assert json.loads((tmp_path / "v" / "bench.json").read_text()) == doc
+
+
 def test_the_verdict_blocks_are_generated_and_a_hand_edit_fails(tmp_path):
     import subprocess
     import sys

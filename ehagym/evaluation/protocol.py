@@ -20,6 +20,12 @@ one sensor setting at equal effort, in three stages, each resumable and each wri
     :data:`FINAL_SEED_BASE`, seeds no other result or test uses, registered as evaluation seeds);
     its per-plant values (``final/<controller>.json``) and the ranking rule
     (:mod:`ehagym.evaluation.verdicts`) give ``docs/results/verdicts/<setting>.json``.
+``promote``
+    A winner within the actuator limits on every final plant it finished is written to
+    ``--promote-to`` (default ``configs/controllers/tuned/<setting>``, the shipped tuned configs) as
+    ``<controller>.yaml``; a winner above them is not promoted, and a config of that controller left
+    there by an earlier run is removed. The verdict file records either (``promoted``, or
+    ``not_promoted`` with the reason).
 
 The three plant sets are disjoint and checked (:func:`plant_sets`). Per-plant cost of the final
 test: ``J_p = c_p + w_tv TV_p + w_pressure P_p`` (the objective's terms of one plant,
@@ -57,6 +63,7 @@ __all__ = [
     "plant_sets",
     "run",
     "run_final",
+    "run_promote",
     "run_selection",
     "run_studies",
 ]
@@ -314,13 +321,44 @@ def run_final(setting: str, out: str | Path, verdict_dir: str | Path, *,
     return doc
 
 
+def run_promote(setting: str, out: str | Path, verdict_dir: str | Path, promote_to: str | Path,
+                *, controllers: Sequence[str] = CONTROLLERS) -> dict[str, Any]:
+    """Stage ``promote``: the winners within the limits on the final test become the shipped configs."""
+    from ehagym.evaluation import verdicts
+
+    out, promote_to = Path(out), Path(promote_to)
+    path = Path(verdict_dir) / f"{setting}.json"
+    doc = verdicts.load_verdict(path)
+    promote_to.mkdir(parents=True, exist_ok=True)
+    for controller in controllers:
+        c = doc["controllers"][controller]
+        c.pop("promoted", None)
+        c.pop("not_promoted", None)
+        lim = c["limits_on_final"]
+        target = promote_to / f"{controller}.yaml"
+        if lim["within"]:
+            text = (out / controller / "winner.yaml").read_text(encoding="utf-8")
+            atomic_write_text(target, text)
+            c["promoted"] = f"config:controllers/tuned/{setting}/{controller}.yaml"
+        else:
+            target.unlink(missing_ok=True)
+            c["not_promoted"] = (
+                f"above the actuator limits on {lim['plants_above']} of the final plants it finished "
+                f"(largest saturation share {lim['max_saturation_share']:.3g}, largest TV(u) "
+                f"{lim['max_tv_V_per_s']:.4g} V/s)")
+        print(f"{setting} {controller}: " + (f"promoted to {target}" if lim["within"]
+                                              else f"not promoted: {c['not_promoted']}"), flush=True)
+    verdicts.save_verdict(doc, path)
+    return doc
+
+
 # ---- command line -------------------------------------------------------------------------------
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``ehagym protocol``."""
     p.add_argument("--setting", required=True, choices=tune.SETTINGS)
     p.add_argument("--controllers", default=",".join(CONTROLLERS))
-    p.add_argument("--stage", choices=("studies", "select", "final", "all"), default="all")
+    p.add_argument("--stage", choices=("studies", "select", "final", "promote", "all"), default="all")
     p.add_argument("--restarts", type=int, default=RESTARTS)
     p.add_argument("--trials", type=int, default=TRIALS)
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per CPU)")
@@ -328,6 +366,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="folder of the studies (default benchmarks/results/protocol/<setting>)")
     p.add_argument("--verdicts", type=Path, default=Path("docs/results/verdicts"),
                    help="folder of the verdict files and their per-plant values")
+    p.add_argument("--promote-to", type=Path, default=None,
+                   help="folder of the promoted configs (default configs/controllers/tuned/<setting>)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -346,4 +386,7 @@ def run(args: argparse.Namespace) -> int:
                       workers=workers)
     if args.stage in ("final", "all"):
         run_final(args.setting, out, args.verdicts, controllers=ctrls, workers=workers)
+    if args.stage in ("promote", "all"):
+        run_promote(args.setting, out, args.verdicts,
+                    args.promote_to or Path("configs/controllers/tuned") / args.setting, controllers=ctrls)
     return 0

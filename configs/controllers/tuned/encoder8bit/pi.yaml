@@ -1,4 +1,4 @@
-# pi tuned by `ehagym tune` (setting encoder8bit, 200 trials, seed 0); study in pi.study.json
+# pi: the verdict protocol's winner in setting encoder8bit (restart 0, slot 151; 5 restarts x 200 trials; selection J 15.0262 on 96 plants)
 controller: pi
-k_p: 104.32126798599964
-k_i: 0.6326009748407992
+k_p: 442.81020529940236
+k_i: 0.9559636238654817

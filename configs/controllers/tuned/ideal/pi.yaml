@@ -1,4 +1,4 @@
-# pi tuned by `ehagym tune` (setting ideal, 200 trials, seed 0); study in pi.study.json
+# pi: the verdict protocol's winner in setting ideal (restart 4, slot 181; 5 restarts x 200 trials; selection J 16.1123 on 96 plants)
 controller: pi
-k_p: 100.0
-k_i: 15.0
+k_p: 438.9373768896437
+k_i: 0.11822132629732775

@@ -1,0 +1,14 @@
+# qlf_dob tuned by `ehagym tune` (setting ideal, 200 trials, seed 0); study in qlf_dob.study.json
+controller: qlf_dob
+k1: 28.468396881167145
+k2: 10.894984075219547
+k3: 878.2442787284663
+k4: 1430.8513980707005
+W1: 7666.745125583497
+W3: 84.70028033926148
+W4: 283775787091381.7
+K_d: 109.82454415976068
+m_model: null
+per_actuator:
+- m_model: 256.69635487546986
+- m_model: 50.24690512539568
