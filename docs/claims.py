@@ -1,11 +1,11 @@
-"""Write the README's results tables and comparative sentences from the committed results JSON.
+"""Write the results tables and comparative sentences of the README and docs from the committed results.
 
 ``python docs/claims.py`` rewrites every block between ``<!-- claims:NAME -->`` and
-``<!-- /claims:NAME -->`` in ``README.md`` and in the documents of :data:`DOCS`
-(``docs/controllers.md``, ``docs/evaluation.md``); ``--check`` writes nothing and exits 1 when a
-document differs from what the data gives (``tests/test_claims.py`` runs it). A sentence that
-compares controllers is therefore never typed by hand: it is computed here, and it changes (or
-the test fails) when the data does.
+``<!-- /claims:NAME -->`` in ``README.md`` (:data:`README_BLOCKS`), ``docs/results.md`` (every other
+block) and the documents of :data:`DOCS` (``docs/evaluation.md``, ``docs/rl.md``); ``--check``
+writes nothing and exits 1 when a document differs from what the data gives
+(``tests/test_claims.py`` runs it). A sentence that compares controllers is therefore never typed
+by hand: it is computed here, and it changes (or the test fails) when the data does.
 
 Sources (committed):
 
@@ -16,8 +16,9 @@ Sources (committed):
 * ``models/benchmark/paired.json``: the residual-RL benchmark of the earlier models;
 * ``models/benchmark/paired_bench.json``, ``grid_pi_bench.json``, ``vecenv_speed_bench.json`` and
   ``models/residual_*_bench/train_info.json``: the residual-RL models of the bench setting;
-* ``configs/controllers/tuned/<setting>/<controller>.study.json`` (promoted) and
-  ``benchmarks/results/tuning/<setting>/<controller>.study.json`` (kept as data): ``ehagym tune``.
+* ``docs/results/verdicts/<setting>.json``: ``ehagym protocol`` (the verdicts);
+* ``benchmarks/results/tuning/**/<controller>.study.json``: single ``ehagym tune`` studies kept as
+  data.
 
 Rules of the wording: a difference is called *lower* / *higher* with its relative size; on
 paired episodes it is called significant only when the 95 % bootstrap CI of the mean paired
@@ -38,6 +39,9 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 #: other documents with generated blocks: path -> the blocks they hold
+#: the README's blocks (the front door); every other block of :func:`blocks` lives in docs/results.md
+README_BLOCKS = ("headline",)
+RESULTS_DOC = ROOT / "docs" / "results.md"
 DOCS: dict[Path, tuple[str, ...]] = {ROOT / "docs" / "evaluation.md": ("tuning", "protocol"),
                                      ROOT / "docs" / "rl.md": ("rl_bench", "rl_grid", "rl_train")}
 TABLE2 = ROOT / "docs" / "results" / "table2.json"
@@ -703,6 +707,39 @@ def _mm(x: float | None) -> str:
     return "-" if x is None else f"{1e3 * x:.3g}"
 
 
+
+
+def headline(files: dict[str, dict[str, Any]]) -> str:
+    """One table: per pair of controllers and setting, what the ranking rule says (README)."""
+    settings = [s for s in PROTOCOL_SETTINGS if s in files]
+    if not settings:
+        return "No verdict file yet: no controller is ranked above another."
+    pairs = list(dict.fromkeys((q["a"], q["b"]) for s in settings for q in files[s]["pairs"]))
+    lines = ["| pair | " + " | ".join(f"`{s}`" for s in settings) + " |",
+             "|---|" + "---|" * len(settings)]
+    for a, b in pairs:
+        cells = []
+        for s in settings:
+            qs = [q for q in files[s]["pairs"] if (q["a"], q["b"]) == (a, b)]
+            won = {x: sum(q["verdict"] == k for q in qs) for k, x in (("a", a), ("b", b))}
+            j = next(q for q in qs if q["metric"] == "J")
+            parts = [f"`{x}` ranked higher on {n} of {len(qs)}" for x, n in won.items() if n]
+            cell = "; ".join(parts) if parts else "not separated"
+            d, ci = j["diff_b_minus_a"], j["ci"]
+            if d is not None and ci is not None and ci[0] is not None:
+                cell += f" (J: B - A {d:+.3g} [{ci[0]:+.3g}, {ci[1]:+.3g}])"
+            cells.append(cell)
+        lines.append(f"| `{a}` (A) vs `{b}` (B) | " + " | ".join(cells) + " |")
+    n = {s: len(files[s]["protocol"]["final_seeds"]) for s in settings}
+    lines += ["", "Cells: on how many of the pair's metrics (J, RMS, e_max and sigma_e per arm, failure "
+              "rate) the rule ranks a controller higher; J's mean paired difference over the final-test "
+              "plants "
+              f"({', '.join(f'{v} in `{k}`' for k, v in n.items())}) with its Holm-corrected bootstrap CI. "
+              "\"Not separated\" means the CI includes zero or the restarts overlap on the selection set. "
+              "Per-metric tables: `docs/results.md`."]
+    return "\n".join(lines)
+
+
 def _shipped(c: dict[str, Any]) -> str:
     """Where a protocol winner ships, or why it does not."""
     if c.get("promoted"):
@@ -797,6 +834,7 @@ def blocks() -> dict[str, Callable[[], str]]:
         "rl_grid": lambda: rl_grid(json.loads(RL_GRID.read_text(encoding="utf-8"))),
         "rl_train": rl_train,
         "protocol": lambda: protocol(verdict_files()),
+        "headline": lambda: headline(verdict_files()),
         "speed": lambda: speed(json.loads(BENCH.read_text(encoding="utf-8")),
                                [json.loads(p.read_text(encoding="utf-8"))
                                 for p in sorted(BENCH_RUNS.glob("*.json"))]),
@@ -816,7 +854,7 @@ def render(text: str, names: tuple[str, ...] | None = None) -> str:
     """
     gen = blocks()
     for name, fn in gen.items():
-        if (names is not None and name not in names) or (names is None and name in DOC_ONLY):
+        if (names is not None and name not in names) or (names is None and name in DOC_ONLY + README_BLOCKS):
             continue
         pat = re.compile(rf"(<!-- claims:{name} -->\n)(.*?)(<!-- /claims:{name} -->)", re.S)
         if not pat.search(text):
@@ -835,12 +873,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="only this document (the blocks of docs/controllers.md, see DOCS)")
     args = p.parse_args(argv)
     if args.readme is not None:
-        files: list[tuple[Path, tuple[str, ...] | None]] = [(args.readme, None)]
+        files: list[tuple[Path, tuple[str, ...] | None]] = [(args.readme, README_BLOCKS)]
     elif args.doc is not None:
         same = [names for path, names in DOCS.items() if path.name == args.doc.name]
+        if args.doc.name == RESULTS_DOC.name:
+            same = [None]
         files = [(args.doc, same[0] if same else next(iter(DOCS.values())))]
     else:
-        files = [(README, None), *DOCS.items()]
+        files = [(README, README_BLOCKS), (RESULTS_DOC, None), *DOCS.items()]
     rc = 0
     for path, names in files:
         old = path.read_text(encoding="utf-8")

@@ -1,4 +1,4 @@
-"""The README's results tables and comparative sentences are what the committed data gives."""
+"""The README's and docs' results tables and comparative sentences are what the committed data gives."""
 
 from __future__ import annotations
 
@@ -16,26 +16,41 @@ def _check(readme: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=120)
 
 
-def test_readme_is_generated_from_the_results():
-    res = _check(ROOT / "README.md")
-    hint = "README differs from docs/claims.py's output; run `python docs/claims.py`\n"
-    assert res.returncode == 0, hint + res.stdout[-4000:] + res.stderr[-2000:]
+RESULTS = ROOT / "docs" / "results.md"
 
 
-def test_a_hand_edited_number_fails(tmp_path):
+def test_readme_and_results_are_generated_from_the_results():
+    hint = "differs from docs/claims.py's output; run `python docs/claims.py`\n"
+    for res in (_check(ROOT / "README.md"), _doc_check(RESULTS)):
+        assert res.returncode == 0, hint + res.stdout[-4000:] + res.stderr[-2000:]
+
+
+def test_the_readme_is_a_front_door_with_the_headline_verdicts(tmp_path):
     text = (ROOT / "README.md").read_text(encoding="utf-8")
-    block = re.search(r"<!-- claims:verdicts -->\n(.*?)<!-- /claims:verdicts -->", text, re.S)
-    assert block, "README has no verdicts block"
-    num = re.search(r"\d+\.\d+", block.group(1))
-    edited = text[: block.start(1) + num.start()] + "9" + text[block.start(1) + num.start():]
+    assert len(text.splitlines()) <= 150
+    assert re.findall(r"<!-- claims:(\w+) -->", text) == ["headline"]
+    block = re.search(r"<!-- claims:headline -->\n(.*?)<!-- /claims:headline -->", text, re.S)
+    assert "not separated" in block.group(1) and "ranked higher" in block.group(1)
     readme = tmp_path / "README.md"
-    readme.write_text(edited, encoding="utf-8")
+    readme.write_text(text.replace("not separated", "`blf_dsc` ranked higher", 1), encoding="utf-8")
     res = _check(readme)
     assert res.returncode == 1 and "from the data" in res.stdout
 
 
+def test_a_hand_edited_number_fails(tmp_path):
+    text = RESULTS.read_text(encoding="utf-8")
+    block = re.search(r"<!-- claims:verdicts -->\n(.*?)<!-- /claims:verdicts -->", text, re.S)
+    assert block, "docs/results.md has no verdicts block"
+    num = re.search(r"\d+\.\d+", block.group(1))
+    edited = text[: block.start(1) + num.start()] + "9" + text[block.start(1) + num.start():]
+    doc = tmp_path / "results.md"
+    doc.write_text(edited, encoding="utf-8")
+    res = _doc_check(doc)
+    assert res.returncode == 1 and "from the data" in res.stdout
+
+
 def test_the_contradicted_sentences_are_gone():
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    text = (ROOT / "README.md").read_text(encoding="utf-8") + RESULTS.read_text(encoding="utf-8")
     for sentence in ("QLF-DOB's e_max is even slightly lower", "BLF-DSC does win on randomized plants",
                      "every working controller\nneeds the same", "every working controller needs the same"):
         assert sentence not in text
@@ -59,7 +74,7 @@ def test_docs_evaluation_tuning_block_is_generated(tmp_path):
 def test_the_random_search_scripts_and_their_citations_are_gone():
     for f in ("tune_arm.py", "tune_controllers.py"):
         assert not (ROOT / "benchmarks" / f).exists()
-    for doc in ("README.md", "docs/controllers.md", "docs/evaluation.md"):
+    for doc in ("README.md", "docs/results.md", "docs/controllers.md", "docs/evaluation.md"):
         text = (ROOT / doc).read_text(encoding="utf-8")
         assert "tune_arm" not in text and "tune_controllers" not in text, doc
 
@@ -70,16 +85,16 @@ def _doc_check(doc: Path) -> subprocess.CompletedProcess:
 
 
 def test_rl_bench_table_is_generated_and_a_hand_edit_fails(tmp_path):
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    text = RESULTS.read_text(encoding="utf-8")
     block = re.search(r"<!-- claims:rl_bench -->\n(.*?)<!-- /claims:rl_bench -->", text, re.S)
-    assert block, "README has no rl_bench block (models/benchmark/paired_bench.json)"
+    assert block, "docs/results.md has no rl_bench block (models/benchmark/paired_bench.json)"
     row = re.search(r"\| `models/residual_pi_sac_bench` \| `pi` \| \d+ \| ([+-]\d+\.\d+)", block.group(1))
     assert row, "the paired table has no row for the residual on PI"
     at = block.start(1) + row.start(1)
     edited = text[:at] + ("-" if text[at] == "+" else "+") + text[at + 1:]
-    readme = tmp_path / "README.md"
-    readme.write_text(edited, encoding="utf-8")
-    res = _check(readme)
+    doc = tmp_path / "results.md"
+    doc.write_text(edited, encoding="utf-8")
+    res = _doc_check(doc)
     assert res.returncode == 1 and "from the data" in res.stdout
 
 
