@@ -12,7 +12,7 @@ The training runs are ``ehagym train --config configs/rl/bench/<name>.yaml`` int
     python benchmarks/residual_bench.py readme     # models/<name>/README.md from the JSON above
 
 Seeds: the models are chosen on :data:`VALIDATION_SEEDS` (entry ``rl_validation`` of
-:data:`ehagym.evaluation.tune.EVALUATION_SEEDS`, apart from EvalCallback's first ten), the paired
+:data:`ehagym.evaluation.seeds.EVALUATION_SEEDS`, apart from EvalCallback's first ten), the paired
 benchmark runs on :data:`BENCH_SEEDS` (``rl_paired_bench``); both are checked disjoint from every
 model's training seeds, and from each other, before anything runs. Every episode goes through the
 evaluation harness (:func:`ehagym.evaluation.runner.evaluate`, the controllers ``residual:PATH``).
@@ -36,10 +36,10 @@ from agents.residual.benchmark import check_benchmark_seeds, paired_markdown
 from agents.residual.config import load_config
 from agents.residual.controller import config_of
 from agents.residual.train import check_registry_disjoint
-from agents.residual.wrapper import check_disjoint, resolve_base_config
+from agents.residual.wrapper import resolve_base_config
 from ehagym.evaluation.paired import paired_table
 from ehagym.evaluation.runner import evaluate
-from ehagym.evaluation.tune import EVALUATION_SEEDS
+from ehagym.evaluation.seeds import EVALUATION_SEEDS, check_disjoint
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "bench"

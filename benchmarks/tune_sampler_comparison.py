@@ -19,8 +19,9 @@ import json
 import sys
 from pathlib import Path
 
-from ehagym.evaluation import tune
 from ehagym.evaluation.runner import atomic_write_text
+from ehagym.evaluation.tuning.objective import TuneSettings
+from ehagym.evaluation.tuning.study import study_trials
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "tuning" / "sampler_comparison"
@@ -30,7 +31,7 @@ SAMPLERS = ("tpe", "cmaes")
 def summary(n: int) -> dict:
     res: dict = {"controller": "blf_dsc", "setting": "ideal", "n_trials": n, "samplers": {}}
     for s in SAMPLERS:
-        trials = tune.study_trials(OUT / s, "blf_dsc", "ideal")
+        trials = study_trials(OUT / s, "blf_dsc", "ideal")
         vals = [trials[j][1] for j in range(n)]
         default = vals[0]
         best, curve = float("inf"), {}
@@ -43,7 +44,7 @@ def summary(n: int) -> dict:
             "best_train_after": curve,
             "default_train": default,
             "slots_below_default": sum(v < default for v in vals[1:]),
-            "slots_failing_a_plant": sum(v >= tune.TuneSettings().fail_cost for v in vals),
+            "slots_failing_a_plant": sum(v >= TuneSettings().fail_cost for v in vals),
             "winner_slot": rec["best_slot"],
             "winner_train": rec["best_train_value"],
             "winner_held": rec["best_value"],

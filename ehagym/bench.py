@@ -25,7 +25,7 @@ clock (``time.perf_counter``). Rows (``result["rows"]``, each a dict with ``grou
     the arm vector env's tracking rate (N = 256, 2 threads) measured in the same run: ``evaluate``,
     the command :data:`EVALUATE_ARGS` in a fresh interpreter (default workers, numba's cache
     warm), timed from start to exit; ``tune``, a study of :data:`TUNE_TRIALS` trials of
-    :data:`TUNE_PLANTS` training plants each (``ehagym tune``'s :func:`ehagym.evaluation.tune.
+    :data:`TUNE_PLANTS` training plants each (``ehagym tune``'s :func:`ehagym.evaluation.tuning.cli.
     run_study`, default workers, no re-score: ``top_k`` 1 on 1 plant), its trials' env steps over
     their wall time (``wall_time_trials_s``).
 ``compile``
@@ -299,15 +299,17 @@ def _evaluate_row(quick: bool) -> dict[str, Any]:
 
 def _tune_row(quick: bool) -> dict[str, Any]:
     """A :data:`TUNE_TRIALS`-trial study of :data:`TUNE_PLANTS` training plants (default workers)."""
-    from ehagym.evaluation import tune
+    from ehagym.evaluation.tuning.cli import run_study
+    from ehagym.evaluation.tuning.objective import TuneSettings
+    from ehagym.evaluation.tuning.plants import CORNERS
 
     n_trials = 2 if quick else TUNE_TRIALS
-    settings = tune.TuneSettings(n_random=TUNE_PLANTS - 1 - len(tune.CORNERS), rescore_plants=1, top_k=1,
-                                 rescore_length=1.0)
+    settings = TuneSettings(n_random=TUNE_PLANTS - 1 - len(CORNERS), rescore_plants=1, top_k=1,
+                            rescore_length=1.0)
     workers = os.cpu_count() or 1
     with tempfile.TemporaryDirectory(prefix="ehagym-bench-tune-") as tmp:
-        rec = tune.run_study("blf_dsc", "ideal", n_trials, 0, tmp, workers=workers, settings=settings,
-                             progress=False)
+        rec = run_study("blf_dsc", "ideal", n_trials, 0, tmp, workers=workers, settings=settings,
+                        progress=False)
     n_plants = len(rec["train_seeds"])
     steps = n_trials * n_plants * round(settings.episode_length / 1e-3)
     wall = float(rec["wall_time_trials_s"])

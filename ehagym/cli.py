@@ -47,7 +47,7 @@ __all__ = ["CLIError", "LAZY_SUBCOMMANDS", "apply_overrides", "build_parser", "m
 #: name -> (module, one-line help). The module provides ``add_arguments(parser)`` and ``run(args)``.
 LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("agents.residual.train", "train a residual RL policy (needs ehagym[rl])"),
-    "tune": ("ehagym.evaluation.tune", "tune a controller on Optuna with the shared objective"),
+    "tune": ("ehagym.evaluation.tuning.cli", "tune a controller on Optuna with the shared objective"),
     "protocol": ("ehagym.evaluation.protocol",
                  "compare controllers: restarted studies, a selection set, a final test, the ranking rule"),
     "bench": ("ehagym.bench", "speed suite (JSON), gym-electric-motor as the reference in the same run"),

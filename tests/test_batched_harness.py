@@ -150,14 +150,16 @@ def test_workers_and_ray_change_no_number(env_id):
 
 
 def test_one_pool_per_study(tmp_path):
-    from ehagym.evaluation import tune
+    from ehagym.evaluation.tuning.cli import run_study
+    from ehagym.evaluation.tuning.objective import TuneSettings
+    from ehagym.evaluation.tuning.study import study_trials
 
-    settings = tune.TuneSettings(episode_length=0.3, transient=0.1, n_random=1, corners=False,
-                                 rescore_plants=2, rescore_length=0.3, top_k=2, n_startup=4, batch=4)
+    settings = TuneSettings(episode_length=0.3, transient=0.1, n_random=1, corners=False,
+                            rescore_plants=2, rescore_length=0.3, top_k=2, n_startup=4, batch=4)
     starts = executors.pool_starts()
-    rec = tune.run_study("pi", "ideal", 20, 0, tmp_path, workers=2, settings=settings, progress=False)
+    rec = run_study("pi", "ideal", 20, 0, tmp_path, workers=2, settings=settings, progress=False)
     assert executors.pool_starts() == starts + 1
-    assert len(tune.study_trials(tmp_path, "pi", "ideal")) == 20
+    assert len(study_trials(tmp_path, "pi", "ideal")) == 20
     assert rec["n_trials"] == 20
 
 

@@ -7,8 +7,11 @@ import textwrap
 import pytest
 
 from ehagym import registry
-from ehagym.evaluation import tune
 from ehagym.evaluation.runner import evaluate
+from ehagym.evaluation.tuning.box import config_from_params, load_box
+from ehagym.evaluation.tuning.cli import run_study
+from ehagym.evaluation.tuning.objective import TuneSettings
+from ehagym.evaluation.tuning.study import study_trials
 
 LAW = textwrap.dedent('''
     """A PD law on the measured tracking error (a third party's law with gains)."""
@@ -62,22 +65,22 @@ def pd_law(tmp_path, monkeypatch):
 
 
 def test_a_registered_law_is_tuned_and_evaluated_beside_pi(pd_law, tmp_path):
-    st = tune.TuneSettings(episode_length=0.6, transient=0.1, n_random=1, corners=False, rescore_plants=2,
-                           rescore_length=0.6, top_k=2, n_startup=2, batch=2)
-    rec = tune.run_study("pd", "ideal", 2, 0, tmp_path / "study", settings=st, progress=False,
-                         box_path=pd_law)
+    st = TuneSettings(episode_length=0.6, transient=0.1, n_random=1, corners=False, rescore_plants=2,
+                      rescore_length=0.6, top_k=2, n_startup=2, batch=2)
+    rec = run_study("pd", "ideal", 2, 0, tmp_path / "study", settings=st, progress=False,
+                    box_path=pd_law)
     assert rec["box"]["params"].keys() == {"k_p", "k_d"}
     assert rec["rescore"][0]["params"].keys() == {"k_p", "k_d"}
-    trials = tune.study_trials(tmp_path / "study", "pd", "ideal")
+    trials = study_trials(tmp_path / "study", "pd", "ideal")
     assert trials[0][0] == {"k_p": 200.0, "k_d": 2.0}  # the warm start is the law's default config
     assert "limits" in rec and rec["limits"]["enabled"]
     res = evaluate(["pi", "pd"], "ehagym/HydraulicArm-v0", [3, 4],
                    env_kwargs={"episode_length": 0.6, "randomize": "paper_bounds"}, transient=0.1, workers=1,
-                   controller_configs={"pd": tune.config_from_params("pd", rec["best_params"])})
+                   controller_configs={"pd": config_from_params("pd", rec["best_params"])})
     assert {e.controller for e in res.episodes} == {"pi", "pd"}
     assert all(e.status == "ok" for e in res.episodes)
 
 
 def test_a_law_without_a_box_is_a_clear_error(pd_law):
     with pytest.raises(ValueError, match="no search box for controller 'pd'"):
-        tune.load_box("pd")
+        load_box("pd")

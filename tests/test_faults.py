@@ -204,7 +204,7 @@ def test_sigterm_stops_the_workers_and_keeps_what_finished(tmp_path):
 #: Delays the final write of a study (its winner and study.json) by 3 s.
 SLOW_STUDY_WRITE = """
 import time
-import ehagym.evaluation.tune as _t
+import ehagym.evaluation.tuning.cli as _t
 _write = _t._write_outputs
 def _slow(*a, **k):
     time.sleep(3.0)
@@ -223,18 +223,18 @@ def _tune_cmd(out: Path, *extra: str) -> list[str]:
 
 @pytest.fixture(scope="module")
 def full_study(tmp_path_factory) -> tuple[dict, dict]:
-    from ehagym.evaluation import tune
+    from ehagym.evaluation.tuning.study import study_trials
 
     out = tmp_path_factory.mktemp("full_study") / "study"
     subprocess.run(_tune_cmd(out), env=_env(out.parent), check=True, capture_output=True, timeout=300)
     rec = json.loads((out / "pi.study.json").read_text())
     winner = {k: rec[k] for k in ("best_params", "best_value", "best_slot")}
-    return tune.study_trials(out, "pi", "ideal"), winner
+    return study_trials(out, "pi", "ideal"), winner
 
 
 @pytest.mark.parametrize("phase", ["before the first output", "mid-compute", "during the final write"])
 def test_kill_9_of_a_study_with_workers_leaves_no_process_and_resumes_exactly(tmp_path, full_study, phase):
-    from ehagym.evaluation import tune
+    from ehagym.evaluation.tuning.study import study_trials
 
     out = tmp_path / "study"
     if phase == "during the final write":
@@ -250,7 +250,7 @@ def test_kill_9_of_a_study_with_workers_leaves_no_process_and_resumes_exactly(tm
 
     def n_trials() -> int:
         try:
-            return len(tune.study_trials(out, "pi", "ideal")) if journal.exists() else 0
+            return len(study_trials(out, "pi", "ideal")) if journal.exists() else 0
         except (KeyError, ValueError, OSError):  # the study is being created
             return 0
 
@@ -265,6 +265,6 @@ def test_kill_9_of_a_study_with_workers_leaves_no_process_and_resumes_exactly(tm
     resume = ("--resume",) if journal.exists() else ()  # nothing written yet: the user starts it again
     subprocess.run(_tune_cmd(out, *resume), env=_env(tmp_path), check=True, capture_output=True, timeout=300)
     trials, winner = full_study
-    assert tune.study_trials(out, "pi", "ideal") == trials
+    assert study_trials(out, "pi", "ideal") == trials
     rec = json.loads((out / "pi.study.json").read_text())
     assert {k: rec[k] for k in winner} == winner

@@ -9,7 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from ehagym.evaluation import tune
+from ehagym.evaluation.tuning.box import config_from_params
+from ehagym.evaluation.tuning.objective import Evaluator, TuneSettings
+from ehagym.evaluation.tuning.plants import Plant
+from ehagym.evaluation.tuning.study import journal_storage
 
 ROOT = Path(__file__).resolve().parents[1]
 _FOUND = [*ROOT.glob("configs/**/*.journal"), *ROOT.glob("benchmarks/results/**/*.journal")]
@@ -41,17 +44,18 @@ def test_journal_slots_replay_to_their_stored_values(journal, tmp_path):
     copy = tmp_path / journal.name  # Optuna's journal backend may take a lock beside the file
     shutil.copy(journal, copy)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    study = optuna.load_study(study_name=f"{rec['controller']}-{rec['setting']}", storage=tune._storage(copy))
+    study = optuna.load_study(study_name=f"{rec['controller']}-{rec['setting']}",
+                              storage=journal_storage(copy))
     trials = {int(t.user_attrs["slot"]): t for t in study.get_trials(deepcopy=False)
               if t.state.name == "COMPLETE"}
     best = min(trials, key=lambda s: (trials[s].value, s))
     slots = sorted({min(trials), best, sorted(trials)[len(trials) // 2]})
     obj = rec["objective"]
-    settings = tune.TuneSettings.from_dict(obj["settings"])
-    plants = [tune.Plant(p["name"], p["env_kwargs"], int(p["seed"])) for p in obj["train_plants"]]
-    ev = tune._Evaluator(rec["controller"], rec["setting"], settings, 1, "local", None, obj["env_overrides"])
+    settings = TuneSettings.from_dict(obj["settings"])
+    plants = [Plant(p["name"], p["env_kwargs"], int(p["seed"])) for p in obj["train_plants"]]
+    ev = Evaluator(rec["controller"], rec["setting"], settings, 1, "local", None, obj["env_overrides"])
     try:
-        configs = {f"slot_{s}": tune.config_from_params(rec["controller"], trials[s].params) for s in slots}
+        configs = {f"slot_{s}": config_from_params(rec["controller"], trials[s].params) for s in slots}
         values = ev.run(configs, plants, settings.episode_length)
     finally:
         ev.close()

@@ -20,25 +20,39 @@ def _code_lines(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
     return n
 
 
+def _harness_files() -> list[Path]:
+    """The harness's modules, its subpackages' included."""
+    return sorted(HARNESS.rglob("*.py"))
+
+
 def test_runner_is_short():
     assert len((HARNESS / "runner.py").read_text(encoding="utf-8").splitlines()) < 400
 
 
+def test_each_part_of_the_tuning_package_is_short():
+    parts = sorted((HARNESS / "tuning").glob("*.py"))
+    assert len(parts) >= 5
+    long = [f"{p.name} ({n} lines)" for p in parts
+            if (n := len(p.read_text(encoding="utf-8").splitlines())) >= 400]
+    assert not long, long
+
+
 def test_no_harness_function_above_80_lines():
     long = []
-    for path in sorted(HARNESS.glob("*.py")):
+    for path in _harness_files():
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and _code_lines(node) > 80:
-                long.append(f"{path.name}:{node.lineno} {node.name} ({_code_lines(node)} lines)")
+                where = f"{path.relative_to(HARNESS)}:{node.lineno}"
+                long.append(f"{where} {node.name} ({_code_lines(node)} lines)")
     assert not long, long
 
 
 def test_one_episode_loop_in_the_harness():
     # env.step is called by the episode loop only (and by nothing else of the harness)
     callers = []
-    for path in sorted(HARNESS.glob("*.py")):
+    for path in _harness_files():
         if ".step(" in path.read_text(encoding="utf-8"):
-            callers.append(path.name)
+            callers.append(path.relative_to(HARNESS).as_posix())
     assert callers == ["episode.py"], callers
 
 
@@ -134,3 +148,57 @@ def test_tests_and_benchmarks_do_not_import_each_other():
                 if hit or re.search(rf"""sys\.path\.insert\([^)]*["']{other}["']""", text):
                     bad.append(f"{rel}: {sorted(hit) or other}")
     assert not bad, bad
+
+
+# ---- one seed registry and one disjointness check -----------------------------------------------
+SEEDS = "ehagym/evaluation/seeds.py"
+#: The registry's checks: every other seed check calls one of them (or a seed check that does).
+SEED_CHECKS = {"check_disjoint", "check_unregistered"}
+
+
+def _seed_checks(tree: ast.AST) -> dict[str, set[str]]:
+    """``{name: names it calls}`` of the functions that check seeds by their name."""
+    out = {}
+    for f in ast.walk(tree):
+        if isinstance(f, ast.FunctionDef) and ("disjoint" in f.name or (f.name.startswith("check")
+                                                                         and "seed" in f.name)):
+            out[f.name] = {c.func.id if isinstance(c.func, ast.Name) else getattr(c.func, "attr", "")
+                           for c in ast.walk(f) if isinstance(c, ast.Call)}
+    return out
+
+
+def _bypassing(checks: dict[str, set[str]]) -> list[str]:
+    """Seed checks that reach none of :data:`SEED_CHECKS`, directly or through another seed check."""
+    reach = set(SEED_CHECKS)
+    while True:
+        more = {n for n, called in checks.items() if called & reach} - reach
+        if not more:
+            return sorted(set(checks) - reach)
+        reach |= more
+
+
+def test_every_seed_check_goes_through_the_registry_check():
+    """The registry is defined in seeds.py only, and every seed check elsewhere ends in its check."""
+    defined, checks = [], {}
+    for p in _sources():
+        rel, tree = _rel(p), ast.parse(p.read_text(encoding="utf-8"))
+        if rel == SEEDS or rel.startswith("tests/"):
+            continue
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Assign | ast.AnnAssign):
+                names = node.targets if isinstance(node, ast.Assign) else [node.target]
+                if any(isinstance(t, ast.Name) and t.id == "EVALUATION_SEEDS" for t in names):
+                    defined.append(rel)
+        checks |= {f"{rel}:{n}": c for n, c in _seed_checks(tree).items()}
+    plain = {k.rpartition(":")[2]: c for k, c in checks.items()}
+    assert checks and not defined, defined
+    assert not (SEED_CHECKS & set(plain)), "the registry's checks are defined in seeds.py only"
+    assert not _bypassing(plain), _bypassing(plain)
+
+
+def test_the_seed_check_rule_sees_a_check_of_its_own():
+    """The rule above flags a seed check that compares sets itself, and one that calls only it."""
+    src = ("def check_my_seeds(a, b):\n    if set(a) & set(b):\n        raise ValueError\n"
+           "def check_bench_seeds(a):\n    check_my_seeds(a, [0])\n"
+           "def check_train_seeds(a):\n    check_disjoint(a=a, b=[0])\n")
+    assert _bypassing(_seed_checks(ast.parse(src))) == ["check_bench_seeds", "check_my_seeds"]

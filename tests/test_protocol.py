@@ -9,7 +9,10 @@ from types import SimpleNamespace
 import pytest
 
 from ehagym.evaluation import protocol as P
-from ehagym.evaluation import tune, verdicts
+from ehagym.evaluation import verdicts
+from ehagym.evaluation.seeds import EVALUATION_SEEDS, TRAIN_SEED_BASE, check_unregistered
+from ehagym.evaluation.tuning.objective import TV_LIMIT, TuneSettings, constraints, is_feasible
+from ehagym.evaluation.tuning.plants import CORNERS
 
 SMALL = {"episode_length": 0.6, "transient": 0.1, "n_random": 1, "rescore_plants": 5, "rescore_length": 0.6,
          "top_k": 2, "n_startup": 2, "batch": 2}
@@ -21,10 +24,10 @@ def test_plant_sets_are_disjoint_registered_and_checked(monkeypatch):
     seeds = {k: {p.seed for p in v} for k, v in sets.items()}
     assert not seeds["train"] & seeds["selection"]
     assert not seeds["final"] & (seeds["train"] | seeds["selection"])
-    assert seeds["final"] <= set(tune.EVALUATION_SEEDS["protocol_final"])
-    with pytest.raises(ValueError, match="overlap the evaluation seeds of 'protocol_final'"):
-        tune.check_seeds_disjoint([P.FINAL_SEED_BASE + 3])
-    monkeypatch.setattr(P, "SELECTION_SEED_BASE", tune.TRAIN_SEED_BASE)
+    assert seeds["final"] <= set(EVALUATION_SEEDS["protocol_final"])
+    with pytest.raises(ValueError, match="tuning seeds and evaluation seeds 'protocol_final' overlap"):
+        check_unregistered(**{"tuning seeds": [P.FINAL_SEED_BASE + 3]})
+    monkeypatch.setattr(P, "SELECTION_SEED_BASE", TRAIN_SEED_BASE)
     with pytest.raises(ValueError, match="share seeds"):
         P.plant_sets(st, n_final=6)
 
@@ -32,7 +35,7 @@ def test_plant_sets_are_disjoint_registered_and_checked(monkeypatch):
 def test_full_protocol_settings_meet_the_minimums():
     st = P.settings()
     assert P.RESTARTS >= 5 and 200 <= P.TRIALS <= 300 and P.N_FINAL >= 200 and P.N_SELECTION >= 96
-    assert st.n_random + 1 + len(tune.CORNERS) == P.N_TRAIN >= 32
+    assert st.n_random + 1 + len(CORNERS) == P.N_TRAIN >= 32
     assert st.limits and st.sampler == "tpe"
 
 
@@ -41,15 +44,15 @@ def _cost(sat: float, tv: float, failed: bool = False) -> dict:
 
 
 def test_a_relay_is_infeasible_and_a_tracking_law_is_not():
-    st = tune.TuneSettings()
-    relay = tune.constraints([_cost(0.02, 100.0), _cost(0.997, 5000.0)], st)
+    st = TuneSettings()
+    relay = constraints([_cost(0.02, 100.0), _cost(0.997, 5000.0)], st)
     assert relay[0] > 0 and relay[1] > 0
-    assert tune.constraints([_cost(0.01, 40.0), _cost(0.0, 500.0)], st) == pytest.approx(
-        [0.01 - 0.05, 500.0 - tune.TV_LIMIT])
-    assert max(tune.constraints([_cost(1.0, 9e3, failed=True)], st)) <= 0  # a failed plant is J's matter
-    assert tune.TV_LIMIT == pytest.approx(4 * 10.0 / (2 * math.pi * 0.012))
-    assert not tune.is_feasible(SimpleNamespace(user_attrs={"constraints": relay}))
-    assert tune.is_feasible(SimpleNamespace(user_attrs={}))
+    assert constraints([_cost(0.01, 40.0), _cost(0.0, 500.0)], st) == pytest.approx(
+        [0.01 - 0.05, 500.0 - TV_LIMIT])
+    assert max(constraints([_cost(1.0, 9e3, failed=True)], st)) <= 0  # a failed plant is J's matter
+    assert TV_LIMIT == pytest.approx(4 * 10.0 / (2 * math.pi * 0.012))
+    assert not is_feasible(SimpleNamespace(user_attrs={"constraints": relay}))
+    assert is_feasible(SimpleNamespace(user_attrs={}))
 
 
 def test_protocol_end_to_end_gives_a_verdict_the_rule_recomputes(tmp_path):

@@ -15,7 +15,8 @@ from _extras import require_extra
 import ehagym  # noqa: F401
 from agents.base import make_controller
 from agents.residual.config import CONFIG_DIR, ConfigError, from_dict, load_config
-from agents.residual.wrapper import ResidualWrapper, SeedSchedule, check_disjoint
+from agents.residual.wrapper import ResidualWrapper, SeedSchedule
+from ehagym.evaluation.seeds import check_disjoint
 
 require_extra("rl")
 

@@ -141,7 +141,7 @@ def test_default_tv_weight_keeps_old_rewards():
 # ---- seeds ----------------------------------------------------------------------------------------
 def test_training_and_validation_seeds_stay_out_of_the_evaluation_registry():
     from agents.residual.train import check_registry_disjoint
-    from ehagym.evaluation.tune import EVALUATION_SEEDS
+    from ehagym.evaluation.seeds import EVALUATION_SEEDS
 
     assert EVALUATION_SEEDS["rl_paired_bench"] == range(8000, 8100)
     for name in ("residual_blf_dsc_sac", "residual_pi_sac"):

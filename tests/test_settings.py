@@ -8,7 +8,7 @@ import pytest
 
 from agents.residual.config import CONFIG_DIR, PolicySettings, TrainSettings, load_config
 from agents.residual.wrapper import ResidualSettings
-from ehagym.evaluation.tune import TuneSettings
+from ehagym.evaluation.tuning.objective import TuneSettings
 from ehagym.spec import SpecError
 
 

@@ -7,14 +7,17 @@ from pathlib import Path
 
 import pytest
 
-from ehagym.evaluation import protocol, tune, verdicts
+from ehagym.evaluation import protocol, verdicts
+from ehagym.evaluation.seeds import EVALUATION_SEEDS
+from ehagym.evaluation.tuning.objective import TV_LIMIT, TuneSettings
+from ehagym.evaluation.tuning.plants import SETTINGS
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = sorted((ROOT / "docs" / "results" / "verdicts").glob("*.json"))
 
 
 def test_every_committed_verdict_is_the_rule_applied_to_its_per_plant_values():
-    assert {p.stem for p in FILES} <= set(tune.SETTINGS)
+    assert {p.stem for p in FILES} <= set(SETTINGS)
     for path in FILES:
         v = json.loads(path.read_text())
         verdicts.validate_verdict(v)
@@ -34,15 +37,15 @@ def _meets_the_protocol(v: dict) -> None:
     final, sel, train = set(p["final_seeds"]), set(p["selection_seeds"]), set(p["train_seeds"])
     assert len(final) >= 200 and len(sel) >= 96 and len(train) >= 32
     assert not final & (sel | train) and not sel & train
-    assert final <= set(tune.EVALUATION_SEEDS["protocol_final"])
-    assert p["limits"]["tv_V_per_s"] == pytest.approx(tune.TV_LIMIT)
+    assert final <= set(EVALUATION_SEEDS["protocol_final"])
+    assert p["limits"]["tv_V_per_s"] == pytest.approx(TV_LIMIT)
     assert p["resamples"] >= 10_000
     for name, c in v["controllers"].items():
         pp = verdicts.load_per_plant(ROOT / c["per_plant"])
         assert [int(s) for s in pp.seeds] == p["final_seeds"], name
         lim = c["limits_on_final"]
         # what the file says about the limits on the final test is what its per-plant values say
-        assert lim == protocol._limits_on(pp, tune.TuneSettings()), name
+        assert lim == protocol._limits_on(pp, TuneSettings()), name
 
 
 def test_the_shipped_tuned_configs_are_the_winners_within_the_limits_and_only_those():

@@ -19,9 +19,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.residual.wrapper import check_disjoint
 from ehagym.evaluation.metrics import METRICS
 from ehagym.evaluation.paired import PAIRED_METRICS, paired_table
+from ehagym.evaluation.seeds import check_disjoint
 
 __all__ = ["PAIRED_METRICS", "check_benchmark_seeds", "model_markdown", "paired_markdown", "paired_table",
            "run_benchmark"]

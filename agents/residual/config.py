@@ -40,7 +40,8 @@ from ehagym.configs import ROOT as CONFIG_ROOT
 from pydantic import Field, ValidationInfo, field_validator
 from pydantic.dataclasses import dataclass
 
-from agents.residual.wrapper import ResidualSettings, check_disjoint
+from agents.residual.wrapper import ResidualSettings
+from ehagym.evaluation.seeds import check_disjoint
 from ehagym.physics.params import CONFIG, load_yaml, params_from_dict
 from ehagym.spec import SpecError, env_kwarg_names, parse_overrides, parse_value
 

@@ -58,9 +58,9 @@ from agents.residual.config import (
     require_rl,
 )
 from agents.residual.vec import make_vec_env
-from agents.residual.wrapper import check_disjoint
 from ehagym.evaluation.lock import folder_lock
 from ehagym.evaluation.results import atomic_write_text
+from ehagym.evaluation.seeds import RL_VALIDATION, check_disjoint, check_unregistered
 
 __all__ = ["add_arguments", "build_model", "check_registry_disjoint", "init_residual_policy", "make_vec_envs",
            "plot_learning_curve", "run", "train"]
@@ -149,17 +149,12 @@ def check_registry_disjoint(train_seeds: Any, validation_seeds: Any = ()) -> Non
     """Raise :class:`ValueError` if training or validation seeds are evaluation seeds.
 
     Training seeds must stay out of every entry of
-    :data:`ehagym.evaluation.tune.EVALUATION_SEEDS`; validation seeds (EvalCallback's, and those
+    :data:`ehagym.evaluation.seeds.EVALUATION_SEEDS`; validation seeds (EvalCallback's, and those
     the committed model is chosen on) out of every entry but
-    :data:`ehagym.evaluation.tune.RL_VALIDATION`.
+    :data:`ehagym.evaluation.seeds.RL_VALIDATION`.
     """
-    from ehagym.evaluation.tune import EVALUATION_SEEDS, RL_VALIDATION
-
-    for name, seeds in EVALUATION_SEEDS.items():
-        check_disjoint(**{"training seeds": train_seeds, f"evaluation seeds {name!r}": seeds})
-        if name != RL_VALIDATION and len(validation_seeds):
-            check_disjoint(**{"validation seeds": list(validation_seeds),
-                              f"evaluation seeds {name!r}": seeds})
+    check_unregistered(**{"training seeds": train_seeds})
+    check_unregistered(allow=(RL_VALIDATION,), **{"validation seeds": validation_seeds})
 
 
 def init_residual_policy(model: Any, cfg: TrainConfig) -> None:

@@ -79,7 +79,6 @@ __all__ = [
     "ResidualSettings",
     "ResidualWrapper",
     "SeedSchedule",
-    "check_disjoint",
     "n_features",
     "resolve_base_config",
 ]
@@ -371,36 +370,6 @@ class SeedSchedule:
             self._i += 1
             return int(s)
         return int(self.seeds[int(self._rng.integers(0, len(self.seeds)))])
-
-
-def check_disjoint(**groups: Sequence[int] | range) -> None:
-    """Raise :class:`ValueError` if any two named seed groups share a seed.
-
-    Examples
-    --------
-    >>> check_disjoint(train=range(10_000, 20_000), eval=[0, 1, 2])
-    >>> check_disjoint(train=range(0, 10), eval=[5])
-    Traceback (most recent call last):
-    ...
-    ValueError: seed sets train and eval overlap (1 shared seed(s), e.g. [5]); training and ...
-    """
-    names = list(groups)
-    for i, a in enumerate(names):
-        for b in names[i + 1:]:
-            ga, gb = groups[a], groups[b]
-            if isinstance(ga, range) and isinstance(gb, range):
-                lo, hi = max(ga.start, gb.start), min(ga.stop, gb.stop)
-                shared = [s for s in range(lo, min(hi, lo + 5)) if s in ga and s in gb]
-                n = len(range(lo, hi)) if hi > lo and ga.step == gb.step == 1 else len(shared)
-            else:
-                small, big = (ga, gb) if len(ga) <= len(gb) else (gb, ga)
-                shared = sorted(s for s in small if s in big)
-                n = len(shared)
-            if n:
-                raise ValueError(
-                    f"seed sets {a} and {b} overlap ({n} shared seed(s), e.g. {shared[:5]}); training and "
-                    "evaluation seeds must be disjoint"
-                )
 
 
 class ResidualWrapper(gym.Wrapper):

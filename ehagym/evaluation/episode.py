@@ -19,7 +19,7 @@ are written into preallocated arrays and reduced by :mod:`ehagym.evaluation.metr
 changes no number. :func:`run_episode` is a batch of one.
 
 :func:`ehagym.evaluation.runner.evaluate`, ``ehagym reproduce`` and the tuning studies
-(:mod:`ehagym.evaluation.tune`) group their tasks with :func:`make_batches` and run the batches on
+(:mod:`ehagym.evaluation.tuning`) group their tasks with :func:`make_batches` and run the batches on
 one persistent pool (:mod:`ehagym.evaluation.executors`). A batch is a picklable list of tasks, so
 it runs the same in this process, in a worker process or on Ray.
 """

@@ -9,7 +9,7 @@ one sensor setting at equal effort, in three stages, each resumable and each wri
     ``0 .. restarts - 1``, fresh, never resumed from one another), every one with the same trials,
     ``tune.batch``, objective and training plants (:data:`PROTOCOL_SETTINGS`: the nominal plant,
     the corners and draws over ``paper_bounds``, :data:`N_TRAIN` in all), the actuator limits as
-    constraints of the search (:func:`ehagym.evaluation.tune.constraints`). Journals:
+    constraints of the search (:func:`ehagym.evaluation.tuning.objective.constraints`). Journals:
     ``<controller>/restart_<r>/<controller>.journal``.
 ``select``
     The best ``top_k`` feasible trials of every restart are re-scored on the selection set
@@ -29,8 +29,8 @@ one sensor setting at equal effort, in three stages, each resumable and each wri
 
 The three plant sets are disjoint and checked (:func:`plant_sets`). Per-plant cost of the final
 test: ``J_p = c_p + w_tv TV_p + w_pressure P_p`` (the objective's terms of one plant,
-:func:`ehagym.evaluation.tune.plant_costs`; the worst-plant term of J is a property of a set and is
-left out of the per-plant values the bootstrap resamples).
+:func:`ehagym.evaluation.tuning.objective.plant_costs`; the worst-plant term of J is a property of a
+set and is left out of the per-plant values the bootstrap resamples).
 """
 
 from __future__ import annotations
@@ -46,9 +46,20 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ehagym.evaluation import tune
 from ehagym.evaluation.lock import folder_lock
 from ehagym.evaluation.runner import atomic_write_text
+from ehagym.evaluation.seeds import EVALUATION_SEEDS, check_unregistered
+from ehagym.evaluation.tuning.box import config_from_params, load_box
+from ehagym.evaluation.tuning.objective import (
+    Evaluator,
+    TuneSettings,
+    constraints,
+    is_feasible,
+    objective_doc,
+    score,
+)
+from ehagym.evaluation.tuning.plants import CORNERS, SETTINGS, Plant, feasible_random, training_plants
+from ehagym.evaluation.tuning.study import journal_storage, open_study, run_trials, study_meta
 
 __all__ = [
     "CONTROLLERS",
@@ -79,22 +90,23 @@ N_FINAL = 200
 #: First seed of the selection set (feasible ``paper_bounds`` draws from here on).
 SELECTION_SEED_BASE = 2_000_000
 #: First seed of the final test.
-FINAL_SEED_BASE = tune.EVALUATION_SEEDS["protocol_final"].start
+FINAL_SEED_BASE = EVALUATION_SEEDS["protocol_final"].start
 #: Restarts and trials of a restart.
 RESTARTS, TRIALS = 5, 200
-#: The study settings of the protocol (everything else as :class:`ehagym.evaluation.tune.TuneSettings`).
+#: The study settings of the protocol (everything else as
+#: :class:`ehagym.evaluation.tuning.objective.TuneSettings`).
 PROTOCOL_SETTINGS: dict[str, Any] = {
-    "n_random": N_TRAIN - 1 - len(tune.CORNERS), "batch": 8, "limits": True, "top_k": 3,
+    "n_random": N_TRAIN - 1 - len(CORNERS), "batch": 8, "limits": True, "top_k": 3,
     "rescore_plants": N_SELECTION, "rescore_length": 3.0,
 }
 
 
-def settings(overrides: Mapping[str, Any] | None = None) -> tune.TuneSettings:
-    """The protocol's :class:`~ehagym.evaluation.tune.TuneSettings` (``overrides`` on top)."""
-    return tune.TuneSettings.from_dict({**PROTOCOL_SETTINGS, **dict(overrides or {})})
+def settings(overrides: Mapping[str, Any] | None = None) -> TuneSettings:
+    """The protocol's :class:`~ehagym.evaluation.tuning.objective.TuneSettings` (``overrides`` on top)."""
+    return TuneSettings.from_dict({**PROTOCOL_SETTINGS, **dict(overrides or {})})
 
 
-def plant_sets(st: tune.TuneSettings, n_final: int = N_FINAL) -> dict[str, list[tune.Plant]]:
+def plant_sets(st: TuneSettings, n_final: int = N_FINAL) -> dict[str, list[Plant]]:
     """The training, selection and final plants, checked disjoint and outside every other use.
 
     Raises
@@ -102,17 +114,17 @@ def plant_sets(st: tune.TuneSettings, n_final: int = N_FINAL) -> dict[str, list[
     ValueError
         If two sets share a seed, or a training or selection seed is an evaluation seed.
     """
-    train = tune.training_plants(st.n_random, st.episode_length, st.corners)
-    select = tune._feasible_random(SELECTION_SEED_BASE, st.rescore_plants, st.rescore_length)
-    final = tune._feasible_random(FINAL_SEED_BASE, n_final, st.rescore_length)
+    train = training_plants(st.n_random, st.episode_length, st.corners)
+    select = feasible_random(SELECTION_SEED_BASE, st.rescore_plants, st.rescore_length)
+    final = feasible_random(FINAL_SEED_BASE, n_final, st.rescore_length)
     sets = {"train": train, "selection": select, "final": final}
     seeds = {k: {p.seed for p in v} for k, v in sets.items()}
     for a, b in (("train", "selection"), ("train", "final"), ("selection", "final")):
         common = seeds[a] & seeds[b]
         if common:
             raise ValueError(f"protocol plant sets {a} and {b} share seeds {sorted(common)[:5]}")
-    tune.check_seeds_disjoint(seeds["train"] | seeds["selection"])
-    if not seeds["final"] <= set(tune.EVALUATION_SEEDS["protocol_final"]):
+    check_unregistered(**{"tuning seeds": seeds["train"] | seeds["selection"]})
+    if not seeds["final"] <= set(EVALUATION_SEEDS["protocol_final"]):
         raise ValueError("the final test's seeds must lie in the registered range 'protocol_final'")
     return sets
 
@@ -138,8 +150,8 @@ def run_studies(setting: str, out: str | Path, *, controllers: Sequence[str] = C
     doc: dict[str, Any] = {"setting": setting, "restarts": restarts, "trials_per_restart": n_trials,
                            "batch": st.batch, "settings": dataclasses.asdict(st), "studies": {}}
     for controller in controllers:
-        box = tune.load_box(controller)
-        ev = tune._Evaluator(controller, setting, st, workers, "local", None, {})
+        box = load_box(controller)
+        ev = Evaluator(controller, setting, st, workers, "local", None, {})
         try:
             rows = []
             for r in range(restarts):
@@ -147,14 +159,14 @@ def run_studies(setting: str, out: str | Path, *, controllers: Sequence[str] = C
                 d.mkdir(parents=True, exist_ok=True)
                 with folder_lock(d, "ehagym protocol"):
                     journal = d / f"{controller}.journal"
-                    meta = tune._meta(controller, setting, r, st, box, {})
+                    meta = study_meta(controller, setting, r, st, box, {})
                     meta["batch"] = st.batch
-                    study = tune._open_study(journal, f"{controller}-{setting}", meta, journal.exists())
+                    study = open_study(journal, f"{controller}-{setting}", meta, journal.exists())
                     t0 = time.perf_counter()
-                    done = tune._run_trials(study, ev, box, train, n_trials, r, st.batch, progress)
+                    done = run_trials(study, ev, box, train, n_trials, r, st.batch, progress)
                     rows.append({"seed": r, "journal": str(journal.relative_to(out)),
-                                 "n_complete": len(done), "n_feasible": sum(tune.is_feasible(t)
-                                                                          for t in done.values()),
+                                 "n_complete": len(done), "n_feasible": sum(is_feasible(t)
+                                                                     for t in done.values()),
                                  "wall_time_s": float(study.user_attrs.get("wall_time_s", 0.0)),
                                  "wall_time_this_run_s": time.perf_counter() - t0})
                 print(f"{setting} {controller} restart {r}: {len(done)} trials", flush=True)
@@ -173,12 +185,12 @@ def _load_trials(journal: Path, controller: str, setting: str) -> dict[int, Any]
 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.load_study(study_name=f"{controller}-{setting}", storage=tune._storage(journal))
+    study = optuna.load_study(study_name=f"{controller}-{setting}", storage=journal_storage(journal))
     return {int(t.user_attrs["slot"]): t for t in study.get_trials(deepcopy=False)
             if t.state.name == "COMPLETE"}
 
 
-def per_plant_cost(c: Mapping[str, Any], st: tune.TuneSettings) -> float:
+def per_plant_cost(c: Mapping[str, Any], st: TuneSettings) -> float:
     """One plant's share of J: ``c_p + w_tv TV_p + w_pressure P_p`` (the objective's terms of a plant)."""
     return float(c["cost"] + st.w_tv * c["tv"] + st.w_pressure * c["pressure"])
 
@@ -211,19 +223,19 @@ def run_selection(setting: str, out: str | Path, *, controllers: Sequence[str] =
                 raise ValueError(f"{controller} restart {r}: {len(missing)} of {n_trials} trials missing; "
                                  "run the studies stage first")
             pool = [trials[s] for s in range(n_trials)]
-            feasible = [t for t in pool if tune.is_feasible(t)]
+            feasible = [t for t in pool if is_feasible(t)]
             for t in sorted(feasible or pool, key=lambda t: (t.value, t.user_attrs["slot"]))[: st.top_k]:
                 cands[f"r{r}_slot_{t.user_attrs['slot']}"] = (r, t)
-        ev = tune._Evaluator(controller, setting, st, workers, "local", None, {})
+        ev = Evaluator(controller, setting, st, workers, "local", None, {})
         try:
-            configs = {k: tune.config_from_params(controller, t.params) for k, (_, t) in cands.items()}
+            configs = {k: config_from_params(controller, t.params) for k, (_, t) in cands.items()}
             scores = ev.run(configs, select, st.rescore_length)
             rows = []
             for r in range(restarts):
                 mine = [(k, t) for k, (rr, t) in cands.items() if rr == r]
                 entries = [{"slot": int(t.user_attrs["slot"]), "train_J": float(t.value),
-                            "train_feasible": tune.is_feasible(t), "selection_J": float(scores[k]),
-                            "selection_constraints": tune.constraints(ev.last_costs[k], st),
+                            "train_feasible": is_feasible(t), "selection_J": float(scores[k]),
+                            "selection_constraints": constraints(ev.last_costs[k], st),
                             "selection_failed": sum(c["failed"] for c in ev.last_costs[k]),
                             "params": dict(t.params)} for k, t in mine]
                 best = min(entries, key=lambda e: (e["selection_J"], e["slot"]))
@@ -231,7 +243,7 @@ def run_selection(setting: str, out: str | Path, *, controllers: Sequence[str] =
         finally:
             ev.close()
         win = min(rows, key=lambda e: (e["selection_J"], e["seed"]))
-        cfg = tune.config_from_params(controller, win["params"])
+        cfg = config_from_params(controller, win["params"])
         head = (f"# {controller}: the verdict protocol's winner in setting {setting} (restart {win['seed']}, "
                 f"slot {win['slot']}; {restarts} restarts x {n_trials} trials; selection J "
                 f"{win['selection_J']:.6g} on {len(select)} plants)\n")
@@ -257,7 +269,7 @@ def _row(r: Any, key: str, n_act: int = 2) -> list[float]:
     return [float(getattr(a, key)) for a in r.actuators]
 
 
-def _limits_on(pp: Any, st: tune.TuneSettings) -> dict[str, Any]:
+def _limits_on(pp: Any, st: TuneSettings) -> dict[str, Any]:
     """The winner's largest saturation share and TV(u) on the final plants it finished, and the limits'."""
     fin = ~pp.failed
     sat_p, tv_p = pp.actuator["saturation_share"][fin], pp.actuator["tv"][fin]
@@ -284,9 +296,9 @@ def run_final(setting: str, out: str | Path, verdict_dir: str | Path, *,
     ctrls: dict[str, Any] = {}
     for controller in controllers:
         rec = sel["controllers"][controller]
-        ev = tune._Evaluator(controller, setting, st, workers, "local", None, {})
+        ev = Evaluator(controller, setting, st, workers, "local", None, {})
         try:
-            ev.run({"final": tune.config_from_params(controller, rec["winner"]["params"])}, final,
+            ev.run({"final": config_from_params(controller, rec["winner"]["params"])}, final,
                    st.rescore_length)
         finally:
             ev.close()
@@ -304,7 +316,7 @@ def run_final(setting: str, out: str | Path, verdict_dir: str | Path, *,
                              "restarts": [{"seed": r["seed"], "selection_J": r["selection_J"],
                                            "slot": r["slot"], "train_J": r["train_J"]}
                                           for r in rec["restarts"]],
-                             "per_plant": str(path), "final_J_of_set": float(tune.score(costs, st)),
+                             "per_plant": str(path), "final_J_of_set": float(score(costs, st)),
                              "limits_on_final": _limits_on(pp, st),
                              "failed_reasons": sorted({str(c.get("reason")) for c in costs if c["failed"]})}
     protocol = {"restarts": len(next(iter(ctrls.values()))["restarts"]),
@@ -315,7 +327,7 @@ def run_final(setting: str, out: str | Path, verdict_dir: str | Path, *,
                 "final_seeds": [p.seed for p in final],
                 "limits": {"saturation_share": st.saturation_limit, "saturation_level": 0.99,
                            "tv_V_per_s": st.tv_limit},
-                "objective": tune._objective_doc(st), "per_plant_J": "c_p + w_tv TV_p + w_pressure P_p"}
+                "objective": objective_doc(st), "per_plant_J": "c_p + w_tv TV_p + w_pressure P_p"}
     doc = verdicts.build_verdict(setting, protocol, ctrls, per_plant, seed=resample_seed)
     verdicts.save_verdict(doc, verdict_dir / f"{setting}.json")
     return doc
@@ -356,7 +368,7 @@ def run_promote(setting: str, out: str | Path, verdict_dir: str | Path, promote_
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``ehagym protocol``."""
-    p.add_argument("--setting", required=True, choices=tune.SETTINGS)
+    p.add_argument("--setting", required=True, choices=SETTINGS)
     p.add_argument("--controllers", default=",".join(CONTROLLERS))
     p.add_argument("--stage", choices=("studies", "select", "final", "promote", "all"), default="all")
     p.add_argument("--restarts", type=int, default=RESTARTS)
