@@ -434,7 +434,7 @@ def _failures(res: Any, c: str) -> dict[str, Any]:
 def _failure_change(res: Any, cand: str, ref: str) -> dict[str, Any]:
     """Paired change of the failure rate over the feasible episodes: mean of ``failed_c - failed_r``
     per seed, with its 95 % bootstrap CI."""
-    from ehagym.evaluation.metrics import bootstrap_ci
+    from ehagym.evaluation.stats import bootstrap_ci
 
     by = {(e.controller, e.seed): e for e in res.episodes}
     seeds = [s for s in res.seeds if by[(ref, s)].feasible]

@@ -15,6 +15,7 @@ from standin import FailingController, PController
 
 from ehagym.evaluation import metrics as M
 from ehagym.evaluation.runner import EpisodeResult, evaluate
+from ehagym.evaluation.stats import summarize_values
 
 TOY = "standin:ToyEHA-v0"
 TESTS_DIR = str(Path(__file__).resolve().parent)
@@ -83,24 +84,24 @@ def test_window_errors_and_t_end():
 
 def test_summarize_values_directions_and_bootstrap():
     x = [3.0, -7.0, 1.0, 5.0]
-    assert M.summarize_values(x, "max").worst == 5.0
-    assert M.summarize_values(x, "min").worst == -7.0
-    assert M.summarize_values(x, "absmax").worst == -7.0
-    s = M.summarize_values(x, "max", seed=3)
+    assert summarize_values(x, "max").worst == 5.0
+    assert summarize_values(x, "min").worst == -7.0
+    assert summarize_values(x, "absmax").worst == -7.0
+    s = summarize_values(x, "max", seed=3)
     assert s.mean == pytest.approx(0.5)
     assert s.std == pytest.approx(np.std(x, ddof=1))
     assert s.median == pytest.approx(2.0)
     assert s.ci_low < s.mean < s.ci_high
-    assert s == M.summarize_values(x, "max", seed=3)  # seeded: reproducible
-    assert s.ci_low != M.summarize_values(x, "max", seed=4).ci_low or s.ci_high != M.summarize_values(
+    assert s == summarize_values(x, "max", seed=3)  # seeded: reproducible
+    assert s.ci_low != summarize_values(x, "max", seed=4).ci_low or s.ci_high != summarize_values(
         x, "max", seed=4).ci_high
-    one = M.summarize_values([2.0, float("nan")], "max")
+    one = summarize_values([2.0, float("nan")], "max")
     assert (one.n, one.std, one.ci_low, one.ci_high) == (1, 0.0, 2.0, 2.0)
-    assert M.summarize_values([], "max").n == 0
+    assert summarize_values([], "max").n == 0
     # a wide sample has a wide interval around its mean
     rng = np.random.default_rng(0)
     big = rng.normal(10.0, 2.0, 400)
-    sb = M.summarize_values(big.tolist(), "max")
+    sb = summarize_values(big.tolist(), "max")
     assert sb.ci_low < 10.0 < sb.ci_high and sb.ci_high - sb.ci_low < 1.0
 
 

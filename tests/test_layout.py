@@ -91,6 +91,8 @@ METRIC_FORMULAS = re.compile(
 )
 #: Where the formulas may stand: the metrics module, and the tests that check it against them.
 FORMULA_FILES = {"ehagym/evaluation/metrics.py", "tests/test_evaluation.py", "tests/test_layout.py"}
+#: The one formula the statistics may write, and how often: a metric's sample std over episodes.
+STATS_FORMULAS = ("ehagym/evaluation/stats.py", ["ddof=1"])
 
 
 def _sources() -> list[Path]:
@@ -118,9 +120,16 @@ def test_the_formula_pattern_finds_a_rollout_of_its_own():
 
 
 def test_metrics_are_computed_in_the_metrics_module_only():
-    """No other file computes sigma_e, TV(u) or an RMS error: they come from ehagym.evaluation.metrics."""
-    bad = [f"{_rel(p)}: {m.group(0)}" for p in _sources() if _rel(p) not in FORMULA_FILES
-           for m in METRIC_FORMULAS.finditer(p.read_text(encoding="utf-8"))]
+    """No other file computes sigma_e, TV(u) or an RMS error: they come from ehagym.evaluation.metrics.
+
+    The statistics (:func:`ehagym.evaluation.stats.summarize_values`) take the sample std of a
+    metric over episodes, once.
+    """
+    found = {_rel(p): [m.group(0) for m in METRIC_FORMULAS.finditer(p.read_text(encoding="utf-8"))]
+             for p in _sources() if _rel(p) not in FORMULA_FILES}
+    stats, allowed = STATS_FORMULAS
+    assert found.pop(stats) == allowed
+    bad = [f"{rel}: {m}" for rel, ms in found.items() for m in ms]
     assert not bad, bad
 
 

@@ -4,8 +4,9 @@ Importing this package never imports torch or stable-baselines3 (SB3 models are 
 only when one is evaluated).
 """
 
-from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, METRICS, ActuatorMetrics, MetricSummary
-from ehagym.evaluation.runner import ControllerSummary, EpisodeResult, EvaluationResult, evaluate
+from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, METRICS, ActuatorMetrics
+from ehagym.evaluation.runner import EpisodeResult, EvaluationResult, evaluate
+from ehagym.evaluation.stats import ControllerSummary, MetricSummary
 
 __all__ = [
     "DEFAULT_TRANSIENT",

@@ -20,7 +20,8 @@ from typing import Any
 
 from ehagym.evaluation.controllers import ControllerEntry
 from ehagym.evaluation.episode import EpisodeResult
-from ehagym.evaluation.results import _clean_json, atomic_write_text
+from ehagym.evaluation.results import atomic_write_text
+from ehagym.evaluation.stats import strict_json
 
 __all__ = ["CACHE_VERSION", "checksum", "episode_key", "episode_path", "load_episode", "run_key",
            "write_episode"]
@@ -67,7 +68,7 @@ def checksum(key: str, result: Mapping[str, Any]) -> str:
 def write_episode(out: Path, run_key: str, result: EpisodeResult) -> Path:
     """Write ``result`` atomically to its :func:`episode_path`, with its key and checksum; return the path."""
     key = episode_key(run_key, result.seed)
-    data = _clean_json(result.to_dict())
+    data = strict_json(result.to_dict())
     path = episode_path(out, result.controller, result.seed)
     atomic_write_text(path, json.dumps({"run_key": key, "result": data, "sha256": checksum(key, data)},
                                        allow_nan=False))

@@ -1,4 +1,4 @@
-"""Per-episode, per-actuator performance metrics and their aggregation over seeds.
+"""Per-episode, per-actuator performance metrics.
 
 Window
 ------
@@ -45,20 +45,15 @@ Per episode: ``feasibility_margin`` [Pa], the minimum over the whole episode of
 the plant's Remark-4 bounds (a property of the drawn plant, load and reference, not of the
 controller; negative means no controller can track it within the actuator's limits).
 
-Aggregation
------------
-:func:`summarize` gives, for each metric, mean, sample std, median, the worst case (the direction in
-:data:`METRICS`) and a 95 % percentile-bootstrap confidence interval of the mean from a seeded
-generator (so it is reproducible). Infeasible episodes are aggregated separately and never mixed
-into the feasible statistics; failed episodes carry no metrics.
+The aggregation of these values over a run's episodes is :mod:`ehagym.evaluation.stats`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -70,16 +65,13 @@ __all__ = [
     "ActuatorMetrics",
     "EpisodeTrace",
     "MetricSpec",
-    "MetricSummary",
     "TABLE_METRICS",
     "VIOLATION_METRICS",
     "actuator_metrics",
     "actuator_names",
-    "bootstrap_ci",
     "bound_excursion",
     "check_metric_names",
     "saturation_fraction",
-    "summarize_values",
     "window_mask",
 ]
 
@@ -490,178 +482,3 @@ def bound_excursion(trace: EpisodeTrace, bounds: tuple[float, float] | None = No
     x3 = np.asarray(trace.x3bar, dtype=float)
     lo, hi = (float(b) for b in bounds)
     return np.maximum(np.maximum(x3.max(axis=0) - hi, lo - x3.min(axis=0)), 0.0)
-
-
-# ---- aggregation --------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class MetricSummary:
-    """Statistics of one metric over a set of episodes.
-
-    Attributes
-    ----------
-    n : int
-        Number of episodes with a finite value.
-    mean, std, median : float
-        Sample mean, sample standard deviation (``n - 1``; 0 for ``n = 1``) and median.
-    worst : float
-        Worst case in the metric's direction (:attr:`MetricSpec.worst`).
-    ci_low, ci_high : float
-        95 % percentile-bootstrap confidence interval of the mean.
-    """
-
-    n: int
-    mean: float
-    std: float
-    median: float
-    worst: float
-    ci_low: float
-    ci_high: float
-
-    def as_dict(self) -> dict[str, float | int]:
-        """Plain mapping of the statistics."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-
-
-def bootstrap_ci(
-    values: NDArray[np.float64], *, seed: int = 0, n_resamples: int = 2000, level: float = 0.95
-) -> tuple[float, float]:
-    """Percentile-bootstrap confidence interval of the mean, from a seeded generator.
-
-    Parameters
-    ----------
-    values : ndarray, shape (n,)
-        Sample.
-    seed : int
-        Seed of :func:`numpy.random.default_rng` (the interval is reproducible).
-    n_resamples : int
-        Number of bootstrap resamples.
-    level : float
-        Confidence level.
-
-    Returns
-    -------
-    (float, float)
-        Lower and upper bounds; both equal the value for a single sample.
-    """
-    x = np.asarray(values, dtype=float)
-    if x.size == 0:
-        return (float("nan"), float("nan"))
-    if x.size == 1:
-        return (float(x[0]), float(x[0]))
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, x.size, size=(n_resamples, x.size))
-    means = x[idx].mean(axis=1)
-    alpha = (1.0 - level) / 2.0
-    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
-    return (float(lo), float(hi))
-
-
-def summarize_values(values: Sequence[float], worst: Worst, *, seed: int = 0) -> MetricSummary:
-    """Aggregate the per-episode values of one metric (non-finite values are dropped).
-
-    Parameters
-    ----------
-    values : sequence of float
-        One value per episode.
-    worst : {"max", "min", "absmax"}
-        Direction of the worst case.
-    seed : int
-        Seed of the bootstrap.
-
-    Returns
-    -------
-    MetricSummary
-        The statistics (NaN everywhere and ``n = 0`` for an empty sample).
-
-    Examples
-    --------
-    >>> s = summarize_values([1.0, 2.0, 3.0, 10.0], "max")
-    >>> s.mean, s.median, s.worst
-    (4.0, 2.5, 10.0)
-    """
-    x = np.asarray([v for v in values if v is not None], dtype=float)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        nan = float("nan")
-        return MetricSummary(0, nan, nan, nan, nan, nan, nan)
-    if worst == "max":
-        w = float(x.max())
-    elif worst == "min":
-        w = float(x.min())
-    else:
-        w = float(x[np.argmax(np.abs(x))])
-    lo, hi = bootstrap_ci(x, seed=seed)
-    return MetricSummary(
-        n=int(x.size),
-        mean=float(x.mean()),
-        std=float(x.std(ddof=1)) if x.size > 1 else 0.0,
-        median=float(np.median(x)),
-        worst=w,
-        ci_low=lo,
-        ci_high=hi,
-    )
-
-
-@dataclass(frozen=True, slots=True)
-class GroupSummary:
-    """Aggregated metrics of a group of episodes (the feasible or the infeasible ones).
-
-    Attributes
-    ----------
-    n_episodes : int
-        Episodes in the group (successful ones only).
-    actuators : list of dict
-        Per actuator, ``{metric: MetricSummary}``.
-    episode : dict
-        ``{metric: MetricSummary}`` of the per-episode metrics.
-    """
-
-    n_episodes: int
-    actuators: list[dict[str, MetricSummary]] = field(default_factory=list)
-    episode: dict[str, MetricSummary] = field(default_factory=dict)
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON-ready mapping."""
-        return {
-            "n_episodes": self.n_episodes,
-            "actuators": [{k: s.as_dict() for k, s in a.items()} for a in self.actuators],
-            "episode": {k: s.as_dict() for k, s in self.episode.items()},
-        }
-
-
-def summarize_group(
-    per_actuator: Sequence[Sequence[Mapping[str, float]]],
-    feasibility: Sequence[float | None],
-    n_actuators: int,
-    *,
-    seed: int = 0,
-) -> GroupSummary:
-    """Aggregate per-episode metrics over episodes.
-
-    Parameters
-    ----------
-    per_actuator : sequence over episodes of sequence over actuators of ``{metric: value}``
-        The successful episodes' metrics.
-    feasibility : sequence of float or None
-        Feasibility margin of each of those episodes.
-    n_actuators : int
-        Number of actuators.
-    seed : int
-        Bootstrap seed.
-    """
-    acts: list[dict[str, MetricSummary]] = []
-    for i in range(n_actuators):
-        acts.append(
-            {
-                name: summarize_values([ep[i][name] for ep in per_actuator], spec.worst, seed=seed)
-                for name, spec in METRICS.items()
-            }
-        )
-    ep = {
-        "feasibility_margin": summarize_values(
-            [f for f in feasibility if f is not None], EPISODE_METRICS["feasibility_margin"].worst, seed=seed
-        )
-    }
-    return GroupSummary(n_episodes=len(per_actuator), actuators=acts, episode=ep)

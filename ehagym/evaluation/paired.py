@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from ehagym.evaluation.metrics import METRICS, bootstrap_ci
-from ehagym.evaluation.runner import FORMAT_VERSION, EpisodeResult, EvaluationResult, summarize_controller
+from ehagym.evaluation.metrics import METRICS
+from ehagym.evaluation.runner import FORMAT_VERSION, EpisodeResult, EvaluationResult
+from ehagym.evaluation.stats import bootstrap_ci, summarize_controller
 
 __all__ = ["PAIRED_METRICS", "load_result", "paired_table", "result_from_dict"]
 

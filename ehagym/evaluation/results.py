@@ -1,7 +1,8 @@
-"""Results of an evaluation: per-controller summaries, the result type and its writers.
+"""Results of an evaluation: the result type and its writers.
 
 :class:`EvaluationResult` holds every :class:`~ehagym.evaluation.episode.EpisodeResult` of a run and
-the per-controller :class:`ControllerSummary` (feasible, infeasible and failed episodes apart), and
+the per-controller :class:`~ehagym.evaluation.stats.ControllerSummary` (feasible, infeasible and
+failed episodes apart, aggregated by :func:`ehagym.evaluation.stats.summarize_controller`), and
 writes ``summary.json`` (layout :data:`FORMAT_VERSION`), ``episodes.csv``, ``summary.csv`` and
 ``summary.md``; :func:`atomic_write_text` is how every result file is written.
 """
@@ -13,178 +14,32 @@ import io
 import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ehagym.evaluation.episode import EpisodeResult
-from ehagym.evaluation.failures import FailureAnalysis
 from ehagym.evaluation.metrics import (
     EPISODE_METRICS,
     METRICS,
     TABLE_METRICS,
     VIOLATION_METRICS,
     EpisodeTrace,
-    GroupSummary,
     actuator_names,
     check_metric_names,
-    summarize_group,
 )
+from ehagym.evaluation.stats import ControllerSummary, strict_json
 
 __all__ = [
     "FORMAT_VERSION",
-    "ControllerSummary",
     "EvaluationResult",
     "atomic_write_text",
     "failure_clusters",
-    "headline",
-    "summarize_controller",
 ]
 
 #: Version of the result files' layout (``summary.json``; version 1 files still load).
 FORMAT_VERSION = 2
-
-
-@dataclass(frozen=True)
-class ControllerSummary:
-    """Aggregated results of one controller.
-
-    Attributes
-    ----------
-    controller : str
-        Label.
-    n_episodes, n_ok, n_failed, n_infeasible, n_terminated : int
-        Episode counts (``n_infeasible`` counts successful episodes; ``n_terminated`` the failed
-        episodes that the env terminated).
-    feasible : GroupSummary
-        Statistics over the successful, feasible episodes (the headline numbers).
-    infeasible : GroupSummary
-        Statistics over the successful, infeasible episodes, reported apart.
-    failures : tuple of (int, str)
-        ``(seed, reason)`` of every failed episode.
-    failure_analyses : tuple of (int, bool, FailureAnalysis or None)
-        ``(seed, feasible, analysis)`` of every failed episode, in the order of ``failures``.
-    headline : dict
-        The robustness figures (:func:`headline`): failures among the feasible episodes (count and
-        share) and, over the finished feasible episodes, the mean violation shares (window and
-        start) and the mean RMS error, pooled over the actuators.
-    """
-
-    controller: str
-    n_episodes: int
-    n_ok: int
-    n_failed: int
-    n_infeasible: int
-    n_terminated: int
-    feasible: GroupSummary
-    infeasible: GroupSummary
-    failures: tuple[tuple[int, str], ...] = ()
-    failure_analyses: tuple[tuple[int, bool, FailureAnalysis | None], ...] = ()
-    headline: dict[str, Any] = field(default_factory=dict)
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON-ready mapping."""
-        analyses = {seed: (feas, fa) for seed, feas, fa in self.failure_analyses}
-        rows = []
-        for seed, reason in self.failures:
-            feas, fa = analyses.get(seed, (None, None))
-            rows.append({"seed": seed, "reason": reason, "feasible": feas,
-                         "failure": None if fa is None else fa.as_dict()})
-        return {
-            "controller": self.controller,
-            "n_episodes": self.n_episodes,
-            "n_ok": self.n_ok,
-            "n_failed": self.n_failed,
-            "n_infeasible": self.n_infeasible,
-            "n_terminated": self.n_terminated,
-            "headline": _clean_json(self.headline),
-            "feasible": _clean_json(self.feasible.as_dict()),
-            "infeasible": _clean_json(self.infeasible.as_dict()),
-            "failures": rows,
-        }
-
-
-def _clean_json(obj: Any) -> Any:
-    """Replace non-finite floats by ``None`` recursively (strict JSON)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Mapping):
-        return {k: _clean_json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean_json(v) for v in obj]
-    return obj
-
-
-def summarize_controller(
-    label: str, episodes: Sequence[EpisodeResult], n_actuators: int, *, seed: int = 0
-) -> ControllerSummary:
-    """Aggregate one controller's episodes, keeping infeasible and failed ones apart."""
-    ok = [e for e in episodes if e.status == "ok"]
-    feas = [e for e in ok if e.feasible]
-    infeas = [e for e in ok if not e.feasible]
-
-    def group(eps: Sequence[EpisodeResult]) -> GroupSummary:
-        return summarize_group(
-            [[a.as_dict() for a in e.actuators] for e in eps],
-            [e.feasibility_margin for e in eps],
-            n_actuators,
-            seed=seed,
-        )
-
-    failed = [e for e in episodes if e.status != "ok"]
-    return ControllerSummary(
-        controller=label,
-        n_episodes=len(episodes),
-        n_ok=len(ok),
-        n_failed=len(episodes) - len(ok),
-        n_infeasible=len(infeas),
-        n_terminated=sum(e.terminated for e in episodes),
-        feasible=group(feas),
-        infeasible=group(infeas),
-        failures=tuple((e.seed, e.reason or "") for e in failed),
-        failure_analyses=tuple((e.seed, e.feasible, e.failure) for e in failed),
-        headline=headline(episodes),
-    )
-
-
-def _pooled_mean(eps: Sequence[EpisodeResult], name: str) -> float:
-    vals = [getattr(a, name) for e in eps for a in e.actuators]
-    vals = [v for v in vals if math.isfinite(v)]
-    return float(np.mean(vals)) if vals else math.nan
-
-
-def headline(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
-    """Robustness figures of one controller's episodes.
-
-    Returns
-    -------
-    dict
-        ``n_feasible`` (episodes with a margin >= 0, finished or not), ``n_failed_feasible`` and
-        ``failed_feasible_share`` (-) among them, ``n_finished_feasible``; over the finished feasible
-        episodes, pooled over actuators (mean of the per-episode, per-actuator values):
-        ``z1_violation_fraction`` (window t >= transient), ``z1_violation_fraction_start``
-        (t < transient), ``x3bar_violation_fraction``, ``x3bar_violation_fraction_start``,
-        ``cavitation_fraction``, ``cavitation_fraction_start`` (-) and ``rmse`` (m); and
-        ``n_failed_infeasible``.
-    """
-    feas = [e for e in episodes if e.feasible]
-    fin = [e for e in feas if e.status == "ok"]
-    n_fail = len(feas) - len(fin)
-    out: dict[str, Any] = {
-        "n_feasible": len(feas),
-        "n_failed_feasible": n_fail,
-        "failed_feasible_share": n_fail / len(feas) if feas else math.nan,
-        "n_finished_feasible": len(fin),
-        "n_failed_infeasible": sum(1 for e in episodes if not e.feasible and e.status != "ok"),
-    }
-    for name in ("z1_violation_fraction", "z1_violation_fraction_start", "x3bar_violation_fraction",
-                 "x3bar_violation_fraction_start", "cavitation_fraction", "cavitation_fraction_start",
-                 "rmse"):
-        out[name] = _pooled_mean(fin, name)
-    return out
 
 
 @dataclass
@@ -240,7 +95,7 @@ class EvaluationResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping of the whole result (without traces)."""
-        return _clean_json(
+        return strict_json(
             {
                 "format_version": FORMAT_VERSION,
                 "env_id": self.env_id,

@@ -69,15 +69,8 @@ from ehagym.evaluation.episode import (
 )
 from ehagym.evaluation.lock import locks_folder
 from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, EPISODE_METRICS, EpisodeTrace
-from ehagym.evaluation.results import (
-    FORMAT_VERSION,
-    ControllerSummary,
-    EvaluationResult,
-    atomic_write_text,
-    failure_clusters,
-    headline,
-    summarize_controller,
-)
+from ehagym.evaluation.results import FORMAT_VERSION, EvaluationResult, atomic_write_text, failure_clusters
+from ehagym.evaluation.stats import ControllerSummary, headline, summarize_controller
 
 __all__ = [
     "EPISODE_METRICS",

@@ -1,11 +1,23 @@
-"""Paired bootstrap statistics over plants and the Holm-Bonferroni correction of a family.
+"""Statistics: a run's episodes aggregated, and paired bootstrap comparisons over plants.
 
+Aggregation of a run
+--------------------
+:func:`summarize_controller` aggregates one controller's episodes: the successful feasible
+episodes (the headline numbers) and the successful infeasible ones apart, each a
+:class:`GroupSummary` (:func:`summarize_group`) of one :class:`MetricSummary` per metric and
+actuator (:func:`summarize_values`: mean, sample std, median, the worst case in the direction of
+:data:`ehagym.evaluation.metrics.METRICS` and a 95 % percentile-bootstrap interval of the mean,
+:func:`bootstrap_ci`, from a seeded generator, so it is reproducible); failed episodes carry no
+metrics and are listed with their reasons; :func:`headline` gives the robustness figures.
+
+Paired comparisons
+------------------
 The unit of a comparison is the **plant**: every controller of a setting is evaluated on the same
 final-test plants, so a comparison of two controllers is paired, and the bootstrap resamples
 plants (with replacement) and recomputes the mean of the per-plant difference ``B - A``.
 
 Resampling scheme
------------------
+~~~~~~~~~~~~~~~~~
 :func:`bootstrap_indices` draws the resampled plant indices **once per family** from one
 ``numpy.random.default_rng(seed)`` (PCG64): an integer array of shape ``(n_resamples, n_plants)``.
 Every comparison of the family (each pair of controllers, metric and actuator) reuses the same
@@ -19,7 +31,7 @@ resampled plants (a ratio estimator over the resampled plant population). A resa
 no finite difference gives NaN and is left out of the interval and of the p-value.
 
 p-value and intervals
----------------------
+~~~~~~~~~~~~~~~~~~~~~
 :func:`bootstrap_p_value` is the two-sided percentile-bootstrap p-value of "mean difference = 0":
 ``2 min(share of resampled means <= 0, share >= 0)``, floored at ``1 / (n_resamples + 1)`` (a finite
 number of resamples cannot show a smaller one) and capped at 1. :func:`holm` applies Holm's
@@ -29,19 +41,37 @@ level at which a comparison's interval is taken (:class:`HolmResult`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ehagym.evaluation.metrics import EPISODE_METRICS, METRICS, Worst
+
+if TYPE_CHECKING:
+    from ehagym.evaluation.episode import EpisodeResult
+    from ehagym.evaluation.failures import FailureAnalysis
+
 __all__ = [
+    "ControllerSummary",
+    "GroupSummary",
     "HolmResult",
+    "MetricSummary",
+    "bootstrap_ci",
     "bootstrap_indices",
     "bootstrap_p_value",
+    "headline",
     "holm",
     "paired_bootstrap_means",
     "percentile_ci",
+    "strict_json",
+    "summarize_controller",
+    "summarize_group",
+    "summarize_values",
 ]
 
 
@@ -234,3 +264,301 @@ def holm(p_values: Sequence[float] | NDArray[np.float64], alpha: float = 0.05) -
     rejected = np.empty(m, dtype=bool)
     rejected[order] = adjusted_sorted <= alpha
     return HolmResult(p_adjusted=p_adj, rejected=rejected, alpha_test=alpha_test, alpha=float(alpha))
+
+
+# ---- aggregation of a run: per metric, per group ------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class MetricSummary:
+    """Statistics of one metric over a set of episodes.
+
+    Attributes
+    ----------
+    n : int
+        Number of episodes with a finite value.
+    mean, std, median : float
+        Sample mean, sample standard deviation (``n - 1``; 0 for ``n = 1``) and median.
+    worst : float
+        Worst case in the metric's direction (:attr:`MetricSpec.worst`).
+    ci_low, ci_high : float
+        95 % percentile-bootstrap confidence interval of the mean.
+    """
+
+    n: int
+    mean: float
+    std: float
+    median: float
+    worst: float
+    ci_low: float
+    ci_high: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        """Plain mapping of the statistics."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+def bootstrap_ci(
+    values: NDArray[np.float64], *, seed: int = 0, n_resamples: int = 2000, level: float = 0.95
+) -> tuple[float, float]:
+    """Percentile-bootstrap confidence interval of the mean, from a seeded generator.
+
+    Parameters
+    ----------
+    values : ndarray, shape (n,)
+        Sample.
+    seed : int
+        Seed of :func:`numpy.random.default_rng` (the interval is reproducible).
+    n_resamples : int
+        Number of bootstrap resamples.
+    level : float
+        Confidence level.
+
+    Returns
+    -------
+    (float, float)
+        Lower and upper bounds; both equal the value for a single sample.
+    """
+    x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        return (float("nan"), float("nan"))
+    if x.size == 1:
+        return (float(x[0]), float(x[0]))
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, x.size, size=(n_resamples, x.size))
+    means = x[idx].mean(axis=1)
+    alpha = (1.0 - level) / 2.0
+    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
+    return (float(lo), float(hi))
+
+
+def summarize_values(values: Sequence[float], worst: Worst, *, seed: int = 0) -> MetricSummary:
+    """Aggregate the per-episode values of one metric (non-finite values are dropped).
+
+    Parameters
+    ----------
+    values : sequence of float
+        One value per episode.
+    worst : {"max", "min", "absmax"}
+        Direction of the worst case.
+    seed : int
+        Seed of the bootstrap.
+
+    Returns
+    -------
+    MetricSummary
+        The statistics (NaN everywhere and ``n = 0`` for an empty sample).
+
+    Examples
+    --------
+    >>> s = summarize_values([1.0, 2.0, 3.0, 10.0], "max")
+    >>> s.mean, s.median, s.worst
+    (4.0, 2.5, 10.0)
+    """
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        nan = float("nan")
+        return MetricSummary(0, nan, nan, nan, nan, nan, nan)
+    if worst == "max":
+        w = float(x.max())
+    elif worst == "min":
+        w = float(x.min())
+    else:
+        w = float(x[np.argmax(np.abs(x))])
+    lo, hi = bootstrap_ci(x, seed=seed)
+    return MetricSummary(
+        n=int(x.size),
+        mean=float(x.mean()),
+        std=float(x.std(ddof=1)) if x.size > 1 else 0.0,
+        median=float(np.median(x)),
+        worst=w,
+        ci_low=lo,
+        ci_high=hi,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class GroupSummary:
+    """Aggregated metrics of a group of episodes (the feasible or the infeasible ones).
+
+    Attributes
+    ----------
+    n_episodes : int
+        Episodes in the group (successful ones only).
+    actuators : list of dict
+        Per actuator, ``{metric: MetricSummary}``.
+    episode : dict
+        ``{metric: MetricSummary}`` of the per-episode metrics.
+    """
+
+    n_episodes: int
+    actuators: list[dict[str, MetricSummary]] = field(default_factory=list)
+    episode: dict[str, MetricSummary] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready mapping."""
+        return {
+            "n_episodes": self.n_episodes,
+            "actuators": [{k: s.as_dict() for k, s in a.items()} for a in self.actuators],
+            "episode": {k: s.as_dict() for k, s in self.episode.items()},
+        }
+
+
+def summarize_group(episodes: Sequence[EpisodeResult], n_actuators: int, *, seed: int = 0) -> GroupSummary:
+    """Aggregate the metrics of a group of successful episodes.
+
+    Parameters
+    ----------
+    episodes : sequence of EpisodeResult
+        The group's episodes (each with ``n_actuators`` actuator metrics).
+    n_actuators : int
+        Number of actuators.
+    seed : int
+        Bootstrap seed.
+    """
+    acts = [
+        {name: summarize_values([getattr(e.actuators[i], name) for e in episodes], spec.worst, seed=seed)
+         for name, spec in METRICS.items()}
+        for i in range(n_actuators)
+    ]
+    margins = [e.feasibility_margin for e in episodes if e.feasibility_margin is not None]
+    worst = EPISODE_METRICS["feasibility_margin"].worst
+    ep = {"feasibility_margin": summarize_values(margins, worst, seed=seed)}
+    return GroupSummary(n_episodes=len(episodes), actuators=acts, episode=ep)
+
+
+# ---- aggregation of a run: per controller -------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ControllerSummary:
+    """Aggregated results of one controller.
+
+    Attributes
+    ----------
+    controller : str
+        Label.
+    n_episodes, n_ok, n_failed, n_infeasible, n_terminated : int
+        Episode counts (``n_infeasible`` counts successful episodes; ``n_terminated`` the failed
+        episodes that the env terminated).
+    feasible : GroupSummary
+        Statistics over the successful, feasible episodes (the headline numbers).
+    infeasible : GroupSummary
+        Statistics over the successful, infeasible episodes, reported apart.
+    failures : tuple of (int, str)
+        ``(seed, reason)`` of every failed episode.
+    failure_analyses : tuple of (int, bool, FailureAnalysis or None)
+        ``(seed, feasible, analysis)`` of every failed episode, in the order of ``failures``.
+    headline : dict
+        The robustness figures (:func:`headline`): failures among the feasible episodes (count and
+        share) and, over the finished feasible episodes, the mean violation shares (window and
+        start) and the mean RMS error, pooled over the actuators.
+    """
+
+    controller: str
+    n_episodes: int
+    n_ok: int
+    n_failed: int
+    n_infeasible: int
+    n_terminated: int
+    feasible: GroupSummary
+    infeasible: GroupSummary
+    failures: tuple[tuple[int, str], ...] = ()
+    failure_analyses: tuple[tuple[int, bool, FailureAnalysis | None], ...] = ()
+    headline: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready mapping."""
+        analyses = {seed: (feas, fa) for seed, feas, fa in self.failure_analyses}
+        rows = []
+        for seed, reason in self.failures:
+            feas, fa = analyses.get(seed, (None, None))
+            rows.append({"seed": seed, "reason": reason, "feasible": feas,
+                         "failure": None if fa is None else fa.as_dict()})
+        return {
+            "controller": self.controller,
+            "n_episodes": self.n_episodes,
+            "n_ok": self.n_ok,
+            "n_failed": self.n_failed,
+            "n_infeasible": self.n_infeasible,
+            "n_terminated": self.n_terminated,
+            "headline": strict_json(self.headline),
+            "feasible": strict_json(self.feasible.as_dict()),
+            "infeasible": strict_json(self.infeasible.as_dict()),
+            "failures": rows,
+        }
+
+
+def strict_json(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by ``None``, recursively (strict JSON).
+
+    A statistic of an empty sample is NaN; in a result file it is ``null``.
+    """
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v) for v in obj]
+    return obj
+
+
+def summarize_controller(
+    label: str, episodes: Sequence[EpisodeResult], n_actuators: int, *, seed: int = 0
+) -> ControllerSummary:
+    """Aggregate one controller's episodes, keeping infeasible and failed ones apart."""
+    ok = [e for e in episodes if e.status == "ok"]
+    feas = [e for e in ok if e.feasible]
+    infeas = [e for e in ok if not e.feasible]
+    failed = [e for e in episodes if e.status != "ok"]
+    return ControllerSummary(
+        controller=label,
+        n_episodes=len(episodes),
+        n_ok=len(ok),
+        n_failed=len(episodes) - len(ok),
+        n_infeasible=len(infeas),
+        n_terminated=sum(e.terminated for e in episodes),
+        feasible=summarize_group(feas, n_actuators, seed=seed),
+        infeasible=summarize_group(infeas, n_actuators, seed=seed),
+        failures=tuple((e.seed, e.reason or "") for e in failed),
+        failure_analyses=tuple((e.seed, e.feasible, e.failure) for e in failed),
+        headline=headline(episodes),
+    )
+
+
+def _pooled_mean(eps: Sequence[EpisodeResult], name: str) -> float:
+    vals = [getattr(a, name) for e in eps for a in e.actuators]
+    vals = [v for v in vals if math.isfinite(v)]
+    return float(np.mean(vals)) if vals else math.nan
+
+
+def headline(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """Robustness figures of one controller's episodes.
+
+    Returns
+    -------
+    dict
+        ``n_feasible`` (episodes with a margin >= 0, finished or not), ``n_failed_feasible`` and
+        ``failed_feasible_share`` (-) among them, ``n_finished_feasible``; over the finished feasible
+        episodes, pooled over actuators (mean of the per-episode, per-actuator values):
+        ``z1_violation_fraction`` (window t >= transient), ``z1_violation_fraction_start``
+        (t < transient), ``x3bar_violation_fraction``, ``x3bar_violation_fraction_start``,
+        ``cavitation_fraction``, ``cavitation_fraction_start`` (-) and ``rmse`` (m); and
+        ``n_failed_infeasible``.
+    """
+    feas = [e for e in episodes if e.feasible]
+    fin = [e for e in feas if e.status == "ok"]
+    n_fail = len(feas) - len(fin)
+    out: dict[str, Any] = {
+        "n_feasible": len(feas),
+        "n_failed_feasible": n_fail,
+        "failed_feasible_share": n_fail / len(feas) if feas else math.nan,
+        "n_finished_feasible": len(fin),
+        "n_failed_infeasible": sum(1 for e in episodes if not e.feasible and e.status != "ok"),
+    }
+    for name in ("z1_violation_fraction", "z1_violation_fraction_start", "x3bar_violation_fraction",
+                 "x3bar_violation_fraction_start", "cavitation_fraction", "cavitation_fraction_start",
+                 "rmse"):
+        out[name] = _pooled_mean(fin, name)
+    return out
