@@ -48,7 +48,7 @@ __all__ = ["CLIError", "LAZY_SUBCOMMANDS", "apply_overrides", "build_parser", "m
 LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("agents.residual.train", "train a residual RL policy (needs ehagym[rl])"),
     "tune": ("ehagym.evaluation.tuning.cli", "tune a controller on Optuna with the shared objective"),
-    "protocol": ("ehagym.evaluation.protocol",
+    "protocol": ("ehagym.evaluation.tuning.protocol",
                  "compare controllers: restarted studies, a selection set, a final test, the ranking rule"),
     "bench": ("ehagym.bench", "speed suite (JSON), gym-electric-motor as the reference in the same run"),
 }

@@ -8,9 +8,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from ehagym.evaluation import protocol as P
 from ehagym.evaluation import verdicts
 from ehagym.evaluation.seeds import EVALUATION_SEEDS, TRAIN_SEED_BASE, check_unregistered
+from ehagym.evaluation.tuning import protocol as P
 from ehagym.evaluation.tuning.objective import TV_LIMIT, TuneSettings, constraints, is_feasible
 from ehagym.evaluation.tuning.plants import CORNERS
 

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from ehagym.evaluation import protocol, verdicts
+from ehagym.evaluation import verdicts
 from ehagym.evaluation.seeds import EVALUATION_SEEDS
+from ehagym.evaluation.tuning import protocol
 from ehagym.evaluation.tuning.objective import TV_LIMIT, TuneSettings
 from ehagym.evaluation.tuning.plants import SETTINGS
 

@@ -13,6 +13,9 @@ trial's gains per env) and its metrics (:mod:`ehagym.evaluation.metrics`), on on
 study (a persistent pool of local ``spawn`` processes, or Ray). The command and its outputs:
 :mod:`~ehagym.evaluation.tuning.cli`.
 
+The verdict protocol (``ehagym protocol``: restarted studies, a selection set, a final test, the
+ranking rule) builds on the same parts: :mod:`~ehagym.evaluation.tuning.protocol`.
+
 The parts import one way: ``plants`` <- ``box``, ``objective`` <- ``study``, ``selection`` <-
-``cli``.
+``cli``, ``protocol``.
 """
