@@ -75,18 +75,31 @@ def _kill9_and_check_no_orphans(proc: subprocess.Popen) -> None:
     _check_group_gone(proc)
 
 
+def _live_members(pgid: int) -> list[str]:
+    """``pid stat args`` of the group's processes that are not zombies (dead, awaiting their reaper)."""
+    out = subprocess.run(["ps", "-e", "-o", "pid=,pgid=,stat=,args="], capture_output=True, text=True).stdout
+    rows = [ln.split(None, 3) for ln in out.splitlines()]
+    return [" ".join(r) for r in rows if len(r) >= 3 and r[1] == str(pgid) and not r[2].startswith("Z")]
+
+
 def _check_group_gone(proc: subprocess.Popen) -> None:
-    """No process of the command's group is alive 5 s after it ended."""
-    deadline = time.monotonic() + 5.0
+    """No process of the command's group is alive 20 s after it ended (a zombie has already exited).
+
+    A worker killed with its parent goes at once; one still starting (importing, on a loaded
+    machine for seconds) exits at its initializer, which finds its parent gone.
+    """
+    deadline = time.monotonic() + 20.0
     while time.monotonic() < deadline:
         try:
             os.killpg(proc.pid, 0)
         except ProcessLookupError:
             return
+        if not _live_members(proc.pid):
+            return
         time.sleep(0.05)
     alive = subprocess.run(["ps", "-o", "pid,args", "-g", str(proc.pid)], capture_output=True,
                            text=True).stdout
-    pytest.fail(f"processes of the command's group alive 5 s after kill -9:\n{alive}")
+    pytest.fail(f"processes of the command's group alive 20 s after kill -9:\n{alive}")
 
 
 def _digest(folder: Path) -> dict[str, str]:

@@ -44,8 +44,13 @@ def pool_starts() -> int:
     return _POOL_STARTS
 
 
-def _die_with_parent() -> None:
-    """Ask the kernel to kill this process when its parent dies (Linux; elsewhere nothing)."""
+def _die_with_parent(parent: int | None = None) -> None:
+    """Ask the kernel to kill this process when its parent dies (Linux; elsewhere nothing).
+
+    ``parent``: the pid of the process that started the pool. A parent killed while this worker was
+    still starting (before the call) has already handed it to a reaper, which is not necessarily
+    pid 1 in a container, so the check compares with the pid it was started by.
+    """
     if not sys.platform.startswith("linux"):
         return
     try:
@@ -53,13 +58,16 @@ def _die_with_parent() -> None:
         libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # pragma: no cover - no prctl
         return
-    if os.getppid() == 1:  # the parent died before the call
-        os._exit(1)
+    if os.getppid() == 1 or (parent is not None and os.getppid() != parent):
+        os._exit(1)  # the parent died before the call
 
 
-def one_thread(threads: int = 1) -> None:
-    """Initializer of a worker process: numba's kernels on ``threads`` threads; die with the parent."""
-    _die_with_parent()
+def one_thread(threads: int = 1, parent: int | None = None) -> None:
+    """Initializer of a worker process: numba's kernels on ``threads`` threads; die with the parent.
+
+    ``parent``: the pid of the process that started the pool (see :func:`_die_with_parent`).
+    """
+    _die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
     from ehagym.physics import fast
 
@@ -143,7 +151,7 @@ class Executor:
             # fewer workers than cores: each worker spreads its batch's envs over the cores it has
             threads = max(1, (os.cpu_count() or 1) // self.workers)
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=one_thread,
-                                             initargs=(threads,))
+                                             initargs=(threads, os.getpid()))
             _POOL_STARTS += 1
         return self._pool
 
