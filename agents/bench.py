@@ -179,7 +179,7 @@ def controller_rows(quick: bool = False) -> list[dict[str, Any]]:
 
 def vecenv_rows(quick: bool = False, n_envs: int = 64, base: str = "blf_dsc") -> list[dict[str, Any]]:
     """Rows of the residual VecEnv, batched and not (module docstring)."""
-    from agents.residual import make_vec_env
+    from agents.residual.vec import make_vec_env
 
     decisions, repeats = (4, 1) if quick else (20, 3)
     kw = {"randomize": True, "episode_length": 4.0}

@@ -212,3 +212,54 @@ def test_the_seed_check_rule_sees_a_check_of_its_own():
            "def check_bench_seeds(a):\n    check_my_seeds(a, [0])\n"
            "def check_train_seeds(a):\n    check_disjoint(a=a, b=[0])\n")
     assert _bypassing(_seed_checks(ast.parse(src))) == ["check_bench_seeds", "check_my_seeds"]
+
+
+# ---- torch and stable-baselines3 only under agents/residual/, and at import only by its SB3 VecEnv ----
+#: The modules that import torch or stable-baselines3 when they are imported (not only inside a
+#: function), and why; every other module of the package imports them where it needs them.
+RL_AT_IMPORT = {"agents/residual/vec.py": "ResidualVecEnv subclasses SB3's VecEnv"}
+RL_MODULES = ("torch", "stable_baselines3", "agents.residual.vec")
+
+
+def _rl_imports(tree: ast.AST, module_level: bool) -> set[str]:
+    """The RL modules a tree imports: all of them, or only those imported when the module is."""
+    out: set[str] = set()
+    nodes = list(ast.iter_child_nodes(tree))
+    while nodes:
+        node = nodes.pop()
+        if module_level and isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda):
+            continue
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names = [node.module]
+        else:
+            names = []
+        out |= {m for m in RL_MODULES for n in names if n == m or n.startswith(m + ".")}
+        nodes.extend(ast.iter_child_nodes(node))
+    return out
+
+
+def test_torch_and_sb3_are_imported_only_under_agents_residual():
+    bad = []
+    for p in _sources():
+        rel = _rel(p)
+        if rel.startswith("tests/"):
+            continue
+        tree = ast.parse(p.read_text(encoding="utf-8"))
+        anywhere = _rl_imports(tree, module_level=False) - {"agents.residual.vec"}
+        if anywhere and not rel.startswith("agents/residual/"):
+            bad.append(f"{rel} imports {sorted(anywhere)}")
+        at_import = _rl_imports(tree, module_level=True)
+        if at_import and rel not in RL_AT_IMPORT:
+            bad.append(f"{rel} imports {sorted(at_import)} when it is imported")
+    assert not bad, bad
+
+
+def test_the_rl_import_rule_sees_module_level_and_nested_imports():
+    text = ("import torch\nif X:\n    from stable_baselines3.common import vec_env\n"
+            "def f():\n    import torch\n")
+    assert _rl_imports(ast.parse(text), module_level=True) == {"torch", "stable_baselines3"}
+    lazy = ast.parse("def f():\n    from agents.residual.vec import make_vec_env\n")
+    assert _rl_imports(lazy, module_level=True) == set()
+    assert _rl_imports(lazy, module_level=False) == {"agents.residual.vec"}

@@ -261,8 +261,8 @@ def test_benchmark_table_shape(tmp_path):
 
 
 def test_residual_modules_import_without_torch():
-    code = ("import sys, ehagym, agents.residual, agents.residual.wrapper, agents.residual.config, "
-            "agents.residual.benchmark; "
+    code = ("import sys, ehagym, agents.residual, agents.residual.core, agents.residual.wrapper, "
+            "agents.residual.config, agents.residual.benchmark, agents.residual.controller; "
             "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

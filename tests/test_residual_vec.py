@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from _extras import require_extra
 
-from agents.residual import make_vec_env
-
 require_extra("rl")
+
+from agents.residual.vec import make_vec_env  # noqa: E402
 
 ENV = "ehagym/HydraulicArm-v0"
 # 0.205 s = 205 env steps: every truncation falls at the 6th env step of a 10-step hold
@@ -244,3 +244,21 @@ def test_harness_counts_nonfinite_residual_outputs(monkeypatch):
         assert [a.as_dict() for a in r.actuators] == [a.as_dict() for a in p.actuators]  # the base exactly
     again = type(r).from_dict(r.to_dict())
     assert again.controller_counts == r.controller_counts
+
+
+def test_running_sum_adds_each_rows_steps_one_after_the_other():
+    # what makes a row's reward independent of how long the other rows of its hold ran
+    from agents.residual.core import running_sum
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(10, 5, 2)) * 10.0 ** rng.integers(-8, 9, size=(10, 5, 2))
+    m = np.array([10, 1, 6, 3, 10])
+    start = rng.normal(size=(5, 2))
+    got = running_sum(x, m, start)
+    for i in range(5):
+        s = start[i].copy()
+        for k in range(m[i]):
+            s += x[k, i]
+        assert np.array_equal(got[i], s), i
+    # (1 + 1e16) - 1e16 = 0 in float64, 1 + (1e16 - 1e16) = 1
+    assert running_sum(np.array([[1e16], [-1e16]]), np.array([2]), np.array([1.0]))[0] == 0.0

@@ -8,7 +8,7 @@ control rate like any :class:`agents.base.Controller`: every env step it advance
 controller (one batched call for all rows); every ``n_hold`` steps it asks the SB3 policy
 (deterministic) for a new residual on the normalized features, exactly as
 :class:`agents.residual.wrapper.ResidualWrapper` and the training vector env do (the mechanics of
-:class:`agents.residual.vec.ResidualBatchCore`), and returns ``clip(u_base + scale * a, -1, 1)``.
+:class:`agents.residual.core.ResidualCore`), and returns ``clip(u_base + scale * a, -1, 1)``.
 A policy output that is not finite is replaced by zero (the base command is applied for that
 hold) and counted (:meth:`ResidualController.counts`, which the harness stores in each episode's
 ``controller_counts``). Which episodes share a batch changes none of an episode's numbers.
@@ -31,8 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.residual.config import TrainConfig, describe_error, from_dict, require_rl
-from agents.residual.vec import ResidualBatchCore
-from agents.residual.wrapper import hold_steps, make_base, n_features, resolve_base_config
+from agents.residual.core import ResidualCore, n_features
+from agents.residual.wrapper import resolve_base_config
 from ehagym.envs import layout
 from ehagym.physics.params import load_yaml
 from ehagym.registry import ControllerScheme
@@ -92,7 +92,7 @@ class ResidualController:
     One controller drives one env (:meth:`predict`) or the episodes of a harness batch side by
     side (:meth:`predict_rows`, row ``i`` an episode of its own); one env is the batch of one row
     ``0``, so both give an episode the same numbers. The residual mechanics of every row are those
-    of :class:`agents.residual.vec.ResidualBatchCore` (the training vector env's), the policy runs
+    of :class:`agents.residual.core.ResidualCore` (the training envs'), the policy runs
     once per row and decision (:meth:`policy`).
 
     Parameters
@@ -114,11 +114,9 @@ class ResidualController:
         self.model = model
         self.config = config
         self.name = name
-        settings = config.residual
-        u = env.unwrapped
-        self.n_actuators = int(u.n_actuators)
-        self.n_hold = hold_steps(settings.policy_period, float(u.dt))
-        self.core = ResidualBatchCore(1, self.n_actuators, settings, make_base(settings, env))
+        self.core = ResidualCore(env, config.residual)
+        self.n_actuators = self.core.n_actuators
+        self.n_hold = self.core.n_hold
         self._mean, self._var, self._clip, self._eps = obs_rms
         self.reset()
 

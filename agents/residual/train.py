@@ -57,7 +57,6 @@ from agents.residual.config import (
     load_config,
     require_rl,
 )
-from agents.residual.vec import make_vec_env
 from ehagym.evaluation.lock import folder_lock
 from ehagym.evaluation.results import atomic_write_text
 from ehagym.evaluation.seeds import RL_VALIDATION, check_disjoint, check_unregistered
@@ -93,6 +92,8 @@ def make_vec_envs(cfg: TrainConfig, out: Path | None) -> tuple[Any, Any]:
         If the training and evaluation seeds overlap.
     """
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from agents.residual.vec import make_vec_env
 
     t = cfg.train
     train_seeds, eval_seeds = t.train_seed_set, t.eval_seed_list
