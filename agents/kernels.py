@@ -25,29 +25,22 @@ from __future__ import annotations
 
 import math
 
+import numba as _nb
 import numpy as np
 
 from ehagym.envs import layout
-from ehagym.physics.fast import AVAILABLE
 
-__all__ = ["AVAILABLE", "NF", "SCALE", "njit", "pmax", "pmin"]
+__all__ = ["NF", "SCALE", "njit", "pmax", "pmin"]
 
 #: Fields per actuator in the observation.
 NF = layout.N_FIELDS
 #: Observation scaling to SI (frozen into the kernels as a constant).
 SCALE = np.asarray(layout.SCALE, dtype=np.float64).copy()
 
-if AVAILABLE:
-    import numba as _nb
 
-    def njit(f):  # noqa: ANN001, ANN201 - decorator
-        """``numba.njit(cache=True, fastmath=False)``."""
-        return _nb.njit(cache=True, fastmath=False, error_model="python")(f)
-else:  # pragma: no cover - exercised only without numba
-
-    def njit(f):  # noqa: ANN001, ANN201 - decorator
-        """The identity: the kernel runs as plain Python."""
-        return f
+def njit(f):  # noqa: ANN001, ANN201 - decorator
+    """``numba.njit(cache=True, fastmath=False)``."""
+    return _nb.njit(cache=True, fastmath=False, error_model="python")(f)
 
 
 @njit

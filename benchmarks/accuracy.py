@@ -9,7 +9,7 @@ replays those inputs open loop, and the largest deviation in cylinder position a
 over the run is reported:
 
 * fixed-step RK4 for a list of sub-steps (the compiled kernels, ``tol = 0``);
-* error-controlled RODAS4 (``tol > 0`` in ``ehagym.physics.fast``) for a list of tolerances,
+* error-controlled RODAS4 (``tol > 0`` in ``ehagym.physics.integrate``) for a list of tolerances,
   with its average number of attempted steps per control period.
 
 Usage: ``python benchmarks/accuracy.py [--quick] [--out FILE]``.
@@ -25,7 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ehagym.physics import fast  # noqa: E402
+from ehagym.physics import integrate  # noqa: E402
 from ehagym.physics.coupled import ArmPlantParams  # noqa: E402
 from ehagym.physics.params import EHAParams  # noqa: E402
 from ehagym.physics.validation import (  # noqa: E402
@@ -85,8 +85,8 @@ def study(quick: bool = False) -> dict:
               if all(any(q["ok"] and q["substep_s"] == r["substep_s"] for q in c["rk4"])
                      for c in out["cases"].values())]
     out["rk4_largest_substep_all_cases_s"] = max(ok_sub) if ok_sub else None
-    d = [next(r for r in c["rodas4"] if r["tol"] == fast.DEFAULT_TOL) for c in out["cases"].values()]
-    out["rodas4_default_tol"] = fast.DEFAULT_TOL
+    d = [next(r for r in c["rodas4"] if r["tol"] == integrate.DEFAULT_TOL) for c in out["cases"].values()]
+    out["rodas4_default_tol"] = integrate.DEFAULT_TOL
     out["rodas4_default_worst_err_um"] = max(r["err_um"] for r in d)
     out["rodas4_default_worst_err_bar"] = max(r["err_bar"] for r in d)
     return out
@@ -97,7 +97,6 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="1.5 s sines instead of 5 s")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    fast.require()
     res = study(args.quick)
     text = json.dumps(res, indent=1)
     if args.out:

@@ -17,7 +17,7 @@ shared and oversubscribed), each the best of three runs (the numpy backend's sin
 ``*_wall_*`` fields give wall-clock rates. The vector env's rates use
 the process time of all threads, i.e. they are per core: multiply by the cores used for the
 machine's total. The default integrator is the validated one (``integrator="adaptive"``: RODAS4 at
-``fast.DEFAULT_TOL``, the compiled kernels).
+``integrate.DEFAULT_TOL``, the compiled kernels).
 
 Usage: ``python benchmarks/envs.py [--quick]``.
 """
@@ -202,17 +202,16 @@ def profile_single(env_id: str, backend: str, n_steps: int, top: int = 18) -> li
 
 
 def main(quick: bool = False) -> dict:
-    from ehagym.physics import fast
+    import numba
+
+    from ehagym.physics import integrate
 
     backends = ["numba"]  # the compiled kernels are the only physics path
     n_single = 2000 if quick else 10000
     n_vec = 100_000 if quick else 400_000
     out: dict = {"cpu_count": os.cpu_count(), "loadavg_start": os.getloadavg(), "envs": {}}
-    if fast.AVAILABLE:
-        import numba
-
-        out["numba_threads"] = numba.get_num_threads()
-        out["rodas4_tol"] = fast.DEFAULT_TOL
+    out["numba_threads"] = numba.get_num_threads()
+    out["rodas4_tol"] = integrate.DEFAULT_TOL
     for env_id in IDS:
         r: dict = {}
         for b in backends:

@@ -1,4 +1,4 @@
-"""Raw compiled-kernel throughput and cold-compile time of ``ehagym.physics.fast`` (prints JSON).
+"""Raw throughput and cold-compile time of the compiled plant kernels (prints JSON).
 
 Input sequences per plant (held per 1 ms control period), each replayed from the same start:
 
@@ -35,17 +35,17 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ehagym.physics import coupled, eha, fast  # noqa: E402
-from ehagym.physics.coupled import ArmPlantParams  # noqa: E402
-from ehagym.physics.params import EHAParams  # noqa: E402
+from ehagym.physics import arm_kernels, coupled, eha, eha_kernels, integrate  # noqa: E402
+from ehagym.physics.coupled import ArmPlantParams, pack_arm  # noqa: E402
+from ehagym.physics.params import EHAParams, pack  # noqa: E402
 
 DT = 1e-3
-TOL = fast.DEFAULT_TOL
+TOL = integrate.DEFAULT_TOL
 
 
 def _eha_sequences(n: int, seed: int = 0) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     p = EHAParams()
-    P = fast.pack(p)
+    P = pack(p)
     out = {}
     # tracking (PI on the paper's sine)
     x = eha.equilibrium_state(0.0, 300.0, p)
@@ -59,7 +59,7 @@ def _eha_sequences(n: int, seed: int = 0) -> dict[str, tuple[np.ndarray, np.ndar
         f = 300.0 + 100.0 * np.sin(2 * np.pi * k * DT)
         us.append(u)
         fs.append(f)
-        x = fast.eha_step(x, u, f, P, DT, 1, TOL)
+        x = eha_kernels.eha_step(x, u, f, P, DT, 1, TOL)
     out["tracking"] = (x0, np.array(us), np.array(fs))
     x = eha.equilibrium_state(0.0, 0.0, p)
     x0 = x.copy()
@@ -67,7 +67,7 @@ def _eha_sequences(n: int, seed: int = 0) -> dict[str, tuple[np.ndarray, np.ndar
     for k in range(n):
         u = float(np.clip(3000.0 * ((0.02 if (k // 250) % 2 == 0 else 0.0) - x[0]), -10, 10))
         us.append(u)
-        x = fast.eha_step(x, u, 0.0, P, DT, 1, TOL)
+        x = eha_kernels.eha_step(x, u, 0.0, P, DT, 1, TOL)
     out["stress"] = (x0, np.array(us), np.zeros(n))
     out["random"] = (x0, np.random.default_rng(seed).uniform(-10, 10, n), np.zeros(n))
     return out
@@ -75,7 +75,7 @@ def _eha_sequences(n: int, seed: int = 0) -> dict[str, tuple[np.ndarray, np.ndar
 
 def _arm_sequences(n: int, seed: int = 0) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     p = ArmPlantParams()
-    P = fast.pack_arm(p)
+    P = pack_arm(p)
     w = np.array([1.4 * np.pi, 2.0 * np.pi])
     zero = np.zeros(2)
     out = {}
@@ -87,7 +87,7 @@ def _arm_sequences(n: int, seed: int = 0) -> dict[str, tuple[np.ndarray, np.ndar
         u = np.clip(300.0 * e + 300.0 * integ, -10, 10)
         integ += e * DT
         us.append(u)
-        x = fast.arm_step(x, u, zero, P, DT, 1, TOL)
+        x = arm_kernels.arm_step(x, u, zero, P, DT, 1, TOL)
     out["tracking"] = (x0, np.array(us), np.zeros((n, 2)))
     x = coupled.equilibrium_state(np.zeros(2), p).reshape(-1)
     x0 = x.copy()
@@ -96,7 +96,7 @@ def _arm_sequences(n: int, seed: int = 0) -> dict[str, tuple[np.ndarray, np.ndar
         tgt = 0.02 if (k // 250) % 2 == 0 else 0.0
         u = np.clip(3000.0 * (np.array([tgt, -tgt]) - coupled.cylinder_kinematics(x, p)[0]), -10, 10)
         us.append(u)
-        x = fast.arm_step(x, u, zero, P, DT, 1, TOL)
+        x = arm_kernels.arm_step(x, u, zero, P, DT, 1, TOL)
     out["stress"] = (x0, np.array(us), np.zeros((n, 2)))
     out["random"] = (x0, np.random.default_rng(seed).uniform(-10, 10, (n, 2)), np.zeros((n, 2)))
     return out
@@ -127,18 +127,18 @@ def _tries(ros, x0, us, fs, P, scalar: bool) -> float:
 def plant_bench(plant: str, n: int, env_steps: int) -> dict:
     if plant == "eha":
         seqs = _eha_sequences(n)
-        P = fast.pack(EHAParams())
+        P = pack(EHAParams())
 
         def step_fn(n_sub, tol):
-            return lambda x, u, f: fast.eha_step(x, u, f, P, DT, n_sub, tol)
-        batch, ros, scalar = fast.eha_step_batch, fast._eha_ros, True
+            return lambda x, u, f: eha_kernels.eha_step(x, u, f, P, DT, n_sub, tol)
+        batch, ros, scalar = eha_kernels.eha_step_batch, eha_kernels._eha_ros, True
     else:
         seqs = _arm_sequences(n)
-        P = fast.pack_arm(ArmPlantParams())
+        P = pack_arm(ArmPlantParams())
 
         def step_fn(n_sub, tol):
-            return lambda x, u, f: fast.arm_step(x, u, f, P, DT, n_sub, tol)
-        batch, ros, scalar = fast.arm_step_batch, fast._arm_one, False
+            return lambda x, u, f: arm_kernels.arm_step(x, u, f, P, DT, n_sub, tol)
+        batch, ros, scalar = arm_kernels.arm_step_batch, arm_kernels._arm_one, False
     res: dict = {}
     for regime, (x0, us, fs) in seqs.items():
         r = {"rk4_2e-5_us": _time_single(step_fn(50, 0.0), x0, us, fs),
@@ -172,24 +172,24 @@ _COMPILE_SNIPPET = r"""
 import time, json
 t0 = time.perf_counter(); c0 = time.process_time()
 import numpy as np
-from ehagym.physics import fast
-from ehagym.physics.coupled import ArmPlantParams
-from ehagym.physics.params import EHAParams
-P = fast.pack(EHAParams()); PA = fast.pack_arm(ArmPlantParams())
+from ehagym.physics import arm_kernels, eha_kernels
+from ehagym.physics.coupled import ArmPlantParams, pack_arm
+from ehagym.physics.params import EHAParams, pack
+P = pack(EHAParams()); PA = pack_arm(ArmPlantParams())
 t_imp = time.perf_counter() - t0
 x = np.zeros(5); X = np.zeros((2, 5)); U = np.zeros(2)
 xa = np.zeros(10); XA = np.zeros((2, 10)); UA = np.zeros((2, 2))
 for tol in (0.0, 0.1):
-    fast.eha_step(x, 0.0, 0.0, P, 1e-3, 1, tol)
-    fast.eha_step_batch(X, U, U, np.tile(P, (2, 1)), 1e-3, 1, tol, parallel=False)
-    fast.eha_step_batch(X, U, U, np.tile(P, (2, 1)), 1e-3, 1, tol, parallel=True)
+    eha_kernels.eha_step(x, 0.0, 0.0, P, 1e-3, 1, tol)
+    eha_kernels.eha_step_batch(X, U, U, np.tile(P, (2, 1)), 1e-3, 1, tol, parallel=False)
+    eha_kernels.eha_step_batch(X, U, U, np.tile(P, (2, 1)), 1e-3, 1, tol, parallel=True)
 t_eha = time.perf_counter() - t0
 for tol in (0.0, 0.1):
-    fast.arm_step(xa, UA[0], UA[0], PA, 1e-3, 1, tol)
-    fast.arm_step_batch(XA, UA, UA, np.tile(PA, (2, 1)), 1e-3, 1, tol, parallel=False)
-    fast.arm_step_batch(XA, UA, UA, np.tile(PA, (2, 1)), 1e-3, 1, tol, parallel=True)
-fast.eha_rhs(X, U, U, np.tile(P, (2, 1))); fast.eha_jac(x, 0.0, 0.0, P)
-fast.arm_rhs(XA, UA, UA, np.tile(PA, (2, 1))); fast.arm_jac(xa, UA[0], UA[0], PA)
+    arm_kernels.arm_step(xa, UA[0], UA[0], PA, 1e-3, 1, tol)
+    arm_kernels.arm_step_batch(XA, UA, UA, np.tile(PA, (2, 1)), 1e-3, 1, tol, parallel=False)
+    arm_kernels.arm_step_batch(XA, UA, UA, np.tile(PA, (2, 1)), 1e-3, 1, tol, parallel=True)
+eha_kernels.eha_rhs(X, U, U, np.tile(P, (2, 1))); eha_kernels.eha_jac(x, 0.0, 0.0, P)
+arm_kernels.arm_rhs(XA, UA, UA, np.tile(PA, (2, 1))); arm_kernels.arm_jac(xa, UA[0], UA[0], PA)
 print(json.dumps({"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
                   "import_wall_s": t_imp, "eha_kernels_wall_s": t_eha}))
 """
@@ -208,7 +208,6 @@ def compile_time() -> dict:
 
 
 def main(quick: bool = False) -> dict:
-    fast.require()
     import numba
 
     n = 1000 if quick else 2000

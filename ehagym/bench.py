@@ -13,13 +13,13 @@ clock (``time.perf_counter``). Rows (``result["rows"]``, each a dict with ``grou
     ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` at N = 1, 16, 256, 1024, in
     tracking (every sub-env under a vectorized P law on its measured error, ``a = -50 V/m e``) and
     with uniform random actions, on 1 and 2 threads (``threads=``; batches below
-    ``fast.PARALLEL_MIN`` envs run serially either way): env steps per second, the median of
+    ``jit.PARALLEL_MIN`` envs run serially either way): env steps per second, the median of
     :data:`VECTOR_REPEATS` runs (all of them in ``runs_steps_per_s``).
 ``kernel``
-    The compiled plant kernel alone (``fast.arm_step_batch`` / ``eha_step_batch``, parallel, 2
-    threads) replaying the states, voltages and loads recorded from the vector env at N = 256 in
-    the same regime, in the vector env's median run: the physics' own batched rate, the ceiling of
-    the vector env's.
+    The compiled plant kernel alone (``arm_kernels.arm_step_batch`` /
+    ``eha_kernels.eha_step_batch``, parallel, 2 threads) replaying the states, voltages and loads
+    recorded from the vector env at N = 256 in the same regime, in the vector env's median run:
+    the physics' own batched rate, the ceiling of the vector env's.
 ``harness``
     The evaluation harness as users run it, each as env steps per wall second and as the ratio to
     the arm vector env's tracking rate (N = 256, 2 threads) measured in the same run: ``evaluate``,
@@ -191,26 +191,27 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
 
     Also returns the simulation and the CPU seconds of the vector steps (all threads).
 
-    The kernel (``fast.arm_step_batch`` / ``eha_step_batch``, parallel, 2 threads) replays the
-    states, voltages and loads the vector env integrated, in chunks of 10 steps interleaved with
-    the vector env's own, so that both see the same machine load. Both are warmed up before they
-    are timed (a first call compiles, or loads from numba's cache, and starts the thread pool).
+    The kernel (``arm_kernels.arm_step_batch`` / ``eha_kernels.eha_step_batch``, parallel, 2
+    threads) replays the states, voltages and loads the vector env integrated, in chunks of 10
+    steps interleaved with the vector env's own, so that both see the same machine load. Both are
+    warmed up before they are timed (a first call compiles, or loads from numba's cache, and
+    starts the thread pool).
     """
     import gymnasium as gym
 
-    from ehagym.physics import fast
+    from ehagym.physics import arm_kernels, eha_kernels, jit
 
     venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", threads=threads)
     sim = venv.unwrapped._sim
     obs, _ = venv.reset(seed=0)
     rng = np.random.default_rng(0)
     st = sim.stepper
-    kernel = fast.arm_step_batch if st.plant == "arm" else fast.eha_step_batch
+    kernel = arm_kernels.arm_step_batch if st.plant == "arm" else eha_kernels.eha_step_batch
     for _ in range(3):  # warm-up: compile, caches, thread pool
         x = sim.x.copy()
         obs, _, _, _, info = venv.step(_actions(venv, obs, mode, rng))
     if kernel_too:  # the kernel alone too: its first call may compile or load it from the cache
-        fast.set_threads(2)
+        jit.set_threads(2)
         kernel(*_kernel_inputs(st.plant, x, info), st._packed, st.dt, st.n_sub, st.tol, parallel=True)
     obs, _ = venv.reset(seed=0)
     rng = np.random.default_rng(1)
@@ -231,7 +232,7 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
                 rec.append(_kernel_inputs(st.plant, x, info))
         done += chunk
         if kernel_too:
-            fast.set_threads(2)
+            jit.set_threads(2)
             t0 = time.perf_counter()
             for x, u, load in rec:
                 kernel(x, u, load, st._packed, st.dt, st.n_sub, st.tol, parallel=True)
@@ -246,7 +247,7 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
     ``budget`` env steps per run (at least 10 vector steps); each row is the median of
     :data:`VECTOR_REPEATS` runs by rate, with the kernel alone timed inside that same run.
     """
-    from ehagym.physics import fast
+    from ehagym.physics import jit
 
     rows = []
     for env_id in IDS:
@@ -262,7 +263,7 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
                     rows.append({
                         "group": "vector", "name": f"{env_id} N={n} {mode} {threads} thread(s)",
                         "env": env_id, "n_envs": n, "actions": mode, "threads": threads,
-                        "parallel": bool(sim.parallel and n >= fast.PARALLEL_MIN), "steps": steps,
+                        "parallel": bool(sim.parallel and n >= jit.PARALLEL_MIN), "steps": steps,
                         "steps_per_s": rate, "sim_s_per_wall_s": rate * sim.dt,
                         "steps_per_cpu_s": n * steps / cpu, "cpu_s_per_wall_s": cpu / wall,
                         "runs_steps_per_s": [n * steps / r[0] for r in runs],
@@ -275,7 +276,7 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
                             "steps_per_s": k, "sim_s_per_wall_s": k * sim.dt,
                             "vector_env_share_of_kernel_rate": rate / k,
                         })
-    fast.set_threads(None)
+    jit.set_threads(None)
     return rows
 
 

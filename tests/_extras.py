@@ -1,6 +1,6 @@
 """Optional extras of the package and the one allowed way for a test to skip: an absent extra.
 
-``require_extra("rl")`` (inside a test, or at module level) and ``@needs_extra("fast")`` (a mark)
+``require_extra("rl")`` (inside a test, or at module level) and ``@needs_extra("ray")`` (a mark)
 skip with the reason ``optional extra 'rl' absent (...): pip install 'ehagym[rl]'`` when a module
 of that extra cannot be found. ``tests/conftest.py`` fails the run for every other skip, and for
 an "extra absent" skip whose extra is in fact installed.
@@ -20,7 +20,6 @@ import pytest
 #: the optional extras of ``pyproject.toml`` the tests use, with the modules each provides
 EXTRAS: dict[str, tuple[str, ...]] = {
     "rl": ("stable_baselines3", "torch"),
-    "fast": ("numba",),
     "ray": ("ray",),
     "render": ("pygame", "imageio"),
     "bench": ("gym_electric_motor",),

@@ -1,11 +1,12 @@
 """The oracle: a readable, literal numpy transcription of the plant's equations.
 
-The package computes the physics once, in the compiled kernels of ``ehagym.physics.fast``. This
-module is the independent reference they are checked against (``tests/test_fast.py``, 1e-9
-relative): eq. (2)-(6) of the paper with the documented extensions (``docs/physics.md``), the
-two-link arm's Lagrange dynamics and triangle mounts, the coupled plant, and a classical RK4
-zero-order-hold loop. Pure numpy over arrays (batch axis first, SI units); parameter objects
-are the package's ``EHAParams``, ``ArmParams`` and ``ArmPlantParams``.
+The package computes the physics once, in the compiled kernels of ``ehagym.physics.eha_kernels``
+and ``ehagym.physics.arm_kernels``. This module is the independent reference they are checked
+against (``tests/test_kernels.py``, 1e-9 relative): eq. (2)-(6) of the paper with the documented
+extensions (``docs/physics.md``), the two-link arm's Lagrange dynamics and triangle mounts, the
+coupled plant, and a classical RK4 zero-order-hold loop. Pure numpy over arrays (batch axis first,
+SI units); parameter objects are the package's ``EHAParams``, ``ArmParams`` and
+``ArmPlantParams``.
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ehagym.physics import arm as A
+from ehagym.physics import arm_kernels
 from ehagym.physics import coupled as C
-from ehagym.physics import fast
 from ehagym.physics.integrate import DEFAULT_SUBSTEP, n_substeps
 from ehagym.physics.params import EHAParams, ParameterError
 from ehagym.scenario.feasibility import feasibility_report, load_pressure, paper_reference
@@ -288,7 +288,7 @@ def _radau_agreement(t_end: float, kp: float = 200.0, ki: float = 0.0) -> tuple[
         e = paper_reference(k * dt)[0] - y
         u = kp * e + ki * integral
         integral = integral + e * dt
-        x = fast.arm_step(x, u, f0, fast.pack_arm(P), dt, n_sub, 0.0)
+        x = arm_kernels.arm_step(x, u, f0, C.pack_arm(P), dt, n_sub, 0.0)
         sol = solve_ivp(lambda _t, z, u=u: C.derivative(z.T, u, f0, P).T, (0.0, dt), xr,
                         method="Radau", rtol=1e-9, atol=atol, vectorized=True)
         assert sol.success

@@ -141,20 +141,20 @@ def test_single_rows_against_the_peer_in_one_run() -> None:
 def test_kernel_alone_is_warmed_up_before_it_is_timed(env_id: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """The kernel-alone rate replays every timed vector step once, after one untimed warm-up call
     (a first call compiles or loads the kernel from the cache; timing it would lower the rate)."""
-    from ehagym.physics import fast
+    from ehagym.physics import arm_kernels, eha_kernels
 
-    name = "arm_step_batch" if "Arm" in env_id else "eha_step_batch"
-    real, calls = getattr(fast, name), []
+    kernels, name = (arm_kernels, "arm_step_batch") if "Arm" in env_id else (eha_kernels, "eha_step_batch")
+    real, calls = getattr(kernels, name), []
 
     def counted(x, u, load, *args, **kw):  # noqa: ANN001, ANN002, ANN003, ANN202
         calls.append(x.shape)
         return real(x, u, load, *args, **kw)
 
-    monkeypatch.setattr(fast, name, counted)
+    monkeypatch.setattr(kernels, name, counted)
     wall, k_wall, sim, cpu = bench._vector_run(env_id, 2, "random", 1, 3, kernel_too=True)
     assert len(calls) == 3 + 1 and calls[0] == sim.x.shape
     assert wall > 0.0 and k_wall > 0.0 and cpu >= 0.0
-    monkeypatch.setattr(fast, name, real)
+    monkeypatch.setattr(kernels, name, real)
     calls.clear()
     bench._vector_run(env_id, 2, "random", 1, 3, kernel_too=False)
     assert calls == []

@@ -130,25 +130,27 @@ def test_end_stops_push_back_only():
     # leaving the stop fast never pulls the piston back into it
     assert eha.end_stop_force(half + 1e-6, -1.0, P) == 0.0
     # a piston driven into the stop comes to rest within a fraction of a mm
-    from ehagym.physics import fast
+    from ehagym.physics import eha_kernels, integrate
+    from ehagym.physics.params import pack
 
     x = np.array([half - 1e-3, 0.3, 20e5, 20e5, 0.0])
-    Pk = fast.pack(dataclasses.replace(P, b=100.0))
+    Pk = pack(dataclasses.replace(P, b=100.0))
     ymax = 0.0
     for _ in range(100):
-        x = fast.eha_step(x, 0.0, 0.0, Pk, 1e-3, 10, fast.DEFAULT_TOL)
+        x = eha_kernels.eha_step(x, 0.0, 0.0, Pk, 1e-3, 10, integrate.DEFAULT_TOL)
         ymax = max(ymax, x[0])
     assert half < ymax < half + 5e-4
 
 
 def test_cavitation_floor_holds():
     """Pulling a closed chamber apart cannot take its pressure far below p_vap."""
-    from ehagym.physics import fast
+    from ehagym.physics import eha_kernels, integrate
+    from ehagym.physics.params import pack
 
     x = np.array([0.0, 0.0, 5e5, 30e5, 0.0])
     pmin = np.inf
     for _ in range(50):  # a 1500 N pull, valve closed: chamber a expands
-        x = fast.eha_step(x, 0.0, -1500.0, fast.pack(P), 1e-3, 10, fast.DEFAULT_TOL)
+        x = eha_kernels.eha_step(x, 0.0, -1500.0, pack(P), 1e-3, 10, integrate.DEFAULT_TOL)
         pmin = min(pmin, x[2])
     assert P.p_vap - 0.2e5 < pmin < P.p_cav
     assert np.isfinite(x).all()

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ehagym.physics import eha, fast
+from ehagym.physics import eha, eha_kernels, integrate
 from ehagym.physics.integrate import DEFAULT_SUBSTEP, n_substeps
-from ehagym.physics.params import EHAParams
+from ehagym.physics.params import EHAParams, pack, pack_batch
 
 P = EHAParams()
 DT = 1e-3
@@ -35,11 +35,11 @@ def radau(x, u, fl, h):
 
 
 def rodas(x, u, fl, h):
-    return fast.eha_step(x, u, fl, fast.pack(P), DT, n_substeps(DT), fast.DEFAULT_TOL), h
+    return eha_kernels.eha_step(x, u, fl, pack(P), DT, n_substeps(DT), integrate.DEFAULT_TOL), h
 
 
 def rk4(x, u, fl, h):
-    return fast.eha_step(x, u, fl, fast.pack(P), DT, n_substeps(DT), 0.0), h
+    return eha_kernels.eha_step(x, u, fl, pack(P), DT, n_substeps(DT), 0.0), h
 
 
 class PI:
@@ -92,7 +92,7 @@ def test_stress_case_reaches_supply_and_return(references):
 def test_default_stepper_matches_radau(references, name):
     case = {"sine": sine_case, "stress": stress_case}[name]()
     ey, ep = errors(closed_loop(rodas, *case), references[name])
-    assert ey < 1e-6, f"{name}: position error {ey * 1e6:.3f} um (tol={fast.DEFAULT_TOL})"
+    assert ey < 1e-6, f"{name}: position error {ey * 1e6:.3f} um (tol={integrate.DEFAULT_TOL})"
     assert ep < 0.1e5, f"{name}: pressure error {ep / 1e5:.4f} bar"
 
 
@@ -107,17 +107,17 @@ def test_fixed_rk4_meets_bound_on_sine_only(references):
     assert DEFAULT_SUBSTEP == 2e-5
 
 
-@pytest.mark.parametrize("tol", [fast.DEFAULT_TOL, 0.0])
+@pytest.mark.parametrize("tol", [integrate.DEFAULT_TOL, 0.0])
 def test_batched_step_equals_one_by_one(tol):
     rng = np.random.default_rng(0)
     x = np.stack([eha.equilibrium_state(y, 0.0, P) for y in rng.uniform(-0.02, 0.02, 4)])
     u = np.array([10.0, -10.0, 0.5, 0.0])
     fl = np.zeros(4)
-    Pb = fast.pack_batch(P, 4)
+    Pb = pack_batch(P, 4)
     for parallel in (False, True):
-        xb = fast.eha_step_batch(x, u, fl, Pb, DT, 50, tol, parallel=parallel)
+        xb = eha_kernels.eha_step_batch(x, u, fl, Pb, DT, 50, tol, parallel=parallel)
         for i in range(4):
-            np.testing.assert_array_equal(xb[i], fast.eha_step(x[i], u[i], 0.0, Pb[i], DT, 50, tol))
+            np.testing.assert_array_equal(xb[i], eha_kernels.eha_step(x[i], u[i], 0.0, Pb[i], DT, 50, tol))
 
 
 def test_transition_pressure_is_negligible_for_tracking():

@@ -75,7 +75,7 @@ STEP_CALLERS = {
     "tests/test_residual_rows.py": "rows of one residual controller against one controller per env",
     "tests/test_envs.py": "env-API checks",
     "tests/test_fast_path.py": "numba and numpy paths step for step",
-    "tests/test_fast.py": "compiled and NUMBA_DISABLE_JIT trajectories step for step",
+    "tests/test_kernels.py": "compiled and NUMBA_DISABLE_JIT trajectories step for step",
     "tests/test_laws_compiled.py": "compiled laws against the reference laws step for step",
     "tests/test_residual_vec.py": "batched residual VecEnv against a DummyVecEnv step for step",
     "tests/test_residual.py": "training wrapper checks",
@@ -263,3 +263,46 @@ def test_the_rl_import_rule_sees_module_level_and_nested_imports():
     lazy = ast.parse("def f():\n    from agents.residual.vec import make_vec_env\n")
     assert _rl_imports(lazy, module_level=True) == set()
     assert _rl_imports(lazy, module_level=False) == {"agents.residual.vec"}
+
+
+# ---- the physics layer: imports nothing above it; the compiled kernels know arrays only ----------
+PHYSICS = ROOT / "ehagym" / "physics"
+#: The compiled-kernel modules: plain arrays in and out, no parameter classes.
+KERNEL_MODULES = {"jit", "integrate", "eha_kernels", "arm_kernels", "array_kernels"}
+
+
+def _absolute_imports(text: str) -> set[str]:
+    """Full dotted names of the modules a source imports (function-local and TYPE_CHECKING too)."""
+    out = set()
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            out |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+    return out
+
+
+def test_physics_imports_nothing_above_it():
+    """ehagym.physics reads only itself and the shipped configs (never envs, scenario, spec, ...)."""
+    allowed = ("ehagym.physics", "ehagym.configs")
+    bad = [f"{p.name}: {m}" for p in sorted(PHYSICS.glob("*.py"))
+           for m in sorted(_absolute_imports(p.read_text(encoding="utf-8")))
+           if m.split(".")[0] in ("ehagym", "agents") and m != "ehagym" and not m.startswith(allowed)]
+    assert not bad, bad
+
+
+def test_kernel_modules_import_only_kernel_modules():
+    """The compiled kernels import no parameter class: the packers live beside the classes they read."""
+    assert KERNEL_MODULES <= {p.stem for p in PHYSICS.glob("*.py")}
+    ok = tuple(f"ehagym.physics.{k}" for k in KERNEL_MODULES)
+    bad = [f"{name}.py: {m}" for name in sorted(KERNEL_MODULES)
+           for m in sorted(_absolute_imports((PHYSICS / f"{name}.py").read_text(encoding="utf-8")))
+           if m.split(".")[0] == "ehagym" and m not in ("ehagym", "ehagym.physics")
+           and not any(m == k or m.startswith(k + ".") for k in ok)]
+    assert not bad, bad
+
+
+def test_physics_modules_are_short():
+    long = [f"{p.name} ({n} lines)" for p in sorted(PHYSICS.glob("*.py"))
+            if (n := len(p.read_text(encoding="utf-8").splitlines())) >= 600]
+    assert not long, long

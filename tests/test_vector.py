@@ -173,9 +173,9 @@ def test_vector_render_rgb_array() -> None:
 @pytest.mark.parametrize("env_id", IDS)
 def test_parallel_step_equals_serial_bit_for_bit(env_id: str) -> None:
     """The step kernel's ``prange`` variant (2 threads) equals the serial loop (``threads=1``)."""
-    from ehagym.physics import fast
+    from ehagym.physics import jit
 
-    n = fast.PARALLEL_MIN + 6
+    n = jit.PARALLEL_MIN + 6
     kw = dict(randomize=True, sensors="bench", reference="random", episode_length=0.02)
     runs = []
     for threads in (2, 1):
@@ -209,15 +209,15 @@ def _compare_dicts(x: object, y: object, where: str) -> None:
 
 def test_pool_workers_run_one_thread() -> None:
     from ehagym.evaluation.executors import one_thread
-    from ehagym.physics import fast
+    from ehagym.physics import jit
 
-    before = fast.get_threads()
+    before = jit.get_threads()
     try:
         one_thread()
-        assert fast.get_threads() == 1
+        assert jit.get_threads() == 1
     finally:
-        fast.set_threads(before)
-    assert fast.get_threads() == before
+        jit.set_threads(before)
+    assert jit.get_threads() == before
 
 
 def test_pickled_batch_keeps_its_packed_state_linked() -> None:

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from ehagym.envs import _kernels as kern
 from ehagym.envs import layout
 from ehagym.envs._stepper import Stepper
-from ehagym.physics import fast
+from ehagym.physics import jit
 from ehagym.physics.params import EHAParams, SpecError
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
@@ -258,9 +258,9 @@ class BatchSim:
         #: Threads of the parallel step (``integration.threads``; ``None``: numba's process setting).
         self.threads = integ.threads
         #: Spread the envs over numba's threads (the step kernel's ``prange`` variant; results are
-        #: bit for bit those of the serial loop): batches of at least ``fast.PARALLEL_MIN`` envs,
+        #: bit for bit those of the serial loop): batches of at least ``jit.PARALLEL_MIN`` envs,
         #: unless ``threads`` is 1.
-        self.parallel = n >= fast.PARALLEL_MIN and self.threads != 1
+        self.parallel = n >= jit.PARALLEL_MIN and self.threads != 1
         self._dirty: set[int] = set()
         self._synced = False
 
@@ -472,9 +472,9 @@ class BatchSim:
         P = self.stepper._packed
         if P is None:  # observing before the first step: no physics runs, any array of the type does
             P = np.zeros((1, 1))
-        parallel = self.parallel and n >= fast.PARALLEL_MIN
-        if parallel and self.threads is not None and fast.get_threads() != self.threads:
-            fast.set_threads(self.threads)
+        parallel = self.parallel and n >= jit.PARALLEL_MIN
+        if parallel and self.threads is not None and jit.get_threads() != self.threads:
+            jit.set_threads(self.threads)
         kern.env_step(
             parallel, envs, mode, self._plant_id, self.x, actions, skip, self._x0, self._load, P, self._cst,
             self._st, self._ik, self._ref, sens._phase, sens._y_prev, sens._v, noise, x_out, u_buf, obs,

@@ -1,13 +1,13 @@
 """The environments' step, once: one compiled kernel per control period for a batch of envs.
 
 :func:`env_step` advances the physics of every env (the plant kernels of
-:mod:`ehagym.physics.fast`) and writes, per env, the plant outputs, the sensor model
-(:func:`ehagym.scenario.sensors.encoder_position`, the velocity filter, pressure noise and
-quantization), the observation, the constraint values, the termination flags and the reward terms
-into preallocated arrays. The single env is a batch of one; the vector env is a batch of N; with
-``mode=OBSERVE`` the same kernel only observes (after a reset: no physics, no filter update, no
-reward). Envs are independent, so the parallel variant (numba ``prange`` over envs) gives bit for
-bit the serial result.
+:mod:`ehagym.physics.eha_kernels` and :mod:`ehagym.physics.arm_kernels`) and writes, per env, the
+plant outputs, the sensor model (:func:`ehagym.scenario.sensors.encoder_position`, the velocity
+filter, pressure noise and quantization), the observation, the constraint values, the termination
+flags and the reward terms into preallocated arrays. The single env is a batch of one; the vector
+env is a batch of N; with ``mode=OBSERVE`` the same kernel only observes (after a reset: no
+physics, no filter update, no reward). Envs are independent, so the parallel variant (numba
+``prange`` over envs) gives bit for bit the serial result.
 
 Layouts (``na`` actuators, ``N_FIELDS`` observation fields per actuator, :mod:`ehagym.envs.layout`):
 
@@ -24,7 +24,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from ehagym.physics.fast import _arm_one, _eha_one, _mount, _njit, prange
+from ehagym.physics.arm_kernels import _arm_one, _mount
+from ehagym.physics.eha_kernels import _eha_one
+from ehagym.physics.jit import njit, prange
 from ehagym.scenario.sensors import encoder_position
 
 __all__ = ["FLAGS", "N_CONST", "OBSERVE", "REW", "STEP", "VALS", "env_step", "pack_settings", "plant_outputs"]
@@ -53,7 +55,7 @@ EHA, ARM = 0, 1
 N_CONST = 25
 
 
-@_njit(inline=True)
+@njit(inline=True)
 def _out(xn: NDArray, j: int, plant: int, mounts: NDArray) -> tuple[float, float, float, float, float, float]:
     """Outputs of actuator ``j`` of state ``xn``: ``(y, ydot, p_a, p_b, x_v, q)`` [m, m/s, Pa, Pa, m, rad].
 
@@ -63,7 +65,7 @@ def _out(xn: NDArray, j: int, plant: int, mounts: NDArray) -> tuple[float, float
     return _out_m(xn, j, plant, mounts[j, 0], mounts[j, 1], mounts[j, 2], mounts[j, 3])
 
 
-@_njit(inline=True)
+@njit(inline=True)
 def _out_m(xn: NDArray, j: int, plant: int, a: float, b: float, off: float,
            l_mid: float) -> tuple[float, float, float, float, float, float]:
     """:func:`_out` with actuator ``j``'s mount ``a, b, offset, L_mid`` [m, m, rad, m]."""
@@ -73,7 +75,7 @@ def _out_m(xn: NDArray, j: int, plant: int, a: float, b: float, off: float,
     return ell - l_mid, lev * xn[2 + j], xn[4 + 3 * j], xn[5 + 3 * j], xn[6 + 3 * j], xn[j]
 
 
-@_njit()
+@njit()
 def plant_outputs(x: NDArray, plant: int, mounts: NDArray) -> NDArray:
     """:func:`_out` of every env and actuator: ``(n, 6, na)``, rows ``y, ydot, p_a, p_b, x_v, q``."""
     na = mounts.shape[0]
@@ -86,7 +88,7 @@ def plant_outputs(x: NDArray, plant: int, mounts: NDArray) -> NDArray:
     return out
 
 
-@_njit(inline=True)
+@njit(inline=True)
 def _one(r: int, e: int, mode: int, plant: int, x: NDArray, a_in: NDArray, skip: NDArray, x0: NDArray,
          load_tab: NDArray, P: NDArray, cst: NDArray, st: NDArray, ik: NDArray, ref_tab: NDArray,
          phase: NDArray, s_y: NDArray, s_v: NDArray, noise: NDArray, x_out: NDArray, u_buf: NDArray,
@@ -300,7 +302,7 @@ def pack_settings(C: NDArray, u_max: NDArray, lo: NDArray, hi: NDArray, scale: N
                                                 (C, u_max, lo, hi, scale, high, mounts)]))
 
 
-@_njit()
+@njit()
 def _serial(envs, mode, plant, x, a_in, skip, x0, load_tab, P, cst, st, ik, ref_tab, phase, s_y, s_v,  # noqa: ANN001
             noise, x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill) -> None:
     for r in range(envs.shape[0]):
@@ -308,7 +310,7 @@ def _serial(envs, mode, plant, x, a_in, skip, x0, load_tab, P, cst, st, ik, ref_
              noise, x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill)
 
 
-@_njit(parallel=True)
+@njit(parallel=True)
 def _parallel(envs, mode, plant, x, a_in, skip, x0, load_tab, P, cst, st, ik, ref_tab, phase, s_y, s_v,  # noqa: ANN001
               noise, x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill) -> None:
     for r in prange(envs.shape[0]):

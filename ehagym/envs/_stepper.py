@@ -2,11 +2,12 @@
 
 Both environments (single and vectorized) call :meth:`Stepper.step` with a batch of states
 ``x (N, n_state)``, held valve voltages ``u (N, n_actuators)`` [V] and held external loads
-``load (N, n_load)`` [N]. The physics is the compiled kernels of :mod:`ehagym.physics.fast` (the
-one implementation of the equations; with ``NUMBA_DISABLE_JIT=1`` they run as Python and give the
-same trajectories), with the ``integrator``: ``"adaptive"`` (default) error-controlled RODAS4 at
-``fast.DEFAULT_TOL`` (within 1 um / 0.1 bar of Radau on the stress cases), or ``"rk4"``, ``n_sub``
-fixed RK4 sub-steps of at most ``integrate.DEFAULT_SUBSTEP`` (accurate only in smooth,
+``load (N, n_load)`` [N]. The physics is the compiled kernels of
+:mod:`ehagym.physics.eha_kernels` and :mod:`ehagym.physics.arm_kernels` (the one implementation
+of the equations; with ``NUMBA_DISABLE_JIT=1`` they run as Python and give the same
+trajectories), with the ``integrator``: ``"adaptive"`` (default) error-controlled RODAS4 at
+``integrate.DEFAULT_TOL`` (within 1 um / 0.1 bar of Radau on the stress cases), or ``"rk4"``,
+``n_sub`` fixed RK4 sub-steps of at most ``integrate.DEFAULT_SUBSTEP`` (accurate only in smooth,
 unsaturated tracking). Every env of a batch has its own packed parameter row, so a batch may mix
 randomized plants.
 """
@@ -19,7 +20,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ehagym.physics import fast, integrate
+from ehagym.physics import arm_kernels, eha_kernels, integrate
+from ehagym.physics.coupled import pack_arm
+from ehagym.physics.params import pack
 
 __all__ = ["BACKENDS", "INTEGRATORS", "Stepper"]
 
@@ -67,7 +70,7 @@ class Stepper:
         self.dt = float(dt)
         self.n_sub = int(n_sub)
         self.backend = "numba"
-        self.tol = float(fast.DEFAULT_TOL) if integrator == "adaptive" else 0.0
+        self.tol = float(integrate.DEFAULT_TOL) if integrator == "adaptive" else 0.0
         self._params: list[Any] = []
         self._packed: Array | None = None
 
@@ -88,7 +91,7 @@ class Stepper:
             self._packed[i] = self._pack(p)
 
     def _pack(self, p: Any) -> Array:
-        return fast.pack(p) if self.plant == "eha" else fast.pack_arm(p)
+        return pack(p) if self.plant == "eha" else pack_arm(p)
 
     # ---- physics -------------------------------------------------------------------------------
     def step(self, x: Array, u: Array, load: Array) -> Array:
@@ -114,14 +117,15 @@ class Stepper:
         x = np.ascontiguousarray(x, dtype=float)
         if self.plant == "eha":
             if x.shape[0] == 1:
-                return fast.eha_step(x[0], float(u[0, 0]), float(load[0, 0]), P[0], dt, n_sub, tol)[None]
+                u0, f0 = float(u[0, 0]), float(load[0, 0])
+                return eha_kernels.eha_step(x[0], u0, f0, P[0], dt, n_sub, tol)[None]
             u1 = np.ascontiguousarray(u[:, 0])
-            return fast.eha_step_batch(x, u1, np.ascontiguousarray(load[:, 0]), P, dt, n_sub, tol)
+            return eha_kernels.eha_step_batch(x, u1, np.ascontiguousarray(load[:, 0]), P, dt, n_sub, tol)
         u = np.ascontiguousarray(u, dtype=float)
         load = np.ascontiguousarray(load, dtype=float)
         if x.shape[0] == 1:
-            return fast.arm_step(x[0], u[0], load[0], P[0], dt, n_sub, tol)[None]
-        return fast.arm_step_batch(x, u, load, P, dt, n_sub, tol)
+            return arm_kernels.arm_step(x[0], u[0], load[0], P[0], dt, n_sub, tol)[None]
+        return arm_kernels.arm_step_batch(x, u, load, P, dt, n_sub, tol)
 
 
 def default_n_sub(dt: float, substep: float | None = None) -> int:

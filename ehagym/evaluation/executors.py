@@ -9,7 +9,7 @@ abandoned map the tasks not started yet are cancelled.
 
 A local worker runs numba's parallel kernels on ``cpu_count // workers`` threads (one when the pool
 already uses every core; numba's thread count is process-wide,
-:func:`ehagym.physics.fast.set_threads`), a Ray task on one; in this process (``workers=1``) the
+:func:`ehagym.physics.jit.set_threads`), a Ray task on one; in this process (``workers=1``) the
 vector env of a batch spreads its envs over numba's threads. Results do not depend on the thread
 count.
 
@@ -69,9 +69,9 @@ def one_thread(threads: int = 1, parent: int | None = None) -> None:
     """
     _die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
-    from ehagym.physics import fast
+    from ehagym.physics import jit
 
-    fast.set_threads(max(1, int(threads)))
+    jit.set_threads(max(1, int(threads)))
 
 
 def warm_up(env_id: str | None = None) -> None:
@@ -96,9 +96,9 @@ def warm_up(env_id: str | None = None) -> None:
 
 def _one_thread_call(fn: Callable[[T], R], task: T) -> R:
     """``fn(task)`` after :func:`one_thread` (the body of a Ray task)."""
-    from ehagym.physics import fast
+    from ehagym.physics import jit
 
-    fast.set_threads(1)
+    jit.set_threads(1)
     return fn(task)
 
 

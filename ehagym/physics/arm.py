@@ -1,10 +1,12 @@
 """Two-link hydraulic arm in a vertical plane: rigid-body dynamics and triangle mounts.
 
 Functions over arrays, batch axis first, SI units; the mount geometry and the rigid-body terms
-are computed by the compiled kernels of :mod:`ehagym.physics.fast` (the one implementation of
-the arm's dynamics), which these functions broadcast and call. The arm is the bench of the paper's
-section IV: an upper arm (joint 0, shoulder) and a forearm (joint 1, elbow), each driven by one
-cylinder through a triangle mount, and a payload disc at the forearm tip.
+are computed by the compiled kernels of :mod:`ehagym.physics.arm_kernels` (the one implementation
+of the arm's dynamics), which these functions broadcast and call (through the elementwise loops of
+:mod:`ehagym.physics.array_kernels`); :func:`pack_arm_body` packs an :class:`ArmParams` for them.
+The arm is the bench of the paper's section IV: an upper arm (joint 0, shoulder) and a forearm
+(joint 1, elbow), each driven by one cylinder through a triangle mount, and a payload disc at the
+forearm tip.
 
 Coordinates
 -----------
@@ -60,7 +62,23 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, model_validator
 from pydantic.dataclasses import dataclass
 
-from ehagym.physics import fast
+from ehagym.physics import array_kernels
+from ehagym.physics.arm_kernels import (
+    J_EA,
+    J_ERR,
+    J_G,
+    J_J2,
+    J_L1,
+    J_L1S2,
+    J_L2,
+    J_M00C,
+    J_MR1,
+    J_MR2,
+    J_S1,
+    J_S2,
+    J_SA,
+    N_PARAMS_ARM,
+)
 from ehagym.physics.params import CONFIG, ParameterError, params_from_dict
 from ehagym.physics.params import bounded_field as _f
 
@@ -81,6 +99,7 @@ __all__ = [
     "mount_terms",
     "mount_length",
     "mount_lever",
+    "pack_arm_body",
     "tip_jacobian",
     "tip_position",
     "tip_torque",
@@ -247,6 +266,31 @@ def arm_params_from_dict(data: dict[str, Any] | None, *, where: str = "arm") -> 
     return params_from_dict(ArmParams, data, where=where)
 
 
+# ---- the kernels' packed vector ------------------------------------------------------------
+def pack_arm_body(arm: ArmParams, m_rod: tuple[float, float] = (0.0, 0.0)) -> NDArray[np.float64]:
+    """The arm's part of the packed vector, shape ``(N_PARAMS_ARM,)``.
+
+    Links, mounts and the cylinders' moving masses ``m_rod`` [kg] (and the joint error scales).
+
+    The actuator slots are zero: enough for the rigid-body and mount kernels (mass matrix, bias
+    forces, tip torque, mount geometry), which read only the arm's slots. The layout is that of
+    :mod:`ehagym.physics.arm_kernels` (its indices ``J_*``);
+    :func:`ehagym.physics.coupled.pack_arm` fills the actuator slots.
+    """
+    a = arm
+    out = np.zeros(N_PARAMS_ARM)
+    out[J_L1], out[J_L2], out[J_L1S2], out[J_S1], out[J_S2] = a.l1, a.l2, a.l1 * a.s2, a.s1, a.s2
+    out[J_M00C] = a.J1 + a.J2 + (a.m2 + a.m_payload) * a.l1**2  # M11 = J1 + J2 + (m2 + m_p) l1^2 + ...
+    out[J_J2], out[J_G] = a.J2, a.gravity
+    out[J_MR1], out[J_MR2] = float(m_rod[0]), float(m_rod[1])
+    for base, m in ((J_SA, a.shoulder), (J_EA, a.elbow)):
+        out[base], out[base + 1], out[base + 2], out[base + 3] = m.a, m.b, m.offset, m.L_mid
+    for i, m in enumerate(a.mounts):
+        out[J_ERR + i] = 1e-6 / m.lever_mid
+        out[J_ERR + 2 + i] = 1e-4 / m.lever_mid
+    return out
+
+
 # ---- triangle mount --------------------------------------------------------------------------
 def _flat(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[Array]]:
     arrs = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in arrays))
@@ -256,7 +300,7 @@ def _flat(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[Array]]:
 def mount_terms(q: ArrayLike, m: TriangleMount) -> tuple[Array, Array, Array]:
     """``L(q)`` [m], ``dL/dq`` [m/rad] and ``d^2L/dq^2`` [m/rad^2] of a mount in one pass."""
     shape, (qf,) = _flat(q)
-    ell, lev, curv = fast.v_mount(qf, float(m.a), float(m.b), float(m.offset))
+    ell, lev, curv = array_kernels.v_mount(qf, float(m.a), float(m.b), float(m.offset))
     return ell.reshape(shape), lev.reshape(shape), curv.reshape(shape)
 
 
@@ -339,11 +383,11 @@ def _rod(m_rod: ArrayLike) -> tuple[float, float]:
 
 @functools.lru_cache(maxsize=256)
 def _body_cached(p: ArmParams, m_rod: tuple[float, float]) -> Array:
-    return fast.pack_arm_body(p, m_rod)
+    return pack_arm_body(p, m_rod)
 
 
 def _body(p: ArmParams, m_rod: ArrayLike) -> Array:
-    """The kernels' packed arm vector (:func:`ehagym.physics.fast.pack_arm_body`), cached."""
+    """The kernels' packed arm vector (:func:`pack_arm_body`), cached."""
     return _body_cached(p, _rod(m_rod))
 
 
@@ -361,19 +405,19 @@ def _joint_pairs(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[Array]]:
 def mass_matrix(q: ArrayLike, p: ArmParams, m_rod: ArrayLike = (0.0, 0.0)) -> Array:
     """Mass matrix ``M(q)`` [kg m^2], shape ``(..., 2, 2)``; ``m_rod`` [kg] the cylinders' moving masses."""
     shape, (q1, q2) = _joint_pairs(q)
-    return fast.v_arm_mass(q1, q2, _body(p, m_rod)).reshape(shape + (2, 2))
+    return array_kernels.v_arm_mass(q1, q2, _body(p, m_rod)).reshape(shape + (2, 2))
 
 
 def gravity_torque(q: ArrayLike, p: ArmParams) -> Array:
     """Gravity term ``g(q)`` [N m], shape ``(..., 2)`` (the torque the joints must supply to hold)."""
     shape, (q1, q2) = _joint_pairs(q)
-    return fast.v_arm_gravity(q1, q2, _body(p, (0.0, 0.0))).reshape(shape + (2,))
+    return array_kernels.v_arm_gravity(q1, q2, _body(p, (0.0, 0.0))).reshape(shape + (2,))
 
 
 def bias_forces(q: ArrayLike, qd: ArrayLike, p: ArmParams, m_rod: ArrayLike = (0.0, 0.0)) -> Array:
     """``C(q, q') q' + g(q)`` [N m], shape ``(..., 2)``."""
     shape, (q1, q2, w1, w2) = _joint_pairs(q, qd)
-    return fast.v_arm_bias(q1, q2, w1, w2, _body(p, m_rod)).reshape(shape + (2,))
+    return array_kernels.v_arm_bias(q1, q2, w1, w2, _body(p, m_rod)).reshape(shape + (2,))
 
 
 def forward_dynamics(
@@ -385,7 +429,7 @@ def forward_dynamics(
     inverse (the arithmetic of the coupled plant's right-hand side).
     """
     shape, (q1, q2, w1, w2, t0, t1) = _joint_pairs(q, qd, tau)
-    return fast.v_arm_accel(q1, q2, w1, w2, t0, t1, _body(p, m_rod)).reshape(shape + (2,))
+    return array_kernels.v_arm_accel(q1, q2, w1, w2, t0, t1, _body(p, m_rod)).reshape(shape + (2,))
 
 
 def inverse_dynamics(
@@ -407,13 +451,13 @@ def tip_position(q: ArrayLike, p: ArmParams) -> Array:
 def tip_jacobian(q: ArrayLike, p: ArmParams) -> Array:
     """Jacobian ``d(tip)/dq`` [m/rad], shape ``(..., 2, 2)``; ``tau = J^T f`` for a tip force ``f``."""
     shape, (q1, q2) = _joint_pairs(q)
-    return fast.v_tip_jac(q1, q2, _body(p, (0.0, 0.0))).reshape(shape + (2, 2))
+    return array_kernels.v_tip_jac(q1, q2, _body(p, (0.0, 0.0))).reshape(shape + (2, 2))
 
 
 def tip_torque(q: ArrayLike, f_tip: ArrayLike, p: ArmParams) -> Array:
     """Joint torques [N m] of a world-frame force ``f_tip`` [N] on the payload, ``J^T f``."""
     shape, (q1, q2, fx, fy) = _joint_pairs(q, f_tip)
-    return fast.v_tip_torque(q1, q2, fx, fy, _body(p, (0.0, 0.0))).reshape(shape + (2,))
+    return array_kernels.v_tip_torque(q1, q2, fx, fy, _body(p, (0.0, 0.0))).reshape(shape + (2,))
 
 
 def energy(q: ArrayLike, qd: ArrayLike, p: ArmParams, m_rod: ArrayLike = (0.0, 0.0)) -> Array:

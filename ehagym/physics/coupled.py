@@ -42,10 +42,12 @@ from pydantic import Field, model_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics import arm as _arm
+from ehagym.physics import arm_kernels as _kernels
+from ehagym.physics import array_kernels as _array_kernels
 from ehagym.physics import eha as _eha
-from ehagym.physics import fast as _fast
-from ehagym.physics.arm import ArmParams
-from ehagym.physics.params import CONFIG, PAPER_CONFIG, EHAParams, load_yaml, params_from_dict
+from ehagym.physics.arm import ArmParams, pack_arm_body
+from ehagym.physics.eha_kernels import N_PARAMS
+from ehagym.physics.params import CONFIG, PAPER_CONFIG, EHAParams, load_yaml, pack, params_from_dict
 
 __all__ = [
     "N_STATE",
@@ -56,6 +58,8 @@ __all__ = [
     "derivative",
     "equilibrium_state",
     "load_arm_plant_params",
+    "pack_arm",
+    "pack_arm_batch",
     "packed",
     "reflected_masses",
     "required_forces",
@@ -186,6 +190,41 @@ def reflected_masses(plant: ArmPlantParams) -> tuple[float, float]:
     return (float(M[0, 0]) / lev[0] ** 2, float(M[1, 1]) / lev[1] ** 2)
 
 
+# ---- the kernels' packed vector ------------------------------------------------------------
+def pack_arm(params: ArmPlantParams) -> NDArray[np.float64]:
+    """Flatten an :class:`ArmPlantParams` into the arm kernels' vector.
+
+    The layout is that of :mod:`ehagym.physics.arm_kernels`.
+
+    Returns
+    -------
+    ndarray, shape (N_PARAMS_ARM,)
+        The two actuators' :func:`~ehagym.physics.params.pack` vectors followed by the arm's
+        constants (link lengths, mass-matrix and gravity coefficients, rod masses, both mounts'
+        ``a, b, offset, L_mid``) and the joint error scales of the error-controlled stepping
+        (:func:`~ehagym.physics.arm.pack_arm_body`).
+    """
+    out = pack_arm_body(params.arm, params.m_rod)
+    out[0:N_PARAMS] = pack(params.upper)
+    out[N_PARAMS:2 * N_PARAMS] = pack(params.fore)
+    return out
+
+
+def pack_arm_batch(params: ArmPlantParams | list | tuple, n: int) -> NDArray[np.float64]:
+    """Packed arm parameters for a batch of ``n`` envs, shape ``(n, N_PARAMS_ARM)``."""
+    if isinstance(params, list | tuple):
+        if len(params) != n:
+            raise ValueError(f"got {len(params)} parameter sets for a batch of {n}")
+        return np.stack([pack_arm(p) for p in params])
+    return np.tile(pack_arm(params), (n, 1))
+
+
+@functools.lru_cache(maxsize=256)
+def packed(params: ArmPlantParams) -> Array:
+    """The arm kernels' parameter vector of ``params`` (:func:`pack_arm`), cached."""
+    return pack_arm(params)
+
+
 # ---- kinematics ------------------------------------------------------------------------------
 def cylinder_kinematics(x: ArrayLike, params: ArmPlantParams) -> tuple[Array, Array]:
     """Cylinder positions from mid-stroke ``y`` [m] and velocities ``y'`` [m/s], each (..., 2)."""
@@ -245,7 +284,7 @@ def cylinder_forces(x: ArrayLike, params: ArmPlantParams) -> Array:
 
 # ---- right-hand side -------------------------------------------------------------------------
 def derivative(x: ArrayLike, u: ArrayLike, f_tip: ArrayLike, params: ArmPlantParams) -> Array:
-    """Right-hand side of the coupled plant (the compiled kernel ``ehagym.physics.fast.arm_rhs``).
+    """Right-hand side of the coupled plant (the compiled kernel :func:`ehagym.physics.arm_kernels.arm_rhs`).
 
     Each cylinder's force (eq. (4) without ``K y`` and ``F_L``) drives its joint through the
     mount; its chambers and spool follow eq. (2), (3) and (5); the rigid body gives ``q''``.
@@ -277,14 +316,8 @@ def derivative(x: ArrayLike, u: ArrayLike, f_tip: ArrayLike, params: ArmPlantPar
     xs = np.ascontiguousarray(np.broadcast_to(x, shape + (N_STATE,))).reshape(-1, N_STATE)
     us = np.ascontiguousarray(np.broadcast_to(u, shape + (2,))).reshape(-1, 2)
     fs = np.ascontiguousarray(np.broadcast_to(f_tip, shape + (2,))).reshape(-1, 2)
-    P = np.ascontiguousarray(np.broadcast_to(packed(params), (xs.shape[0], _fast.N_PARAMS_ARM)))
-    return _fast.arm_rhs(xs, us, fs, P).reshape(shape + (N_STATE,))
-
-
-@functools.lru_cache(maxsize=256)
-def packed(params: ArmPlantParams) -> Array:
-    """The arm kernels' parameter vector of ``params`` (:func:`ehagym.physics.fast.pack_arm`), cached."""
-    return _fast.pack_arm(params)
+    P = np.ascontiguousarray(np.broadcast_to(packed(params), (xs.shape[0], _kernels.N_PARAMS_ARM)))
+    return _kernels.arm_rhs(xs, us, fs, P).reshape(shape + (N_STATE,))
 
 
 # ---- equilibrium -----------------------------------------------------------------------------
@@ -319,12 +352,12 @@ def _flow_balanced_pressures(
     ``Q_b = A_b y' + Q_leak`` from one spool opening (eq. (2)-(3) with ``dp/dt = 0``), by bisection
     on ``p_a`` starting from the static solution of :func:`eha.equilibrium_pressures`; where no
     such state exists inside ``[p_r, p_s]`` the static pressures are kept and ``x_v`` balances
-    the cap side only (the compiled :func:`ehagym.physics.fast.flow_balance`, elementwise).
+    the cap side only (the compiled :func:`ehagym.physics.array_kernels.flow_balance`, elementwise).
     """
     f, v = np.broadcast_arrays(np.asarray(force, dtype=float), np.asarray(yd, dtype=float))
     shape = f.shape
     flat = [np.ascontiguousarray(a).reshape(-1) for a in (f, v)]
-    pa, pb, xv = _fast.v_flow_balance(flat[0], flat[1], _eha.packed(act), int(n_iter))
+    pa, pb, xv = _array_kernels.v_flow_balance(flat[0], flat[1], _eha.packed(act), int(n_iter))
     return pa.reshape(shape), pb.reshape(shape), xv.reshape(shape)
 
 

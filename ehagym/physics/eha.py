@@ -1,7 +1,8 @@
 """Single-rod electrohydraulic actuator, eq. (2)-(6) of the paper, as functions over arrays.
 
 Every function here broadcasts its inputs and calls the compiled scalar kernels of
-:mod:`ehagym.physics.fast` (the one implementation of the equations); only the static solutions
+:mod:`ehagym.physics.eha_kernels` (the one implementation of the equations), through the
+elementwise loops of :mod:`ehagym.physics.array_kernels`; only the static solutions
 :func:`equilibrium_pressures` and :func:`equilibrium_state` are closed-form numpy.
 
 State ``x = [y, ydot, p_a, p_b, x_v]`` with units ``[m, m/s, Pa, Pa, m]``; the batch axis is
@@ -34,9 +35,9 @@ import functools
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ehagym.physics import fast
-from ehagym.physics.fast import BETA_FLOOR
-from ehagym.physics.params import EHAParams
+from ehagym.physics import array_kernels
+from ehagym.physics.eha_kernels import BETA_FLOOR
+from ehagym.physics.params import EHAParams, pack
 
 __all__ = [
     "BETA_FLOOR",
@@ -62,8 +63,8 @@ Array = NDArray[np.float64]
 
 @functools.lru_cache(maxsize=256)
 def packed(p: EHAParams) -> Array:
-    """The kernels' parameter vector of ``p`` (:func:`ehagym.physics.fast.pack`), cached per parameter set."""
-    return fast.pack(p)
+    """The kernels' parameter vector of ``p`` (:func:`~ehagym.physics.params.pack`), cached per plant."""
+    return pack(p)
 
 
 def _flat(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[Array]]:
@@ -81,7 +82,7 @@ def regularized_sqrt(dp: ArrayLike, dp_cr: float) -> Array:
     ``1 / sqrt(dp_cr)``.
     """
     shape, (d,) = _flat(dp)
-    return fast.v_rsqrt(d, float(dp_cr)).reshape(shape)
+    return array_kernels.v_rsqrt(d, float(dp_cr)).reshape(shape)
 
 
 def valve_flows(x_v: ArrayLike, p_a: ArrayLike, p_b: ArrayLike, p: EHAParams) -> tuple[Array, Array]:
@@ -104,14 +105,14 @@ def valve_flows(x_v: ArrayLike, p_a: ArrayLike, p_b: ArrayLike, p: EHAParams) ->
         Flow out of the rod-side chamber [m^3/s] (the paper's sign convention in eq. (3)).
     """
     shape, (xv, pa, pb) = _flat(x_v, p_a, p_b)
-    qa, qb = fast.v_valve(xv, pa, pb, packed(p))
+    qa, qb = array_kernels.v_valve(xv, pa, pb, packed(p))
     return qa.reshape(shape), qb.reshape(shape)
 
 
 def chamber_volumes(y: ArrayLike, p: EHAParams) -> tuple[Array, Array]:
     """Chamber volumes ``V_0a + A_a y`` and ``V_0b - A_b y`` [m^3] (``y`` in m)."""
     shape, (yf,) = _flat(y)
-    va, vb = fast.v_volumes(yf, packed(p))
+    va, vb = array_kernels.v_volumes(yf, packed(p))
     return va.reshape(shape), vb.reshape(shape)
 
 
@@ -122,7 +123,7 @@ def bulk_modulus(p_chamber: ArrayLike, p: EHAParams) -> Array:
     ``p_vap`` and stays there, so a chamber pulled towards vacuum barely drops below ``p_vap``.
     """
     shape, (pc,) = _flat(p_chamber)
-    return fast.v_beta(pc, packed(p)).reshape(shape)
+    return array_kernels.v_beta(pc, packed(p)).reshape(shape)
 
 
 def pressure_rates(
@@ -130,7 +131,7 @@ def pressure_rates(
 ) -> tuple[Array, Array]:
     """Chamber continuity, eq. (3): ``dp_a/dt`` and ``dp_b/dt`` [Pa/s]."""
     shape, (y, yd, pa, pb, xv) = _flat(y, ydot, p_a, p_b, x_v)
-    da, db = fast.v_pressure_rates(y, yd, pa, pb, xv, packed(p))
+    da, db = array_kernels.v_pressure_rates(y, yd, pa, pb, xv, packed(p))
     return da.reshape(shape), db.reshape(shape)
 
 
@@ -141,19 +142,19 @@ def end_stop_force(y: ArrayLike, ydot: ArrayLike, p: EHAParams) -> Array:
     never pulling the piston into the stop.
     """
     shape, (y, yd) = _flat(y, ydot)
-    return fast.v_stop(y, yd, packed(p)).reshape(shape)
+    return array_kernels.v_stop(y, yd, packed(p)).reshape(shape)
 
 
 def cylinder_force(p_a: ArrayLike, p_b: ArrayLike, ydot: ArrayLike, p: EHAParams) -> Array:
     """Net hydraulic force minus viscous friction, ``p_a A_a - p_b A_b - b ydot`` [N]."""
     shape, (pa, pb, yd) = _flat(p_a, p_b, ydot)
-    return fast.v_cyl(pa, pb, yd, packed(p)).reshape(shape)
+    return array_kernels.v_cyl(pa, pb, yd, packed(p)).reshape(shape)
 
 
 def spool_rate(x_v: ArrayLike, u: ArrayLike, p: EHAParams) -> Array:
     """Spool dynamics, eq. (5), ``dx_v/dt`` [m/s], with input and travel saturation."""
     shape, (xv, u) = _flat(x_v, u)
-    return fast.v_spool(xv, u, packed(p)).reshape(shape)
+    return array_kernels.v_spool(xv, u, packed(p)).reshape(shape)
 
 
 def derivative(x: ArrayLike, u: ArrayLike, f_load: ArrayLike, params: EHAParams) -> Array:
@@ -184,7 +185,7 @@ def derivative(x: ArrayLike, u: ArrayLike, f_load: ArrayLike, params: EHAParams)
     xs = np.ascontiguousarray(np.broadcast_to(x, shape + (N_STATE,))).reshape(-1, N_STATE)
     us = np.ascontiguousarray(np.broadcast_to(u, shape)).reshape(-1)
     fs = np.ascontiguousarray(np.broadcast_to(f_load, shape)).reshape(-1)
-    return fast.v_eha_rhs(xs, us, fs, packed(params)).reshape(shape + (N_STATE,))
+    return array_kernels.v_eha_rhs(xs, us, fs, packed(params)).reshape(shape + (N_STATE,))
 
 
 def equilibrium_pressures(force: ArrayLike, p: EHAParams) -> tuple[Array, Array]:

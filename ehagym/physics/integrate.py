@@ -1,22 +1,33 @@
-"""Sub-stepping settings of the integrators.
+"""The integrators: sub-stepping settings and the compiled RODAS4 stages, shared by both plants.
 
-The integrators themselves are compiled kernels in :mod:`ehagym.physics.fast` (one family, one
-code path): error-controlled RODAS4 (``tol > 0``, the environments' ``integrator="adaptive"``,
-the default, within 1 um / 0.1 bar of Radau on the stress cases) and classical RK4 with ``n_sub``
-fixed sub-steps per control period (``tol == 0``, ``integrator="rk4"``). The control input is
-held constant over a control period ``dt`` (zero-order hold).
+One family, one code path: stepping over one control period ``dt`` with the inputs held
+(zero-order hold), ``tol > 0`` gives error-controlled RODAS4 (Hairer & Wanner; linearly implicit,
+L-stable, order 4 with an embedded order-3 estimate; analytic Jacobian in every stiff direction)
+whose local error stays below ``tol`` times 1 um / 0.1 bar per step, the default of the
+environments (``integrator="adaptive"``); ``tol == 0`` gives ``n_sub`` fixed classical RK4
+sub-steps (``integrator="rk4"``). :data:`DEFAULT_TOL` = 0.1 is the validated setting: within
+0.23 um and 0.011 bar of Radau on the stress steps and the paper's sines of both plants
+(``benchmarks/accuracy.py``, ``tests/test_kernels.py``). For RODAS4, ``dt / n_sub`` is the first
+trial step of each control period.
 
 At :data:`DEFAULT_SUBSTEP` = 2e-5 s RK4 meets the 1 um / 0.1 bar bound on sine tracking but NOT on
 the stress case (223 um, 14 bar in closed loop at ``dp_cr`` = 0.1 bar; it needs about 2.5e-6 s
-there): use it only for smooth, unsaturated runs. For RODAS4, ``dt / n_sub`` is the first trial
-step of each control period.
+there): use it only for smooth, unsaturated runs.
+
+The period loops themselves belong to the plants (``_eha_ros`` and ``_eha_hold`` in
+:mod:`ehagym.physics.eha_kernels`, ``_arm_one`` in :mod:`ehagym.physics.arm_kernels`): each holds
+one call site of its right-hand side and one of its Jacobian, and calls the stage helpers below
+(inlined into them, :mod:`ehagym.physics.jit`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
-__all__ = ["DEFAULT_SUBSTEP", "n_substeps"]
+from ehagym.physics.jit import njit
+
+__all__ = ["DEFAULT_SUBSTEP", "DEFAULT_TOL", "n_substeps"]
 
 #: Fixed RK4 sub-step [s]: within 1 um / 0.1 bar of Radau on sine tracking, not on the stress case.
 DEFAULT_SUBSTEP = 2e-5
@@ -27,3 +38,222 @@ def n_substeps(dt: float, max_substep: float = DEFAULT_SUBSTEP) -> int:
     if not (dt > 0.0 and max_substep > 0.0):
         raise ValueError(f"dt and max_substep must be > 0 (got dt={dt}, max_substep={max_substep})")
     return max(1, int(np.ceil(dt / max_substep - 1e-9)))
+
+
+# ---- linearly implicit stepping: RODAS4 with error control ---------------------------------------
+# RODAS4 (Hairer & Wanner, Solving ODEs II, sec. IV.7: order 4, embedded order 3, L-stable, stiffly
+# accurate), in the form  G = I / (h gamma) - J;  Y_i = y + sum_j a_ij K_j;
+# G K_i = f(Y_i) + sum_j c_ij / h K_j;  y+ = y + sum_j m_j K_j;  local error estimate = K_6.
+_R_GAMMA = 0.25
+_R_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1.544, 0.0, 0.0, 0.0, 0.0],
+    [0.9466785280815826, 0.2557011698983284, 0.0, 0.0, 0.0],
+    [3.314825187068521, 2.896124015972201, 0.9986419139977817, 0.0, 0.0],
+    [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.687886036105895, 0.0],
+    [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.687886036105895, 1.0],
+])
+_R_C = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [-5.6688, 0.0, 0.0, 0.0, 0.0],
+    [-2.430093356833875, -0.2063599157091915, 0.0, 0.0, 0.0],
+    [-0.1073529058151375, -9.594562251023355, -20.47028614809616, 0.0, 0.0],
+    [7.496443313967647, -10.24680431464352, -33.99990352819905, 11.7089089320616, 0.0],
+    [8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136, -6.058818238834054],
+])
+_R_M = np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.687886036105895, 1.0, 1.0])
+_R_STAGES = 6
+#: Error-controller limits: step growth/shrink factors and the smallest step as a fraction of dt.
+_FAC_MAX, _FAC_MIN, _SAFETY, _H_MIN_FRAC = 5.0, 0.2, 0.9, 1e-7
+#: Default tolerance of the error-controlled stepping (local error <= tol * the per-state scales).
+DEFAULT_TOL = 0.1
+
+
+
+
+@njit(inline=True)
+def _lu(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
+    """In-place LU factorization with partial pivoting of a small dense matrix."""
+    n = G.shape[0]
+    for k in range(n):
+        p = k
+        big = abs(G[k, k])
+        for i in range(k + 1, n):
+            if abs(G[i, k]) > big:
+                big = abs(G[i, k])
+                p = i
+        piv[k] = p
+        if p != k:
+            for j in range(n):
+                t = G[k, j]
+                G[k, j] = G[p, j]
+                G[p, j] = t
+        inv = 1.0 / G[k, k]
+        for i in range(k + 1, n):
+            G[i, k] *= inv
+            g = G[i, k]
+            if g != 0.0:
+                for j in range(k + 1, n):
+                    G[i, j] -= g * G[k, j]
+
+
+@njit(inline=True)
+def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.float64], s: int) -> None:
+    """Solve ``G z = B[s]`` in place (row ``s`` of ``B``) with the factors of :func:`_lu`.
+
+    Indexing the row instead of passing a view of it keeps reference counting out of the stages.
+    """
+    n = G.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            t = B[s, k]
+            B[s, k] = B[s, p]
+            B[s, p] = t
+    for i in range(1, n):
+        acc = B[s, i]
+        for j in range(i):
+            acc -= G[i, j] * B[s, j]
+        B[s, i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = B[s, i]
+        for j in range(i + 1, n):
+            acc -= G[i, j] * B[s, j]
+        B[s, i] = acc / G[i, i]
+
+
+@njit(inline=True)
+def _ros_form(G: NDArray[np.float64], J: NDArray[np.float64], h: float, piv: NDArray[np.int64]) -> None:
+    """``G = I / (h gamma) - J``, factorized in place."""
+    n = J.shape[0]
+    d = 1.0 / (h * _R_GAMMA)
+    for i in range(n):
+        for j in range(n):
+            G[i, j] = -J[i, j]
+        G[i, i] += d
+    _lu(G, piv)
+
+
+@njit(inline=True)
+def _ros_coeffs(h: float, ch: NDArray[np.float64]) -> None:
+    """``ch[s, j] = c_sj / h`` (as ``c_sj * (1 / h)``) for the stages of step size ``h``."""
+    inv_h = 1.0 / h
+    for s in range(1, _R_STAGES):
+        for j in range(s):
+            ch[s, j] = _R_C[s, j] * inv_h
+
+
+@njit(inline=True)
+def _ros_stage_point(y: NDArray[np.float64], K: NDArray[np.float64], s: int,
+                     out: NDArray[np.float64]) -> None:
+    """Stage point ``Y_s = y + sum_{j<s} a_sj K_j``."""
+    for i in range(y.shape[0]):
+        acc = y[i]
+        for j in range(s):
+            acc += _R_A[s, j] * K[j, i]
+        out[i] = acc
+
+
+@njit(inline=True)
+def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, ch: NDArray[np.float64],
+                     G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
+    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)`` (``ch`` from :func:`_ros_coeffs`)."""
+    for i in range(fs.shape[0]):
+        acc = fs[i]
+        for j in range(s):
+            acc += ch[s, j] * K[j, i]
+        K[s, i] = acc
+    _lu_solve(G, piv, K, s)
+
+
+@njit(inline=True)
+def _ros_work(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Scratch of one error-controlled period of an ``n``-state plant, in three allocations.
+
+    ``fw (_R_STAGES + 2 n + 6, n)``: rows ``K`` (the stages), ``J``, ``G``, then six vectors
+    (``f0``, ``ys``, ``fs`` and three the plant may use); ``ch (_R_STAGES + 1, 2 _R_STAGES)``: row
+    ``0 < s < _R_STAGES`` holds the ``c_sj / h`` of :func:`_ros_coeffs`, rows 0 and
+    ``_R_STAGES`` are free for the plant;
+    ``piv (n,)`` int64: the pivots.
+    """
+    return (np.empty((_R_STAGES + 2 * n + 6, n)), np.empty((_R_STAGES + 1, 2 * _R_STAGES)),
+            np.empty(n, np.int64))
+
+
+@njit(inline=True)
+def _ros_finish(y: NDArray[np.float64], K: NDArray[np.float64], scale: NDArray[np.float64],
+                tol: float) -> float:
+    """Scaled local error ``max_i |K_6,i| / (tol scale_i)``; NaN counts as a failed step."""
+    e = 0.0
+    last = _R_STAGES - 1
+    for i in range(y.shape[0]):
+        r = abs(K[last, i]) / (tol * scale[i])
+        if not r <= e:  # also catches NaN
+            e = r if r == r else 1e300
+    return e
+
+
+@njit(inline=True)
+def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.float64]) -> None:
+    """``y += sum_j m_j K_j``, given the last stage point ``ys`` (stiffly accurate method).
+
+    ``m_j = a_6j`` for ``j < 6`` and ``m_6 = 1``, so the sum in order is ``Y_6 + K_6`` exactly.
+    """
+    for i in range(y.shape[0]):
+        y[i] = ys[i] + K[_R_STAGES - 1, i]
+
+
+@njit(inline=True)
+def _ros_start(G: NDArray[np.float64], J: NDArray[np.float64], ch: NDArray[np.float64],
+               piv: NDArray[np.int64], fs: NDArray[np.float64], f0: NDArray[np.float64], t: float, h: float,
+               dt: float, h_min: float) -> float:
+    """Stage 0 of an attempt at ``t`` [s]: the step size (the period's last step ends on ``dt``).
+
+    Forms ``G`` (:func:`_ros_form`) and the ``c_sj / h`` (:func:`_ros_coeffs`) for it and sets
+    ``fs = f0``, the first stage's right-hand side; returns the step size [s].
+    """
+    if t + h >= dt - h_min or t + 1.05 * h > dt:
+        h = dt - t
+    _ros_form(G, J, h, piv)
+    _ros_coeffs(h, ch)
+    for i in range(f0.shape[0]):
+        fs[i] = f0[i]
+    return h
+
+
+@njit(inline=True)
+def _ros_control(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.float64], e: float,
+                 t: float, h: float, h_min: float) -> tuple[float, float, bool]:
+    """Accept the attempt (``y`` advanced, :func:`_ros_accept`) or reject it, given its error ``e``.
+
+    Returns the time reached [s], the next step size [s] and whether the step was accepted (the
+    next attempt then starts from a fresh right-hand side and Jacobian).
+    """
+    if e <= 1.0 or h <= h_min:
+        _ros_accept(y, K, ys)
+        return t + h, h * _ros_factor(e, True), True
+    return t, h * _ros_factor(e, False), False
+
+
+@njit(inline=True)
+def _ros_probe_out(f0: NDArray[np.float64], J: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """A period kernel's answer with ``dt == 0``: ``f0`` into ``out[:n]``, then ``J`` row-major."""
+    n = f0.shape[0]
+    for i in range(n):
+        for j in range(n):
+            out[n + n * i + j] = J[i, j]
+    for i in range(n):
+        out[i] = f0[i]
+
+
+@njit()
+def _ros_factor(e: float, accepted: bool) -> float:
+    """Step-size factor from the scaled error ``e`` (order-4 controller, limited)."""
+    if e <= 0.0:
+        return _FAC_MAX
+    fac = _SAFETY * e ** -0.25
+    if accepted:
+        return min(_FAC_MAX, fac)
+    return max(_FAC_MIN, min(fac, 0.9))
+
+

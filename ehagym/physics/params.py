@@ -16,11 +16,38 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import yaml
+from numpy.typing import NDArray
 from pydantic import ConfigDict, Field, ValidationError, model_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.configs import config_file
+from ehagym.physics.eha_kernels import (
+    I_AA,
+    I_AB,
+    I_B,
+    I_BETA,
+    I_CSTOP,
+    I_CTL,
+    I_DPCR,
+    I_HALF,
+    I_K,
+    I_KQ,
+    I_KSTOP,
+    I_KSV,
+    I_M,
+    I_PCAV,
+    I_PR,
+    I_PS,
+    I_PVAP,
+    I_TSV,
+    I_UMAX,
+    I_V0A,
+    I_V0B,
+    I_XVMAX,
+    N_PARAMS,
+)
 
 __all__ = [
     "CONFIG",
@@ -30,6 +57,8 @@ __all__ = [
     "PAPER_CONFIG",
     "bounded_field",
     "load_yaml",
+    "pack",
+    "pack_batch",
     "params_from_dict",
 ]
 
@@ -245,6 +274,45 @@ class EHAParams:
         b, beta, th3, th4 = (float(t) for t in theta)
         C_d = th4 / (beta * self.w * math.sqrt(2.0 / self.rho))
         return dataclasses.replace(self, b=b, beta_e=beta, C_tl=th3 / beta, C_d=C_d)
+
+
+# ---- the kernels' parameter vector ---------------------------------------------------------------
+def pack(params: EHAParams) -> NDArray[np.float64]:
+    """Flatten an :class:`EHAParams` into the kernels' parameter vector (derived values included).
+
+    The layout is that of :mod:`ehagym.physics.eha_kernels` (its indices ``I_*``).
+
+    Parameters
+    ----------
+    params : EHAParams
+        Plant parameters.
+
+    Returns
+    -------
+    ndarray, shape (N_PARAMS,)
+        ``[m, K, b, A_a, A_b, beta_e, C_tl, K_q, K_sv, T_sv, x_vmax, u_max, p_s, p_r, stroke/2,
+        dp_cr, p_vap, p_cav, k_stop, c_stop, V_0a, V_0b]`` in SI.
+    """
+    p = params
+    out = np.empty(N_PARAMS)
+    out[I_M], out[I_K], out[I_B], out[I_AA], out[I_AB] = p.m, p.K, p.b, p.A_a, p.A_b
+    out[I_BETA], out[I_CTL], out[I_KQ], out[I_KSV], out[I_TSV] = p.beta_e, p.C_tl, p.K_q, p.K_sv, p.T_sv
+    out[I_XVMAX], out[I_UMAX], out[I_PS], out[I_PR] = p.x_vmax, p.u_max, p.p_s, p.p_r
+    out[I_HALF], out[I_DPCR], out[I_PVAP], out[I_PCAV] = 0.5 * p.stroke, p.dp_cr, p.p_vap, p.p_cav
+    out[I_KSTOP], out[I_CSTOP], out[I_V0A], out[I_V0B] = p.k_stop, p.c_stop, p.V_0a, p.V_0b
+    return out
+
+
+def pack_batch(params: EHAParams | list[EHAParams] | tuple[EHAParams, ...], n: int) -> NDArray[np.float64]:
+    """Packed parameters for a batch of ``n`` envs, shape ``(n, N_PARAMS)``.
+
+    ``params`` is one parameter set (repeated for every env) or a sequence of ``n`` of them.
+    """
+    if isinstance(params, EHAParams):
+        return np.tile(pack(params), (n, 1))
+    if len(params) != n:
+        raise ValueError(f"got {len(params)} parameter sets for a batch of {n}")
+    return np.stack([pack(p) for p in params])
 
 
 def _format_validation_error(cls_name: str, err: ValidationError) -> str:

@@ -9,7 +9,7 @@ states with the held inputs and loads; a stepping scheme then replays those inpu
 Cases: ``*_stress`` (a 20 mm step out and back under a high-gain P controller, which drives the
 chambers to within a few hundredths of a bar of ``p_s`` and ``p_r`` with the valve saturated) and
 ``*_sine`` (the paper's sines; on the single EHA with the 300 + 100 sin(2 pi t) N load), for the
-single EHA and the coupled arm. ``tests/test_fast.py`` asserts the bound on them and
+single EHA and the coupled arm. ``tests/test_kernels.py`` asserts the bound on them and
 ``benchmarks/accuracy.py`` reports the errors of every scheme.
 """
 
@@ -23,9 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
-from ehagym.physics import coupled, eha, fast
+from ehagym.physics import arm_kernels, coupled, eha, eha_kernels
 from ehagym.physics.coupled import ArmPlantParams
-from ehagym.physics.params import EHAParams
+from ehagym.physics.params import EHAParams, pack
 
 __all__ = [
     "BOUND_P",
@@ -60,20 +60,20 @@ class EHAPlant:
 
     def __init__(self, p: EHAParams) -> None:
         self.p = p
-        self.P = fast.pack(p)
+        self.P = pack(p)
         self.P2 = self.P[None, :]
 
     def rhs(self, x: np.ndarray, u: np.ndarray, f: np.ndarray) -> np.ndarray:
         """State derivative at ``x`` with input ``u`` [V] and load ``f`` [N]."""
-        return fast.eha_rhs(x[None, :], u[:1], f[:1], self.P2)[0]
+        return eha_kernels.eha_rhs(x[None, :], u[:1], f[:1], self.P2)[0]
 
     def jac(self, x: np.ndarray, u: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Jacobian of :meth:`rhs` with respect to the state."""
-        return fast.eha_jac(x, float(u[0]), float(f[0]), self.P)
+        return eha_kernels.eha_jac(x, float(u[0]), float(f[0]), self.P)
 
     def step(self, x: np.ndarray, u: np.ndarray, f: np.ndarray, n_sub: int, tol: float) -> np.ndarray:
         """One period ``DT`` of the compiled stepper (``n_sub`` RK4 sub-steps, or RODAS4 at ``tol > 0``)."""
-        return fast.eha_step(x, float(u[0]), float(f[0]), self.P, DT, n_sub, tol)
+        return eha_kernels.eha_step(x, float(u[0]), float(f[0]), self.P, DT, n_sub, tol)
 
     def cyl(self, X: np.ndarray) -> np.ndarray:
         """Cylinder positions [m] of the states ``X`` (rows)."""
@@ -96,20 +96,20 @@ class ArmPlant:
 
     def __init__(self, p: ArmPlantParams) -> None:
         self.p = p
-        self.P = fast.pack_arm(p)
+        self.P = coupled.pack_arm(p)
         self.P2 = self.P[None, :]
 
     def rhs(self, x: np.ndarray, u: np.ndarray, f: np.ndarray) -> np.ndarray:
         """State derivative at ``x`` with input ``u`` [V] and load ``f`` [N]."""
-        return fast.arm_rhs(x[None, :], u[None, :], f[None, :], self.P2)[0]
+        return arm_kernels.arm_rhs(x[None, :], u[None, :], f[None, :], self.P2)[0]
 
     def jac(self, x: np.ndarray, u: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Jacobian of :meth:`rhs` with respect to the state."""
-        return fast.arm_jac(x, u, f, self.P)
+        return arm_kernels.arm_jac(x, u, f, self.P)
 
     def step(self, x: np.ndarray, u: np.ndarray, f: np.ndarray, n_sub: int, tol: float) -> np.ndarray:
         """One period ``DT`` of the compiled stepper (``n_sub`` RK4 sub-steps, or RODAS4 at ``tol > 0``)."""
-        return fast.arm_step(x, u, f, self.P, DT, n_sub, tol)
+        return arm_kernels.arm_step(x, u, f, self.P, DT, n_sub, tol)
 
     def cyl(self, X: np.ndarray) -> np.ndarray:
         """Cylinder positions [m] of the states ``X`` (rows)."""

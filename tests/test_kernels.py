@@ -13,12 +13,10 @@ import sys
 import numpy as np
 import oracle
 import pytest
-from _extras import needs_extra
 
-from ehagym.physics import eha, fast, validation
-from ehagym.physics.params import EHAParams
-
-needs_numba = needs_extra("fast")
+from ehagym.physics import arm_kernels, eha, eha_kernels, integrate, validation
+from ehagym.physics.coupled import pack_arm, pack_arm_batch
+from ehagym.physics.params import EHAParams, pack, pack_batch
 
 DT = 1e-3
 
@@ -74,8 +72,8 @@ def test_disable_jit_gives_the_same_trajectories() -> None:
     from pathlib import Path
 
     code = (
-        "import json, sys; sys.path.insert(0, sys.argv[1]); import test_fast\n"
-        "print('TRAJ' + json.dumps(test_fast._trajectories()))\n"
+        "import json, sys; sys.path.insert(0, sys.argv[1]); import test_kernels\n"
+        "print('TRAJ' + json.dumps(test_kernels._trajectories()))\n"
     )
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     res = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)], env=env,
@@ -105,16 +103,15 @@ def test_compiled_path_is_the_only_one() -> None:
 
 def test_pack_layout() -> None:
     p = EHAParams()
-    v = fast.pack(p)
-    assert v.shape == (fast.N_PARAMS,) and v.dtype == np.float64
-    assert v[fast.I_KQ] == p.K_q and v[fast.I_V0A] == p.V_0a and v[fast.I_V0B] == p.V_0b
-    assert v[fast.I_HALF] == 0.5 * p.stroke and v[fast.I_PS] == p.p_s
-    assert fast.pack_batch(p, 3).shape == (3, fast.N_PARAMS)
+    v = pack(p)
+    assert v.shape == (eha_kernels.N_PARAMS,) and v.dtype == np.float64
+    assert v[eha_kernels.I_KQ] == p.K_q and v[eha_kernels.I_V0A] == p.V_0a and v[eha_kernels.I_V0B] == p.V_0b
+    assert v[eha_kernels.I_HALF] == 0.5 * p.stroke and v[eha_kernels.I_PS] == p.p_s
+    assert pack_batch(p, 3).shape == (3, eha_kernels.N_PARAMS)
     with pytest.raises(ValueError, match="parameter sets"):
-        fast.pack_batch([p, p], 3)
+        pack_batch([p, p], 3)
 
 
-@needs_numba
 def test_eha_rhs_matches_oracle_at_random_states() -> None:
     rng = np.random.default_rng(1)
     n = 400
@@ -123,8 +120,8 @@ def test_eha_rhs_matches_oracle_at_random_states() -> None:
     u = rng.uniform(-12.0, 12.0, n)
     f = rng.uniform(-1500.0, 1500.0, n)
     which = rng.integers(0, len(plants), n)
-    P = np.stack([fast.pack(plants[k]) for k in which])
-    got = fast.eha_rhs(x, u, f, P)
+    P = np.stack([pack(plants[k]) for k in which])
+    got = eha_kernels.eha_rhs(x, u, f, P)
     ref = np.stack([oracle.derivative(x[i], u[i], f[i], plants[which[i]]) for i in range(n)])
     scale = np.abs(ref) + 1e-300
     assert np.all(np.abs(got - ref) <= 1e-9 * scale + 1e-300)
@@ -133,7 +130,6 @@ def test_eha_rhs_matches_oracle_at_random_states() -> None:
     assert np.any(x[:, 2] < 0.0) and np.any(x[:, 2] > 40e5) and np.any(np.abs(x[:, 4]) > 7.9e-3)
 
 
-@needs_numba
 def test_eha_step_single_and_batch_match_rk4_hold() -> None:
     rng = np.random.default_rng(2)
     n = 64
@@ -142,17 +138,16 @@ def test_eha_step_single_and_batch_match_rk4_hold() -> None:
     x[:, 0] *= 0.8
     u = rng.uniform(-10.0, 10.0, n)
     f = rng.uniform(-500.0, 500.0, n)
-    P = fast.pack_batch(plants, n)
-    batch = fast.eha_step_batch(x, u, f, P, DT, 7, parallel=True)
-    np.testing.assert_array_equal(batch, fast.eha_step_batch(x, u, f, P, DT, 7, parallel=False))
+    P = pack_batch(plants, n)
+    batch = eha_kernels.eha_step_batch(x, u, f, P, DT, 7, parallel=True)
+    np.testing.assert_array_equal(batch, eha_kernels.eha_step_batch(x, u, f, P, DT, 7, parallel=False))
     for i in range(0, n, 8):
         ref = oracle.rk4_hold(oracle.derivative, x[i], DT, 7, u[i], f[i], plants[i])
-        single = fast.eha_step(x[i], u[i], f[i], P[i], DT, 7)
+        single = eha_kernels.eha_step(x[i], u[i], f[i], P[i], DT, 7)
         np.testing.assert_allclose(single, ref, rtol=1e-9, atol=0.0)
         np.testing.assert_allclose(batch[i], ref, rtol=1e-9, atol=0.0)
 
 
-@needs_numba
 def test_eha_trajectory_matches_oracle_over_5s() -> None:
     """Closed-loop PI on the paper's sine with a 300 + 100 sin(2 pi t) N load, 5 s, randomized plant.
 
@@ -162,7 +157,7 @@ def test_eha_trajectory_matches_oracle_over_5s() -> None:
     rng = np.random.default_rng(3)
     plant = _random_eha_params(rng, 1)[0]
     n, n_sub = 4, 2
-    P = fast.pack_batch(plant, n)
+    P = pack_batch(plant, n)
     k_p = np.array([60.0, 100.0, 150.0, 250.0])
     x0 = np.tile(eha.equilibrium_state(0.0, 300.0, plant), (n, 1))
     x0[:, 0] += np.array([0.0, 1e-3, -2e-3, 3e-3])
@@ -179,7 +174,7 @@ def test_eha_trajectory_matches_oracle_over_5s() -> None:
         i_np += (y_d - x_np[:, 0]) * DT
         i_nb += (y_d - x_nb[:, 0]) * DT
         x_np = oracle.rk4_hold(oracle.derivative, x_np, DT, n_sub, u_np, f_l, plant)
-        x_nb = fast.eha_step_batch(x_nb, u_nb, f_l, P, DT, n_sub)
+        x_nb = eha_kernels.eha_step_batch(x_nb, u_nb, f_l, P, DT, n_sub)
         err_y = max(err_y, float(np.max(np.abs(x_np[:, 0] - x_nb[:, 0]))))
         err_p = max(err_p, float(np.max(np.abs(x_np[:, 2:4] - x_nb[:, 2:4]))))
         y_peak = max(y_peak, float(np.min(np.abs(x_nb[:, 0]))))
@@ -193,7 +188,7 @@ def test_eha_trajectory_matches_oracle_over_5s() -> None:
 # benchmarks/accuracy.py): a Radau closed loop (rtol 1e-10) gives states and held inputs to replay.
 
 
-def _check_within_bound(plant, ref, tol: float = fast.DEFAULT_TOL) -> tuple[float, float]:
+def _check_within_bound(plant, ref, tol: float = integrate.DEFAULT_TOL) -> tuple[float, float]:
     R, U, F = ref
     X, _ = validation.replay(plant, R[0], U, F, 1, tol)
     ey, ep = validation.errors(plant, X, R)
@@ -201,7 +196,6 @@ def _check_within_bound(plant, ref, tol: float = fast.DEFAULT_TOL) -> tuple[floa
     return ey, ep
 
 
-@needs_numba
 def test_eha_jacobian_matches_finite_differences() -> None:
     rng = np.random.default_rng(4)
     plants = _random_eha_params(rng, 4)
@@ -209,7 +203,7 @@ def test_eha_jacobian_matches_finite_differences() -> None:
     for i in range(x.shape[0]):
         p = plants[i % 4]
         u = rng.uniform(-12.0, 12.0)
-        jac = fast.eha_jac(x[i], u, 0.0, fast.pack(p))
+        jac = eha_kernels.eha_jac(x[i], u, 0.0, pack(p))
         num = np.empty((5, 5))
         for j, d in enumerate((1e-6, 1e-4, 1.0, 1.0, 1e-9)):
             xp, xm = x[i].copy(), x[i].copy()
@@ -220,7 +214,6 @@ def test_eha_jacobian_matches_finite_differences() -> None:
         assert np.all(np.abs(jac - num) <= 1e-5 * row_scale), (i, x[i], u)
 
 
-@needs_numba
 def test_rodas4_eha_stress_case_within_bound_of_radau() -> None:
     p = EHAParams()
     plant, (R, U, F) = validation.eha_stress(p)
@@ -233,14 +226,12 @@ def test_rodas4_eha_stress_case_within_bound_of_radau() -> None:
     assert validation.errors(plant, X, R)[0] > 1e-5
 
 
-@needs_numba
 def test_rodas4_eha_paper_sine_within_bound_of_radau() -> None:
     plant, ref = validation.eha_sine(EHAParams(), 1500)
     assert np.abs(ref[0][:, 0]).max() > 0.025
     _check_within_bound(plant, ref)
 
 
-@needs_numba
 @pytest.mark.slow
 def test_rodas4_eha_paper_sine_5s_two_plants() -> None:
     # nominal, and the stiffest corner of the paper's parameter bounds
@@ -248,7 +239,6 @@ def test_rodas4_eha_paper_sine_5s_two_plants() -> None:
         _check_within_bound(*validation.eha_sine(p, 5000))
 
 
-@needs_numba
 def test_rodas4_batch_equals_single() -> None:
     rng = np.random.default_rng(5)
     n = 32
@@ -257,23 +247,23 @@ def test_rodas4_batch_equals_single() -> None:
     x[:, 0] *= 0.8
     u = rng.uniform(-10.0, 10.0, n)
     f = rng.uniform(-500.0, 500.0, n)
-    P = fast.pack_batch(plants, n)
-    tol = fast.DEFAULT_TOL
-    batch = fast.eha_step_batch(x, u, f, P, DT, 1, tol, parallel=True)
-    np.testing.assert_array_equal(batch, fast.eha_step_batch(x, u, f, P, DT, 1, tol, parallel=False))
+    P = pack_batch(plants, n)
+    tol = integrate.DEFAULT_TOL
+    batch = eha_kernels.eha_step_batch(x, u, f, P, DT, 1, tol, parallel=True)
+    np.testing.assert_array_equal(batch, eha_kernels.eha_step_batch(x, u, f, P, DT, 1, tol, parallel=False))
     for i in range(n):
-        np.testing.assert_array_equal(batch[i], fast.eha_step(x[i], u[i], f[i], P[i], DT, 1, tol))
+        np.testing.assert_array_equal(batch[i], eha_kernels.eha_step(x[i], u[i], f[i], P[i], DT, 1, tol))
     assert np.all(np.isfinite(batch))
 
 
 def test_rodas4_solution_weights_are_the_last_stage_row() -> None:
-    """The update ``y + sum_j m_j K_j`` is computed as ``Y_6 + K_6`` (``fast._ros_accept``).
+    """The update ``y + sum_j m_j K_j`` is computed as ``Y_6 + K_6`` (``integrate._ros_accept``).
 
     That is the same sum in the same order only while ``m_j = a_6j`` (j < 6) and ``m_6 = 1``
     exactly (RODAS4 is stiffly accurate).
     """
-    assert fast._R_M.tolist()[:5] == fast._R_A[fast._R_STAGES - 1].tolist()
-    assert fast._R_M[fast._R_STAGES - 1] == 1.0
+    assert integrate._R_M.tolist()[:5] == integrate._R_A[integrate._R_STAGES - 1].tolist()
+    assert integrate._R_M[integrate._R_STAGES - 1] == 1.0
 
 
 # ---- coupled arm ----------------------------------------------------------------------------------
@@ -300,7 +290,6 @@ def _random_arm_states(rng: np.random.Generator, n: int, p) -> np.ndarray:
     return x
 
 
-@needs_numba
 def test_arm_rhs_matches_oracle_at_random_states() -> None:
     from ehagym.physics import coupled
 
@@ -311,25 +300,24 @@ def test_arm_rhs_matches_oracle_at_random_states() -> None:
         x = _random_arm_states(rng, n, p)
         u = rng.uniform(-12.0, 12.0, (n, 2))
         f = rng.uniform(-100.0, 100.0, (n, 2))
-        got = fast.arm_rhs(x, u, f, fast.pack_arm_batch(p, n))
+        got = arm_kernels.arm_rhs(x, u, f, pack_arm_batch(p, n))
         ref = oracle.arm_plant_derivative(x, u, f, p)
         assert np.all(np.abs(got - ref) <= 1e-9 * np.abs(ref) + 1e-300)
         y = coupled.cylinder_kinematics(x, p)[0]
         assert np.any(y[:, 0] > 0.04) and np.any(y < -0.04)  # the end stops are exercised
 
 
-@needs_numba
 def test_arm_jacobian_matches_finite_differences() -> None:
 
     rng = np.random.default_rng(12)
     p = _random_arm_params(rng, 1)[0]
     x = _random_arm_states(rng, 60, p)
-    P = fast.pack_arm(p)
+    P = pack_arm(p)
     steps = (1e-7, 1e-7, 1e-5, 1e-5, 1.0, 1.0, 1e-9, 1.0, 1.0, 1e-9)
     for i in range(x.shape[0]):
         u = rng.uniform(-12.0, 12.0, 2)
         f = rng.uniform(-100.0, 100.0, 2)
-        jac = fast.arm_jac(x[i], u, f, P)
+        jac = arm_kernels.arm_jac(x[i], u, f, P)
         num = np.empty((10, 10))
         for j, d in enumerate(steps):
             xp, xm = x[i].copy(), x[i].copy()
@@ -341,7 +329,6 @@ def test_arm_jacobian_matches_finite_differences() -> None:
         assert np.all(np.abs(jac - num) <= 1e-5 * row_scale), i
 
 
-@needs_numba
 def test_arm_step_single_and_batch_match_rk4_hold() -> None:
 
     rng = np.random.default_rng(13)
@@ -350,16 +337,18 @@ def test_arm_step_single_and_batch_match_rk4_hold() -> None:
     x = _random_arm_states(rng, n, p)
     u = rng.uniform(-10.0, 10.0, (n, 2))
     f = rng.uniform(-50.0, 50.0, (n, 2))
-    P = fast.pack_arm_batch(p, n)
+    P = pack_arm_batch(p, n)
     ref = oracle.rk4_hold(oracle.arm_plant_derivative, x, DT, 40, u, f, p)
     for par in (True, False):
-        got = fast.arm_step_batch(x, u, f, P, DT, 40, parallel=par)
+        got = arm_kernels.arm_step_batch(x, u, f, P, DT, 40, parallel=par)
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(fast.arm_step(x[3], u[3], f[3], P[3], DT, 40), ref[3], rtol=1e-9, atol=0)
+    single = arm_kernels.arm_step(x[3], u[3], f[3], P[3], DT, 40)
+    np.testing.assert_allclose(single, ref[3], rtol=1e-9, atol=0)
     # RODAS4: batch (both dispatches) equals single
-    b = fast.arm_step_batch(x, u, f, P, DT, 1, fast.DEFAULT_TOL, parallel=True)
-    np.testing.assert_array_equal(b, fast.arm_step_batch(x, u, f, P, DT, 1, fast.DEFAULT_TOL, parallel=False))
-    np.testing.assert_array_equal(b[5], fast.arm_step(x[5], u[5], f[5], P[5], DT, 1, fast.DEFAULT_TOL))
+    tol = integrate.DEFAULT_TOL
+    b = arm_kernels.arm_step_batch(x, u, f, P, DT, 1, tol, parallel=True)
+    np.testing.assert_array_equal(b, arm_kernels.arm_step_batch(x, u, f, P, DT, 1, tol, parallel=False))
+    np.testing.assert_array_equal(b[5], arm_kernels.arm_step(x[5], u[5], f[5], P[5], DT, 1, tol))
 
 
 def _arm_trajectory(seconds: float) -> None:
@@ -370,7 +359,7 @@ def _arm_trajectory(seconds: float) -> None:
     # P gains low enough that RK4 at 1e-4 s stays stable (where it is not, both paths amplify their
     # rounding differences alike and the comparison says nothing about the mirror)
     n, n_sub = 2, 10
-    P = fast.pack_arm_batch(p, n)
+    P = pack_arm_batch(p, n)
     w = np.array([1.4 * np.pi, 2.0 * np.pi])
     k_p = np.array([[50.0], [100.0]])
     x_np = np.repeat(coupled.equilibrium_state(np.zeros(2), p, yd=0.029 * w).reshape(1, -1), n, axis=0)
@@ -382,7 +371,7 @@ def _arm_trajectory(seconds: float) -> None:
         u_np = np.clip(k_p * (y_d - coupled.cylinder_kinematics(x_np, p)[0]), -10.0, 10.0)
         u_nb = np.clip(k_p * (y_d - coupled.cylinder_kinematics(x_nb, p)[0]), -10.0, 10.0)
         x_np = oracle.rk4_hold(oracle.arm_plant_derivative, x_np, DT, n_sub, u_np, zero, p)
-        x_nb = fast.arm_step_batch(x_nb, u_nb, zero, P, DT, n_sub)
+        x_nb = arm_kernels.arm_step_batch(x_nb, u_nb, zero, P, DT, n_sub)
         y_np, y_nb = coupled.cylinder_kinematics(x_np, p)[0], coupled.cylinder_kinematics(x_nb, p)[0]
         err_y = max(err_y, float(np.max(np.abs(y_np - y_nb))))
         err_p = max(err_p, float(np.max(np.abs(x_np[:, [4, 5, 7, 8]] - x_nb[:, [4, 5, 7, 8]]))))
@@ -390,18 +379,15 @@ def _arm_trajectory(seconds: float) -> None:
     assert err_y < 1e-6 and err_p < 0.1e5, (err_y, err_p)
 
 
-@needs_numba
 def test_arm_trajectory_matches_oracle_half_second() -> None:
     _arm_trajectory(0.5)
 
 
-@needs_numba
 @pytest.mark.slow
 def test_arm_trajectory_matches_oracle_5s() -> None:
     _arm_trajectory(5.0)
 
 
-@needs_numba
 def test_rodas4_arm_stress_case_within_bound_of_radau() -> None:
     from ehagym.physics.coupled import ArmPlantParams
 
@@ -412,7 +398,6 @@ def test_rodas4_arm_stress_case_within_bound_of_radau() -> None:
     _check_within_bound(plant, (R, U, F))
 
 
-@needs_numba
 @pytest.mark.slow
 def test_rodas4_arm_sine_5s_within_bound_of_radau() -> None:
     from ehagym.physics.coupled import ArmPlantParams
