@@ -370,8 +370,7 @@ def eha_jac(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float
     return probe[5:].reshape((5, 5))
 
 
-
-
+# ---- one control period of error-controlled RODAS4 steps -----------------------------------------
 #: Per-state error scales of the single EHA [m, m/s, Pa, Pa, m]: the 1 um / 0.1 bar bound and
 #: matching ones for velocity and spool.
 EHA_ERR_SCALE = np.array([1e-6, 1e-4, 1e4, 1e4, 1e-6])
@@ -442,10 +441,6 @@ def _eha_ros(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.floa
 
 
 # ---- public single-EHA stepping kernels ---------------------------------------------------------
-
-
-
-
 @njit()
 def _eha_one(x: NDArray[np.float64], u: float, f_load: float, P: NDArray[np.float64], dt: float,
              n_sub: int, tol: float, out: NDArray[np.float64]) -> None:

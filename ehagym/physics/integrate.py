@@ -69,8 +69,6 @@ _FAC_MAX, _FAC_MIN, _SAFETY, _H_MIN_FRAC = 5.0, 0.2, 0.9, 1e-7
 DEFAULT_TOL = 0.1
 
 
-
-
 @njit(inline=True)
 def _lu(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
     """In-place LU factorization with partial pivoting of a small dense matrix."""

@@ -61,7 +61,6 @@ def njit(parallel: bool = False, inline: bool = False):  # noqa: ANN202 - decora
                     inline=_inline_here if inline else "never")
 
 
-
 def set_threads(n: int | None) -> int:
     """Set numba's thread count for the parallel batch kernels (process-wide); return it.
 
