@@ -187,7 +187,7 @@ class EHAEnv(HydraulicEnv):
     (``integrator="adaptive"``: RODAS4, within 1 um / 0.1 bar of Radau) or by fixed RK4 sub-steps
     of at most ``substep`` (``integrator="rk4"``, default
     :data:`ehagym.physics.integrate.DEFAULT_SUBSTEP` = 20 us; accurate in smooth tracking only),
-    both the compiled kernels of :mod:`ehagym.physics.fast`.
+    both the compiled kernels of :mod:`ehagym.physics.eha_kernels` and :mod:`ehagym.physics.arm_kernels`.
 
     ## Action Space
 
