@@ -40,7 +40,6 @@ from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
-from agents.base import CONFIG_CFG, P_A, P_B, U_PREV, X_V, Y_D, YD1, YDOT, ActuatorController, Y
 from agents.blocks import (
     LENGTH_UNITS,
     PRESSURE_UNITS,
@@ -73,6 +72,7 @@ from agents.kernels import (
     reg_inv,
     surface_update,
 )
+from agents.law import CONFIG_CFG, P_A, P_B, U_PREV, X_V, Y_D, YD1, YDOT, ActuatorController, Y
 
 __all__ = ["BLFDSCConfig", "BLFDSCController", "blf_dsc_kernel"]
 

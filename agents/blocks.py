@@ -29,7 +29,7 @@ import numpy as np
 from pydantic import Field
 from pydantic.dataclasses import dataclass as pydantic_dataclass
 
-from agents.base import CONFIG_CFG
+from agents.law import CONFIG_CFG
 from ehagym.physics.params import EHAParams
 
 #: A positive gain or weight (controller configs).

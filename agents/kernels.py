@@ -1,7 +1,7 @@
 """Shared pieces of the compiled control laws: the numba decorator and the observation decoding.
 
 Every law of :mod:`agents` is one ``numba`` kernel over per-env state arrays, called once per
-``predict`` for a whole batch of observations (:class:`agents.base.MultiActuatorController`)::
+``predict`` for a whole batch of observations (:class:`agents.law.MultiActuatorController`)::
 
     kernel(obs, envs, starts, P, S, S0, out, sig)
 

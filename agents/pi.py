@@ -14,8 +14,8 @@ from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
-from agents.base import CONFIG_CFG, Y_D, ActuatorController, Y
 from agents.kernels import NF, SCALE, njit, pmax, pmin
+from agents.law import CONFIG_CFG, Y_D, ActuatorController, Y
 
 __all__ = ["PIConfig", "PIController", "pi_kernel"]
 

@@ -33,21 +33,6 @@ from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
-from agents.base import (
-    CONFIG_CFG,
-    P_A,
-    P_B,
-    U_PREV,
-    X_V,
-    Y_D,
-    YD1,
-    YD2,
-    YD3,
-    YD4,
-    YDOT,
-    ActuatorController,
-    Y,
-)
 from agents.blocks import (
     LENGTH_UNITS,
     PRESSURE_UNITS,
@@ -80,6 +65,21 @@ from agents.kernels import (
     observer_update,
     pmax,
     pmin,
+)
+from agents.law import (
+    CONFIG_CFG,
+    P_A,
+    P_B,
+    U_PREV,
+    X_V,
+    Y_D,
+    YD1,
+    YD2,
+    YD3,
+    YD4,
+    YDOT,
+    ActuatorController,
+    Y,
 )
 
 __all__ = ["QLFDOBConfig", "QLFDOBController", "qlf_dob_kernel"]

@@ -13,28 +13,10 @@ Both have a batched ``vector_entry_point`` (``gymnasium.make_vec(..., vectorizat
 (``spec=``, :mod:`ehagym.spec`).
 """
 
-from gymnasium.envs.registration import register as _register
-from gymnasium.envs.registration import registry as _registry
+from ehagym.envs.registration import ENV_IDS, register_envs
 
 __version__ = "0.1.0"
 
-#: Registered environment ids.
-ENV_IDS = ("ehagym/EHA-v0", "ehagym/HydraulicArm-v0")
+__all__ = ["ENV_IDS", "__version__"]
 
-
-def _register_envs() -> None:
-    specs = {
-        "ehagym/EHA-v0": ("ehagym.envs.eha_env:EHAEnv", "ehagym.envs.vector:EHAVectorEnv"),
-        "ehagym/HydraulicArm-v0": (
-            "ehagym.envs.arm_env:HydraulicArmEnv",
-            "ehagym.envs.vector:HydraulicArmVectorEnv",
-        ),
-    }
-    for env_id, (entry, vector_entry) in specs.items():
-        if env_id in _registry:
-            continue
-        # 10 s at the default 1 ms control period; the envs also truncate at ``episode_length`` themselves.
-        _register(id=env_id, entry_point=entry, vector_entry_point=vector_entry, max_episode_steps=10_000)
-
-
-_register_envs()
+register_envs()

@@ -25,33 +25,29 @@ command (``evaluate``, ``reproduce``, ``tune``, ``train``) parses ``--set`` with
 
 Adding a subcommand
 -------------------
-A subcommand is a module exposing ``add_arguments(parser)`` and ``run(args) -> int``; add its
-module path to :data:`LAZY_SUBCOMMANDS`. The module is imported only when that subcommand is
-used, so ``ehagym --help`` never imports torch or SB3 (``train`` lives in ``agents.residual``).
+A subcommand is a :class:`ehagym.registry.Command` (its help, ``add_arguments(parser)`` and
+``run(args) -> int``). ehagym's own are :data:`COMMANDS`; another package registers its own under
+the entry-point group ``ehagym.commands`` (``agents`` provides ``train`` so). Only the command
+being run builds its arguments, and a :meth:`~ehagym.registry.Command.deferred` command imports
+its module only then, so ``ehagym --help`` never imports torch or SB3.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
-from ehagym.spec import SpecError, env_kwarg_names, parse_overrides, parse_value
+from ehagym import registry
+from ehagym.envs.registration import env_kwarg_names
+from ehagym.registry import Command
+from ehagym.spec import SpecError, parse_overrides, parse_value
 
-__all__ = ["CLIError", "LAZY_SUBCOMMANDS", "apply_overrides", "build_parser", "main", "parse_value"]
-
-#: name -> (module, one-line help). The module provides ``add_arguments(parser)`` and ``run(args)``.
-LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "train": ("agents.residual.train", "train a residual RL policy (needs ehagym[rl])"),
-    "tune": ("ehagym.evaluation.tuning.cli", "tune a controller on Optuna with the shared objective"),
-    "protocol": ("ehagym.evaluation.tuning.protocol",
-                 "compare controllers: restarted studies, a selection set, a final test, the ranking rule"),
-    "bench": ("ehagym.bench", "speed suite (JSON), gym-electric-motor as the reference in the same run"),
-}
+__all__ = ["COMMANDS", "CLIError", "apply_overrides", "build_parser", "main", "parse_value"]
 
 
 #: A user error on the command line (reported without a traceback, exit status 2): the package's
@@ -146,7 +142,7 @@ def _check_env(env_id: str, env_kwargs: dict[str, Any], transient: float, t_end:
     The env must be an ehagym env (or one with its interface: ``n_actuators``); the window
     ``transient <= t < t_end`` must be non-empty and start inside the episode.
     """
-    from ehagym.spec import available_envs, make_env
+    from ehagym.envs.registration import available_envs, make_env
 
     if not transient >= 0.0:
         raise CLIError(f"--transient must be >= 0 s, got {transient}")
@@ -283,20 +279,67 @@ def _run_reproduce(args: argparse.Namespace) -> int:
 
 # ---- parser -------------------------------------------------------------------------------------
 
-BUILTIN_SUBCOMMANDS = {
-    "evaluate": (_add_evaluate, _run_evaluate, "evaluate controllers on randomized episodes"),
-    "reproduce": (_add_reproduce, _run_reproduce,
-                  "reproduce the paper's Table II and Figs. 5-10 in simulation"),
+
+def _tune() -> ModuleType:
+    from ehagym.evaluation.tuning import cli as tune
+
+    return tune
+
+
+def _protocol() -> ModuleType:
+    from ehagym.evaluation.tuning import protocol
+
+    return protocol
+
+
+def _bench() -> ModuleType:
+    from ehagym import bench
+
+    return bench
+
+
+#: ehagym's own subcommands (those of the entry-point group ``ehagym.commands`` come after them).
+COMMANDS: dict[str, Command] = {
+    "evaluate": Command("evaluate controllers on randomized episodes", _add_evaluate, _run_evaluate),
+    "reproduce": Command("reproduce the paper's Table II and Figs. 5-10 in simulation",
+                         _add_reproduce, _run_reproduce),
+    "tune": Command.deferred(_tune, "tune a controller on Optuna with the shared objective"),
+    "protocol": Command.deferred(
+        _protocol, "compare controllers: restarted studies, a selection set, a final test, the ranking rule"),
+    "bench": Command.deferred(
+        _bench, "speed suite (JSON), gym-electric-motor as the reference in the same run"),
 }
 
 
+def _commands(chosen: str | None) -> dict[str, Command | None]:
+    """Every subcommand: ehagym's, then the group's; ``None`` for those whose entry point is not loaded.
+
+    A registered command's entry point is loaded when it is chosen, or when the commands are
+    listed (nothing chosen); running one of ehagym's own loads none.
+    """
+    out: dict[str, Command | None] = dict(COMMANDS)
+    for name in registry.command_names():
+        if name not in out:
+            out[name] = None
+            if chosen is None or chosen == name:
+                try:
+                    out[name] = registry.command(name)
+                except ImportError as err:
+                    out[name] = Command(f"not available: {err}", _no_arguments, _unavailable(name, err))
+    return out
+
+
+def _no_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+
+
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
-    """Build the argument parser; the module of a lazy subcommand is imported only if it is used.
+    """Build the argument parser: only the subcommand about to run declares its arguments.
 
     Parameters
     ----------
     argv : sequence of str, optional
-        The arguments about to be parsed (used to decide which lazy subcommand to import).
+        The arguments about to be parsed (they decide which subcommand builds its arguments).
     """
     parser = argparse.ArgumentParser(
         prog="ehagym",
@@ -308,31 +351,27 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"ehagym {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, (add, run, help_) in BUILTIN_SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
-        add(p)
-        p.set_defaults(_run=run)
     chosen = next((a for a in (argv or []) if not a.startswith("-")), None)
-    for name, (module, help_) in LAZY_SUBCOMMANDS.items():
+    for name, cmd in _commands(chosen).items():
+        help_ = cmd.help if cmd is not None else None
         p = sub.add_parser(name, help=help_, description=help_)
-        if chosen == name:
-            try:
-                mod = importlib.import_module(module)
-            except ImportError as err:
-                p.description = f"{help_} -- not available: cannot import {module} ({err})"
-                p.set_defaults(_run=_unavailable(name, module, err))
-                p.add_argument("rest", nargs=argparse.REMAINDER)
-                continue
-            mod.add_arguments(p)
-            p.set_defaults(_run=mod.run)
-        else:
-            p.add_argument("rest", nargs=argparse.REMAINDER)
+        if cmd is None or chosen != name:
+            _no_arguments(p)
+            continue
+        try:
+            cmd.add_arguments(p)
+        except ImportError as err:  # a deferred command whose module (or a dependency) is missing
+            p.description = f"{cmd.help} -- not available: {err}"
+            p.set_defaults(_run=_unavailable(name, err))
+            _no_arguments(p)
+            continue
+        p.set_defaults(_run=cmd.run)
     return parser
 
 
-def _unavailable(name: str, module: str, err: Exception) -> Any:
+def _unavailable(name: str, err: Exception) -> Any:
     def run(args: argparse.Namespace) -> int:
-        raise CLIError(f"'ehagym {name}' is not available: cannot import {module} ({err})")
+        raise CLIError(f"'ehagym {name}' is not available: {err}")
 
     return run
 

@@ -1,4 +1,4 @@
-"""Controllers by name, found through entry points, so that ``ehagym`` never imports them directly.
+"""Controllers and CLI subcommands by name, found through entry points: ``ehagym`` never imports them.
 
 A controller spec is one of
 
@@ -31,6 +31,10 @@ A third party adds a controller the same way ``agents`` does::
     bang = "mypkg.bang:bang"
 
 after which ``ehagym evaluate --controllers pi,bang ...`` evaluates it beside the others.
+
+A subcommand of ``ehagym`` from another package is a :class:`Command` under the group
+``ehagym.commands`` (``agents`` provides ``train`` so, :mod:`agents.commands`); its module is
+imported only when the command is used (:meth:`Command.deferred`).
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from importlib.resources.abc import Traversable
 from pathlib import Path
+from types import ModuleType
 from typing import Any, Protocol, runtime_checkable
 
 from numpy.typing import NDArray
@@ -51,12 +56,16 @@ from numpy.typing import NDArray
 from ehagym.physics.params import SpecError
 
 __all__ = [
+    "COMMAND_GROUP",
     "CONTROLLER_GROUP",
     "SCHEME_GROUP",
+    "Command",
     "Controller",
     "ControllerFactory",
     "ControllerScheme",
     "UnknownControllerError",
+    "command",
+    "command_names",
     "config_files",
     "controller_names",
     "factory",
@@ -71,6 +80,8 @@ __all__ = [
 CONTROLLER_GROUP = "ehagym.controllers"
 #: Entry-point group of ``SCHEME:PATH`` loaders (values: :class:`ControllerScheme` objects).
 SCHEME_GROUP = "ehagym.controller_schemes"
+#: Entry-point group of ``ehagym`` subcommands (values: :class:`Command` objects).
+COMMAND_GROUP = "ehagym.commands"
 
 ConfigLike = Mapping[str, Any] | str | os.PathLike[str] | None
 
@@ -190,6 +201,33 @@ class ControllerScheme:
         return file_digest(self.files(path))
 
 
+@dataclass(frozen=True)
+class Command:
+    """A subcommand of ``ehagym``: what a name of the ``ehagym.commands`` group points to.
+
+    Parameters
+    ----------
+    help : str
+        One-line description (listed by ``ehagym --help``).
+    add_arguments : callable
+        ``add_arguments(parser)``: declares the command's arguments on its ``argparse`` parser.
+    run : callable
+        ``run(args) -> int``: runs the command on the parsed arguments (the exit status).
+    """
+
+    help: str
+    add_arguments: Callable[[Any], None]
+    run: Callable[[Any], int]
+
+    @classmethod
+    def deferred(cls, load: Callable[[], ModuleType], help: str) -> Command:
+        """A command whose module (``load()``, with ``add_arguments`` and ``run``) is imported when used.
+
+        ``ehagym --help`` lists the command without importing it (so it pulls no torch or SB3).
+        """
+        return cls(help, lambda parser: load().add_arguments(parser), lambda args: load().run(args))
+
+
 _GROUPS: dict[tuple[str, tuple[str, ...]], dict[str, EntryPoint]] = {}
 
 
@@ -210,6 +248,22 @@ def controller_names() -> list[str]:
 def scheme_names() -> list[str]:
     """Registered ``SCHEME:PATH`` schemes (entry-point group ``ehagym.controller_schemes``), sorted."""
     return sorted(_group(SCHEME_GROUP))
+
+
+def command_names() -> list[str]:
+    """Subcommands other packages register (entry-point group ``ehagym.commands``), sorted."""
+    return sorted(_group(COMMAND_GROUP))
+
+
+def command(name: str) -> Command:
+    """The :class:`Command` registered as ``name`` (its entry point is imported only now).
+
+    Raises
+    ------
+    KeyError
+        On a name no package registers.
+    """
+    return _load(COMMAND_GROUP, name, Command)
 
 
 def _unknown(spec: str) -> UnknownControllerError:

@@ -46,7 +46,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
-import importlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
@@ -56,8 +55,8 @@ import yaml
 from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
-from ehagym.envs._stepper import BACKENDS, INTEGRATORS, default_n_sub
 from ehagym.physics.coupled import ArmPlantParams
+from ehagym.physics.integrate import BACKENDS, INTEGRATORS, default_n_sub
 from ehagym.physics.params import CONFIG, EHAParams, SpecError, params_from_dict
 from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import randomization as rz
@@ -77,10 +76,7 @@ __all__ = [
     "SpecError",
     "TERMINATION_REASONS",
     "TerminationSpec",
-    "check_env_id",
-    "env_kwarg_names",
     "load_spec",
-    "make_env",
     "parse_overrides",
     "parse_value",
     "resolve_randomization",
@@ -511,9 +507,7 @@ class ArmSpec(ScenarioSpec):
     @field_validator("load", mode="before")
     @classmethod
     def _load(cls, v: Any) -> Any:
-        from ehagym.envs.arm_env import tip_load
-
-        out = tip_load(v)
+        out = loads_mod.tip_load(v)
         return None if out is None else _plain(out.to_dict())
 
     @model_validator(mode="after")
@@ -564,83 +558,6 @@ def _format_error(cls: type, err: ValidationError) -> str:
         got = f"; got {e['input']!r}" if e["type"] != "value_error" and "input" in e else ""
         lines.append(f"  {where}: {msg}{got}{rng}")
     return "\n".join(lines)
-
-
-# ---- environments by id -------------------------------------------------------------------------
-
-
-def _import_envs() -> None:
-    """Register the package's environments (``import ehagym`` registers them)."""
-    importlib.import_module("ehagym")
-
-
-def available_envs() -> list[str]:
-    """Return the registered Gymnasium ids of this package (``ehagym/...``)."""
-    import gymnasium as gym
-
-    _import_envs()
-    return sorted(k for k in gym.registry if k.startswith("ehagym/"))
-
-
-def check_env_id(env_id: str) -> None:
-    """Raise :class:`SpecError` listing the valid ids if ``env_id`` is not registered (``mod:id`` imports)."""
-    import gymnasium as gym
-
-    _import_envs()
-    name = env_id
-    if ":" in env_id:
-        mod, name = env_id.split(":", 1)
-        try:
-            importlib.import_module(mod)
-        except ImportError as err:
-            raise SpecError(f"env id {env_id!r}: cannot import module {mod!r} ({err})") from None
-    if name not in gym.registry:
-        raise SpecError(f"unknown env id {env_id!r}; valid ids are {available_envs()}")
-
-
-def env_kwarg_names(env_id: str) -> list[str] | None:
-    """Keyword arguments of a registered env: its scenario spec's (:meth:`ScenarioSpec.kwarg_paths`).
-
-    An env of another package has no scenario spec: its constructor's signature is then the only
-    declaration of its arguments (``None`` if it takes ``**kwargs``).
-    """
-    check_env_id(env_id)
-    name = env_id.split(":", 1)[-1]
-    cls = SPECS.get(name)
-    if cls is not None:
-        return sorted([*cls.kwarg_paths(), "spec", "render_mode", "max_episode_steps"])
-    import inspect
-
-    import gymnasium as gym
-
-    ep = gym.spec(name).entry_point
-    if isinstance(ep, str):
-        mod, attr = ep.split(":")
-        ep = getattr(importlib.import_module(mod), attr)
-    params = inspect.signature(ep).parameters.values()
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
-        return None
-    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-    return sorted([p.name for p in params if p.kind in kinds and p.name != "self"] + ["max_episode_steps"])
-
-
-def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> Any:
-    """``gymnasium.make(env_id, **env_kwargs)`` with clear errors for bad ids, keys and values.
-
-    Raises
-    ------
-    SpecError
-        On an unknown env id or keyword (the valid choices are listed) or a bad value.
-    """
-    import gymnasium as gym
-
-    kwargs = dict(env_kwargs or {})
-    valid = env_kwarg_names(env_id)
-    if valid is not None:
-        bad = sorted(set(kwargs) - set(valid))
-        if bad:
-            raise SpecError(f"unknown env option(s) {bad} for {env_id}; valid options are {valid}")
-    return gym.make(env_id, **kwargs)
 
 
 # ---- the override parser ------------------------------------------------------------------------

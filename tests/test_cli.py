@@ -94,25 +94,41 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys, extra, message):
     assert message in err and "Traceback" not in err
 
 
-def test_every_lazy_subcommand_points_to_a_module():
-    import importlib.util
+def test_every_subcommand_builds_its_arguments():
+    from ehagym import cli, registry
 
+    names = [*cli.COMMANDS, *registry.command_names()]
+    assert "train" in registry.command_names() and "train" not in cli.COMMANDS  # agents provides it
+    for name in names:
+        sub = next(a for a in cli.build_parser([name])._actions if a.dest == "command")
+        assert callable(sub.choices[name].get_default("_run")), name
+        assert "rest" not in {a.dest for a in sub.choices[name]._actions}, name  # its own arguments
+
+
+def test_a_command_whose_module_is_missing_is_a_clear_error(capsys, monkeypatch):
+    # a deferred subcommand whose module cannot be imported is a clear error, not a crash
     from ehagym import cli
+    from ehagym.registry import Command
 
-    for name, (module, _) in cli.LAZY_SUBCOMMANDS.items():
-        assert importlib.util.find_spec(module) is not None, f"ehagym {name}: no module {module}"
+    def missing():
+        raise ImportError("No module named 'ehagym._no_such_module'")
+
+    monkeypatch.setitem(cli.COMMANDS, "selftest-missing", Command.deferred(missing, "placeholder"))
+    assert main(["selftest-missing"]) == 2
+    err = capsys.readouterr().err
+    assert "'ehagym selftest-missing' is not available" in err and "_no_such_module" in err
 
 
-def test_lazy_subcommand_hook(capsys):
-    # a lazy subcommand whose module cannot be imported is a clear error, not a crash
-    from ehagym import cli
+def test_running_an_own_command_loads_no_registered_one(monkeypatch):
+    from ehagym import cli, registry
 
-    cli.LAZY_SUBCOMMANDS["selftest-missing"] = ("ehagym._no_such_module", "placeholder")
-    try:
-        assert main(["selftest-missing"]) == 2
-        assert "not available" in capsys.readouterr().err
-    finally:
-        del cli.LAZY_SUBCOMMANDS["selftest-missing"]
+    def refuse(name):
+        raise AssertionError(f"entry point {name!r} loaded")
+
+    monkeypatch.setattr(registry, "command", refuse)
+    cli.build_parser(["evaluate"])
+    with pytest.raises(AssertionError, match="'train'"):
+        cli.build_parser(["--help"])  # listing the commands shows their help
 
 
 def _spawn(out: Path, *extra: str) -> subprocess.Popen:

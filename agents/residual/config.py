@@ -41,9 +41,10 @@ from pydantic import Field, ValidationInfo, field_validator
 from pydantic.dataclasses import dataclass
 
 from agents.residual.wrapper import ResidualSettings
+from ehagym.envs.registration import env_kwarg_names
 from ehagym.evaluation.seeds import check_disjoint
 from ehagym.physics.params import CONFIG, load_yaml, params_from_dict
-from ehagym.spec import SpecError, env_kwarg_names, parse_overrides, parse_value
+from ehagym.spec import SpecError, parse_overrides, parse_value
 
 __all__ = ["ALGOS", "CONFIG_DIR", "RL_MODULES", "ConfigError", "PolicySettings", "TrainConfig",
            "TrainSettings", "describe_error", "load_config", "require_rl", "seed_set"]

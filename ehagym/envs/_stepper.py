@@ -19,15 +19,10 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ehagym.physics import fast, integrate
+from ehagym.physics import fast
+from ehagym.physics.integrate import BACKENDS, INTEGRATORS
 
-__all__ = ["BACKENDS", "INTEGRATORS", "Stepper"]
-
-#: Accepted values of the environments' ``integrator`` argument.
-INTEGRATORS = ("adaptive", "rk4")
-#: Accepted values of the environments' ``backend`` argument: both name the compiled kernels
-#: (``"auto"`` is the default spelling, ``"numba"`` the explicit one).
-BACKENDS = ("auto", "numba")
+__all__ = ["Stepper"]
 
 Array = NDArray[np.float64]
 Plant = Literal["eha", "arm"]
@@ -123,7 +118,3 @@ class Stepper:
             return fast.arm_step(x[0], u[0], load[0], P[0], dt, n_sub, tol)[None]
         return fast.arm_step_batch(x, u, load, P, dt, n_sub, tol)
 
-
-def default_n_sub(dt: float, substep: float | None = None) -> int:
-    """Return the sub-steps per control period ``dt`` [s] (largest sub-step: ``DEFAULT_SUBSTEP``)."""
-    return integrate.n_substeps(dt, integrate.DEFAULT_SUBSTEP if substep is None else substep)

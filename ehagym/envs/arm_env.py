@@ -26,69 +26,12 @@ from ehagym.scenario import feasibility as feas
 from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
+from ehagym.scenario.loads import TipLoad, tip_load
 from ehagym.spec import ArmSpec, ScenarioSpec, resolve_randomization, resolve_randomize
 
-__all__ = ["HydraulicArmEnv", "ArmModel", "TipLoad", "tip_load"]
+__all__ = ["HydraulicArmEnv", "ArmModel"]
 
 Array = NDArray[np.float64]
-
-
-@dataclasses.dataclass(frozen=True)
-class TipLoad:
-    """World-frame tip force on the payload from a :func:`ehagym.scenario.randomization.tip_force` spec.
-
-    Attributes
-    ----------
-    spec : dict
-        ``{"kind": "none" | "constant" | "step" | "sinusoid" | "smooth_random", ...}`` (forces in N).
-    """
-
-    spec: dict[str, Any]
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.spec, dict) or self.spec.get("kind") not in rz.LOAD_KINDS:
-            raise ValueError(f"tip_load must be a dict with 'kind' one of {rz.LOAD_KINDS}, got {self.spec!r}")
-        try:
-            rz.tip_force(self.spec, np.zeros(2))
-        except (KeyError, TypeError, ValueError) as err:
-            raise ValueError(f"tip_load {self.spec!r} is incomplete or malformed: {err!r}") from None
-
-    @property
-    def dim(self) -> int:
-        """Two force components ``(f_x, f_y)``."""
-        return 2
-
-    def evaluate(self, t: Any) -> Array:
-        """Return the tip force [N] at times ``t`` [s], shape ``(2,) + t.shape``."""
-        return np.moveaxis(rz.tip_force(self.spec, t), -1, 0)
-
-    def sample(self, rng: np.random.Generator) -> TipLoad:
-        """Return ``self`` (the spec is concrete)."""
-        return self
-
-    def to_dict(self) -> dict[str, Any]:
-        """Return the spec (a plain dict)."""
-        return dict(self.spec)
-
-
-def tip_load(spec: Any) -> TipLoad | loads_mod.Load | None:
-    """Resolve ``tip_load``: None, a :class:`TipLoad` or its ``{"kind": ...}`` dict, a 2-D Load or dict."""
-    if spec is None:
-        return None
-    if isinstance(spec, TipLoad):
-        return spec
-    if isinstance(spec, loads_mod.Load):
-        if spec.dim != 2:
-            raise ValueError("tip_load: a Load spec must have two components (a VectorLoad of (f_x, f_y))")
-        return spec
-    if isinstance(spec, dict) and "kind" in spec:
-        return TipLoad(dict(spec))
-    if isinstance(spec, dict) and "type" in spec:
-        return tip_load(loads_mod.load_from_dict(spec))
-    raise ValueError(
-        "tip_load must be None, a randomization.tip_force spec {'kind': ...}, a VectorLoad or its dict, "
-        f"got {spec!r}"
-    )
 
 
 class ArmModel(PlantModel):

@@ -39,6 +39,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ehagym.envs.registration import available_envs, make_env
+from ehagym.envs.registration import register_envs as _import_envs
 from ehagym.evaluation.controllers import ControllerEntry, build_controller
 from ehagym.evaluation.failures import FailureAnalysis, FailureTrace, analyze_failure, failure_reason
 from ehagym.evaluation.metrics import (
@@ -48,7 +50,6 @@ from ehagym.evaluation.metrics import (
     actuator_metrics,
     episode_feasibility_margin,
 )
-from ehagym.spec import _import_envs, available_envs, make_env
 
 __all__ = [
     "MAX_BATCH_BYTES",

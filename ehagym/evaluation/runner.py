@@ -49,6 +49,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
+from ehagym.envs.registration import available_envs, make_env
 from ehagym.evaluation import cache, executors
 from ehagym.evaluation.controllers import (
     ControllerEntry,
@@ -60,10 +61,7 @@ from ehagym.evaluation.episode import (
     EpisodeOutcome,
     EpisodeResult,
     EpisodeTask,
-    _import_envs,
-    available_envs,
     make_batches,
-    make_env,
     run_batch,
     run_episode,
 )
@@ -247,7 +245,6 @@ def _dry_run(env_id: str, env_kwargs: Mapping[str, Any], entries: Sequence[Contr
     Unknown env options and controller config keys raise here, with the valid ones listed, before
     any worker starts.
     """
-    _import_envs()
     env = make_env(env_id, env_kwargs)
     try:
         env.reset(seed=seed)

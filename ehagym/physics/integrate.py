@@ -16,7 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["DEFAULT_SUBSTEP", "n_substeps"]
+__all__ = ["BACKENDS", "DEFAULT_SUBSTEP", "INTEGRATORS", "default_n_sub", "n_substeps"]
+
+#: Accepted values of the environments' ``integrator`` argument.
+INTEGRATORS = ("adaptive", "rk4")
+#: Accepted values of the environments' ``backend`` argument: both name the compiled kernels
+#: (``"auto"`` is the default spelling, ``"numba"`` the explicit one).
+BACKENDS = ("auto", "numba")
 
 #: Fixed RK4 sub-step [s]: within 1 um / 0.1 bar of Radau on sine tracking, not on the stress case.
 DEFAULT_SUBSTEP = 2e-5
@@ -27,3 +33,8 @@ def n_substeps(dt: float, max_substep: float = DEFAULT_SUBSTEP) -> int:
     if not (dt > 0.0 and max_substep > 0.0):
         raise ValueError(f"dt and max_substep must be > 0 (got dt={dt}, max_substep={max_substep})")
     return max(1, int(np.ceil(dt / max_substep - 1e-9)))
+
+
+def default_n_sub(dt: float, substep: float | None = None) -> int:
+    """Return the sub-steps per control period ``dt`` [s] (largest sub-step: ``DEFAULT_SUBSTEP``)."""
+    return n_substeps(dt, DEFAULT_SUBSTEP if substep is None else substep)

@@ -219,7 +219,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``ehagym tune``."""
-    from ehagym.spec import env_kwarg_names, parse_overrides
+    from ehagym.envs.registration import env_kwarg_names
+    from ehagym.spec import parse_overrides
 
     tune_keys = [f.name for f in dataclasses.fields(TuneSettings)]
     sections = {"env": env_kwarg_names(ENV_ID), "eval": ["transient"], "tune": tune_keys}
