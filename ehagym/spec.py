@@ -52,12 +52,12 @@ from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, Field, PrivateAttr, ValidationError, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics.coupled import ArmPlantParams
 from ehagym.physics.integrate import BACKENDS, INTEGRATORS, default_n_sub
-from ehagym.physics.params import CONFIG, EHAParams, SpecError, params_from_dict
+from ehagym.physics.params import CONFIG, EHAParams, SpecError
 from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
@@ -79,8 +79,6 @@ __all__ = [
     "load_spec",
     "parse_overrides",
     "parse_value",
-    "resolve_randomization",
-    "resolve_randomize",
     "spec_class",
 ]
 
@@ -102,60 +100,6 @@ def _plain(v: Any) -> Any:
     if isinstance(v, np.generic):
         return v.item()
     return v
-
-
-# ---- randomize / randomization --------------------------------------------------------------------
-
-
-def resolve_randomize(randomize: Any) -> tuple[bool, str | None]:
-    """Split an env's ``randomize`` into ``(randomize, preset name or None)``.
-
-    ``randomize`` is a bool or a preset name of :data:`ehagym.scenario.randomization.PRESETS`
-    (a name means ``True`` with that preset's ranges); anything else raises :class:`ValueError`.
-    """
-    if isinstance(randomize, str):
-        if randomize not in rz.PRESETS:
-            raise ValueError(
-                f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
-            )
-        return True, randomize
-    if not isinstance(randomize, bool | np.bool_ | int) or randomize not in (0, 1):
-        raise ValueError(
-            f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
-        )
-    return bool(randomize), None
-
-
-def resolve_randomization(
-    spec: Any, episode_length: float, preset: str | None = None
-) -> rz.RandomizationConfig:
-    """The arm's draw ranges from ``randomization`` (None, a preset name or a dict of fields).
-
-    A dict may name its base preset under ``"preset"``; ``preset`` is the one named by
-    ``randomize`` (a different one here is an error). The ``horizon`` defaults to ``episode_length``.
-    """
-    if isinstance(spec, str):
-        spec = {"preset": spec}
-    if spec is None:
-        spec = {}
-    if not isinstance(spec, dict):
-        raise ValueError(
-            f"randomization must be None, a preset name {list(rz.PRESETS)}, a dict or a RandomizationConfig, "
-            f"got {type(spec).__name__}"
-        )
-    data = dict(spec)
-    name = data.pop("preset", preset if preset is not None else "default")
-    if not isinstance(name, str) or name not in rz.PRESETS:
-        raise ValueError(f"randomization preset must be one of {list(rz.PRESETS)}, got {name!r}")
-    if preset is not None and name != preset:
-        raise ValueError(f"randomize={preset!r} and randomization preset {name!r} disagree; give one")
-    if not data:
-        return rz.preset(name, horizon=episode_length)
-    base = dataclasses.asdict(rz.preset(name, horizon=episode_length))
-    try:
-        return params_from_dict(rz.RandomizationConfig, {**base, **data}, where="randomization")
-    except SpecError as err:
-        raise ValueError(f"{err} (or 'preset', one of {list(rz.PRESETS)})") from None
 
 
 # ---- sections ---------------------------------------------------------------------------------------
@@ -276,7 +220,7 @@ class _PlantSpec(_Section):
     @field_validator("randomize", mode="before")
     @classmethod
     def _randomize(cls, v: Any) -> Any:
-        resolve_randomize(v)
+        rz.resolve_randomize(v)
         return bool(v) if not isinstance(v, str) else v
 
 
@@ -289,6 +233,20 @@ class EHAPlantSpec(_PlantSpec):
     @classmethod
     def _params(cls, v: Any) -> Any:
         return EHAParams() if v is None else v
+
+    @field_validator("randomize", mode="after")
+    @classmethod
+    def _theta_preset(cls, v: Any) -> Any:
+        """The single EHA draws theta over the paper's bounds: a preset with other ranges is refused."""
+        if isinstance(v, str):
+            ranges = rz.preset(v)
+            off = {k: getattr(ranges, k) for k, b in rz.PAPER_THETA_BOUNDS.items() if getattr(ranges, k) != b}
+            if off:
+                raise ValueError(
+                    f"EHA-v0 draws theta over the paper's bounds {rz.PAPER_THETA_BOUNDS} (randomize=True or "
+                    f"'paper_bounds'); the preset {v!r} sets {off}, which it cannot honour"
+                )
+        return v
 
 
 class ArmPlantSpec(_PlantSpec):
@@ -510,14 +468,22 @@ class ArmSpec(ScenarioSpec):
         out = loads_mod.tip_load(v)
         return None if out is None else _plain(out.to_dict())
 
+    _ranges: rz.RandomizationConfig = PrivateAttr()
+
     @model_validator(mode="after")
-    def _ranges(self) -> ArmSpec:
-        _, preset = resolve_randomize(self.plant.randomize)
+    def _resolve_ranges(self) -> ArmSpec:
+        _, preset = rz.resolve_randomize(self.plant.randomize)
         try:
-            resolve_randomization(self.plant.randomization, self.termination.episode_length, preset)
+            self._ranges = rz.resolve_randomization(
+                self.plant.randomization, self.termination.episode_length, preset)
         except ValueError as err:
             raise ValueError(f"plant.randomization: {err}") from None
         return self
+
+    @property
+    def ranges(self) -> rz.RandomizationConfig:
+        """The draw ranges: ``plant.randomization`` resolved (its preset, ``horizon = episode_length``)."""
+        return self._ranges
 
 
 #: Spec class of each registered id.

@@ -145,7 +145,7 @@ def test_episode_record_replays_exactly(env_id: str) -> None:
 
 
 def test_randomize_draws_plants_within_the_paper_bounds() -> None:
-    from ehagym.envs.eha_env import THETA_BOUNDS
+    from ehagym.scenario.randomization import PAPER_THETA_BOUNDS
 
     env = gym.make("ehagym/EHA-v0", randomize=True)
     thetas = []
@@ -155,7 +155,7 @@ def test_randomize_draws_plants_within_the_paper_bounds() -> None:
         thetas.append(p.theta)
         assert env.unwrapped.nominal_actuator_params == (EHAParams(),)  # never the truth
     thetas = np.array(thetas)
-    for j, (lo, hi) in enumerate(THETA_BOUNDS):
+    for j, (lo, hi) in enumerate(PAPER_THETA_BOUNDS.values()):
         assert np.all(thetas[:, j] >= lo * (1 - 1e-9)) and np.all(thetas[:, j] <= hi * (1 + 1e-9))
         assert thetas[:, j].std() > 0.1 * (hi - lo)
     nominal = gym.make("ehagym/EHA-v0")
@@ -608,12 +608,31 @@ def test_bad_randomization_presets_raise_naming_the_choices(kwargs: dict, match:
         gym.make("ehagym/HydraulicArm-v0", **kwargs)
 
 
+def test_the_arm_takes_its_ranges_from_the_spec_resolved_once(monkeypatch) -> None:
+    from ehagym.envs.arm_env import HydraulicArmEnv
+    from ehagym.scenario import randomization as rz
+    from ehagym.spec import ArmSpec
+
+    spec = ArmSpec.from_kwargs(randomize="paper_bounds", episode_length=3.0)
+    assert spec.ranges == rz.preset("paper_bounds", horizon=3.0)
+
+    def again(*args, **kwargs):
+        raise AssertionError("the ranges were resolved a second time")
+
+    monkeypatch.setattr(rz, "resolve_randomization", again)
+    assert HydraulicArmEnv(spec=spec)._model.randomization is spec.ranges
+
+
 def test_eha_accepts_the_preset_names_with_its_paper_bounds_draws() -> None:
     recs = [gym.make("ehagym/EHA-v0", randomize=r).reset(seed=9)[1]["episode"]
             for r in (True, "paper_bounds")]
     assert recs[0] == recs[1]
     with pytest.raises(ValueError, match="randomization preset"):
         gym.make("ehagym/EHA-v0", randomize="wide")
+    # the default preset's b range is the arm's: the single EHA cannot honour it, and says so
+    with pytest.raises(SpecError, match=r"plant\.randomize \(argument randomize\): .*'default' sets "
+                                        r"\{'b': \(1500\.0, 2500\.0\)\}"):
+        gym.make("ehagym/EHA-v0", randomize="default")
 
 
 # ---- terminate_on -----------------------------------------------------------------------------

@@ -18,7 +18,6 @@ from ehagym.envs._core import (
     check_record_keys,
     record_references_and_seed,
 )
-from ehagym.envs.eha_env import resolve_references
 from ehagym.physics import coupled as _coupled
 from ehagym.physics.coupled import ArmPlantParams
 from ehagym.physics.params import EHAParams, ParameterError
@@ -27,7 +26,7 @@ from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario.loads import TipLoad, tip_load
-from ehagym.spec import ArmSpec, ScenarioSpec, resolve_randomization, resolve_randomize
+from ehagym.spec import ArmSpec, ScenarioSpec
 
 __all__ = ["HydraulicArmEnv", "ArmModel"]
 
@@ -194,10 +193,9 @@ def _build(spec: ArmSpec) -> ArmModel:
     base = _plant(p.params)
     if base.arm.mounts[0] != base.arm.shoulder:  # pragma: no cover - mounts are (shoulder, elbow)
         raise ValueError("unexpected mount order")
-    refs = resolve_references(spec.reference, 2, 0.5 * min(a.L_max for a in base.actuators))
-    randomize, preset = resolve_randomize(p.randomize)
-    ranges = resolve_randomization(p.randomization, spec.termination.episode_length, preset)
-    return ArmModel(base, refs, tip_load(spec.load), randomize, ranges)
+    refs = refs_mod.resolve_references(spec.reference, 2, 0.5 * min(a.L_max for a in base.actuators))
+    randomize, _ = rz.resolve_randomize(p.randomize)
+    return ArmModel(base, refs, tip_load(spec.load), randomize, spec.ranges)
 
 
 class HydraulicArmEnv(HydraulicEnv):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -21,40 +20,14 @@ from ehagym.physics import coupled as _coupled
 from ehagym.physics import eha as _eha
 from ehagym.physics.params import EHAParams, ParameterError, params_from_dict
 from ehagym.scenario import loads as loads_mod
+from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
-from ehagym.spec import EHASpec, ScenarioSpec, resolve_randomize
+from ehagym.spec import EHASpec, ScenarioSpec
 
-__all__ = ["EHAEnv", "EHAModel", "THETA_BOUNDS", "resolve_randomize", "resolve_references"]
+__all__ = ["EHAEnv", "EHAModel"]
 
 Array = NDArray[np.float64]
-
-#: The paper's bounds of the four uncertain parameters ``(b, beta_e, beta_e C_tl, beta_e C_d w sqrt(2/rho))``
-#: in ``[N s/m, Pa, m^3/s, m^2/s]`` (section IV); ``randomize=True`` draws each uniformly inside.
-THETA_BOUNDS: tuple[tuple[float, float], ...] = ((1500.0, 3000.0), (2e8, 3e8), (5e-3, 6e-3), (1e5, 2e5))
-
-
-def resolve_references(spec: Any, n_actuators: int, half_window: float) -> tuple[refs_mod.Reference, ...]:
-    """Resolve an env's ``reference`` argument into one reference (or distribution) per actuator.
-
-    ``None`` -> the paper's sines; a preset name (:data:`ehagym.scenario.references.PRESETS`);
-    a :class:`~ehagym.scenario.references.Reference` or its dict (used for every actuator); or a
-    sequence of ``n_actuators`` of those.
-    """
-    if spec is None:
-        spec = "paper"
-    if isinstance(spec, str):
-        return refs_mod.preset(spec, n_actuators, half_window)
-    if isinstance(spec, refs_mod.Reference | dict):
-        return (refs_mod.reference_from_dict(spec),) * n_actuators
-    if isinstance(spec, Sequence):
-        if len(spec) != n_actuators:
-            raise ValueError(f"reference: need one per actuator ({n_actuators}), got {len(spec)}")
-        return tuple(refs_mod.reference_from_dict(s) for s in spec)
-    raise ValueError(
-        f"reference must be None, a preset name {list(refs_mod.PRESETS)}, a Reference, a dict or a sequence "
-        f"of them, got {type(spec).__name__}"
-    )
 
 
 class EHAModel(PlantModel):
@@ -91,7 +64,7 @@ class EHAModel(PlantModel):
     def draw_episode(self, rng: np.random.Generator, cfg: ScenarioSpec) -> Episode:  # noqa: D102
         params = self.nominal
         if self.randomize:
-            theta = tuple(float(rng.uniform(lo, hi)) for lo, hi in THETA_BOUNDS)
+            theta = tuple(float(rng.uniform(lo, hi)) for lo, hi in rz.PAPER_THETA_BOUNDS.values())
             params = self.nominal.with_theta(theta)
         load = self.load_spec.sample(rng)
         references = tuple(r.sample(rng) for r in self.references)
@@ -161,8 +134,8 @@ class EHAModel(PlantModel):
 
 def _build(spec: EHASpec) -> EHAModel:
     nominal = spec.plant.params
-    refs = resolve_references(spec.reference, 1, 0.5 * nominal.L_max)
-    randomize, _ = resolve_randomize(spec.plant.randomize)  # both presets are THETA_BOUNDS here
+    refs = refs_mod.resolve_references(spec.reference, 1, 0.5 * nominal.L_max)
+    randomize, _ = rz.resolve_randomize(spec.plant.randomize)  # a preset here has the paper's bounds
     if spec.load is None:
         load: loads_mod.Load = loads_mod.RandomLoad() if randomize else loads_mod.DEFAULT_EHA_LOAD
     else:
@@ -308,9 +281,10 @@ class EHAEnv(HydraulicEnv):
     dict, or a one-element list. (2) A :class:`~ehagym.scenario.loads.Load` or its dict; None:
     ``300 + 100 sin(2 pi t)`` N, or :class:`~ehagym.scenario.loads.RandomLoad` if ``randomize``.
     (3) Draws ``b, beta_e, beta_e C_tl, beta_e K_q`` uniformly within the paper's bounds
-    (:data:`THETA_BOUNDS`); a preset name of :data:`ehagym.scenario.randomization.PRESETS`
-    (``"default"``, ``"paper_bounds"``) is accepted as on the arm and draws the same (the single
-    EHA's default already spans the paper's bounds).
+    (:data:`ehagym.scenario.randomization.PAPER_THETA_BOUNDS`); ``randomize="paper_bounds"`` (the
+    preset of :data:`ehagym.scenario.randomization.PRESETS` with these ranges) draws the same. A
+    preset with other theta ranges (``"default"``: the arm's ``b`` up to 2500 N s/m) raises
+    :class:`ehagym.spec.SpecError` naming ``plant.randomize``: this env cannot honour it.
     (4) ``"ideal"``, ``"encoder8bit"``, ``"bench"`` or the fields of
     :class:`~ehagym.scenario.sensors.SensorConfig`. (5) ``tracking``, ``error_scale`` (m),
     ``action``, ``smoothness``, ``constraint``. (6) :class:`ehagym.spec.EHASpec` (or its

@@ -27,6 +27,7 @@ Named presets (:data:`PRESETS`, :func:`preset`), selectable by name from the env
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from importlib.resources.abc import Traversable
@@ -45,6 +46,7 @@ from ehagym.physics.params import (
     PAPER_CONFIG,
     EHAParams,
     ParameterError,
+    SpecError,
     in_range,
     load_yaml,
     params_from_dict,
@@ -63,6 +65,8 @@ __all__ = [
     "nominal_draw",
     "plant_from_draw",
     "preset",
+    "resolve_randomization",
+    "resolve_randomize",
     "tip_force",
 ]
 
@@ -186,6 +190,60 @@ def preset(name: str, **changes: Any) -> RandomizationConfig:
     if name == "paper_bounds":
         return RandomizationConfig.paper_bounds(**changes)
     raise ValueError(f"unknown randomization preset {name!r}; valid presets are {list(PRESETS)}")
+
+
+# ---- an env's randomize / randomization ------------------------------------------------------
+
+
+def resolve_randomize(randomize: Any) -> tuple[bool, str | None]:
+    """Split an env's ``randomize`` into ``(randomize, preset name or None)``.
+
+    ``randomize`` is a bool or a preset name of :data:`PRESETS`
+    (a name means ``True`` with that preset's ranges); anything else raises :class:`ValueError`.
+    """
+    if isinstance(randomize, str):
+        if randomize not in PRESETS:
+            raise ValueError(
+                f"randomize must be a bool or a randomization preset {list(PRESETS)}, got {randomize!r}"
+            )
+        return True, randomize
+    if not isinstance(randomize, bool | np.bool_ | int) or randomize not in (0, 1):
+        raise ValueError(
+            f"randomize must be a bool or a randomization preset {list(PRESETS)}, got {randomize!r}"
+        )
+    return bool(randomize), None
+
+
+def resolve_randomization(
+    spec: Any, episode_length: float, named: str | None = None
+) -> RandomizationConfig:
+    """The arm's draw ranges from ``randomization`` (None, a preset name or a dict of fields).
+
+    A dict may name its base preset under ``"preset"``; ``named`` is the one named by
+    ``randomize`` (a different one here is an error). The ``horizon`` defaults to ``episode_length``.
+    """
+    if isinstance(spec, str):
+        spec = {"preset": spec}
+    if spec is None:
+        spec = {}
+    if not isinstance(spec, dict):
+        raise ValueError(
+            f"randomization must be None, a preset name {list(PRESETS)}, a dict or a RandomizationConfig, "
+            f"got {type(spec).__name__}"
+        )
+    data = dict(spec)
+    name = data.pop("preset", named if named is not None else "default")
+    if not isinstance(name, str) or name not in PRESETS:
+        raise ValueError(f"randomization preset must be one of {list(PRESETS)}, got {name!r}")
+    if named is not None and name != named:
+        raise ValueError(f"randomize={named!r} and randomization preset {name!r} disagree; give one")
+    if not data:
+        return preset(name, horizon=episode_length)
+    base = dataclasses.asdict(preset(name, horizon=episode_length))
+    try:
+        return params_from_dict(RandomizationConfig, {**base, **data}, where="randomization")
+    except SpecError as err:
+        raise ValueError(f"{err} (or 'preset', one of {list(PRESETS)})") from None
 
 
 def load_randomization_config(path: str | Path | Traversable = PAPER_CONFIG) -> RandomizationConfig:

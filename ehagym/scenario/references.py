@@ -44,6 +44,7 @@ unknown type or key.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
@@ -68,6 +69,7 @@ __all__ = [
     "paper_references",
     "preset",
     "reference_from_dict",
+    "resolve_references",
 ]
 
 Array = NDArray[np.float64]
@@ -548,3 +550,26 @@ def preset(name: str, n_actuators: int, half_window: float = HALF_WINDOW) -> tup
     if name not in table:
         raise ValueError(f"unknown reference preset {name!r}; choose one of {list(PRESETS)}")
     return table[name]
+
+
+def resolve_references(spec: Any, n_actuators: int, half_window: float) -> tuple[Reference, ...]:
+    """Resolve an env's ``reference`` argument into one reference (or distribution) per actuator.
+
+    ``None`` -> the paper's sines; a preset name (:data:`ehagym.scenario.references.PRESETS`);
+    a :class:`~ehagym.scenario.references.Reference` or its dict (used for every actuator); or a
+    sequence of ``n_actuators`` of those.
+    """
+    if spec is None:
+        spec = "paper"
+    if isinstance(spec, str):
+        return preset(spec, n_actuators, half_window)
+    if isinstance(spec, Reference | dict):
+        return (reference_from_dict(spec),) * n_actuators
+    if isinstance(spec, Sequence):
+        if len(spec) != n_actuators:
+            raise ValueError(f"reference: need one per actuator ({n_actuators}), got {len(spec)}")
+        return tuple(reference_from_dict(s) for s in spec)
+    raise ValueError(
+        f"reference must be None, a preset name {list(PRESETS)}, a Reference, a dict or a sequence "
+        f"of them, got {type(spec).__name__}"
+    )
