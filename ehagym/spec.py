@@ -458,7 +458,7 @@ class ArmSpec(ScenarioSpec):
     plant: ArmPlantSpec = Field(default_factory=ArmPlantSpec)
     load: dict[str, Any] | None = Field(
         None,
-        description="tip force: a tip_force spec {'kind': ...} or a VectorLoad dict (None: none)",
+        description="tip force: a two-component VectorLoad dict (None: none, or the drawn one if randomized)",
         json_schema_extra={"kwarg": "tip_load"},
     )
 

@@ -42,11 +42,13 @@ def _hex(x: Any) -> list[str]:
     return [float(v).hex() for v in np.asarray(x, dtype=float).reshape(-1)]
 
 
-def rollout(name: str, env_id: str, kwargs: dict[str, Any], seed: int, steps: int) -> dict[str, Any]:
-    """Run one case; return its record, rewards, final observation/state and the end."""
+def rollout(name: str, env_id: str, kwargs: dict[str, Any], seed: int, steps: int,
+            record: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run one case (drawn from ``seed``, or replayed from ``record``); return its record, rewards,
+    final observation/state and the end."""
     env = gym.make(env_id, **kwargs)
     n = env.unwrapped.n_actuators
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options=None if record is None else {"episode": record})
     gain = GAINS.get(name, 0.05)
     idx = [layout.index("e", i) for i in range(n)]
     rewards: list[float] = []

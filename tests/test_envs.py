@@ -18,6 +18,7 @@ from gymnasium.utils.env_checker import check_env
 
 import ehagym
 from ehagym.envs import layout
+from ehagym.envs._core import upgrade_record
 from ehagym.physics import eha
 from ehagym.physics.params import EHAParams
 from ehagym.spec import SpecError
@@ -521,7 +522,22 @@ def test_v0_episodes_are_unchanged_bit_for_bit(case: str) -> None:
     spec = next(c for c in episode_fixture.CASES if c[0] == case)
     want = _FIXTURE[case]
     got = episode_fixture.rollout(*spec)
-    assert got["record"] == want["record"]
+    assert got["record"] == upgrade_record(want["record"])  # the same draw in today's record layout
+    _same_rollout(got, want)
+
+
+@pytest.mark.parametrize("case", [c[0] for c in episode_fixture.CASES if c[0].startswith("arm_random")])
+def test_v1_episode_records_replay_bit_for_bit(case: str) -> None:
+    """A pinned record of version 1 (the arm's tip load as ``{"kind": ...}``) replays the same episode."""
+    spec = next(c for c in episode_fixture.CASES if c[0] == case)
+    want = _FIXTURE[case]
+    assert want["record"]["version"] == 1 and "kind" in want["record"]["load"]
+    got = episode_fixture.rollout(*spec, record=want["record"])
+    assert got["record"] == upgrade_record(want["record"])
+    _same_rollout(got, want)
+
+
+def _same_rollout(got: dict, want: dict) -> None:
     assert (got["steps"], got["termination_reason"]) == (want["steps"], want["termination_reason"])
     if got["backend"] != want["backend"]:  # another physics path: the same to the integrator tolerance
         for key in ("rewards", "obs", "state"):

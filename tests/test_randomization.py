@@ -69,31 +69,73 @@ def test_nominal_draw_reproduces_the_nominal_plant():
     assert d["feasible"]
 
 
-def test_tip_force_kinds():
+def _v1_tip_force(spec: dict, t: np.ndarray) -> np.ndarray:
+    """The tip force of a version-1 ``{"kind": ...}`` record, as that version computed it (the oracle)."""
+    t = np.asarray(t, dtype=float)
+    out = np.zeros(t.shape + (2,))
+    kind = spec["kind"]
+    if kind == "constant":
+        out[...] = (spec["fx"], spec["fy"])
+    elif kind == "step":
+        out = np.where((t >= spec["t_step"])[..., None], np.array([spec["fx"], spec["fy"]]), 0.0)
+    elif kind == "sinusoid":
+        s = np.sin(2.0 * np.pi * spec["frequency"] * t + spec["phase"])[..., None]
+        out = s * np.array([spec["fx"], spec["fy"]])
+    elif kind == "smooth_random":
+        for i, ax in enumerate(("x", "y")):
+            a, f, ph = (np.asarray(spec[f"{k}_{ax}"], dtype=float) for k in ("amp", "freq", "phase"))
+            out[..., i] = (a * np.sin(2.0 * np.pi * f * t[..., None] + ph)).sum(axis=-1)
+    return out
+
+
+V1_TIP_LOADS = [
+    {"kind": "none"},
+    {"kind": "constant", "fx": 1.0, "fy": -2.0},
+    {"kind": "step", "fx": 3.0, "fy": -1.0, "t_step": 4.0},
+    {"kind": "sinusoid", "fx": 2.0, "fy": -1.0, "frequency": 0.5, "phase": 0.3},
+    {"kind": "smooth_random", "amp_x": [0.5, 0.2, 0.1, 0.7], "freq_x": [0.1, 0.4, 1.3, 1.9],
+     "phase_x": [0.0, 1.0, 2.0, 3.0], "amp_y": [1.0, 0.0, 0.3, 0.2], "freq_y": [0.2, 0.3, 0.5, 1.1],
+     "phase_y": [6.0, 0.5, 4.0, 1.5]},
+]
+
+
+@pytest.mark.parametrize("spec", V1_TIP_LOADS, ids=[s["kind"] for s in V1_TIP_LOADS])
+def test_a_version_1_tip_load_is_read_as_the_same_force(spec):
+    from ehagym.scenario.loads import tip_load_from_v1
+
+    t = np.concatenate([np.linspace(0.0, 10.0, 1001), [4.0 - 1e-12, 4.0]])
+    load = tip_load_from_v1(spec)
+    assert load.dim == 2
+    assert R.tip_force(load, t).tobytes() == _v1_tip_force(spec, t).tobytes()  # bit for bit
+    assert R.tip_force(load.to_dict(), 0.3).shape == (2,)
+
+
+def test_a_bad_version_1_tip_load_is_refused_naming_it():
+    from ehagym.scenario.loads import tip_load_from_v1
+
+    with pytest.raises(ValueError, match=r"'kind' one of \['none', 'constant'"):
+        tip_load_from_v1({"kind": "gust"})
+    with pytest.raises(ValueError, match=r"kind 'step' has the keys \['fx', 'fy', 't_step'\]"):
+        tip_load_from_v1({"kind": "step", "fx": 1.0, "fy": 0.0})
+
+
+def test_drawn_tip_loads_are_vector_loads_within_the_amplitude():
+    from ehagym.scenario import loads
+
     t = np.linspace(0.0, 10.0, 1001)
-    np.testing.assert_array_equal(R.tip_force({"kind": "none"}, t), 0.0)
-    const = R.tip_force({"kind": "constant", "fx": 1.0, "fy": -2.0}, t)
-    np.testing.assert_array_equal(const[-1], [1.0, -2.0])
-    step = R.tip_force({"kind": "step", "fx": 3.0, "fy": -1.0, "t_step": 4.0}, t)
-    np.testing.assert_array_equal(step[t < 4.0], 0.0)
-    np.testing.assert_array_equal(step[t >= 4.0], np.broadcast_to([3.0, -1.0], step[t >= 4.0].shape))
-    sine = R.tip_force({"kind": "sinusoid", "fx": 2.0, "fy": 1.0, "frequency": 0.5, "phase": 0.0}, t)
-    np.testing.assert_allclose(sine[:, 0], 2.0 * np.sin(np.pi * t), atol=1e-12)
-    assert R.tip_force({"kind": "constant", "fx": 1.0, "fy": 0.0}, 0.3).shape == (2,)
-    with pytest.raises(ValueError, match="unknown tip-load kind"):
-        R.tip_force({"kind": "gust"}, t)
-    # drawn loads stay within the configured amplitude, and every kind gets drawn
     cfg = R.RandomizationConfig()
     rng = np.random.default_rng(5)
     kinds = set()
     for _ in range(60):
-        spec = R._draw_load(rng, cfg)
-        kinds.add(spec["kind"])
-        f = R.tip_force(spec, t)
+        load = R._draw_load(rng, cfg)
+        assert isinstance(load, loads.VectorLoad) and loads.load_from_dict(load.to_dict()) == load
+        kinds.add(tuple(type(c).__name__ for c in load.components))
+        f = R.tip_force(load, t)
         assert np.all(np.abs(f) <= cfg.load_amplitude + 1e-12)
-        if spec["kind"] == "smooth_random":
+        if isinstance(load.components[0], loads.SineSumLoad):
             assert np.all(np.isfinite(f)) and np.ptp(f[:, 1]) > 0.0
-    assert kinds == set(R.LOAD_KINDS)
+    # every kind of LOAD_KINDS gets drawn: none and constant (both ConstantLoad), step, sine, sum of sines
+    assert {k[0] for k in kinds} == {"ConstantLoad", "StepLoad", "SineLoad", "SineSumLoad"}
 
 
 def test_default_distribution_keeps_95_percent_feasible():

@@ -38,7 +38,8 @@ KWARGS = {
           "params": {"b": 2500.0}},
     ARM: {**COMMON, "reference": "random",
           "randomization": {"preset": "paper_bounds", "m_payload": [0.8, 1.2]},
-          "tip_load": {"kind": "constant", "fx": 1.0, "fy": -2.0}},
+          "tip_load": {"type": "vector", "components": [{"type": "constant", "value": 1.0},
+                                                        {"type": "constant", "value": -2.0}]}},
 }
 SPECS = {EHA: EHASpec, ARM: ArmSpec}
 
@@ -196,8 +197,10 @@ def test_arm_specific_fields_are_checked():
     with pytest.raises(SpecError, match=r"plant\.randomization: randomize='default' and randomization preset "
                                         r"'paper_bounds' disagree"):
         gym.make(ARM, randomize="default", randomization="paper_bounds")
-    with pytest.raises(SpecError, match=r"load \(argument tip_load\): tip_load must be a dict with 'kind'"):
+    with pytest.raises(SpecError, match=r"load \(argument tip_load\): load 'type' must be one of"):
         gym.make(ARM, tip_load={"kind": "gust"})
+    with pytest.raises(SpecError, match=r"load \(argument tip_load\): tip_load: a load of two components"):
+        gym.make(ARM, tip_load={"type": "constant", "value": 1.0})
     with pytest.raises(SpecError, match=r"load: EHA-v0: the load must be a scalar"):
         gym.make(EHA, load={"type": "vector", "components": [{"type": "constant", "value": 1.0}] * 2})
     with pytest.raises(SpecError, match=r"reference: need one reference per actuator \(2\)"):

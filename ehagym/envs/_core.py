@@ -30,6 +30,7 @@ from ehagym.envs import layout
 from ehagym.envs._stepper import Stepper
 from ehagym.physics import fast
 from ehagym.physics.params import EHAParams, SpecError
+from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import references as refs_mod
 from ehagym.scenario import sensors as sensors_mod
 from ehagym.spec import START_MODES, TERMINATION_REASONS, RewardWeights, ScenarioSpec
@@ -49,13 +50,44 @@ Array = NDArray[np.float64]
 RESET_OPTION_KEYS = ("episode", "start")
 #: Control steps of the reference / load look-up tables refilled at a time per env.
 _BLOCK = 256
-#: Version of the episode record layout.
-EPISODE_VERSION = 1
+#: Version of the episode record layout. Version 1 wrote the arm's drawn tip load as ``{"kind": ...}``;
+#: version 2 writes every load in the one load family's ``{"type": ...}`` form (:func:`upgrade_record`
+#: reads version 1).
+EPISODE_VERSION = 2
 #: Episode records replayed in this process, kept with the episode and initial state they rebuild
 #: (the harness replays every seed once per controller and every training plant once per trial;
 #: an episode is a pure function of its record, its plant model and the env settings).
 REPLAY_CACHE = 4096
 _REPLAYS: OrderedDict[tuple[str, str, str], tuple[Episode, NDArray[np.float64]]] = OrderedDict()
+
+
+def upgrade_record(record: Any) -> Any:
+    """An episode record in the layout of :data:`EPISODE_VERSION` (the same episode, the same numbers).
+
+    A version-1 record's ``{"kind": ...}`` tip load becomes the
+    :class:`~ehagym.scenario.loads.VectorLoad` it describes
+    (:func:`~ehagym.scenario.loads.tip_load_from_v1`). Anything not a record is returned as it is
+    (the model's checks name what is wrong).
+
+    Raises
+    ------
+    ValueError
+        On a version this package does not know.
+    """
+    if not isinstance(record, dict):
+        return record
+    version = record.get("version", EPISODE_VERSION)
+    if version not in (1, EPISODE_VERSION):
+        raise ValueError(f"options['episode']['version'] must be 1 or {EPISODE_VERSION}, got {version!r}")
+    if version == EPISODE_VERSION:
+        return record
+    out = {**record, "version": EPISODE_VERSION}
+    if isinstance(out.get("load"), dict) and "kind" in out["load"]:
+        try:
+            out["load"] = loads_mod.tip_load_from_v1(out["load"]).to_dict()
+        except ValueError as err:
+            raise ValueError(f"options['episode']['load']: {err}") from None
+    return out
 
 
 def record_references_and_seed(record: dict[str, Any], n: int) -> tuple[tuple[refs_mod.Reference, ...], int]:
@@ -380,7 +412,7 @@ class BatchSim:
             key = (self._replay_scope(), json.dumps(record, sort_keys=True, default=repr), start)
             cached = _REPLAYS.get(key)
             if cached is None:
-                ep = self.model.episode_from_record(record, cfg)
+                ep = self.model.episode_from_record(upgrade_record(record), cfg)
             else:
                 _REPLAYS.move_to_end(key)
                 ep = dataclasses.replace(cached[0], record=copy.deepcopy(cached[0].record))

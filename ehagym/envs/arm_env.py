@@ -25,7 +25,7 @@ from ehagym.scenario import feasibility as feas
 from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
-from ehagym.scenario.loads import TipLoad, tip_load
+from ehagym.scenario.loads import tip_load
 from ehagym.spec import ArmSpec, ScenarioSpec
 
 __all__ = ["HydraulicArmEnv", "ArmModel"]
@@ -46,7 +46,7 @@ class ArmModel(PlantModel):
         self,
         base: ArmPlantParams,
         references: tuple[refs_mod.Reference, ...],
-        tip_load: TipLoad | loads_mod.Load | None,
+        tip_load: loads_mod.Load | None,
         randomize: bool,
         randomization: rz.RandomizationConfig,
     ) -> None:
@@ -97,7 +97,7 @@ class ArmModel(PlantModel):
                 self._nominal[key] = d
             d = copy.deepcopy(d)
         plant = {k: d[k] for k in ("upper", "fore", "m_payload", "p_s")}
-        load = self.tip_load.sample(rng) if self.tip_load is not None else TipLoad(d["load"])
+        load = self.tip_load.sample(rng) if self.tip_load is not None else loads_mod.load_from_dict(d["load"])
         sensor_seed = int(rng.integers(0, 2**63 - 1))
         margins = None if self.tip_load is not None else d["feasibility_margins"]
         return self._episode(plant, load, references, sensor_seed, cfg, margins)
@@ -105,7 +105,7 @@ class ArmModel(PlantModel):
     def _episode(
         self,
         plant: dict[str, Any],
-        load: TipLoad | loads_mod.Load,
+        load: loads_mod.Load,
         references: tuple[refs_mod.Reference, ...],
         sensor_seed: int,
         cfg: ScenarioSpec,
@@ -310,9 +310,9 @@ class HydraulicArmEnv(HydraulicEnv):
     ``randomize=True`` is the preset ``"default"``. A dict may name its base preset under
     ``"preset"`` (``{"preset": "paper_bounds", "m_payload": [1.0, 1.0]}``); a preset named both in
     ``randomize`` and ``randomization`` must agree.
-    (2) A :func:`~ehagym.scenario.randomization.tip_force` spec
-    (``{"kind": "sinusoid", "fx": 0.0, "fy": -5.0, "frequency": 1.0, "phase": 0.0}``) or a
-    two-component :class:`~ehagym.scenario.loads.VectorLoad` (world frame, N).
+    (2) A two-component :class:`~ehagym.scenario.loads.VectorLoad` (world frame, N) or its dict,
+    e.g. ``{"type": "vector", "components": [{"type": "constant", "value": 0.0}, {"type": "sine",
+    "offset": 0.0, "amplitude": -5.0, "frequency": 1.0, "phase": 0.0}]}``.
     (3) :class:`ehagym.spec.ArmSpec` (or its ``to_dict`` / YAML form), as ``EHA-v0``'s ``spec``:
     ``tip_load`` is its field ``load``, ``plant`` its ``plant.params``.
 

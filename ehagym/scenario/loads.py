@@ -9,6 +9,12 @@ and bad values raise :class:`ehagym.physics.params.SpecError` naming them). Rand
 (:class:`RandomLoad`) are distributions whose ``sample(rng)`` returns a concrete spec; concrete
 specs return themselves.
 
+One family serves both envs: the single EHA's ``F_L`` is a scalar load, the arm's tip force a
+two-component :class:`VectorLoad` (the randomized tip loads of
+:mod:`ehagym.scenario.randomization` are drawn as such: constant, step, sine or
+:class:`SineSumLoad` components). Episode records of version 1 wrote the arm's drawn tip load as
+``{"kind": ...}``; :func:`tip_load_from_v1` reads that form into the same load.
+
 Sign conventions
 ----------------
 * Single EHA: ``F_L`` opposes extension, as in eq. (4): ``m y'' = p_a A_a - p_b A_b - K y - b y' - F_L``.
@@ -24,7 +30,6 @@ its smallest distance to the Remark-4 bounds (the arm's counterpart is
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Annotated, Any, ClassVar
 
@@ -33,24 +38,25 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
-from ehagym.physics.params import CONFIG, EHAParams
-from ehagym.scenario import randomization as rz
+from ehagym.physics.params import CONFIG, EHAParams, SpecError
 from ehagym.scenario._specs import Spec, spec_from_dict
 
 __all__ = [
     "DEFAULT_EHA_LOAD",
+    "NO_TIP_LOAD",
     "ConstantLoad",
     "Load",
     "RandomLoad",
     "SineLoad",
+    "SineSumLoad",
     "StepLoad",
     "SumLoad",
-    "TipLoad",
     "VectorLoad",
     "eha_feasibility_margin",
     "eha_load_pressure",
     "load_from_dict",
     "tip_load",
+    "tip_load_from_v1",
 ]
 
 Array = NDArray[np.float64]
@@ -131,6 +137,37 @@ class SineLoad(Load):
     def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
         t = np.asarray(t, dtype=float)
         return self.offset + self.amplitude * np.sin(2.0 * math.pi * self.frequency * t + self.phase)
+
+
+@dataclass(config=CONFIG)
+class SineSumLoad(Load):
+    """Sum of sines ``sum_k amplitudes_k sin(2 pi frequencies_k t + phases_k)`` (a smooth random force).
+
+    Attributes
+    ----------
+    amplitudes : tuple of float
+        Amplitude of each sine [N].
+    frequencies : tuple of float
+        Frequency of each sine [Hz].
+    phases : tuple of float
+        Phase of each sine at ``t = 0`` [rad].
+    """
+
+    kind: ClassVar[str] = "sine_sum"
+    amplitudes: tuple[Finite, ...] = ()
+    frequencies: tuple[NonNeg, ...] = ()
+    phases: tuple[Finite, ...] = ()
+
+    def _validate(self) -> None:
+        if not len(self.amplitudes) == len(self.frequencies) == len(self.phases):
+            raise ValueError("SineSumLoad needs as many frequencies and phases as amplitudes")
+
+    def evaluate(self, t: ArrayLike) -> Array:  # noqa: D102
+        t = np.asarray(t, dtype=float)
+        a = np.asarray(self.amplitudes, dtype=float)
+        f = np.asarray(self.frequencies, dtype=float)
+        ph = np.asarray(self.phases, dtype=float)
+        return (a * np.sin(2.0 * math.pi * f * t[..., None] + ph)).sum(axis=-1)
 
 
 @dataclass(config=CONFIG)
@@ -279,62 +316,71 @@ def load_from_dict(data: dict[str, Any] | Load) -> Load:
 
 
 # ---- the arm's tip force -----------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class TipLoad:
-    """World-frame tip force on the payload from a :func:`ehagym.scenario.randomization.tip_force` spec.
+#: No tip force: the arm's load when none is given and not randomized.
+NO_TIP_LOAD = VectorLoad(components=(ConstantLoad(0.0), ConstantLoad(0.0)))
 
-    Attributes
-    ----------
-    spec : dict
-        ``{"kind": "none" | "constant" | "step" | "sinusoid" | "smooth_random", ...}`` (forces in N).
+
+def tip_load(spec: Any) -> Load | None:
+    """Resolve an arm's ``tip_load``: None, a two-component :class:`Load` or its dict.
+
+    Raises
+    ------
+    ValueError
+        On anything else, or a load of another dimension.
     """
-
-    spec: dict[str, Any]
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.spec, dict) or self.spec.get("kind") not in rz.LOAD_KINDS:
-            raise ValueError(f"tip_load must be a dict with 'kind' one of {rz.LOAD_KINDS}, got {self.spec!r}")
-        try:
-            rz.tip_force(self.spec, np.zeros(2))
-        except (KeyError, TypeError, ValueError) as err:
-            raise ValueError(f"tip_load {self.spec!r} is incomplete or malformed: {err!r}") from None
-
-    @property
-    def dim(self) -> int:
-        """Two force components ``(f_x, f_y)``."""
-        return 2
-
-    def evaluate(self, t: Any) -> Array:
-        """Return the tip force [N] at times ``t`` [s], shape ``(2,) + t.shape``."""
-        return np.moveaxis(rz.tip_force(self.spec, t), -1, 0)
-
-    def sample(self, rng: np.random.Generator) -> TipLoad:
-        """Return ``self`` (the spec is concrete)."""
-        return self
-
-    def to_dict(self) -> dict[str, Any]:
-        """Return the spec (a plain dict)."""
-        return dict(self.spec)
-
-
-def tip_load(spec: Any) -> TipLoad | Load | None:
-    """Resolve ``tip_load``: None, a :class:`TipLoad` or its ``{"kind": ...}`` dict, a 2-D Load or dict."""
     if spec is None:
         return None
-    if isinstance(spec, TipLoad):
-        return spec
-    if isinstance(spec, Load):
-        if spec.dim != 2:
-            raise ValueError("tip_load: a Load spec must have two components (a VectorLoad of (f_x, f_y))")
-        return spec
-    if isinstance(spec, dict) and "kind" in spec:
-        return TipLoad(dict(spec))
-    if isinstance(spec, dict) and "type" in spec:
-        return tip_load(load_from_dict(spec))
-    raise ValueError(
-        "tip_load must be None, a randomization.tip_force spec {'kind': ...}, a VectorLoad or its dict, "
-        f"got {spec!r}"
-    )
+    if isinstance(spec, dict | Load):
+        load = load_from_dict(spec)
+        if load.dim != 2:
+            raise ValueError("tip_load: a load of two components is needed (a VectorLoad of (f_x, f_y))")
+        return load
+    raise ValueError(f"tip_load must be None, a VectorLoad of (f_x, f_y) or its dict, got {spec!r}")
+
+
+#: Keys of each kind of the ``{"kind": ...}`` tip loads of version-1 episode records.
+_V1_TIP_KEYS: dict[str, tuple[str, ...]] = {
+    "none": (),
+    "constant": ("fx", "fy"),
+    "step": ("fx", "fy", "t_step"),
+    "sinusoid": ("fx", "fy", "frequency", "phase"),
+    "smooth_random": ("amp_x", "freq_x", "phase_x", "amp_y", "freq_y", "phase_y"),
+}
+
+
+def tip_load_from_v1(data: dict[str, Any]) -> VectorLoad:
+    """The tip load a version-1 episode record wrote as ``{"kind": ...}``, as the :class:`VectorLoad` it was.
+
+    ``none``; ``constant`` (``fx``, ``fy`` [N]); ``step`` (``fx``, ``fy`` from ``t_step`` [s] on,
+    a hard step); ``sinusoid`` (``(fx, fy) sin(2 pi frequency t + phase)``); ``smooth_random`` (per
+    axis ``sum_k amp_k sin(2 pi freq_k t + phase_k)``). The forces are the same numbers.
+
+    Raises
+    ------
+    SpecError
+        On an unknown kind or a missing or unknown key.
+    """
+    kind = data.get("kind") if isinstance(data, dict) else None
+    if kind not in _V1_TIP_KEYS:
+        raise SpecError(f"a version-1 tip load needs 'kind' one of {list(_V1_TIP_KEYS)}, got {data!r}")
+    want = set(_V1_TIP_KEYS[kind])
+    if set(data) - {"kind"} != want:
+        raise SpecError(f"a version-1 tip load of kind {kind!r} has the keys {sorted(want)}, got {data!r}")
+    if kind == "none":
+        return NO_TIP_LOAD
+    if kind == "smooth_random":
+        return VectorLoad(components=tuple(
+            SineSumLoad(amplitudes=data[f"amp_{ax}"], frequencies=data[f"freq_{ax}"],
+                        phases=data[f"phase_{ax}"])
+            for ax in ("x", "y")))
+    f = (data["fx"], data["fy"])
+    if kind == "constant":
+        return VectorLoad(components=tuple(ConstantLoad(v) for v in f))
+    if kind == "step":
+        return VectorLoad(components=tuple(
+            StepLoad(time=data["t_step"], before=0.0, after=v, rise_time=0.0) for v in f))
+    return VectorLoad(components=tuple(
+        SineLoad(offset=0.0, amplitude=v, frequency=data["frequency"], phase=data["phase"]) for v in f))
 
 
 # ---- single-EHA inverse dynamics ---------------------------------------------------------------

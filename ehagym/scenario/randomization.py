@@ -4,8 +4,9 @@
 lists of floats only: picklable, JSON-able) describing one plant and its tip-load disturbance,
 with the feasibility margin of :mod:`ehagym.scenario.feasibility` for the paper's references.
 :func:`plant_from_draw` rebuilds the :class:`~ehagym.physics.coupled.ArmPlantParams` and
-:func:`tip_force` evaluates the disturbance at any time, both deterministic from the dict alone,
-so ``env.reset(options={"episode": ...})`` can replay a draw exactly.
+:func:`tip_force` evaluates the disturbance (a :class:`~ehagym.scenario.loads.VectorLoad` dict,
+the one load family of both envs) at any time, both deterministic from the dict alone, so
+``env.reset(options={"episode": ...})`` can replay a draw exactly.
 
 Drawn per actuator (independently): the paper's four uncertain parameters
 ``theta = (b, beta_e, beta_e C_tl, beta_e C_d w sqrt(2/rho))``, uniform inside ranges that lie
@@ -52,6 +53,7 @@ from ehagym.physics.params import (
     params_from_dict,
     valid_range,
 )
+from ehagym.scenario import loads
 from ehagym.scenario.feasibility import PAPER_PERIOD, ReferenceLike, feasibility_report, paper_reference
 
 __all__ = [
@@ -267,67 +269,40 @@ def load_randomization_config(path: str | Path | Traversable = PAPER_CONFIG) -> 
 
 
 # ---- tip loads -------------------------------------------------------------------------------
-def _draw_load(rng: np.random.Generator, cfg: RandomizationConfig) -> dict[str, Any]:
+def _draw_load(rng: np.random.Generator, cfg: RandomizationConfig) -> loads.VectorLoad:
+    """A tip load of one of :data:`LOAD_KINDS` (world frame ``(f_x, f_y)``, N), drawn from ``rng``."""
     w = np.asarray(cfg.load_weights, dtype=float)
     kind = LOAD_KINDS[int(rng.choice(len(LOAD_KINDS), p=w / w.sum()))]
     amp = cfg.load_amplitude
     f_lo, f_hi = cfg.load_frequency
     if kind == "none":
-        return {"kind": "none"}
+        return loads.NO_TIP_LOAD
+    if kind == "smooth_random":  # a sum of N_SMOOTH sines per axis, amplitudes scaled so |f| <= amp per axis
+        axes = []
+        for _ in ("x", "y"):
+            a = rng.uniform(0.0, 1.0, N_SMOOTH)
+            a *= rng.uniform(0.0, amp) / a.sum()
+            freq = rng.uniform(f_lo, f_hi, N_SMOOTH)
+            phase = rng.uniform(0.0, 2.0 * math.pi, N_SMOOTH)
+            axes.append(loads.SineSumLoad(amplitudes=tuple(float(v) for v in a),
+                                          frequencies=tuple(float(v) for v in freq),
+                                          phases=tuple(float(v) for v in phase)))
+        return loads.VectorLoad(components=tuple(axes))
+    f = (float(rng.uniform(-amp, amp)), float(rng.uniform(-amp, amp)))
     if kind == "constant":
-        return {"kind": "constant", "fx": float(rng.uniform(-amp, amp)), "fy": float(rng.uniform(-amp, amp))}
+        return loads.VectorLoad(components=tuple(loads.ConstantLoad(v) for v in f))
     if kind == "step":
-        return {"kind": "step", "fx": float(rng.uniform(-amp, amp)), "fy": float(rng.uniform(-amp, amp)),
-                "t_step": float(rng.uniform(0.0, cfg.horizon))}
-    if kind == "sinusoid":
-        return {"kind": "sinusoid", "fx": float(rng.uniform(-amp, amp)), "fy": float(rng.uniform(-amp, amp)),
-                "frequency": float(rng.uniform(f_lo, f_hi)), "phase": float(rng.uniform(0.0, 2.0 * math.pi))}
-    # smooth_random: a sum of N_SMOOTH sines per axis, amplitudes scaled so |f| <= amp per axis
-    spec: dict[str, Any] = {"kind": "smooth_random"}
-    for ax in ("x", "y"):
-        a = rng.uniform(0.0, 1.0, N_SMOOTH)
-        a *= rng.uniform(0.0, amp) / a.sum()
-        spec[f"amp_{ax}"] = [float(v) for v in a]
-        spec[f"freq_{ax}"] = [float(v) for v in rng.uniform(f_lo, f_hi, N_SMOOTH)]
-        spec[f"phase_{ax}"] = [float(v) for v in rng.uniform(0.0, 2.0 * math.pi, N_SMOOTH)]
-    return spec
+        t_step = float(rng.uniform(0.0, cfg.horizon))
+        return loads.VectorLoad(components=tuple(
+            loads.StepLoad(time=t_step, before=0.0, after=v, rise_time=0.0) for v in f))
+    frequency, phase = float(rng.uniform(f_lo, f_hi)), float(rng.uniform(0.0, 2.0 * math.pi))
+    return loads.VectorLoad(components=tuple(
+        loads.SineLoad(offset=0.0, amplitude=v, frequency=frequency, phase=phase) for v in f))
 
 
-def tip_force(spec: dict[str, Any], t: ArrayLike) -> Array:
-    """World-frame tip force [N] of a load ``spec`` at times ``t`` [s], shape ``t.shape + (2,)``.
-
-    Parameters
-    ----------
-    spec : dict
-        A load description from :func:`draw` (``draw(...)["load"]``) with ``kind`` one of
-        :data:`LOAD_KINDS`: ``none``; ``constant`` (``fx``, ``fy`` [N]); ``step`` (``fx``, ``fy``
-        [N] from ``t_step`` [s] on); ``sinusoid`` (``(fx, fy) sin(2 pi frequency t + phase)``);
-        ``smooth_random`` (per axis ``sum_k amp_k sin(2 pi freq_k t + phase_k)``).
-    t : array_like
-        Times [s].
-    """
-    t = np.asarray(t, dtype=float)
-    kind = spec.get("kind")
-    out = np.zeros(t.shape + (2,))
-    if kind == "none":
-        return out
-    if kind == "constant":
-        out[...] = (spec["fx"], spec["fy"])
-        return out
-    if kind == "step":
-        on = (t >= spec["t_step"])[..., None]
-        return np.where(on, np.array([spec["fx"], spec["fy"]]), 0.0)
-    if kind == "sinusoid":
-        s = np.sin(2.0 * math.pi * spec["frequency"] * t + spec["phase"])[..., None]
-        return s * np.array([spec["fx"], spec["fy"]])
-    if kind == "smooth_random":
-        for i, ax in enumerate(("x", "y")):
-            a = np.asarray(spec[f"amp_{ax}"], dtype=float)
-            f = np.asarray(spec[f"freq_{ax}"], dtype=float)
-            ph = np.asarray(spec[f"phase_{ax}"], dtype=float)
-            out[..., i] = (a * np.sin(2.0 * math.pi * f * t[..., None] + ph)).sum(axis=-1)
-        return out
-    raise ValueError(f"unknown tip-load kind {kind!r}; expected one of {LOAD_KINDS}")
+def tip_force(load: loads.Load | dict[str, Any], t: ArrayLike) -> Array:
+    """Tip force [N] (world frame) of a tip load (a draw's ``"load"``) at ``t`` [s]: ``t.shape + (2,)``."""
+    return np.moveaxis(loads.load_from_dict(load).evaluate(t), 0, -1)
 
 
 # ---- plants ----------------------------------------------------------------------------------
@@ -347,7 +322,8 @@ def _with_margin(
     d: dict[str, Any], base: ArmPlantParams | None, horizon: float, reference: ReferenceLike
 ) -> dict[str, Any]:
     plant = plant_from_draw(d, base)
-    rep = feasibility_report(plant, reference, lambda t: tip_force(d["load"], t), t_end=horizon)
+    load = loads.load_from_dict(d["load"])
+    rep = feasibility_report(plant, reference, lambda t: tip_force(load, t), t_end=horizon)
     d["feasibility_margin"] = rep.margin
     d["feasibility_margins"] = [float(v) for v in rep.margins]
     d["feasible"] = bool(rep.margin > 0.0)
@@ -366,7 +342,7 @@ def nominal_draw(
         "fore": dict(zip(_THETA_KEYS, (float(v) for v in base.fore.theta), strict=True)),
         "m_payload": float(base.m_payload),
         "p_s": float(base.upper.p_s),
-        "load": {"kind": "none"},
+        "load": loads.NO_TIP_LOAD.to_dict(),
     }
     return _with_margin(d, base, horizon, reference)
 
@@ -396,7 +372,8 @@ def draw(
     -------
     dict
         ``upper``/``fore``: ``{"b", "beta_e", "beta_e_C_tl", "beta_e_K_q"}`` (SI floats);
-        ``m_payload`` [kg]; ``p_s`` [Pa]; ``load``: a :func:`tip_force` spec;
+        ``m_payload`` [kg]; ``p_s`` [Pa]; ``load``: the tip load, a
+        :class:`~ehagym.scenario.loads.VectorLoad` as a dict (``to_dict``);
         ``feasibility_margin`` [Pa] (> 0 feasible), ``feasibility_margins`` (per actuator, Pa),
         ``feasible`` (bool).
     """
@@ -406,7 +383,7 @@ def draw(
         d[joint] = {k: float(rng.uniform(*getattr(cfg, k))) for k in _THETA_KEYS}
     d["m_payload"] = float(rng.uniform(*cfg.m_payload))
     d["p_s"] = float(rng.uniform(*cfg.p_s))
-    d["load"] = _draw_load(rng, cfg)
+    d["load"] = _draw_load(rng, cfg).to_dict()
     return _with_margin(d, base, cfg.horizon, reference)
 
 
