@@ -97,7 +97,7 @@ def imports(module: str) -> dict[str, int]:
     def add(name: str, line: int) -> None:
         target = _known(name)
         if target is not None and target != module:
-            found.setdefault(target, line)
+            found[target] = min(line, found.get(target, line))
 
     for node in _nodes(tree):
         if isinstance(node, ast.Import):
