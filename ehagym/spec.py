@@ -46,19 +46,18 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
-import importlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, Field, PrivateAttr, ValidationError, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
-from ehagym.envs._stepper import BACKENDS, INTEGRATORS, default_n_sub
 from ehagym.physics.coupled import ArmPlantParams
-from ehagym.physics.params import CONFIG, EHAParams, SpecError, params_from_dict
+from ehagym.physics.integrate import BACKENDS, INTEGRATORS, default_n_sub
+from ehagym.physics.params import CONFIG, EHAParams, SpecError
 from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
@@ -77,14 +76,9 @@ __all__ = [
     "SpecError",
     "TERMINATION_REASONS",
     "TerminationSpec",
-    "check_env_id",
-    "env_kwarg_names",
     "load_spec",
-    "make_env",
     "parse_overrides",
     "parse_value",
-    "resolve_randomization",
-    "resolve_randomize",
     "spec_class",
 ]
 
@@ -106,60 +100,6 @@ def _plain(v: Any) -> Any:
     if isinstance(v, np.generic):
         return v.item()
     return v
-
-
-# ---- randomize / randomization --------------------------------------------------------------------
-
-
-def resolve_randomize(randomize: Any) -> tuple[bool, str | None]:
-    """Split an env's ``randomize`` into ``(randomize, preset name or None)``.
-
-    ``randomize`` is a bool or a preset name of :data:`ehagym.scenario.randomization.PRESETS`
-    (a name means ``True`` with that preset's ranges); anything else raises :class:`ValueError`.
-    """
-    if isinstance(randomize, str):
-        if randomize not in rz.PRESETS:
-            raise ValueError(
-                f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
-            )
-        return True, randomize
-    if not isinstance(randomize, bool | np.bool_ | int) or randomize not in (0, 1):
-        raise ValueError(
-            f"randomize must be a bool or a randomization preset {list(rz.PRESETS)}, got {randomize!r}"
-        )
-    return bool(randomize), None
-
-
-def resolve_randomization(
-    spec: Any, episode_length: float, preset: str | None = None
-) -> rz.RandomizationConfig:
-    """The arm's draw ranges from ``randomization`` (None, a preset name or a dict of fields).
-
-    A dict may name its base preset under ``"preset"``; ``preset`` is the one named by
-    ``randomize`` (a different one here is an error). The ``horizon`` defaults to ``episode_length``.
-    """
-    if isinstance(spec, str):
-        spec = {"preset": spec}
-    if spec is None:
-        spec = {}
-    if not isinstance(spec, dict):
-        raise ValueError(
-            f"randomization must be None, a preset name {list(rz.PRESETS)}, a dict or a RandomizationConfig, "
-            f"got {type(spec).__name__}"
-        )
-    data = dict(spec)
-    name = data.pop("preset", preset if preset is not None else "default")
-    if not isinstance(name, str) or name not in rz.PRESETS:
-        raise ValueError(f"randomization preset must be one of {list(rz.PRESETS)}, got {name!r}")
-    if preset is not None and name != preset:
-        raise ValueError(f"randomize={preset!r} and randomization preset {name!r} disagree; give one")
-    if not data:
-        return rz.preset(name, horizon=episode_length)
-    base = dataclasses.asdict(rz.preset(name, horizon=episode_length))
-    try:
-        return params_from_dict(rz.RandomizationConfig, {**base, **data}, where="randomization")
-    except SpecError as err:
-        raise ValueError(f"{err} (or 'preset', one of {list(rz.PRESETS)})") from None
 
 
 # ---- sections ---------------------------------------------------------------------------------------
@@ -280,7 +220,7 @@ class _PlantSpec(_Section):
     @field_validator("randomize", mode="before")
     @classmethod
     def _randomize(cls, v: Any) -> Any:
-        resolve_randomize(v)
+        rz.resolve_randomize(v)
         return bool(v) if not isinstance(v, str) else v
 
 
@@ -293,6 +233,20 @@ class EHAPlantSpec(_PlantSpec):
     @classmethod
     def _params(cls, v: Any) -> Any:
         return EHAParams() if v is None else v
+
+    @field_validator("randomize", mode="after")
+    @classmethod
+    def _theta_preset(cls, v: Any) -> Any:
+        """The single EHA draws theta over the paper's bounds: a preset with other ranges is refused."""
+        if isinstance(v, str):
+            ranges = rz.preset(v)
+            off = {k: getattr(ranges, k) for k, b in rz.PAPER_THETA_BOUNDS.items() if getattr(ranges, k) != b}
+            if off:
+                raise ValueError(
+                    f"EHA-v0 draws theta over the paper's bounds {rz.PAPER_THETA_BOUNDS} (randomize=True or "
+                    f"'paper_bounds'); the preset {v!r} sets {off}, which it cannot honour"
+                )
+        return v
 
 
 class ArmPlantSpec(_PlantSpec):
@@ -504,26 +458,32 @@ class ArmSpec(ScenarioSpec):
     plant: ArmPlantSpec = Field(default_factory=ArmPlantSpec)
     load: dict[str, Any] | None = Field(
         None,
-        description="tip force: a tip_force spec {'kind': ...} or a VectorLoad dict (None: none)",
+        description="tip force: a two-component VectorLoad dict (None: none, or the drawn one if randomized)",
         json_schema_extra={"kwarg": "tip_load"},
     )
 
     @field_validator("load", mode="before")
     @classmethod
     def _load(cls, v: Any) -> Any:
-        from ehagym.envs.arm_env import tip_load
-
-        out = tip_load(v)
+        out = loads_mod.tip_load(v)
         return None if out is None else _plain(out.to_dict())
 
+    _ranges: rz.RandomizationConfig = PrivateAttr()
+
     @model_validator(mode="after")
-    def _ranges(self) -> ArmSpec:
-        _, preset = resolve_randomize(self.plant.randomize)
+    def _resolve_ranges(self) -> ArmSpec:
+        _, preset = rz.resolve_randomize(self.plant.randomize)
         try:
-            resolve_randomization(self.plant.randomization, self.termination.episode_length, preset)
+            self._ranges = rz.resolve_randomization(
+                self.plant.randomization, self.termination.episode_length, preset)
         except ValueError as err:
             raise ValueError(f"plant.randomization: {err}") from None
         return self
+
+    @property
+    def ranges(self) -> rz.RandomizationConfig:
+        """The draw ranges: ``plant.randomization`` resolved (its preset, ``horizon = episode_length``)."""
+        return self._ranges
 
 
 #: Spec class of each registered id.
@@ -564,83 +524,6 @@ def _format_error(cls: type, err: ValidationError) -> str:
         got = f"; got {e['input']!r}" if e["type"] != "value_error" and "input" in e else ""
         lines.append(f"  {where}: {msg}{got}{rng}")
     return "\n".join(lines)
-
-
-# ---- environments by id -------------------------------------------------------------------------
-
-
-def _import_envs() -> None:
-    """Register the package's environments (``import ehagym`` registers them)."""
-    importlib.import_module("ehagym")
-
-
-def available_envs() -> list[str]:
-    """Return the registered Gymnasium ids of this package (``ehagym/...``)."""
-    import gymnasium as gym
-
-    _import_envs()
-    return sorted(k for k in gym.registry if k.startswith("ehagym/"))
-
-
-def check_env_id(env_id: str) -> None:
-    """Raise :class:`SpecError` listing the valid ids if ``env_id`` is not registered (``mod:id`` imports)."""
-    import gymnasium as gym
-
-    _import_envs()
-    name = env_id
-    if ":" in env_id:
-        mod, name = env_id.split(":", 1)
-        try:
-            importlib.import_module(mod)
-        except ImportError as err:
-            raise SpecError(f"env id {env_id!r}: cannot import module {mod!r} ({err})") from None
-    if name not in gym.registry:
-        raise SpecError(f"unknown env id {env_id!r}; valid ids are {available_envs()}")
-
-
-def env_kwarg_names(env_id: str) -> list[str] | None:
-    """Keyword arguments of a registered env: its scenario spec's (:meth:`ScenarioSpec.kwarg_paths`).
-
-    An env of another package has no scenario spec: its constructor's signature is then the only
-    declaration of its arguments (``None`` if it takes ``**kwargs``).
-    """
-    check_env_id(env_id)
-    name = env_id.split(":", 1)[-1]
-    cls = SPECS.get(name)
-    if cls is not None:
-        return sorted([*cls.kwarg_paths(), "spec", "render_mode", "max_episode_steps"])
-    import inspect
-
-    import gymnasium as gym
-
-    ep = gym.spec(name).entry_point
-    if isinstance(ep, str):
-        mod, attr = ep.split(":")
-        ep = getattr(importlib.import_module(mod), attr)
-    params = inspect.signature(ep).parameters.values()
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
-        return None
-    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-    return sorted([p.name for p in params if p.kind in kinds and p.name != "self"] + ["max_episode_steps"])
-
-
-def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> Any:
-    """``gymnasium.make(env_id, **env_kwargs)`` with clear errors for bad ids, keys and values.
-
-    Raises
-    ------
-    SpecError
-        On an unknown env id or keyword (the valid choices are listed) or a bad value.
-    """
-    import gymnasium as gym
-
-    kwargs = dict(env_kwargs or {})
-    valid = env_kwarg_names(env_id)
-    if valid is not None:
-        bad = sorted(set(kwargs) - set(valid))
-        if bad:
-            raise SpecError(f"unknown env option(s) {bad} for {env_id}; valid options are {valid}")
-    return gym.make(env_id, **kwargs)
 
 
 # ---- the override parser ------------------------------------------------------------------------

@@ -18,6 +18,7 @@ from gymnasium.utils.env_checker import check_env
 
 import ehagym
 from ehagym.envs import layout
+from ehagym.envs._core import upgrade_record
 from ehagym.physics import eha
 from ehagym.physics.params import EHAParams
 from ehagym.spec import SpecError
@@ -145,7 +146,7 @@ def test_episode_record_replays_exactly(env_id: str) -> None:
 
 
 def test_randomize_draws_plants_within_the_paper_bounds() -> None:
-    from ehagym.envs.eha_env import THETA_BOUNDS
+    from ehagym.scenario.randomization import PAPER_THETA_BOUNDS
 
     env = gym.make("ehagym/EHA-v0", randomize=True)
     thetas = []
@@ -155,7 +156,7 @@ def test_randomize_draws_plants_within_the_paper_bounds() -> None:
         thetas.append(p.theta)
         assert env.unwrapped.nominal_actuator_params == (EHAParams(),)  # never the truth
     thetas = np.array(thetas)
-    for j, (lo, hi) in enumerate(THETA_BOUNDS):
+    for j, (lo, hi) in enumerate(PAPER_THETA_BOUNDS.values()):
         assert np.all(thetas[:, j] >= lo * (1 - 1e-9)) and np.all(thetas[:, j] <= hi * (1 + 1e-9))
         assert thetas[:, j].std() > 0.1 * (hi - lo)
     nominal = gym.make("ehagym/EHA-v0")
@@ -521,7 +522,22 @@ def test_v0_episodes_are_unchanged_bit_for_bit(case: str) -> None:
     spec = next(c for c in episode_fixture.CASES if c[0] == case)
     want = _FIXTURE[case]
     got = episode_fixture.rollout(*spec)
-    assert got["record"] == want["record"]
+    assert got["record"] == upgrade_record(want["record"])  # the same draw in today's record layout
+    _same_rollout(got, want)
+
+
+@pytest.mark.parametrize("case", [c[0] for c in episode_fixture.CASES if c[0].startswith("arm_random")])
+def test_v1_episode_records_replay_bit_for_bit(case: str) -> None:
+    """A pinned record of version 1 (the arm's tip load as ``{"kind": ...}``) replays the same episode."""
+    spec = next(c for c in episode_fixture.CASES if c[0] == case)
+    want = _FIXTURE[case]
+    assert want["record"]["version"] == 1 and "kind" in want["record"]["load"]
+    got = episode_fixture.rollout(*spec, record=want["record"])
+    assert got["record"] == upgrade_record(want["record"])
+    _same_rollout(got, want)
+
+
+def _same_rollout(got: dict, want: dict) -> None:
     assert (got["steps"], got["termination_reason"]) == (want["steps"], want["termination_reason"])
     if got["backend"] != want["backend"]:  # another physics path: the same to the integrator tolerance
         for key in ("rewards", "obs", "state"):
@@ -608,12 +624,31 @@ def test_bad_randomization_presets_raise_naming_the_choices(kwargs: dict, match:
         gym.make("ehagym/HydraulicArm-v0", **kwargs)
 
 
+def test_the_arm_takes_its_ranges_from_the_spec_resolved_once(monkeypatch) -> None:
+    from ehagym.envs.arm_env import HydraulicArmEnv
+    from ehagym.scenario import randomization as rz
+    from ehagym.spec import ArmSpec
+
+    spec = ArmSpec.from_kwargs(randomize="paper_bounds", episode_length=3.0)
+    assert spec.ranges == rz.preset("paper_bounds", horizon=3.0)
+
+    def again(*args, **kwargs):
+        raise AssertionError("the ranges were resolved a second time")
+
+    monkeypatch.setattr(rz, "resolve_randomization", again)
+    assert HydraulicArmEnv(spec=spec)._model.randomization is spec.ranges
+
+
 def test_eha_accepts_the_preset_names_with_its_paper_bounds_draws() -> None:
     recs = [gym.make("ehagym/EHA-v0", randomize=r).reset(seed=9)[1]["episode"]
             for r in (True, "paper_bounds")]
     assert recs[0] == recs[1]
     with pytest.raises(ValueError, match="randomization preset"):
         gym.make("ehagym/EHA-v0", randomize="wide")
+    # the default preset's b range is the arm's: the single EHA cannot honour it, and says so
+    with pytest.raises(SpecError, match=r"plant\.randomize \(argument randomize\): .*'default' sets "
+                                        r"\{'b': \(1500\.0, 2500\.0\)\}"):
+        gym.make("ehagym/EHA-v0", randomize="default")
 
 
 # ---- terminate_on -----------------------------------------------------------------------------

@@ -22,15 +22,10 @@ from numpy.typing import NDArray
 
 from ehagym.physics import arm_kernels, eha_kernels, integrate
 from ehagym.physics.coupled import pack_arm
+from ehagym.physics.integrate import BACKENDS, INTEGRATORS
 from ehagym.physics.params import pack
 
-__all__ = ["BACKENDS", "INTEGRATORS", "Stepper"]
-
-#: Accepted values of the environments' ``integrator`` argument.
-INTEGRATORS = ("adaptive", "rk4")
-#: Accepted values of the environments' ``backend`` argument: both name the compiled kernels
-#: (``"auto"`` is the default spelling, ``"numba"`` the explicit one).
-BACKENDS = ("auto", "numba")
+__all__ = ["Stepper"]
 
 Array = NDArray[np.float64]
 Plant = Literal["eha", "arm"]
@@ -127,7 +122,3 @@ class Stepper:
             return arm_kernels.arm_step(x[0], u[0], load[0], P[0], dt, n_sub, tol)[None]
         return arm_kernels.arm_step_batch(x, u, load, P, dt, n_sub, tol)
 
-
-def default_n_sub(dt: float, substep: float | None = None) -> int:
-    """Return the sub-steps per control period ``dt`` [s] (largest sub-step: ``DEFAULT_SUBSTEP``)."""
-    return integrate.n_substeps(dt, integrate.DEFAULT_SUBSTEP if substep is None else substep)

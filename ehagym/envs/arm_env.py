@@ -18,7 +18,6 @@ from ehagym.envs._core import (
     check_record_keys,
     record_references_and_seed,
 )
-from ehagym.envs.eha_env import resolve_references
 from ehagym.physics import coupled as _coupled
 from ehagym.physics.coupled import ArmPlantParams
 from ehagym.physics.params import EHAParams, ParameterError
@@ -26,69 +25,12 @@ from ehagym.scenario import feasibility as feas
 from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
-from ehagym.spec import ArmSpec, ScenarioSpec, resolve_randomization, resolve_randomize
+from ehagym.scenario.loads import tip_load
+from ehagym.spec import ArmSpec, ScenarioSpec
 
-__all__ = ["HydraulicArmEnv", "ArmModel", "TipLoad", "tip_load"]
+__all__ = ["HydraulicArmEnv", "ArmModel"]
 
 Array = NDArray[np.float64]
-
-
-@dataclasses.dataclass(frozen=True)
-class TipLoad:
-    """World-frame tip force on the payload from a :func:`ehagym.scenario.randomization.tip_force` spec.
-
-    Attributes
-    ----------
-    spec : dict
-        ``{"kind": "none" | "constant" | "step" | "sinusoid" | "smooth_random", ...}`` (forces in N).
-    """
-
-    spec: dict[str, Any]
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.spec, dict) or self.spec.get("kind") not in rz.LOAD_KINDS:
-            raise ValueError(f"tip_load must be a dict with 'kind' one of {rz.LOAD_KINDS}, got {self.spec!r}")
-        try:
-            rz.tip_force(self.spec, np.zeros(2))
-        except (KeyError, TypeError, ValueError) as err:
-            raise ValueError(f"tip_load {self.spec!r} is incomplete or malformed: {err!r}") from None
-
-    @property
-    def dim(self) -> int:
-        """Two force components ``(f_x, f_y)``."""
-        return 2
-
-    def evaluate(self, t: Any) -> Array:
-        """Return the tip force [N] at times ``t`` [s], shape ``(2,) + t.shape``."""
-        return np.moveaxis(rz.tip_force(self.spec, t), -1, 0)
-
-    def sample(self, rng: np.random.Generator) -> TipLoad:
-        """Return ``self`` (the spec is concrete)."""
-        return self
-
-    def to_dict(self) -> dict[str, Any]:
-        """Return the spec (a plain dict)."""
-        return dict(self.spec)
-
-
-def tip_load(spec: Any) -> TipLoad | loads_mod.Load | None:
-    """Resolve ``tip_load``: None, a :class:`TipLoad` or its ``{"kind": ...}`` dict, a 2-D Load or dict."""
-    if spec is None:
-        return None
-    if isinstance(spec, TipLoad):
-        return spec
-    if isinstance(spec, loads_mod.Load):
-        if spec.dim != 2:
-            raise ValueError("tip_load: a Load spec must have two components (a VectorLoad of (f_x, f_y))")
-        return spec
-    if isinstance(spec, dict) and "kind" in spec:
-        return TipLoad(dict(spec))
-    if isinstance(spec, dict) and "type" in spec:
-        return tip_load(loads_mod.load_from_dict(spec))
-    raise ValueError(
-        "tip_load must be None, a randomization.tip_force spec {'kind': ...}, a VectorLoad or its dict, "
-        f"got {spec!r}"
-    )
 
 
 class ArmModel(PlantModel):
@@ -104,7 +46,7 @@ class ArmModel(PlantModel):
         self,
         base: ArmPlantParams,
         references: tuple[refs_mod.Reference, ...],
-        tip_load: TipLoad | loads_mod.Load | None,
+        tip_load: loads_mod.Load | None,
         randomize: bool,
         randomization: rz.RandomizationConfig,
     ) -> None:
@@ -155,7 +97,7 @@ class ArmModel(PlantModel):
                 self._nominal[key] = d
             d = copy.deepcopy(d)
         plant = {k: d[k] for k in ("upper", "fore", "m_payload", "p_s")}
-        load = self.tip_load.sample(rng) if self.tip_load is not None else TipLoad(d["load"])
+        load = self.tip_load.sample(rng) if self.tip_load is not None else loads_mod.load_from_dict(d["load"])
         sensor_seed = int(rng.integers(0, 2**63 - 1))
         margins = None if self.tip_load is not None else d["feasibility_margins"]
         return self._episode(plant, load, references, sensor_seed, cfg, margins)
@@ -163,7 +105,7 @@ class ArmModel(PlantModel):
     def _episode(
         self,
         plant: dict[str, Any],
-        load: TipLoad | loads_mod.Load,
+        load: loads_mod.Load,
         references: tuple[refs_mod.Reference, ...],
         sensor_seed: int,
         cfg: ScenarioSpec,
@@ -251,10 +193,9 @@ def _build(spec: ArmSpec) -> ArmModel:
     base = _plant(p.params)
     if base.arm.mounts[0] != base.arm.shoulder:  # pragma: no cover - mounts are (shoulder, elbow)
         raise ValueError("unexpected mount order")
-    refs = resolve_references(spec.reference, 2, 0.5 * min(a.L_max for a in base.actuators))
-    randomize, preset = resolve_randomize(p.randomize)
-    ranges = resolve_randomization(p.randomization, spec.termination.episode_length, preset)
-    return ArmModel(base, refs, tip_load(spec.load), randomize, ranges)
+    refs = refs_mod.resolve_references(spec.reference, 2, 0.5 * min(a.L_max for a in base.actuators))
+    randomize, _ = rz.resolve_randomize(p.randomize)
+    return ArmModel(base, refs, tip_load(spec.load), randomize, spec.ranges)
 
 
 class HydraulicArmEnv(HydraulicEnv):
@@ -369,9 +310,9 @@ class HydraulicArmEnv(HydraulicEnv):
     ``randomize=True`` is the preset ``"default"``. A dict may name its base preset under
     ``"preset"`` (``{"preset": "paper_bounds", "m_payload": [1.0, 1.0]}``); a preset named both in
     ``randomize`` and ``randomization`` must agree.
-    (2) A :func:`~ehagym.scenario.randomization.tip_force` spec
-    (``{"kind": "sinusoid", "fx": 0.0, "fy": -5.0, "frequency": 1.0, "phase": 0.0}``) or a
-    two-component :class:`~ehagym.scenario.loads.VectorLoad` (world frame, N).
+    (2) A two-component :class:`~ehagym.scenario.loads.VectorLoad` (world frame, N) or its dict,
+    e.g. ``{"type": "vector", "components": [{"type": "constant", "value": 0.0}, {"type": "sine",
+    "offset": 0.0, "amplitude": -5.0, "frequency": 1.0, "phase": 0.0}]}``.
     (3) :class:`ehagym.spec.ArmSpec` (or its ``to_dict`` / YAML form), as ``EHA-v0``'s ``spec``:
     ``tip_load`` is its field ``load``, ``plant`` its ``plant.params``.
 

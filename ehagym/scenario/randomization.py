@@ -4,8 +4,9 @@
 lists of floats only: picklable, JSON-able) describing one plant and its tip-load disturbance,
 with the feasibility margin of :mod:`ehagym.scenario.feasibility` for the paper's references.
 :func:`plant_from_draw` rebuilds the :class:`~ehagym.physics.coupled.ArmPlantParams` and
-:func:`tip_force` evaluates the disturbance at any time, both deterministic from the dict alone,
-so ``env.reset(options={"episode": ...})`` can replay a draw exactly.
+:func:`tip_force` evaluates the disturbance (a :class:`~ehagym.scenario.loads.VectorLoad` dict,
+the one load family of both envs) at any time, both deterministic from the dict alone, so
+``env.reset(options={"episode": ...})`` can replay a draw exactly.
 
 Drawn per actuator (independently): the paper's four uncertain parameters
 ``theta = (b, beta_e, beta_e C_tl, beta_e C_d w sqrt(2/rho))``, uniform inside ranges that lie
@@ -27,6 +28,7 @@ Named presets (:data:`PRESETS`, :func:`preset`), selectable by name from the env
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from importlib.resources.abc import Traversable
@@ -45,11 +47,13 @@ from ehagym.physics.params import (
     PAPER_CONFIG,
     EHAParams,
     ParameterError,
+    SpecError,
     in_range,
     load_yaml,
     params_from_dict,
     valid_range,
 )
+from ehagym.scenario import loads
 from ehagym.scenario.feasibility import PAPER_PERIOD, ReferenceLike, feasibility_report, paper_reference
 
 __all__ = [
@@ -63,6 +67,8 @@ __all__ = [
     "nominal_draw",
     "plant_from_draw",
     "preset",
+    "resolve_randomization",
+    "resolve_randomize",
     "tip_force",
 ]
 
@@ -188,6 +194,60 @@ def preset(name: str, **changes: Any) -> RandomizationConfig:
     raise ValueError(f"unknown randomization preset {name!r}; valid presets are {list(PRESETS)}")
 
 
+# ---- an env's randomize / randomization ------------------------------------------------------
+
+
+def resolve_randomize(randomize: Any) -> tuple[bool, str | None]:
+    """Split an env's ``randomize`` into ``(randomize, preset name or None)``.
+
+    ``randomize`` is a bool or a preset name of :data:`PRESETS`
+    (a name means ``True`` with that preset's ranges); anything else raises :class:`ValueError`.
+    """
+    if isinstance(randomize, str):
+        if randomize not in PRESETS:
+            raise ValueError(
+                f"randomize must be a bool or a randomization preset {list(PRESETS)}, got {randomize!r}"
+            )
+        return True, randomize
+    if not isinstance(randomize, bool | np.bool_ | int) or randomize not in (0, 1):
+        raise ValueError(
+            f"randomize must be a bool or a randomization preset {list(PRESETS)}, got {randomize!r}"
+        )
+    return bool(randomize), None
+
+
+def resolve_randomization(
+    spec: Any, episode_length: float, named: str | None = None
+) -> RandomizationConfig:
+    """The arm's draw ranges from ``randomization`` (None, a preset name or a dict of fields).
+
+    A dict may name its base preset under ``"preset"``; ``named`` is the one named by
+    ``randomize`` (a different one here is an error). The ``horizon`` defaults to ``episode_length``.
+    """
+    if isinstance(spec, str):
+        spec = {"preset": spec}
+    if spec is None:
+        spec = {}
+    if not isinstance(spec, dict):
+        raise ValueError(
+            f"randomization must be None, a preset name {list(PRESETS)}, a dict or a RandomizationConfig, "
+            f"got {type(spec).__name__}"
+        )
+    data = dict(spec)
+    name = data.pop("preset", named if named is not None else "default")
+    if not isinstance(name, str) or name not in PRESETS:
+        raise ValueError(f"randomization preset must be one of {list(PRESETS)}, got {name!r}")
+    if named is not None and name != named:
+        raise ValueError(f"randomize={named!r} and randomization preset {name!r} disagree; give one")
+    if not data:
+        return preset(name, horizon=episode_length)
+    base = dataclasses.asdict(preset(name, horizon=episode_length))
+    try:
+        return params_from_dict(RandomizationConfig, {**base, **data}, where="randomization")
+    except SpecError as err:
+        raise ValueError(f"{err} (or 'preset', one of {list(PRESETS)})") from None
+
+
 def load_randomization_config(path: str | Path | Traversable = PAPER_CONFIG) -> RandomizationConfig:
     """Load :class:`RandomizationConfig` from the ``randomization:`` section of a YAML config.
 
@@ -209,67 +269,40 @@ def load_randomization_config(path: str | Path | Traversable = PAPER_CONFIG) -> 
 
 
 # ---- tip loads -------------------------------------------------------------------------------
-def _draw_load(rng: np.random.Generator, cfg: RandomizationConfig) -> dict[str, Any]:
+def _draw_load(rng: np.random.Generator, cfg: RandomizationConfig) -> loads.VectorLoad:
+    """A tip load of one of :data:`LOAD_KINDS` (world frame ``(f_x, f_y)``, N), drawn from ``rng``."""
     w = np.asarray(cfg.load_weights, dtype=float)
     kind = LOAD_KINDS[int(rng.choice(len(LOAD_KINDS), p=w / w.sum()))]
     amp = cfg.load_amplitude
     f_lo, f_hi = cfg.load_frequency
     if kind == "none":
-        return {"kind": "none"}
+        return loads.NO_TIP_LOAD
+    if kind == "smooth_random":  # a sum of N_SMOOTH sines per axis, amplitudes scaled so |f| <= amp per axis
+        axes = []
+        for _ in ("x", "y"):
+            a = rng.uniform(0.0, 1.0, N_SMOOTH)
+            a *= rng.uniform(0.0, amp) / a.sum()
+            freq = rng.uniform(f_lo, f_hi, N_SMOOTH)
+            phase = rng.uniform(0.0, 2.0 * math.pi, N_SMOOTH)
+            axes.append(loads.SineSumLoad(amplitudes=tuple(float(v) for v in a),
+                                          frequencies=tuple(float(v) for v in freq),
+                                          phases=tuple(float(v) for v in phase)))
+        return loads.VectorLoad(components=tuple(axes))
+    f = (float(rng.uniform(-amp, amp)), float(rng.uniform(-amp, amp)))
     if kind == "constant":
-        return {"kind": "constant", "fx": float(rng.uniform(-amp, amp)), "fy": float(rng.uniform(-amp, amp))}
+        return loads.VectorLoad(components=tuple(loads.ConstantLoad(v) for v in f))
     if kind == "step":
-        return {"kind": "step", "fx": float(rng.uniform(-amp, amp)), "fy": float(rng.uniform(-amp, amp)),
-                "t_step": float(rng.uniform(0.0, cfg.horizon))}
-    if kind == "sinusoid":
-        return {"kind": "sinusoid", "fx": float(rng.uniform(-amp, amp)), "fy": float(rng.uniform(-amp, amp)),
-                "frequency": float(rng.uniform(f_lo, f_hi)), "phase": float(rng.uniform(0.0, 2.0 * math.pi))}
-    # smooth_random: a sum of N_SMOOTH sines per axis, amplitudes scaled so |f| <= amp per axis
-    spec: dict[str, Any] = {"kind": "smooth_random"}
-    for ax in ("x", "y"):
-        a = rng.uniform(0.0, 1.0, N_SMOOTH)
-        a *= rng.uniform(0.0, amp) / a.sum()
-        spec[f"amp_{ax}"] = [float(v) for v in a]
-        spec[f"freq_{ax}"] = [float(v) for v in rng.uniform(f_lo, f_hi, N_SMOOTH)]
-        spec[f"phase_{ax}"] = [float(v) for v in rng.uniform(0.0, 2.0 * math.pi, N_SMOOTH)]
-    return spec
+        t_step = float(rng.uniform(0.0, cfg.horizon))
+        return loads.VectorLoad(components=tuple(
+            loads.StepLoad(time=t_step, before=0.0, after=v, rise_time=0.0) for v in f))
+    frequency, phase = float(rng.uniform(f_lo, f_hi)), float(rng.uniform(0.0, 2.0 * math.pi))
+    return loads.VectorLoad(components=tuple(
+        loads.SineLoad(offset=0.0, amplitude=v, frequency=frequency, phase=phase) for v in f))
 
 
-def tip_force(spec: dict[str, Any], t: ArrayLike) -> Array:
-    """World-frame tip force [N] of a load ``spec`` at times ``t`` [s], shape ``t.shape + (2,)``.
-
-    Parameters
-    ----------
-    spec : dict
-        A load description from :func:`draw` (``draw(...)["load"]``) with ``kind`` one of
-        :data:`LOAD_KINDS`: ``none``; ``constant`` (``fx``, ``fy`` [N]); ``step`` (``fx``, ``fy``
-        [N] from ``t_step`` [s] on); ``sinusoid`` (``(fx, fy) sin(2 pi frequency t + phase)``);
-        ``smooth_random`` (per axis ``sum_k amp_k sin(2 pi freq_k t + phase_k)``).
-    t : array_like
-        Times [s].
-    """
-    t = np.asarray(t, dtype=float)
-    kind = spec.get("kind")
-    out = np.zeros(t.shape + (2,))
-    if kind == "none":
-        return out
-    if kind == "constant":
-        out[...] = (spec["fx"], spec["fy"])
-        return out
-    if kind == "step":
-        on = (t >= spec["t_step"])[..., None]
-        return np.where(on, np.array([spec["fx"], spec["fy"]]), 0.0)
-    if kind == "sinusoid":
-        s = np.sin(2.0 * math.pi * spec["frequency"] * t + spec["phase"])[..., None]
-        return s * np.array([spec["fx"], spec["fy"]])
-    if kind == "smooth_random":
-        for i, ax in enumerate(("x", "y")):
-            a = np.asarray(spec[f"amp_{ax}"], dtype=float)
-            f = np.asarray(spec[f"freq_{ax}"], dtype=float)
-            ph = np.asarray(spec[f"phase_{ax}"], dtype=float)
-            out[..., i] = (a * np.sin(2.0 * math.pi * f * t[..., None] + ph)).sum(axis=-1)
-        return out
-    raise ValueError(f"unknown tip-load kind {kind!r}; expected one of {LOAD_KINDS}")
+def tip_force(load: loads.Load | dict[str, Any], t: ArrayLike) -> Array:
+    """Tip force [N] (world frame) of a tip load (a draw's ``"load"``) at ``t`` [s]: ``t.shape + (2,)``."""
+    return np.moveaxis(loads.load_from_dict(load).evaluate(t), 0, -1)
 
 
 # ---- plants ----------------------------------------------------------------------------------
@@ -289,7 +322,8 @@ def _with_margin(
     d: dict[str, Any], base: ArmPlantParams | None, horizon: float, reference: ReferenceLike
 ) -> dict[str, Any]:
     plant = plant_from_draw(d, base)
-    rep = feasibility_report(plant, reference, lambda t: tip_force(d["load"], t), t_end=horizon)
+    load = loads.load_from_dict(d["load"])
+    rep = feasibility_report(plant, reference, lambda t: tip_force(load, t), t_end=horizon)
     d["feasibility_margin"] = rep.margin
     d["feasibility_margins"] = [float(v) for v in rep.margins]
     d["feasible"] = bool(rep.margin > 0.0)
@@ -308,7 +342,7 @@ def nominal_draw(
         "fore": dict(zip(_THETA_KEYS, (float(v) for v in base.fore.theta), strict=True)),
         "m_payload": float(base.m_payload),
         "p_s": float(base.upper.p_s),
-        "load": {"kind": "none"},
+        "load": loads.NO_TIP_LOAD.to_dict(),
     }
     return _with_margin(d, base, horizon, reference)
 
@@ -338,7 +372,8 @@ def draw(
     -------
     dict
         ``upper``/``fore``: ``{"b", "beta_e", "beta_e_C_tl", "beta_e_K_q"}`` (SI floats);
-        ``m_payload`` [kg]; ``p_s`` [Pa]; ``load``: a :func:`tip_force` spec;
+        ``m_payload`` [kg]; ``p_s`` [Pa]; ``load``: the tip load, a
+        :class:`~ehagym.scenario.loads.VectorLoad` as a dict (``to_dict``);
         ``feasibility_margin`` [Pa] (> 0 feasible), ``feasibility_margins`` (per actuator, Pa),
         ``feasible`` (bool).
     """
@@ -348,7 +383,7 @@ def draw(
         d[joint] = {k: float(rng.uniform(*getattr(cfg, k))) for k in _THETA_KEYS}
     d["m_payload"] = float(rng.uniform(*cfg.m_payload))
     d["p_s"] = float(rng.uniform(*cfg.p_s))
-    d["load"] = _draw_load(rng, cfg)
+    d["load"] = _draw_load(rng, cfg).to_dict()
     return _with_margin(d, base, cfg.horizon, reference)
 
 
