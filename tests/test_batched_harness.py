@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from _extras import require_extra
 
+from ehagym.evaluation import batches as B
 from ehagym.evaluation import episode as E
 from ehagym.evaluation import executors
 from ehagym.evaluation.controllers import ControllerEntry
@@ -118,7 +119,7 @@ def test_batches_group_seeds_and_scenarios():
 
 
 def test_memory_cap_bounds_the_batch(monkeypatch):
-    monkeypatch.setattr(E, "MAX_BATCH_BYTES", 8 * len(E.PLANES) * 2 * 600 * 4)  # four arm episodes of 0.6 s
+    monkeypatch.setattr(B, "MAX_BATCH_BYTES", 8 * len(B.PLANES) * 2 * 600 * 4)  # four arm episodes of 0.6 s
     batches = E.make_batches(_tasks(ARM, "ideal", ARM_SEEDS), 1)
     assert max(len(b) for b in batches) == 4
 
@@ -167,7 +168,7 @@ def test_finished_episodes_cost_no_physics():
     tasks = _tasks(ARM, "ideal", (940002, 940045))  # 940045 cavitates within 20 ms under PI
     tasks = [t for t in tasks if t.entry.label == "pi" and t.env_kwargs["randomize"] == "paper_bounds"]
     sizes = []
-    venv_cls = type(E._Cache.vector_env(tasks[0], 2).unwrapped)
+    venv_cls = type(B._Cache.vector_env(tasks[0], 2).unwrapped)
     orig = venv_cls.step_arrays
 
     def spy(self, actions, envs):  # noqa: ANN001, ANN202

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ehagym.evaluation.controllers import ControllerEntry
-from ehagym.evaluation.episode import EpisodeResult
+from ehagym.evaluation.outcome import EpisodeResult
 from ehagym.evaluation.results import atomic_write_text
 from ehagym.evaluation.stats import strict_json
 

@@ -19,28 +19,36 @@ are written into preallocated arrays and reduced by :mod:`ehagym.evaluation.metr
 changes no number. :func:`run_episode` is a batch of one.
 
 :func:`ehagym.evaluation.runner.evaluate`, ``ehagym reproduce`` and the tuning studies
-(:mod:`ehagym.evaluation.tuning`) group their tasks with :func:`make_batches` and run the batches on
-one persistent pool (:mod:`ehagym.evaluation.executors`). A batch is a picklable list of tasks, so
-it runs the same in this process, in a worker process or on Ray.
+(:mod:`ehagym.evaluation.tuning`) group their tasks with :func:`make_batches`
+(:mod:`ehagym.evaluation.batches`, which also keeps each process's envs and drawn records between
+batches) and run the batches on one persistent pool (:mod:`ehagym.evaluation.executors`). A batch
+is a picklable list of tasks (:mod:`ehagym.evaluation.outcome`), so it runs the same in this
+process, in a worker process or on Ray.
 """
 
 from __future__ import annotations
 
 import copy
-import dataclasses
-import json
 import math
 import time
 import traceback
-from collections import OrderedDict
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
 from ehagym.envs.registration import available_envs, make_env
 from ehagym.envs.registration import register_envs as _import_envs
+from ehagym.evaluation.batches import (
+    MAX_BATCH_BYTES,
+    PLANES,
+    _Cache,
+    _canonical,
+    _is_vector_env,
+    _n_steps_hint,
+    batch_key,
+    make_batches,
+)
 from ehagym.evaluation.controllers import ControllerEntry, build_controller
 from ehagym.evaluation.failures import FailureAnalysis, FailureTrace, analyze_failure, failure_reason
 from ehagym.evaluation.metrics import (
@@ -50,6 +58,7 @@ from ehagym.evaluation.metrics import (
     actuator_metrics,
     episode_feasibility_margin,
 )
+from ehagym.evaluation.outcome import EpisodeOutcome, EpisodeResult, EpisodeTask
 
 __all__ = [
     "MAX_BATCH_BYTES",
@@ -65,134 +74,6 @@ __all__ = [
     "run_controller",
     "run_episode",
 ]
-
-#: The signals recorded per env, actuator and step, in the order of the recording buffer:
-#: ``z1 .. end_stop`` are the step kernel's rows ``V_Z1 .. V_STOP`` (contiguous), then the true
-#: position, error and load pressure, and the reference ``y_d`` [SI].
-PLANES = ("z1", "x3bar_upper", "x3bar_lower", "u", "p_a", "p_b", "cavitation", "end_stop", "y", "e",
-          "x3bar", "y_d")
-#: Memory cap of one batch's recording buffers [bytes]: the batch size is at most
-#: ``MAX_BATCH_BYTES / (8 len(PLANES) n_actuators n_steps)`` episodes.
-MAX_BATCH_BYTES = 256 * 2**20
-
-@dataclass(frozen=True)
-class EpisodeResult:
-    """Outcome of one controller on one seed.
-
-    Attributes
-    ----------
-    controller : str
-        Controller label.
-    seed : int
-        Episode seed.
-    status : {"ok", "failed"}
-        ``failed``: the controller raised, returned a non-finite action, the plant state became
-        non-finite, or the env terminated the episode (end stop, cavitation); ``reason`` says
-        which. Failed episodes are never aggregated.
-    reason : str or None
-        Why it failed.
-    n_steps : int
-        Control steps run.
-    terminated : bool
-        The env terminated the episode early (a physical limit), rather than truncating it.
-    termination_reason : str or None
-        The env's ``info["termination_reason"]`` when terminated (``"end_stop"``, ...).
-    feasibility_margin : float or None
-        The episode's feasibility margin (min over the episode; ``None`` if not reported).
-    feasible : bool
-        ``feasibility_margin`` is absent or ``>= 0``.
-    actuators : tuple of ActuatorMetrics
-        Metrics per actuator (empty if failed, except for a terminated episode whose window
-        held samples: then the metrics of the part that ran).
-    wall_time_s : float
-        Wall-clock time of the episode (not part of equality).
-    failure : FailureAnalysis or None
-        For a failed episode: when, on which actuator, why, and what saturated first before it
-        (:mod:`ehagym.evaluation.failures`); ``None`` for a successful one (and in result files
-        written before the harness analysed failures).
-    controller_counts : dict of str to int
-        Events the controller counted in the episode (its ``counts()``, when it has one: e.g. a
-        residual policy's non-finite outputs replaced by the base command); empty otherwise.
-    """
-
-    controller: str
-    seed: int
-    status: Literal["ok", "failed"]
-    reason: str | None
-    n_steps: int
-    terminated: bool
-    feasibility_margin: float | None
-    feasible: bool
-    actuators: tuple[ActuatorMetrics, ...] = ()
-    termination_reason: str | None = None
-    wall_time_s: float = field(default=0.0, compare=False)
-    failure: FailureAnalysis | None = None
-    controller_counts: dict[str, int] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready mapping (floats round-trip exactly)."""
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        d["actuators"] = [_json_floats(a.as_dict()) for a in self.actuators]
-        d["feasibility_margin"] = _json_float(self.feasibility_margin)
-        d["failure"] = None if self.failure is None else self.failure.as_dict()
-        d["controller_counts"] = dict(self.controller_counts)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> EpisodeResult:
-        """Inverse of :meth:`to_dict`; also reads files without the newer keys (they take defaults)."""
-        known = {f.name for f in dataclasses.fields(ActuatorMetrics)}
-        acts = tuple(
-            ActuatorMetrics(**{k: (math.nan if v is None else float(v)) for k, v in a.items() if k in known})
-            for a in d["actuators"]
-        )
-        fa = d.get("failure")
-        return cls(
-            controller=d["controller"],
-            seed=int(d["seed"]),
-            status=d["status"],
-            reason=d["reason"],
-            n_steps=int(d["n_steps"]),
-            terminated=bool(d["terminated"]),
-            feasibility_margin=d["feasibility_margin"],
-            feasible=bool(d["feasible"]),
-            actuators=acts,
-            termination_reason=d.get("termination_reason"),
-            wall_time_s=float(d.get("wall_time_s", 0.0)),
-            failure=None if fa is None else FailureAnalysis.from_dict(fa),
-            controller_counts={str(k): int(v) for k, v in (d.get("controller_counts") or {}).items()},
-        )
-
-
-@dataclass(frozen=True)
-class EpisodeTask:
-    """Everything a worker needs to run one (controller, seed) episode (picklable)."""
-
-    env_id: str
-    env_kwargs: dict[str, Any]
-    entry: ControllerEntry
-    seed: int
-    transient: float
-    t_end: float | None
-    record: bool = False
-    max_steps: int = 10_000_000
-
-
-@dataclass
-class EpisodeOutcome:
-    """Result of :func:`run_episode`, with the recorded signals when asked for."""
-
-    result: EpisodeResult
-    trace: EpisodeTrace | None = None
-    log: dict[str, Any] | None = None
-
-
-def _json_float(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(x) else float(x)
-
-
-def _json_floats(d: Mapping[str, float]) -> dict[str, float | None]:
-    return {k: _json_float(v) for k, v in d.items()}
 
 
 def _actuator_v(env: Any, n_act: int) -> np.ndarray:
@@ -220,150 +101,6 @@ def _counts(ctrl: Any) -> dict[str, int]:
     """The controller's own event counts (``ctrl.counts()``), if it keeps any."""
     fn = getattr(ctrl, "counts", None)
     return {str(k): int(v) for k, v in fn().items()} if callable(fn) else {}
-
-
-# ---- batches ------------------------------------------------------------------------------------
-
-#: Env settings that only decide how an episode is drawn: episodes of settings that differ only in
-#: these replay in one vector env (their records carry the drawn plant, load and reference).
-DRAW_KEYS = ("randomize", "randomization")
-
-
-def _canonical(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, default=repr)
-
-
-def batch_key(task: EpisodeTask) -> str:
-    """The scenario of a task: tasks with the same key can share one vector env.
-
-    The env id and every env setting except :data:`DRAW_KEYS` (which plant is drawn travels in
-    the episode record).
-    """
-    kw = {k: v for k, v in task.env_kwargs.items() if k not in DRAW_KEYS}
-    return _canonical([task.env_id, kw])
-
-
-def _n_steps_hint(task: EpisodeTask) -> int:
-    """Control steps the task's episode runs at most, as far as its env says (buffers grow past it)."""
-    env = _Cache.env(task.env_id, task.env_kwargs)
-    limit = getattr(env.unwrapped, "max_steps", None)
-    spec = getattr(env, "spec", None)
-    if spec is not None and spec.max_episode_steps is not None:
-        limit = spec.max_episode_steps if limit is None else min(int(limit), int(spec.max_episode_steps))
-    if limit is None:
-        limit = 1024
-    return max(1, min(int(limit), int(task.max_steps)))
-
-
-def make_batches(tasks: Sequence[EpisodeTask], n_workers: int = 1,
-                 max_envs: int | None = None) -> list[list[EpisodeTask]]:
-    """Group ``tasks`` into batches of one scenario each (:func:`batch_key`), as evenly as the workers need.
-
-    Tasks of one scenario are ordered by seed (so the controllers of a seed share its drawn
-    episode in one batch) and cut into ``max(n_workers, ceil(n / cap))`` batches of nearly equal
-    size, ``cap`` the smaller of ``max_envs`` and the memory cap :data:`MAX_BATCH_BYTES` (1 for an
-    env without ehagym's vector env: its episodes step one by one anyway, and each finished batch
-    is saved). Which batch an episode runs in changes none of its numbers.
-
-    Raises
-    ------
-    ValueError
-        If ``n_workers`` or ``max_envs`` is below 1.
-    """
-    if n_workers < 1:
-        raise ValueError(f"n_workers must be >= 1, got {n_workers}")
-    if max_envs is not None and max_envs < 1:
-        raise ValueError(f"max_envs must be >= 1, got {max_envs}")
-    _import_envs()
-    groups: dict[str, list[EpisodeTask]] = {}
-    for t in tasks:
-        groups.setdefault(batch_key(t), []).append(t)
-    out: list[list[EpisodeTask]] = []
-    n_groups = len(groups)
-    for group in groups.values():
-        group = sorted(group, key=lambda t: t.seed)
-        env = _Cache.env(group[0].env_id, group[0].env_kwargs)
-        n_act = int(getattr(env.unwrapped, "n_actuators", 1))
-        steps = max(_n_steps_hint(t) for t in group)
-        cap = max(1, MAX_BATCH_BYTES // (8 * len(PLANES) * n_act * steps))
-        if not _is_vector_env(group[0]):
-            cap = 1  # an env without ehagym's vector env steps one episode at a time anyway
-        if max_envs is not None:
-            cap = min(cap, max_envs)
-        want = max(1, -(-n_workers // n_groups))  # batches this scenario should give the workers
-        n_b = max(min(want, len(group)), -(-len(group) // cap))
-        size = -(-len(group) // n_b)
-        out += [group[i:i + size] for i in range(0, len(group), size)]
-    return out
-
-
-class _Cache:
-    """What a process keeps between batches: single envs, vector envs and drawn episode records.
-
-    A single env per env setting (to draw records and build controllers), a vector env per
-    scenario and batch size (reset from records at every batch, so nothing of the last batch
-    carries over), and the record of every (setting, seed) drawn (a tuning study replays its
-    plants at every trial).
-    """
-
-    _envs: OrderedDict[str, Any] = OrderedDict()
-    _venvs: OrderedDict[tuple[str, int], Any] = OrderedDict()
-    _records: OrderedDict[tuple[str, int], dict[str, Any]] = OrderedDict()
-    MAX_ENVS, MAX_VENVS, MAX_RECORDS = 32, 4, 20_000
-
-    @classmethod
-    def _put(cls, d: OrderedDict[Any, Any], key: Any, value: Any, cap: int) -> Any:
-        d[key] = value
-        while len(d) > cap:
-            _, old = d.popitem(last=False)
-            close = getattr(old, "close", None)
-            if callable(close) and not isinstance(old, dict):
-                close()
-        return value
-
-    @classmethod
-    def env(cls, env_id: str, env_kwargs: Mapping[str, Any]) -> Any:
-        key = _canonical([env_id, dict(env_kwargs)])
-        if key in cls._envs:
-            cls._envs.move_to_end(key)
-            return cls._envs[key]
-        return cls._put(cls._envs, key, make_env(env_id, env_kwargs), cls.MAX_ENVS)
-
-    @classmethod
-    def vector_env(cls, task: EpisodeTask, n: int) -> Any:
-        import gymnasium as gym
-
-        key = (batch_key(task), n)
-        if key in cls._venvs:
-            cls._venvs.move_to_end(key)
-            return cls._venvs[key]
-        env = cls.env(task.env_id, task.env_kwargs)
-        spec = env.spec
-        venv = gym.make_vec(spec.id, num_envs=n, vectorization_mode="vector_entry_point",
-                            max_episode_steps=spec.max_episode_steps, **dict(task.env_kwargs))
-        if not callable(getattr(venv, "step_arrays", None)):
-            raise TypeError(f"{task.env_id}: the batched episode loop needs ehagym's vector env "
-                            "(HydraulicVectorEnv.step_arrays)")
-        return cls._put(cls._venvs, key, venv, cls.MAX_VENVS)
-
-    @classmethod
-    def record(cls, task: EpisodeTask) -> dict[str, Any]:
-        """The episode record ``reset(seed=task.seed)`` draws in the task's own env settings."""
-        key = (_canonical([task.env_id, task.env_kwargs]), int(task.seed))
-        rec = cls._records.get(key)
-        if rec is None:
-            env = cls.env(task.env_id, task.env_kwargs)
-            _, info = env.reset(seed=int(task.seed))
-            rec = cls._put(cls._records, key, copy.deepcopy(info["episode"]), cls.MAX_RECORDS)
-        return copy.deepcopy(rec)
-
-    @classmethod
-    def clear(cls) -> None:
-        for d in (cls._envs, cls._venvs):
-            for v in d.values():
-                v.close()
-            d.clear()
-        cls._records.clear()
 
 
 # ---- the batched loop ---------------------------------------------------------------------------
@@ -703,14 +440,6 @@ class _RowGroup:
             return fn(env=ep.local)
         except TypeError:
             return {}
-
-
-def _is_vector_env(task: EpisodeTask) -> bool:
-    """Whether the task's env has ehagym's batched vector env (``step_arrays``)."""
-    env = _Cache.env(task.env_id, task.env_kwargs)
-    spec = getattr(env, "spec", None)
-    entry = getattr(spec, "vector_entry_point", None) if spec is not None else None
-    return isinstance(entry, str) and entry.startswith("ehagym.envs.vector:")
 
 
 def run_batch(tasks: Sequence[EpisodeTask]) -> list[EpisodeOutcome]:

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ehagym.evaluation.episode import EpisodeResult
 from ehagym.evaluation.metrics import (
     EPISODE_METRICS,
     METRICS,
@@ -29,6 +28,7 @@ from ehagym.evaluation.metrics import (
     actuator_names,
     check_metric_names,
 )
+from ehagym.evaluation.outcome import EpisodeResult
 from ehagym.evaluation.stats import ControllerSummary, strict_json
 
 __all__ = [
