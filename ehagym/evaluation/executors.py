@@ -20,7 +20,9 @@ command leaves no worker behind, and with them goes the ``multiprocessing`` reso
 
 from __future__ import annotations
 
+import atexit
 import ctypes
+import gc
 import importlib
 import multiprocessing
 import os
@@ -30,13 +32,15 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, TypeVar
 
-__all__ = ["Executor", "iter_ray", "one_thread", "open_executor", "pool_starts", "warm_up"]
+__all__ = ["Executor", "iter_ray", "one_thread", "open_executor", "pool_starts", "quick_exit", "warm_up"]
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 #: Local process pools started in this process (:func:`pool_starts`).
 _POOL_STARTS = 0
+#: Whether :func:`quick_exit` is registered in this process.
+_QUICK_EXIT = False
 
 
 def pool_starts() -> int:
@@ -62,12 +66,29 @@ def _die_with_parent(parent: int | None = None) -> None:
         os._exit(1)  # the parent died before the call
 
 
+def quick_exit() -> None:
+    """Let this process skip the interpreter's last garbage collection when it exits.
+
+    A process that loaded numba's kernels spends about half a second of its exit (more on a loaded
+    machine) in the final collection of objects that die with it anyway; :func:`gc.freeze` at exit
+    leaves them to the operating system. The other exit handlers still run, and every file the
+    harness writes is closed before (atomic writes), so nothing is lost. Registered once per
+    process: in each worker (the pool's shutdown waits for their exits) and by the ``ehagym``
+    command.
+    """
+    global _QUICK_EXIT
+    if not _QUICK_EXIT:
+        atexit.register(gc.freeze)
+        _QUICK_EXIT = True
+
+
 def one_thread(threads: int = 1, parent: int | None = None) -> None:
     """Initializer of a worker process: numba's kernels on ``threads`` threads; die with the parent.
 
     ``parent``: the pid of the process that started the pool (see :func:`_die_with_parent`).
     """
     _die_with_parent(parent)
+    quick_exit()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
     from ehagym.physics import jit
 
