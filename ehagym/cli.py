@@ -44,8 +44,8 @@ from typing import Any
 
 from ehagym import registry
 from ehagym.envs.registration import env_kwarg_names
+from ehagym.physics.params import SpecError
 from ehagym.registry import Command
-from ehagym.spec import SpecError, parse_overrides, parse_value
 
 __all__ = ["COMMANDS", "CLIError", "apply_overrides", "build_parser", "main", "parse_value"]
 
@@ -82,9 +82,18 @@ def apply_overrides(
     SpecError
         On a malformed item or an unknown section or key (the valid ones are listed).
     """
+    from ehagym.spec import parse_overrides
+
     env_keys = env_kwarg_names(env_id) if env_id is not None else None
     d = parse_overrides(items, {"env": env_keys, "eval": EVAL_KEYS, **{c: None for c in controllers}})
     return d.get("env", {}), {c: d[c] for c in controllers if c in d}, d.get("eval", {})
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: int, float, then YAML, else the text (:func:`ehagym.spec.parse_value`)."""
+    from ehagym.spec import parse_value as parse
+
+    return parse(text)
 
 
 # ---- evaluate -----------------------------------------------------------------------------------
@@ -164,9 +173,6 @@ def _check_env(env_id: str, env_kwargs: dict[str, Any], transient: float, t_end:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, check_metric_names
-    from ehagym.evaluation.runner import resolve_controllers
-
     specs = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
@@ -175,11 +181,15 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     _check_common(args)
     from ehagym.evaluation import executors
 
-    # the worker processes start up while this process checks the run (nothing is computed before)
+    # the worker processes start up while this process loads the harness and checks the run
+    # (nothing is computed before): the pool is started before the harness is imported
     ex = executors.open_executor(args.workers, args.backend, args.ray_address)
     try:
         if not args.resume and len(specs) * args.episodes >= 4 * ex.workers:
             ex.start(args.env)
+        from ehagym.evaluation.metrics import DEFAULT_TRANSIENT, check_metric_names
+        from ehagym.evaluation.runner import resolve_controllers
+
         metrics = check_metric_names([m.strip() for m in args.metrics.split(",")]) if args.metrics else None
         labels = [e.label for e in resolve_controllers(specs)]
         env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, labels, args.env)
@@ -389,6 +399,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # batch call then costs a scheduler time slice. Passive waiting costs nothing on free cores.
     # Set for this command's own process only (before the OpenMP runtime starts); a user's setting wins.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from ehagym.evaluation.executors import quick_exit
+
+    quick_exit()  # the command's process ends after it: no final garbage collection
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     import errno
