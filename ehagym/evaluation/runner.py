@@ -205,7 +205,7 @@ def evaluate(
     try:
         if own and not resume and len(entries) * len(seeds) >= 4 * ex.workers:
             ex.start(env_id)  # the workers start up while this process checks the run
-        n_act = _dry_run(env_id, env_kwargs, entries, seeds[0])
+        n_act = _dry_run(env_id, env_kwargs, entries)
         keys = {e.label: cache.run_key(env_id, env_kwargs, e, transient, t_end) for e in entries}
         out_path = Path(out) if out is not None else None
         done = _prepare_out(out_path, resume, entries, seeds, keys,
@@ -238,16 +238,16 @@ def evaluate(
     )
 
 
-def _dry_run(env_id: str, env_kwargs: Mapping[str, Any], entries: Sequence[ControllerEntry],
-             seed: int) -> int:
+def _dry_run(env_id: str, env_kwargs: Mapping[str, Any], entries: Sequence[ControllerEntry]) -> int:
     """Build the env and every spec controller once in this process; return the actuator count.
 
     Unknown env options and controller config keys raise here, with the valid ones listed, before
-    any worker starts.
+    any episode runs. No episode is drawn (a controller is built from the env's nominal
+    parameters): a draw would load numba's kernels into this process, which with a worker pool
+    never steps an env.
     """
     env = make_env(env_id, env_kwargs)
     try:
-        env.reset(seed=seed)
         for e in entries:
             if e.kind == "spec":
                 build_controller(e, env)
