@@ -78,6 +78,7 @@ def boxplots(
             # spread over orders of magnitude (a diverging controller beside good ones): log axis
             if flat.size and flat.min() > 0 and flat.max() / flat.min() > 50:
                 ax.set_yscale("log")
+                ax.minorticks_off()  # the decades are labelled; minor ticks cost a quarter of the drawing
             # n per box: failed (e.g. terminated) episodes are not in the boxes, so say how many are
             labels = [f"{c}\n(n={int(np.isfinite(d).sum())})"
                       for c, d in zip(result.controllers, data, strict=True)]
