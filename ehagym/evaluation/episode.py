@@ -138,8 +138,11 @@ class _Episode:
 class _Batch:
     """The recording buffers of a batch and the reduction of one env's rows to its outcome.
 
-    ``buf (n_steps, len(PLANES), n_envs, n_act)``; a plane an env does not report (an env of
-    another package) is marked missing and reads as absent, as it would from its info dicts.
+    ``buf (n_steps, len(PLANES), n_envs, n_act)``, the envs of a step packed in its first columns:
+    from step ``k0`` of a segment on, column ``c`` holds the ``c``-th env still running
+    (:meth:`columns`), so a step writes its rows as slices, whichever envs have ended. A plane an
+    env does not report (an env of another package) is marked missing and reads as absent, as it
+    would from its info dicts.
     """
 
     def __init__(self, n_steps: int, n_envs: int, n_act: int, dt: float, v: np.ndarray) -> None:
@@ -149,6 +152,20 @@ class _Batch:
         self.fm: Any = None  # feasibility margin rows of an env: (n_envs,) constant, or lists per step
         self.sig: dict[int, np.ndarray] = {}  # recorded law signals (n_steps, n_act, n_sig) per env
         self.u_max: np.ndarray | None = None  # nominal valve voltage limit per actuator [V]
+        self._segs: list[tuple[int, np.ndarray]] = []  # (first step, column of each env or -1)
+        self._idx: np.ndarray | None = None
+
+    def columns(self, k: int, idx: np.ndarray) -> None:
+        """From step ``k`` on, column ``c`` holds env ``idx[c]`` (nothing to do for the same ``idx``)."""
+        if idx is self._idx:
+            return
+        col = np.full(self.missing.shape[0], -1, dtype=np.intp)
+        col[idx] = np.arange(len(idx))
+        if self._segs and self._segs[-1][0] == k:
+            self._segs[-1] = (k, col)
+        else:
+            self._segs.append((k, col))
+        self._idx = idx
 
     def ensure(self, k: int) -> None:
         """Room for step ``k`` (the buffers double when an episode runs longer than announced)."""
@@ -160,11 +177,18 @@ class _Batch:
             self.sig[b] = np.concatenate([arr, np.empty_like(arr[:grow])])
 
     def series(self, ep: _Episode, name: str, n: int | None = None) -> np.ndarray | None:
+        """Plane ``name`` of the env's first ``n`` steps (its ``ep.n``), ``(n, n_act)``."""
         n = ep.n if n is None else n
         i = PLANES.index(name)
         if n == 0 or self.missing[ep.b, i]:
             return None
-        return np.ascontiguousarray(self.buf[:n, i, ep.b, :])
+        parts = []
+        for s, (k0, col) in enumerate(self._segs):
+            if k0 >= n:
+                break
+            k1 = min(n, self._segs[s + 1][0]) if s + 1 < len(self._segs) else n
+            parts.append(self.buf[k0:k1, i, col[ep.b], :])
+        return np.ascontiguousarray(parts[0]) if len(parts) == 1 else np.concatenate(parts)
 
     def failure_trace(self, ep: _Episode, n: int | None = None) -> FailureTrace:
         s = self.series
@@ -211,20 +235,18 @@ class _VectorSim:
 
     def step(self, actions: np.ndarray, idx: np.ndarray, batch: _Batch, k: int) -> tuple[Any, ...]:
         """Step the envs ``idx``, their signals into row ``k``; ``(finite, term, trunc, reason)``."""
-        buf = batch.buf
-        if len(idx) == self.n:
-            o, vals, flags, ref = self.venv.step_arrays(actions.astype(np.float64), idx)
-            buf[k, 0:8] = vals[8:16]
-            buf[k, 8] = vals[0]
-            buf[k, 9:11] = vals[2:4]
-            buf[k, 11] = ref[:, 0]
+        m = len(idx)
+        full = m == self.n
+        a = (actions if full else actions[idx]).astype(np.float64)
+        o, vals, flags, ref = self.venv.step_arrays(a, idx)
+        row = batch.buf[k]  # env idx[r] in column r (:meth:`_Batch.columns`)
+        row[0:8, :m] = vals[8:16]
+        row[8, :m] = vals[0]
+        row[9:11, :m] = vals[2:4]
+        row[11, :m] = ref[:, 0]
+        if full:
             self.obs = o
         else:
-            o, vals, flags, ref = self.venv.step_arrays(actions[idx].astype(np.float64), idx)
-            buf[k, 0:8, idx] = vals[8:16].transpose(1, 0, 2)
-            buf[k, 8, idx] = vals[0]
-            buf[k, 9:11, idx] = vals[2:4].transpose(1, 0, 2)
-            buf[k, 11, idx] = ref[:, 0]
             self.obs = self.obs.copy()
             self.obs[idx] = o
         finite = np.isfinite(o).all(axis=1) & np.isfinite(vals[2]).all(axis=1)
@@ -295,7 +317,7 @@ class _EnvsSim:
                 if val is None:
                     batch.missing[b, i] = True
                 else:
-                    batch.buf[k, i, b] = np.asarray(val, dtype=float).reshape(-1)
+                    batch.buf[k, i, r] = np.asarray(val, dtype=float).reshape(-1)
             fm = info.get("feasibility_margin")
             batch.fm[b].append(None if fm is None else np.asarray(fm, dtype=float).reshape(-1))
             e = np.asarray(info["e"], dtype=float)
@@ -376,18 +398,30 @@ class _LawGroup:
         self.rows = rows  # batch env of each law env
         self.n_act = n_act
         self.n_sig = len(law.signals)
-        self._all = np.arange(len(rows), dtype=np.int64)
+        self._idx: np.ndarray | None = None
+        self._sel: tuple[np.ndarray, ...] = ()
 
-    def act(self, running: np.ndarray, obs: np.ndarray, start: bool,
+    def _select(self, idx: np.ndarray, running: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(rows, local, out, sig)`` of the running envs, rebuilt when they change (a new ``idx``)."""
+        if idx is not self._idx:
+            keep = running[self.rows]
+            local = np.flatnonzero(keep) if not keep.all() else np.arange(len(keep))
+            local = local.astype(np.int64)
+            k = len(local)
+            self._sel = (self.rows[local], local, np.empty((k, self.n_act), dtype=np.float32),
+                         np.empty((k, self.n_act, self.n_sig)))
+            self._idx = idx
+        return self._sel
+
+    def act(self, idx: np.ndarray, running: np.ndarray, obs: np.ndarray, start: bool,
             actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Advance the law of the running envs; their actions into ``actions``; ``(rows, local, sig)``."""
-        keep = running[self.rows]
-        local = np.flatnonzero(keep).astype(np.int64) if not keep.all() else self._all
-        rows = self.rows[local]
-        k = len(local)
-        out = np.empty((k, self.n_act), dtype=np.float32)
-        sig = np.empty((k, self.n_act, self.n_sig))
-        starts = np.full(k, start, dtype=np.bool_)
+        """Advance the law of the running envs; their actions into ``actions``; ``(rows, local, sig)``.
+
+        ``idx`` are the batch envs running at the start of the step (``running``'s ones): the
+        selection of this law's envs is kept while it is the same array.
+        """
+        rows, local, out, sig = self._select(idx, running)
+        starts = np.full(len(local), start, dtype=np.bool_)
         self.law.act_rows(np.ascontiguousarray(obs[rows]), local, starts, out, sig)
         actions[rows] = out
         return rows, local, sig
@@ -510,11 +544,13 @@ def _rollout(sim: Any, eps: Sequence[_Episode], t0: float) -> list[EpisodeOutcom
     k = 0
     while len(idx):
         batch.ensure(k)
-        _predict(groups, singles, eps, sim.obs, k, running, actions, batch, act_shape)
-        idx = np.flatnonzero(running).astype(np.int64)
-        if len(idx) == 0:
-            break
-        # ---- one physics step for the episodes still running
+        _predict(groups, singles, eps, sim.obs, k, idx, running, actions, batch, act_shape)
+        if not running[idx].all():  # a controller failed an episode
+            idx = np.flatnonzero(running).astype(np.int64)
+            if len(idx) == 0:
+                break
+        # ---- one physics step for the episodes still running (the same idx array while none ends)
+        batch.columns(k, idx)
         finite, term, trunc, reason = sim.step(actions, idx, batch, k)
         ended = ~finite | term | trunc | (k + 1 >= limits[idx])
         for r in np.flatnonzero(ended):
@@ -554,20 +590,19 @@ def _start_controllers(eps: Sequence[_Episode], batch: _Batch,
 
 
 def _predict(groups: Sequence[_LawGroup], singles: Sequence[_Episode], eps: Sequence[_Episode],
-             obs: np.ndarray, k: int, running: np.ndarray, actions: np.ndarray, batch: _Batch,
-             act_shape: tuple[int, ...]) -> None:
-    """Step ``k``'s actions of the running episodes into ``actions`` (a broken controller fails its episode).
+             obs: np.ndarray, k: int, idx: np.ndarray, running: np.ndarray, actions: np.ndarray,
+             batch: _Batch, act_shape: tuple[int, ...]) -> None:
+    """Step ``k``'s actions of the running episodes ``idx`` into ``actions`` (a broken controller fails one).
 
     One kernel call per compiled law for all its envs, one ``predict`` per episode of the others
     (as an episode alone: its action checked finite, clipped to [-1, 1], cast to float32).
     """
     start = k == 0
-    idx = np.flatnonzero(running)
     for g in groups:
         if isinstance(g, _RowGroup):
             g.act(running, obs, start, actions, eps, k, act_shape)
             continue
-        rows, _, sig = g.act(running, obs, start, actions)
+        rows, _, sig = g.act(idx, running, obs, start, actions)
         if batch.sig:
             for r, b in enumerate(rows):
                 if int(b) in batch.sig:
@@ -590,7 +625,8 @@ def _predict(groups: Sequence[_LawGroup], singles: Sequence[_Episode], eps: Sequ
             running[ep.b] = False
             continue
         actions[ep.b] = np.clip(a, -1.0, 1.0).astype(np.float32)
-    if any(isinstance(g, _LawGroup) for g in groups):
+    # a law's non-finite action fails its episode (actions of ended envs are finite or already failed)
+    if any(isinstance(g, _LawGroup) for g in groups) and not np.isfinite(actions).all():
         bad = ~np.isfinite(actions[idx]).all(axis=1) & running[idx]
         for b in idx[bad]:
             ep = eps[b]
