@@ -291,7 +291,7 @@ class BatchSim:
         self.threads = integ.threads
         #: Spread the envs over numba's threads (the step kernel's ``prange`` variant; results are
         #: bit for bit those of the serial loop): batches of at least ``jit.PARALLEL_MIN`` envs,
-        #: unless ``threads`` is 1.
+        #: unless ``threads`` is 1 (or, with ``threads`` unset, numba runs on one thread).
         self.parallel = n >= jit.PARALLEL_MIN and self.threads != 1
         self._dirty: set[int] = set()
         self._synced = False
@@ -505,7 +505,9 @@ class BatchSim:
         if P is None:  # observing before the first step: no physics runs, any array of the type does
             P = np.zeros((1, 1))
         parallel = self.parallel and n >= jit.PARALLEL_MIN
-        if parallel and self.threads is not None and jit.get_threads() != self.threads:
+        if parallel and self.threads is None and jit.get_threads() == 1:
+            parallel = False  # numba on one thread (a pool worker): the serial loop, no prange cost
+        elif parallel and self.threads is not None and jit.get_threads() != self.threads:
             jit.set_threads(self.threads)
         kern.env_step(
             parallel, envs, mode, self._plant_id, self.x, actions, skip, self._x0, self._load, P, self._cst,
