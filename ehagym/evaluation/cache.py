@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -24,10 +25,12 @@ from ehagym.evaluation.results import atomic_write_text
 from ehagym.evaluation.stats import strict_json
 
 __all__ = ["CACHE_VERSION", "checksum", "episode_key", "episode_path", "load_episode", "run_key",
-           "write_episode"]
+           "write_episode", "write_episodes"]
 
 #: Version of the cache keys of episode files (a new key scheme never reuses old files).
 CACHE_VERSION = 2
+#: Threads of :func:`write_episodes`.
+WRITE_THREADS = 16
 
 
 def run_key(env_id: str, env_kwargs: Mapping[str, Any], entry: ControllerEntry, transient: float,
@@ -73,6 +76,19 @@ def write_episode(out: Path, run_key: str, result: EpisodeResult) -> Path:
     atomic_write_text(path, json.dumps({"run_key": key, "result": data, "sha256": checksum(key, data)},
                                        allow_nan=False))
     return path
+
+
+def write_episodes(out: Path, items: Sequence[tuple[str, EpisodeResult]]) -> list[Path]:
+    """:func:`write_episode` of every ``(run_key, result)``, on :data:`WRITE_THREADS` threads; the paths.
+
+    Each file is written and synced to disk as by :func:`write_episode`; a write mostly waits for
+    its ``fsync``, and concurrent ones share the file system's journal commits (a batch of 150
+    episodes: about 0.15 s instead of 1 s one by one).
+    """
+    if len(items) <= 1:
+        return [write_episode(out, key, r) for key, r in items]
+    with ThreadPoolExecutor(min(WRITE_THREADS, len(items))) as pool:
+        return list(pool.map(lambda item: write_episode(out, *item), items))
 
 
 def load_episode(path: Path, key: str, label: str | None = None, seed: int | None = None

@@ -348,7 +348,7 @@ def _consume(stream: Iterable[list[EpisodeOutcome]], n_tasks: int, done: dict[tu
              out: Path | None, keys: Mapping[str, str], record: bool,
              on_episode: Callable[[EpisodeResult], None] | None,
              progress: bool) -> dict[tuple[str, int], tuple[EpisodeTrace, dict[str, Any]]]:
-    """Store each finished batch's episodes (in ``done``, atomically under ``out``); return the traces."""
+    """Store each finished batch's episodes (atomically under ``out``, in ``done``); return the traces."""
     traces: dict[tuple[str, int], tuple[EpisodeTrace, dict[str, Any]]] = {}
     bar = None
     if progress:
@@ -356,11 +356,9 @@ def _consume(stream: Iterable[list[EpisodeOutcome]], n_tasks: int, done: dict[tu
 
         bar = tqdm(total=n_tasks, desc="episodes", unit="ep", disable=None)
     try:
-        for outcome in (o for batch in stream for o in batch):
+        for outcome in _written(stream, out, keys):
             r = outcome.result
             done[(r.controller, r.seed)] = r
-            if out is not None:
-                cache.write_episode(staging_dir(out), keys[r.controller], r)
             if record and outcome.trace is not None:
                 traces[(r.controller, r.seed)] = (outcome.trace, outcome.log or {})
             if on_episode is not None:
@@ -373,3 +371,12 @@ def _consume(stream: Iterable[list[EpisodeOutcome]], n_tasks: int, done: dict[tu
         if bar is not None:
             bar.close()
     return traces
+
+
+def _written(stream: Iterable[list[EpisodeOutcome]], out: Path | None,
+             keys: Mapping[str, str]) -> Iterable[EpisodeOutcome]:
+    """Each batch's outcomes once its episode files are written (together: :func:`cache.write_episodes`)."""
+    for batch in stream:
+        if out is not None:
+            cache.write_episodes(staging_dir(out), [(keys[o.result.controller], o.result) for o in batch])
+        yield from batch
