@@ -42,6 +42,7 @@ level at which a comparison's interval is taken (:class:`HolmResult`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -298,6 +299,28 @@ class MetricSummary:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
+#: Largest resample index array :func:`_resamples` keeps (``n_resamples x n`` entries).
+_RESAMPLES_KEPT = 2_000_000
+
+
+def _resamples(seed: int, n: int, n_resamples: int) -> NDArray[np.int64]:
+    """The bootstrap's resample indices ``(n_resamples, n)``, ``default_rng(seed).integers(0, n, ...)``.
+
+    Every metric of a group has the same sample size and seed, so the same draws: they are drawn
+    once (kept for the last few sizes, read-only) rather than once per metric.
+    """
+    if n * n_resamples > _RESAMPLES_KEPT:
+        return np.random.default_rng(seed).integers(0, n, size=(n_resamples, n))
+    return _kept_resamples(seed, n, n_resamples)
+
+
+@functools.lru_cache(maxsize=4)
+def _kept_resamples(seed: int, n: int, n_resamples: int) -> NDArray[np.int64]:
+    idx = np.random.default_rng(seed).integers(0, n, size=(n_resamples, n))
+    idx.setflags(write=False)
+    return idx
+
+
 def bootstrap_ci(
     values: NDArray[np.float64], *, seed: int = 0, n_resamples: int = 2000, level: float = 0.95
 ) -> tuple[float, float]:
@@ -324,9 +347,7 @@ def bootstrap_ci(
         return (float("nan"), float("nan"))
     if x.size == 1:
         return (float(x[0]), float(x[0]))
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, x.size, size=(n_resamples, x.size))
-    means = x[idx].mean(axis=1)
+    means = x[_resamples(seed, x.size, n_resamples)].mean(axis=1)
     alpha = (1.0 - level) / 2.0
     lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
     return (float(lo), float(hi))
