@@ -180,7 +180,11 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         raise CLIError(f"--seed must be >= 0 (episode seeds are non-negative), got {args.seed}")
     _check_common(args)
     from ehagym.evaluation import executors
+    from ehagym.evaluation.lock import folder_lock
 
+    if Path(args.out).is_dir():  # a folder another run holds is refused now, before any worker starts
+        with folder_lock(args.out, "ehagym evaluate"):
+            pass
     # the worker processes start up while this process loads the harness and checks the run
     # (nothing is computed before): the pool is started before the harness is imported
     ex = executors.open_executor(args.workers, args.backend, args.ray_address)
@@ -197,8 +201,6 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         transient = float(ev.get("transient", default))
         args.t_end = ev.get("t_end")
         _check_env(args.env, env_kwargs, transient, args.t_end)
-        from ehagym.evaluation.lock import folder_lock
-
         with folder_lock(args.out, "ehagym evaluate"):  # the episodes, the summary and the plots: one run
             return _evaluate_into(args, specs, metrics, env_kwargs, ctrl_cfg, float(transient), ex)
     finally:
