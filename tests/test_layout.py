@@ -29,17 +29,12 @@ def test_runner_is_short():
     assert len((HARNESS / "runner.py").read_text(encoding="utf-8").splitlines()) < 400
 
 
-#: Modules of ehagym/ and agents/ still above :func:`test_no_module_above_900_lines`'s limit.
-LONG_MODULES = {"ehagym/physics/fast.py"}
-
-
 def test_no_module_above_900_lines():
-    """A module of the packages stays under 900 lines (split by job); the known exceptions are listed."""
+    """A module of the packages stays under 900 lines (split by job)."""
     sizes = {p.relative_to(ROOT).as_posix(): len(p.read_text(encoding="utf-8").splitlines())
              for d in ("ehagym", "agents") for p in (ROOT / d).rglob("*.py")}
-    long = {p for p, n in sizes.items() if n > 900}
-    assert long <= LONG_MODULES, sorted(long - LONG_MODULES)
-    assert LONG_MODULES <= long, f"now short, drop from LONG_MODULES: {sorted(LONG_MODULES - long)}"
+    long = sorted(f"{p} ({n} lines)" for p, n in sizes.items() if n > 900)
+    assert not long, long
 
 
 def test_each_part_of_the_tuning_package_is_short():
