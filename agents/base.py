@@ -1,10 +1,11 @@
 """The controller registry of :mod:`agents`: the laws by name, their configs, ``config:PATH``.
 
-Each name of :data:`REGISTRY` is a law of :mod:`agents.pi`, :mod:`agents.qlf_dob` or
-:mod:`agents.blf_dsc` (built on :mod:`agents.law`) with a default config file of
-``configs/controllers/``; :func:`build_controller` / :func:`make_controller` build it for a list
-of nominal actuator parameters or for an env. The law base classes and the measurement indices
-are re-exported here from :mod:`agents.law`.
+Each law module (:mod:`agents.pi`, :mod:`agents.qlf_dob`, :mod:`agents.blf_dsc`, built on
+:mod:`agents.law`) declares its names once with :func:`declare`, and ``pyproject.toml`` points the
+entry points of ``ehagym.controllers`` at those declarations; :data:`REGISTRY` is read from the
+entry points, so this module never imports the laws (they import it). :func:`build_controller` /
+:func:`make_controller` build a name for a list of nominal actuator parameters or for an env. The
+law base classes and the measurement indices are re-exported here from :mod:`agents.law`.
 
 Controllers read only measurements (positions, velocities, chamber pressures, spool position,
 the reference and its derivatives) and the *nominal* actuator parameters; never the true plant.
@@ -23,14 +24,14 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Sequence
+import functools
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
 from ehagym.configs import ROOT as CONFIG_ROOT
 
-from agents.blf_dsc import BLFDSCConfig, BLFDSCController
 from agents.law import (
     CONFIG_CFG,
     P_A,
@@ -49,17 +50,15 @@ from agents.law import (
     MultiActuatorController,
     Y,
 )
-from agents.pi import PIConfig, PIController
-from agents.qlf_dob import QLFDOBConfig, QLFDOBController
+from ehagym import registry
 from ehagym.physics.coupled import reflected_masses as arm_reflected_masses
 from ehagym.physics.params import EHAParams, ParameterError, load_yaml, params_from_dict
-from ehagym.registry import Controller, ControllerScheme
+from ehagym.registry import Controller, ControllerFactory, ControllerScheme, Reproduction
 
 __all__ = [
     "CONFIG_CFG",
     "CONFIG_DIR",
     "CONFIG_SCHEME",
-    "CONTROLLERS",
     "E",
     "P_A",
     "P_B",
@@ -75,12 +74,15 @@ __all__ = [
     "Y_D",
     "ActuatorController",
     "Controller",
+    "Law",
     "Meas",
     "MultiActuatorController",
-    "RegistryEntry",
+    "Reproduction",
     "arm_reflected_masses",
     "build_controller",
+    "config_path",
     "controller_names",
+    "declare",
     "load_config",
     "load_configured",
     "make_controller",
@@ -92,11 +94,12 @@ CONFIG_DIR = CONFIG_ROOT / "controllers"
 
 # ---- configs ------------------------------------------------------------------------------------
 def load_config(
-    cls: type, config: str | Path | dict[str, Any] | None, default_file: str | None, env_id: str | None = None
+    cls: type, config: str | Path | dict[str, Any] | None, default_file: str | Path | None,
+    env_id: str | None = None
 ) -> list[Any]:
     """Validate a controller config into one ``cls`` instance per actuator.
 
-    The config is the default YAML ``default_file`` (in ``configs/controllers/``), updated by its
+    The config is the default YAML ``default_file`` (:func:`config_path`), updated by its
     ``env_overrides[env_id]`` mapping when there is one (a tuning for that env), then by
     ``config`` (a mapping, or a path to a YAML file). The optional key ``per_actuator`` holds a
     list of mappings overriding fields for actuator 0, 1, ...; it is resolved by
@@ -106,8 +109,8 @@ def load_config(
     data: dict[str, Any] = {}
     where = cls.__name__
     if default_file is not None:
-        data.update(load_yaml(CONFIG_DIR / default_file))
-        where = default_file
+        data.update(load_yaml(config_path(default_file)))
+        where = str(default_file)
     overrides = data.pop("env_overrides", None) or {}
     if not isinstance(overrides, dict):
         raise ParameterError(f"{where}: env_overrides must map env ids to mappings")
@@ -134,52 +137,108 @@ def load_config(
 
 # ---- registry -----------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
-class RegistryEntry:
-    """One named controller of :mod:`agents`: its law, config schema and default config file."""
+class Law(ControllerFactory):
+    """A named controller of the per-actuator framework: its law, config schema and default config.
 
-    controller: type[ActuatorController]
-    config_class: type
-    config_file: str
-    doc: str
+    What each law module declares once per name (:func:`declare`) and ``pyproject.toml`` points
+    to under the entry-point group ``ehagym.controllers``; :data:`REGISTRY`, the residual bases,
+    the speed suite's laws and the reproduction's controllers are read from those declarations.
+    """
+
+    name: str = ""
+    controller: type[ActuatorController] | None = None
+    config_class: type | None = None
+    config_file: str = ""
+
+    @property
+    def config_path(self) -> Path:
+        """The default config file (a name in ``configs/controllers/``, or an absolute path)."""
+        return config_path(self.config_file)
 
 
-_PI = (PIController, PIConfig)
-_QLF = (QLFDOBController, QLFDOBConfig)
-_BLF = (BLFDSCController, BLFDSCConfig)
+def config_path(file: str | Path) -> Path:
+    """A default config file: a name in ``configs/controllers/`` (:data:`CONFIG_DIR`) or an absolute path."""
+    p = Path(file)
+    return p if p.is_absolute() else Path(str(CONFIG_DIR / str(file)))
 
-REGISTRY: dict[str, RegistryEntry] = {
-    "pi": RegistryEntry(*_PI, "pi.yaml", "the paper's PI, k_p = 100, k_i = 15 (SI)"),
-    "pi_tuned": RegistryEntry(*_PI, "pi_tuned.yaml", "PI with faster gains than the paper's"),
-    "qlf_dob": RegistryEntry(*_QLF, "qlf_dob_tuned.yaml", "QLF-DOB baseline, eq. (23), tuned"),
-    "qlf_dob_plain": RegistryEntry(*_QLF, "qlf_dob_plain.yaml",
-                                   "QLF-DOB without start-up and saturation handling (ablation)"),
-    "qlf_dob_paper": RegistryEntry(*_QLF, "qlf_dob_paper.yaml", "eq. (23) with the printed gains"),
-    "qlf_dob_matched": RegistryEntry(*_QLF, "qlf_dob_matched.yaml",
-                                     "eq. (23) with BLF-DSC's linearized poles"),
-    "blf_dsc": RegistryEntry(*_BLF, "blf_dsc_tuned.yaml",
-                             "the proposed BLF-DSC controller, eqs. (8)-(17), tuned"),
-    "blf_dsc_plain": RegistryEntry(*_BLF, "blf_dsc_plain.yaml",
-                                   "BLF-DSC without start-up and saturation handling (ablation)"),
-    "blf_dsc_paper": RegistryEntry(*_BLF, "blf_dsc_paper.yaml", "BLF-DSC with the printed values"),
-    "blf_dsc_bench": RegistryEntry(*_BLF, "blf_dsc_bench.yaml",
-                                   "BLF-DSC for the 8-bit encoder (widened k_c1)"),
-}
+
+def _box_path(box: str | Path | None) -> Path | None:
+    if box is None:
+        return None
+    p = Path(box)
+    return p if p.is_absolute() else Path(str(CONFIG_ROOT / "tuning" / str(box)))
+
+
+def declare(name: str, controller: type[ActuatorController], config_class: type, config_file: str | Path,
+            doc: str, *, box: str | Path | None = None, knobs: Any = None,
+            reproduce: Reproduction | None = None) -> Law:
+    """The declaration of the named controller ``name`` (the object its entry point names).
+
+    Parameters
+    ----------
+    name : str
+        The registered name (the entry point's name).
+    controller : type
+        The :class:`ActuatorController` subclass of the law.
+    config_class : type
+        Its config dataclass.
+    config_file : str or path
+        Its default config: a file name in ``configs/controllers/`` or an absolute path.
+    doc : str
+        One-line description.
+    box : str or path or None
+        Its search box for ``ehagym tune``: a file name in ``configs/tuning/`` or an absolute
+        path (``None``: not tuned; a variant of a law declares none).
+    knobs : callable or None
+        ``knobs(point) -> config`` of the box (:class:`ehagym.registry.ControllerFactory`).
+    reproduce : Reproduction or None
+        Its place in the paper's reproduction.
+    """
+    return Law(functools.partial(make_controller, name), files=(config_path(config_file),), doc=doc,
+               box=_box_path(box), knobs=knobs, reproduce=reproduce, name=name, controller=controller,
+               config_class=config_class, config_file=str(config_file))
+
+
+class _Registry(Mapping[str, Law]):
+    """The registered :class:`Law` declarations by name (the entry points, read when asked)."""
+
+    def _laws(self) -> dict[str, Law]:
+        return {n: f for n, f in registry.factories().items() if isinstance(f, Law)}
+
+    def __getitem__(self, name: str) -> Law:
+        return self._laws()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._laws())
+
+    def __len__(self) -> int:
+        return len(self._laws())
+
+    def __repr__(self) -> str:
+        return f"REGISTRY({sorted(self._laws())})"
+
+
+#: Every registered :class:`Law`, by name: the entry points of ``ehagym.controllers`` that are
+#: laws of this framework (a third party's law declared with :func:`declare` included).
+REGISTRY: Mapping[str, Law] = _Registry()
+
+
+def __getattr__(name: str) -> Any:
+    if name == "CONTROLLERS":  # names accepted by make_controller, read from the entry points
+        return tuple(REGISTRY)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _lookup(name: str) -> tuple[type, type, str]:
-    if name not in REGISTRY:
-        raise ValueError(f"unknown controller {name!r}; valid names are {list(CONTROLLERS)}")
-    entry = REGISTRY[name]
-    return entry.controller, entry.config_class, entry.config_file
-
-
-#: names accepted by :func:`make_controller`
-CONTROLLERS = tuple(REGISTRY)
+    law = REGISTRY.get(name)
+    if law is None:
+        raise ValueError(f"unknown controller {name!r}; valid names are {list(REGISTRY)}")
+    return law.controller, law.config_class, law.config_file
 
 
 def controller_names() -> tuple[str, ...]:
     """Return the valid controller names."""
-    return CONTROLLERS
+    return tuple(REGISTRY)
 
 
 def build_controller(
@@ -197,7 +256,7 @@ def build_controller(
     Parameters
     ----------
     name : str
-        One of :data:`CONTROLLERS`.
+        A name of :data:`REGISTRY`.
     params : sequence of EHAParams
         Nominal parameters, one per actuator.
     dt : float
@@ -239,8 +298,8 @@ def make_controller(
     ``k_c1`` and ``x3bar_bounds``, and the env id (for the config's ``env_overrides``); nothing
     about the true (randomized) plant.
     """
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; valid names are {list(CONTROLLERS)}")
+    if name not in REGISTRY:
+        raise ValueError(f"unknown controller {name!r}; valid names are {list(REGISTRY)}")
     u = env.unwrapped
     params = list(u.nominal_actuator_params)
     if len(params) != int(u.n_actuators):
@@ -290,7 +349,7 @@ def _configured_name(path: str | Path) -> tuple[str, Path]:
     name = data.get("controller")
     if name not in REGISTRY:
         raise ParameterError(f"{file}: key 'controller' must name a registered controller "
-                             f"{list(CONTROLLERS)}, got {name!r}")
+                             f"{list(REGISTRY)}, got {name!r}")
     return str(name), file
 
 
@@ -310,7 +369,7 @@ def load_configured(path: str, env: Any) -> MultiActuatorController:
 def configured_files(path: str) -> list[Path]:
     """The files a ``config:PATH`` controller is built from: the saved config and its law's default."""
     name, file = _configured_name(path)
-    return [file, Path(str(CONFIG_DIR / REGISTRY[name].config_file))]
+    return [file, REGISTRY[name].config_path]
 
 
 #: The ``config`` scheme of the entry-point group ``ehagym.controller_schemes``.

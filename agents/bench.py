@@ -2,7 +2,8 @@
 
 :func:`rows` measures, on randomized ``ehagym/HydraulicArm-v0`` tracking:
 
-* ``controllers``: each compiled law alone (PI, QLF-DOB, BLF-DSC), microseconds per arm step
+* ``controllers``: each compiled law alone (the registered laws, :func:`ehagym.registry.laws`:
+  PI, QLF-DOB, BLF-DSC), microseconds per arm step
   (both actuators) for one env (``predict`` on one observation, logging off and on) and per env
   of a batch of 256 (``predict`` on ``(256, 24)``), replaying observations recorded in closed loop;
   beside them the plant's own cost (``env.step`` of the single env, and per env of a 256-env
@@ -30,8 +31,6 @@ import numpy as np
 __all__ = ["controller_rows", "rows", "vecenv_rows"]
 
 ENV_ID = "ehagym/HydraulicArm-v0"
-#: the laws timed (each stands for its variants: the same kernel)
-CONTROLLERS = ("pi", "qlf_dob", "blf_dsc")
 
 
 def _clock() -> tuple[float, float]:
@@ -147,7 +146,9 @@ def controller_rows(quick: bool = False) -> list[dict[str, Any]]:
     steps, bsteps, batch, rep = (300, 10, 256, 2) if quick else (3000, 60, 256, 3)
     out: list[dict[str, Any]] = []
     plant_single = plant_batch = None
-    for name in CONTROLLERS:
+    from ehagym import registry
+
+    for name in registry.laws():  # the laws timed (each stands for its variants: the same kernel)
         obs, _, p_cpu, p_wall = _record_single(name, steps, seed=100_000)
         if name == "blf_dsc":
             plant_single = (p_cpu, p_wall)

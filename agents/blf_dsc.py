@@ -33,17 +33,19 @@ replaced by the bounded :func:`agents.blocks.reg_inv`. Every deviation is in
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
+from agents.base import Law, Reproduction, declare
 from agents.blocks import (
     LENGTH_UNITS,
     PRESSURE_UNITS,
     BacksteppingConfig,
+    BacksteppingKnobs,
     Pos,
     model_params,
     strict_feedback_constants,
@@ -74,7 +76,8 @@ from agents.kernels import (
 )
 from agents.law import CONFIG_CFG, P_A, P_B, U_PREV, X_V, Y_D, YD1, YDOT, ActuatorController, Y
 
-__all__ = ["BLFDSCConfig", "BLFDSCController", "blf_dsc_kernel"]
+__all__ = ["BLFDSCConfig", "BLFDSCController", "blf_dsc", "blf_dsc_bench", "blf_dsc_kernel", "blf_dsc_paper",
+           "blf_dsc_plain"]
 
 NonNeg = Annotated[float, Field(ge=0.0, le=1e12)]
 Big = Annotated[float, Field(gt=0.0, le=1e30)]
@@ -526,3 +529,20 @@ class BLFDSCController(ActuatorController):
         s[S_FIRST] = 1.0
         s[S_TH0:S_TH3 + 1] = self.config.theta0
         return s
+
+
+def _declare(name: str, config_file: str, doc: str, **kw: Any) -> Law:
+    return declare(name, BLFDSCController, BLFDSCConfig, config_file, doc, knobs=BacksteppingKnobs(name),
+                   **kw)
+
+
+# the named controllers of this law (entry points of ``ehagym.controllers`` in pyproject.toml)
+blf_dsc = _declare("blf_dsc", "blf_dsc_tuned.yaml", "the proposed BLF-DSC controller, eqs. (8)-(17), tuned",
+                   box="blf_dsc.yaml", reproduce=Reproduction("Proposed", study="blf_dsc"))
+blf_dsc_plain = _declare("blf_dsc_plain", "blf_dsc_plain.yaml",
+                         "BLF-DSC without start-up and saturation handling (ablation)")
+blf_dsc_paper = _declare("blf_dsc_paper", "blf_dsc_paper.yaml", "BLF-DSC with the printed values",
+                         reproduce=Reproduction("Proposed"))
+blf_dsc_bench = _declare("blf_dsc_bench", "blf_dsc_bench.yaml",
+                         "BLF-DSC for the 8-bit encoder (widened k_c1)",
+                         reproduce=Reproduction("Proposed", settings=("encoder8bit",)))

@@ -23,7 +23,8 @@ the unit conversion, so that e.g. ``theta_2 * f31`` is a pressure rate in contro
 from __future__ import annotations
 
 import dataclasses
-from typing import Annotated, Literal
+from collections.abc import Mapping
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -63,6 +64,7 @@ __all__ = [
     "LENGTH_UNITS",
     "PRESSURE_UNITS",
     "BacksteppingConfig",
+    "BacksteppingKnobs",
     "Pos",
     "model_params",
     "strict_feedback_constants",
@@ -114,3 +116,93 @@ def strict_feedback_constants(
     out[K.SF_G4] = p.K_sv * LS / p.T_sv
     out[K.SF_INV_TSV] = 1.0 / p.T_sv
     return out
+
+
+# ---- the search knobs of the model-based laws (``ehagym tune``) ----------------------------------
+def _reflected() -> tuple[float, float]:
+    from ehagym.physics.coupled import load_arm_plant_params, reflected_masses
+
+    return reflected_masses(load_arm_plant_params())
+
+
+def _tuning_controller(name: str) -> Any:
+    """Controller ``name`` with its default config, built on the nominal arm the studies tune on."""
+    from agents.base import make_controller
+    from ehagym.evaluation.runner import make_env
+    from ehagym.evaluation.tuning.plants import ENV_ID
+
+    env = make_env(ENV_ID, {})
+    try:
+        return make_controller(name, env)
+    finally:
+        env.close()
+
+
+@dataclasses.dataclass(frozen=True)
+class BacksteppingKnobs:
+    """The box knobs of a model-based law (its factory's ``knobs``): a point to a config and back.
+
+    ``m_model``: ``"paper"`` (the paper's ``m_1f, m_2f``: the env's nominal masses) or
+    ``"reflected"`` (:func:`ehagym.physics.coupled.reflected_masses` of the nominal arm), per
+    actuator; ``tau`` sets the three filter constants; ``k_theta_scale`` multiplies the default
+    per-actuator ``k_theta`` of law ``name``. Other names are config keys.
+    """
+
+    name: str
+
+    def __call__(self, params: Mapping[str, Any]) -> dict[str, Any]:
+        """The config (for :func:`agents.base.make_controller`) of the point ``params``."""
+        cfg: dict[str, Any] = {}
+        per: list[dict[str, Any]] = [{}, {}]
+        for key, v in params.items():
+            if key == "m_model":
+                if v not in ("paper", "reflected"):
+                    raise ValueError(f"m_model must be 'paper' or 'reflected', got {v!r}")
+                masses = (None, None) if v == "paper" else _reflected()
+                cfg["m_model"] = None
+                for i in range(2):
+                    per[i]["m_model"] = None if masses[i] is None else float(masses[i])
+            elif key == "tau":
+                cfg["tau"] = [float(v)] * 3
+            elif key == "k_theta_scale":
+                acts = _tuning_controller(self.name).actuators[:2]
+                for i, kt in enumerate([float(k) for k in a.config.k_theta] for a in acts):
+                    per[i]["k_theta"] = [float(v) * k for k in kt]
+            else:
+                cfg[key] = float(v) if isinstance(v, int | float) else v
+        if any(per):
+            cfg["per_actuator"] = per
+        return cfg
+
+    def defaults(self, controller: Any, box_params: Mapping[str, Any]) -> dict[str, Any]:
+        """The point of the box that is ``controller`` (built with its default arm config).
+
+        ``m_model`` is ``paper`` when the default leaves it unset, ``reflected`` when it holds the
+        reflected masses (to 1e-5); ``tau`` its common value; ``k_theta_scale`` 1.
+
+        Raises
+        ------
+        ValueError
+            If the default is not a point of the box (unequal ``tau``, another ``m_model``).
+        """
+        per = [a.config for a in controller.actuators[:2]]
+        base = per[0]
+        out: dict[str, Any] = {}
+        for key in box_params:
+            if key == "m_model":
+                ms = [c.m_model for c in per]
+                if all(m is None for m in ms):
+                    out[key] = "paper"
+                elif all(m is not None for m in ms) and np.allclose(ms, _reflected(), rtol=1e-5):
+                    out[key] = "reflected"
+                else:
+                    raise ValueError(f"{self.name}: default m_model {ms} is neither 'paper' nor 'reflected'")
+            elif key == "tau":
+                if len(set(base.tau)) != 1:
+                    raise ValueError(f"{self.name}: default tau {base.tau} is not one value")
+                out[key] = float(base.tau[0])
+            elif key == "k_theta_scale":
+                out[key] = 1.0
+            else:
+                out[key] = float(getattr(base, key))
+        return out

@@ -8,8 +8,9 @@ in one kernel call behind the SB3 ``PolicyPredictor`` shape (:class:`ehagym.regi
 decoding the flat observation of :mod:`ehagym.envs.layout`, and returns the normalized action
 ``u / u_max`` in ``[-1, 1]``.
 
-The laws (:mod:`agents.pi`, :mod:`agents.qlf_dob`, :mod:`agents.blf_dsc`) build on this module;
-their registry by name is :mod:`agents.base`, a layer above them.
+The laws (:mod:`agents.pi`, :mod:`agents.qlf_dob`, :mod:`agents.blf_dsc`) build on this module
+and declare their names with :func:`agents.base.declare`; the registry by name is read from those
+declarations through the entry points, so neither this module nor :mod:`agents.base` imports a law.
 """
 
 from __future__ import annotations
@@ -190,6 +191,11 @@ class MultiActuatorController:
     def actuators(self) -> list[ActuatorController]:
         """The per-actuator setups (parameters and config)."""
         return self._acts
+
+    @property
+    def config(self) -> Any:
+        """The config of actuator 0 (the others differ from it only by their ``per_actuator`` overrides)."""
+        return self._acts[0].config
 
     def reset(self) -> None:
         """Reset the law state of every env and clear the log."""

@@ -14,10 +14,11 @@ from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
+from agents.base import Reproduction, declare
 from agents.kernels import NF, SCALE, njit, pmax, pmin
 from agents.law import CONFIG_CFG, Y_D, ActuatorController, Y
 
-__all__ = ["PIConfig", "PIController", "pi_kernel"]
+__all__ = ["PIConfig", "PIController", "pi", "pi_kernel", "pi_tuned"]
 
 
 @dataclass(config=CONFIG_CFG)
@@ -91,3 +92,10 @@ class PIController(ActuatorController):
     def initial_state(self) -> NDArray[np.float64]:
         """The integral, zero."""
         return np.zeros(1)
+
+
+# the named controllers of this law (entry points of ``ehagym.controllers`` in pyproject.toml)
+pi = declare("pi", PIController, PIConfig, "pi.yaml", "the paper's PI, k_p = 100, k_i = 15 (SI)",
+             box="pi.yaml", reproduce=Reproduction("PI"))
+pi_tuned = declare("pi_tuned", PIController, PIConfig, "pi_tuned.yaml",
+                   "PI with faster gains than the paper's", reproduce=Reproduction("PI", study="pi"))

@@ -26,17 +26,19 @@ cancelling it (``d_hat_sign: printed`` restores it).
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
+from agents.base import Law, Reproduction, declare
 from agents.blocks import (
     LENGTH_UNITS,
     PRESSURE_UNITS,
     BacksteppingConfig,
+    BacksteppingKnobs,
     Pos,
     model_params,
     strict_feedback_constants,
@@ -82,8 +84,8 @@ from agents.law import (
     Y,
 )
 
-__all__ = ["QLFDOBConfig", "QLFDOBController", "qlf_dob_kernel"]
-
+__all__ = ["QLFDOBConfig", "QLFDOBController", "qlf_dob", "qlf_dob_kernel", "qlf_dob_matched",
+           "qlf_dob_paper", "qlf_dob_plain"]
 
 
 @dataclass(config=CONFIG_CFG)
@@ -284,3 +286,18 @@ class QLFDOBController(ActuatorController):
         c = self.config
         s[S_TH0:S_TH3 + 1] = tuple(c.theta) if c.theta is not None else self.params.theta
         return s
+
+
+def _declare(name: str, config_file: str, doc: str, **kw: Any) -> Law:
+    return declare(name, QLFDOBController, QLFDOBConfig, config_file, doc, knobs=BacksteppingKnobs(name),
+                   **kw)
+
+
+# the named controllers of this law (entry points of ``ehagym.controllers`` in pyproject.toml)
+qlf_dob = _declare("qlf_dob", "qlf_dob_tuned.yaml", "QLF-DOB baseline, eq. (23), tuned", box="qlf_dob.yaml",
+                   reproduce=Reproduction("QLFDOB", study="qlf_dob"))
+qlf_dob_plain = _declare("qlf_dob_plain", "qlf_dob_plain.yaml",
+                         "QLF-DOB without start-up and saturation handling (ablation)")
+qlf_dob_paper = _declare("qlf_dob_paper", "qlf_dob_paper.yaml", "eq. (23) with the printed gains")
+qlf_dob_matched = _declare("qlf_dob_matched", "qlf_dob_matched.yaml",
+                           "eq. (23) with BLF-DSC's linearized poles", reproduce=Reproduction("QLFDOB"))

@@ -260,6 +260,10 @@ def _add_reproduce(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="results/reproduce", help="output folder (default results/reproduce)")
     p.add_argument("--settings", default="ideal,encoder8bit",
                    help="comma-separated sensor settings (default ideal,encoder8bit)")
+    p.add_argument("--controllers", default=None,
+                   help="comma-separated controllers, as for 'ehagym evaluate' (default: the paper's "
+                        "comparison, the controllers that declare a place in the reproduction, and in "
+                        "a setting its extra ones)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     _add_common(p)
 
@@ -269,10 +273,21 @@ def _run_reproduce(args: argparse.Namespace) -> int:
 
     settings = [s.strip() for s in args.settings.split(",") if s.strip()]
     _check_common(args)
-    env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, list(rep.CONTROLLERS), rep.ENV_ID)
+    controllers = None
+    if args.controllers is not None:
+        from ehagym.registry import parse_spec
+
+        controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+        if not controllers:
+            raise CLIError("--controllers names no controller")
+        for spec in controllers:
+            parse_spec(spec)  # an unknown one is refused here, the registered ones listed
+    names = list(rep.default_controllers() if controllers is None else controllers)
+    env_kwargs, ctrl_cfg, ev = apply_overrides(args.overrides, names, rep.ENV_ID)
     out = rep.reproduce(
         args.out,
         settings=settings,
+        controllers=controllers,
         workers=args.workers,
         backend=args.backend,
         ray_address=args.ray_address,

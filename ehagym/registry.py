@@ -63,14 +63,17 @@ __all__ = [
     "Controller",
     "ControllerFactory",
     "ControllerScheme",
+    "Reproduction",
     "UnknownControllerError",
     "command",
     "command_names",
     "config_files",
     "controller_names",
+    "factories",
     "factory",
     "file_digest",
     "fingerprint",
+    "laws",
     "make_controller",
     "parse_spec",
     "scheme_names",
@@ -134,6 +137,27 @@ def _config_blob(config: ConfigLike) -> str:
 
 
 @dataclass(frozen=True)
+class Reproduction:
+    """Where a named controller stands in the paper's experiment (``ehagym reproduce``).
+
+    Parameters
+    ----------
+    column : str
+        The column of the paper's Table II it is compared with (``PI``, ``QLFDOB``, ``Proposed``);
+        the reproduction lists its controllers in the table's column order, then by name.
+    settings : tuple of str or None
+        The sensor settings whose default run includes it (``None``: every setting).
+    study : str or None
+        The tuning study whose committed config it runs with in each setting
+        (``configs/controllers/tuned/<setting>/<study>.yaml``, where there is one).
+    """
+
+    column: str
+    settings: tuple[str, ...] | None = None
+    study: str | None = None
+
+
+@dataclass(frozen=True)
 class ControllerFactory:
     """What a name of the ``ehagym.controllers`` group points to.
 
@@ -149,10 +173,15 @@ class ControllerFactory:
         One-line description (listed by ``ehagym evaluate --help``).
     box : path or None
         The law's search box for ``ehagym tune`` (YAML, the layout of ``configs/tuning/*.yaml``);
-        ``None``: ``configs/tuning/<name>.yaml`` or ``--box``.
+        ``None``: not a law of its own (a variant of one), tuned only with ``--box``.
     knobs : callable or None
         ``knobs(params) -> config``: the config of one point of the box (``None``: the box's
-        names are config keys).
+        names are config keys). A ``knobs`` with a method ``defaults(controller, box_params)``
+        also maps the law's built default controller back to its point of the box (the warm
+        start of a study); without it the warm start reads the controller's ``config``.
+    reproduce : Reproduction or None
+        Its place in ``ehagym reproduce`` (``None``: run there only when named by
+        ``--controllers``).
     """
 
     build: Callable[..., Controller]
@@ -160,6 +189,7 @@ class ControllerFactory:
     doc: str = ""
     box: str | os.PathLike[str] | Traversable | None = None
     knobs: Callable[[Mapping[str, Any]], dict[str, Any]] | None = None
+    reproduce: Reproduction | None = None
 
     def __call__(self, env: Any, config: ConfigLike = None) -> Controller:
         """Build the controller for ``env``."""
@@ -347,6 +377,29 @@ def factory(name: str) -> ControllerFactory:
     if name not in _group(CONTROLLER_GROUP):
         raise _unknown(name)
     return _load(CONTROLLER_GROUP, name, ControllerFactory)
+
+
+def factories() -> dict[str, ControllerFactory]:
+    """Every registered name and its :class:`ControllerFactory`, sorted by name (imports each entry point).
+
+    An entry point of another type is left out here (:func:`make_controller` names it).
+    """
+    out = {}
+    for name in controller_names():
+        obj = _group(CONTROLLER_GROUP)[name].load()
+        if isinstance(obj, ControllerFactory):
+            out[name] = obj
+    return out
+
+
+def laws() -> list[str]:
+    """The registered names that declare a search box, sorted: one per control law.
+
+    The variants of a law (other default configs of the same law) declare none; the laws are
+    what ``ehagym tune`` searches, what the speed suite times and the bases a residual policy is
+    usually trained on.
+    """
+    return [name for name, f in factories().items() if f.box is not None]
 
 
 def fingerprint(spec: str, config: ConfigLike = None) -> str:

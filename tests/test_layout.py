@@ -87,6 +87,7 @@ STEP_CALLERS = {
     "tests/test_laws_compiled.py": "compiled laws against the reference laws step for step",
     "tests/test_residual_vec.py": "batched residual VecEnv against a DummyVecEnv step for step",
     "tests/test_residual.py": "training wrapper checks",
+    "tests/test_new_law.py": "a residual wrapper on a newly registered law against the law alone",
     "tests/test_residual_bench.py": "the TV(u) reward term against the wrapper's applied commands",
     "tests/test_robustness.py": "start-up bound checks and the recorded commands of the *_plain laws",
     "tests/test_sensors.py": "sensor models step for step",

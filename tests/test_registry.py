@@ -19,7 +19,21 @@ from ehagym.evaluation.runner import evaluate
 def test_entry_points_are_agents_registry():
     # every law agents knows is registered, and nothing else is (pyproject.toml declares them)
     assert registry.controller_names() == sorted(REGISTRY)
+    assert all(law.name == name for name, law in REGISTRY.items())  # the entry point names its declaration
     assert registry.scheme_names() == ["config", "residual", "sb3"]
+
+
+def test_the_lists_of_controllers_are_read_from_the_declarations():
+    from agents.residual.vec import BASES
+    from ehagym.evaluation import reproduce as R
+
+    assert registry.laws() == ["blf_dsc", "pi", "qlf_dob"]  # the names that declare a box
+    assert BASES == (None, "blf_dsc", "pi", "qlf_dob")
+    assert R.CONTROLLERS == ("pi", "pi_tuned", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper")
+    assert R.SETTING_EXTRA_CONTROLLERS == {"encoder8bit": ("blf_dsc_bench",)}
+    assert R.TUNED_STUDIES == {"pi_tuned": "pi", "qlf_dob": "qlf_dob", "blf_dsc": "blf_dsc"}
+    assert R.PAPER_COLUMN == {"pi": "PI", "pi_tuned": "PI", "qlf_dob": "QLFDOB", "qlf_dob_matched": "QLFDOB",
+                              "blf_dsc": "Proposed", "blf_dsc_paper": "Proposed", "blf_dsc_bench": "Proposed"}
 
 
 def test_unknown_spec_lists_names_and_schemes():

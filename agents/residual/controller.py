@@ -305,11 +305,11 @@ def config_of(path: str | Path) -> TrainConfig:
 
 def model_files(path: str | Path) -> list[Path]:
     """Every file a ``residual:PATH`` controller is loaded from: model, statistics, config, base config(s)."""
-    from agents.base import CONFIG_DIR, REGISTRY
+    from agents.base import REGISTRY
 
     model, vn, cfg = resolve_paths(path)
     res = from_dict(load_yaml(cfg)).residual
-    base_cfg = [CONFIG_DIR / REGISTRY[res.base].config_file] if res.base in REGISTRY else []
+    base_cfg = [REGISTRY[res.base].config_path] if res.base in REGISTRY else []
     if isinstance(res.base_config, str):
         base_cfg.append(resolve_base_config(res.base_config, res.base)[0])
     return [model, *([vn] if vn is not None else []), cfg, *base_cfg]

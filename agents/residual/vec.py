@@ -44,10 +44,11 @@ from agents.residual.core import ResidualCore, n_features
 from agents.residual.wrapper import ResidualSettings, ResidualWrapper, SeedSchedule
 from ehagym.envs import layout
 
-__all__ = ["BASES", "ResidualVecEnv", "make_vec_env", "unbatch_info", "unbatch_rows"]
+__all__ = ["ResidualVecEnv", "make_vec_env", "unbatch_info", "unbatch_rows"]
 
-#: Base controllers of :func:`make_vec_env` (any name of :data:`agents.base.CONTROLLERS` works).
-BASES = (None, "pi", "qlf_dob", "blf_dsc")
+# ``BASES``, the usual base controllers of :func:`make_vec_env` (None and the registered laws,
+# :func:`ehagym.registry.laws`; any name of :data:`agents.base.REGISTRY` works), is read from the
+# entry points on access.
 
 
 def unbatch_info(info: dict[str, Any], i: int) -> dict[str, Any]:
@@ -281,7 +282,7 @@ def make_vec_env(
     n_envs : int
         Number of envs (>= 1).
     base : str or None
-        Base controller (:data:`BASES`, or any name of :data:`agents.base.CONTROLLERS`); None: pure
+        Base controller (``BASES``, or any name of :data:`agents.base.REGISTRY`); None: pure
         RL, ``u = clip(scale * a, -1, 1)``.
     seed : int
         Env ``i``'s first episode is seeded ``seed + i`` (with ``seeds``: its schedule's order).
@@ -301,10 +302,10 @@ def make_vec_env(
     -------
     stable_baselines3.common.vec_env.VecEnv
     """
-    from agents.base import CONTROLLERS
+    from agents.base import REGISTRY
 
-    if base is not None and base not in CONTROLLERS:
-        raise ValueError(f"unknown base controller {base!r}; valid are None or one of {list(CONTROLLERS)}")
+    if base is not None and base not in REGISTRY:
+        raise ValueError(f"unknown base controller {base!r}; valid are None or one of {list(REGISTRY)}")
     if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
         raise ValueError(f"n_envs must be an int >= 1, got {n_envs!r}")
     settings = _settings(base, residual_kwargs)
@@ -324,3 +325,10 @@ def make_vec_env(
     venv.seed(seed)
     return venv
 
+
+def __getattr__(name: str) -> Any:
+    if name == "BASES":
+        from ehagym import registry
+
+        return (None, *registry.laws())
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -3,7 +3,7 @@
 Setup: ``ehagym/HydraulicArm-v0`` with the nominal plant (no parameter randomization), the paper's
 references ``y_1d = 29 sin(1.4 pi t) mm`` (upper arm) and ``y_2d = 29 sin(2 pi t) mm`` (forearm),
 a 1 kg payload disc on the forearm tip and no extra tip load, each controller of
-:data:`CONTROLLERS` run once per sensor setting:
+``CONTROLLERS`` run once per sensor setting:
 
 ``ideal``
     Measured signals equal the true ones.
@@ -38,22 +38,24 @@ from ehagym.evaluation.runner import EvaluationResult, atomic_write_text, evalua
 
 __all__ = [
     "ARMS",
-    "CONTROLLERS",
     "ENV_ID",
     "PAPER_TABLE2",
     "SETTINGS",
-    "SETTING_EXTRA_CONTROLLERS",
     "TABLE2_KEYS",
+    "default_controllers",
     "draw_figures",
     "markdown",
+    "paper_column",
     "reproduce",
+    "setting_extra_controllers",
     "table2",
+    "tuned_studies",
 ]
 
 ENV_ID = "ehagym/HydraulicArm-v0"
-#: Controllers of the reproduction: ``pi`` with the paper's gains (the paper's baseline) and
-#: ``pi_tuned`` beside it, ``blf_dsc`` the tuned proposed controller (see :data:`TUNED_STUDIES`).
-CONTROLLERS = ("pi", "pi_tuned", "qlf_dob", "qlf_dob_matched", "blf_dsc", "blf_dsc_paper")
+# ``CONTROLLERS``, ``SETTING_EXTRA_CONTROLLERS``, ``TUNED_STUDIES`` and ``PAPER_COLUMN`` are read,
+# on access, from the controllers' declarations (the ``reproduce`` field of each
+# :class:`ehagym.registry.ControllerFactory`): :func:`default_controllers` and the functions after it.
 ARMS = ("upper", "fore")
 #: Episode length [s] (about 7 periods of the 0.7 Hz upper-arm reference) and metric transient [s].
 EPISODE_LENGTH = 10.0
@@ -73,15 +75,6 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "ideal": {"sensors": "ideal"},
     "encoder8bit": {"sensors": "encoder8bit"},
 }
-#: Extra controllers run in one setting only (with the default controller list): in
-#: ``encoder8bit`` also ``blf_dsc_bench``, BLF-DSC with the barrier widened to 3 mm for the
-#: encoder's ~1 mm counts (``docs/controllers.md``); ``blf_dsc`` stays the ideal-sensor tuning.
-SETTING_EXTRA_CONTROLLERS: dict[str, tuple[str, ...]] = {"encoder8bit": ("blf_dsc_bench",)}
-#: Controllers whose config comes, per setting, from that setting's committed tuning study
-#: (``configs/controllers/tuned/<setting>/<study>.yaml``, written by ``ehagym tune``) when there is
-#: one: controller -> study. ``pi`` keeps the paper's gains (the paper's baseline).
-TUNED_STUDIES: dict[str, str] = {"pi_tuned": "pi", "qlf_dob": "qlf_dob", "blf_dsc": "blf_dsc"}
-
 #: ``table2.json`` index -> (metric of :mod:`metrics`, display factor).
 TABLE2_KEYS: dict[str, tuple[str, float]] = {
     "e_max_mm": ("e_max", 1e3),
@@ -115,9 +108,59 @@ PAPER_TABLE2: dict[str, dict[str, dict[str, float]]] = {
                  "x3bar_prime_min_bar": -29.10},
     },
 }
-#: Which paper column each simulated controller is compared with.
-PAPER_COLUMN = {"pi": "PI", "pi_tuned": "PI", "qlf_dob": "QLFDOB", "qlf_dob_matched": "QLFDOB",
-                "blf_dsc": "Proposed", "blf_dsc_paper": "Proposed", "blf_dsc_bench": "Proposed"}
+def _roles() -> list[tuple[str, Any]]:
+    """``(name, Reproduction)`` of every registered controller that declares one, in table order."""
+    from ehagym import registry
+
+    cols = list(PAPER_TABLE2)
+    roles = [(n, f.reproduce) for n, f in registry.factories().items() if f.reproduce is not None]
+    return sorted(roles, key=lambda r: (cols.index(r[1].column) if r[1].column in cols else len(cols), r[0]))
+
+
+def default_controllers() -> tuple[str, ...]:
+    """``CONTROLLERS``: the controllers run in every setting, in Table II's column order, then by name.
+
+    ``pi`` with the paper's gains (the paper's baseline) and ``pi_tuned`` beside it, ...,
+    ``blf_dsc`` the tuned proposed controller (:func:`tuned_studies`).
+    """
+    return tuple(n for n, r in _roles() if r.settings is None)
+
+
+def setting_extra_controllers() -> dict[str, tuple[str, ...]]:
+    """``SETTING_EXTRA_CONTROLLERS``: setting -> controllers run in that setting only (default list only).
+
+    In ``encoder8bit`` also ``blf_dsc_bench``, BLF-DSC with the barrier widened to 3 mm for the
+    encoder's ~1 mm counts (``docs/controllers.md``); ``blf_dsc`` stays the ideal-sensor tuning.
+    """
+    extra: dict[str, tuple[str, ...]] = {}
+    for n, r in _roles():
+        for setting in r.settings or ():
+            extra[setting] = (*extra.get(setting, ()), n)
+    return extra
+
+
+def tuned_studies() -> dict[str, str]:
+    """``TUNED_STUDIES``: controller -> the tuning study whose committed config it runs with.
+
+    Per setting, ``configs/controllers/tuned/<setting>/<study>.yaml`` (written by ``ehagym tune``)
+    when there is one; ``pi`` keeps the paper's gains (the paper's baseline).
+    """
+    return {n: r.study for n, r in _roles() if r.study is not None}
+
+
+def paper_column() -> dict[str, str]:
+    """``PAPER_COLUMN``: controller -> the paper's Table II column it is compared with."""
+    return {n: r.column for n, r in _roles()}
+
+
+_DERIVED = {"CONTROLLERS": default_controllers, "SETTING_EXTRA_CONTROLLERS": setting_extra_controllers,
+            "TUNED_STUDIES": tuned_studies, "PAPER_COLUMN": paper_column}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _DERIVED:
+        return _DERIVED[name]()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def table2(result: EvaluationResult) -> dict[str, dict[str, dict[str, float | None]]]:
@@ -161,15 +204,16 @@ def setting_configs(
 
     configs: dict[str, dict[str, Any]] = {}
     sources: dict[str, str] = {}
+    studies = tuned_studies()
     for name in names:
-        study = TUNED_STUDIES.get(name)
+        study = studies.get(name)
         tuned = ROOT / "controllers" / "tuned" / setting / f"{study}.yaml" if study else None
         cfg: dict[str, Any] = {}
         if tuned is not None and tuned.is_file():
             cfg = dict(yaml.safe_load(tuned.read_text(encoding="utf-8")) or {})
             sources[name] = f"controllers/tuned/{setting}/{study}.yaml"
         else:
-            files = registry.config_files(name)
+            files = registry.config_files(name) if registry.parse_spec(name)[1] is None else ()
             sources[name] = "/".join(files[0].parts[-2:]) if files else name
         cfg.update(copy.deepcopy(dict((overrides or {}).get(name) or {})))
         if cfg:
@@ -316,7 +360,7 @@ def reproduce(
     out: str | os.PathLike[str] = "results/reproduce",
     *,
     settings: Sequence[str] = ("ideal", "encoder8bit"),
-    controllers: Sequence[str] = CONTROLLERS,
+    controllers: Sequence[str] | None = None,
     env_id: str = ENV_ID,
     base_env_kwargs: Mapping[str, Any] | None = None,
     workers: int | None = None,
@@ -337,7 +381,8 @@ def reproduce(
     settings : sequence of str
         Sensor settings, keys of :data:`SETTINGS`.
     controllers : sequence of str
-        Controllers to run (default :data:`CONTROLLERS`).
+        Controllers to run: registered names or ``SCHEME:PATH`` specs (default ``CONTROLLERS``,
+        with each setting's ``SETTING_EXTRA_CONTROLLERS``).
     env_id : str
         Environment (default :data:`ENV_ID`).
     base_env_kwargs : mapping, optional
@@ -401,7 +446,7 @@ def reproduce(
     return {"table2": out / "table2.json", "markdown": out / "table2.md", "table": doc, **files}
 
 
-def _reproduce_setting(setting: str, ex: executors.Executor, out: Path, controllers: Sequence[str],
+def _reproduce_setting(setting: str, ex: executors.Executor, out: Path, controllers: Sequence[str] | None,
                        env_id: str,
                        base_env_kwargs: Mapping[str, Any] | None, env_overrides: Mapping[str, Any] | None,
                        controller_configs: Mapping[str, Mapping[str, Any]] | None, transient: float,
@@ -412,9 +457,10 @@ def _reproduce_setting(setting: str, ex: executors.Executor, out: Path, controll
     base = BASE_ENV_KWARGS if base_env_kwargs is None else base_env_kwargs
     env_kwargs = {**base, **SETTINGS[setting], **dict(env_overrides or {})}
     env_kwargs_all[setting] = env_kwargs
-    names = list(controllers)
-    if tuple(controllers) == CONTROLLERS:
-        names += [c for c in SETTING_EXTRA_CONTROLLERS.get(setting, ()) if c not in names]
+    default = default_controllers()
+    names = list(default if controllers is None else controllers)
+    if tuple(names) == default:
+        names += [c for c in setting_extra_controllers().get(setting, ()) if c not in names]
     cfgs, sources[setting] = setting_configs(setting, names, controller_configs)
     res = evaluate(names, env_id, [SEED], env_kwargs=env_kwargs,
                    controller_configs=cfgs, transient=transient, record=True, progress=progress,

@@ -3,8 +3,8 @@ r"""Equal-effort tuning of a controller on Optuna: ``ehagym tune``.
 Every controller is tuned by the same procedure for a sensor setting: one objective
 (:mod:`~ehagym.evaluation.tuning.objective`) on one fixed set of training plants of
 ``ehagym/HydraulicArm-v0`` (:mod:`~ehagym.evaluation.tuning.plants`), one seeded sampler (Optuna's
-TPE), a log-uniform box per controller shipped in ``configs/tuning/<controller>.yaml``
-(:mod:`~ehagym.evaluation.tuning.box`), the same trial budget
+TPE), a log-uniform box per law, named by its declaration (the paper's laws ship theirs in
+``configs/tuning/<law>.yaml``; :mod:`~ehagym.evaluation.tuning.box`), the same trial budget
 (:mod:`~ehagym.evaluation.tuning.study`), and a re-score of the best trials on held-out plants from
 which the winner is taken (:mod:`~ehagym.evaluation.tuning.selection`). Every episode runs through
 the harness's one episode loop, batched (:func:`ehagym.evaluation.episode.run_batch`: each ask/tell

@@ -1,6 +1,7 @@
 """A controller's search box and the map from a point of it to a controller config.
 
-The box ships in ``configs/tuning/<controller>.yaml`` (or where the law's factory declares it): a
+The law's factory declares its box (:class:`ehagym.registry.ControllerFactory` ``box``; the
+paper's laws ship theirs in ``configs/tuning/<law>.yaml``), or ``--box`` names one: a
 log-uniform range or a list of choices per knob, and the edges a winner may sit on for a declared
 reason (``structural_edges``). :func:`config_from_params` turns a point into the config
 :func:`ehagym.registry.make_controller` takes; :func:`default_params` is the point of the
@@ -16,17 +17,12 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ehagym import registry
 from ehagym.evaluation.runner import make_env
 from ehagym.evaluation.tuning.plants import ENV_ID
 from ehagym.physics.params import load_yaml
 
-__all__ = ["Box", "box_dir", "config_from_params", "default_params", "edge_hits", "edge_verdict", "load_box"]
-
-_BOX_DIR = "tuning"
-
+__all__ = ["Box", "config_from_params", "default_params", "edge_hits", "edge_verdict", "load_box"]
 
 @dataclasses.dataclass(frozen=True)
 class Box:
@@ -54,29 +50,21 @@ class Box:
         return {"params": self.params, "structural_edges": self.structural_edges}
 
 
-def box_dir() -> Path:
-    """Folder of the shipped search boxes (``configs/tuning``, package ``ehagym.configs``)."""
-    from ehagym.configs import ROOT
-
-    return Path(str(ROOT / _BOX_DIR))
-
-
 def load_box(controller: str, path: str | Path | None = None) -> Box:
-    """Load and check ``configs/tuning/<controller>.yaml`` (or ``path``).
+    """Load and check the search box ``controller``'s factory declares (or ``path``).
 
     Raises
     ------
     ValueError
-        No box for ``controller`` (the available ones are listed), or a malformed entry.
+        No box for ``controller`` (the laws that declare one are listed), or a malformed entry.
     """
     declared = None
     if path is None and controller in registry.controller_names():
         declared = registry.factory(controller).box
-    p = Path(path) if path is not None else Path(str(declared)) if declared is not None else (
-        box_dir() / f"{controller}.yaml")
-    if not p.is_file():
-        avail = sorted(f.stem for f in box_dir().glob("*.yaml"))
-        raise ValueError(f"no search box for controller {controller!r} ({p}); boxes exist for {avail}")
+    p = Path(path) if path is not None else Path(str(declared)) if declared is not None else None
+    if p is None or not p.is_file():
+        raise ValueError(f"no search box for controller {controller!r} ({p or 'none declared'}); "
+                         f"the laws {registry.laws()} declare one, or pass --box")
     data = load_yaml(p)
     params = dict(data.get("params") or {})
     for name, spec in params.items():
@@ -98,60 +86,28 @@ def load_box(controller: str, path: str | Path | None = None) -> Box:
     return Box(str(data.get("controller", controller)), params, edges)
 
 
-def _reflected() -> tuple[float, float]:
-    from ehagym.physics.coupled import load_arm_plant_params, reflected_masses
-
-    return reflected_masses(load_arm_plant_params())
-
-
-def _default_k_theta(controller: str) -> list[list[float]]:
-    """Per-actuator ``k_theta`` of ``controller``'s default arm config (read off the built controller)."""
-    env = make_env(ENV_ID, {})
-    try:
-        ctrl = registry.make_controller(controller, env)
-        return [[float(v) for v in a.config.k_theta] for a in ctrl.actuators[:2]]
-    finally:
-        env.close()
-
-
 def default_params(controller: str, box: Box) -> dict[str, Any]:
     """The point of ``box`` that is ``controller``'s default arm config (the warm start).
 
-    ``m_model`` is ``paper`` when the default leaves it unset, ``reflected`` when it holds the
-    reflected masses (to 1e-5); ``tau`` its common value; ``k_theta_scale`` 1.
+    A law whose factory's ``knobs`` has ``defaults(controller, box_params)`` maps its built
+    default controller back to the point itself; otherwise the box's names are keys of the built
+    controller's ``config``.
 
     Raises
     ------
     ValueError
-        If the default is not a point of the box (a value outside it, or unequal ``tau``).
+        If the default is not a point of the box (a value outside it, or a default the law's knobs
+        cannot express).
     """
     env = make_env(ENV_ID, {})
     try:  # the configs the controller is built with on the nominal arm (per actuator)
         ctrl = registry.make_controller(controller, env)
     finally:
         env.close()
-    if not hasattr(ctrl, "actuators"):  # a law of another package: its config holds the box's names
-        return _plain_defaults(controller, ctrl, box)
-    per = [a.config for a in ctrl.actuators[:2]]
-    base = per[0]
-    out: dict[str, Any] = {}
+    knobs = registry.factory(controller).knobs if controller in registry.controller_names() else None
+    inverse = getattr(knobs, "defaults", None)
+    out = inverse(ctrl, box.params) if inverse is not None else _plain_defaults(controller, ctrl, box)
     for name, spec in box.params.items():
-        if name == "m_model":
-            ms = [c.m_model for c in per]
-            if all(m is None for m in ms):
-                out[name] = "paper"
-            elif all(m is not None for m in ms) and np.allclose(ms, _reflected(), rtol=1e-5):
-                out[name] = "reflected"
-            else:
-                raise ValueError(f"{controller}: default m_model {ms} is neither 'paper' nor 'reflected'")
-        elif name == "tau":
-            if len(set(base.tau)) != 1:
-                raise ValueError(f"{controller}: default tau {base.tau} is not one value")
-            out[name] = float(base.tau[0])
-        elif name == "k_theta_scale":
-            out[name] = 1.0
-        else:
-            out[name] = float(getattr(base, name))
         v = out[name]
         if "choices" not in spec and not spec["low"] <= v <= spec["high"]:
             raise ValueError(f"{controller}: default {name} = {v} is outside the box "
@@ -175,36 +131,14 @@ def _plain_defaults(controller: str, ctrl: Any, box: Box) -> dict[str, Any]:
 def config_from_params(controller: str, params: Mapping[str, Any]) -> dict[str, Any]:
     """Controller config (for :func:`ehagym.registry.make_controller`) of one point of the box.
 
-    ``m_model``: ``"paper"`` (the paper's ``m_1f, m_2f``: the env's nominal masses) or
-    ``"reflected"`` (:func:`ehagym.physics.coupled.reflected_masses` of the nominal arm), per actuator;
-    ``tau`` sets the three filter constants; ``k_theta_scale`` multiplies the default per-actuator
-    ``k_theta``. Other names are config keys. A law that declares ``knobs``
-    (:class:`ehagym.registry.ControllerFactory`) maps its points itself.
+    A law that declares ``knobs`` (:class:`ehagym.registry.ControllerFactory`) maps its points
+    itself; otherwise the box's names are config keys.
     """
     if controller in registry.controller_names():
         knobs = registry.factory(controller).knobs
         if knobs is not None:
             return dict(knobs(dict(params)))
-    cfg: dict[str, Any] = {}
-    per: list[dict[str, Any]] = [{}, {}]
-    for name, v in params.items():
-        if name == "m_model":
-            if v not in ("paper", "reflected"):
-                raise ValueError(f"m_model must be 'paper' or 'reflected', got {v!r}")
-            masses = (None, None) if v == "paper" else _reflected()
-            cfg["m_model"] = None
-            for i in range(2):
-                per[i]["m_model"] = None if masses[i] is None else float(masses[i])
-        elif name == "tau":
-            cfg["tau"] = [float(v)] * 3
-        elif name == "k_theta_scale":
-            for i, kt in enumerate(_default_k_theta(controller)):
-                per[i]["k_theta"] = [float(v) * k for k in kt]
-        else:
-            cfg[name] = float(v) if isinstance(v, int | float) else v
-    if any(per):
-        cfg["per_actuator"] = per
-    return cfg
+    return {name: float(v) if isinstance(v, int | float) else v for name, v in params.items()}
 
 
 def edge_hits(params: Mapping[str, Any], box: Box, tol: float = 0.02) -> list[dict[str, Any]]:

@@ -110,7 +110,7 @@ def run_study(
     Parameters
     ----------
     controller : str
-        Controller name of :mod:`agents` with a box in ``configs/tuning``.
+        Registered controller name whose factory declares a box (or give ``box_path``).
     setting : {"ideal", "encoder8bit", "bench"}
         Sensor preset of :mod:`ehagym.scenario.sensors`.
     n_trials : int
@@ -134,7 +134,7 @@ def run_study(
     progress : bool
         Show a tqdm bar.
     box_path : path, optional
-        Search box YAML instead of ``configs/tuning/<controller>.yaml``.
+        Search box YAML instead of the one the factory declares.
     """
     t_start = time.perf_counter()
     settings = settings or TuneSettings()
@@ -202,7 +202,7 @@ def run_study(
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``ehagym tune``."""
-    p.add_argument("--controller", required=True, help="controller to tune (pi, qlf_dob, blf_dsc)")
+    p.add_argument("--controller", required=True, help="law to tune (its declared box, or --box)")
     p.add_argument("--setting", required=True, choices=SETTINGS, help="sensor setting")
     p.add_argument("--trials", type=int, required=True, help="number of trials (slots)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sampler (default 0)")
@@ -211,7 +211,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=("local", "ray"), default="local", help="episode executor")
     p.add_argument("--ray-address", default=None, help="address of a running Ray cluster")
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
-    p.add_argument("--box", default=None, help="search box YAML (default configs/tuning/<controller>.yaml)")
+    p.add_argument("--box", default=None, help="search box YAML (default: the one the law declares)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="tune.<setting> (fields of TuneSettings), env.<kwarg>, eval.transient (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
