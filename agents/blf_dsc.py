@@ -53,7 +53,6 @@ from agents.blocks import (
 from agents.kernels import (
     N_SF,
     NF,
-    SCALE,
     SF_G2,
     SF_G4,
     SF_INV_M,
@@ -62,10 +61,13 @@ from agents.kernels import (
     SF_LS,
     SF_PS,
     SF_V,
+    begin_row,
     blf_asym,
     blf_sym,
     consistent_theta3,
+    measurements,
     njit,
+    normalized,
     observer_update,
     pmax,
     pmin,
@@ -428,17 +430,12 @@ def _blf_law(m, p, s, sg):  # noqa: ANN001, ANN201
 @njit
 def blf_dsc_kernel(obs, envs, starts, P, S, S0, out, sig):  # noqa: ANN001, ANN201 - kernel signature
     """The BLF-DSC law over a batch (signature in :mod:`agents.kernels`)."""
-    na = P.shape[1]
     m = np.empty(NF)
     for r in range(envs.shape[0]):
-        i = envs[r]
-        if starts[r]:
-            S[i, :, :] = S0[i]
-        for j in range(na):
-            for k in range(NF):
-                m[k] = np.float64(obs[r, j * NF + k]) * SCALE[k]
-            u = _blf_law(m, P[i, j], S[i, j], sig[r, j]) / P[i, j, C_UMAX]
-            out[r, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+        i = begin_row(envs, starts, S, S0, r)
+        for j in range(P.shape[1]):
+            u = _blf_law(measurements(obs, r, j, m), P[i, j], S[i, j], sig[r, j])
+            out[r, j] = normalized(u, P[i, j, C_UMAX])
 
 
 class BLFDSCController(ActuatorController):

@@ -16,6 +16,19 @@ Every law of :mod:`agents` is one ``numba`` kernel over per-env state arrays, ca
 * ``out`` ``(k, n_actuators)`` float32: ``u / u_max`` clipped to ``[-1, 1]``;
 * ``sig`` ``(k, n_actuators, n_signals)`` float64: the law's internal signals of the step.
 
+Every law's kernel has the same shape: for each row, :func:`begin_row` (the env, its state reset
+at an episode start); for each actuator, :func:`measurements` (its fields in SI) into the law's
+one-actuator step ``law(m, P[i, j], S[i, j], sig[r, j]) -> u`` [V], and :func:`normalized` into
+``out``. The kernel itself is written out per law (a kernel taking the law as an argument or a
+closure cannot be cached by numba), six lines::
+
+    m = np.empty(NF)
+    for r in range(envs.shape[0]):
+        i = begin_row(envs, starts, S, S0, r)
+        for j in range(P.shape[1]):
+            u = law(measurements(obs, r, j, m), P[i, j], S[i, j], sig[r, j])
+            out[r, j] = normalized(u, P[i, j, UMAX])
+
 The kernels are compiled with ``fastmath=False`` (IEEE arithmetic in the order written), so they
 give the same numbers as the same law written in Python floats (``tests/reference_laws``).
 With ``NUMBA_DISABLE_JIT=1`` they run as plain Python on the same arrays.
@@ -30,7 +43,7 @@ import numpy as np
 
 from ehagym.envs import layout
 
-__all__ = ["NF", "SCALE", "njit", "pmax", "pmin"]
+__all__ = ["NF", "SCALE", "begin_row", "measurements", "njit", "normalized", "pmax", "pmin"]
 
 #: Fields per actuator in the observation.
 NF = layout.N_FIELDS
@@ -53,6 +66,30 @@ def pmax(a: float, b: float) -> float:
 def pmin(a: float, b: float) -> float:
     """Python's ``min(a, b)`` for floats (``b`` only if ``b < a``)."""
     return b if b < a else a
+
+
+@njit
+def begin_row(envs, starts, S, S0, r):  # noqa: ANN001, ANN201 - kernel arrays
+    """The env of row ``r``, its law state reset to ``S0`` when the row starts an episode."""
+    i = envs[r]
+    if starts[r]:
+        S[i, :, :] = S0[i]
+    return i
+
+
+@njit
+def measurements(obs, r, j, m):  # noqa: ANN001, ANN201 - kernel arrays
+    """The fields of actuator ``j`` in row ``r`` of ``obs``, in SI, written into ``m`` (returned)."""
+    for k in range(NF):
+        m[k] = np.float64(obs[r, j * NF + k]) * SCALE[k]
+    return m
+
+
+@njit
+def normalized(u, u_max):  # noqa: ANN001, ANN201
+    """The action ``u / u_max`` clipped to ``[-1, 1]``."""
+    v = u / u_max
+    return 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
 
 
 # ---- the strict-feedback model, eq. (7), in the controller's units --------------------------------

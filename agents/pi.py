@@ -15,7 +15,7 @@ from pydantic import Field
 from pydantic.dataclasses import dataclass
 
 from agents.base import Reproduction, declare
-from agents.kernels import NF, SCALE, njit, pmax, pmin
+from agents.kernels import NF, begin_row, measurements, njit, normalized, pmax, pmin
 from agents.law import CONFIG_CFG, Y_D, ActuatorController, Y
 
 __all__ = ["PIConfig", "PIController", "pi", "pi_kernel", "pi_tuned"]
@@ -65,17 +65,12 @@ def _pi_law(m: NDArray, p: NDArray, s: NDArray, sg: NDArray) -> float:
 @njit
 def pi_kernel(obs, envs, starts, P, S, S0, out, sig):  # noqa: ANN001, ANN201 - kernel signature
     """The PI law over a batch (signature in :mod:`agents.kernels`)."""
-    na = P.shape[1]
     m = np.empty(NF)
     for r in range(envs.shape[0]):
-        i = envs[r]
-        if starts[r]:
-            S[i, :, :] = S0[i]
-        for j in range(na):
-            for k in range(NF):
-                m[k] = np.float64(obs[r, j * NF + k]) * SCALE[k]
-            u = _pi_law(m, P[i, j], S[i, j], sig[r, j]) / P[i, j, _UMAX]
-            out[r, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+        i = begin_row(envs, starts, S, S0, r)
+        for j in range(P.shape[1]):
+            u = _pi_law(measurements(obs, r, j, m), P[i, j], S[i, j], sig[r, j])
+            out[r, j] = normalized(u, P[i, j, _UMAX])
 
 
 class PIController(ActuatorController):

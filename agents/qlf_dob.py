@@ -46,7 +46,6 @@ from agents.blocks import (
 from agents.kernels import (
     N_SF,
     NF,
-    SCALE,
     SF_G2,
     SF_G4,
     SF_INV_M,
@@ -55,6 +54,7 @@ from agents.kernels import (
     SF_LS,
     SF_PS,
     SF_V,
+    begin_row,
     chamber_rates,
     consistent_theta3,
     df31,
@@ -63,7 +63,9 @@ from agents.kernels import (
     f31,
     f32,
     g3,
+    measurements,
     njit,
+    normalized,
     observer_update,
     pmax,
     pmin,
@@ -230,17 +232,12 @@ def _qlf_law(m, p, s, sg):  # noqa: ANN001, ANN201
 @njit
 def qlf_dob_kernel(obs, envs, starts, P, S, S0, out, sig):  # noqa: ANN001, ANN201 - kernel signature
     """The QLF-DOB law over a batch (signature in :mod:`agents.kernels`)."""
-    na = P.shape[1]
     m = np.empty(NF)
     for r in range(envs.shape[0]):
-        i = envs[r]
-        if starts[r]:
-            S[i, :, :] = S0[i]
-        for j in range(na):
-            for k in range(NF):
-                m[k] = np.float64(obs[r, j * NF + k]) * SCALE[k]
-            u = _qlf_law(m, P[i, j], S[i, j], sig[r, j]) / P[i, j, C_UMAX]
-            out[r, j] = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+        i = begin_row(envs, starts, S, S0, r)
+        for j in range(P.shape[1]):
+            u = _qlf_law(measurements(obs, r, j, m), P[i, j], S[i, j], sig[r, j])
+            out[r, j] = normalized(u, P[i, j, C_UMAX])
 
 
 class QLFDOBController(ActuatorController):
