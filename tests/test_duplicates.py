@@ -9,7 +9,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the most pairs of 6+ similar lines allowed in the packages and scripts (tests' oracles mirror on purpose)
-MAX_PAIRS = 10
+MAX_PAIRS = 5
 
 
 def _pairs(min_lines: int = 6) -> list[str]:
