@@ -63,7 +63,9 @@ RUN_NOTES = {
     "--set train.eval_freq=10000 --set train.checkpoint_freq=50000 "
     "--set train.out=runs/bench/residual_pi_sac`)"
 }
-#: runs kept as evidence, not as candidates: run -> what they show
+#: runs kept as evidence, not as candidates: run -> what they show; the run is
+#: ``ehagym train --config configs/rl/bench/residual_blf_dsc_sac.yaml --set residual.tv_weight=0.01
+#: --set train.seed=0 --set train.out=runs/bench/diag_blf_dsc_sac_tv0.01_s0``
 DIAGNOSTICS = {
     "diag_blf_dsc_sac_tv0.01_s0": "SAC on BLF-DSC with tv_weight 0.01 (the PI config's weight), seed 0, "
     "100k decisions; scored with tv_weight 2e-4"
@@ -72,8 +74,16 @@ DIAGNOSTICS = {
 VALIDATION_SEEDS = range(50_010, 50_030)
 #: held-out seeds of the paired benchmark (rl_paired_bench)
 BENCH_SEEDS = range(8000, 8100)
-ANALYTIC = ("pi", "qlf_dob", "blf_dsc")
-#: the PI trade-off grid: residual scale x tv_weight, 30k decisions each
+#: the analytic controllers of the paired benchmark: those with a bench config shipped by the verdict
+#: protocol (``controllers/tuned/bench/<name>.yaml``); the residual bases are among them
+ANALYTIC = ("pi", "blf_dsc")
+#: analytic controllers without a shipped bench config; the protocol's verdict file says why
+LEFT_OUT = ("qlf_dob",)
+VERDICT = ROOT / "docs" / "results" / "verdicts" / "bench.json"
+#: the PI trade-off grid: residual scale x tv_weight, 30k decisions each; each point is
+#: ``ehagym train --config configs/rl/bench/residual_pi_sac.yaml --set residual.scale=SCALE
+#: --set residual.tv_weight=TV --set train.total_timesteps=30000
+#: --set train.out=runs/bench/grid_pi_sSCALE_tvTV``
 GRID_SCALES = (0.05, 0.1, 0.2)
 GRID_TV = (0.0, 0.01)
 
@@ -92,6 +102,12 @@ def bench_env_kwargs() -> dict[str, Any]:
 def base_configs() -> dict[str, dict[str, Any]]:
     """The bench-tuned configs of the analytic controllers (``controllers/tuned/bench/<name>.yaml``)."""
     return {n: resolve_base_config(f"controllers/tuned/bench/{n}.yaml", n)[1] for n in ANALYTIC}
+
+
+def left_out() -> dict[str, str]:
+    """Why each of :data:`LEFT_OUT` has no bench config: the verdict file's ``not_promoted`` reason."""
+    ctrls = json.loads(VERDICT.read_text(encoding="utf-8"))["controllers"]
+    return {n: ctrls[n]["not_promoted"] for n in LEFT_OUT}
 
 
 def check_seeds(paths: list[str]) -> None:
@@ -336,7 +352,7 @@ def grid(workers: int) -> dict[str, Any]:
         "seeds": [VALIDATION_SEEDS[0], VALIDATION_SEEDS[-1]],
         "env_kwargs": bench_env_kwargs(),
         "base": "pi",
-        "base_config": "controllers/tuned/bench/pi.yaml",
+        "base_config": load_config(CONFIGS / "residual_pi_sac.yaml").residual.base_config,
         "points": points,
     }
     _write_json(BENCH_JSON / "grid_pi_bench.json", data)
@@ -398,6 +414,7 @@ def paired(workers: int) -> dict[str, Any]:
         "n_episodes": len(BENCH_SEEDS),
         "transient_s": res.transient,
         "base_configs": {n: f"controllers/tuned/bench/{n}.yaml" for n in ANALYTIC},
+        "left_out": {n: {"verdict": _rel(VERDICT), "not_promoted": why} for n, why in left_out().items()},
         "pairs": [list(p) for p in pairs],
         "paired": rows,
         "failure_rates": {c: _failures(res, c) for c in ctrls},

@@ -398,8 +398,10 @@ def rl_bench(d: dict[str, Any]) -> str:
     lines = [
         f"Bench setting: `{d['env_id']}` with `{d['env_kwargs']}`, {d['n_episodes']} held-out episodes "
         f"(seeds {d['seeds'][0]}-{d['seeds'][1]}, never trained, tuned or validated on), metrics for "
-        f"t >= {d['transient_s']:g} s; analytic controllers with their bench-tuned configs "
-        f"(`configs/{d['base_configs']['pi'].rsplit('/', 1)[0]}/`).",
+        f"t >= {d['transient_s']:g} s; analytic controllers with the bench configs the verdict protocol "
+        f"ships (`configs/{d['base_configs']['pi'].rsplit('/', 1)[0]}/`)."
+        + "".join(f" `{n}` is not in the tables: no bench config is shipped for it "
+                  f"(`{x['verdict']}`: {x['not_promoted']})." for n, x in d.get("left_out", {}).items()),
         "",
         "| controller | feasible episodes | failed (feasible) | RMS error (mm), upper arm \\| forearm "
         "| e_max (mm) | TV(u) (V/s) |",

@@ -19,14 +19,14 @@ from ehagym.spec import SpecError
 
 ENV = "ehagym/HydraulicArm-v0"
 BENCH = {"randomize": "paper_bounds", "sensors": "bench"}
-TUNED_PI = "controllers/residual_bases/bench/pi.yaml"
+TUNED_PI = "controllers/tuned/bench/pi.yaml"
 
 
 # ---- residual.base_config as a file --------------------------------------------------------------
 def test_shipped_base_config_resolves_from_any_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # no repository below: only the package's configs can be found
     res, data = resolve_base_config(TUNED_PI, "pi")
-    want = yaml.safe_load((ROOT / "controllers" / "residual_bases" / "bench" / "pi.yaml").read_text("utf-8"))
+    want = yaml.safe_load((ROOT / "controllers" / "tuned" / "bench" / "pi.yaml").read_text("utf-8"))
     assert res.is_file() and "controller" not in data
     assert data == {k: v for k, v in want.items() if k != "controller"}
     s = ResidualSettings.from_dict({"base": "pi", "base_config": TUNED_PI})
@@ -69,7 +69,7 @@ def test_base_config_errors_name_the_field(tmp_path):
 def test_bench_configs_are_the_bench_setting(name):
     cfg = load_config(CONFIG_DIR / "bench" / f"{name}.yaml")
     assert cfg.env == {"id": ENV, "kwargs": {**BENCH, "episode_length": 3.0}}
-    assert cfg.residual.base_config == f"controllers/residual_bases/bench/{cfg.residual.base}.yaml"
+    assert cfg.residual.base_config == f"controllers/tuned/bench/{cfg.residual.base}.yaml"
     assert cfg.residual.tv_weight > 0 and cfg.train.batched
     assert cfg.residual.base_config_mapping() == resolve_base_config(cfg.residual.base_config,
                                                                      cfg.residual.base)[1]
@@ -178,7 +178,7 @@ def test_bench_model_loads_in_the_harness(name):
         assert (path / f).stat().st_size < 4_000_000, f
     cfg = config_of(path)
     assert cfg.env["kwargs"] == {**BENCH, "episode_length": 3.0}
-    assert cfg.residual.base_config == f"controllers/residual_bases/bench/{cfg.residual.base}.yaml"
+    assert cfg.residual.base_config == f"controllers/tuned/bench/{cfg.residual.base}.yaml"
     assert any(str(f).endswith(cfg.residual.base_config) for f in model_files(path))
     info = json.loads((path / "train_info.json").read_text(encoding="utf-8"))
     assert info["num_timesteps"] >= (300_000 if cfg.algo == "ppo" else 100_000)
@@ -189,3 +189,16 @@ def test_bench_model_loads_in_the_harness(name):
     ep = res.episodes[0]
     assert ep.status == "ok", ep.reason
     assert ep.controller_counts == {"residual_nonfinite": 0}
+
+
+def test_paired_bench_runs_the_shipped_bench_configs_and_says_why_the_others_are_left_out():
+    root = Path(__file__).resolve().parents[1]
+    pb = json.loads((root / "models" / "benchmark" / "paired_bench.json").read_text(encoding="utf-8"))
+    verdict = json.loads((root / "docs" / "results" / "verdicts" / "bench.json").read_text(encoding="utf-8"))
+    shipped = {p.stem for p in (ROOT / "controllers" / "tuned" / "bench").glob("*.yaml")}
+    assert set(pb["base_configs"]) == shipped
+    assert {b for _, b in pb["pairs"]} <= shipped
+    assert set(pb["summary"]) == shipped | {c for c, _ in pb["pairs"]}
+    assert set(pb["left_out"]) == set(verdict["controllers"]) - shipped
+    for name, x in pb["left_out"].items():
+        assert x["not_promoted"] == verdict["controllers"][name]["not_promoted"]

@@ -7,7 +7,7 @@ env:
     episode_length: 3.0
 residual:
   base: blf_dsc
-  base_config: controllers/residual_bases/bench/blf_dsc.yaml
+  base_config: controllers/tuned/bench/blf_dsc.yaml
   scale: 0.03
   policy_period: 0.01
   include_pressures: true
@@ -37,7 +37,7 @@ train:
   total_timesteps: 100000
   n_envs: 16
   batched: true
-  seed: 1
+  seed: 0
   train_seeds:
     range:
     - 100000
@@ -52,4 +52,4 @@ train:
   normalize_obs: true
   normalize_reward: false
   torch_threads: 1
-  out: runs/bench/residual_blf_dsc_sac_s1
+  out: runs/bench/residual_blf_dsc_sac_s0

@@ -7,7 +7,7 @@ env:
     episode_length: 3.0
 residual:
   base: blf_dsc
-  base_config: controllers/residual_bases/bench/blf_dsc.yaml
+  base_config: controllers/tuned/bench/blf_dsc.yaml
   scale: 0.03
   policy_period: 0.01
   include_pressures: true

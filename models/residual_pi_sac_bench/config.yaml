@@ -7,7 +7,7 @@ env:
     episode_length: 3.0
 residual:
   base: pi
-  base_config: controllers/residual_bases/bench/pi.yaml
+  base_config: controllers/tuned/bench/pi.yaml
   scale: 0.05
   policy_period: 0.01
   include_pressures: true

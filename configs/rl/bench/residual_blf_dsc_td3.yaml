@@ -1,17 +1,17 @@
-# Residual TD3 on BLF-DSC (bench-tuned gains) in the bench setting: 8-bit joint encoder and 0.5 bar
-# pressure noise (sensors: bench) on plants drawn over the paper's bounds (randomize: paper_bounds).
+# Residual TD3 on BLF-DSC (the verdict protocol's bench config) in the bench setting: 8-bit joint
+# encoder and 0.5 bar pressure noise (sensors: bench) on plants drawn over the paper's bounds
+# (randomize: paper_bounds).
 # u = clip(u_blf_dsc + 0.03 * a, -1, 1): +-0.3 V of residual authority, decided every 10 ms.
-# tv_weight 2e-4 /(V/s): the base's own chatter term is a tenth of its tracking term (BLF-DSC in
-# bench: mean |e| ~0.6 mm against TV(u) ~330 V/s; 0.1 * 0.6 / 330 = 1.8e-4), so 100 V/s of chatter
-# cost as much as 0.02 mm of mean |e|. With 0.01 (the PI configs' weight) the chatter term is five
-# times the tracking term and SAC trades tracking for a smoother command.
+# tv_weight 2e-4 /(V/s): 100 V/s of chatter cost as much as 0.02 mm of mean |e| (the tracking term
+# is |e| / 1 mm). A policy trained with 0.01 (the PI config's weight) is the diagnostic run of
+# benchmarks/residual_bench.py (DIAGNOSTICS).
 algo: td3
 env:
   id: ehagym/HydraulicArm-v0
   kwargs: {randomize: paper_bounds, sensors: bench, episode_length: 3.0}
 residual:
   base: blf_dsc
-  base_config: controllers/residual_bases/bench/blf_dsc.yaml
+  base_config: controllers/tuned/bench/blf_dsc.yaml
   scale: 0.03
   policy_period: 0.01
   include_pressures: true

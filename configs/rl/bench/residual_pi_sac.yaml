@@ -1,16 +1,16 @@
-# Residual SAC on PI (bench-tuned gains) in the bench setting: 8-bit joint encoder and 0.5 bar
-# pressure noise (sensors: bench) on plants drawn over the paper's bounds (randomize: paper_bounds).
+# Residual SAC on PI (the verdict protocol's bench config) in the bench setting: 8-bit joint encoder
+# and 0.5 bar pressure noise (sensors: bench) on plants drawn over the paper's bounds
+# (randomize: paper_bounds).
 # u = clip(u_pi + 0.05 * a, -1, 1): +-0.5 V of residual authority, decided every 10 ms.
-# tv_weight 0.01 /(V/s): the base's own chatter term is a tenth of its tracking term (PI in bench:
-# mean |e| ~2.3 mm against TV(u) ~18 V/s; 0.1 * 2.3 / 18 = 0.013), so 10 V/s of added chatter
-# cost as much as 0.1 mm of mean |e|.
+# tv_weight 0.01 /(V/s): 10 V/s of added chatter cost as much as 0.1 mm of mean |e| (the tracking
+# term is |e| / 1 mm).
 algo: sac
 env:
   id: ehagym/HydraulicArm-v0
   kwargs: {randomize: paper_bounds, sensors: bench, episode_length: 3.0}
 residual:
   base: pi
-  base_config: controllers/residual_bases/bench/pi.yaml
+  base_config: controllers/tuned/bench/pi.yaml
   scale: 0.05
   policy_period: 0.01
   include_pressures: true

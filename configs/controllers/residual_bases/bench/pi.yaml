@@ -1,6 +1,0 @@
-# The base the committed residual bench models (models/residual_*_bench) were trained on: the one-study
-# bench winner kept as data in benchmarks/results/tuning/single/bench/pi.study.json (limits as penalties).
-# pi tuned by `ehagym tune` (setting bench, 200 trials, seed 0); study in pi.study.json
-controller: pi
-k_p: 104.32126798599964
-k_i: 0.6326009748407992
