@@ -1,7 +1,7 @@
 r"""Scenario specs: every setting of the environments, declared once, and the ``--set`` override parser.
 
 A scenario spec (:class:`EHASpec` for ``ehagym/EHA-v0``, :class:`ArmSpec` for
-``ehagym/HydraulicArm-v0``; both :class:`ScenarioSpec`) is a frozen pydantic model with seven
+``ehagym/HydraulicArm-v0``; both :class:`ScenarioSpec`) is a frozen pydantic model with eight
 sections:
 
 ========================  ========================================================================
@@ -11,6 +11,8 @@ sections:
 ``load``                  the external load ``F_L(t)`` (EHA, argument ``load``) or the tip force
                           (arm, argument ``tip_load``); ``None``: the default
 ``sensors``               :class:`~ehagym.scenario.sensors.SensorConfig` (or a preset name)
+``effects``               :class:`~ehagym.scenario.effects.EffectsConfig` (or a preset name): the
+                          bench effects the paper leaves out, all off by default
 ``reward``                the weights (argument ``reward_weights``), ``k_c1``, ``x3bar_margin``
 ``integration``           ``control_period``, ``substep``, ``backend``, ``integrator``, ``threads``
 ``termination``           ``episode_length``, ``end_stop_tolerance``, ``impact_speed``,
@@ -58,6 +60,7 @@ from pydantic.dataclasses import dataclass
 from ehagym.physics.coupled import ArmPlantParams
 from ehagym.physics.integrate import BACKENDS, INTEGRATORS, default_n_sub
 from ehagym.physics.params import CONFIG, EHAParams, SpecError
+from ehagym.scenario import effects as effects_mod
 from ehagym.scenario import loads as loads_mod
 from ehagym.scenario import randomization as rz
 from ehagym.scenario import references as refs_mod
@@ -151,12 +154,17 @@ class IntegrationSpec(_Section):
 
     control_period: float = Field(1e-3, **_POS, description="control period [s]")
     substep: float | None = Field(None, **_POS, description="largest RK4 sub-step [s] (None: 20 us)")
-    backend: Literal[BACKENDS] = Field("auto", description="physics path: compiled kernels (auto = numba)")
+    backend: Literal[BACKENDS] = Field("numba", description="physics path: the compiled kernels")
     integrator: Literal[INTEGRATORS] = Field("adaptive", description="adaptive (error-controlled) or rk4")
     threads: int | None = Field(
         None, ge=1, le=4096,
         description="threads of a vector env's parallel step (None: numba's process setting, all cores)",
     )
+
+    @field_validator("backend", mode="before")
+    @classmethod
+    def _backend(cls, v: Any) -> Any:
+        return "numba" if v == "auto" else v
 
     @property
     def n_sub(self) -> int:
@@ -282,6 +290,9 @@ class ScenarioSpec(_Section):
     sensors: sensors_mod.SensorConfig = Field(
         default_factory=sensors_mod.SensorConfig, description="sensor models (or a preset name)"
     )
+    effects: effects_mod.EffectsConfig = Field(
+        default_factory=effects_mod.EffectsConfig, description="bench effects (or a preset name)"
+    )
     reward: RewardSpec = Field(default_factory=RewardSpec)
     integration: IntegrationSpec = Field(default_factory=IntegrationSpec)
     termination: TerminationSpec = Field(default_factory=TerminationSpec)
@@ -313,6 +324,13 @@ class ScenarioSpec(_Section):
     def _sensors(cls, v: Any) -> Any:
         if v is None or isinstance(v, str):
             return sensors_mod.sensor_config(v)
+        return v
+
+    @field_validator("effects", mode="before")
+    @classmethod
+    def _effects(cls, v: Any) -> Any:
+        if v is None or isinstance(v, str):
+            return effects_mod.effects_config(v)
         return v
 
     @model_validator(mode="after")

@@ -84,6 +84,7 @@ STEP_CALLERS = {
     "tests/test_envs.py": "env-API checks",
     "tests/test_fast_path.py": "numba and numpy paths step for step",
     "tests/test_kernels.py": "compiled and NUMBA_DISABLE_JIT trajectories step for step",
+    "tests/test_effect_stages.py": "effect stages against the plain env driven by the transformed commands",
     "tests/test_laws_compiled.py": "compiled laws against the reference laws step for step",
     "tests/test_residual_vec.py": "batched residual VecEnv against a DummyVecEnv step for step",
     "tests/test_residual.py": "training wrapper checks",

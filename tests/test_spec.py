@@ -104,11 +104,13 @@ def test_defaults_are_the_documented_ones():
     s = EHASpec()
     i = s.integration
     assert (i.control_period, s.termination.episode_length, i.substep) == (1e-3, 10.0, None)
-    assert (i.backend, i.integrator, s.plant.start) == ("auto", "adaptive", "reference")
+    assert (i.backend, i.integrator, s.plant.start) == ("numba", "adaptive", "reference")
+    assert EHASpec.from_kwargs(backend="auto").integration.backend == "numba"
     assert (s.reward.k_c1, s.reward.x3bar_margin, s.termination.end_stop_tolerance) == (1e-3, 1e5, 1e-4)
     assert (s.termination.impact_speed, s.termination.cavitation_pressure) == (0.05, -0.5e5)
     assert s.termination.terminate_on == ("end_stop", "cavitation", "non_finite")
     assert (s.reference, s.load, s.plant.randomize, s.sensors.ideal) == ("paper", None, False, True)
+    assert not s.effects.on
     assert s.max_steps == 10_000 and ArmSpec().plant.params is None
 
 
@@ -146,8 +148,7 @@ BAD = [
                                 r"greater than 0; got -0\.001 \(allowed: gt 0\.0\)"),
     ({"episode_length": float("nan")},
      r"termination\.episode_length \(argument episode_length\): Input should be a finite number"),
-    ({"backend": "gpu"}, r"integration\.backend \(argument backend\): Input should be 'auto' or "
-                         r"'numba'; got 'gpu'"),
+    ({"backend": "gpu"}, r"integration\.backend \(argument backend\): Input should be 'numba'; got 'gpu'"),
     ({"start": "middle"}, r"plant\.start \(argument start\): Input should be 'reference' or 'rest'"),
     ({"sensors": {"encoder_bits": 40}},
      r"sensors\.encoder_bits \(argument sensors\): Input should be less than or equal to 32; got 40 "

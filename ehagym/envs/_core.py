@@ -285,7 +285,8 @@ class BatchSim:
         self._scale = np.ascontiguousarray(layout.SCALE, dtype=float)
         self._high = np.ascontiguousarray(layout.HIGH, dtype=float)
         self._max_steps = int(cfg.max_steps)
-        self._C = self._settings()
+        fx = cfg.effects
+        self._ring = np.zeros((n, na, kern.ring_width(fx.actuation_delay, fx.measurement_delay)))
         self._pack()
         #: Threads of the parallel step (``integration.threads``; ``None``: numba's process setting).
         self.threads = integ.threads
@@ -304,21 +305,21 @@ class BatchSim:
     @max_steps.setter
     def max_steps(self, value: int) -> None:
         self._max_steps = int(value)
-        self._C = self._settings()
-        self._pack()
+        self._cst = self._settings()
 
     # The step kernel takes its inputs packed into a few arrays (each argument of a compiled call
-    # costs dispatch time): the settings ``_cst`` (:func:`ehagym.envs._kernels.pack_settings`), the
-    # per-env float state ``_st (5, N, n_act)`` whose planes are ``v, half_stroke, a_prev,
-    # _y_prev, _ydot_prev`` and the step counters ``_ik (3, N)``: ``k, _ref_k0, _load_k0``. The
-    # attributes are views of the packs (always updated in place), re-linked after unpickling.
+    # costs dispatch time): the stages' settings ``_cst`` (:meth:`_settings`), the per-env stage
+    # state ``_st (5, N, n_act)`` whose planes are ``v, half_stroke`` (the constraints' area ratio
+    # and half stroke), ``a_prev`` (the action stage) and ``_y_prev, _ydot_prev`` (the termination
+    # stage), the delay and hysteresis rings ``_ring`` and the step counters ``_ik (3, N)``: ``k,
+    # _ref_k0, _load_k0``. The attributes are views of the packs (always updated in place),
+    # re-linked after unpickling.
     _ST = ("v", "half_stroke", "a_prev", "_y_prev", "_ydot_prev")
     _IK = ("k", "_ref_k0", "_load_k0")
 
     def _pack(self) -> None:
         """(Re)build the packs from the attributes and make the attributes views of them."""
-        self._cst = kern.pack_settings(self._C, self.u_max, self._lo, self._hi, self._scale, self._high,
-                                       self._mounts)
+        self._cst = self._settings()
         self._st = np.stack([np.asarray(getattr(self, a), dtype=float) for a in self._ST])
         self._ik = np.stack([np.asarray(getattr(self, a), dtype=np.int64) for a in self._IK])
         for j, a in enumerate(self._ST):
@@ -337,33 +338,27 @@ class BatchSim:
         self._pack()
 
     def _settings(self) -> Array:
-        """The step kernel's scalar settings ``C`` (layout: ``ehagym.envs._kernels.C_*``)."""
+        """The stages' packed settings (:func:`ehagym.envs._kernels.pack_settings`)."""
         cfg = self.cfg
         w = cfg.reward.weights
         term = cfg.termination
         sc = self.sensors.config
         st = self.stepper
-        C = np.zeros(kern.N_CONST)
-        C[kern.C_MAX_STEPS] = self._max_steps
-        C[kern.C_KC1] = cfg.reward.k_c1
-        C[kern.C_ERR_SCALE] = w.error_scale
-        C[kern.C_W_TRACK], C[kern.C_W_ACTION], C[kern.C_W_SMOOTH] = w.tracking, w.action, w.smoothness
-        C[kern.C_W_CONSTR], C[kern.C_W_BOUND] = w.constraint, w.step_bound
-        C[kern.C_TOL_STOP], C[kern.C_V_IMPACT] = term.end_stop_tolerance, term.impact_speed
-        C[kern.C_P_CAV] = term.cavitation_pressure
-        C[kern.C_TERM_STOP] = float("end_stop" in term.terminate_on)
-        C[kern.C_TERM_CAV] = float("cavitation" in term.terminate_on)
-        C[kern.C_INV_N] = 1.0 / self.model.n_actuators
-        C[kern.C_ALPHA] = self.sensors.alpha
-        C[kern.C_ENCODER] = float(sc.encoder)
-        C[kern.C_RES] = sc.encoder_resolution
-        C[kern.C_VFILTER] = float(sc.velocity_filter)
-        C[kern.C_PNOISE] = float(sc.pressure_noise)
-        C[kern.C_PSTD] = sc.pressure_noise_std
-        C[kern.C_PRES] = sc.pressure_resolution
-        C[kern.C_IDEAL] = float(sc.ideal)
-        C[kern.C_DT], C[kern.C_TOL], C[kern.C_NSUB] = st.dt, st.tol, st.n_sub
-        return C
+        fx = cfg.effects
+        mounts = np.ravel(self._mounts)
+        action = np.concatenate([self.u_max, [fx.dead_band, fx.hysteresis, fx.actuation_delay]])
+        physics = np.concatenate([[st.dt, st.tol, st.n_sub], mounts])
+        sensors = np.concatenate([[float(sc.ideal), float(sc.encoder), sc.encoder_resolution,
+                                   float(sc.velocity_filter), self.sensors.alpha, float(sc.pressure_noise),
+                                   sc.pressure_noise_std, sc.pressure_resolution, fx.measurement_delay,
+                                   st.dt], mounts])
+        termination = np.concatenate([[cfg.reward.k_c1, term.end_stop_tolerance, term.impact_speed,
+                                       term.cavitation_pressure, float("end_stop" in term.terminate_on),
+                                       float("cavitation" in term.terminate_on), self._max_steps],
+                                      self._lo, self._hi])
+        reward = [w.error_scale, w.tracking, w.action, w.smoothness, w.constraint, w.step_bound,
+                  1.0 / self.model.n_actuators, self._max_steps]
+        return kern.pack_settings(action, physics, sensors, termination, reward)
 
     # ---- tables ------------------------------------------------------------------------------
     # Each env's reference and load look-up tables cover _BLOCK control steps from their first
@@ -425,7 +420,6 @@ class BatchSim:
             self.stepper.update_params({i: ep.params})
         else:
             self._dirty.add(i)
-        self.stepper.reset_envs([i])
         self.k[i] = 0
         self._ref_k0[i] = -(10**12)
         self._load_k0[i] = -(10**12)
@@ -451,6 +445,10 @@ class BatchSim:
         out = self.model.outputs(x0[None])
         k_sv = np.array([a.K_sv for a in ep.actuators])
         self.a_prev[i] = np.clip(out["x_v"][0] / (k_sv * self.u_max), -1.0, 1.0)
+        # the action stage's hysteresis output and past commands start at the holding command; the
+        # sensor stage's ring is primed by its first reading
+        self._ring[i] = 0.0
+        self._ring[i, :, :1 + self.cfg.effects.actuation_delay] = (self.a_prev[i] * self.u_max)[:, None]
         self._load0[i] = load0
         self._y_prev[i] = out["y"][0]
         self._ydot_prev[i] = out["ydot"][0]
@@ -510,9 +508,9 @@ class BatchSim:
         elif parallel and self.threads is not None and jit.get_threads() != self.threads:
             jit.set_threads(self.threads)
         kern.env_step(
-            parallel, envs, mode, self._plant_id, self.x, actions, skip, self._x0, self._load, P, self._cst,
-            self._st, self._ik, self._ref, sens._phase, sens._y_prev, sens._v, noise, x_out, u_buf, obs,
-            n_clip, vals, flags, rew, load, ref, refill,
+            parallel, envs, mode, self._plant_id, self.x, actions, skip, self._x0, self._load, P,
+            self._cst, self._st, self._ring, self._ik, self._ref, sens._phase, sens._y_prev, sens._v, noise,
+            x_out, u_buf, obs, n_clip, vals, flags, rew, load, ref, refill,
         )
         if mode == kern.STEP and (refill[0] if n == 1 else refill.any()):
             for r in np.flatnonzero(refill):

@@ -285,11 +285,11 @@ class HydraulicArmEnv(HydraulicEnv):
 
     ## Arguments
 
-    As ``EHA-v0`` (``reference``, ``sensors``, ``control_period``, ``episode_length``, ``substep``,
-    ``backend``, ``threads``, ``integrator``, ``start``, ``k_c1``, ``x3bar_margin``, ``reward_weights``,
-    ``end_stop_tolerance``, ``impact_speed``, ``cavitation_pressure``, ``terminate_on``,
-    ``render_mode``; a single
-    reference is used for both actuators, a list of two gives one each), and:
+    As ``EHA-v0`` (``reference``, ``sensors``, ``effects``, ``control_period``, ``episode_length``,
+    ``substep``, ``backend``, ``threads``, ``integrator``, ``start``, ``k_c1``, ``x3bar_margin``,
+    ``reward_weights``, ``end_stop_tolerance``, ``impact_speed``, ``cavitation_pressure``,
+    ``terminate_on``, ``render_mode``; a single reference is used for both actuators, a list of two
+    gives one each), and:
 
     | Parameter       | Type                     | Default | Description                                     |
     |-----------------|--------------------------|---------|-------------------------------------------------|

@@ -52,6 +52,9 @@ class EHAModel(PlantModel):
         self.references = references
         self.load_spec = load
         self.randomize = bool(randomize)
+        #: Ranges of the theta draw: the paper's bounds (the ``paper_bounds`` preset's, which the
+        #: spec checks a named preset against).
+        self.ranges = rz.preset("paper_bounds")
 
     @property
     def nominal_actuator_params(self) -> tuple[EHAParams, ...]:  # noqa: D102
@@ -64,7 +67,7 @@ class EHAModel(PlantModel):
     def draw_episode(self, rng: np.random.Generator, cfg: ScenarioSpec) -> Episode:  # noqa: D102
         params = self.nominal
         if self.randomize:
-            theta = tuple(float(rng.uniform(lo, hi)) for lo, hi in rz.PAPER_THETA_BOUNDS.values())
+            theta = tuple(rz.draw_theta(rng, self.ranges).values())
             params = self.nominal.with_theta(theta)
         load = self.load_spec.sample(rng)
         references = tuple(r.sample(rng) for r in self.references)
@@ -258,12 +261,13 @@ class EHAEnv(HydraulicEnv):
     | `load`                | Load, dict      | None          | `F_L(t)` spec (2)                   |
     | `randomize`           | bool or str     | False         | randomized plant and load (3)       |
     | `sensors`             | str, dict       | None (ideal)  | sensor models (4)                   |
+    | `effects`             | str, dict       | None (off)    | bench effects (7)                   |
     | `params`              | EHAParams, dict | Table I       | nominal plant                       |
     | `control_period`      | float           | 1e-3          | control period (s)                  |
     | `episode_length`      | float           | 10.0          | episode length (s)                  |
     | `substep`             | float or None   | None (20 us)  | largest RK4 sub-step (s)            |
     | `integrator`          | str             | `"adaptive"`  | `adaptive` or `rk4`                 |
-    | `backend`             | str             | `"auto"`      | `auto` or `numba` (the same kernels) |
+    | `backend`             | str             | `"numba"`     | the compiled kernels (`auto`: the same) |
     | `threads`             | int or None     | None          | vector env's step threads (None: all) |
     | `start`               | str             | `"reference"` | `reference` or `rest`               |
     | `k_c1`                | float           | 1e-3          | position-error barrier (m)          |
@@ -291,7 +295,10 @@ class EHAEnv(HydraulicEnv):
     ``to_dict`` / YAML form), the settings of every other argument grouped in sections; the other
     arguments override its fields (``EHASpec.kwarg_paths()`` maps each to its field). Every argument
     is validated by the spec: a bad value raises :class:`ehagym.spec.SpecError` naming the field and
-    the allowed range. ``env.unwrapped.config`` is the resolved spec.
+    the allowed range. ``env.unwrapped.config`` is the resolved spec. (7) A name of
+    :data:`ehagym.scenario.effects.PRESETS` or the fields of
+    :class:`~ehagym.scenario.effects.EffectsConfig`: the valve command's dead band [V], hysteresis
+    [V] and delay [control periods] and the sensors' delay [control periods], all off by default.
 
     ``reset(seed=...)`` draws the plant, load, reference and sensor seed from ``self.np_random``
     and returns them in ``info["episode"]`` (a plain, picklable dict); ``reset(options={"episode":

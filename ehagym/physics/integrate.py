@@ -31,9 +31,9 @@ __all__ = ["BACKENDS", "DEFAULT_SUBSTEP", "DEFAULT_TOL", "INTEGRATORS", "default
 
 #: Accepted values of the environments' ``integrator`` argument.
 INTEGRATORS = ("adaptive", "rk4")
-#: Accepted values of the environments' ``backend`` argument: both name the compiled kernels
-#: (``"auto"`` is the default spelling, ``"numba"`` the explicit one).
-BACKENDS = ("auto", "numba")
+#: Accepted values of the environments' ``backend`` argument: the compiled kernels (settings that
+#: say ``"auto"`` are read as ``"numba"``).
+BACKENDS = ("numba",)
 
 #: Fixed RK4 sub-step [s]: within 1 um / 0.1 bar of Radau on sine tracking, not on the stress case.
 DEFAULT_SUBSTEP = 2e-5
