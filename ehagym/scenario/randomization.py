@@ -63,6 +63,7 @@ __all__ = [
     "RandomizationConfig",
     "draw",
     "draw_many",
+    "draw_theta",
     "load_randomization_config",
     "nominal_draw",
     "plant_from_draw",
@@ -347,6 +348,15 @@ def nominal_draw(
     return _with_margin(d, base, horizon, reference)
 
 
+def draw_theta(rng: np.random.Generator, config: RandomizationConfig) -> dict[str, float]:
+    """One actuator's uncertain parameters ``{"b", "beta_e", "beta_e_C_tl", "beta_e_K_q"}`` (SI).
+
+    Each uniform over its range of ``config``, drawn from ``rng`` in this order: the one draw of
+    theta the single EHA and each actuator of the arm make.
+    """
+    return {k: float(rng.uniform(*getattr(config, k))) for k in _THETA_KEYS}
+
+
 def draw(
     rng: np.random.Generator,
     config: RandomizationConfig | None = None,
@@ -380,7 +390,7 @@ def draw(
     cfg = config if config is not None else RandomizationConfig()
     d: dict[str, Any] = {}
     for joint in ("upper", "fore"):
-        d[joint] = {k: float(rng.uniform(*getattr(cfg, k))) for k in _THETA_KEYS}
+        d[joint] = draw_theta(rng, cfg)
     d["m_payload"] = float(rng.uniform(*cfg.m_payload))
     d["p_s"] = float(rng.uniform(*cfg.p_s))
     d["load"] = _draw_load(rng, cfg).to_dict()
