@@ -319,6 +319,12 @@ def _protocol() -> ModuleType:
     return protocol
 
 
+def _calibration() -> ModuleType:
+    from ehagym.evaluation import calibration
+
+    return calibration
+
+
 def _bench() -> ModuleType:
     from ehagym import bench
 
@@ -333,6 +339,8 @@ COMMANDS: dict[str, Command] = {
     "tune": Command.deferred(_tune, "tune a controller on Optuna with the shared objective"),
     "protocol": Command.deferred(
         _protocol, "compare controllers: restarted studies, a selection set, a final test, the ranking rule"),
+    "calibrate": Command.deferred(
+        _calibration, "fit the bench_real preset on PI's Table II row; predict the tuned laws' rows"),
     "bench": Command.deferred(
         _bench, "speed suite (JSON), gym-electric-motor as the reference in the same run"),
 }

@@ -8,6 +8,7 @@ therefore named here or checked against what is named here:
   fresh-seed checks, the protocol's final test) and the residual-RL validation seeds;
 * :data:`TRAIN_SEED_BASE` and :data:`HELDOUT_SEED_BASE`: where the tuning plants start
   (:mod:`ehagym.evaluation.tuning.plants`);
+* :data:`CALIBRATION_SEEDS`: the sensor seeds the ``bench_real`` preset is fitted on;
 * the seeds of a residual-RL run: its own config (``train.train_seeds``, ``train.eval_seeds``).
 
 :func:`check_disjoint` is the one disjointness check: every caller (tuning, the protocol's plant
@@ -21,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Collection, Iterable, Mapping
 
 __all__ = [
+    "CALIBRATION_SEEDS",
     "EVALUATION_SEEDS",
     "HELDOUT_SEED_BASE",
     "RL_VALIDATION",
@@ -39,6 +41,7 @@ EVALUATION_SEEDS: dict[str, range] = {
     "judging_round": range(6000, 6200),
     "tuned_judging": range(7000, 7200),
     "rl_paired_bench": range(8000, 8100),
+    "bench_real_rows": range(9000, 9008),
     "rl_validation": range(50_000, 50_100),
     "protocol_final": range(3_000_000, 3_010_000),
 }
@@ -49,6 +52,9 @@ RL_VALIDATION = "rl_validation"
 TRAIN_SEED_BASE = 100_000
 #: First seed of the tuning held-out re-score plants.
 HELDOUT_SEED_BASE = 200_000
+#: Sensor seeds of the ``bench_real`` calibration (:mod:`ehagym.evaluation.calibration`): the fit
+#: on the PI row; its reported rows run on ``EVALUATION_SEEDS["bench_real_rows"]``.
+CALIBRATION_SEEDS = range(400_000, 400_004)
 
 #: A group of seeds: a range (checked without listing it) or any collection of ints.
 Seeds = range | Collection[int]

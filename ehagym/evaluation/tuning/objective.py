@@ -21,7 +21,7 @@ from pydantic.dataclasses import dataclass
 from ehagym.evaluation import executors
 from ehagym.evaluation.episode import make_batches, run_batch
 from ehagym.evaluation.runner import ControllerEntry, EpisodeResult, EpisodeTask, make_env
-from ehagym.evaluation.tuning.plants import ENV_ID, Plant
+from ehagym.evaluation.tuning.plants import ENV_ID, SETTING_KWARGS, Plant
 from ehagym.physics.params import CONFIG, params_from_dict
 
 __all__ = ["SAMPLERS", "TV_LIMIT", "Evaluator", "TuneSettings", "constraints", "is_feasible", "objective_doc",
@@ -254,7 +254,7 @@ class Evaluator:
 
     def env_kwargs(self, plant: Plant, length: float) -> dict[str, Any]:
         """Env keyword arguments of ``plant`` in the study's setting, episodes of ``length`` s."""
-        return {**plant.env_kwargs, "sensors": self.setting, "episode_length": float(length),
+        return {**plant.env_kwargs, **SETTING_KWARGS[self.setting], "episode_length": float(length),
                 **self.env_overrides}
 
     def run(self, configs: Mapping[str, dict[str, Any]], plants: Sequence[Plant],

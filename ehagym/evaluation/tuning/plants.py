@@ -15,12 +15,23 @@ from typing import Any
 from ehagym.evaluation.runner import make_env
 from ehagym.evaluation.seeds import HELDOUT_SEED_BASE, TRAIN_SEED_BASE
 
-__all__ = ["CORNERS", "ENV_ID", "SETTINGS", "Plant", "feasible_random", "heldout_plants", "training_plants"]
+__all__ = [
+    "CORNERS", "ENV_ID", "SETTINGS", "SETTING_KWARGS", "Plant", "feasible_random", "heldout_plants",
+    "training_plants",
+]
 
 #: The env every study tunes on.
 ENV_ID = "ehagym/HydraulicArm-v0"
-#: The sensor settings a study tunes in (presets of :mod:`ehagym.scenario.sensors`).
-SETTINGS = ("ideal", "encoder8bit", "bench")
+#: The settings a study tunes in: env keyword arguments on top of each plant's. The first three
+#: are sensor presets (:mod:`ehagym.scenario.sensors`); ``bench_real`` is the bench sensors with the
+#: bench effects fitted on the PI row of Table II (:mod:`ehagym.scenario.effects`).
+SETTING_KWARGS: dict[str, dict[str, Any]] = {
+    "ideal": {"sensors": "ideal"},
+    "encoder8bit": {"sensors": "encoder8bit"},
+    "bench": {"sensors": "bench"},
+    "bench_real": {"sensors": "bench", "effects": "bench_real"},
+}
+SETTINGS = tuple(SETTING_KWARGS)
 
 
 @dataclasses.dataclass(frozen=True)
