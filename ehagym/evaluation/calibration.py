@@ -256,14 +256,17 @@ def write_preset(parameters: Mapping[str, Any], path: Path = PRESET_FILE) -> Non
 
 def add_arguments(p: Any) -> None:
     """Arguments of ``ehagym calibrate``."""
-    p.add_argument("--stage", choices=("fit", "predict", "all"), default="all",
-                   help="fit the preset on PI's row, predict the tuned laws' rows, or both")
+    p.add_argument("--stage", choices=("fit", "predict", "effects", "all"), default="all",
+                   help="fit the preset on PI's row, predict the tuned laws' rows, tabulate what each "
+                        "effect does to each law, or all three")
     p.add_argument("--trials", type=int, default=64, help="fit candidates (default 64)")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per CPU)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     p.add_argument("--preset", type=Path, default=PRESET_FILE, help="where the fitted preset is written")
     p.add_argument("--controllers", default="qlf_dob,blf_dsc",
                    help="laws whose bench_real protocol winners are predicted")
+    p.add_argument("--effects-out", type=Path, default=DEFAULT_OUT.parent / "effects.json")
+    p.add_argument("--effects-figure", type=Path, default=Path("docs/img/bench_real_effects.png"))
 
 
 def run(args: Any) -> int:
@@ -291,4 +294,11 @@ def run(args: Any) -> int:
                             "fit never saw); the other laws run the verdict protocol's bench_real winners "
                             "(the paper's own gains for them do not run as printed): predictions, not fits")
         save(doc, args.out)
+    if args.stage in ("effects", "all"):
+        from ehagym.evaluation import effects_table
+
+        ctrls = ["pi", *(c for c in args.controllers.split(",") if c and c != "pi")]
+        winners = _winner_configs("bench_real", ctrls)
+        effects_table.run("bench_real", {c: winners[c][1] or {} for c in ctrls}, args.effects_out, workers,
+                          args.effects_figure)
     return 0

@@ -42,6 +42,7 @@ EVALUATION_SEEDS: dict[str, range] = {
     "tuned_judging": range(7000, 7200),
     "rl_paired_bench": range(8000, 8100),
     "bench_real_rows": range(9000, 9008),
+    "bench_real_effects": range(9100, 9200),
     "rl_validation": range(50_000, 50_100),
     "protocol_final": range(3_000_000, 3_010_000),
 }
