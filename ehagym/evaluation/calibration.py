@@ -123,7 +123,8 @@ def nominal_effects() -> EffectsConfig:
 
 
 def fit(n_trials: int, workers: int, seed: int = 0, batch: int = 4,
-        free: Mapping[str, tuple[float, float]] | None = None) -> dict[str, Any]:
+        free: Mapping[str, tuple[float, float]] | None = None,
+        seeds: Sequence[int] = FIT_SEEDS) -> dict[str, Any]:
     """Fit the :data:`FREE` parameters on the PI row (Optuna TPE, ``batch`` candidates per round).
 
     Returns the ``calibration.json`` fit section: the parameters, the residual and its noise, the
@@ -132,7 +133,7 @@ def fit(n_trials: int, workers: int, seed: int = 0, batch: int = 4,
     import optuna
 
     free = dict(FREE if free is None else free)
-    check_unregistered(**{"calibration seeds": FIT_SEEDS})
+    check_unregistered(**{"calibration seeds": seeds})
     base = nominal_effects()
     sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=min(12, n_trials))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -143,7 +144,7 @@ def fit(n_trials: int, workers: int, seed: int = 0, batch: int = 4,
             asked = [study.ask() for _ in range(min(batch, n_trials - len(trials)))]
             cands = {f"t{t.number}": {k: t.suggest_float(k, lo, hi, log=lo > 0)
                                       for k, (lo, hi) in free.items()} for t in asked}
-            got = rows({lab: ("pi", None, _effects(base, v)) for lab, v in cands.items()}, FIT_SEEDS, ex,
+            got = rows({lab: ("pi", None, _effects(base, v)) for lab, v in cands.items()}, seeds, ex,
                        per_seed=True)
             for t in asked:
                 lab = f"t{t.number}"
@@ -170,7 +171,7 @@ def fit(n_trials: int, workers: int, seed: int = 0, batch: int = 4,
     return {
         "free": {k: list(v) for k, v in free.items()},
         "fixed": {k: v for k, v in base.to_dict().items() if k not in free},
-        "fit_seeds": list(FIT_SEEDS),
+        "fit_seeds": [int(x) for x in seeds],
         "targets": list(TARGETS),
         "residual_formula": "sqrt(mean over targets and actuators of log(sim / paper)^2)",
         "parameters": {**base.to_dict(), **best["parameters"]},
