@@ -702,7 +702,7 @@ def bench_runs(runs: list[dict[str, Any]]) -> str:
 # ---- the verdict protocol -----------------------------------------------------------------------
 
 VERDICTS = ROOT / "docs" / "results" / "verdicts"
-PROTOCOL_SETTINGS = ("ideal", "encoder8bit", "bench")
+PROTOCOL_SETTINGS = ("ideal", "encoder8bit", "bench", "bench_real")
 
 
 def _mm(x: float | None) -> str:
@@ -821,6 +821,57 @@ def verdict_files() -> dict[str, dict[str, Any]]:
     return {p.stem: json.loads(p.read_text(encoding="utf-8")) for p in sorted(VERDICTS.glob("*.json"))}
 
 
+# ---- the bench_real preset: its fit on PI's row and the rows it predicts -------------------------
+
+CALIBRATION = ROOT / "docs" / "results" / "bench_real" / "calibration.json"
+EFFECTS = ROOT / "docs" / "results" / "bench_real" / "effects.json"
+CAL_INDICES = ("e_max_mm", "sigma_e_mm", "mu_e_mm", "x3bar_max_bar")
+
+
+def _g(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3g}"
+
+
+def bench_real(d: dict[str, Any]) -> str:
+    """The fitted preset and, per controller, its Table II row beside the paper's with the ratios."""
+    fit = d["fit"]
+    free = ", ".join(f"`{k}` = {_g(d['parameters'][k])} ([{_g(a)}, {_g(b)}] within the noise)"
+                     for k, (a, b) in fit["uncertainty"]["span"].items())
+    n_seeds, n_trials = len(fit["fit_seeds"]), fit["uncertainty"]["n_trials"]
+    lines = [f"Fitted on the paper's PI row only ({n_seeds} sensor seeds, {n_trials} candidates): {free}; "
+             f"residual (RMS log ratio over e_max, sigma_e, x3bar_max of both arms) {fit['residual']:.3f}, "
+             f"noise {fit['noise']:.3f}. The other effects at their datasheet values: "
+             + ", ".join(f"`{k}` = {_g(v)}" for k, v in fit["fixed"].items()) + ".", ""]
+    rows = d.get("rows") or {}
+    if not rows:
+        return "\n".join(lines + ["No predicted row yet (`ehagym calibrate --stage predict`)."])
+    lines += ["| controller | index | upper: sim / paper (ratio) | forearm: sim / paper (ratio) |",
+              "|---|---|---|---|"]
+    for lab, r in rows.items():
+        col = {"pi": "pi", "qlf_dob": "qlf_dob", "blf_dsc": "blf_dsc"}[r["controller"]]
+        paper = d["paper"][col]
+        if "failed" in r:
+            lines.append(f"| `{lab}` | - | lost: {r['failed'][0]['reason']} | |")
+            continue
+        for k in CAL_INDICES:
+            cells = [f"{r[k][i]:.3g} / {paper[k][i]:.3g} ({_g(r['vs_paper'][k][i])})" for i in range(2)]
+            lines.append(f"| `{lab}` | {k} | " + " | ".join(cells) + " |")
+        lines.append(f"| `{lab}` | mean \\|log ratio\\| | {r['vs_paper']['mean_abs_log_ratio']:.3f} | |")
+    lines += ["", f"Rows on {len(d['rows_seeds'])} sensor seeds the fit never saw. {d['rows_note']}."]
+    return "\n".join(lines)
+
+
+def effects(d: dict[str, Any]) -> str:
+    """What each bench effect does to each law (``docs/controllers.md``)."""
+    from ehagym.evaluation import effects_table
+
+    return (effects_table.markdown(d) + "\n\n"
+            "Each cell: the RMS tracking error (mean of both arms) with that effect off minus with the whole "
+            f"`bench_real` preset, paired over {len(d['plants'])} feasible `paper_bounds` plants "
+            f"({d['episode_length']} s episodes, bench sensors), with its 95 % bootstrap CI; negative: the "
+            "effect costs the law that much. Figure: `docs/img/bench_real_effects.png`.")
+
+
 # ---- the README ---------------------------------------------------------------------------------
 
 
@@ -837,6 +888,7 @@ def blocks() -> dict[str, Callable[[], str]]:
         "rl_train": rl_train,
         "protocol": lambda: protocol(verdict_files()),
         "headline": lambda: headline(verdict_files()),
+
         "speed": lambda: speed(json.loads(BENCH.read_text(encoding="utf-8")),
                                [json.loads(p.read_text(encoding="utf-8"))
                                 for p in sorted(BENCH_RUNS.glob("*.json"))]),
