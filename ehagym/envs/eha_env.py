@@ -201,7 +201,7 @@ class EHAEnv(HydraulicEnv):
     ``t`` (s), ``true_state`` ``[y, y', p_a, p_b, x_v]`` (5,), ``y``, ``ydot``, ``y_d``,
     ``reference`` (5, 1) ``[y_d .. y_d'''']``, ``e = y - y_d`` (true error), ``x3bar = p_a - v p_b``
     (Pa), ``p_a``, ``p_b`` (true chamber pressures, gauge, Pa), ``measured`` (dict ``y, ydot, p_a,
-    p_b``), ``u`` (applied voltage, V), ``load_force`` (``F_L`` held over the last period, N, shape
+    p_b``), ``u`` (commanded voltage, V), ``load_force`` (``F_L`` held over the last period, N, shape
     (1,)), ``constraints`` (dict of signed arrays, > 0 means violated: ``z1 = |e| - k_c1``,
     ``x3bar_upper = x3bar - x3bar_bounds[1]``, ``x3bar_lower = x3bar_bounds[0] - x3bar``,
     ``cavitation = cavitation_pressure - min(p_a, p_b)`` (Pa), ``end_stop = |y| - stroke / 2`` (m,
