@@ -387,6 +387,96 @@ def arm_plant_derivative(x: ArrayLike, u: ArrayLike, f_tip: ArrayLike, params: A
     return out
 
 
+# ---- the coupled plant's bench effects (docs/physics.md, ehagym.physics.effects) ------------
+def seal_friction(v: ArrayLike, e: Any) -> Array:
+    """Seal friction opposing the piston velocity ``v`` [m/s], Coulomb + Stribeck, smoothed [N].
+
+    ``F_f = (F_c + (F_s - F_c) exp(-(v/v_s)^2)) tanh(v/v_eps)``; ``F_s = 0`` reads as ``F_c``.
+    """
+    v = np.asarray(v, dtype=float)
+    f_c = e.coulomb_force
+    f_s = e.static_force if e.static_force > 0.0 else f_c
+    return (f_c + (f_s - f_c) * np.exp(-(v / e.stribeck_velocity) ** 2)) * np.tanh(v / e.friction_smoothing)
+
+
+def supply_valve_flows(x_v: ArrayLike, p_a: ArrayLike, p_b: ArrayLike, p_sup: ArrayLike, p: Any) -> tuple:
+    """Eq. (2) fed at ``p_sup`` [Pa]: ``(Q_a, Q_b, Q_draw)``, the draw being the flow out of the supply."""
+    x_v = np.clip(x_v, -p.x_vmax, p.x_vmax)
+    xp = np.maximum(x_v, 0.0)
+    xn = np.minimum(x_v, 0.0)
+    from_supply_a = p.K_q * xp * regularized_sqrt(p_sup - np.asarray(p_a), p.dp_cr)
+    from_supply_b = p.K_q * xn * regularized_sqrt(p_sup - np.asarray(p_b), p.dp_cr)
+    q_a = from_supply_a + p.K_q * xn * regularized_sqrt(np.asarray(p_a) - p.p_r, p.dp_cr)
+    q_b = p.K_q * xp * regularized_sqrt(np.asarray(p_b) - p.p_r, p.dp_cr) + from_supply_b
+    return q_a, q_b, from_supply_a - from_supply_b
+
+
+def second_order_spool(x_v: ArrayLike, v_v: ArrayLike, u: ArrayLike, p: Any, e: Any) -> tuple[Array, Array]:
+    """``(dx_v/dt, dv_v/dt)`` of a second-order spool with eq. (5)'s input and travel saturation."""
+    x_v = np.asarray(x_v, dtype=float)
+    v_v = np.asarray(v_v, dtype=float)
+    u = np.clip(np.asarray(u, dtype=float), -p.u_max, p.u_max)
+    w, zeta = e.spool_frequency, e.spool_damping
+    acc = w ** 2 * (p.K_sv * u - x_v) - 2.0 * zeta * w * v_v
+    stopped = ((x_v >= p.x_vmax) & (v_v > 0.0)) | ((x_v <= -p.x_vmax) & (v_v < 0.0))
+    return np.where(stopped, 0.0, v_v), acc
+
+
+def supply_rate(p_sup: ArrayLike, q_draw: ArrayLike, params: Any, e: Any) -> Array:
+    """``dp_sup/dt`` [Pa/s]: pump minus draw minus relief over the oil and isothermal gas capacitance."""
+    p_sup = np.asarray(p_sup, dtype=float)
+    act = params.upper
+    over = p_sup - act.p_s
+    q_relief = e.relief_gain * 0.5 * (over + np.sqrt(over ** 2 + 1e4 ** 2))
+    p_abs = np.maximum(p_sup + 1.01325e5, 1e4)
+    cap = e.supply_volume / act.beta_e + e.accumulator_volume * (act.p_s + 1.01325e5) / p_abs ** 2
+    return (e.pump_flow - np.asarray(q_draw) - q_relief) / cap
+
+
+def arm_plant_derivative_effects(x: ArrayLike, u: ArrayLike, f_tip: ArrayLike, params: Any, e: Any) -> Array:
+    """Right-hand side of the coupled plant with the bench effects ``e`` (a ``PlantEffects``).
+
+    State ``(..., 10 + n_extra)``: the ten of :func:`arm_plant_derivative`, then the spool
+    velocities (upper, fore) [m/s] if ``e.spool_frequency > 0``, then ``p_sup`` [Pa] if
+    ``e.pump_flow > 0``.
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    friction = e.coulomb_force > 0.0 or e.static_force > 0.0
+    spool2 = e.spool_frequency > 0.0
+    supply = e.pump_flow > 0.0
+    n = 10 + 2 * spool2 + supply
+    out = np.zeros(np.broadcast_shapes(x.shape, u.shape[:-1] + (n,)))
+    q, qd = x[..., 0:2], x[..., 2:4]
+    tau = tip_torque(q, f_tip, params.arm)
+    q_draw = 0.0
+    for i, (mount, act) in enumerate(zip(params.arm.mounts, params.actuators, strict=True)):
+        ell, lev, _ = mount_terms(x[..., i], mount)
+        y = ell - mount.L_mid
+        yd = lev * x[..., 2 + i]
+        p_a, p_b, x_v = x[..., 4 + 3 * i], x[..., 5 + 3 * i], x[..., 6 + 3 * i]
+        force = cylinder_force(p_a, p_b, yd, act) + end_stop_force(y, yd, act)
+        if friction:
+            force = force - seal_friction(yd, e)
+        tau[..., i] += force * lev
+        p_feed = x[..., n - 1] if supply else act.p_s
+        q_a, q_b, draw = supply_valve_flows(x_v, p_a, p_b, p_feed, act)
+        q_draw = q_draw + draw
+        v_a, v_b = chamber_volumes(y, act)
+        q_leak = act.C_tl * (p_a - p_b)
+        out[..., 4 + 3 * i] = bulk_modulus(p_a, act) / v_a * (q_a - act.A_a * yd - q_leak)
+        out[..., 5 + 3 * i] = bulk_modulus(p_b, act) / v_b * (act.A_b * yd + q_leak - q_b)
+        if spool2:
+            out[..., 6 + 3 * i], out[..., 10 + i] = second_order_spool(x_v, x[..., 10 + i], u[..., i], act, e)
+        else:
+            out[..., 6 + 3 * i] = spool_rate(x_v, u[..., i], act)
+    if supply:
+        out[..., n - 1] = supply_rate(x[..., n - 1], q_draw, params, e)
+    out[..., 0:2] = qd
+    out[..., 2:4] = forward_dynamics(q, qd, tau, params.arm, params.m_rod)
+    return out
+
+
 # ---- RK4 with the inputs held --------------------------------------------------------------
 def rk4_step(f: Callable[..., Array], x: Array, h: float, *args: Any) -> Array:
     """One classical RK4 step of size ``h`` [s] for ``dx/dt = f(x, *args)``."""

@@ -8,11 +8,10 @@ period: RK4 sub-steps (``tol == 0``) or error-controlled RODAS4 (``tol > 0``,
 forward differences in the two joint angles.
 
 The kernels know arrays only. The packed vector (:data:`N_PARAMS_ARM` entries) holds the upper
-actuator's :data:`~ehagym.physics.eha_kernels.N_PARAMS` entries, the forearm actuator's, then the
-arm's constants at the indices ``J_*`` below; it is filled by
-:func:`ehagym.physics.coupled.pack_arm` (the arm's part alone by
-:func:`ehagym.physics.arm.pack_arm_body`).
-
+actuator's :data:`~ehagym.physics.eha_kernels.N_PARAMS` entries, the forearm actuator's, the
+arm's constants at the indices ``J_*`` below, then the bench effects' block (zeros: none; with
+effects the states grow to ``10 + n_extra``, :mod:`ehagym.physics.effect_kernels`); it is filled
+by :func:`ehagym.physics.coupled.pack_arm` (the arm's part alone by ``arm.pack_arm_body``).
 Kernels (state ``x = [q1, q2, q1', q2', p_a1, p_b1, x_v1, p_a2, p_b2, x_v2]``):
 ``arm_rhs(x (N, 10), u (N, 2), f_tip (N, 2), P (N, N_PARAMS_ARM))``, ``arm_jac(x, u, f_tip, P)``,
 ``arm_step(x, u (2,), f_tip (2,), P, dt, n_sub, tol=0.0)``, ``arm_step_batch(...)``.
@@ -25,7 +24,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from ehagym.physics.eha_kernels import I_AA, I_AB, N_PARAMS, _hyd, _hyd_jac
+from ehagym.physics import effect_kernels as _fx
+from ehagym.physics.effect_kernels import _draw, _fric, _spool2, _spool2_rows, _supply
+from ehagym.physics.eha_kernels import I_AA, I_AB, I_PS, N_PARAMS, _hyd_jac_ps, _hyd_ps
 from ehagym.physics.integrate import (
     _H_MIN_FRAC,
     _R_STAGES,
@@ -54,8 +55,10 @@ _AO = 2 * N_PARAMS
 J_L1, J_L2, J_L1S2, J_S1, J_S2, J_M00C, J_J2, J_G, J_MR1, J_MR2 = range(_AO, _AO + 10)
 J_SA, J_SB, J_SOFF, J_SLMID, J_EA, J_EB, J_EOFF, J_ELMID = range(_AO + 10, _AO + 18)
 J_ERR = _AO + 18  # four error scales of q1, q2, q1', q2' [rad, rad, rad/s, rad/s]
-#: Length of the coupled plant's packed parameter vector.
-N_PARAMS_ARM = _AO + 22
+#: Length of the coupled plant's packed parameter vector: the actuators, the arm's 22 constants,
+#: then the effects block of :mod:`ehagym.physics.effect_kernels` (zeros: no effects).
+N_PARAMS_ARM = _AO + 22 + _fx.N_EFFECTS
+assert _fx.E0 == _AO + 22
 #: Error scales of the arm's hydraulic states [Pa, Pa, m] (the joint scales are in the packed vector:
 #: 1 um and 1e-4 m/s of cylinder travel mapped through each mount's mid-stroke moment arm).
 ARM_HYD_ERR_SCALE = np.array([1e4, 1e4, 1e-6])
@@ -153,19 +156,21 @@ def _solve2(m00: float, m01: float, m11: float, r0: float, r1: float) -> tuple[f
 
 @njit(inline=True)
 def _arm_act(q: float, w: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
-             a: int) -> tuple[float, float, float, float, float, float, float]:
+             a: int, p_s: float, eff: bool) -> tuple[float, float, float, float, float, float, float]:
     """Actuator ``a`` (0 shoulder, 1 elbow) of the arm at its joint angle ``q`` and rate ``w``.
 
     Returns ``(L, L', L'', tau, dp_a/dt, dp_b/dt, dx_v/dt)``: the mount (:func:`_mount`), the
     joint torque ``tau = (f_cyl + f_stop) L'`` of the cylinder force (eq. (4) without ``K y`` and
-    ``F_L``) and the chamber and spool rates of eq. (2), (3), (5) at ``y = L - L_mid``,
-    ``y' = L' w``.
+    ``F_L``; with seal friction, minus ``F_f(y')``) and the rates of eq. (2), (3), (5) at
+    ``y = L - L_mid``, ``y' = L' w``, the valve fed at ``p_s`` [Pa]; ``eff``: read the effects.
     """
     m = J_SA + 4 * a
     ell, lev, curv = _mount(q, P[m], P[m + 1], P[m + 2])
     y = ell - P[m + 3]
     yd = lev * w
-    f_cyl, f_stop, dpa, dpb, dxv = _hyd(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS)
+    f_cyl, f_stop, dpa, dpb, dxv = _hyd_ps(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS, p_s)
+    if eff and P[_fx.E_FRIC] > 0.0:
+        f_cyl -= _fric(yd, P)[0]
     return ell, lev, curv, (f_cyl + f_stop) * lev, dpa, dpb, dxv
 
 
@@ -199,7 +204,7 @@ N_KEEP = 12
 
 @njit(inline=True)
 def _arm_fk(x: NDArray[np.float64], lo: int, hi: int, u0: float, u1: float, fx: float, fy: float,
-            P: NDArray[np.float64], out: NDArray[np.float64], keep: NDArray[np.float64]) -> None:
+            P: NDArray[np.float64], out: NDArray[np.float64], keep: NDArray[np.float64], eff: bool) -> None:
     """Coupled-plant right-hand side ``dx/dt`` into ``out (10,)``, its intermediates into ``keep``.
 
     Each cylinder's force (eq. (4) without ``K y`` and ``F_L``) drives its joint through the mount,
@@ -211,12 +216,30 @@ def _arm_fk(x: NDArray[np.float64], lo: int, hi: int, u0: float, u1: float, fx: 
     Only the actuators ``lo <= a < hi`` are evaluated (``0, 2``: the whole plant); the others'
     entries of ``out`` and ``keep`` are read as they are. A joint-angle difference of the Jacobian
     moves one actuator, so it re-evaluates that one and the rigid body: the numbers a whole
-    evaluation gives.
+    evaluation gives (the supply row does not depend on the joint angles: only a whole evaluation
+    writes it).
+
+    With effects (:mod:`ehagym.physics.effect_kernels`), ``x`` and ``out`` have ``10 + n_extra``
+    entries: spool velocities' rates at 10, 11 (second order), the supply pressure's rate last.
     """
+    spool = eff and P[_fx.E_SPOOL] > 0.0
+    sup = eff and P[_fx.E_SUP] > 0.0
+    isup = 12 if spool else 10
+    ps0 = x[isup] if sup else P[I_PS]
+    ps1 = x[isup] if sup else P[N_PARAMS + I_PS]
     for a in range(lo, hi):
         (keep[4 * a], keep[4 * a + 1], keep[4 * a + 2], keep[4 * a + 3], out[4 + 3 * a], out[5 + 3 * a],
          out[6 + 3 * a]) = _arm_act(x[a], x[2 + a], x[4 + 3 * a], x[5 + 3 * a], x[6 + 3 * a],
-                                    u0 if a == 0 else u1, P, a)
+                                    u0 if a == 0 else u1, P, a, ps0 if a == 0 else ps1, eff)
+        if spool:
+            out[6 + 3 * a], out[10 + a], _ = _spool2(x[6 + 3 * a], x[10 + a], u0 if a == 0 else u1, P,
+                                                     a * N_PARAMS)
+    if sup and lo == 0 and hi == 2:
+        q = 0.0
+        for a in range(2):
+            q += _draw(keep[4 * a] - P[J_SLMID + 4 * a], x[6 + 3 * a], x[4 + 3 * a], x[5 + 3 * a],
+                       x[isup], P, a * N_PARAMS)[0]
+        out[isup] = _supply(x[isup], q, P)[0]
     out[2], out[3], keep[8], keep[9], keep[10], keep[11] = _arm_body(
         x[0], x[1], x[2], x[3], fx, fy, keep[1], keep[2], keep[3], keep[5], keep[6], keep[7], P)
     out[0] = x[2]
@@ -225,13 +248,20 @@ def _arm_fk(x: NDArray[np.float64], lo: int, hi: int, u0: float, u1: float, fx: 
 
 @njit(inline=True)
 def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, P: NDArray[np.float64], keep: NDArray[np.float64],
-             J: NDArray[np.float64]) -> None:
-    """Jacobian of the coupled plant into ``J (10, 10)`` but its two joint-angle columns.
+             J: NDArray[np.float64], eff: bool) -> None:
+    """Jacobian of the coupled plant into ``J (n, n)`` but its two joint-angle columns.
 
     ``keep``: :func:`_arm_fk` at ``x``. Analytic in the joint rates, pressures and spools (every
-    stiff coupling); the joint-angle columns (mount geometry, mass matrix, gravity: slow terms) are
-    forward differences (:func:`_arm_fd_point`, :func:`_arm_fd_column`).
+    stiff coupling) and in the effects' states; the joint-angle columns (mount geometry, mass
+    matrix, gravity: slow terms) are forward differences (:func:`_arm_fd_point`,
+    :func:`_arm_fd_column`).
     """
+    fric = eff and P[_fx.E_FRIC] > 0.0
+    spool = eff and P[_fx.E_SPOOL] > 0.0
+    sup = eff and P[_fx.E_SUP] > 0.0
+    isup = 12 if spool else 10
+    ddraw_dps = 0.0
+    q_draw = 0.0
     J[:, :] = 0.0
     J[0, 2] = 1.0
     J[1, 3] = 1.0
@@ -254,9 +284,12 @@ def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, P: NDArray[np.float64
         ell = keep[4 * a]
         y = ell - P[J_SLMID + 4 * a]
         yd = lev * x[2 + a]
+        p_s = x[isup] if sup else P[o + I_PS]
         (df_dy, df_dyd, a_y, a_yd, a_pa, a_pb, a_xv,
-         b_y, b_yd, b_pa, b_pb, b_xv, dxv) = _hyd_jac(y, yd, x[4 + 3 * a], x[5 + 3 * a], x[6 + 3 * a],
-                                                     u0 if a == 0 else u1, P, o)
+         b_y, b_yd, b_pa, b_pb, b_xv, dxv) = _hyd_jac_ps(y, yd, x[4 + 3 * a], x[5 + 3 * a], x[6 + 3 * a],
+                                                        u0 if a == 0 else u1, P, o, p_s)
+        if fric:
+            df_dyd -= _fric(yd, P)[1]
         ia = 4 + 3 * a
         # pressure rows: d/d(w_a) through yd = lev w_a; own pressures and spool
         J[ia, 2 + a] = a_yd * lev
@@ -264,6 +297,15 @@ def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, P: NDArray[np.float64
         J[ia, ia], J[ia, ia + 1], J[ia, ia + 2] = a_pa, a_pb, a_xv
         J[ia + 1, ia], J[ia + 1, ia + 1], J[ia + 1, ia + 2] = b_pa, b_pb, b_xv
         J[ia + 2, ia + 2] = dxv
+        if spool:
+            _spool2_rows(x, u0 if a == 0 else u1, P, a, J)
+        if sup:
+            dq, q_pa, q_pb, q_xv, q_ps, pa_ps, pb_ps = _draw(y, x[ia + 2], x[ia], x[ia + 1], p_s, P, o)
+            q_draw += dq
+            ddraw_dps += q_ps
+            J[ia, isup] = pa_ps
+            J[ia + 1, isup] = pb_ps
+            J[isup, ia], J[isup, ia + 1], J[isup, ia + 2] = -q_pa, -q_pb, -q_xv
         # joint accelerations: d tau_a / d p = (A_a, -A_b) lev, d tau_a / d w_a = dF/dyd lev^2
         ga = P[o + I_AA] * lev
         gb = -P[o + I_AB] * lev
@@ -283,18 +325,24 @@ def _arm_jac(x: NDArray[np.float64], u0: float, u1: float, P: NDArray[np.float64
     J[3, 2] = i01 * dr00 + i11 * dr10
     J[2, 3] = i00 * dr01 + i01 * dr11
     J[3, 3] = i01 * dr01 + i11 * dr11
+    if sup:
+        _, d_ps, inv_c = _supply(x[isup], q_draw, P)
+        for c in range(4, 10):
+            J[isup, c] *= inv_c
+        J[isup, isup] = d_ps - ddraw_dps * inv_c
 
 
 @njit(inline=True)
 def _arm_fd_point(y: NDArray[np.float64], c: int, keep0: NDArray[np.float64], z: NDArray[np.float64],
-                  fz: NDArray[np.float64], f0: NDArray[np.float64], keep: NDArray[np.float64]) -> float:
+                  fz: NDArray[np.float64], f0: NDArray[np.float64], keep: NDArray[np.float64],
+                  n: int) -> float:
     """Set up the forward difference in joint angle ``c`` at ``y``; return its step [rad].
 
     ``z = y`` with ``z[c]`` moved by the step; ``fz``, ``keep`` start from ``f0`` and ``keep0``
     (:func:`_arm_fk` at ``y``), so re-evaluating actuator ``c`` and the rigid body into them
     (``_arm_fk(z, c, c + 1, ...)``) completes ``f(z)``.
     """
-    for i in range(10):
+    for i in range(n):
         z[i] = y[i]
         fz[i] = f0[i]
     for i in range(N_KEEP):
@@ -306,9 +354,9 @@ def _arm_fd_point(y: NDArray[np.float64], c: int, keep0: NDArray[np.float64], z:
 
 @njit(inline=True)
 def _arm_fd_column(J: NDArray[np.float64], c: int, fz: NDArray[np.float64], f0: NDArray[np.float64],
-                   d: float) -> None:
-    """Column ``c`` of the Jacobian, ``(f(z) - f(y)) / d`` (:func:`_arm_fd_point`)."""
-    for i in range(10):
+                   d: float, n: int) -> None:
+    """Column ``c`` of the Jacobian, ``(f(z) - f(y)) / d`` (:func:`_arm_fd_point`), ``n`` rows."""
+    for i in range(n):
         J[i, c] = (fz[i] - f0[i]) / d
 
 
@@ -318,14 +366,25 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
     """One control period of the coupled plant, inputs held; returns the steps attempted.
 
     ``tol > 0``: error-controlled RODAS4 (as ``eha_kernels._eha_ros``); otherwise ``n_sub`` RK4 sub-steps
-    of ``dt / n_sub``. The new state goes into ``out[:10]``. With ``dt == 0`` no step is taken:
-    ``out (110,)`` receives ``f(x)`` and then the Jacobian at ``x`` (row-major), the evaluations
-    the first RODAS4 stage makes (:func:`arm_rhs`, :func:`arm_jac`).
+    of ``dt / n_sub``. The state has ``n = 10 + n_extra`` entries (the effects' states after the
+    ten, as the flags in ``P`` say); the new state goes into ``out (n,)``. With ``dt == 0`` no step
+    is taken: ``out (n + n^2,)`` receives ``f(x)`` and then the Jacobian at ``x`` (row-major), the
+    evaluations the first RODAS4 stage makes (:func:`arm_rhs`, :func:`arm_jac`).
 
     Both schemes and the probe share one call site of the right-hand side and one of the Jacobian
-    (each inlined: the plant's equations compile once).
+    (each inlined). This kernel is the plant without effects (the effects block of ``P`` is not
+    read, 10 states); :func:`ehagym.physics.arm_fx_kernels._arm_one_fx` is the same period loop
+    (:func:`_arm_period`) compiled with the effects, a kernel of its own so that a plant without
+    them compiles and runs the code it would without the effects block.
     """
-    n = 10
+    return _arm_period(x, u, f_tip, P, dt, n_sub, tol, out, 10, False)
+
+
+@njit(inline=True)
+def _arm_period(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+                P: NDArray[np.float64], dt: float, n_sub: int, tol: float, out: NDArray[np.float64], n: int,
+                eff: bool) -> int:
+    """The period loop of :func:`_arm_one` for ``n`` states, the effects read when ``eff``."""
     u0, u1, fx, fy = u[0], u[1], f_tip[0], f_tip[1]
     probe = dt == 0.0
     rk4 = not tol > 0.0 and not probe
@@ -345,6 +404,8 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
         scale[i] = P[J_ERR + i]
     for i in range(6):
         scale[4 + i] = ARM_HYD_ERR_SCALE[i % 3]
+    for i in range(10, n):
+        scale[i] = _fx.EFFECT_ERR_SCALE[0] if i < 12 and P[_fx.E_SPOOL] > 0.0 else _fx.EFFECT_ERR_SCALE[1]
     t = 0.0
     h = dt / n_sub
     hh = 0.5 * h
@@ -377,7 +438,7 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
                 hi = 2
                 ev = 0
                 while True:
-                    _arm_fk(ys, lo, hi, u0, u1, fx, fy, P, fs, keep)
+                    _arm_fk(ys, lo, hi, u0, u1, fx, fy, P, fs, keep, eff)
                     if rk4 or s > 0:
                         break
                     if ev == 0:
@@ -385,12 +446,12 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
                             f0[i] = fs[i]
                         for i in range(N_KEEP):
                             keep0[i] = keep[i]
-                        _arm_jac(y, u0, u1, P, keep, J)
+                        _arm_jac(y, u0, u1, P, keep, J, eff)
                     else:
-                        _arm_fd_column(J, ev - 1, fs, f0, d)
+                        _arm_fd_column(J, ev - 1, fs, f0, d, n)
                     if ev == 2:
                         break
-                    d = _arm_fd_point(y, ev, keep0, ys, fs, f0, keep)
+                    d = _arm_fd_point(y, ev, keep0, ys, fs, f0, keep, n)
                     lo = ev
                     hi = ev + 1
                     ev += 1
@@ -425,36 +486,47 @@ def arm_rhs(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.fl
     Each row is the first RODAS4 stage of :func:`_arm_one` with ``dt == 0``: the integrator's own
     evaluation and compiled code, called once per row (it also forms the Jacobian, about two
     right-hand sides more). C-contiguous float64 rows reuse the period kernel's compiled signature.
+    With effects on, ``x`` is ``(N, 10 + n_extra)`` and so is the result.
     """
-    out = np.empty((x.shape[0], 10))
-    probe = np.empty(110)
+    n = _fx.check_state(x, P)
+    out = np.empty((x.shape[0], n))
+    probe = np.empty(n + n * n)
+    one = _one(P)
     for i in range(x.shape[0]):
-        _arm_one(x[i], u[i], f_tip[i], P[i], 0.0, 1, 1.0, probe)
-        out[i] = probe[:10]
+        one(x[i], u[i], f_tip[i], P[i], 0.0, 1, 1.0, probe)
+        out[i] = probe[:n]
     return out
 
 
 def arm_jac(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
             P: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Jacobian ``d(dx/dt)/dx`` of the coupled plant at one state, shape ``(10, 10)``.
+    """Jacobian ``d(dx/dt)/dx`` of the coupled plant at one state, shape ``(n, n)``, ``n = len(x)``.
 
     The Jacobian the integrator forms (:func:`_arm_one` with ``dt == 0``): analytic in the rates,
-    pressures and spools, forward differences in the two joint angles.
+    pressures, spools and effects' states, forward differences in the two joint angles.
     """
-    probe = np.empty(110)
-    _arm_one(x, u, f_tip, P, 0.0, 1, 1.0, probe)
-    return probe[10:].reshape((10, 10))
+    n = _fx.check_state(x, P)
+    probe = np.empty(n + n * n)
+    _one(P)(x, u, f_tip, P, 0.0, 1, 1.0, probe)
+    return probe[n:].reshape((n, n))
 
 
-@njit()
+def _one(P: NDArray[np.float64]):  # noqa: ANN202 - a compiled kernel
+    """The period kernel of the packed plant(s) ``P`` (with effects: compiled at first use)."""
+    from ehagym.physics import arm_fx_kernels
+
+    return arm_fx_kernels._arm_one_fx if _fx.effects_on(P) else _arm_one
+
+
 def arm_step(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
              P: NDArray[np.float64], dt: float, n_sub: int, tol: float = 0.0) -> NDArray[np.float64]:
     """Advance the coupled plant by one control period ``dt`` [s], inputs held.
 
     Parameters
     ----------
-    x : ndarray, shape (10,)
-        State ``[q1, q2, q1', q2', p_a1, p_b1, x_v1, p_a2, p_b2, x_v2]`` (SI).
+    x : ndarray, shape (10 + n_extra,)
+        State ``[q1, q2, q1', q2', p_a1, p_b1, x_v1, p_a2, p_b2, x_v2]`` (SI), then the effects'
+        states (spool velocities [m/s], supply pressure [Pa]) when ``P`` turns them on.
     u : ndarray, shape (2,)
         Valve voltages [V].
     f_tip : ndarray, shape (2,)
@@ -467,8 +539,18 @@ def arm_step(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
 
     Returns
     -------
-    ndarray, shape (10,)
+    ndarray, shape (10 + n_extra,)
     """
+    if not _fx.effects_on(P):
+        return _arm_step(x, u, f_tip, P, float(dt), int(n_sub), float(tol))
+    from ehagym.physics import arm_fx_kernels
+
+    return arm_fx_kernels._arm_step_fx(x, u, f_tip, P, float(dt), int(n_sub), float(tol))
+
+
+@njit()
+def _arm_step(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+              P: NDArray[np.float64], dt: float, n_sub: int, tol: float) -> NDArray[np.float64]:
     out = np.empty(10)
     _arm_one(x, u, f_tip, P, dt, n_sub, tol, out)
     return out
@@ -497,14 +579,20 @@ def arm_step_batch(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArra
                    parallel: bool | None = None) -> NDArray[np.float64]:
     """Advance a batch of coupled plants by one control period.
 
-    ``x (N, 10)``, ``u (N, 2)``, ``f_tip (N, 2)``, ``P (N, N_PARAMS_ARM)`` (C-contiguous float64);
-    ``dt``, ``n_sub``, ``tol`` as in :func:`arm_step`, ``parallel`` as in
+    ``x (N, 10 + n_extra)``, ``u (N, 2)``, ``f_tip (N, 2)``, ``P (N, N_PARAMS_ARM)``
+    (C-contiguous float64); ``dt``, ``n_sub``, ``tol`` as in :func:`arm_step`, ``parallel`` as in
     :func:`~ehagym.physics.eha_kernels.eha_step_batch`.
-    Returns the new states ``(N, 10)``.
+    Returns the new states ``(N, 10 + n_extra)``.
     """
     if parallel is None:
         parallel = x.shape[0] >= PARALLEL_MIN
     kernel = _arm_batch_parallel if parallel else _arm_batch_serial
+    if _fx.effects_on(P):
+        from ehagym.physics import arm_fx_kernels
+
+        kernel = arm_fx_kernels.batch_kernel(parallel)
+    elif x.shape[-1] != 10:
+        raise ValueError(f"state has {x.shape[-1]} entries; the packed plant has 10 (no effects)")
     return kernel(x, u, f_tip, P, float(dt), int(n_sub), float(tol))
 
 

@@ -46,6 +46,7 @@ from ehagym.physics import arm_kernels as _kernels
 from ehagym.physics import array_kernels as _array_kernels
 from ehagym.physics import eha as _eha
 from ehagym.physics.arm import ArmParams, pack_arm_body
+from ehagym.physics.effects import PlantEffects, pack_effects
 from ehagym.physics.eha_kernels import N_PARAMS
 from ehagym.physics.params import CONFIG, PAPER_CONFIG, EHAParams, load_yaml, pack, params_from_dict
 
@@ -191,10 +192,11 @@ def reflected_masses(plant: ArmPlantParams) -> tuple[float, float]:
 
 
 # ---- the kernels' packed vector ------------------------------------------------------------
-def pack_arm(params: ArmPlantParams) -> NDArray[np.float64]:
-    """Flatten an :class:`ArmPlantParams` into the arm kernels' vector.
+def pack_arm(params: ArmPlantParams, effects: PlantEffects | None = None) -> NDArray[np.float64]:
+    """Flatten an :class:`ArmPlantParams` (and the bench effects, if any) into the arm kernels' vector.
 
-    The layout is that of :mod:`ehagym.physics.arm_kernels`.
+    The layout is that of :mod:`ehagym.physics.arm_kernels`; ``effects`` fills the effects block
+    (:func:`~ehagym.physics.effects.pack_effects`; ``None``: zeros, the plant without effects).
 
     Returns
     -------
@@ -202,21 +204,24 @@ def pack_arm(params: ArmPlantParams) -> NDArray[np.float64]:
         The two actuators' :func:`~ehagym.physics.params.pack` vectors followed by the arm's
         constants (link lengths, mass-matrix and gravity coefficients, rod masses, both mounts'
         ``a, b, offset, L_mid``) and the joint error scales of the error-controlled stepping
-        (:func:`~ehagym.physics.arm.pack_arm_body`).
+        (:func:`~ehagym.physics.arm.pack_arm_body`), then the effects block.
     """
     out = pack_arm_body(params.arm, params.m_rod)
     out[0:N_PARAMS] = pack(params.upper)
     out[N_PARAMS:2 * N_PARAMS] = pack(params.fore)
+    if effects is not None:
+        pack_effects(effects, params.upper, out)
     return out
 
 
-def pack_arm_batch(params: ArmPlantParams | list | tuple, n: int) -> NDArray[np.float64]:
-    """Packed arm parameters for a batch of ``n`` envs, shape ``(n, N_PARAMS_ARM)``."""
+def pack_arm_batch(params: ArmPlantParams | list | tuple, n: int,
+                   effects: PlantEffects | None = None) -> NDArray[np.float64]:
+    """Packed arm parameters for a batch of ``n`` envs, shape ``(n, N_PARAMS_ARM)`` (:func:`pack_arm`)."""
     if isinstance(params, list | tuple):
         if len(params) != n:
             raise ValueError(f"got {len(params)} parameter sets for a batch of {n}")
-        return np.stack([pack_arm(p) for p in params])
-    return np.tile(pack_arm(params), (n, 1))
+        return np.stack([pack_arm(p, effects) for p in params])
+    return np.tile(pack_arm(params, effects), (n, 1))
 
 
 @functools.lru_cache(maxsize=256)

@@ -190,6 +190,13 @@ def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P:
     the chamber rates are eq. (3) with the flows of eq. (2); the spool rate is eq. (5).
     ``P[o:o+N_PARAMS]`` holds the actuator's packed parameters.
     """
+    return _hyd_ps(y, ydot, p_a, p_b, x_v, u, P, o, P[o + I_PS])
+
+
+@njit(inline=True)
+def _hyd_ps(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
+            o: int, p_s: float) -> tuple[float, float, float, float, float]:
+    """:func:`_hyd` with the valve's supply pressure ``p_s`` [Pa] given (a finite supply's state)."""
     a_a = P[o + I_AA]
     a_b = P[o + I_AB]
     x_vmax = P[o + I_XVMAX]
@@ -198,7 +205,7 @@ def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P:
     p_vap = P[o + I_PVAP]
     f_stop = _stop_s(y, ydot, P[o + I_HALF], P[o + I_KSTOP], P[o + I_CSTOP])
     f_cyl = _cyl_s(p_a, p_b, ydot, a_a, a_b, P[o + I_B])
-    q_a, q_b = _valve_s(x_v, p_a, p_b, x_vmax, P[o + I_PS], P[o + I_PR], P[o + I_DPCR], P[o + I_KQ])
+    q_a, q_b = _valve_s(x_v, p_a, p_b, x_vmax, p_s, P[o + I_PR], P[o + I_DPCR], P[o + I_KQ])
     # chamber continuity, eq. (3), with the cavitation floor of the bulk modulus
     v_a = P[o + I_V0A] + a_a * y
     v_b = P[o + I_V0B] - a_b * y
@@ -283,8 +290,16 @@ def _hyd_jac(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float
     ``dF/dp_b = -A_b`` are not returned). At a kink (spool at zero, a stop's contact edge) one
     side's derivative is used: the Jacobian only steers the linearly implicit stages.
     """
+    return _hyd_jac_ps(y, ydot, p_a, p_b, x_v, u, P, o, P[o + I_PS])
+
+
+@njit(inline=True)
+def _hyd_jac_ps(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float,
+                P: NDArray[np.float64], o: int, p_s: float) -> tuple[float, float, float, float, float, float,
+                                                                   float, float, float, float, float, float,
+                                                                   float]:
+    """:func:`_hyd_jac` with the valve's supply pressure ``p_s`` [Pa] given."""
     x_vmax = P[o + I_XVMAX]
-    p_s = P[o + I_PS]
     p_r = P[o + I_PR]
     dp_cr = P[o + I_DPCR]
     a_a = P[o + I_AA]

@@ -25,16 +25,17 @@ prange = _nb.prange
 
 
 #: The kernels into which numba inlines their helpers (its IR inliner; see :func:`njit`): the
-#: period kernels (RODAS4 of the EHA; RODAS4 and RK4 of the arm), where a call per right-hand side,
-#: Jacobian block, LU and stage that passes arrays costs as much as its arithmetic (an atomic
-#: reference count per array), and the elementwise array kernels (one call per element otherwise).
-#: Every other caller (the single EHA's RK4 period among them) calls the helpers; helpers of plain
-#: numbers (``_valve_s``, ``_rsqrt``, ``_solve2``, ...) are never IR-inlined: LLVM inlines those
-#: calls. Each inlined copy is typed, lowered and optimized again, so a period kernel holds one call
-#: site of its plant's right-hand side and one of its Jacobian, and the public right-hand side and
-#: Jacobian kernels run the period kernel's first stage (``dt == 0``) instead of a copy of their own.
+#: period kernels (RODAS4 of the EHA; RODAS4 and RK4 of the arm, without and with its effects),
+#: where a call per right-hand side, Jacobian block, LU and stage that passes arrays costs as much
+#: as its arithmetic (an atomic reference count per array), and the elementwise array kernels (one
+#: call per element otherwise). Every other caller (the single EHA's RK4 period among them) calls
+#: the helpers; helpers of plain numbers (``_valve_s``, ``_rsqrt``, ``_solve2``, ...) are never
+#: IR-inlined: LLVM inlines those calls. Each inlined copy is typed, lowered and optimized again,
+#: so a period kernel holds one call site of its plant's right-hand side and one of its Jacobian,
+#: and the public right-hand side and Jacobian kernels run the period kernel's first stage (``dt ==
+#: 0``) instead of a copy of their own.
 _INLINE_INTO = frozenset({
-    "_eha_ros", "_arm_one", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop",
+    "_eha_ros", "_arm_one", "_arm_one_fx", "v_rsqrt", "v_valve", "v_volumes", "v_beta", "v_stop",
     "v_cyl", "v_spool", "v_pressure_rates", "v_eha_rhs", "v_mount", "v_arm_mass", "v_arm_gravity",
     "v_arm_bias", "v_arm_accel", "v_tip_torque", "v_tip_jac", "v_flow_balance",
     # the environments' step (ehagym.envs._kernels) and the sensor bank's encoder (scenario.sensors)

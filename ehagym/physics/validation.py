@@ -25,6 +25,7 @@ from scipy.integrate import solve_ivp
 
 from ehagym.physics import arm_kernels, coupled, eha, eha_kernels
 from ehagym.physics.coupled import ArmPlantParams
+from ehagym.physics.effects import PlantEffects, extend_state
 from ehagym.physics.params import EHAParams, pack
 
 __all__ = [
@@ -94,9 +95,10 @@ class ArmPlant:
     name = "HydraulicArm"
     n_act = 2
 
-    def __init__(self, p: ArmPlantParams) -> None:
+    def __init__(self, p: ArmPlantParams, effects: PlantEffects | None = None) -> None:
         self.p = p
-        self.P = coupled.pack_arm(p)
+        self.effects = effects
+        self.P = coupled.pack_arm(p, effects)
         self.P2 = self.P[None, :]
 
     def rhs(self, x: np.ndarray, u: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -190,22 +192,30 @@ def eha_sine(p: EHAParams, n: int = 5000) -> tuple[EHAPlant, Case]:
     return plant, radau_closed_loop(plant, x0, control, load, n)
 
 
-def arm_stress(p: ArmPlantParams, k_p: float = 3000.0, n: int = 500) -> tuple[ArmPlant, Case]:
-    """Arm: +-20 mm steps out and back on both cylinders under ``u = k_p e``; ``(plant, (R, U, F))``."""
-    plant = ArmPlant(p)
+def arm_stress(p: ArmPlantParams, k_p: float = 3000.0, n: int = 500,
+               effects: PlantEffects | None = None) -> tuple[ArmPlant, Case]:
+    """Arm: +-20 mm steps out and back on both cylinders under ``u = k_p e``; ``(plant, (R, U, F))``.
+
+    ``effects``: the bench effects of :mod:`ehagym.physics.effects` (their states start at rest,
+    the supply at ``p_s``).
+    """
+    plant = ArmPlant(p, effects)
 
     def control(k, x, _m):
         y = coupled.cylinder_kinematics(x, p)[0]
         target = 0.02 if k < n // 2 else 0.0
         return k_p * (np.array([target, -target]) - y)
-    x0 = coupled.equilibrium_state(np.zeros(2), p).reshape(-1)
+    x0 = extend_state(coupled.equilibrium_state(np.zeros(2), p).reshape(-1), effects, p.upper.p_s)
     return plant, radau_closed_loop(plant, x0, control, lambda k: np.zeros(2), n)
 
 
-def arm_sine(p: ArmPlantParams, n: int = 5000, k_p: float = 300.0,
-             k_i: float = 300.0) -> tuple[ArmPlant, Case]:
-    """Arm: the paper's two sines under a PI per cylinder; ``(plant, (R, U, F))``."""
-    plant = ArmPlant(p)
+def arm_sine(p: ArmPlantParams, n: int = 5000, k_p: float = 300.0, k_i: float = 300.0,
+             effects: PlantEffects | None = None) -> tuple[ArmPlant, Case]:
+    """Arm: the paper's two sines under a PI per cylinder; ``(plant, (R, U, F))``.
+
+    ``effects`` as in :func:`arm_stress`.
+    """
+    plant = ArmPlant(p, effects)
     w = np.array([1.4 * np.pi, 2.0 * np.pi])
 
     def control(k, x, m):
@@ -213,5 +223,6 @@ def arm_sine(p: ArmPlantParams, n: int = 5000, k_p: float = 300.0,
         e = 0.029 * np.sin(w * k * DT) - y
         m["i"] = m.get("i", np.zeros(2)) + e * DT
         return k_p * e + k_i * (m["i"] - e * DT)
-    x0 = coupled.equilibrium_state(np.zeros(2), p, yd=0.029 * w).reshape(-1)
+    x0 = extend_state(coupled.equilibrium_state(np.zeros(2), p, yd=0.029 * w).reshape(-1), effects,
+                      p.upper.p_s)
     return plant, radau_closed_loop(plant, x0, control, lambda k: np.zeros(2), n)

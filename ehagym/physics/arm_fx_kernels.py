@@ -1,0 +1,63 @@
+"""The coupled arm's period kernels with the real-bench effects (:mod:`ehagym.physics.effects`).
+
+The period loop of :mod:`ehagym.physics.arm_kernels` (``_arm_period``) compiled with the effects
+block read: states ``10 + n_extra`` long as the packed flags say (spool velocities, then the
+supply pressure). A kernel of its own, compiled the first time a plant with effects is stepped;
+the public wrappers of :mod:`ehagym.physics.arm_kernels` (``arm_rhs``, ``arm_jac``, ``arm_step``,
+``arm_step_batch``) dispatch here when ``P`` has an effect on. With every effect off it gives the
+numbers of ``arm_kernels._arm_one`` (the same arithmetic, the state length read from ``P``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ehagym.physics.arm_kernels import _arm_period
+from ehagym.physics.effect_kernels import batch_out, n_extra_packed
+from ehagym.physics.jit import njit, prange
+
+__all__: list[str] = []
+
+
+@njit()
+def _arm_one_fx(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+                P: NDArray[np.float64], dt: float, n_sub: int, tol: float, out: NDArray[np.float64]) -> int:
+    """``arm_kernels._arm_one`` with the effects: ``x``, ``out`` of ``10 + n_extra`` entries.
+
+    With ``dt == 0``, ``out (n + n^2,)`` receives ``f(x)`` and the Jacobian (as ``_arm_one``).
+    """
+    return _arm_period(x, u, f_tip, P, dt, n_sub, tol, out, 10 + n_extra_packed(P), True)
+
+
+@njit()
+def _arm_step_fx(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+                 P: NDArray[np.float64], dt: float, n_sub: int, tol: float) -> NDArray[np.float64]:
+    if x.shape[0] != 10 + n_extra_packed(P):
+        raise ValueError("the packed plant's effects do not match the state's size (10 + n_extra)")
+    out = np.empty(x.shape[0])
+    _arm_one_fx(x, u, f_tip, P, dt, n_sub, tol, out)
+    return out
+
+
+@njit()
+def _arm_batch_serial_fx(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+                         P: NDArray[np.float64], dt: float, n_sub: int, tol: float) -> NDArray[np.float64]:
+    out = batch_out(x, P)
+    for i in range(x.shape[0]):
+        _arm_one_fx(x[i], u[i], f_tip[i], P[i], dt, n_sub, tol, out[i])
+    return out
+
+
+@njit(parallel=True)
+def _arm_batch_parallel_fx(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
+                           P: NDArray[np.float64], dt: float, n_sub: int, tol: float) -> NDArray[np.float64]:
+    out = batch_out(x, P)
+    for i in prange(x.shape[0]):
+        _arm_one_fx(x[i], u[i], f_tip[i], P[i], dt, n_sub, tol, out[i])
+    return out
+
+
+def batch_kernel(parallel: bool):  # noqa: ANN201 - a compiled kernel
+    """The batch kernel with the effects, threads over the envs or not."""
+    return _arm_batch_parallel_fx if parallel else _arm_batch_serial_fx
