@@ -466,6 +466,18 @@ class EHASpec(ScenarioSpec):
             raise ValueError("EHA-v0: the load must be a scalar force spec")
         return _plain(load.to_dict())
 
+    @field_validator("effects", mode="after")
+    @classmethod
+    def _stages_only(cls, v: effects_mod.EffectsConfig) -> effects_mod.EffectsConfig:
+        """The single EHA models the step's effects only: a plant effect is refused, not ignored."""
+        if v.plant_on:
+            raise ValueError(
+                "EHA-v0 models the valve command's dead band, hysteresis and delay and the sensors' "
+                "delay; seal friction, second-order spools and a finite supply are modelled for "
+                "ehagym/HydraulicArm-v0 only"
+            )
+        return v
+
 
 class ArmSpec(ScenarioSpec):
     """Settings of ``ehagym/HydraulicArm-v0`` (arguments of :class:`ehagym.envs.arm_env.HydraulicArmEnv`)."""

@@ -244,7 +244,8 @@ class BatchSim:
         integ = cfg.integration
         self.dt = integ.control_period
         self._max_steps = int(cfg.max_steps)
-        self.stepper = Stepper(model.plant, self.dt, integ.n_sub, integ.backend, integ.integrator)
+        fx = getattr(model, "effects", None)
+        self.stepper = Stepper(model.plant, self.dt, integ.n_sub, integ.backend, integ.integrator, fx)
         self.sensors = sensors_mod.SensorBank(cfg.sensors, n, na, self.dt, model.mounts)
         nominal = model.nominal_actuator_params
         self.u_max = np.array([p.u_max for p in nominal])
@@ -278,7 +279,7 @@ class BatchSim:
         self._no_skip = np.zeros(n, dtype=bool)
         self._no_noise = np.zeros((n, 2 * na))
         self._scratch: dict[int, tuple[Array, Array]] = {}  # per batch size: voltages held, refill flags
-        self._plant_id = kern.EHA if model.plant == "eha" else kern.ARM
+        self._plant_id = kern.EHA if model.plant == "eha" else (kern.ARM if fx is None else kern.ARM_FX)
         self._mounts = sensors_mod.mount_table(model.mounts)
         self._lo = np.ascontiguousarray(lo, dtype=float)
         self._hi = np.ascontiguousarray(hi, dtype=float)

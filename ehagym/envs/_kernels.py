@@ -11,8 +11,9 @@ action         clip, scale to volts; the valve command's    ``u_max``, dead band
                actuation delay, hysteresis and dead band    delay / ``a_prev``, the hysteresis output,
                                                             the delay ring
 physics        one control period of the plant              ``dt``, ``tol``, ``n_sub`` / the plant state
-               (:mod:`ehagym.physics.eha_kernels`,
-               :mod:`ehagym.physics.arm_kernels`)
+               (:mod:`ehagym.physics.eha_kernels`,          (with the arm's bench effects: the spool
+               :mod:`ehagym.physics.arm_kernels`; with      velocities and the supply pressure after
+               effects :mod:`~ehagym.physics.arm_fx_kernels`) its ten entries)
 outputs        the plant outputs through the mounts         the mounts
 sensors        encoder, velocity filter, pressure noise     the sensor models, measurement delay / the
                and quantization, measurement delay          sensor bank's phase, previous position and
@@ -48,6 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ehagym.envs import layout
+from ehagym.physics.arm_fx_kernels import _arm_one_fx
 from ehagym.physics.arm_kernels import _arm_one, _mount
 from ehagym.physics.eha_kernels import _eha_one
 from ehagym.physics.jit import njit, prange
@@ -71,8 +73,8 @@ N_VALS, N_FLAGS, N_REW = len(VALS), len(FLAGS), len(REW)
 
 #: Modes of :func:`env_step`.
 STEP, OBSERVE = 0, 1
-#: Plants.
-EHA, ARM = 0, 1
+#: Plants: the single EHA, the arm, the arm with its bench effects (:mod:`ehagym.physics.effects`).
+EHA, ARM, ARM_FX = 0, 1, 2
 
 #: Signals an observation field can show, by the field names of :data:`ehagym.envs.layout.FIELDS`:
 #: the measured position, velocity and pressures, the spool position, the reference's five rows,
@@ -201,8 +203,10 @@ def _physics(r: int, e: int, plant: int, x: NDArray, x0: NDArray, skip: bool, u_
     dt, tol, n_sub = cst[o + P_DT], cst[o + P_TOL], int(cst[o + P_NSUB])
     if plant == EHA:
         _eha_one(xin, u_buf[r, 0], load[r, 0], P[e], dt, n_sub, tol, xn)
-    else:
+    elif plant == ARM:
         _arm_one(xin, u_buf[r], load[r], P[e], dt, n_sub, tol, xn)
+    else:
+        _arm_one_fx(xin, u_buf[r], load[r], P[e], dt, n_sub, tol, xn)
     bad = False
     for i in range(ns):
         if not math.isfinite(xn[i]):
@@ -229,7 +233,7 @@ def _sense(r: int, e: int, j: int, mode: int, plant: int, y: float, yd: float, p
     else:
         if cst[o + S_ENCODER] != 0.0:
             om = o + S_MOUNTS + 4 * j
-            ym = encoder_position(y, q, plant == ARM, phase[e, j], cst[o + S_RES], cst[om], cst[om + 1],
+            ym = encoder_position(y, q, plant != EHA, phase[e, j], cst[o + S_RES], cst[om], cst[om + 1],
                                   cst[om + 2], cst[om + 3])
         else:
             ym = y

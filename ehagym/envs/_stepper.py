@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from ehagym.physics import integrate
 from ehagym.physics.coupled import pack_arm
+from ehagym.physics.effects import PlantEffects
 from ehagym.physics.integrate import BACKENDS, INTEGRATORS
 from ehagym.physics.params import pack
 
@@ -44,10 +45,13 @@ class Stepper:
         Physics path: the compiled kernels.
     integrator : {"adaptive", "rk4"}
         Error-controlled (default) or fixed-step RK4 sub-stepping.
+    effects : PlantEffects or None
+        The arm's bench effects, packed with every plant (``None``: none).
     """
 
     def __init__(
-        self, plant: Plant, dt: float, n_sub: int, backend: str = "numba", integrator: str = "adaptive"
+        self, plant: Plant, dt: float, n_sub: int, backend: str = "numba", integrator: str = "adaptive",
+        effects: PlantEffects | None = None,
     ) -> None:
         if backend not in BACKENDS:
             raise ValueError(
@@ -64,6 +68,9 @@ class Stepper:
         self.n_sub = int(n_sub)
         self.backend = "numba"
         self.tol = float(integrate.DEFAULT_TOL) if integrator == "adaptive" else 0.0
+        if effects is not None and plant != "arm":
+            raise ValueError("the plant's bench effects are modelled for the arm only")
+        self.effects = effects
         self._params: list[Any] = []
         self._packed: Array | None = None
 
@@ -81,4 +88,4 @@ class Stepper:
             self._packed[i] = self._pack(p)
 
     def _pack(self, p: Any) -> Array:
-        return pack(p) if self.plant == "eha" else pack_arm(p)
+        return pack(p) if self.plant == "eha" else pack_arm(p, self.effects)

@@ -20,6 +20,7 @@ from ehagym.envs._core import (
 )
 from ehagym.physics import coupled as _coupled
 from ehagym.physics.coupled import ArmPlantParams
+from ehagym.physics.effects import PlantEffects, extend_state
 from ehagym.physics.params import EHAParams, ParameterError
 from ehagym.scenario import feasibility as feas
 from ehagym.scenario import loads as loads_mod
@@ -49,8 +50,13 @@ class ArmModel(PlantModel):
         tip_load: loads_mod.Load | None,
         randomize: bool,
         randomization: rz.RandomizationConfig,
+        effects: PlantEffects | None = None,
     ) -> None:
         self.base = base
+        #: The plant's bench effects (``None``: none; the physics stage packs them with each plant)
+        self.effects = effects if effects is not None and effects.on else None
+        #: ``10 + n_extra``: the spool velocities and the supply pressure when the effects add them
+        self.n_state = _coupled.N_STATE + (self.effects.n_extra if self.effects is not None else 0)
         self.references = references
         self.tip_load = tip_load
         self.randomize = bool(randomize)
@@ -177,7 +183,10 @@ class ArmModel(PlantModel):
         y, yd, ydd = ref0[0], ref0[1], ref0[2]
         if start == "rest":
             yd, ydd = np.zeros(2), np.zeros(2)
-        return _coupled.equilibrium_state(y, ep.params, yd, ydd, load0).reshape(self.n_state)
+        x = _coupled.equilibrium_state(y, ep.params, yd, ydd, load0).reshape(_coupled.N_STATE)
+        if self.effects is None:
+            return x
+        return extend_state(x, self.effects, ep.params.upper.p_s)
 
 
 def _plant(spec: ArmPlantParams | dict[str, Any] | None) -> ArmPlantParams:
@@ -195,7 +204,9 @@ def _build(spec: ArmSpec) -> ArmModel:
         raise ValueError("unexpected mount order")
     refs = refs_mod.resolve_references(spec.reference, 2, 0.5 * min(a.L_max for a in base.actuators))
     randomize, _ = rz.resolve_randomize(p.randomize)
-    return ArmModel(base, refs, tip_load(spec.load), randomize, spec.ranges)
+    fx = spec.effects
+    plant_fx = PlantEffects(**{f.name: getattr(fx, f.name) for f in dataclasses.fields(PlantEffects)})
+    return ArmModel(base, refs, tip_load(spec.load), randomize, spec.ranges, plant_fx)
 
 
 class HydraulicArmEnv(HydraulicEnv):

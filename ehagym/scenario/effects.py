@@ -12,8 +12,10 @@ that act between the controller and the plant, stages of the env step
 * ``measurement_delay`` [control periods]: the controller sees the sensor readings (position,
   velocity, both pressures) of that many periods before.
 
-Every value 0 gives the paper's plant bit for bit. :data:`PRESETS` names settings
-(``"none"``, the default).
+Every effect off (its main value 0) gives the paper's plant bit for bit. :data:`RANGES` gives each
+effect's nominal value, range and source; :data:`PRESETS` names settings (``"none"``, the default,
+and the shipped preset files). The plant's effects are modelled for the arm
+(``ehagym/HydraulicArm-v0``); the single EHA takes the stages only.
 """
 
 from __future__ import annotations
@@ -24,14 +26,18 @@ from typing import Annotated, Any
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
+from ehagym.physics.effects import RANGES as PLANT_RANGES
+from ehagym.physics.effects import PlantEffects
 from ehagym.physics.params import CONFIG, params_from_dict
 
 __all__ = ["EffectsConfig", "PRESETS", "RANGES", "effects_config"]
 
 
 @dataclass(config=CONFIG)
-class EffectsConfig:
+class EffectsConfig(PlantEffects):
     """The bench effects of a scenario (see the module docstring); the defaults are all off.
+
+    The plant's fields are those of :class:`~ehagym.physics.effects.PlantEffects`.
 
     Attributes
     ----------
@@ -54,17 +60,30 @@ class EffectsConfig:
     measurement_delay: Annotated[int, Field(ge=0, le=50, description="sensor delay [control periods]")] = 0
 
     @property
+    def stages_on(self) -> bool:
+        """True when an effect of the env step's stages is on."""
+        return any(v != 0 for v in (self.dead_band, self.hysteresis, self.actuation_delay,
+                                    self.measurement_delay))
+
+    @property
+    def plant_on(self) -> bool:
+        """True when an effect of the plant's equations is on."""
+        return PlantEffects.on.fget(self)  # type: ignore[attr-defined]
+
+    @property
     def on(self) -> bool:
         """True when any effect is on."""
-        return any(v != 0 for v in dataclasses.asdict(self).values())
+        return self.plant_on or self.stages_on
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form."""
         return dataclasses.asdict(self)
 
 
-#: Per field: (nominal value when on, (low, high) physical range, source).
+#: Per field: (nominal value when on, (low, high) physical range, source): the plant's
+#: (:data:`ehagym.physics.effects.RANGES`), then the stages'.
 RANGES: dict[str, tuple[float, tuple[float, float], str]] = {
+    **PLANT_RANGES,
     "dead_band": (0.1, (0.0, 0.3), "Moog D633 class: zero-lapped spool, overlap up to ~3 % of the "
                   "+-10 V command"),
     "hysteresis": (0.02, (0.0, 0.05), "Moog D633 class: hysteresis < 0.2 % of rated input, threshold "
