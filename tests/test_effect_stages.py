@@ -124,3 +124,28 @@ def test_the_vector_env_gives_the_single_envs_numbers_with_every_stage_on():
     xs = np.array(xs)
     for i in range(2):
         np.testing.assert_array_equal(xs[:, i], singles[i])
+
+
+def test_the_arm_env_steps_the_plant_effects_as_the_physics_kernels_do():
+    from ehagym.physics import arm_kernels
+    from ehagym.physics.coupled import pack_arm
+    from ehagym.physics.effects import PlantEffects
+
+    fx = {"coulomb_force": 30.0, "static_force": 40.0, "spool_frequency": 377.0, "pump_flow": 1e-4}
+    a = _actions(60)
+    env = gym.make(ARM, **{**KW, "effects": fx})
+    _, info = env.reset(seed=5)
+    x = np.asarray(info["true_state"], dtype=float)
+    assert x.shape == (13,) and x[10] == x[11] == 0.0  # spool velocities, then the supply pressure
+    core = env.unwrapped._sim
+    P = pack_arm(core.episodes[0].params, PlantEffects(**fx))
+    st = core.stepper
+    for k in range(len(a)):
+        _, _, _, _, info = env.step(a[k])
+        u = np.clip(a[k], -1, 1) * 10.0
+        f_tip = np.asarray(info["load_force"], dtype=float)
+        x = arm_kernels.arm_step(x, u, f_tip, P, st.dt, st.n_sub, st.tol)
+        np.testing.assert_array_equal(info["true_state"], x, err_msg=f"step {k}")
+    env.close()
+    with pytest.raises(SpecError, match="modelled for\\s+ehagym/HydraulicArm-v0 only"):
+        gym.make("ehagym/EHA-v0", effects={"coulomb_force": 10.0})

@@ -51,8 +51,18 @@ INDICES: dict[str, tuple[str, float]] = {
 }
 #: Indices the fit matches (both actuators each).
 TARGETS = ("e_max_mm", "sigma_e_mm", "x3bar_max_bar")
-#: The unknowns the fit searches, each within its physical range (``RANGES``), log-uniform.
-FREE: dict[str, tuple[float, float]] = {}
+#: The unknowns the fit searches, each within its physical range, log-uniform: the valve's
+#: bandwidth and dead band, the seals' Coulomb friction and the pump's flow. Four for six targets.
+FREE: dict[str, tuple[float, float]] = {
+    "spool_frequency": RANGES["spool_frequency"][1],
+    "dead_band": (1e-3, RANGES["dead_band"][1][1]),
+    "coulomb_force": RANGES["coulomb_force"][1],
+    "pump_flow": RANGES["pump_flow"][1],
+}
+#: Fields tied to a free one by their nominal ratio (the breakaway friction to the Coulomb one).
+TIED: dict[str, tuple[str, float]] = {
+    "static_force": ("coulomb_force", RANGES["static_force"][0] / RANGES["coulomb_force"][0]),
+}
 #: Sensor seeds of the fit (the nominal plant: a seed draws only the sensors' noise).
 FIT_SEEDS = CALIBRATION_SEEDS
 #: Sensor seeds of the reported rows (none of the fit's).
@@ -113,7 +123,8 @@ def rows(jobs: Mapping[str, tuple[str, Mapping[str, Any] | None, EffectsConfig]]
 
 
 def _effects(base: EffectsConfig, values: Mapping[str, float]) -> EffectsConfig:
-    return dataclasses.replace(base, **values)
+    tied = {k: values[src] * ratio for k, (src, ratio) in TIED.items() if src in values}
+    return dataclasses.replace(base, **values, **tied)
 
 
 def nominal_effects() -> EffectsConfig:
@@ -174,7 +185,8 @@ def fit(n_trials: int, workers: int, seed: int = 0, batch: int = 4,
         "fit_seeds": [int(x) for x in seeds],
         "targets": list(TARGETS),
         "residual_formula": "sqrt(mean over targets and actuators of log(sim / paper)^2)",
-        "parameters": {**base.to_dict(), **best["parameters"]},
+        "parameters": _effects(base, best["parameters"]).to_dict(),
+        "tied": {k: {"to": src, "ratio": ratio} for k, (src, ratio) in TIED.items()},
         "residual": best["residual"],
         "noise": noise,
         "noise_rule": "twice the standard error of the best parameters' per-seed residuals",

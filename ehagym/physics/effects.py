@@ -141,8 +141,10 @@ RANGES: dict[str, tuple[float, tuple[float, float], str]] = {
                         "some tens of Hz at full signal"),
     "spool_damping": (0.7, (0.5, 1.0), "datasheet class: servo-valve spool response, lightly "
                       "underdamped to critically damped"),
-    "pump_flow": (3.75e-5, (3.0e-5, 4.5e-5), "datasheet class: small fixed piston pump (Takako "
-                  "TFH-315 class, about 1.5 cm^3/rev at 1500 rpm: 2.25 L/min)"),
+    "pump_flow": (1e-4, (3.75e-5, 3.3e-4), "datasheet class: small fixed piston pumps (Takako "
+                  "TFH class, a few cm^3/rev at 1500 rpm: 2.25-20 L/min); Table I's leakage "
+                  "(C_tl = 2.5e-11 m^3/(s Pa)) alone takes about 3 L/min at 20 bar, so the low end "
+                  "starves the arm"),
     "supply_volume": (2e-4, (1e-4, 4e-4), "assumption: hoses and valve block between pump and "
                       "valves, a few tenths of a litre"),
     "accumulator_volume": (0.0, (0.0, 1e-4), "assumption: none on the bench; up to a 0.1 L gas "
