@@ -832,16 +832,26 @@ def _g(x: float | None) -> str:
     return "-" if x is None else f"{x:.3g}"
 
 
+def _unit(field: str) -> str:
+    """The unit of an effects field, from its description (``"... [N]"``)."""
+    from ehagym.scenario.effects import EffectsConfig
+
+    m = re.search(r"\[([^\]]+)\]", EffectsConfig.__pydantic_fields__[field].description or "")
+    return m.group(1) if m and m.group(1) != "-" else ""
+
+
 def bench_real(d: dict[str, Any]) -> str:
     """The fitted preset and, per controller, its Table II row beside the paper's with the ratios."""
     fit = d["fit"]
-    free = ", ".join(f"`{k}` = {_g(d['parameters'][k])} ([{_g(a)}, {_g(b)}] within the noise)"
+    free = ", ".join(f"`{k}` = {_g(d['parameters'][k])} {_unit(k)} ([{_g(a)}, {_g(b)}] within the noise)"
                      for k, (a, b) in fit["uncertainty"]["span"].items())
+    tied = "".join(f" `{k}` = {_g(d['parameters'][k])} {_unit(k)} (tied: {t['ratio']:.3g} x `{t['to']}`)."
+                   for k, t in fit.get("tied", {}).items())
     n_seeds, n_trials = len(fit["fit_seeds"]), fit["uncertainty"]["n_trials"]
     lines = [f"Fitted on the paper's PI row only ({n_seeds} sensor seeds, {n_trials} candidates): {free}; "
              f"residual (RMS log ratio over e_max, sigma_e, x3bar_max of both arms) {fit['residual']:.3f}, "
-             f"noise {fit['noise']:.3f}. The other effects at their datasheet values: "
-             + ", ".join(f"`{k}` = {_g(v)}" for k, v in fit["fixed"].items()) + ".", ""]
+             f"noise {fit['noise']:.3f}.{tied} The other effects at their datasheet values: "
+             + ", ".join(f"`{k}` = {_g(v)} {_unit(k)}" for k, v in fit["fixed"].items()) + ".", ""]
     rows = d.get("rows") or {}
     if not rows:
         return "\n".join(lines + ["No predicted row yet (`ehagym calibrate --stage predict`)."])
@@ -888,6 +898,7 @@ def blocks() -> dict[str, Callable[[], str]]:
         "rl_train": rl_train,
         "protocol": lambda: protocol(verdict_files()),
         "headline": lambda: headline(verdict_files()),
+        "calibration": lambda: bench_real(json.loads(CALIBRATION.read_text(encoding="utf-8"))),
 
         "speed": lambda: speed(json.loads(BENCH.read_text(encoding="utf-8")),
                                [json.loads(p.read_text(encoding="utf-8"))

@@ -48,3 +48,34 @@ def test_a_small_fit_keeps_every_trial_and_the_best_inside_its_uncertainty_set(t
     cal.write_preset(doc["parameters"], tmp_path / "p.yaml")
     got = params_from_dict(EffectsConfig, load_yaml(tmp_path / "p.yaml"))
     assert got == EffectsConfig(**doc["parameters"])
+
+
+def _committed() -> dict:
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_real" / "calibration.json"
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def test_the_committed_fit_is_the_shipped_preset_and_its_numbers_recompute():
+    from ehagym.scenario.effects import PRESETS
+
+    d = _committed()
+    assert d["calibrated_on"] == "pi" and d["sensors"] == "bench"
+    assert d["parameters"] == PRESETS["bench_real"].to_dict() == d["fit"]["parameters"]
+    fit = d["fit"]
+    assert len(fit["free"]) <= 2 * len(cal.TARGETS)  # no more free parameters than targets
+    ok = [t for t in fit["trials"] if t["residual"] is not None]
+    best = min(ok, key=lambda t: t["residual"])
+    assert fit["residual"] == best["residual"] == pytest.approx(cal.residual(fit["fit_row"]), rel=1e-12)
+    within = [t for t in ok if t["residual"] <= fit["residual"] + fit["noise"]]
+    assert fit["uncertainty"]["n_within"] == len(within)
+    for k, (lo, hi) in fit["free"].items():
+        assert lo <= d["parameters"][k] <= hi
+        span = fit["uncertainty"]["span"][k]
+        assert span == [min(t["parameters"][k] for t in within), max(t["parameters"][k] for t in within)]
+    assert d["paper"] == {c: cal.paper_row(col) for c, col in cal.COLUMN.items()}
+    for lab, row in (d.get("rows") or {}).items():  # the predicted rows and their distance to the paper
+        if "failed" not in row:
+            assert row["vs_paper"] == cal.ratios(row, cal.COLUMN[row["controller"]]), lab

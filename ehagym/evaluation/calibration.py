@@ -181,7 +181,7 @@ def fit(n_trials: int, workers: int, seed: int = 0, batch: int = 4,
             for k in free}
     return {
         "free": {k: list(v) for k, v in free.items()},
-        "fixed": {k: v for k, v in base.to_dict().items() if k not in free},
+        "fixed": {k: v for k, v in base.to_dict().items() if k not in free and k not in TIED},
         "fit_seeds": [int(x) for x in seeds],
         "targets": list(TARGETS),
         "residual_formula": "sqrt(mean over targets and actuators of log(sim / paper)^2)",
