@@ -8,13 +8,16 @@ clock (``time.perf_counter``). Rows (``result["rows"]``, each a dict with ``grou
 
 ``single``
     ``gym.make`` (default wrappers) of each env and the peer, uniform random actions, resets
-    included: the median of :data:`REPEATS` runs, interleaved peer / arm / EHA.
+    included: the median of :data:`REPEATS` runs, interleaved peer / arm / EHA / arm with the
+    bench effects on (:func:`nominal_effects`, the row's ``effects``).
 ``vector``
     ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` at N = 1, 16, 256, 1024, in
     tracking (every sub-env under a vectorized P law on its measured error, ``a = -50 V/m e``) and
     with uniform random actions, on 1 and 2 threads (``threads=``; batches below
     ``jit.PARALLEL_MIN`` envs run serially either way): env steps per second, the median of
-    :data:`VECTOR_REPEATS` runs (all of them in ``runs_steps_per_s``).
+    :data:`VECTOR_REPEATS` runs (all of them in ``runs_steps_per_s``). The arm at N = 256 in
+    tracking on 2 threads also with the bench effects on (:func:`nominal_effects`, the row's
+    ``effects``), its runs interleaved with those of the effects-off row.
 ``kernel``
     The compiled plant kernel alone (``arm_kernels.arm_step_batch`` /
     ``eha_kernels.eha_step_batch``, parallel, 2 threads) replaying the states, voltages and loads
@@ -63,7 +66,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ENTRY_POINT_GROUP", "PEER_ID", "PEER_VERSION", "add_arguments", "main", "markdown", "run"]
+__all__ = ["ENTRY_POINT_GROUP", "PEER_ID", "PEER_VERSION", "add_arguments", "main", "markdown",
+           "nominal_effects", "run"]
 
 #: The speed peer: gym-electric-motor's continuous current control of a PMSM.
 PEER_ID = "Cont-CC-PMSM-v0"
@@ -85,6 +89,22 @@ EVALUATE_ARGS = ("--env", "ehagym/HydraulicArm-v0", "--controllers", "pi,qlf_dob
                  "env.episode_length=3.0")
 #: The tuning workload of the harness rows: trials, and training plants per trial.
 TUNE_TRIALS, TUNE_PLANTS = 10, 32
+#: The vector-env row also timed with the bench effects on: env, N, actions, threads.
+EFFECTS_VECTOR = (IDS[0], 256, "tracking", 2)
+#: Smallest ratio of an effects-on row's rate to its effects-off row's (the ``*_effects_over_off`` targets).
+EFFECTS_TARGET = 0.7
+
+
+def nominal_effects() -> dict[str, Any]:
+    """Every bench effect on at its nominal value: ``RANGES[field][0]`` for each field of ``EffectsConfig``.
+
+    Fields without an entry in :data:`ehagym.scenario.effects.RANGES` stay off.
+    """
+    import dataclasses
+
+    from ehagym.scenario.effects import RANGES, EffectsConfig
+
+    return {f.name: RANGES[f.name][0] for f in dataclasses.fields(EffectsConfig) if f.name in RANGES}
 
 
 # ---- single envs, interleaved with the peer ---------------------------------------------------
@@ -116,6 +136,9 @@ def _time_single(env: Any, acts: np.ndarray) -> tuple[float, float, int]:
     return time.perf_counter() - t0, time.process_time() - c0, resets
 
 
+_EFFECTS = "arm effects on"
+
+
 def single_rows(n_steps: int, repeats: int = REPEATS) -> list[dict[str, Any]]:
     """The peer and each env, random actions, ``repeats`` interleaved runs; medians and ratios."""
     import gymnasium as gym
@@ -128,6 +151,9 @@ def single_rows(n_steps: int, repeats: int = REPEATS) -> list[dict[str, Any]]:
     for env_id in IDS:
         envs[env_id] = gym.make(env_id)
         dts[env_id] = envs[env_id].unwrapped.dt
+    effects = nominal_effects()
+    envs[_EFFECTS] = gym.make(IDS[0], effects=effects)
+    dts[_EFFECTS] = envs[_EFFECTS].unwrapped.dt
     acts = {}
     for name, env in envs.items():
         space = env.action_space
@@ -145,12 +171,14 @@ def single_rows(n_steps: int, repeats: int = REPEATS) -> list[dict[str, Any]]:
             resets[name] += r
     peer_rate = statistics.median(runs["peer"])
     rows = []
+    names = {"peer": f"{PEER_ID} (gym-electric-motor {PEER_VERSION}, {solver})",
+             _EFFECTS: f"{IDS[0]} effects on"}
     for name in envs:
         rate = statistics.median(runs[name])
         row = {
             "group": "single",
-            "name": f"{PEER_ID} (gym-electric-motor {PEER_VERSION}, {solver})" if name == "peer" else name,
-            "env": PEER_ID if name == "peer" else name,
+            "name": names.get(name, name),
+            "env": {"peer": PEER_ID, _EFFECTS: IDS[0]}.get(name, name),
             "actions": "random",
             "steps_per_s": rate,
             "sim_s_per_wall_s": rate * dts[name],
@@ -160,6 +188,8 @@ def single_rows(n_steps: int, repeats: int = REPEATS) -> list[dict[str, Any]]:
             "n_steps": n_steps,
             "ratio_to_peer": rate / peer_rate,
         }
+        if name == _EFFECTS:
+            row["effects"] = effects
         rows.append(row)
     for env in envs.values():
         env.close()
@@ -185,9 +215,11 @@ def _kernel_inputs(plant: str, x: np.ndarray, info: dict[str, Any]) -> tuple[np.
     return x, np.ascontiguousarray(u), np.ascontiguousarray(load)
 
 
-def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
-                kernel_too: bool = False) -> tuple[float, float, Any, float]:
+def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int, kernel_too: bool = False,
+                effects: dict[str, Any] | None = None) -> tuple[float, float, Any, float]:
     """Wall seconds of ``steps`` vector steps; with ``kernel_too`` also the plant kernel's alone.
+
+    ``effects`` is the env's ``effects`` argument (``None``: the default, all off).
 
     Also returns the simulation and the CPU seconds of the vector steps (all threads).
 
@@ -201,7 +233,8 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
 
     from ehagym.physics import arm_kernels, eha_kernels, jit
 
-    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", threads=threads)
+    kw = {} if effects is None else {"effects": effects}
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", threads=threads, **kw)
     sim = venv.unwrapped._sim
     obs, _ = venv.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -241,11 +274,45 @@ def _vector_run(env_id: str, n: int, mode: str, threads: int, steps: int,
     return wall, k_wall, sim, cpu
 
 
+def _vector_rows_of(key: tuple[str, int, str, int], steps: int, runs: list[tuple[float, float, Any, float]],
+                    record: bool, effects: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """The vector row of the runs of ``key`` = (env, N, actions, threads); its kernel row if ``record``."""
+    from ehagym.physics import jit
+
+    env_id, n, mode, threads = key
+    runs = sorted(runs, key=lambda r: r[0])
+    wall, k_wall, sim, cpu = runs[len(runs) // 2]
+    rate = n * steps / wall
+    row = {
+        "group": "vector", "name": f"{env_id} N={n} {mode} {threads} thread(s)",
+        "env": env_id, "n_envs": n, "actions": mode, "threads": threads,
+        "parallel": bool(sim.parallel and n >= jit.PARALLEL_MIN), "steps": steps,
+        "steps_per_s": rate, "sim_s_per_wall_s": rate * sim.dt,
+        "steps_per_cpu_s": n * steps / cpu, "cpu_s_per_wall_s": cpu / wall,
+        "runs_steps_per_s": [n * steps / r[0] for r in runs],
+    }
+    if effects is not None:
+        row["name"] += " effects on"
+        row["effects"] = effects
+    rows = [row]
+    if record:
+        k = n * steps / k_wall
+        rows.append({
+            "group": "kernel", "name": f"{env_id} kernel alone N={n} {mode} 2 threads",
+            "env": env_id, "n_envs": n, "actions": mode, "threads": 2, "steps": steps,
+            "steps_per_s": k, "sim_s_per_wall_s": k * sim.dt,
+            "vector_env_share_of_kernel_rate": rate / k,
+        })
+    return rows
+
+
 def vector_rows(budget: int) -> list[dict[str, Any]]:
-    """Vector env rows (N, regime, threads) and the kernel-alone rows at N = 256.
+    """Vector env rows (N, regime, threads), the kernel-alone rows at N = 256, the effects-on row.
 
     ``budget`` env steps per run (at least 10 vector steps); each row is the median of
-    :data:`VECTOR_REPEATS` runs by rate, with the kernel alone timed inside that same run.
+    :data:`VECTOR_REPEATS` runs by rate, with the kernel alone timed inside that same run. The
+    case :data:`EFFECTS_VECTOR` is also run with :func:`nominal_effects`, each of its runs right
+    after one of the effects-off runs.
     """
     from ehagym.physics import jit
 
@@ -255,27 +322,17 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
             for n in VECTOR_NS:
                 steps = max(10, budget // n)
                 for threads in THREADS:
+                    key = (env_id, n, mode, threads)
                     record = n == 256 and threads == 2
-                    runs = sorted((_vector_run(env_id, n, mode, threads, steps, record)
-                                   for _ in range(VECTOR_REPEATS)), key=lambda r: r[0])
-                    wall, k_wall, sim, cpu = runs[len(runs) // 2]
-                    rate = n * steps / wall
-                    rows.append({
-                        "group": "vector", "name": f"{env_id} N={n} {mode} {threads} thread(s)",
-                        "env": env_id, "n_envs": n, "actions": mode, "threads": threads,
-                        "parallel": bool(sim.parallel and n >= jit.PARALLEL_MIN), "steps": steps,
-                        "steps_per_s": rate, "sim_s_per_wall_s": rate * sim.dt,
-                        "steps_per_cpu_s": n * steps / cpu, "cpu_s_per_wall_s": cpu / wall,
-                        "runs_steps_per_s": [n * steps / r[0] for r in runs],
-                    })
-                    if record:
-                        k = n * steps / k_wall
-                        rows.append({
-                            "group": "kernel", "name": f"{env_id} kernel alone N={n} {mode} 2 threads",
-                            "env": env_id, "n_envs": n, "actions": mode, "threads": 2, "steps": steps,
-                            "steps_per_s": k, "sim_s_per_wall_s": k * sim.dt,
-                            "vector_env_share_of_kernel_rate": rate / k,
-                        })
+                    effects = nominal_effects() if key == EFFECTS_VECTOR else None
+                    off, on = [], []
+                    for _ in range(VECTOR_REPEATS):
+                        off.append(_vector_run(env_id, n, mode, threads, steps, record))
+                        if effects is not None:
+                            on.append(_vector_run(env_id, n, mode, threads, steps, effects=effects))
+                    rows += _vector_rows_of(key, steps, off, record)
+                    if effects is not None:
+                        rows += _vector_rows_of(key, steps, on, False, effects)
     jit.set_threads(None)
     return rows
 
@@ -322,7 +379,7 @@ def _tune_row(quick: bool) -> dict[str, Any]:
 
 def harness_rows(rows: list[dict[str, Any]], quick: bool = False) -> list[dict[str, Any]]:
     """The evaluate and tune workloads, each with its ratio to this run's arm vector-env tracking row."""
-    track = _find(rows, group="vector", env=IDS[0], n_envs=256, actions="tracking", threads=2)
+    track = _find(rows, group="vector", env=IDS[0], n_envs=256, actions="tracking", threads=2, effects=None)
     out = [_evaluate_row(quick), _tune_row(quick)]
     for r in out:
         if track is not None:
@@ -404,20 +461,38 @@ def main(quick: bool = False, compile_times: bool = True, entry_points: bool = T
 
 
 def _find(rows: list[dict[str, Any]], **match: Any) -> dict[str, Any] | None:
+    """The first row whose fields equal ``match`` (an absent field counts as ``None``)."""
     return next((r for r in rows if all(r.get(k) == v for k, v in match.items())), None)
+
+
+def _effects_pairs(rows: list[dict[str, Any]]) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
+    """``(target name, effects-off row, effects-on row)`` of the single arm env and the vector case."""
+    env, n, mode, threads = EFFECTS_VECTOR
+    vector = {"group": "vector", "env": env, "n_envs": n, "actions": mode, "threads": threads}
+    out = []
+    for target, match in (("single_arm_effects_over_off", {"group": "single", "env": IDS[0]}),
+                          ("vector256_effects_over_off", vector)):
+        off = _find(rows, effects=None, **match)
+        on = next((r for r in rows if r.get("effects") and all(r.get(k) == v for k, v in match.items())),
+                  None)
+        if off and on:
+            out.append((target, off, on))
+    return out
 
 
 def done_when(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The speed targets, each ``{"value", "target", "held"}``.
 
     Single arm env >= 4x the peer; arm vector env N = 256 in tracking on 2 threads >= 30x the peer;
-    the same with random actions >= 85 % of the plant kernel's own batched rate.
+    the same with random actions >= 85 % of the plant kernel's own batched rate; the single arm env
+    and the vector case :data:`EFFECTS_VECTOR` with every bench effect on >= :data:`EFFECTS_TARGET`
+    of the same run's effects-off rate.
     """
     arm = IDS[0]
     peer = _find(rows, group="single", env=PEER_ID)
-    single = _find(rows, group="single", env=arm)
-    track = _find(rows, group="vector", env=arm, n_envs=256, actions="tracking", threads=2)
-    rand = _find(rows, group="vector", env=arm, n_envs=256, actions="random", threads=2)
+    single = _find(rows, group="single", env=arm, effects=None)
+    track = _find(rows, group="vector", env=arm, n_envs=256, actions="tracking", threads=2, effects=None)
+    rand = _find(rows, group="vector", env=arm, n_envs=256, actions="random", threads=2, effects=None)
     kern = _find(rows, group="kernel", env=arm, actions="random")
     out: dict[str, Any] = {}
     if peer and single:
@@ -435,6 +510,9 @@ def done_when(rows: list[dict[str, Any]]) -> dict[str, Any]:
             r = h["ratio_to_vector_env"]
             out[f"harness_{workload}_over_vector256_tracking"] = {"value": r, "target": target,
                                                                    "held": r >= target}
+    for target, off, on in _effects_pairs(rows):
+        r = on["steps_per_s"] / off["steps_per_s"]
+        out[target] = {"value": r, "target": EFFECTS_TARGET, "held": r >= EFFECTS_TARGET}
     return out
 
 
@@ -479,9 +557,11 @@ def markdown(result: dict[str, Any]) -> str:
             for th in THREADS:
                 cells = []
                 for n in VECTOR_NS:
-                    r = _find(rows, group="vector", env=env_id, n_envs=n, actions=mode, threads=th)
+                    r = _find(rows, group="vector", env=env_id, n_envs=n, actions=mode, threads=th,
+                              effects=None)
                     cells.append(_n(r["steps_per_s"]) if r else "-")
-                r256 = _find(rows, group="vector", env=env_id, n_envs=256, actions=mode, threads=th)
+                r256 = _find(rows, group="vector", env=env_id, n_envs=256, actions=mode, threads=th,
+                             effects=None)
                 ratio = f"{r256['steps_per_s'] / peer_rate:.1f}" if r256 else "-"
                 lines.append(f"| {env_id} | {mode} | {th} | " + " | ".join(cells) + f" | {ratio} |")
     lines += ["", "**Kernel alone** (the plant kernel on the inputs recorded from the vector env, N = 256, "
@@ -492,6 +572,16 @@ def markdown(result: dict[str, Any]) -> str:
         if r["group"] == "kernel":
             lines.append(f"| {r['env']} | {r['actions']} | {_n(r['steps_per_s'])} | "
                          f"{r['sim_s_per_wall_s']:.3g} | {r['vector_env_share_of_kernel_rate']:.2f} |")
+    pairs = _effects_pairs(rows)
+    if pairs:
+        fx = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
+                       for k, v in pairs[0][2]["effects"].items())
+        lines += ["", f"**Bench effects** (every effect on at its nominal value: {fx}; against the same "
+                  "run's effects-off row)", "",
+                  "| row | effects off steps/s | effects on steps/s | on / off |", "|---|---|---|---|"]
+        for _, off, on in pairs:
+            lines.append(f"| {off['group']} {off['name']} | {_n(off['steps_per_s'])} | "
+                         f"{_n(on['steps_per_s'])} | {on['steps_per_s'] / off['steps_per_s']:.2f} |")
     harness = [r for r in rows if r["group"] == "harness"]
     if harness:
         lines += ["", "**Harness** (the evaluate command as a user runs it, fresh interpreter, default "

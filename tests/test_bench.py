@@ -72,7 +72,9 @@ _META = {"date": "d", "machine": "m", "cpus": 2, "loadavg_start": [1.0], "loadav
          "clock": "wall", "peer": "p", "quick": True}
 
 
-def _rows(single: float, track: float, rand: float, kern: float, peer: float = 1000.0) -> list[dict]:
+def _rows(single: float, track: float, rand: float, kern: float, peer: float = 1000.0,
+          effects: tuple[float, float] | None = None) -> list[dict]:
+    """Fake rows; ``effects`` = (single, vector N = 256 tracking) rates with the effects on."""
     arm = bench.IDS[0]
     rows = [
         {"group": "single", "name": "peer", "env": bench.PEER_ID, "steps_per_s": peer,
@@ -83,8 +85,16 @@ def _rows(single: float, track: float, rand: float, kern: float, peer: float = 1
          "sim_s_per_wall_s": kern * 1e-3, "vector_env_share_of_kernel_rate": rand / kern},
     ]
     for mode, rate in (("tracking", track), ("random", rand)):
-        rows.append({"group": "vector", "env": arm, "n_envs": 256, "actions": mode, "threads": 2,
-                     "steps_per_s": rate, "sim_s_per_wall_s": rate * 1e-3})
+        rows.append({"group": "vector", "name": f"{arm} N=256 {mode} 2 thread(s)", "env": arm, "n_envs": 256,
+                     "actions": mode, "threads": 2, "steps_per_s": rate, "sim_s_per_wall_s": rate * 1e-3})
+    if effects is not None:
+        fx = {"dead_band": 0.1, "actuation_delay": 1}
+        rows.insert(0, {"group": "single", "name": f"{arm} effects on", "env": arm, "effects": fx,
+                        "steps_per_s": effects[0], "sim_s_per_wall_s": effects[0] * 1e-3,
+                        "runs_steps_per_s": [effects[0]], "ratio_to_peer": effects[0] / peer})
+        rows.insert(0, {"group": "vector", "name": "vector effects on", "env": arm, "n_envs": 256,
+                        "actions": "tracking", "threads": 2, "effects": fx, "steps_per_s": effects[1],
+                        "sim_s_per_wall_s": effects[1] * 1e-3})
     return rows
 
 
@@ -98,6 +108,68 @@ def test_done_when_ratios_and_verdicts() -> None:
     d = bench.done_when(_rows(single=3000.0, track=40000.0, rand=800.0, kern=1000.0))
     assert not d["single_arm_over_peer"]["held"] and d["vector256_tracking_2threads_over_peer"]["held"]
     assert not d["vector256_random_2threads_over_kernel"]["held"]
+
+
+def test_effects_rows_against_the_effects_off_rows_of_the_same_run() -> None:
+    """The effects-on rows count only in their own targets, whatever their place among the rows."""
+    d = bench.done_when(_rows(single=5000.0, track=40000.0, rand=900.0, kern=1000.0,
+                              effects=(4000.0, 20000.0)))
+    assert d["single_arm_effects_over_off"] == {"value": 0.8, "target": 0.7, "held": True}
+    assert d["vector256_effects_over_off"] == {"value": 0.5, "target": 0.7, "held": False}
+    assert d["single_arm_over_peer"]["value"] == 5.0
+    assert d["vector256_tracking_2threads_over_peer"]["value"] == 40.0
+    assert "single_arm_effects_over_off" not in bench.done_when(_rows(5000.0, 40000.0, 900.0, 1000.0))
+    res = {"meta": _META, "rows": _rows(5000.0, 40000.0, 900.0, 1000.0, effects=(4000.0, 20000.0))}
+    res["done_when"] = d
+    text = bench.markdown(res)
+    assert "(every effect on at its nominal value: dead_band 0.1, actuation_delay 1;" in text
+    assert "| vector ehagym/HydraulicArm-v0 N=256 tracking 2 thread(s) | 40,000 | 20,000 | 0.50 |" in text
+    assert "| single ehagym/HydraulicArm-v0 | 5,000 | 4,000 | 0.80 |" in text
+    assert "| ehagym/HydraulicArm-v0 | tracking | 2 | - | - | 40,000 | - | 40.0 |" in text
+
+
+def test_nominal_effects_turn_every_effect_on() -> None:
+    """Every field of EffectsConfig has its nominal value in RANGES, and the bench rows set all of them."""
+    import dataclasses
+
+    from ehagym.scenario.effects import RANGES, EffectsConfig, effects_config
+
+    fx = bench.nominal_effects()
+    assert list(fx) == [f.name for f in dataclasses.fields(EffectsConfig)]
+    assert fx == {k: RANGES[k][0] for k in fx}
+    assert effects_config(fx).on and not EffectsConfig().on
+
+
+def test_vector_rows_time_the_effects_case_with_every_effect_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The effects case runs alternately off and on (the on runs with every effect on), each its own row."""
+    from ehagym.scenario.effects import EffectsConfig
+
+    arm = bench.IDS[0]
+    monkeypatch.setattr(bench, "IDS", (arm,))
+    monkeypatch.setattr(bench, "VECTOR_NS", (256,))
+    monkeypatch.setattr(bench, "THREADS", (2,))
+    monkeypatch.setattr(bench, "VECTOR_REPEATS", 2)
+    real, seen = bench._vector_run, []
+
+    def recorded(*args, **kw):  # noqa: ANN002, ANN003, ANN202
+        out = real(*args, **kw)
+        seen.append((args[2], kw.get("effects"), out[2].cfg.effects.to_dict()))
+        return out
+
+    monkeypatch.setattr(bench, "_vector_run", recorded)
+    rows = bench.vector_rows(budget=2560)
+    fx = bench.nominal_effects()
+    assert [s[:2] for s in seen] == [("tracking", None), ("tracking", fx)] * 2 + [("random", None)] * 2
+    off = EffectsConfig().to_dict()
+    assert all(got == (fx if want else off) for _, want, got in seen)
+    on = [r for r in rows if r.get("effects")]
+    assert len(on) == 1 and on[0]["effects"] == fx and on[0]["group"] == "vector"
+    assert (on[0]["n_envs"], on[0]["actions"], on[0]["threads"], on[0]["steps"]) == (256, "tracking", 2, 10)
+    assert len(on[0]["runs_steps_per_s"]) == 2
+    assert [r["group"] for r in rows] == ["vector", "kernel", "vector", "vector", "kernel"]
+    d = bench.done_when(rows)
+    ratio = on[0]["steps_per_s"] / rows[0]["steps_per_s"]
+    assert d["vector256_effects_over_off"]["value"] == pytest.approx(ratio)
 
 
 def test_readme_section_is_replaced_in_place(tmp_path: Path) -> None:
@@ -128,9 +200,10 @@ def test_command_renders_readme_from_json(tmp_path: Path, capsys: pytest.Capture
 @needs_extra("bench")
 def test_single_rows_against_the_peer_in_one_run() -> None:
     rows = bench.single_rows(n_steps=60, repeats=1)
-    by_env = {r["env"]: r for r in rows}
-    assert set(by_env) == {bench.PEER_ID, *bench.IDS}
-    assert by_env[bench.PEER_ID]["ratio_to_peer"] == 1.0
+    assert [r["env"] for r in rows] == [bench.PEER_ID, *bench.IDS, bench.IDS[0]]
+    assert [r.get("effects") for r in rows] == [None, None, None, bench.nominal_effects()]
+    assert rows[0]["ratio_to_peer"] == 1.0
+    assert "single_arm_effects_over_off" in bench.done_when(rows)
     for r in rows:
         assert r["steps_per_s"] > 0.0 and len(r["runs_steps_per_s"]) == 1
         assert r["sim_s_per_wall_s"] == pytest.approx(r["steps_per_s"] * (1e-4 if r["env"] == bench.PEER_ID
