@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ehagym.physics import arm_kernels, coupled, integrate  # noqa: E402
+from ehagym.physics import arm_fx_kernels, arm_kernels, coupled, integrate  # noqa: E402
 from ehagym.physics.coupled import ArmPlantParams  # noqa: E402
 from ehagym.physics.effects import RANGES, PlantEffects, extend_state  # noqa: E402
 
@@ -52,6 +52,7 @@ def _run(p: ArmPlantParams, effects: PlantEffects | None, periods: int) -> dict[
     arm_kernels.arm_step_batch(x, f, f, P, DT, 1, integrate.DEFAULT_TOL, parallel=False)  # compile first
     cpu = 0.0
     tries = 0
+    one = arm_fx_kernels._arm_one_fx if effects is not None else arm_kernels._arm_one
     for k in range(periods):
         y = coupled.cylinder_kinematics(x[:, :10], p)[0]
         e = 0.029 * np.sin(w * k * DT + phase) - y
@@ -64,7 +65,7 @@ def _run(p: ArmPlantParams, effects: PlantEffects | None, periods: int) -> dict[
             continue
         xn = np.empty_like(x)  # the last 20 periods: one env at a time, counting the steps attempted
         for i in range(N):
-            tries += arm_kernels._arm_one(x[i], u[i], f[i], P[i], DT, 1, integrate.DEFAULT_TOL, xn[i])
+            tries += one(x[i], u[i], f[i], P[i], DT, 1, integrate.DEFAULT_TOL, xn[i])
         x = xn
     return {"steps_per_s": N * (periods - 20) / cpu, "cpu_s": cpu, "tries_per_period": tries / (20 * N),
             "max_abs_y_m": float(np.abs(coupled.cylinder_kinematics(x[:, :10], p)[0]).max())}
