@@ -279,7 +279,7 @@ def test_the_rl_import_rule_sees_module_level_and_nested_imports():
 PHYSICS = ROOT / "ehagym" / "physics"
 #: The compiled-kernel modules: plain arrays in and out, no parameter classes.
 KERNEL_MODULES = {"jit", "integrate", "eha_kernels", "arm_kernels", "array_kernels", "effect_kernels",
-                  "arm_fx_kernels"}
+                  "arm_fx_kernels", "arm_equations"}
 
 
 def _absolute_imports(text: str) -> set[str]:

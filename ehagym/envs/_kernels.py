@@ -49,8 +49,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ehagym.envs import layout
+from ehagym.physics.arm_equations import _arm_one, _mount
 from ehagym.physics.arm_fx_kernels import _arm_one_fx
-from ehagym.physics.arm_kernels import _arm_one, _mount
 from ehagym.physics.eha_kernels import _eha_one
 from ehagym.physics.jit import njit, prange
 from ehagym.scenario.sensors import encoder_position

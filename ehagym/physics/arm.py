@@ -63,7 +63,7 @@ from pydantic import Field, model_validator
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics import array_kernels
-from ehagym.physics.arm_kernels import (
+from ehagym.physics.arm_equations import (
     J_EA,
     J_ERR,
     J_G,

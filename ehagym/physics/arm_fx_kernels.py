@@ -1,11 +1,11 @@
 """The coupled arm's period kernels with the real-bench effects (:mod:`ehagym.physics.effects`).
 
-The period loop of :mod:`ehagym.physics.arm_kernels` (``_arm_period``) compiled with the effects
+The period loop of :mod:`ehagym.physics.arm_equations` (``_arm_period``) compiled with the effects
 block read: states ``10 + n_extra`` long as the packed flags say (spool velocities, then the
 supply pressure). A kernel of its own, compiled the first time a plant with effects is stepped;
 the public wrappers of :mod:`ehagym.physics.arm_kernels` (``arm_rhs``, ``arm_jac``, ``arm_step``,
 ``arm_step_batch``) dispatch here when ``P`` has an effect on. With every effect off it gives the
-numbers of ``arm_kernels._arm_one`` (the same arithmetic, the state length read from ``P``).
+numbers of ``arm_equations._arm_one`` (the same arithmetic, the state length read from ``P``).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ehagym.physics.arm_kernels import _arm_period
+from ehagym.physics.arm_equations import _arm_period
 from ehagym.physics.effect_kernels import batch_out, n_extra_packed
 from ehagym.physics.jit import njit, prange
 
@@ -23,7 +23,7 @@ __all__: list[str] = []
 @njit()
 def _arm_one_fx(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
                 P: NDArray[np.float64], dt: float, n_sub: int, tol: float, out: NDArray[np.float64]) -> int:
-    """``arm_kernels._arm_one`` with the effects: ``x``, ``out`` of ``10 + n_extra`` entries.
+    """``arm_equations._arm_one`` with the effects: ``x``, ``out`` of ``10 + n_extra`` entries.
 
     With ``dt == 0``, ``out (n + n^2,)`` receives ``f(x)`` and the Jacobian (as ``_arm_one``).
     """

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ehagym.physics.arm_kernels import (
+from ehagym.physics.arm_equations import (
     J_EA,
     J_EB,
     J_EOFF,

@@ -44,7 +44,7 @@ from pydantic import Field
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics.arm import TriangleMount
-from ehagym.physics.arm_kernels import _mount
+from ehagym.physics.arm_equations import _mount
 from ehagym.physics.jit import njit as _njit
 from ehagym.physics.params import CONFIG, params_from_dict
 
