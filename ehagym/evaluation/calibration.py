@@ -59,9 +59,16 @@ FREE: dict[str, tuple[float, float]] = {
     "coulomb_force": RANGES["coulomb_force"][1],
     "pump_flow": RANGES["pump_flow"][1],
 }
-#: Fields tied to a free one by their nominal ratio (the breakaway friction to the Coulomb one).
+#: Relief valve's pressure override at the full pump flow [Pa]: 10 % of the 40-bar setting, the
+#: datasheet class of a direct relief valve over its flow range.
+RELIEF_OVERRIDE = 4e5
+#: Fields tied to a free one: the breakaway friction to the Coulomb one by their nominal ratio;
+#: the relief valve's gain to the pump flow, so that passing the whole pump flow overrides the
+#: setting by :data:`RELIEF_OVERRIDE` whatever the pump (a fixed gain would let a large pump hold
+#: the supply far above ``p_s``).
 TIED: dict[str, tuple[str, float]] = {
     "static_force": ("coulomb_force", RANGES["static_force"][0] / RANGES["coulomb_force"][0]),
+    "relief_gain": ("pump_flow", 1.0 / RELIEF_OVERRIDE),
 }
 #: Sensor seeds of the fit (the nominal plant: a seed draws only the sensors' noise).
 FIT_SEEDS = CALIBRATION_SEEDS

@@ -120,14 +120,19 @@ def markdown(doc: Mapping[str, Any]) -> str:
     effects = list(dict.fromkeys(e for law in laws for e in doc["laws"][law]["effects"]))
     head = "| effect turned off | " + " | ".join(f"`{law}`" for law in laws) + " |"
     lines = [head, "|" + "---|" * (len(laws) + 1)]
-    lines.append("| (the preset's RMS) | " + " | ".join(
-        f"{_f(doc['laws'][law]['preset_rms_mm'], '.3f')} mm" for law in laws) + " |")
+    lines.append("| (the preset's RMS; episodes lost) | " + " | ".join(
+        f"{_f(doc['laws'][law]['preset_rms_mm'], '.3f')} mm; {len(doc['laws'][law]['preset_failed'])} of "
+        f"{len(doc['plants'])}" for law in laws) + " |")
     for e in effects:
         cells = []
         for law in laws:
             d = doc["laws"][law]["effects"].get(e)
-            if d is None or d["off_minus_preset_rms_mm"] is None:
+            if d is None:
                 cells.append("-")
+                continue
+            if d["off_minus_preset_rms_mm"] is None:
+                n_pre = len(doc["laws"][law]["preset_failed"])
+                cells.append(f"no pair: {n_pre} lost with the preset, {len(d['failed_without'])} without")
                 continue
             ci = d["ci95_mm"]
             cells.append(f"{d['off_minus_preset_rms_mm']:+.3f} mm ({100 * d['relative']:+.1f} %), "
