@@ -40,10 +40,11 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 #: other documents with generated blocks: path -> the blocks they hold
 #: the README's blocks (the front door); every other block of :func:`blocks` lives in docs/results.md
-README_BLOCKS = ("headline",)
+README_BLOCKS = ("headline", "bench_real")
 RESULTS_DOC = ROOT / "docs" / "results.md"
 DOCS: dict[Path, tuple[str, ...]] = {ROOT / "docs" / "evaluation.md": ("tuning", "protocol"),
-                                     ROOT / "docs" / "rl.md": ("rl_bench", "rl_grid", "rl_train")}
+                                     ROOT / "docs" / "rl.md": ("rl_bench", "rl_grid", "rl_train"),
+                                     ROOT / "docs" / "controllers.md": ("effects",)}
 TABLE2 = ROOT / "docs" / "results" / "table2.json"
 RL_PAIRED = tuple(ROOT / "models" / "benchmark" / f for f in ("paired.json", "paired_pi_120k.json"))
 #: the residual-RL benchmark of the bench setting, its PI trade-off grid, the VecEnv speed, the models
@@ -55,7 +56,7 @@ RL_SPEEDS = tuple(ROOT / "models" / "benchmark" / f for f in ("vecenv_speed_benc
                                                                 "vecenv_speed_bench_ppo.json"))
 RL_VALIDATION = ROOT / "models" / "benchmark" / "validation_bench.json"
 #: blocks that only the documents of :data:`DOCS` hold (not the README)
-DOC_ONLY = ("rl_grid", "tuning")
+DOC_ONLY = ("rl_grid", "tuning", "effects")
 RL_BENCH_MODELS = ("residual_pi_sac_bench", "residual_blf_dsc_sac_bench", "residual_blf_dsc_td3_bench",
                    "residual_blf_dsc_ppo_bench")
 #: randomized benchmarks of the README: block name -> summary.json folder
@@ -840,10 +841,21 @@ def _unit(field: str) -> str:
     return m.group(1) if m and m.group(1) != "-" else ""
 
 
+def _edge(v: float, box: list[float]) -> str:
+    """``"; at the low / high end of its range [lo, hi]"`` if ``v`` is within 10 % (log) of an end."""
+    lo, hi = box
+    span = math.log(hi / lo)
+    for end, name in ((lo, "low"), (hi, "high")):
+        if abs(math.log(v / end)) <= 0.1 * span:
+            return f"; at the {name} end of its range [{_g(lo)}, {_g(hi)}]"
+    return ""
+
+
 def bench_real(d: dict[str, Any]) -> str:
     """The fitted preset and, per controller, its Table II row beside the paper's with the ratios."""
     fit = d["fit"]
-    free = ", ".join(f"`{k}` = {_g(d['parameters'][k])} {_unit(k)} ([{_g(a)}, {_g(b)}] within the noise)"
+    free = ", ".join(f"`{k}` = {_g(d['parameters'][k])} {_unit(k)} ([{_g(a)}, {_g(b)}] within the noise"
+                     f"{_edge(d['parameters'][k], fit['free'][k])})"
                      for k, (a, b) in fit["uncertainty"]["span"].items())
     tied = "".join(f" `{k}` = {_g(d['parameters'][k])} {_unit(k)} (tied: {t['ratio']:.3g} x `{t['to']}`)."
                    for k, t in fit.get("tied", {}).items())
@@ -868,6 +880,28 @@ def bench_real(d: dict[str, Any]) -> str:
             lines.append(f"| `{lab}` | {k} | " + " | ".join(cells) + " |")
         lines.append(f"| `{lab}` | mean \\|log ratio\\| | {r['vs_paper']['mean_abs_log_ratio']:.3f} | |")
     lines += ["", f"Rows on {len(d['rows_seeds'])} sensor seeds the fit never saw. {d['rows_note']}."]
+    return "\n".join(lines)
+
+
+def bench_real_rows(d: dict[str, Any]) -> str:
+    """README: per controller its ``bench_real`` e_max beside the paper's and the mean |log ratio|."""
+    rows = d.get("rows") or {}
+    if not rows:
+        return "No predicted row yet (`ehagym calibrate --stage predict`)."
+    lines = ["| controller | config | e_max upper / fore [mm] | paper [mm] | mean \\|log(sim / paper)\\| |",
+             "|---|---|---|---|---|"]
+    for lab, r in rows.items():
+        paper = d["paper"][r["controller"]]["e_max_mm"]
+        role = "fitted on" if r["controller"] == "pi" else "predicted"
+        if "failed" in r:
+            lines.append(f"| `{lab}` ({role}) | `{r['config']}` | lost: {r['failed'][0]['reason']} | "
+                         f"{paper[0]:.3g} / {paper[1]:.3g} | - |")
+            continue
+        e = r["e_max_mm"]
+        lines.append(f"| `{lab}` ({role}) | `{r['config']}` | {e[0]:.3g} / {e[1]:.3g} | {paper[0]:.3g} / "
+                     f"{paper[1]:.3g} | {r['vs_paper']['mean_abs_log_ratio']:.3f} |")
+    lines += ["", "Mean over e_max, sigma_e and x3bar_max of both arms, on sensor seeds the fit never saw; "
+              "the full rows, the fit and its uncertainty: `docs/results.md`."]
     return "\n".join(lines)
 
 
@@ -899,6 +933,8 @@ def blocks() -> dict[str, Callable[[], str]]:
         "protocol": lambda: protocol(verdict_files()),
         "headline": lambda: headline(verdict_files()),
         "calibration": lambda: bench_real(json.loads(CALIBRATION.read_text(encoding="utf-8"))),
+        "bench_real": lambda: bench_real_rows(json.loads(CALIBRATION.read_text(encoding="utf-8"))),
+        "effects": lambda: effects(json.loads(EFFECTS.read_text(encoding="utf-8"))),
 
         "speed": lambda: speed(json.loads(BENCH.read_text(encoding="utf-8")),
                                [json.loads(p.read_text(encoding="utf-8"))

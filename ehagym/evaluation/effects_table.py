@@ -120,9 +120,12 @@ def markdown(doc: Mapping[str, Any]) -> str:
     effects = list(dict.fromkeys(e for law in laws for e in doc["laws"][law]["effects"]))
     head = "| effect turned off | " + " | ".join(f"`{law}`" for law in laws) + " |"
     lines = [head, "|" + "---|" * (len(laws) + 1)]
-    lines.append("| (the preset's RMS; episodes lost) | " + " | ".join(
-        f"{_f(doc['laws'][law]['preset_rms_mm'], '.3f')} mm; {len(doc['laws'][law]['preset_failed'])} of "
-        f"{len(doc['plants'])}" for law in laws) + " |")
+    def _preset(law: str) -> str:
+        d = doc["laws"][law]
+        rms = "no episode finished" if d["preset_rms_mm"] is None else f"{d['preset_rms_mm']:.3f} mm"
+        return f"{rms}; {len(d['preset_failed'])} of {len(doc['plants'])} lost"
+
+    lines.append("| (the preset's RMS; episodes lost) | " + " | ".join(_preset(law) for law in laws) + " |")
     for e in effects:
         cells = []
         for law in laws:
