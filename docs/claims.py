@@ -631,7 +631,9 @@ def speed(d: dict[str, Any], runs: list[dict[str, Any]] | None = None) -> str:
                "vector256_random_2threads_over_kernel": "N = 256 random actions {t:.0%} of the kernel's rate",
                "harness_evaluate_over_vector256_tracking":
                    "the evaluate command {t:g} of the N = 256 tracking rate",
-               "harness_tune_over_vector256_tracking": "a study's trials {t:g} of the N = 256 tracking rate"}
+               "harness_tune_over_vector256_tracking": "a study's trials {t:g} of the N = 256 tracking rate",
+               "single_arm_effects_over_off": "single arm env with every bench effect on {t:.0%} of it off",
+               "vector256_effects_over_off": "N = 256 tracking with every bench effect on {t:.0%} of it off"}
     held = [f"{targets[k].format(t=v['target'])}: {v['value']:.3g}, {'held' if v['held'] else 'NOT held'}"
             for k, v in d["done_when"].items()]
     ctrl = [r for r in rows
