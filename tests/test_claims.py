@@ -28,7 +28,7 @@ def test_readme_and_results_are_generated_from_the_results():
 def test_the_readme_is_a_front_door_with_the_headline_verdicts(tmp_path):
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     assert len(text.splitlines()) <= 150
-    assert re.findall(r"<!-- claims:(\w+) -->", text) == ["headline"]
+    assert re.findall(r"<!-- claims:(\w+) -->", text) == ["headline", "bench_real"]
     block = re.search(r"<!-- claims:headline -->\n(.*?)<!-- /claims:headline -->", text, re.S)
     assert "not separated" in block.group(1) and "ranked higher" in block.group(1)
     readme = tmp_path / "README.md"

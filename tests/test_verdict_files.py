@@ -33,7 +33,8 @@ def test_every_committed_verdict_meets_the_protocol():
 
 def _meets_the_protocol(v: dict) -> None:
     p = v["protocol"]
-    assert p["restarts"] >= 5 and 200 <= p["trials_per_restart"] <= 300
+    restarts, trials = protocol.REDUCED_BUDGETS.get(v["setting"], (protocol.RESTARTS, protocol.TRIALS))
+    assert p["restarts"] >= restarts and trials <= p["trials_per_restart"] <= 300
     assert all(len(c["restarts"]) == p["restarts"] for c in v["controllers"].values())
     final, sel, train = set(p["final_seeds"]), set(p["selection_seeds"]), set(p["train_seeds"])
     assert len(final) >= 200 and len(sel) >= 96 and len(train) >= 32

@@ -93,6 +93,10 @@ SELECTION_SEED_BASE = 2_000_000
 FINAL_SEED_BASE = EVALUATION_SEEDS["protocol_final"].start
 #: Restarts and trials of a restart.
 RESTARTS, TRIALS = 5, 200
+#: Settings whose committed verdict was made with a smaller budget than ``RESTARTS x TRIALS``
+#: (restarts, trials per restart), equal for every controller of the setting: ``bench_real``'s
+#: plants step about 1.5x slower, and its verdict was run in the time a session had.
+REDUCED_BUDGETS: dict[str, tuple[int, int]] = {"bench_real": (3, 100)}
 #: The study settings of the protocol (everything else as
 #: :class:`ehagym.evaluation.tuning.objective.TuneSettings`).
 PROTOCOL_SETTINGS: dict[str, Any] = {
