@@ -54,7 +54,15 @@ from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 from pydantic.dataclasses import dataclass
 
 from ehagym.physics.coupled import ArmPlantParams
@@ -319,18 +327,13 @@ class ScenarioSpec(_Section):
             f"of them, got {type(v).__name__}"
         )
 
-    @field_validator("sensors", mode="before")
+    @field_validator("sensors", "effects", mode="before")
     @classmethod
-    def _sensors(cls, v: Any) -> Any:
+    def _preset(cls, v: Any, info: ValidationInfo) -> Any:
+        """A preset name (or ``None``) of the sensors or the effects becomes its config."""
         if v is None or isinstance(v, str):
-            return sensors_mod.sensor_config(v)
-        return v
-
-    @field_validator("effects", mode="before")
-    @classmethod
-    def _effects(cls, v: Any) -> Any:
-        if v is None or isinstance(v, str):
-            return effects_mod.effects_config(v)
+            build = sensors_mod.sensor_config if info.field_name == "sensors" else effects_mod.effects_config
+            return build(v)
         return v
 
     @model_validator(mode="after")
