@@ -108,6 +108,32 @@ def test_effects_kernel_with_effects_off_gives_the_plain_kernel_bit_for_bit() ->
                                       arm_kernels.arm_step_batch(x, u, f, P, DT, n_sub, tol))
 
 
+def test_the_fixed_size_copy_gives_the_numbers_of_the_size_read_from_the_plant() -> None:
+    """The period loop compiled for ``N_FULL`` states against the same loop with the size a runtime value."""
+    from ehagym.physics.arm_equations import _arm_period
+    from ehagym.physics.jit import njit
+
+    @njit()
+    def runtime_size(x, u, f, P, dt, n_sub, tol, out, n):  # noqa: ANN001, ANN202 - a compiled kernel
+        return _arm_period(x, u, f, P, dt, n_sub, tol, out, n, True)
+
+    rng = np.random.default_rng(41)
+    p = _plant(rng)
+    e = CASES["all"]
+    n = 8
+    x = _states(rng, n, p, e)
+    assert x.shape[1] == arm_fx_kernels.N_FULL
+    P = pack_arm_batch(p, n, e)
+    for tol, n_sub in ((integrate.DEFAULT_TOL, 1), (0.0, 20)):
+        for i in range(n):
+            u = rng.uniform(-10.0, 10.0, 2)
+            f = rng.uniform(-50.0, 50.0, 2)
+            a, b = np.empty(x.shape[1]), np.empty(x.shape[1])
+            tries = arm_fx_kernels._arm_one_fx(x[i], u, f, P[i], DT, n_sub, tol, a)
+            assert runtime_size(x[i], u, f, P[i], DT, n_sub, tol, b, x.shape[1]) == tries
+            assert a.tobytes() == b.tobytes()
+
+
 # ---- the right-hand side and the Jacobian against the oracle -------------------------------------
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_rhs_matches_oracle(name: str) -> None:
