@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from ehagym.physics import effect_kernels as _fx
 from ehagym.physics.effect_kernels import _draw, _fric, _spool2, _spool2_rows, _supply
-from ehagym.physics.eha_kernels import I_AA, I_AB, I_PS, N_PARAMS, _hyd_jac_ps, _hyd_ps
+from ehagym.physics.eha_kernels import I_AA, I_AB, I_PS, N_PARAMS, _hyd_jac_ps, _hyd_ps, _hyd_ps_q
 from ehagym.physics.integrate import (
     _H_MIN_FRAC,
     _R_STAGES,
@@ -149,22 +149,33 @@ def _solve2(m00: float, m01: float, m11: float, r0: float, r1: float) -> tuple[f
 
 @njit(inline=True)
 def _arm_act(q: float, w: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
-             a: int, p_s: float, eff: bool) -> tuple[float, float, float, float, float, float, float]:
+             a: int, p_s: float, eff: bool) -> tuple[float, float, float, float, float, float, float, float]:
     """Actuator ``a`` (0 shoulder, 1 elbow) of the arm at its joint angle ``q`` and rate ``w``.
 
-    Returns ``(L, L', L'', tau, dp_a/dt, dp_b/dt, dx_v/dt)``: the mount (:func:`_mount`), the
-    joint torque ``tau = (f_cyl + f_stop) L'`` of the cylinder force (eq. (4) without ``K y`` and
-    ``F_L``; with seal friction, minus ``F_f(y')``) and the rates of eq. (2), (3), (5) at
+    Returns ``(L, L', L'', tau, dp_a/dt, dp_b/dt, dx_v/dt, Q_draw)``: the mount (:func:`_mount`),
+    the joint torque ``tau = (f_cyl + f_stop) L'`` of the cylinder force (eq. (4) without ``K y``
+    and ``F_L``; with seal friction, minus ``F_f(y')``) and the rates of eq. (2), (3), (5) at
     ``y = L - L_mid``, ``y' = L' w``, the valve fed at ``p_s`` [Pa]; ``eff``: read the effects.
+    ``Q_draw`` [m^3/s] is the valve's flow out of the supply with ``eff`` (the flow into the cap
+    side while the spool is open that way, the flow out of the rod side's port the other way:
+    the numbers ``effect_kernels._draw`` gives), zero without.
     """
     m = J_SA + 4 * a
     ell, lev, curv = _mount(q, P[m], P[m + 1], P[m + 2])
     y = ell - P[m + 3]
     yd = lev * w
-    f_cyl, f_stop, dpa, dpb, dxv = _hyd_ps(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS, p_s)
-    if eff and P[_fx.E_FRIC] > 0.0:
-        f_cyl -= _fric(yd, P)[0]
-    return ell, lev, curv, (f_cyl + f_stop) * lev, dpa, dpb, dxv
+    q_draw = 0.0
+    if eff:
+        f_cyl, f_stop, dpa, dpb, dxv, q_a, q_b = _hyd_ps_q(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS, p_s)
+        if x_v > 0.0:
+            q_draw = q_a
+        elif x_v < 0.0:
+            q_draw = -q_b
+        if P[_fx.E_FRIC] > 0.0:
+            f_cyl -= _fric(yd, P)[0]
+    else:
+        f_cyl, f_stop, dpa, dpb, dxv = _hyd_ps(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS, p_s)
+    return ell, lev, curv, (f_cyl + f_stop) * lev, dpa, dpb, dxv, q_draw
 
 
 @njit(inline=True)
@@ -220,18 +231,16 @@ def _arm_fk(x: NDArray[np.float64], lo: int, hi: int, u0: float, u1: float, fx: 
     isup = 12 if spool else 10
     ps0 = x[isup] if sup else P[I_PS]
     ps1 = x[isup] if sup else P[N_PARAMS + I_PS]
+    q = 0.0
     for a in range(lo, hi):
         (keep[4 * a], keep[4 * a + 1], keep[4 * a + 2], keep[4 * a + 3], out[4 + 3 * a], out[5 + 3 * a],
-         out[6 + 3 * a]) = _arm_act(x[a], x[2 + a], x[4 + 3 * a], x[5 + 3 * a], x[6 + 3 * a],
-                                    u0 if a == 0 else u1, P, a, ps0 if a == 0 else ps1, eff)
+         out[6 + 3 * a], q_a) = _arm_act(x[a], x[2 + a], x[4 + 3 * a], x[5 + 3 * a], x[6 + 3 * a],
+                                         u0 if a == 0 else u1, P, a, ps0 if a == 0 else ps1, eff)
+        q += q_a
         if spool:
             out[6 + 3 * a], out[10 + a], _ = _spool2(x[6 + 3 * a], x[10 + a], u0 if a == 0 else u1, P,
                                                      a * N_PARAMS)
-    if sup and lo == 0 and hi == 2:
-        q = 0.0
-        for a in range(2):
-            q += _draw(keep[4 * a] - P[J_SLMID + 4 * a], x[6 + 3 * a], x[4 + 3 * a], x[5 + 3 * a],
-                       x[isup], P, a * N_PARAMS)[0]
+    if sup and lo == 0 and hi == 2:  # both valves' draw (the flows the valves computed)
         out[isup] = _supply(x[isup], q, P)[0]
     out[2], out[3], keep[8], keep[9], keep[10], keep[11] = _arm_body(
         x[0], x[1], x[2], x[3], fx, fy, keep[1], keep[2], keep[3], keep[5], keep[6], keep[7], P)

@@ -197,6 +197,14 @@ def _hyd(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P:
 def _hyd_ps(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
             o: int, p_s: float) -> tuple[float, float, float, float, float]:
     """:func:`_hyd` with the valve's supply pressure ``p_s`` [Pa] given (a finite supply's state)."""
+    f_cyl, f_stop, dp_a, dp_b, dx_v, _, _ = _hyd_ps_q(y, ydot, p_a, p_b, x_v, u, P, o, p_s)
+    return f_cyl, f_stop, dp_a, dp_b, dx_v
+
+
+@njit(inline=True)
+def _hyd_ps_q(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
+              o: int, p_s: float) -> tuple[float, float, float, float, float, float, float]:
+    """:func:`_hyd_ps` and the valve's flows ``(Q_a, Q_b)`` [m^3/s] after its five numbers."""
     a_a = P[o + I_AA]
     a_b = P[o + I_AB]
     x_vmax = P[o + I_XVMAX]
@@ -212,7 +220,8 @@ def _hyd_ps(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float,
     q_leak = P[o + I_CTL] * (p_a - p_b)
     dp_a = _beta_s(p_a, beta, p_cav, p_vap) / v_a * (q_a - a_a * ydot - q_leak)
     dp_b = _beta_s(p_b, beta, p_cav, p_vap) / v_b * (a_b * ydot + q_leak - q_b)
-    return f_cyl, f_stop, dp_a, dp_b, _spool_s(x_v, u, x_vmax, P[o + I_UMAX], P[o + I_KSV], P[o + I_TSV])
+    return (f_cyl, f_stop, dp_a, dp_b, _spool_s(x_v, u, x_vmax, P[o + I_UMAX], P[o + I_KSV], P[o + I_TSV]),
+            q_a, q_b)
 
 
 @njit(inline=True)
