@@ -696,6 +696,14 @@ def bench_runs(runs: list[dict[str, Any]]) -> str:
                    f"the arm's N = 256 tracking row on 2 threads at {min(track):,.0f}-{max(track):,.0f} "
                    "env steps/s: "
                    + "; ".join(parts) + f"; these three targets held together in {every} of {len(group)}.")
+    fx = [r for r in sorted(runs, key=lambda r: r["meta"]["date"])
+          if "single_arm_effects_over_off" in r["done_when"]]
+    if fx:
+        keys = ("single_arm_effects_over_off", "vector256_effects_over_off")
+        listed = ", ".join(f"{r['meta']['date'][:16]} "
+                           + " / ".join(f"{r['done_when'][k]['value']:.2f}" for k in keys) for r in fx)
+        out.append("every bench effect on over off, run by run (single arm env / N = 256 tracking on 2 "
+                   f"threads; target {fx[0]['done_when'][keys[0]]['target']:g} each): {listed}.")
     return (f"Every kept run of this code (`benchmarks/results/bench_runs/`, {len(runs)} runs on "
             f"{len(days)} days; the run above is the last one). Runs of different days ran on different "
             "machines of the same 2-core kind; a ratio moves with the peer's rate on the machine as much "
