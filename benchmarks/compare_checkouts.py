@@ -1,6 +1,7 @@
 """Speed of two checkouts of ehagym on the same machine, their runs interleaved row by row.
 
-``python benchmarks/compare_checkouts.py A B [--repeats 5] [--out FILE]``: ``A`` and ``B`` are git
+``python benchmarks/compare_checkouts.py A B [--repeats 5] [--budget N] [--units U1;U2] [--out FILE]``:
+``A`` and ``B`` are git
 revisions of this repository (exported with ``git archive`` into a temporary folder) or folders
 holding a checkout. Each checkout runs in a worker of its own, a fresh interpreter with
 ``PYTHONPATH`` set to its checkout, so that it imports that checkout's ``ehagym`` (the worker checks
@@ -13,7 +14,8 @@ it), and its own numba cache folder; the workers time, on request, one unit of t
   random actions, 1 and 2 threads, ``--budget`` env steps (at least 10 vector steps); the N = 256,
   2-thread runs also time the plant kernel alone on the inputs they recorded (``kernel`` rows).
 
-Each worker first runs every unit once untimed (it fills its numba cache and warms its caches).
+``--units`` keeps the units named (``;``-separated, as the rows are named), to time the rows in
+question with more repeats. Each worker first runs every unit once untimed (it fills its numba cache and warms its caches).
 Then, ``--repeats`` times, every unit runs in both workers back to back, the one going first
 alternating from unit to unit and from repeat to repeat, so that the two measurements of a pair are
 seconds apart and a slow spell of the shared machine falls on both or on one pair only. The JSON
@@ -117,8 +119,15 @@ class _Worker:
         self.proc.wait()
 
 
-def _units(budget: int) -> list[dict[str, Any]]:
-    """The units every repeat times: the single envs, then each vector case."""
+def _unit_name(unit: dict[str, Any]) -> str:
+    """A unit's name: ``single``, or its vector row's (``vector ENV N=n MODE T thread(s)``)."""
+    if unit["kind"] == "single":
+        return "single"
+    return f"vector {unit['env']} N={unit['n']} {unit['mode']} {unit['threads']} thread(s)"
+
+
+def _units(budget: int, only: list[str] | None = None) -> list[dict[str, Any]]:
+    """The units every repeat times: the single envs, then each vector case (``only``: those named)."""
     units: list[dict[str, Any]] = [{"kind": "single", "steps": SINGLE_STEPS}]
     for env_id in ("ehagym/HydraulicArm-v0", "ehagym/EHA-v0"):
         for mode in ("tracking", "random"):
@@ -126,7 +135,13 @@ def _units(budget: int) -> list[dict[str, Any]]:
                 for threads in (1, 2):
                     units.append({"kind": "vector", "env": env_id, "n": n, "mode": mode, "threads": threads,
                                   "steps": max(10, budget // n)})
-    return units
+    if only is None:
+        return units
+    names = {_unit_name(u): u for u in units}
+    unknown = [o for o in only if o not in names]
+    if unknown:
+        raise ValueError(f"--units: unknown {unknown}; the units are {sorted(names)}")
+    return [names[o] for o in only]
 
 
 def _checkout(spec: str, tmp: Path, label: str) -> tuple[Path, dict[str, str]]:
@@ -190,7 +205,8 @@ def compare(args: argparse.Namespace, workers: list[_Worker]) -> dict[str, Any]:
         "order": "every unit untimed once in each worker, then per repeat every unit in both workers back "
                  "to back, the first of the pair alternating by unit and by repeat",
     }
-    units = _units(args.budget)
+    units = _units(args.budget, args.units)
+    meta["units"] = [_unit_name(u) for u in units]
     with tempfile.TemporaryDirectory(prefix="ehagym-compare-") as tmp_s:
         tmp = Path(tmp_s)
         pair: dict[str, _Worker] = {}
@@ -230,9 +246,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=5, help="timed runs of each unit in each checkout")
     p.add_argument("--budget", type=int, default=BUDGET, help="env steps per vector run")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
+    p.add_argument("--units", type=lambda t: [x.strip() for x in t.split(";") if x.strip()], default=None,
+                   help="only these units, ';'-separated ('single', 'vector ehagym/EHA-v0 N=1 random 1 "
+                        "thread(s)', ...); default: all")
     args = p.parse_args(argv)
     if args.repeats < 1 or args.budget < 1:
         p.error("--repeats and --budget must be >= 1")
+    try:
+        _units(args.budget, args.units)
+    except ValueError as err:
+        p.error(str(err))
     workers: list[_Worker] = []
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run the clean-up on a kill too
     try:
