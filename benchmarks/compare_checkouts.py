@@ -1,12 +1,11 @@
 """Speed of two checkouts of ehagym on the same machine, their runs interleaved row by row.
 
-``python benchmarks/compare_checkouts.py A B [--repeats 5] [--budget N] [--units U1;U2] [--out FILE]``:
-``A`` and ``B`` are git
-revisions of this repository (exported with ``git archive`` into a temporary folder) or folders
-holding a checkout. Each checkout runs in a worker of its own, a fresh interpreter with
-``PYTHONPATH`` set to its checkout, so that it imports that checkout's ``ehagym`` (the worker checks
-it), and its own numba cache folder; the workers time, on request, one unit of the speed rows of
-``ehagym bench`` through their checkout's own ``ehagym.bench``:
+``python benchmarks/compare_checkouts.py A B [--repeats 5] [--budget N] [--units U1;U2]
+[--out FILE]``: ``A`` and ``B`` are git revisions of this repository (exported with ``git archive`` into a
+temporary folder) or folders holding a checkout. Each checkout runs in a worker of its own, a fresh
+interpreter with ``PYTHONPATH`` set to its checkout, so that it imports that checkout's ``ehagym``
+(the worker checks it), and its own numba cache folder; the workers time, on request, one unit of
+the speed rows of ``ehagym bench`` through their checkout's own ``ehagym.bench``:
 
 * ``single``: one pass of ``bench.single_rows`` (the peer, the arm and the single EHA under random
   actions, :data:`SINGLE_STEPS` steps each);
@@ -15,18 +14,18 @@ it), and its own numba cache folder; the workers time, on request, one unit of t
   2-thread runs also time the plant kernel alone on the inputs they recorded (``kernel`` rows).
 
 ``--units`` keeps the units named (``;``-separated, as the rows are named), to time the rows in
-question with more repeats. Each worker first runs every unit once untimed (it fills its numba cache and warms its caches).
-Then, ``--repeats`` times, every unit runs in both workers back to back, the one going first
-alternating from unit to unit and from repeat to repeat, so that the two measurements of a pair are
-seconds apart and a slow spell of the shared machine falls on both or on one pair only. The JSON
-(printed, and written to ``--out``) has per row the median rate of A and of B and their runs, the
-ratio of the medians B / A and the median of the paired ratios, and each side's spread between
-repeats ((max - min) / median), per wall second and (``cpu_*``; single and vector rows) per CPU
-second of the worker's process; the largest ``|ratio - 1|`` over the rows of each; and in ``meta``
-the revisions and the load average at start and end. The peer's row (gym-electric-motor, the same
-code in both) shows the drift that remains.
-The temporary folders are removed at exit, and no worker outlives the command (each runs in its own
-process group, killed on the way out).
+question with more repeats. Each worker first runs every unit once untimed (it fills its numba cache
+and warms its caches). Then, ``--repeats`` times, every unit runs in both workers back to back, the
+one going first alternating from unit to unit and from repeat to repeat, so that the two
+measurements of a pair are seconds apart and a slow spell of the shared machine falls on both or on
+one pair only. The JSON (printed, and written to ``--out``) has per row the median rate of A and of
+B and their runs, the ratio of the medians B / A and the median of the paired ratios, and each
+side's spread between repeats ((max - min) / median), per wall second and (``cpu_*``; single and
+vector rows) per CPU second of the worker's process; the largest ``|ratio - 1|`` over the rows of
+each; and in ``meta`` the revisions and the load average at start and end. The peer's row
+(gym-electric-motor, the same code in both) shows the drift that remains. The temporary folders are
+removed at exit, and no worker outlives the command (each runs in its own process group, killed on
+the way out).
 """
 
 from __future__ import annotations
