@@ -17,7 +17,8 @@ clock (``time.perf_counter``). Rows (``result["rows"]``, each a dict with ``grou
     ``jit.PARALLEL_MIN`` envs run serially either way): env steps per second, the median of
     :data:`VECTOR_REPEATS` runs (all of them in ``runs_steps_per_s``). The arm at N = 256 in
     tracking on 2 threads also with the bench effects on (:func:`nominal_effects`, the row's
-    ``effects``), its runs interleaved with those of the effects-off row.
+    ``effects``), its runs interleaved with those of the effects-off row, :data:`REPEATS` of each
+    (the ratio of the two is a target).
 ``kernel``
     The compiled plant kernel alone (``arm_kernels.arm_step_batch`` /
     ``eha_kernels.eha_step_batch``, parallel, 2 threads) replaying the states, voltages and loads
@@ -77,7 +78,8 @@ PEER_VERSION = "3.0.3"
 ENTRY_POINT_GROUP = "ehagym.bench_rows"
 #: Interleaved repeats of the single-env comparison.
 REPEATS = 5
-#: Repeats of each vector-env row (its median run is reported).
+#: Repeats of each vector-env row (its median run is reported); the case timed with and without
+#: the bench effects runs :data:`REPEATS` times each, as the single envs do.
 VECTOR_REPEATS = 3
 IDS = ("ehagym/HydraulicArm-v0", "ehagym/EHA-v0")
 VECTOR_NS = (1, 16, 256, 1024)
@@ -312,7 +314,7 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
     ``budget`` env steps per run (at least 10 vector steps); each row is the median of
     :data:`VECTOR_REPEATS` runs by rate, with the kernel alone timed inside that same run. The
     case :data:`EFFECTS_VECTOR` is also run with :func:`nominal_effects`, each of its runs right
-    after one of the effects-off runs.
+    after one of the effects-off runs, :data:`REPEATS` runs of each.
     """
     from ehagym.physics import jit
 
@@ -326,7 +328,7 @@ def vector_rows(budget: int) -> list[dict[str, Any]]:
                     record = n == 256 and threads == 2
                     effects = nominal_effects() if key == EFFECTS_VECTOR else None
                     off, on = [], []
-                    for _ in range(VECTOR_REPEATS):
+                    for _ in range(VECTOR_REPEATS if effects is None else REPEATS):
                         off.append(_vector_run(env_id, n, mode, threads, steps, record))
                         if effects is not None:
                             on.append(_vector_run(env_id, n, mode, threads, steps, effects=effects))

@@ -141,7 +141,10 @@ def test_nominal_effects_turn_every_effect_on() -> None:
 
 
 def test_vector_rows_time_the_effects_case_with_every_effect_on(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The effects case runs alternately off and on (the on runs with every effect on), each its own row."""
+    """The effects case runs alternately off and on (the on runs with every effect on), each its own row.
+
+    It runs ``REPEATS`` times each, the other cases ``VECTOR_REPEATS`` times.
+    """
     from ehagym.scenario.effects import EffectsConfig
 
     arm = bench.IDS[0]
@@ -149,6 +152,7 @@ def test_vector_rows_time_the_effects_case_with_every_effect_on(monkeypatch: pyt
     monkeypatch.setattr(bench, "VECTOR_NS", (256,))
     monkeypatch.setattr(bench, "THREADS", (2,))
     monkeypatch.setattr(bench, "VECTOR_REPEATS", 2)
+    monkeypatch.setattr(bench, "REPEATS", 3)
     real, seen = bench._vector_run, []
 
     def recorded(*args, **kw):  # noqa: ANN002, ANN003, ANN202
@@ -159,13 +163,13 @@ def test_vector_rows_time_the_effects_case_with_every_effect_on(monkeypatch: pyt
     monkeypatch.setattr(bench, "_vector_run", recorded)
     rows = bench.vector_rows(budget=2560)
     fx = bench.nominal_effects()
-    assert [s[:2] for s in seen] == [("tracking", None), ("tracking", fx)] * 2 + [("random", None)] * 2
+    assert [s[:2] for s in seen] == [("tracking", None), ("tracking", fx)] * 3 + [("random", None)] * 2
     off = EffectsConfig().to_dict()
     assert all(got == (fx if want else off) for _, want, got in seen)
     on = [r for r in rows if r.get("effects")]
     assert len(on) == 1 and on[0]["effects"] == fx and on[0]["group"] == "vector"
     assert (on[0]["n_envs"], on[0]["actions"], on[0]["threads"], on[0]["steps"]) == (256, "tracking", 2, 10)
-    assert len(on[0]["runs_steps_per_s"]) == 2
+    assert len(on[0]["runs_steps_per_s"]) == 3 and len(rows[0]["runs_steps_per_s"]) == 3
     assert [r["group"] for r in rows] == ["vector", "kernel", "vector", "vector", "kernel"]
     d = bench.done_when(rows)
     ratio = on[0]["steps_per_s"] / rows[0]["steps_per_s"]
