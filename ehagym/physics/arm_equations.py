@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from ehagym.physics import effect_kernels as _fx
 from ehagym.physics.effect_kernels import _draw, _fric, _spool2, _spool2_rows, _supply
-from ehagym.physics.eha_kernels import I_AA, I_AB, I_PS, N_PARAMS, _hyd_jac_ps, _hyd_ps, _hyd_ps_q
+from ehagym.physics.eha_kernels import I_AA, I_AB, I_PS, N_PARAMS, _hyd_jac_ps, _hyd_ps_q
 from ehagym.physics.integrate import (
     _H_MIN_FRAC,
     _R_STAGES,
@@ -164,17 +164,12 @@ def _arm_act(q: float, w: float, p_a: float, p_b: float, x_v: float, u: float, P
     ell, lev, curv = _mount(q, P[m], P[m + 1], P[m + 2])
     y = ell - P[m + 3]
     yd = lev * w
+    f_cyl, f_stop, dpa, dpb, dxv, q_a, q_b = _hyd_ps_q(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS, p_s)
     q_draw = 0.0
     if eff:
-        f_cyl, f_stop, dpa, dpb, dxv, q_a, q_b = _hyd_ps_q(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS, p_s)
-        if x_v > 0.0:
-            q_draw = q_a
-        elif x_v < 0.0:
-            q_draw = -q_b
+        q_draw = q_a if x_v > 0.0 else (-q_b if x_v < 0.0 else 0.0)
         if P[_fx.E_FRIC] > 0.0:
             f_cyl -= _fric(yd, P)[0]
-    else:
-        f_cyl, f_stop, dpa, dpb, dxv = _hyd_ps(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS, p_s)
     return ell, lev, curv, (f_cyl + f_stop) * lev, dpa, dpb, dxv, q_draw
 
 
