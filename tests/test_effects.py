@@ -115,7 +115,7 @@ def test_the_fixed_size_copy_gives_the_numbers_of_the_size_read_from_the_plant()
 
     @njit()
     def runtime_size(x, u, f, P, dt, n_sub, tol, out, n):  # noqa: ANN001, ANN202 - a compiled kernel
-        return _arm_period(x, u, f, P, dt, n_sub, tol, out, n, True)
+        return _arm_period(x, u, f, P, dt, n_sub, tol, out, n, True, False)
 
     rng = np.random.default_rng(41)
     p = _plant(rng)
@@ -124,7 +124,7 @@ def test_the_fixed_size_copy_gives_the_numbers_of_the_size_read_from_the_plant()
     x = _states(rng, n, p, e)
     assert x.shape[1] == arm_fx_kernels.N_FULL
     P = pack_arm_batch(p, n, e)
-    for tol, n_sub in ((integrate.DEFAULT_TOL, 1), (0.0, 20)):
+    for tol, n_sub in ((integrate.DEFAULT_TOL, 1), (integrate.DEFAULT_TOL, 50), (0.0, 20)):
         for i in range(n):
             u = rng.uniform(-10.0, 10.0, 2)
             f = rng.uniform(-50.0, 50.0, 2)
@@ -132,6 +132,57 @@ def test_the_fixed_size_copy_gives_the_numbers_of_the_size_read_from_the_plant()
             tries = arm_fx_kernels._arm_one_fx(x[i], u, f, P[i], DT, n_sub, tol, a)
             assert runtime_size(x[i], u, f, P[i], DT, n_sub, tol, b, x.shape[1]) == tries
             assert a.tobytes() == b.tobytes()
+
+
+def test_the_solve_over_the_upper_factors_pattern_gives_the_dense_solves_numbers() -> None:
+    """``_lu_solve_u_pattern`` against ``_lu_solve``: equal bytes, on sparse factors and dense ones."""
+    from ehagym.physics.jit import njit
+
+    @njit()
+    def both(A, B):  # noqa: ANN001, ANN202 - a compiled kernel
+        n = A.shape[0]
+        G = A.copy()
+        piv = np.empty(n + integrate._u_pattern_size(n), np.int64)
+        integrate._lu(G, piv)
+        integrate._u_pattern(G, piv)
+        dense, sparse = B.copy(), B.copy()
+        for s in range(B.shape[0]):
+            integrate._lu_solve(G, piv, dense, s)
+            integrate._lu_solve_u_pattern(G, piv, sparse, s)
+        return dense, sparse, piv
+
+    rng = np.random.default_rng(5)
+    swapped = 0
+    for density in (0.25, 0.5, 1.0):
+        for _ in range(200):
+            n = int(rng.integers(2, 14))
+            A = rng.standard_normal((n, n)) * (rng.random((n, n)) < density)
+            A = np.where(A == 0.0, -0.0, A) + np.diag(rng.uniform(0.5, 2.0, n) * rng.choice([-1.0, 1.0], n))
+            dense, sparse, piv = both(A, rng.standard_normal((6, n)) * 10.0 ** rng.uniform(-6, 6, (6, 1)))
+            assert dense.tobytes() == sparse.tobytes()
+            swapped += int(np.any(piv[:n] != np.arange(n)))
+            if density == 1.0:  # a dense factor: every entry right of the diagonal in the pattern
+                assert list(piv[n:2 * n]) == list(range(n - 1, -1, -1))
+    assert swapped > 100  # partial pivoting did swap rows in most of the cases
+
+
+def test_friction_takes_its_fast_answer_only_where_the_divisions_would() -> None:
+    """The test before the divisions answers as the divided speeds would, at and around both thresholds."""
+    fc, f_s, vs, veps = 30.0, 40.0, 5e-3, 1e-3
+    speeds = list(np.linspace(-0.1, 0.1, 2001))
+    for edge in (6.0 * vs, 20.0 * veps, 6.0 * veps, 20.0 * vs):
+        speeds += [edge * (1.0 + k * 2.0 ** -52) for k in range(-40, 41)]
+        speeds += [edge * (1.0 + k * 2e-8) for k in range(-40, 41)]
+    fast = slow = 0
+    for v in speeds + [-v for v in speeds]:
+        force, slope = effect_kernels._fric_s(v, fc, f_s, vs, veps)
+        if abs(v / vs) > 6.0 and abs(v / veps) > 20.0:  # the formula's own test, on the quotients
+            assert (force, slope) == ((fc if v > 0.0 else -fc), 0.0)
+            fast += 1
+        else:
+            assert slope != 0.0 and abs(force) <= f_s  # the Stribeck and tanh terms evaluated
+            slow += 1
+    assert fast > 1000 and slow > 1000
 
 
 # ---- the right-hand side and the Jacobian against the oracle -------------------------------------

@@ -30,13 +30,17 @@ from ehagym.physics.eha_kernels import I_AA, I_AB, I_PS, N_PARAMS, _hyd_jac_ps, 
 from ehagym.physics.integrate import (
     _H_MIN_FRAC,
     _R_STAGES,
+    _lu_solve_u_pattern,
     _ros_control,
     _ros_finish,
     _ros_probe_out,
     _ros_stage_point,
+    _ros_stage_rhs,
     _ros_stage_solve,
     _ros_start,
     _ros_work,
+    _u_pattern,
+    _u_pattern_size,
 )
 from ehagym.physics.jit import njit, prange
 
@@ -158,13 +162,15 @@ def _arm_act(q: float, w: float, p_a: float, p_b: float, x_v: float, u: float, P
     ``y = L - L_mid``, ``y' = L' w``, the valve fed at ``p_s`` [Pa]; ``eff``: read the effects.
     ``Q_draw`` [m^3/s] is the valve's flow out of the supply with ``eff`` (the flow into the cap
     side while the spool is open that way, the flow out of the rod side's port the other way:
-    the numbers ``effect_kernels._draw`` gives), zero without.
+    the numbers ``effect_kernels._draw`` gives), zero without. With second-order spools
+    ``dx_v/dt`` is 0 here (the caller writes the spool's own, ``effect_kernels._spool2``).
     """
     m = J_SA + 4 * a
     ell, lev, curv = _mount(q, P[m], P[m + 1], P[m + 2])
     y = ell - P[m + 3]
     yd = lev * w
-    f_cyl, f_stop, dpa, dpb, dxv, q_a, q_b = _hyd_ps_q(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS, p_s)
+    f_cyl, f_stop, dpa, dpb, dxv, q_a, q_b = _hyd_ps_q(y, yd, p_a, p_b, x_v, u, P, a * N_PARAMS, p_s,
+                                                       not (eff and P[_fx.E_SPOOL] > 0.0))
     q_draw = 0.0
     if eff:
         q_draw = q_a if x_v > 0.0 else (-q_b if x_v < 0.0 else 0.0)
@@ -374,21 +380,26 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
     (:func:`_arm_period`) compiled with the effects, a kernel of its own so that a plant without
     them compiles and runs the code it would without the effects block.
     """
-    return _arm_period(x, u, f_tip, P, dt, n_sub, tol, out, 10, False)
+    return _arm_period(x, u, f_tip, P, dt, n_sub, tol, out, 10, False, False)
 
 
 @njit(inline=True)
 def _arm_period(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
                 P: NDArray[np.float64], dt: float, n_sub: int, tol: float, out: NDArray[np.float64], n: int,
-                eff: bool) -> int:
-    """The period loop of :func:`_arm_one` for ``n`` states, the effects read when ``eff``."""
+                eff: bool, sparse_u: bool) -> int:
+    """The period loop of :func:`_arm_one` for ``n`` states, the effects read when ``eff``.
+
+    ``sparse_u``: each RODAS4 factorization records where its upper factor is nonzero
+    (``integrate._u_pattern``) and the stages' back substitutions run over those entries only
+    (``integrate._lu_solve_u_pattern``: the numbers of the dense loops).
+    """
     u0, u1, fx, fy = u[0], u[1], f_tip[0], f_tip[1]
     probe = dt == 0.0
     rk4 = not tol > 0.0 and not probe
     y = out
     for i in range(n):
         y[i] = x[i]
-    fw, ch, piv = _ros_work(n)
+    fw, ch, piv = _ros_work(n, _u_pattern_size(n) if sparse_u else 0)
     K = fw[0:_R_STAGES]  # RK4: its four slopes
     J = fw[_R_STAGES:_R_STAGES + n]
     G = fw[_R_STAGES + n:_R_STAGES + 2 * n]
@@ -461,7 +472,13 @@ def _arm_period(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[n
                 if probe:
                     break
                 h = _ros_start(G, J, ch, piv, fs, f0, t, h, dt, h_min)
-            _ros_stage_solve(fs, K, s, ch, G, piv)
+                if sparse_u:
+                    _u_pattern(G, piv)
+            if sparse_u:
+                _ros_stage_rhs(fs, K, s, ch)
+                _lu_solve_u_pattern(G, piv, K, s)
+            else:
+                _ros_stage_solve(fs, K, s, ch, G, piv)
         if probe:
             continue
         tries += 1

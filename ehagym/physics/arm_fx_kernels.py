@@ -9,9 +9,12 @@ numbers of ``arm_equations._arm_one`` (the same arithmetic, the state length rea
 
 A plant with every state-adding effect on (second-order spools and the finite supply: the bench
 presets) runs a copy of the loop compiled for :data:`N_FULL` states, a size the compiler knows,
-so it unrolls and schedules the loops over the states (about 15 % faster per period); any other
-combination runs the copy that reads its size from ``P``. Both do the same arithmetic in the
-same order: the numbers are the same.
+so it unrolls and schedules the loops over the states (about 15 % faster per period), and whose
+stage solves run their back substitution over the nonzero entries of each factorization's upper
+factor (``integrate._lu_solve_u_pattern``: about two-thirds of that factor are zeros, and each
+row's subtractions are a chain that waits for the newest solution entry first). Any other
+combination runs the copy that reads its size from ``P``, with the dense solves. All give the
+same numbers: the same arithmetic in the same order, less the subtraction of zeros.
 """
 
 from __future__ import annotations
@@ -38,8 +41,8 @@ def _arm_one_fx(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[n
     """
     n = 10 + n_extra_packed(P)
     if n == N_FULL:
-        return _arm_period(x, u, f_tip, P, dt, n_sub, tol, out, N_FULL, True)
-    return _arm_period(x, u, f_tip, P, dt, n_sub, tol, out, n, True)
+        return _arm_period(x, u, f_tip, P, dt, n_sub, tol, out, N_FULL, True, True)
+    return _arm_period(x, u, f_tip, P, dt, n_sub, tol, out, n, True, False)
 
 
 @njit()

@@ -84,6 +84,11 @@ def _fric(v: float, P: NDArray[np.float64]) -> tuple[float, float]:
     return _fric_s(v, P[E_FC], P[E_FS], P[E_VS], P[E_VEPS])
 
 
+#: Margin of :func:`_fric_s`'s test before its divisions: ``|v| > 6 v_s (1 + 1e-7)`` implies
+#: ``|v / v_s| > 6`` whatever the rounding of either side.
+_PAST = 1.0 + 1e-7
+
+
 @njit()
 def _fric_s(v: float, fc: float, f_s: float, vs: float, veps: float) -> tuple[float, float]:
     """Seal friction ``F_f`` [N] at piston velocity ``v`` [m/s] and its slope ``dF_f/dv`` [N s/m].
@@ -92,7 +97,12 @@ def _fric_s(v: float, fc: float, f_s: float, vs: float, veps: float) -> tuple[fl
     cylinder force (it opposes the motion). Past ``|v| > 6 v_s`` the Stribeck term (below
     ``2.4e-16 (F_s - F_c)``) and past ``|v| > 20 v_eps`` the ``tanh``'s distance from ``+-1``
     (below ``1e-17``) are not evaluated: the plant moves at such speeds most of the time.
+    Speeds clearly past both bounds (by a factor ``1 + 1e-7``, far above the rounding of the
+    products) take that answer before the two divisions: the same answer, sooner.
     """
+    av = abs(v)
+    if av > _PAST * 6.0 * vs and av > _PAST * 20.0 * veps:
+        return fc if v > 0.0 else -fc, 0.0
     ds = f_s - fc
     r = v / vs
     s = v / veps

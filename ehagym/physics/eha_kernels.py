@@ -203,8 +203,12 @@ def _hyd_ps(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float,
 
 @njit(inline=True)
 def _hyd_ps_q(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: float, P: NDArray[np.float64],
-              o: int, p_s: float) -> tuple[float, float, float, float, float, float, float]:
-    """:func:`_hyd_ps` and the valve's flows ``(Q_a, Q_b)`` [m^3/s] after its five numbers."""
+              o: int, p_s: float,
+              spool: bool = True) -> tuple[float, float, float, float, float, float, float]:
+    """:func:`_hyd_ps` and the valve's flows ``(Q_a, Q_b)`` [m^3/s] after its five numbers.
+
+    ``spool=False``: the spool rate of eq. (5) is not evaluated (0; a second-order spool's own).
+    """
     a_a = P[o + I_AA]
     a_b = P[o + I_AB]
     x_vmax = P[o + I_XVMAX]
@@ -220,8 +224,8 @@ def _hyd_ps_q(y: float, ydot: float, p_a: float, p_b: float, x_v: float, u: floa
     q_leak = P[o + I_CTL] * (p_a - p_b)
     dp_a = _beta_s(p_a, beta, p_cav, p_vap) / v_a * (q_a - a_a * ydot - q_leak)
     dp_b = _beta_s(p_b, beta, p_cav, p_vap) / v_b * (a_b * ydot + q_leak - q_b)
-    return (f_cyl, f_stop, dp_a, dp_b, _spool_s(x_v, u, x_vmax, P[o + I_UMAX], P[o + I_KSV], P[o + I_TSV]),
-            q_a, q_b)
+    dx_v = _spool_s(x_v, u, x_vmax, P[o + I_UMAX], P[o + I_KSV], P[o + I_TSV]) if spool else 0.0
+    return f_cyl, f_stop, dp_a, dp_b, dx_v, q_a, q_b
 
 
 @njit(inline=True)

@@ -113,6 +113,18 @@ def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.floa
     Indexing the row instead of passing a view of it keeps reference counting out of the stages.
     """
     n = G.shape[0]
+    _lu_forward(G, piv, B, s)
+    for i in range(n - 1, -1, -1):
+        acc = B[s, i]
+        for j in range(i + 1, n):
+            acc -= G[i, j] * B[s, j]
+        B[s, i] = acc / G[i, i]
+
+
+@njit(inline=True)
+def _lu_forward(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.float64], s: int) -> None:
+    """The row swaps and the forward substitution of :func:`_lu_solve` (the unit lower factor)."""
+    n = G.shape[0]
     for k in range(n):
         p = piv[k]
         if p != k:
@@ -124,9 +136,51 @@ def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.floa
         for j in range(i):
             acc -= G[i, j] * B[s, j]
         B[s, i] = acc
+
+
+@njit(inline=True)
+def _u_pattern_size(n: int) -> int:
+    """Entries :func:`_u_pattern` writes after the ``n`` pivots: a count and ``n`` columns per row."""
+    return n + n * n
+
+
+@njit(inline=True)
+def _u_pattern(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
+    """Where the upper factor of :func:`_lu` is nonzero, for :func:`_lu_solve_u_pattern`.
+
+    Row ``i``'s count of nonzero entries right of the diagonal goes to ``piv[n + i]``, their
+    columns (increasing) to ``piv[2 n + i n:]`` (``piv`` holds :func:`_u_pattern_size` entries
+    after the pivots).
+    """
+    n = G.shape[0]
+    for i in range(n):
+        c = 0
+        row = 2 * n + i * n
+        for j in range(i + 1, n):
+            if G[i, j] != 0.0:
+                piv[row + c] = j
+                c += 1
+        piv[n + i] = c
+
+
+@njit(inline=True)
+def _lu_solve_u_pattern(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.float64],
+                        s: int) -> None:
+    """:func:`_lu_solve` whose back substitution runs over the nonzero entries of :func:`_u_pattern`.
+
+    A skipped term is ``0 z_j`` (``+-0``), and subtracting it leaves the sum as it is (unless the
+    sum is itself a zero, whose sign it may flip): the numbers of :func:`_lu_solve`. Each row's
+    subtractions form a chain that starts with the newest solution entry, so the entries the
+    chain no longer waits for are the time saved (a factor of the coupled arm with its bench
+    effects is two-thirds zeros right of the diagonal).
+    """
+    n = G.shape[0]
+    _lu_forward(G, piv, B, s)
     for i in range(n - 1, -1, -1):
         acc = B[s, i]
-        for j in range(i + 1, n):
+        row = 2 * n + i * n
+        for m in range(piv[n + i]):
+            j = piv[row + m]
             acc -= G[i, j] * B[s, j]
         B[s, i] = acc / G[i, i]
 
@@ -167,26 +221,33 @@ def _ros_stage_point(y: NDArray[np.float64], K: NDArray[np.float64], s: int,
 def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, ch: NDArray[np.float64],
                      G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
     """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)`` (``ch`` from :func:`_ros_coeffs`)."""
+    _ros_stage_rhs(fs, K, s, ch)
+    _lu_solve(G, piv, K, s)
+
+
+@njit(inline=True)
+def _ros_stage_rhs(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, ch: NDArray[np.float64]) -> None:
+    """``K_s = f(Y_s) + sum_{j<s} c_sj / h K_j``: the right-hand side of :func:`_ros_stage_solve`."""
     for i in range(fs.shape[0]):
         acc = fs[i]
         for j in range(s):
             acc += ch[s, j] * K[j, i]
         K[s, i] = acc
-    _lu_solve(G, piv, K, s)
 
 
 @njit(inline=True)
-def _ros_work(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+def _ros_work(n: int, n_idx: int = 0) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     """Scratch of one error-controlled period of an ``n``-state plant, in three allocations.
 
     ``fw (_R_STAGES + 2 n + 6, n)``: rows ``K`` (the stages), ``J``, ``G``, then six vectors
     (``f0``, ``ys``, ``fs`` and three the plant may use); ``ch (_R_STAGES + 1, 2 _R_STAGES)``: row
     ``0 < s < _R_STAGES`` holds the ``c_sj / h`` of :func:`_ros_coeffs`, rows 0 and
     ``_R_STAGES`` are free for the plant;
-    ``piv (n,)`` int64: the pivots.
+    ``piv (n + n_idx,)`` int64: the pivots, then ``n_idx`` entries for the plant (the pattern of
+    :func:`_u_pattern`).
     """
     return (np.empty((_R_STAGES + 2 * n + 6, n)), np.empty((_R_STAGES + 1, 2 * _R_STAGES)),
-            np.empty(n, np.int64))
+            np.empty(n + n_idx, np.int64))
 
 
 @njit(inline=True)
