@@ -7,7 +7,9 @@ folder and imported as the package ``ehagym_rev``: every ``ehagym`` in its sourc
 ``ehagym_rev`` (its env ids ``ehagym_rev/EHA-v0``, ``ehagym_rev/HydraulicArm-v0``), so that both
 revisions live in this interpreter, each with its own compiled kernels (numba's cache of the
 export is its own). Each speed row of ``ehagym bench`` (the single envs under random actions; the
-vector envs at N = 1, 16, 256, 1024, tracking and random actions, 1 and 2 threads) is then timed
+vector envs at N = 1, 16, 256, 1024, tracking and random actions, 1 and 2 threads; the plant
+kernel alone at N = 256 on 2 threads, on the inputs each side's own vector env integrated) is
+then timed
 as ``--blocks`` pairs of blocks: a block of about 10 ms of env steps of one revision, then the
 same steps of the other (the one going first alternating), both from the same seeds, so that both
 integrate the same episodes (the trajectories are the same bit for bit) and every pair of
@@ -76,6 +78,10 @@ def _units(only: list[str] | None) -> list[dict[str, Any]]:
                 for threads in (1, 2):
                     units.append({"name": f"vector {env_id} N={n} {mode} {threads} thread(s)",
                                   "kind": "vector", "env": env_id, "n": n, "mode": mode, "threads": threads})
+    for env_id in IDS:
+        for mode in ("tracking", "random"):
+            units.append({"name": f"kernel {env_id} N=256 {mode} 2 threads", "kind": "kernel", "env": env_id,
+                          "n": 256, "mode": mode, "threads": 2})
     if only is None:
         return units
     names = {u["name"]: u for u in units}
@@ -89,12 +95,38 @@ class _Side:
     """One revision's env of a unit, stepped block by block from the same seeds as the other side."""
 
     def __init__(self, unit: dict[str, Any], prefix: str, actions: Any) -> None:
+        import importlib
+
         import gymnasium as gym
 
         env_id = unit["env"].replace("ehagym", prefix, 1)
         self.kind = unit["kind"]
         self.actions = actions
-        if self.kind == "single":
+        if self.kind == "kernel":  # the plant kernel alone on the inputs its own vector env integrated
+            bench = importlib.import_module(f"{prefix}.bench")
+            physics = importlib.import_module(f"{prefix}.physics")
+            venv = gym.make_vec(env_id, num_envs=unit["n"], vectorization_mode="vector_entry_point",
+                                threads=unit["threads"])
+            sim = venv.unwrapped._sim
+            st = sim.stepper
+            plant = "arm" if st.plant == "arm" else "eha"
+            mod = importlib.import_module(f"{physics.__name__}.{plant}_kernels")
+            self.kernel = mod.arm_step_batch if st.plant == "arm" else mod.eha_step_batch
+            self.jit = importlib.import_module(f"{physics.__name__}.jit")
+            obs, _ = venv.reset(seed=0)
+            rng = np.random.default_rng(1)
+            self.rec = []
+            for _ in range(max(1, BLOCK_ENV_STEPS // unit["n"]) * 4):
+                x = sim.x.copy()
+                obs, _, _, _, info = venv.step(actions(venv, obs, unit["mode"], rng))
+                self.rec.append(bench._kernel_inputs(st.plant, x, info))
+            self.args = (st._packed, st.dt, st.n_sub, st.tol)  # packed once the env has been reset
+            venv.close()
+            self.env = None
+            self.k = 0
+            self.per_block = max(1, BLOCK_ENV_STEPS // unit["n"])
+            self.n = unit["n"]
+        elif self.kind == "single":
             self.env = gym.make(env_id)
             space = self.env.action_space
             rng = np.random.default_rng(0)
@@ -114,6 +146,15 @@ class _Side:
     def block(self) -> tuple[float, float, int]:
         """Wall and CPU seconds of one block's steps (the actions' own arithmetic not timed), env steps."""
         wall = cpu = 0.0
+        if self.kind == "kernel":
+            self.jit.set_threads(2)
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            for _ in range(self.per_block):
+                x, u, load = self.rec[self.k % len(self.rec)]
+                self.k += 1
+                self.kernel(x, u, load, *self.args, parallel=True)
+            return time.perf_counter() - t0, time.process_time() - c0, self.per_block * self.n
         if self.kind == "single":
             step, reset = self.env.step, self.env.reset
             c0 = time.process_time()
@@ -152,13 +193,15 @@ def compare(unit: dict[str, Any], blocks: int, actions: Any) -> dict[str, Any]:
             rate[name].append(steps / wall)
             cpu_rate[name].append(steps / cpu if cpu > 0 else float("nan"))
     for s in sides.values():
-        s.env.close()
+        if s.env is not None:
+            s.env.close()
     jit.set_threads(None)
     paired = [b / a for a, b in zip(rate["A"], rate["B"], strict=True)]
     cpu_paired = [b / a for a, b in zip(cpu_rate["A"], cpu_rate["B"], strict=True) if a == a and b == b]
     return {"median_steps_per_s": {k: statistics.median(v) for k, v in rate.items()},
             "ratio_of_medians": statistics.median(rate["B"]) / statistics.median(rate["A"]),
             "paired_median": statistics.median(paired), "paired_quartiles": _quartiles(paired),
+            "b_slower_in": f"{sum(r < 1.0 for r in paired)} of {len(paired)} pairs",
             "cpu_paired_median": statistics.median(cpu_paired) if cpu_paired else None,
             "pairs": blocks, "env_steps_per_block": sides["A"].per_block * (
                 1 if unit["kind"] == "single" else unit["n"])}
