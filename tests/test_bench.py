@@ -235,3 +235,21 @@ def test_kernel_alone_is_warmed_up_before_it_is_timed(env_id: str, monkeypatch: 
     calls.clear()
     bench._vector_run(env_id, 2, "random", 1, 3, kernel_too=False)
     assert calls == []
+
+
+def test_the_committed_in_process_comparison_supports_the_five_percent_statement() -> None:
+    """``benchmarks/README.md``'s reading of ``results/compare_in_process_staged_step.json``."""
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    path = results / "compare_in_process_staged_step.json"
+    d = json.loads(path.read_text(encoding="utf-8"))
+    rows = d["rows"]
+    kinds = {name.split()[0] for name in rows}
+    assert kinds == {"single", "vector", "kernel"} and len(rows) == 38
+    assert d["meta"]["A"]["commit"].startswith("01d20f9") and not d["meta"]["B"]["uncommitted_changes"]
+    paired = {name: r["paired_median"] for name, r in rows.items()}
+    assert all(r["pairs"] == 40 for r in rows.values())
+    assert min(paired.values()) >= 0.974 - 5e-4  # no row slower by more than 2.6 %
+    outside = [name for name, v in paired.items() if abs(v - 1.0) > 0.05]
+    assert outside == ["kernel ehagym/EHA-v0 N=256 random 2 threads"] and paired[outside[0]] > 1.0
+    n1 = [v for name, v in paired.items() if " N=1 " in name]
+    assert len(n1) == 8 and 0.99 <= min(n1) and max(n1) <= 1.006
