@@ -75,6 +75,7 @@ STEP_CALLERS = {
     "ehagym/bench.py": "the speed suite's env and vector-env timings",
     "benchmarks/accuracy.py": "integrator accuracy of the plant step",
     "benchmarks/envs.py": "env step timings",
+    "benchmarks/compare_in_process.py": "env step timings of two revisions in one process",
     "benchmarks/profile_env.py": "env step profile",
     "benchmarks/vector_ratio.py": "vector env step timings",
     "benchmarks/residual_bench.py": "the base's training return (residual VecEnv, a = 0) for the seed figure",
