@@ -30,16 +30,13 @@ from ehagym.physics.eha_kernels import I_AA, I_AB, I_PS, N_PARAMS, _hyd_jac_ps, 
 from ehagym.physics.integrate import (
     _H_MIN_FRAC,
     _R_STAGES,
-    _lu_solve_u_pattern,
     _ros_control,
     _ros_finish,
     _ros_probe_out,
     _ros_stage_point,
-    _ros_stage_rhs,
     _ros_stage_solve,
     _ros_start,
     _ros_work,
-    _u_pattern,
     _u_pattern_size,
 )
 from ehagym.physics.jit import njit, prange
@@ -389,9 +386,9 @@ def _arm_period(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[n
                 eff: bool, sparse_u: bool) -> int:
     """The period loop of :func:`_arm_one` for ``n`` states, the effects read when ``eff``.
 
-    ``sparse_u``: each RODAS4 factorization records where its upper factor is nonzero
-    (``integrate._u_pattern``) and the stages' back substitutions run over those entries only
-    (``integrate._lu_solve_u_pattern``: the numbers of the dense loops).
+    ``sparse_u``: each RODAS4 factorization records where its upper factor is nonzero and the
+    stages' back substitutions run over those entries only (``integrate._ros_start``,
+    ``integrate._ros_stage_solve``: the numbers of the dense loops).
     """
     u0, u1, fx, fy = u[0], u[1], f_tip[0], f_tip[1]
     probe = dt == 0.0
@@ -471,14 +468,8 @@ def _arm_period(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[n
                 fresh = False
                 if probe:
                     break
-                h = _ros_start(G, J, ch, piv, fs, f0, t, h, dt, h_min)
-                if sparse_u:
-                    _u_pattern(G, piv)
-            if sparse_u:
-                _ros_stage_rhs(fs, K, s, ch)
-                _lu_solve_u_pattern(G, piv, K, s)
-            else:
-                _ros_stage_solve(fs, K, s, ch, G, piv)
+                h = _ros_start(G, J, ch, piv, fs, f0, t, h, dt, h_min, sparse_u)
+            _ros_stage_solve(fs, K, s, ch, G, piv, sparse_u)
         if probe:
             continue
         tries += 1

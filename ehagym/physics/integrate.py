@@ -219,10 +219,17 @@ def _ros_stage_point(y: NDArray[np.float64], K: NDArray[np.float64], s: int,
 
 @njit(inline=True)
 def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, ch: NDArray[np.float64],
-                     G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
-    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)`` (``ch`` from :func:`_ros_coeffs`)."""
+                     G: NDArray[np.float64], piv: NDArray[np.int64], sparse_u: bool = False) -> None:
+    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)`` (``ch`` from :func:`_ros_coeffs`).
+
+    ``sparse_u``: by :func:`_lu_solve_u_pattern` (``piv`` holds the pattern :func:`_ros_start`
+    recorded), otherwise :func:`_lu_solve`; the same numbers.
+    """
     _ros_stage_rhs(fs, K, s, ch)
-    _lu_solve(G, piv, K, s)
+    if sparse_u:
+        _lu_solve_u_pattern(G, piv, K, s)
+    else:
+        _lu_solve(G, piv, K, s)
 
 
 @njit(inline=True)
@@ -276,15 +283,18 @@ def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.f
 @njit(inline=True)
 def _ros_start(G: NDArray[np.float64], J: NDArray[np.float64], ch: NDArray[np.float64],
                piv: NDArray[np.int64], fs: NDArray[np.float64], f0: NDArray[np.float64], t: float, h: float,
-               dt: float, h_min: float) -> float:
+               dt: float, h_min: float, sparse_u: bool = False) -> float:
     """Stage 0 of an attempt at ``t`` [s]: the step size (the period's last step ends on ``dt``).
 
     Forms ``G`` (:func:`_ros_form`) and the ``c_sj / h`` (:func:`_ros_coeffs`) for it and sets
-    ``fs = f0``, the first stage's right-hand side; returns the step size [s].
+    ``fs = f0``, the first stage's right-hand side; returns the step size [s]. ``sparse_u``: also
+    records the upper factor's pattern for the stages' solves (:func:`_u_pattern`).
     """
     if t + h >= dt - h_min or t + 1.05 * h > dt:
         h = dt - t
     _ros_form(G, J, h, piv)
+    if sparse_u:
+        _u_pattern(G, piv)
     _ros_coeffs(h, ch)
     for i in range(f0.shape[0]):
         fs[i] = f0[i]
