@@ -108,9 +108,14 @@ def test_effects_kernel_with_effects_off_gives_the_plain_kernel_bit_for_bit() ->
                                       arm_kernels.arm_step_batch(x, u, f, P, DT, n_sub, tol))
 
 
-def test_the_fixed_size_copy_gives_the_numbers_of_the_size_read_from_the_plant() -> None:
-    """The period loop compiled for ``N_FULL`` states against the same loop with the size a runtime value."""
-    from ehagym.physics.arm_equations import _arm_period
+def test_the_fixed_size_copy_agrees_with_the_dense_loop_of_the_size_read_from_the_plant() -> None:
+    """The ``N_FULL`` copy (its stages split by the spools' pairs) against the dense loop of runtime size.
+
+    RK4 has no solves: equal bytes. RODAS4 solves the same systems rounded differently: the same
+    steps attempted and the periods' ends within 1e-9 relative plus 1e-6 of each state's error
+    scale (the differences seen are about 1e-11 relative).
+    """
+    from ehagym.physics.arm_equations import J_ERR, _arm_period
     from ehagym.physics.jit import njit
 
     @njit()
@@ -124,6 +129,9 @@ def test_the_fixed_size_copy_gives_the_numbers_of_the_size_read_from_the_plant()
     x = _states(rng, n, p, e)
     assert x.shape[1] == arm_fx_kernels.N_FULL
     P = pack_arm_batch(p, n, e)
+    scale = np.concatenate([P[0, J_ERR:J_ERR + 4],
+                            np.tile(arm_kernels.ARM_HYD_ERR_SCALE, 2), effect_error_scales(e)])
+    differ = 0
     for tol, n_sub in ((integrate.DEFAULT_TOL, 1), (integrate.DEFAULT_TOL, 50), (0.0, 20)):
         for i in range(n):
             u = rng.uniform(-10.0, 10.0, 2)
@@ -131,25 +139,113 @@ def test_the_fixed_size_copy_gives_the_numbers_of_the_size_read_from_the_plant()
             a, b = np.empty(x.shape[1]), np.empty(x.shape[1])
             tries = arm_fx_kernels._arm_one_fx(x[i], u, f, P[i], DT, n_sub, tol, a)
             assert runtime_size(x[i], u, f, P[i], DT, n_sub, tol, b, x.shape[1]) == tries
-            assert a.tobytes() == b.tobytes()
+            if tol == 0.0:
+                assert a.tobytes() == b.tobytes()
+            else:
+                gap = np.abs(a - b) / (1e-9 * np.abs(b) + 1e-6 * scale)
+                assert np.all(gap <= 1.0), (tol, n_sub, i, gap.max())
+                differ += int(a.tobytes() != b.tobytes())
+    assert differ > 0  # the split solve is the one the copy runs
+
+
+def test_the_spools_pairs_are_driven_by_the_command_alone() -> None:
+    """The structure the split stages rely on: a spool pair's Jacobian rows are zero outside the pair.
+
+    On states across stops and travel limits (spools past their travel, some moving on outward),
+    with every effect on; the pairs and the coupled states together are the 13 states, once each.
+    """
+    pairs, coupled_idx = effect_kernels.SPOOL_PAIRS, effect_kernels.COUPLED_FULL
+    assert sorted([*pairs.ravel(), *coupled_idx]) == list(range(arm_fx_kernels.N_FULL))
+    rng = np.random.default_rng(43)
+    p = _plant(rng)
+    x = _states(rng, 60, p, CASES["all"])
+    P = pack_arm(p, CASES["all"])
+    stopped = 0
+    for xi in x:
+        J = arm_kernels.arm_jac(xi, rng.uniform(-12.0, 12.0, 2), rng.uniform(-50.0, 50.0, 2), P)
+        for i, j in pairs:
+            outside = np.ones(arm_fx_kernels.N_FULL, bool)
+            outside[[i, j]] = False
+            assert not np.any(J[[i, j]][:, outside]), (i, j)
+            assert J[j, i] < 0.0 and J[j, j] < 0.0
+            stopped += int(J[i, j] == 0.0)
+    assert stopped > 0  # the stop's branch (x_v' = 0) was among them
+
+
+def test_the_split_stage_solves_the_whole_system() -> None:
+    """``_ros_start_split`` + ``_ros_stage_solve_split`` against the dense stages, on block-triangular J.
+
+    The dense LU of the whole 13 x 13 ``G`` and the split solve agree to 1e-9 of the solution's
+    largest entry (the worst of 300 systems is about 3e-11), over step sizes from 1e-9 to 1e-3 s
+    and Jacobian entries spanning twelve decades.
+    """
+    from ehagym.physics.jit import njit
+
+    pairs, coupled_idx = effect_kernels.SPOOL_PAIRS, effect_kernels.COUPLED_FULL
+
+    @njit()
+    def both(J, F, h):  # noqa: ANN001, ANN202 - a compiled kernel
+        n = J.shape[0]
+        fw, ch, piv = integrate._ros_work(n, integrate._u_pattern_size(n))
+        K, G = fw[0:integrate._R_STAGES], fw[integrate._R_STAGES + n:integrate._R_STAGES + 2 * n]
+        f0, fs = F[0].copy(), np.empty(n)
+        integrate._ros_start(G, J, ch, piv, fs, f0, 0.0, h, 1.0, 0.0)
+        dense = np.empty((integrate._R_STAGES, n))
+        for s in range(integrate._R_STAGES):
+            for i in range(n):
+                fs[i] = F[s, i]
+            integrate._ros_stage_solve(fs, K, s, ch, G, piv)
+            dense[s] = K[s]
+        integrate._ros_start_split(G, J, ch, piv, fs, f0, 0.0, h, 1.0, 0.0, pairs, coupled_idx)
+        split = np.empty((integrate._R_STAGES, n))
+        for s in range(integrate._R_STAGES):
+            for i in range(n):
+                fs[i] = F[s, i]
+            integrate._ros_stage_solve_split(fs, K, s, ch, G, J, piv, pairs, coupled_idx, fw, fw.shape[0] - 1)
+            split[s] = K[s]
+        return dense, split
+
+    rng = np.random.default_rng(44)
+    n = arm_fx_kernels.N_FULL
+    worst = 0.0
+    for _ in range(300):
+        J = rng.standard_normal((n, n)) * 10.0 ** rng.uniform(-3, 9, (n, n)) * (rng.random((n, n)) < 0.6)
+        for i, j in pairs:
+            keep = J[[i, j]][:, [i, j]].copy()
+            J[[i, j], :] = 0.0
+            J[np.ix_([i, j], [i, j])] = keep
+        h = 10.0 ** rng.uniform(-9, -3)
+        F = rng.standard_normal((integrate._R_STAGES, n)) * 10.0 ** rng.uniform(-3, 6, (1, n))
+        dense, split = both(J, F, h)
+        for s in range(integrate._R_STAGES):
+            worst = max(worst, np.max(np.abs(split[s] - dense[s])) / np.max(np.abs(dense[s])))
+    assert worst < 1e-9
 
 
 def test_the_solve_over_the_upper_factors_pattern_gives_the_dense_solves_numbers() -> None:
-    """``_lu_solve_u_pattern`` against ``_lu_solve``: equal bytes, on sparse factors and dense ones."""
+    """``_lu_solve_u_pattern`` against ``_lu_solve``: equal bytes, on sparse factors and dense ones.
+
+    Also the leading-block factorization: ``_lu(G, piv, m)`` of a larger ``G`` gives the bytes of
+    ``_lu`` on the ``m x m`` block alone.
+    """
     from ehagym.physics.jit import njit
 
     @njit()
-    def both(A, B):  # noqa: ANN001, ANN202 - a compiled kernel
+    def both(A, B, extra):  # noqa: ANN001, ANN202 - a compiled kernel
         n = A.shape[0]
         G = A.copy()
         piv = np.empty(n + integrate._u_pattern_size(n), np.int64)
         integrate._lu(G, piv)
-        integrate._u_pattern(G, piv)
+        integrate._u_pattern(G, piv, n)
+        big = np.full((n + extra, n + extra), 7.0)
+        big[:n, :n] = A
+        piv_big = np.empty(n + extra, np.int64)
+        integrate._lu(big, piv_big, n)
         dense, sparse = B.copy(), B.copy()
         for s in range(B.shape[0]):
             integrate._lu_solve(G, piv, dense, s)
-            integrate._lu_solve_u_pattern(G, piv, sparse, s)
-        return dense, sparse, piv
+            integrate._lu_solve_u_pattern(G, piv, sparse, s, n)
+        return dense, sparse, piv, big[:n, :n].copy(), G, piv_big[:n].copy()
 
     rng = np.random.default_rng(5)
     swapped = 0
@@ -158,8 +254,10 @@ def test_the_solve_over_the_upper_factors_pattern_gives_the_dense_solves_numbers
             n = int(rng.integers(2, 14))
             A = rng.standard_normal((n, n)) * (rng.random((n, n)) < density)
             A = np.where(A == 0.0, -0.0, A) + np.diag(rng.uniform(0.5, 2.0, n) * rng.choice([-1.0, 1.0], n))
-            dense, sparse, piv = both(A, rng.standard_normal((6, n)) * 10.0 ** rng.uniform(-6, 6, (6, 1)))
+            dense, sparse, piv, lead, G, piv_lead = both(
+                A, rng.standard_normal((6, n)) * 10.0 ** rng.uniform(-6, 6, (6, 1)), int(rng.integers(1, 4)))
             assert dense.tobytes() == sparse.tobytes()
+            assert lead.tobytes() == G.tobytes() and list(piv_lead) == list(piv[:n])
             swapped += int(np.any(piv[:n] != np.arange(n)))
             if density == 1.0:  # a dense factor: every entry right of the diagonal in the pattern
                 assert list(piv[n:2 * n]) == list(range(n - 1, -1, -1))

@@ -35,7 +35,9 @@ from ehagym.physics.integrate import (
     _ros_probe_out,
     _ros_stage_point,
     _ros_stage_solve,
+    _ros_stage_solve_split,
     _ros_start,
+    _ros_start_split,
     _ros_work,
     _u_pattern_size,
 )
@@ -383,12 +385,13 @@ def _arm_one(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.f
 @njit(inline=True)
 def _arm_period(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[np.float64],
                 P: NDArray[np.float64], dt: float, n_sub: int, tol: float, out: NDArray[np.float64], n: int,
-                eff: bool, sparse_u: bool) -> int:
+                eff: bool, split: bool) -> int:
     """The period loop of :func:`_arm_one` for ``n`` states, the effects read when ``eff``.
 
-    ``sparse_u``: each RODAS4 factorization records where its upper factor is nonzero and the
-    stages' back substitutions run over those entries only (``integrate._ros_start``,
-    ``integrate._ros_stage_solve``: the numbers of the dense loops).
+    ``split`` (the 13 states of second-order spools and the finite supply): the RODAS4 stages
+    solve each spool's pair of states on its own, then the nine others
+    (``integrate._ros_start_split``, ``integrate._ros_stage_solve_split``; the pairs
+    ``effect_kernels.SPOOL_PAIRS``, whose rates read the pair and the command only).
     """
     u0, u1, fx, fy = u[0], u[1], f_tip[0], f_tip[1]
     probe = dt == 0.0
@@ -396,7 +399,7 @@ def _arm_period(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[n
     y = out
     for i in range(n):
         y[i] = x[i]
-    fw, ch, piv = _ros_work(n, _u_pattern_size(n) if sparse_u else 0)
+    fw, ch, piv = _ros_work(n, _u_pattern_size(n) if split else 0)
     K = fw[0:_R_STAGES]  # RK4: its four slopes
     J = fw[_R_STAGES:_R_STAGES + n]
     G = fw[_R_STAGES + n:_R_STAGES + 2 * n]
@@ -468,8 +471,15 @@ def _arm_period(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[n
                 fresh = False
                 if probe:
                     break
-                h = _ros_start(G, J, ch, piv, fs, f0, t, h, dt, h_min, sparse_u)
-            _ros_stage_solve(fs, K, s, ch, G, piv, sparse_u)
+                if split:
+                    h = _ros_start_split(G, J, ch, piv, fs, f0, t, h, dt, h_min, _fx.SPOOL_PAIRS,
+                                         _fx.COUPLED_FULL)
+                else:
+                    h = _ros_start(G, J, ch, piv, fs, f0, t, h, dt, h_min)
+            if split:
+                _ros_stage_solve_split(fs, K, s, ch, G, J, piv, _fx.SPOOL_PAIRS, _fx.COUPLED_FULL, fw, r + 4)
+            else:
+                _ros_stage_solve(fs, K, s, ch, G, piv)
         if probe:
             continue
         tries += 1

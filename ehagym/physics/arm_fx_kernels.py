@@ -9,12 +9,15 @@ numbers of ``arm_equations._arm_one`` (the same arithmetic, the state length rea
 
 A plant with every state-adding effect on (second-order spools and the finite supply: the bench
 presets) runs a copy of the loop compiled for :data:`N_FULL` states, a size the compiler knows,
-so it unrolls and schedules the loops over the states (about 15 % faster per period), and whose
-stage solves run their back substitution over the nonzero entries of each factorization's upper
-factor (``integrate._lu_solve_u_pattern``: about two-thirds of that factor are zeros, and each
-row's subtractions are a chain that waits for the newest solution entry first). Any other
-combination runs the copy that reads its size from ``P``, with the dense solves. All give the
-same numbers: the same arithmetic in the same order, less the subtraction of zeros.
+so it unrolls and schedules the loops over the states, and whose RODAS4 stages solve the block
+triangular system they are: a second-order spool's rates read its own position and velocity and
+the command only (``effect_kernels.SPOOL_PAIRS``), so each stage solves the two spools' 2 x 2
+blocks, then the nine other states with their own LU (``integrate._ros_start_split``; its back
+substitution over the nonzero entries of the upper factor, ``integrate._lu_solve_u_pattern``)
+instead of one 13 x 13 LU. That is the same solution, rounded differently: its periods agree
+with the dense loop's to about 1e-10 relative (``tests/test_effects.py``), and about a fifth of a
+period's time is saved. Any other combination runs the copy that reads its size from ``P``, with
+the dense solves.
 """
 
 from __future__ import annotations

@@ -68,6 +68,11 @@ RELIEF_WIDTH = 1e4
 #: Error scales of the extra states [m/s, Pa]: spool velocity (1 um per ms), supply pressure (0.1 bar).
 EFFECT_ERR_SCALE = np.array([1e-3, 1e4])
 
+#: States of the plant with second-order spools and the finite supply (13): each spool's pair
+#: ``(x_v, v_v)``, whose rates read the pair and the command only, and the other states.
+SPOOL_PAIRS = np.array([[6, 10], [9, 11]], dtype=np.int64)
+COUPLED_FULL = np.array([0, 1, 2, 3, 4, 5, 7, 8, 12], dtype=np.int64)
+
 
 @njit(inline=True)
 def n_extra_packed(P: NDArray[np.float64]) -> int:

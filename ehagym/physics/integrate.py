@@ -81,9 +81,12 @@ DEFAULT_TOL = 0.1
 
 
 @njit(inline=True)
-def _lu(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
-    """In-place LU factorization with partial pivoting of a small dense matrix."""
-    n = G.shape[0]
+def _lu(G: NDArray[np.float64], piv: NDArray[np.int64], m: int = -1) -> None:
+    """In-place LU factorization with partial pivoting of a small dense matrix.
+
+    ``m >= 0``: of ``G``'s leading ``m x m`` block only (the rest of ``G`` is not read).
+    """
+    n = G.shape[0] if m < 0 else m
     for k in range(n):
         p = k
         big = abs(G[k, k])
@@ -113,7 +116,7 @@ def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.floa
     Indexing the row instead of passing a view of it keeps reference counting out of the stages.
     """
     n = G.shape[0]
-    _lu_forward(G, piv, B, s)
+    _lu_forward(G, piv, B, s, n)
     for i in range(n - 1, -1, -1):
         acc = B[s, i]
         for j in range(i + 1, n):
@@ -122,9 +125,9 @@ def _lu_solve(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.floa
 
 
 @njit(inline=True)
-def _lu_forward(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.float64], s: int) -> None:
-    """The row swaps and the forward substitution of :func:`_lu_solve` (the unit lower factor)."""
-    n = G.shape[0]
+def _lu_forward(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.float64], s: int,
+                n: int) -> None:
+    """The row swaps and the forward substitution (the unit lower factor) of ``n`` unknowns."""
     for k in range(n):
         p = piv[k]
         if p != k:
@@ -140,19 +143,18 @@ def _lu_forward(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.fl
 
 @njit(inline=True)
 def _u_pattern_size(n: int) -> int:
-    """Entries :func:`_u_pattern` writes after the ``n`` pivots: a count and ``n`` columns per row."""
+    """Entries :func:`_u_pattern` writes after ``n`` pivots: a count and ``n`` columns per row."""
     return n + n * n
 
 
 @njit(inline=True)
-def _u_pattern(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
-    """Where the upper factor of :func:`_lu` is nonzero, for :func:`_lu_solve_u_pattern`.
+def _u_pattern(G: NDArray[np.float64], piv: NDArray[np.int64], n: int) -> None:
+    """Where the upper factor of :func:`_lu` (of ``n`` unknowns) is nonzero, for :func:`_lu_solve_u_pattern`.
 
     Row ``i``'s count of nonzero entries right of the diagonal goes to ``piv[n + i]``, their
     columns (increasing) to ``piv[2 n + i n:]`` (``piv`` holds :func:`_u_pattern_size` entries
     after the pivots).
     """
-    n = G.shape[0]
     for i in range(n):
         c = 0
         row = 2 * n + i * n
@@ -164,18 +166,16 @@ def _u_pattern(G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
 
 
 @njit(inline=True)
-def _lu_solve_u_pattern(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.float64],
-                        s: int) -> None:
-    """:func:`_lu_solve` whose back substitution runs over the nonzero entries of :func:`_u_pattern`.
+def _lu_solve_u_pattern(G: NDArray[np.float64], piv: NDArray[np.int64], B: NDArray[np.float64], s: int,
+                        n: int) -> None:
+    """:func:`_lu_solve` of ``n`` unknowns whose back substitution runs over :func:`_u_pattern`'s entries.
 
     A skipped term is ``0 z_j`` (``+-0``), and subtracting it leaves the sum as it is (unless the
     sum is itself a zero, whose sign it may flip): the numbers of :func:`_lu_solve`. Each row's
     subtractions form a chain that starts with the newest solution entry, so the entries the
-    chain no longer waits for are the time saved (a factor of the coupled arm with its bench
-    effects is two-thirds zeros right of the diagonal).
+    chain no longer waits for are the time saved.
     """
-    n = G.shape[0]
-    _lu_forward(G, piv, B, s)
+    _lu_forward(G, piv, B, s, n)
     for i in range(n - 1, -1, -1):
         acc = B[s, i]
         row = 2 * n + i * n
@@ -219,17 +219,10 @@ def _ros_stage_point(y: NDArray[np.float64], K: NDArray[np.float64], s: int,
 
 @njit(inline=True)
 def _ros_stage_solve(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, ch: NDArray[np.float64],
-                     G: NDArray[np.float64], piv: NDArray[np.int64], sparse_u: bool = False) -> None:
-    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)`` (``ch`` from :func:`_ros_coeffs`).
-
-    ``sparse_u``: by :func:`_lu_solve_u_pattern` (``piv`` holds the pattern :func:`_ros_start`
-    recorded), otherwise :func:`_lu_solve`; the same numbers.
-    """
+                     G: NDArray[np.float64], piv: NDArray[np.int64]) -> None:
+    """``K_s = G^-1 (f(Y_s) + sum_{j<s} c_sj / h K_j)`` (``ch`` from :func:`_ros_coeffs`)."""
     _ros_stage_rhs(fs, K, s, ch)
-    if sparse_u:
-        _lu_solve_u_pattern(G, piv, K, s)
-    else:
-        _lu_solve(G, piv, K, s)
+    _lu_solve(G, piv, K, s)
 
 
 @njit(inline=True)
@@ -283,22 +276,32 @@ def _ros_accept(y: NDArray[np.float64], K: NDArray[np.float64], ys: NDArray[np.f
 @njit(inline=True)
 def _ros_start(G: NDArray[np.float64], J: NDArray[np.float64], ch: NDArray[np.float64],
                piv: NDArray[np.int64], fs: NDArray[np.float64], f0: NDArray[np.float64], t: float, h: float,
-               dt: float, h_min: float, sparse_u: bool = False) -> float:
+               dt: float, h_min: float) -> float:
     """Stage 0 of an attempt at ``t`` [s]: the step size (the period's last step ends on ``dt``).
 
     Forms ``G`` (:func:`_ros_form`) and the ``c_sj / h`` (:func:`_ros_coeffs`) for it and sets
-    ``fs = f0``, the first stage's right-hand side; returns the step size [s]. ``sparse_u``: also
-    records the upper factor's pattern for the stages' solves (:func:`_u_pattern`).
+    ``fs = f0``, the first stage's right-hand side; returns the step size [s].
     """
-    if t + h >= dt - h_min or t + 1.05 * h > dt:
-        h = dt - t
+    h = _ros_step_size(t, h, dt, h_min)
     _ros_form(G, J, h, piv)
-    if sparse_u:
-        _u_pattern(G, piv)
+    _ros_begin(h, ch, fs, f0)
+    return h
+
+
+@njit(inline=True)
+def _ros_step_size(t: float, h: float, dt: float, h_min: float) -> float:
+    """The step size [s] of an attempt at ``t`` [s]: ``h``, or what is left of ``dt`` near its end."""
+    if t + h >= dt - h_min or t + 1.05 * h > dt:
+        return dt - t
+    return h
+
+
+@njit(inline=True)
+def _ros_begin(h: float, ch: NDArray[np.float64], fs: NDArray[np.float64], f0: NDArray[np.float64]) -> None:
+    """The ``c_sj / h`` of step size ``h`` [s] (:func:`_ros_coeffs`) and the first stage's ``fs = f0``."""
     _ros_coeffs(h, ch)
     for i in range(f0.shape[0]):
         fs[i] = f0[i]
-    return h
 
 
 @njit(inline=True)
@@ -337,3 +340,76 @@ def _ros_factor(e: float, accepted: bool) -> float:
     return max(_FAC_MIN, min(fac, 0.9))
 
 
+# ---- stages of a block-triangular plant: pairs of states driven by the inputs alone --------------
+# When some states come in pairs whose rates read the pair and the held inputs only (the "driven"
+# pairs: a second-order spool's position and velocity) and the others (the "coupled" states) may
+# read everything, G is block lower triangular, [[A, 0], [C, D]] with A block diagonal in 2 x 2
+# blocks. A stage then solves each pair with its 2 x 2 inverse, moves C k_A to the right-hand side
+# and solves D with its LU with partial pivoting: the solution of the whole G in exact arithmetic
+# (rounded differently), at the cost of D's size. The plant owes the structure: a rate of a driven
+# pair that read another state would be dropped from the solve (``tests/test_effects.py`` checks
+# the arm's Jacobians).
+@njit(inline=True)
+def _ros_start_split(G: NDArray[np.float64], J: NDArray[np.float64], ch: NDArray[np.float64],
+                     piv: NDArray[np.int64], fs: NDArray[np.float64], f0: NDArray[np.float64], t: float,
+                     h: float, dt: float, h_min: float, drv: NDArray[np.int64],
+                     cpl: NDArray[np.int64]) -> float:
+    """:func:`_ros_start` of a block-triangular plant: driven pairs ``drv (k, 2)``, coupled ``cpl (m,)``.
+
+    ``G``'s leading ``m x m`` block receives ``D = I / (h gamma) - J[cpl, cpl]``, factorized
+    (:func:`_lu`, then :func:`_u_pattern` into ``piv``), and row ``m + b`` the inverse of pair
+    ``b``'s block ``I / (h gamma) - J[pair, pair]``, row-major. ``piv`` holds ``m +``
+    :func:`_u_pattern_size` ``(m)`` entries.
+    """
+    h = _ros_step_size(t, h, dt, h_min)
+    d = 1.0 / (h * _R_GAMMA)
+    m = cpl.shape[0]
+    for r in range(m):
+        for c in range(m):
+            G[r, c] = -J[cpl[r], cpl[c]]
+        G[r, r] += d
+    _lu(G, piv, m)
+    _u_pattern(G, piv, m)
+    for b in range(drv.shape[0]):
+        i, j = drv[b, 0], drv[b, 1]
+        a00 = d - J[i, i]
+        a01 = -J[i, j]
+        a10 = -J[j, i]
+        a11 = d - J[j, j]
+        inv = 1.0 / (a00 * a11 - a01 * a10)
+        G[m + b, 0] = a11 * inv
+        G[m + b, 1] = -a01 * inv
+        G[m + b, 2] = -a10 * inv
+        G[m + b, 3] = a00 * inv
+    _ros_begin(h, ch, fs, f0)
+    return h
+
+
+@njit(inline=True)
+def _ros_stage_solve_split(fs: NDArray[np.float64], K: NDArray[np.float64], s: int, ch: NDArray[np.float64],
+                           G: NDArray[np.float64], J: NDArray[np.float64], piv: NDArray[np.int64],
+                           drv: NDArray[np.int64], cpl: NDArray[np.int64], B: NDArray[np.float64],
+                           sb: int) -> None:
+    """:func:`_ros_stage_solve` with the factors of :func:`_ros_start_split`; row ``B[sb]`` is scratch.
+
+    The pairs first (their inverses), then the coupled states, ``D k_D = r_D + J[cpl, drv] k_A``
+    (:func:`_lu_solve_u_pattern`).
+    """
+    _ros_stage_rhs(fs, K, s, ch)
+    m = cpl.shape[0]
+    for b in range(drv.shape[0]):
+        i, j = drv[b, 0], drv[b, 1]
+        ri = K[s, i]
+        rj = K[s, j]
+        K[s, i] = G[m + b, 0] * ri + G[m + b, 1] * rj
+        K[s, j] = G[m + b, 2] * ri + G[m + b, 3] * rj
+    for r in range(m):
+        c = cpl[r]
+        acc = K[s, c]
+        for b in range(drv.shape[0]):
+            for e in range(2):
+                acc += J[c, drv[b, e]] * K[s, drv[b, e]]
+        B[sb, r] = acc
+    _lu_solve_u_pattern(G, piv, B, sb, m)
+    for r in range(m):
+        K[s, cpl[r]] = B[sb, r]
