@@ -15,9 +15,8 @@ the command only (``effect_kernels.SPOOL_PAIRS``), so each stage solves the two 
 blocks, then the nine other states with their own LU (``integrate._ros_start_split``; its back
 substitution over the nonzero entries of the upper factor, ``integrate._lu_solve_u_pattern``)
 instead of one 13 x 13 LU. That is the same solution, rounded differently: its periods agree
-with the dense loop's to about 1e-10 relative (``tests/test_effects.py``), and about a fifth of a
-period's time is saved. Any other combination runs the copy that reads its size from ``P``, with
-the dense solves.
+with the dense loop's to about 1e-11 relative (``tests/test_effects.py``), in about 15 % less
+time. Any other combination runs the copy that reads its size from ``P``, with the dense solves.
 """
 
 from __future__ import annotations
