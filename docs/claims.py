@@ -598,7 +598,7 @@ def _peer_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
 def speed(d: dict[str, Any], runs: list[dict[str, Any]] | None = None) -> str:
     """The speed table of one ``ehagym bench`` run, its targets and its start-up and controller rows.
 
-    ``runs``: every kept run of the same code (:func:`bench_runs`), summarized below the table.
+    ``runs``: every kept run (:func:`bench_runs`), summarized below the table.
     """
     rows = d["rows"]
     arm, eha = "ehagym/HydraulicArm-v0", "ehagym/EHA-v0"
@@ -704,10 +704,10 @@ def bench_runs(runs: list[dict[str, Any]]) -> str:
                            + " / ".join(f"{r['done_when'][k]['value']:.2f}" for k in keys) for r in fx)
         out.append("every bench effect on over off, run by run (single arm env / N = 256 tracking on 2 "
                    f"threads; target {fx[0]['done_when'][keys[0]]['target']:g} each): {listed}.")
-    return (f"Every kept run of this code (`benchmarks/results/bench_runs/`, {len(runs)} runs on "
-            f"{len(days)} days; the run above is the last one). Runs of different days ran on different "
-            "machines of the same 2-core kind; a ratio moves with the peer's rate on the machine as much "
-            "as with ours:"
+    return (f"Every kept run (`benchmarks/results/bench_runs/`, {len(runs)} runs on {len(days)} days, "
+            "each of the code of its date; the run above is the last one). Runs of different days ran "
+            "on different machines of the same 2-core kind; a ratio moves with the peer's rate on the "
+            "machine as much as with ours:"
             "\n\n" + "\n".join(f"- {o}" for o in out))
 
 # ---- the verdict protocol -----------------------------------------------------------------------
