@@ -476,7 +476,7 @@ def _arm_period(x: NDArray[np.float64], u: NDArray[np.float64], f_tip: NDArray[n
                                          _fx.COUPLED_FULL)
                 else:
                     h = _ros_start(G, J, ch, piv, fs, f0, t, h, dt, h_min)
-            if split:
+            if split:  # fw[r + 4], a vector the plant may use: the coupled states' right-hand side
                 _ros_stage_solve_split(fs, K, s, ch, G, J, piv, _fx.SPOOL_PAIRS, _fx.COUPLED_FULL, fw, r + 4)
             else:
                 _ros_stage_solve(fs, K, s, ch, G, piv)
